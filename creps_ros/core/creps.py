@@ -1,0 +1,609 @@
+"""Constrained REPS: the sample-based dual (paper eq. 3-11) and one policy update.
+
+Problem, for samples i = 1..N drawn from q (uniform, or given importance weights)::
+
+    max_p  sum_i p_i R_i
+    s.t.   KL(p || q)            <= epsilon
+           sum_i p_i C_ij        >= b_j          for every constraint j
+           sum_i p_i phi_i        = phi_hat      (context feature matching)
+           sum_i p_i              = 1
+
+``b`` is what users mean: the *minimum expected value* of each constraint
+(e.g. expected safety >= 0.8). The paper writes the same bound as
+``sum p (1 - C) <= delta``, i.e. ``delta = 1 - b``.
+
+The solution is ``p_i ∝ q_i exp((R_i + gamma·C_i - theta·phi_i) / eta)`` with
+the multipliers minimising the convex dual
+
+    g(eta, gamma, theta) = eta*epsilon + theta·phi_hat - gamma·b
+                           + eta * log sum_i q_i exp((R_i + gamma·C_i - theta·phi_i) / eta)
+
+over eta > 0, gamma >= 0, theta free. (The paper's ``-gamma^T 1`` inside the
+exponent and ``+gamma^T delta`` outside are the same thing written with delta.)
+
+Infeasibility is the normal case early in learning: no reweighting within the
+KL ball may reach the bounds, and the dual is then unbounded below. We detect it
+explicitly with a *phase-1* problem — maximise the worst normalised constraint
+margin ``t`` within the KL ball,
+
+    max_p t   s.t.  sum_i p_i (C_ij - b_j) / s_j >= t  (all j),  KL <= epsilon,
+                    feature matching,
+
+whose dual is the same function with zero reward and ``gamma`` on the simplex.
+If the best margin is negative the update returns that most-constraint-satisfying
+distribution, flagged ``feasible=False``: it moves the policy as far towards the
+safe region as the trust region allows, and never reports diverged multipliers.
+
+Numerics: the solver works on rewards and constraints normalised by their
+spread under q and on whitened, centred context features (constant or collinear
+feature directions are dropped: matching them is implied by normalisation), so
+one tolerance serves any reward scale; results are mapped back to raw units.
+Log-sum-exp always subtracts the maximum. As a last guard the returned weights
+are tempered towards q if the solver tolerance left KL above epsilon, so the
+KL bound is never violated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq, linprog, minimize
+
+__all__ = ["CrepsResult", "SolverOptions", "dual_value_and_grad", "kl_divergence", "solve"]
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Numerical settings of the dual solver (defaults suit any reward scale)."""
+
+    max_iterations: int = 500
+    #: projected-gradient tolerance in normalised units (rewards / constraints in std units)
+    gradient_tolerance: float = 1e-9
+    #: a constraint counts as met if its expected value is >= bound - this (raw units x spread)
+    feasibility_tolerance: float = 1e-9
+    eta_min: float = 1e-8
+    eta_max: float = 1e8
+    gamma_max: float = 1e8
+    #: largest change of any solver variable in one Newton step (log eta, multipliers)
+    max_step: float = 3.0
+
+
+@dataclass(frozen=True)
+class CrepsResult:
+    """Outcome of one CREPS update.
+
+    ``weights`` are the new sample probabilities p_i (non-negative, summing to 1).
+    When ``feasible`` is True they solve the problem above and
+    ``p ∝ q exp((R + gamma·C - theta·phi) / eta)``. When it is False (``status ==
+    'infeasible'``) they maximise the worst normalised constraint margin within
+    the KL bound, ``p ∝ q exp((gamma·C - theta·phi) / eta)`` (no reward term);
+    ``gamma`` then gives the relative weight of each constraint in that push.
+    """
+
+    weights: np.ndarray
+    eta: float
+    gamma: np.ndarray
+    theta: np.ndarray
+    kl: float
+    epsilon: float
+    expected_reward: float
+    expected_constraints: np.ndarray
+    min_expected: np.ndarray
+    prior_expected_constraints: np.ndarray
+    effective_sample_size: float
+    feasible: bool
+    status: str
+    message: str
+    iterations: int
+    #: best worst-case normalised margin reachable within the KL ball (phase 1);
+    #: None when phase 1 was not needed (q already satisfied every bound)
+    best_margin: float | None = None
+    dual_value: float = float("nan")
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def constraint_slack(self) -> np.ndarray:
+        """Expected constraint value minus its bound (>= 0 when met)."""
+        return self.expected_constraints - self.min_expected
+
+    def summary(self) -> str:
+        cons = ", ".join(f"{v:.4f}>={b:.3f}" for v, b in zip(self.expected_constraints,
+                                                            self.min_expected, strict=True))
+        return (f"{self.status}: E[R]={self.expected_reward:.5g} E[C]=[{cons}] "
+                f"KL={self.kl:.4g}/{self.epsilon:.4g} ESS={self.effective_sample_size:.1f} "
+                f"eta={self.eta:.4g} iters={self.iterations}")
+
+
+# --------------------------------------------------------------------------- dual
+
+
+def dual_value_and_grad(
+    eta: float,
+    gamma: np.ndarray,
+    theta: np.ndarray,
+    rewards: np.ndarray,
+    constraints: np.ndarray,
+    min_expected: np.ndarray,
+    features: np.ndarray,
+    epsilon: float,
+    log_q: np.ndarray,
+    phi_hat: np.ndarray | None = None,
+) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """The dual g and its analytic gradient (paper eq. 7-10), in raw units.
+
+    ``log_q`` are the log base probabilities (log(1/N) for plain samples). Returns
+    ``(g, dg/deta, dg/dgamma, dg/dtheta)``.
+    """
+    if phi_hat is None:
+        phi_hat = np.exp(log_q) @ features
+    advantage = rewards + constraints @ gamma - features @ theta
+    z = advantage / eta + log_q
+    z_max = z.max()
+    e = np.exp(z - z_max)
+    s = e.sum()
+    w = e / s
+    log_sum = np.log(s) + z_max
+    g = eta * epsilon + theta @ phi_hat - gamma @ min_expected + eta * log_sum
+    d_eta = epsilon + log_sum - (w @ advantage) / eta
+    d_gamma = w @ constraints - min_expected
+    d_theta = phi_hat - w @ features
+    return float(g), float(d_eta), d_gamma, d_theta
+
+
+def kl_divergence(p: np.ndarray, q: np.ndarray) -> float:
+    """KL(p || q) for discrete distributions on the same samples (0 log 0 = 0)."""
+    mask = p > 0
+    return float(np.sum(p[mask] * (np.log(p[mask]) - np.log(q[mask]))))
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _as_2d(name: str, arr: object, n: int) -> np.ndarray:
+    a = np.asarray(arr, dtype=float)
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[0] != n:
+        raise ValueError(f"{name} must have shape ({n},) or ({n}, k), got {np.shape(arr)}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return a
+
+
+def _spread(values: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Per-column standard deviation under q, with a safe fallback for constants."""
+    mean = q @ values
+    std = np.sqrt(np.maximum(q @ (values - mean) ** 2, 0.0))
+    fallback = np.maximum(np.abs(values).max(axis=0), 1.0)
+    return np.where(std > 1e-12 * fallback, std, fallback)
+
+
+def _whiten_features(phi: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre phi at its q-mean and whiten; drop directions without variance.
+
+    Returns (whitened (N, k), phi_hat (d,), back-map (d, k)) with
+    whitened = (phi - phi_hat) @ back_map.
+    """
+    phi_hat = q @ phi
+    if phi.shape[1] == 0:
+        return np.zeros((phi.shape[0], 0)), phi_hat, np.zeros((0, 0))
+    centred = phi - phi_hat
+    cov = centred.T @ (centred * q[:, None])
+    vals, vecs = np.linalg.eigh(cov)
+    keep = vals > 1e-12 * max(vals.max(), 1e-300)
+    back = vecs[:, keep] / np.sqrt(vals[keep])
+    return centred @ back, phi_hat, back
+
+
+def _tilted(z: np.ndarray, log_q: np.ndarray, alpha: float) -> tuple[np.ndarray, float]:
+    """Weights p ∝ q exp(alpha z) and KL(p || q), stable for any scale of z."""
+    y = alpha * z + log_q
+    y_max = y.max()
+    e = np.exp(y - y_max)
+    s = e.sum()
+    w = e / s
+    # log(p/q) = alpha z - log sum q exp(alpha z)
+    log_ratio = alpha * z - (np.log(s) + y_max)
+    return w, float(max(w @ log_ratio, 0.0))
+
+
+def _temper_to_kl(z: np.ndarray, log_q: np.ndarray, epsilon: float) -> tuple[np.ndarray, float]:
+    """Weights p_a ∝ q exp(a z) with the largest a in [0, 1] whose KL <= epsilon.
+
+    KL(p_a || q) increases monotonically in a (its derivative is a Var_a(z)), so
+    a bracketing root finder finds it; this guard makes the KL bound hold exactly
+    whatever tolerance the dual solver stopped at.
+    """
+    w, kl = _tilted(z, log_q, 1.0)
+    if kl <= epsilon:
+        return w, 1.0
+    alpha = brentq(lambda a: _tilted(z, log_q, a)[1] - epsilon, 0.0, 1.0, xtol=1e-14)
+    for _ in range(60):
+        w, kl = _tilted(z, log_q, alpha)
+        if kl <= epsilon:
+            break
+        alpha *= 1.0 - 1e-9
+    return w, alpha
+
+
+def _perspective_lse(
+    eta: float, y: np.ndarray, a0: np.ndarray, basis: np.ndarray, log_q: np.ndarray,
+    epsilon: float,
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """f(eta, y) = eta*epsilon + eta * log sum_i q_i exp((a0_i + basis_i·y) / eta).
+
+    Both duals the solver needs have this form (with bounds and phi_hat folded
+    into the normalisation). Returns value, gradient, Hessian over (eta, y) and
+    the weights. The Hessian is closed form: (1/eta) Cov_w(basis) for y,
+    -(1/eta^2) Cov_w(basis, A) across, Var_w(A)/eta^3 for eta.
+    """
+    adv = a0 + basis @ y
+    z = adv / eta + log_q
+    z_max = z.max()
+    e = np.exp(z - z_max)
+    s = e.sum()
+    w = e / s
+    log_sum = np.log(s) + z_max
+    a_bar = w @ adv
+    b_bar = w @ basis
+    da = adv - a_bar
+    db = basis - b_bar
+    wdb = db * w[:, None]
+    k = y.size
+    grad = np.empty(k + 1)
+    grad[0] = epsilon + log_sum - a_bar / eta
+    grad[1:] = b_bar
+    hess = np.empty((k + 1, k + 1))
+    hess[0, 0] = (w @ (da * da)) / eta ** 3
+    cross = -(da @ wdb) / eta ** 2
+    hess[0, 1:] = cross
+    hess[1:, 0] = cross
+    hess[1:, 1:] = (db.T @ wdb) / eta
+    return float(eta * epsilon + eta * log_sum), grad, hess, w
+
+
+@dataclass
+class _NewtonResult:
+    x: np.ndarray
+    fun: float
+    nit: int
+    success: bool
+    message: str
+
+
+def _projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                      opts: SolverOptions) -> _NewtonResult:
+    """Projected Newton method for a smooth convex function on a box.
+
+    The few multipliers make an exact Hessian cheap; Newton converges in a
+    handful of iterations to machine precision, which an L-BFGS-B run with the
+    same budget does not (and its per-iteration overhead dominates at N = 1000).
+    """
+    x = np.clip(x0, lower, upper)
+    f, g, h, _ = fgh(x)
+    for it in range(1, opts.max_iterations + 1):
+        at_lo = (x <= lower) & (g > 0)
+        at_hi = (x >= upper) & (g < 0)
+        free = ~(at_lo | at_hi)
+        if not np.any(free) or np.max(np.abs(g[free])) <= opts.gradient_tolerance:
+            return _NewtonResult(x, f, it - 1, True, "converged")
+        d = np.zeros_like(x)
+        hf = h[np.ix_(free, free)]
+        gf = g[free]
+        reg = 0.0
+        scale = max(float(np.max(np.abs(np.diag(hf)))), 1e-300)
+        for _ in range(30):
+            try:
+                chol = np.linalg.cholesky(hf + reg * np.eye(hf.shape[0]))
+                step = -np.linalg.solve(chol.T, np.linalg.solve(chol, gf))
+                break
+            except np.linalg.LinAlgError:
+                reg = max(10.0 * reg, 1e-12 * scale)
+        else:
+            step = -gf
+        if gf @ step >= 0:
+            step = -gf
+        decrement = -(gf @ step)
+        if decrement <= 1e-20 * max(1.0, abs(f)):
+            # Newton decrement at round-off level: nothing left to gain.
+            return _NewtonResult(x, f, it - 1, True, "converged (Newton decrement)")
+        d[free] = step
+        # trust-region-like cap: far from the optimum the local model is poor (the
+        # Hessian vanishes as eta -> 0) and an uncapped step can land anywhere.
+        biggest = np.max(np.abs(d) / opts.max_step)
+        if biggest > 1.0:
+            d /= biggest
+        t = 1.0
+        while True:
+            x_new = np.clip(x + t * d, lower, upper)
+            f_new, g_new, h_new, _ = fgh(x_new)
+            if np.isfinite(f_new) and f_new <= f + 1e-4 * (g @ (x_new - x)):
+                break
+            t *= 0.5
+            if t < 1e-12:
+                return _NewtonResult(x, f, it, True, "line search reached machine precision")
+        if f - f_new <= 1e-15 * max(1.0, abs(f)):
+            return _NewtonResult(x_new, f_new, it, True, "converged (no further decrease)")
+        x, f, g, h = x_new, f_new, g_new, h_new
+    return _NewtonResult(x, f, opts.max_iterations, False, "iteration limit reached")
+
+
+def _in_log_eta(fgh):
+    """Re-express fgh(eta, y) in u = log(eta).
+
+    Newton in log(eta) takes multiplicative steps, which matches how the dual
+    behaves (roughly like 1/eta): from a poor start it needs a few iterations
+    instead of a long damped crawl. At the optimum (dg/deta = 0) the Hessian is
+    just rescaled, so local quadratic convergence is kept.
+    """
+
+    def wrapped(x: np.ndarray):
+        eta = float(np.exp(x[0]))
+        x_eta = x.copy()
+        x_eta[0] = eta
+        f, g, h, w = fgh(x_eta)
+        g_u = g.copy()
+        g_u[0] = eta * g[0]
+        h_u = h.copy()
+        h_u[0, 1:] *= eta
+        h_u[1:, 0] *= eta
+        h_u[0, 0] = eta * eta * h[0, 0] + eta * g[0]
+        return f, g_u, h_u, w
+
+    return wrapped
+
+
+@dataclass
+class _Normalised:
+    """The problem in solver units: rewards and margins in spread units, features whitened."""
+
+    log_q: np.ndarray
+    q: np.ndarray
+    rewards: np.ndarray      # (R - max R) / r_scale
+    margins: np.ndarray      # (C - b) / c_scale
+    features: np.ndarray     # whitened, centred
+    r_scale: float
+    r_max: float
+    c_scale: np.ndarray
+    phi_hat: np.ndarray
+    phi_back: np.ndarray
+
+
+def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions) -> _NewtonResult:
+    """Reward dual: y = (gamma, theta), gamma >= 0."""
+    m = prob.margins.shape[1]
+    k = prob.features.shape[1]
+    basis = np.hstack((prob.margins, -prob.features))
+
+    def fgh(x: np.ndarray):
+        return _perspective_lse(x[0], x[1:], prob.rewards, basis, prob.log_q, epsilon)
+
+    # second-order REPS estimate: KL ~ Var(R)/(2 eta^2), and Var(R) = 1 in solver units
+    x0 = np.concatenate(([np.log(1.0 / np.sqrt(2.0 * epsilon))], np.zeros(m + k)))
+    lower = np.concatenate(([np.log(opts.eta_min)], np.zeros(m), np.full(k, -np.inf)))
+    upper = np.concatenate(([np.log(opts.eta_max)], np.full(m, opts.gamma_max),
+                            np.full(k, np.inf)))
+    res = _projected_newton(_in_log_eta(fgh), x0, lower, upper, opts)
+    res.x[0] = np.exp(res.x[0])
+    return res
+
+
+def _solve_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions):
+    """Phase-1 dual: no reward, gamma = lambda on the simplex.
+
+    lambda = (l_1, .., l_{m-1}, 1 - sum l): with m <= 2 a box (projected Newton);
+    with more constraints SLSQP handles the extra linear inequality.
+    """
+    m = prob.margins.shape[1]
+    k = prob.features.shape[1]
+    last = prob.margins[:, -1]
+    basis = np.hstack((prob.margins[:, :-1] - last[:, None], -prob.features))
+
+    def unpack(x: np.ndarray) -> np.ndarray:
+        free = x[1:m]
+        return np.concatenate((free, [1.0 - free.sum()]))
+
+    def fgh(x: np.ndarray):
+        return _perspective_lse(x[0], x[1:], last, basis, prob.log_q, epsilon)
+
+    x0 = np.concatenate(([1.0 / np.sqrt(2.0 * epsilon)], np.full(m - 1, 1.0 / m), np.zeros(k)))
+    lower = np.concatenate(([opts.eta_min], np.zeros(m - 1), np.full(k, -np.inf)))
+    upper = np.concatenate(([opts.eta_max], np.ones(m - 1), np.full(k, np.inf)))
+    if m <= 2:
+        x0[0], lower[0], upper[0] = np.log(x0[0]), np.log(lower[0]), np.log(upper[0])
+        res = _projected_newton(_in_log_eta(fgh), x0, lower, upper, opts)
+        res.x[0] = np.exp(res.x[0])
+    else:
+        cons = [{"type": "ineq", "fun": lambda x: 1.0 - x[1:m].sum(),
+                 "jac": lambda x: np.concatenate(([0.0], -np.ones(m - 1), np.zeros(k)))}]
+        sl = minimize(lambda x: fgh(x)[:2], x0, jac=True, method="SLSQP",
+                      bounds=list(zip(lower, [None if np.isinf(u) else u for u in upper],
+                                      strict=True)),
+                      constraints=cons, options={"maxiter": opts.max_iterations, "ftol": 1e-14})
+        res = _NewtonResult(sl.x, float(sl.fun), int(sl.nit), bool(sl.success), str(sl.message))
+    return res, unpack(res.x)
+
+
+def _solve_lp(prob: _Normalised, epsilon: float, maximise_margin: bool) -> np.ndarray | None:
+    """The KL-inactive limit (eta -> 0) as a linear program over the weights.
+
+    When the trust region is wide compared with the number of samples (small N,
+    large epsilon: a real-robot update with 10 episodes, say), the optimum sits at
+    eta -> 0 and is a vertex that the exponential form cannot express. The same
+    problem without the (inactive) KL constraint is an LP; its solution is used
+    if it does respect KL <= epsilon. Returns None otherwise.
+    """
+    n, m = prob.margins.shape
+    k = prob.features.shape[1]
+    a_eq = np.vstack((prob.features.T, np.ones((1, n))))
+    b_eq = np.concatenate((np.zeros(k), [1.0]))
+    if maximise_margin:  # variables (p, t): max t  s.t.  margins_j . p >= t
+        cost = np.concatenate((np.zeros(n), [-1.0]))
+        a_ub = np.hstack((-prob.margins.T, np.ones((m, 1))))
+        a_eq = np.hstack((a_eq, np.zeros((k + 1, 1))))
+        bounds = [(0.0, 1.0)] * n + [(None, None)]
+    else:
+        cost = -prob.rewards
+        a_ub = -prob.margins.T if m else None
+        bounds = [(0.0, 1.0)] * n
+    res = linprog(cost, A_ub=a_ub, b_ub=np.zeros(m) if m else None, A_eq=a_eq, b_eq=b_eq,
+                  bounds=bounds, method="highs")
+    if res.status != 0:
+        return None
+    w = np.clip(res.x[:n], 0.0, None)
+    w = w / w.sum()
+    return w if kl_divergence(w, prob.q) <= epsilon else None
+
+
+# --------------------------------------------------------------------------- solve
+
+
+def solve(
+    rewards: object,
+    constraints: object,
+    *,
+    epsilon: float,
+    min_expected: object,
+    features: object | None = None,
+    base_weights: object | None = None,
+    options: SolverOptions | None = None,
+) -> CrepsResult:
+    """One CREPS update: new sample weights maximising expected reward under the bounds.
+
+    Args:
+        rewards: (N,) episodic rewards R_i.
+        constraints: (N,) or (N, m) constraint values C_i (e.g. safety in {0, 1});
+            (N, 0) for none.
+        epsilon: KL bound, > 0.
+        min_expected: scalar or (m,) minimum expected value of each constraint
+            (``1 - delta`` in the paper's notation).
+        features: optional (N, d) context features phi(s_i) to match.
+        base_weights: optional (N,) non-negative importance weights of the samples
+            (q_i ∝ base_weights); e.g. p_new/p_old for samples from an older policy.
+        options: solver settings.
+
+    Returns:
+        CrepsResult (see its docstring). Raises ValueError on malformed input.
+    """
+    opts = options or SolverOptions()
+    r = np.asarray(rewards, dtype=float)
+    if r.ndim != 1 or r.size == 0:
+        raise ValueError(f"rewards must be a non-empty 1-D array, got shape {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError("rewards contain NaN or infinite values")
+    n = r.size
+    c = _as_2d("constraints", constraints, n)
+    m = c.shape[1]
+    b_in = np.asarray(min_expected, dtype=float).ravel()
+    if (b_in.size not in ((1, m) if m else (0, 1))) or not np.all(np.isfinite(b_in)):
+        raise ValueError(f"min_expected must be a finite scalar or have {m} entries, "
+                         f"got {min_expected!r}")
+    b = np.broadcast_to(b_in, (m,)).copy() if m else np.zeros(0)
+    phi = np.zeros((n, 0)) if features is None else _as_2d("features", features, n)
+    if not (np.isfinite(epsilon) and epsilon > 0):
+        raise ValueError(f"epsilon must be a positive finite number, got {epsilon!r}")
+    if base_weights is None:
+        q_full = np.full(n, 1.0 / n)
+    else:
+        q_full = np.asarray(base_weights, dtype=float)
+        if q_full.shape != (n,) or not np.all(np.isfinite(q_full)) or np.any(q_full < 0):
+            raise ValueError(f"base_weights must be {n} finite non-negative values")
+        if q_full.sum() <= 0:
+            raise ValueError("base_weights must not all be zero")
+        q_full = q_full / q_full.sum()
+
+    support = q_full > 0
+    q = q_full[support] / q_full[support].sum()
+    rs, cs, phis = r[support], c[support], phi[support]
+    prior_c = q @ cs
+
+    def finish(w_support: np.ndarray, *, eta: float, gamma: np.ndarray, theta: np.ndarray,
+               feasible: bool, status: str, message: str, iterations: int,
+               best_margin: float | None, dual_value: float, extra: dict) -> CrepsResult:
+        w = np.zeros(n)
+        w[support] = w_support
+        return CrepsResult(
+            weights=w, eta=float(eta), gamma=np.asarray(gamma, float),
+            theta=np.asarray(theta, float),
+            kl=kl_divergence(w_support, q), epsilon=float(epsilon),
+            expected_reward=float(w_support @ rs), expected_constraints=w_support @ cs,
+            min_expected=b, prior_expected_constraints=prior_c,
+            effective_sample_size=float(1.0 / np.sum(w_support ** 2)), feasible=feasible,
+            status=status, message=message, iterations=iterations, best_margin=best_margin,
+            dual_value=dual_value, extra=extra)
+
+    d = phi.shape[1]
+    if q.size == 1:
+        ok = bool(np.all(cs[0] >= b - opts.feasibility_tolerance))
+        return finish(np.ones(1), eta=np.inf, gamma=np.zeros(m), theta=np.zeros(d),
+                      feasible=ok, status="single_sample" if ok else "infeasible",
+                      message="one sample: the only distribution is the sample itself",
+                      iterations=0, best_margin=None, dual_value=float("nan"), extra={})
+
+    r_max = float(rs.max())
+    r_scale = float(_spread(rs[:, None], q)[0])
+    c_scale = _spread(cs, q) if m else np.zeros(0)
+    white, phi_hat, back = _whiten_features(phis, q)
+    prob = _Normalised(log_q=np.log(q), q=q, rewards=(rs - r_max) / r_scale,
+                       margins=(cs - b) / c_scale if m else np.zeros((q.size, 0)),
+                       features=white, r_scale=r_scale, r_max=r_max, c_scale=c_scale,
+                       phi_hat=phi_hat, phi_back=back)
+    tol_margin = opts.feasibility_tolerance / np.maximum(c_scale, 1e-300) if m else np.zeros(0)
+
+    iterations = 0
+    best_margin: float | None = None
+    phase1 = None
+    if m and np.any(q @ prob.margins < -tol_margin):
+        res1, lam = _solve_phase1(prob, epsilon, opts)
+        iterations += int(res1.nit)
+        eta1, theta1 = res1.x[0], res1.x[m:]
+        z1 = (prob.margins @ lam - prob.features @ theta1) / eta1
+        w1, _ = _temper_to_kl(z1, prob.log_q, epsilon)
+        if eta1 <= 2.0 * opts.eta_min:
+            w_lp = _solve_lp(prob, epsilon, maximise_margin=True)
+            if w_lp is not None and (w_lp @ prob.margins).min() >= (w1 @ prob.margins).min():
+                w1 = w_lp
+        margins1 = w1 @ prob.margins
+        best_margin = float(margins1.min())
+        phase1 = (w1, eta1, lam, theta1, res1)
+        if np.any(margins1 < -tol_margin):
+            # Infeasible: return the most-constraint-satisfying distribution.
+            return finish(
+                w1, eta=eta1, gamma=lam / c_scale, theta=back @ theta1, feasible=False,
+                status="infeasible",
+                message=(f"no reweighting within KL <= {epsilon:g} meets the bounds; "
+                         f"returned the distribution maximising the worst normalised "
+                         f"constraint margin ({best_margin:.4g} std)"),
+                iterations=iterations, best_margin=best_margin, dual_value=float(res1.fun),
+                extra={"phase1_status": str(res1.message)})
+
+    res = _solve_main(prob, epsilon, opts)
+    iterations += int(res.nit)
+    eta_n, gamma_n, theta_n = res.x[0], res.x[1:1 + m], res.x[1 + m:]
+    z = (prob.rewards + prob.margins @ gamma_n - prob.features @ theta_n) / eta_n
+    w, alpha = _temper_to_kl(z, prob.log_q, epsilon)
+    extra = {"solver_message": str(res.message), "temper": alpha}
+    if eta_n <= 2.0 * opts.eta_min:
+        w_lp = _solve_lp(prob, epsilon, maximise_margin=False)
+        if w_lp is not None:
+            w = w_lp
+            extra["kl_inactive"] = "solved as a linear program (KL bound not binding)"
+    met = (not m) or bool(np.all(w @ prob.margins >= -tol_margin))
+    at_cap = bool(m and np.any(gamma_n >= 0.999 * opts.gamma_max))
+    if (not met or at_cap) and phase1 is not None:
+        # Feasible only on the boundary: multipliers would diverge; the phase-1
+        # distribution meets the bounds (margin >= -tol) and is the safe answer.
+        w1, eta1, lam, theta1, _ = phase1
+        return finish(w1, eta=eta1, gamma=lam / c_scale, theta=back @ theta1, feasible=True,
+                      status="boundary",
+                      message="bounds reachable only at the edge of the KL ball; returned the "
+                              "most-constraint-satisfying distribution",
+                      iterations=iterations, best_margin=best_margin,
+                      dual_value=float("nan"), extra=extra)
+    status = "optimal" if res.success and met else "inaccurate"
+    return finish(
+        w, eta=r_scale * eta_n, gamma=r_scale * gamma_n / c_scale if m else np.zeros(0),
+        theta=r_scale * (back @ theta_n), feasible=met, status=status,
+        message=str(res.message), iterations=iterations, best_margin=best_margin,
+        dual_value=float(r_scale * res.fun + r_max), extra=extra)

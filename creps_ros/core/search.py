@@ -1,0 +1,254 @@
+"""Algorithm 1 (Constrained REPS) as an ask/tell optimiser and a loop around it.
+
+The ask/tell split (as in pycma) lets the caller do the evaluating: a simulator
+batch, a process pool, or a learner node waiting for a real robot episode. Each
+asked candidate carries an id, so results may come back in any order and an
+aborted episode can simply be asked again.
+
+One iteration::
+
+    candidates = search.ask()                      # omega ~ pi(omega | s), s ~ mu(s)
+    for c in candidates:
+        search.tell(c.id, reward, constraint_vector)
+    record = search.update()                       # CREPS weights, refit pi
+
+``run`` drives K such iterations with a batch rollout function and a progress
+callback; ``update`` works on whatever has been told, so a learner can also update
+from a handful of real episodes.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from creps_ros.core.creps import CrepsResult, SolverOptions, solve
+
+__all__ = [
+    "Candidate",
+    "ConstrainedREPS",
+    "CrepsSettings",
+    "IterationRecord",
+    "run",
+]
+
+#: (omegas (n, p), contexts (n, c) or None) -> (rewards (n,), constraints (n, m))
+BatchRollout = Callable[[np.ndarray, "np.ndarray | None"], tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class CrepsSettings:
+    """Fixed settings of a CREPS run (the changing state lives in ConstrainedREPS)."""
+
+    epsilon: float = 0.5
+    min_expected: tuple[float, ...] = (0.8,)
+    n_samples: int = 150
+    #: previous batches re-used with importance weights pi_now / pi_then (0 = none)
+    reuse_batches: int = 0
+    solver: SolverOptions = field(default_factory=SolverOptions)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.epsilon) and self.epsilon > 0):
+            raise ValueError(f"epsilon must be > 0, got {self.epsilon}")
+        if self.n_samples < 1:
+            raise ValueError(f"n_samples must be >= 1, got {self.n_samples}")
+        if self.reuse_batches < 0:
+            raise ValueError(f"reuse_batches must be >= 0, got {self.reuse_batches}")
+        if not all(np.isfinite(b) for b in self.min_expected):
+            raise ValueError(f"min_expected must be finite, got {self.min_expected}")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One asked policy sample."""
+
+    id: int
+    iteration: int
+    omega: np.ndarray
+    context: np.ndarray | None
+    features: np.ndarray | None
+    #: log density of omega under the policy that sampled it (for re-use weights)
+    log_density: float
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """What one update saw and did."""
+
+    iteration: int
+    n_samples: int
+    #: plain means over the batch just evaluated (what a learning curve shows)
+    mean_reward: float
+    mean_constraints: np.ndarray
+    #: the same quantities under the CREPS weights (what the update aimed for)
+    result: CrepsResult
+    elapsed_s: float
+
+    @property
+    def feasible(self) -> bool:
+        return self.result.feasible
+
+    def as_dict(self) -> dict:
+        r = self.result
+        return {
+            "iteration": self.iteration,
+            "n_samples": self.n_samples,
+            "mean_reward": self.mean_reward,
+            "mean_constraints": self.mean_constraints.tolist(),
+            "expected_reward": r.expected_reward,
+            "expected_constraints": r.expected_constraints.tolist(),
+            "kl": r.kl,
+            "ess": r.effective_sample_size,
+            "feasible": r.feasible,
+            "status": r.status,
+            "eta": r.eta,
+            "solver_iterations": r.iterations,
+            "elapsed_s": self.elapsed_s,
+        }
+
+
+class ConstrainedREPS:
+    """Ask/tell CREPS over an upper-level policy (Gaussian or importance sampling).
+
+    Args:
+        policy: upper-level policy with ``sample``, ``log_density`` and ``fit``.
+        settings: fixed run settings.
+        rng: the only source of randomness (policy samples and contexts).
+        context_sampler: ``(rng, n) -> (n, c)`` contexts s ~ mu(s); None for no context.
+        features: ``contexts (n, c) -> (n, d)`` feature map phi(s); identity by default.
+    """
+
+    def __init__(
+        self,
+        policy,
+        settings: CrepsSettings,
+        rng: np.random.Generator,
+        context_sampler: Callable[[np.random.Generator, int], np.ndarray] | None = None,
+        features: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
+        self.policy = policy
+        self.settings = settings
+        self.rng = rng
+        self.context_sampler = context_sampler
+        self.features = features or (lambda s: np.asarray(s, dtype=float))
+        self.iteration = 0
+        self._next_id = 0
+        self._pending: dict[int, Candidate] = {}
+        self._batch: list[tuple[Candidate, float, np.ndarray]] = []
+        self._history: list[list[tuple[Candidate, float, np.ndarray]]] = []
+
+    # ------------------------------------------------------------------ ask / tell
+
+    def ask(self, n: int | None = None, contexts: np.ndarray | None = None) -> list[Candidate]:
+        """Sample ``n`` candidates (default ``settings.n_samples``) for this iteration."""
+        if contexts is None and self.context_sampler is not None:
+            contexts = np.asarray(self.context_sampler(self.rng, n or self.settings.n_samples))
+        if contexts is not None:
+            contexts = np.atleast_2d(np.asarray(contexts, dtype=float))
+            n = contexts.shape[0]
+            feats = np.atleast_2d(self.features(contexts))
+        else:
+            n = n or self.settings.n_samples
+            feats = None
+        omegas = self.policy.sample(self.rng, n=n, contexts=feats)
+        logp = self.policy.log_density(omegas, contexts=feats)
+        out = []
+        for i in range(n):
+            c = Candidate(
+                id=self._next_id, iteration=self.iteration, omega=omegas[i].copy(),
+                context=None if contexts is None else contexts[i].copy(),
+                features=None if feats is None else feats[i].copy(),
+                log_density=float(logp[i]))
+            self._pending[c.id] = c
+            self._next_id += 1
+            out.append(c)
+        return out
+
+    def tell(self, candidate_id: int, reward: float, constraints: Sequence[float]) -> None:
+        """Record the outcome of an asked candidate (any order; each id at most once)."""
+        if candidate_id not in self._pending:
+            raise KeyError(f"unknown or already told candidate id {candidate_id}")
+        cons = np.atleast_1d(np.asarray(constraints, dtype=float))
+        m = len(self.settings.min_expected)
+        if cons.shape != (m,):
+            raise ValueError(f"expected {m} constraint values, got shape {cons.shape}")
+        if not (np.isfinite(reward) and np.all(np.isfinite(cons))):
+            raise ValueError(f"reward and constraints must be finite, got {reward}, {cons}")
+        self._batch.append((self._pending.pop(candidate_id), float(reward), cons))
+
+    @property
+    def n_told(self) -> int:
+        return len(self._batch)
+
+    def forget_pending(self) -> None:
+        """Drop asked-but-not-told candidates (e.g. episodes that were aborted)."""
+        self._pending.clear()
+
+    # ------------------------------------------------------------------ update
+
+    def update(self) -> IterationRecord:
+        """Run the CREPS update on the told results and refit the policy."""
+        if not self._batch:
+            raise RuntimeError("update() needs at least one told result")
+        t0 = time.perf_counter()
+        reuse = self.settings.reuse_batches
+        batches = self._history[-reuse:] if reuse else []
+        samples = [s for b in batches for s in b] + self._batch
+        omegas = np.array([c.omega for c, _, _ in samples])
+        rewards = np.array([r for _, r, _ in samples])
+        cons = np.array([c for _, _, c in samples])
+        feats = None
+        if samples[0][0].features is not None:
+            feats = np.array([c.features for c, _, _ in samples])
+        base_weights = None
+        if batches:
+            # importance weights pi_now / pi_then, normalised in log space
+            log_now = self.policy.log_density(omegas, contexts=feats)
+            log_then = np.array([c.log_density for c, _, _ in samples])
+            log_w = log_now - log_then
+            base_weights = np.exp(log_w - log_w.max())
+        result = solve(rewards, cons, epsilon=self.settings.epsilon,
+                       min_expected=np.asarray(self.settings.min_expected), features=feats,
+                       base_weights=base_weights, options=self.settings.solver)
+        self.policy = self.policy.fit(omegas, result.weights, contexts=feats)
+        batch_r = np.array([r for _, r, _ in self._batch])
+        batch_c = np.array([c for _, _, c in self._batch])
+        record = IterationRecord(
+            iteration=self.iteration, n_samples=len(self._batch),
+            mean_reward=float(batch_r.mean()), mean_constraints=batch_c.mean(axis=0),
+            result=result, elapsed_s=time.perf_counter() - t0)
+        self._history.append(self._batch)
+        if len(self._history) > max(self.settings.reuse_batches, 1):
+            self._history = self._history[-max(self.settings.reuse_batches, 1):]
+        self._batch = []
+        self._pending.clear()
+        self.iteration += 1
+        return record
+
+
+def run(
+    search: ConstrainedREPS,
+    rollout: BatchRollout,
+    n_iterations: int,
+    callback: Callable[[IterationRecord], None] | None = None,
+) -> list[IterationRecord]:
+    """Algorithm 1: ``n_iterations`` rounds of ask -> batch rollout -> tell -> update."""
+    records = []
+    for _ in range(n_iterations):
+        candidates = search.ask()
+        omegas = np.array([c.omega for c in candidates])
+        contexts = None if candidates[0].context is None else np.array(
+            [c.context for c in candidates])
+        rewards, constraints = rollout(omegas, contexts)
+        rewards = np.asarray(rewards, dtype=float)
+        constraints = np.asarray(constraints, dtype=float).reshape(len(candidates), -1)
+        for c, r, k in zip(candidates, rewards, constraints, strict=True):
+            search.tell(c.id, r, k)
+        record = search.update()
+        records.append(record)
+        if callback is not None:
+            callback(record)
+    return records

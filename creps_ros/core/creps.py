@@ -61,7 +61,7 @@ class SolverOptions:
     #: projected-gradient tolerance in normalised units (rewards / constraints in std units)
     gradient_tolerance: float = 1e-9
     #: a constraint counts as met if its expected value is >= bound - this (raw units x spread)
-    feasibility_tolerance: float = 1e-9
+    feasibility_tolerance: float = 1e-7
     eta_min: float = 1e-8
     eta_max: float = 1e8
     gamma_max: float = 1e8
@@ -315,16 +315,20 @@ def _projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
         if biggest > 1.0:
             d /= biggest
         t = 1.0
+        roundoff = 1e-14 * max(1.0, abs(f))
         while True:
             x_new = np.clip(x + t * d, lower, upper)
             f_new, g_new, h_new, _ = fgh(x_new)
-            if np.isfinite(f_new) and f_new <= f + 1e-4 * (g @ (x_new - x)):
+            # Armijo, with slack for round-off: near the optimum f is flat to machine
+            # precision and a strict test would halve the step forty times for nothing
+            if np.isfinite(f_new) and f_new <= f + 1e-4 * (g @ (x_new - x)) + roundoff:
                 break
             t *= 0.5
             if t < 1e-12:
                 return _NewtonResult(x, f, it, True, "line search reached machine precision")
-        if f - f_new <= 1e-15 * max(1.0, abs(f)):
-            return _NewtonResult(x_new, f_new, it, True, "converged (no further decrease)")
+        if f - f_new <= roundoff:
+            best = (x_new, f_new) if f_new < f else (x, f)
+            return _NewtonResult(best[0], best[1], it, True, "converged (no further decrease)")
         x, f, g, h = x_new, f_new, g_new, h_new
     return _NewtonResult(x, f, opts.max_iterations, False, "iteration limit reached")
 

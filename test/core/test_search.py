@@ -1,0 +1,98 @@
+"""Algorithm 1 as ask/tell (creps_ros.core.search)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from creps_ros.core.gaussian import LinearGaussianPolicy
+from creps_ros.core.problems import SafeRegionProblem
+from creps_ros.core.search import ConstrainedREPS, CrepsSettings, run
+
+
+def make_search(seed=0, **kw):
+    settings = CrepsSettings(epsilon=0.5, min_expected=(0.8, 0.9), n_samples=100, **kw)
+    policy = LinearGaussianPolicy(np.zeros(6), 0.36 * np.eye(6))
+    return ConstrainedREPS(policy, settings, np.random.default_rng(seed))
+
+
+def rollout(seed):
+    problem = SafeRegionProblem()
+    rng = np.random.default_rng(seed)
+    return lambda om, ctx: problem.evaluate(om, ctx, rng)
+
+
+def test_learning_improves_reward_and_safety():
+    search = make_search()
+    records = run(search, rollout(1), 10)
+    assert records[-1].mean_reward > records[0].mean_reward + 0.2
+    assert records[-1].mean_constraints[0] > records[0].mean_constraints[0] + 0.3
+    assert all(r.result.kl <= 0.5 + 1e-6 for r in records)
+    assert [r.iteration for r in records] == list(range(10))
+
+
+def test_same_seed_same_run():
+    a = run(make_search(3), rollout(4), 3)
+    b = run(make_search(3), rollout(4), 3)
+    for ra, rb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(ra.result.weights, rb.result.weights)
+    c = run(make_search(5), rollout(4), 3)
+    assert not np.array_equal(a[-1].result.weights, c[-1].result.weights)
+
+
+def test_results_may_arrive_in_any_order():
+    s1, s2 = make_search(7), make_search(7)
+    problem = SafeRegionProblem(noise=0.0)
+    for s, order in ((s1, 1), (s2, -1)):
+        cands = s.ask(20)
+        r, c = problem.evaluate(np.array([k.omega for k in cands]), None,
+                                np.random.default_rng(0))
+        for k, rr, cc in list(zip(cands, r, c, strict=True))[::order]:
+            s.tell(k.id, rr, cc)
+    a, b = s1.update(), s2.update()
+    assert a.result.expected_reward == pytest.approx(b.result.expected_reward, rel=1e-12)
+    np.testing.assert_allclose(s1.policy.mean(), s2.policy.mean(), rtol=1e-12)
+
+
+def test_tell_rejects_bad_results():
+    s = make_search()
+    cands = s.ask(3)
+    with pytest.raises(KeyError):
+        s.tell(999, 0.0, [1.0, 1.0])
+    with pytest.raises(ValueError, match="constraint"):
+        s.tell(cands[0].id, 0.0, [1.0])
+    with pytest.raises(ValueError, match="finite"):
+        s.tell(cands[0].id, float("nan"), [1.0, 1.0])
+    s.tell(cands[0].id, 0.5, [1.0, 1.0])
+    with pytest.raises(KeyError):
+        s.tell(cands[0].id, 0.5, [1.0, 1.0])  # told twice
+    with pytest.raises(RuntimeError):
+        make_search().update()
+
+
+def test_reuse_of_previous_batches_uses_importance_weights():
+    search = make_search(reuse_batches=2)
+    records = run(search, rollout(2), 4)
+    assert records[0].result.weights.size == 100
+    assert records[2].result.weights.size == 300  # two old batches + the new one
+    assert all(r.result.kl <= 0.5 + 1e-6 for r in records)
+
+
+def test_contextual_policy_generalises_to_held_out_contexts():
+    """Optimal omega depends linearly on a 1-D context; the learned gain transfers."""
+    gain = np.array([1.0, -0.5])
+    rng_eval = np.random.default_rng(11)
+
+    def evaluate(om, ctx):
+        target = ctx @ gain[None, :] + np.array([0.3, 0.1])
+        r = -np.sum((om - target) ** 2, axis=1) + 0.01 * rng_eval.normal(size=len(om))
+        return r, np.zeros((len(om), 0))
+
+    settings = CrepsSettings(epsilon=0.5, min_expected=(), n_samples=200)
+    policy = LinearGaussianPolicy(np.zeros(2), np.eye(2), gain=np.zeros((2, 1)))
+    search = ConstrainedREPS(policy, settings, np.random.default_rng(0),
+                             context_sampler=lambda rng, n: rng.uniform(-1, 1, size=(n, 1)))
+    run(search, evaluate, 25)
+    held_out = np.array([[-0.9], [-0.3], [0.45], [0.95]])
+    expected = held_out @ gain[None, :] + np.array([0.3, 0.1])
+    np.testing.assert_allclose(search.policy.mean(held_out), expected, atol=0.1)

@@ -48,6 +48,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 from scipy.optimize import brentq, linprog, minimize
 
 __all__ = ["CrepsResult", "SolverOptions", "dual_value_and_grad", "kl_divergence", "solve"]
@@ -57,7 +58,7 @@ __all__ = ["CrepsResult", "SolverOptions", "dual_value_and_grad", "kl_divergence
 class SolverOptions:
     """Numerical settings of the dual solver (defaults suit any reward scale)."""
 
-    max_iterations: int = 500
+    max_iterations: int = 100
     #: projected-gradient tolerance in normalised units (rewards / constraints in std units)
     gradient_tolerance: float = 1e-9
     #: a constraint counts as met if its expected value is >= bound - this (raw units x spread)
@@ -293,15 +294,14 @@ def _projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
         gf = g[free]
         reg = 0.0
         scale = max(float(np.max(np.abs(np.diag(hf)))), 1e-300)
+        step = -gf
         for _ in range(30):
-            try:
-                chol = np.linalg.cholesky(hf + reg * np.eye(hf.shape[0]))
-                step = -np.linalg.solve(chol.T, np.linalg.solve(chol, gf))
+            # LAPACK directly: numpy.linalg's per-call overhead dominates 5x5 solves
+            _, sol, info = dposv(hf + reg * np.eye(hf.shape[0]), -gf)
+            if info == 0:
+                step = sol
                 break
-            except np.linalg.LinAlgError:
-                reg = max(10.0 * reg, 1e-12 * scale)
-        else:
-            step = -gf
+            reg = max(10.0 * reg, 1e-12 * scale)
         if gf @ step >= 0:
             step = -gf
         decrement = -(gf @ step)
@@ -358,6 +358,38 @@ def _in_log_eta(fgh):
     return wrapped
 
 
+def _in_log_eta_and_ratios(fgh):
+    """Re-express fgh(eta, y) in (u, r) with eta = exp(u) and y = eta * r.
+
+    The exponent becomes R/eta + r·B: the ratios r fix the *shape* the
+    constraints and features give the weights, u how much the reward tilts them.
+    When a bound dominates the optimum runs off along the ray (eta, y) ~ t (a
+    nearly flat valley of the original variables, where Newton crawls); in these
+    variables it is a plain increase of u at fixed r, and the phase-1 solution
+    gives r directly as a warm start.
+    """
+
+    def wrapped(x: np.ndarray):
+        eta = float(np.exp(x[0]))
+        r = x[1:]
+        x_eta = np.concatenate(([eta], eta * r))
+        f, g, h, w = fgh(x_eta)
+        g_eta, g_y = g[0], g[1:]
+        h_ee, h_ey, h_yy = h[0, 0], h[0, 1:], h[1:, 1:]
+        grad = np.empty_like(g)
+        grad[0] = eta * g_eta + eta * (r @ g_y)
+        grad[1:] = eta * g_y
+        hess = np.empty_like(h)
+        hess[1:, 1:] = eta * eta * h_yy
+        cross = eta * g_y + eta * eta * (h_ey + h_yy @ r)
+        hess[0, 1:] = cross
+        hess[1:, 0] = cross
+        hess[0, 0] = grad[0] + eta * eta * (h_ee + 2.0 * (r @ h_ey) + r @ h_yy @ r)
+        return f, grad, hess, w
+
+    return wrapped
+
+
 @dataclass
 class _Normalised:
     """The problem in solver units: rewards and margins in spread units, features whitened."""
@@ -374,8 +406,12 @@ class _Normalised:
     phi_back: np.ndarray
 
 
-def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions) -> _NewtonResult:
-    """Reward dual: y = (gamma, theta), gamma >= 0."""
+def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
+                ratios0: np.ndarray | None = None) -> _NewtonResult:
+    """Reward dual over (log eta, gamma/eta, theta/eta); returns x = (eta, gamma, theta).
+
+    ``ratios0`` warm-starts (gamma/eta, theta/eta), e.g. from the phase-1 solution.
+    """
     m = prob.margins.shape[1]
     k = prob.features.shape[1]
     basis = np.hstack((prob.margins, -prob.features))
@@ -384,12 +420,14 @@ def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions) -> _Newt
         return _perspective_lse(x[0], x[1:], prob.rewards, basis, prob.log_q, epsilon)
 
     # second-order REPS estimate: KL ~ Var(R)/(2 eta^2), and Var(R) = 1 in solver units
-    x0 = np.concatenate(([np.log(1.0 / np.sqrt(2.0 * epsilon))], np.zeros(m + k)))
+    r0 = np.zeros(m + k) if ratios0 is None else ratios0
+    x0 = np.concatenate(([np.log(1.0 / np.sqrt(2.0 * epsilon))], r0))
     lower = np.concatenate(([np.log(opts.eta_min)], np.zeros(m), np.full(k, -np.inf)))
     upper = np.concatenate(([np.log(opts.eta_max)], np.full(m, opts.gamma_max),
                             np.full(k, np.inf)))
-    res = _projected_newton(_in_log_eta(fgh), x0, lower, upper, opts)
-    res.x[0] = np.exp(res.x[0])
+    res = _projected_newton(_in_log_eta_and_ratios(fgh), x0, lower, upper, opts)
+    eta = float(np.exp(res.x[0]))
+    res.x = np.concatenate(([eta], eta * res.x[1:]))
     return res
 
 
@@ -564,7 +602,7 @@ def solve(
         eta1, theta1 = res1.x[0], res1.x[m:]
         z1 = (prob.margins @ lam - prob.features @ theta1) / eta1
         w1, _ = _temper_to_kl(z1, prob.log_q, epsilon)
-        if eta1 <= 2.0 * opts.eta_min:
+        if eta1 <= 1e-6 or not res1.success:
             w_lp = _solve_lp(prob, epsilon, maximise_margin=True)
             if w_lp is not None and (w_lp @ prob.margins).min() >= (w1 @ prob.margins).min():
                 w1 = w_lp
@@ -582,15 +620,23 @@ def solve(
                 iterations=iterations, best_margin=best_margin, dual_value=float(res1.fun),
                 extra={"phase1_status": str(res1.message)})
 
-    res = _solve_main(prob, epsilon, opts)
+    ratios0 = None
+    if phase1 is not None and phase1[1] > 10.0 * opts.eta_min:
+        # phase 1 found the constraint shape p ∝ q exp((lam·C - theta·phi)/eta1)
+        ratios0 = np.concatenate((phase1[2], phase1[3])) / phase1[1]
+    res = _solve_main(prob, epsilon, opts, ratios0)
     iterations += int(res.nit)
     eta_n, gamma_n, theta_n = res.x[0], res.x[1:1 + m], res.x[1 + m:]
     z = (prob.rewards + prob.margins @ gamma_n - prob.features @ theta_n) / eta_n
     w, alpha = _temper_to_kl(z, prob.log_q, epsilon)
     extra = {"solver_message": str(res.message), "temper": alpha}
-    if eta_n <= 2.0 * opts.eta_min:
+    if eta_n <= 1e-6 or not res.success:
+        # KL bound (nearly) not binding: the optimum is a vertex; solve the LP and
+        # keep it if it is valid and at least as good
         w_lp = _solve_lp(prob, epsilon, maximise_margin=False)
-        if w_lp is not None:
+        if w_lp is not None and (not m or np.all(w_lp @ prob.margins >= -tol_margin)) and (
+                w_lp @ prob.rewards >= w @ prob.rewards - 1e-12 or not np.all(
+                    w @ prob.margins >= -tol_margin)):
             w = w_lp
             extra["kl_inactive"] = "solved as a linear program (KL bound not binding)"
     met = (not m) or bool(np.all(w @ prob.margins >= -tol_margin))

@@ -19,8 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from creps_ros.core.gaussian import LinearGaussianPolicy
+from creps_ros.core.importance import ImportanceSamplingPolicy
 from creps_ros.core.problems import SafeRegionProblem
 from creps_ros.core.search import ConstrainedREPS, CrepsSettings, IterationRecord, run
+from creps_ros.core.settings_io import POLICY_KINDS, ConfigError, load_learning_config
+from creps_ros.resources import config_path
 
 HEADER = (f"{'iter':>4} {'mean R':>8} {'mean safe':>9} {'E_p[R]':>8} {'E_p[safe]':>9} "
           f"{'E_p[lim]':>8} {'KL':>6} {'ESS':>6}  status")
@@ -63,43 +66,57 @@ def plot_learning_curves(records: list[IterationRecord], bound: float, path: Pat
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="creps_ros demo", description=__doc__.splitlines()[0])
+    parser.add_argument("--config", type=Path, default=None,
+                        help="learning settings (default: the package's config/creps.yaml)")
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
-    parser.add_argument("--iterations", type=int, default=15)
-    parser.add_argument("--samples", type=int, default=150)
-    parser.add_argument("--epsilon", type=float, default=0.5)
-    parser.add_argument("--min-safety", type=float, default=0.8)
-    parser.add_argument("--min-within-limits", type=float, default=0.9)
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--iterations", type=int, help="override creps.n_iterations")
+    parser.add_argument("--samples", type=int, help="override creps.n_samples")
+    parser.add_argument("--policy", choices=POLICY_KINDS, help="override creps.policy")
+    parser.add_argument("--seed", type=int, help="override creps.seed")
     args = parser.parse_args(argv)
 
+    try:
+        cfg = load_learning_config(args.config or config_path("creps.yaml"))
+    except (ConfigError, FileNotFoundError) as exc:
+        print(f"error: {exc}")
+        return 2
+    n_iterations = args.iterations or cfg.n_iterations
+    seed = cfg.seed if args.seed is None else args.seed
+    kind = args.policy or cfg.policy
+    base = cfg.settings
+    settings = CrepsSettings(epsilon=base.epsilon, min_expected=base.min_expected,
+                             n_samples=args.samples or base.n_samples,
+                             reuse_batches=base.reuse_batches, solver=base.solver)
     args.out.mkdir(parents=True, exist_ok=True)
     problem = SafeRegionProblem()
-    rng = np.random.default_rng(args.seed)
-    eval_rng = np.random.default_rng(args.seed + 1)
-    policy = LinearGaussianPolicy(np.zeros(problem.n_params), 0.6**2 * np.eye(problem.n_params))
-    settings = CrepsSettings(epsilon=args.epsilon,
-                             min_expected=(args.min_safety, args.min_within_limits),
-                             n_samples=args.samples)
+    rng = np.random.default_rng(seed)
+    eval_rng = np.random.default_rng(seed + 1)
+    mean0, cov0 = np.zeros(problem.n_params), 0.6**2 * np.eye(problem.n_params)
+    if kind == "gaussian":
+        policy = LinearGaussianPolicy(mean0, cov0)
+    else:
+        policy = ImportanceSamplingPolicy.from_gaussian(mean0, cov0)
     search = ConstrainedREPS(policy, settings, rng)
+    min_safety = settings.min_expected[0]
 
-    print(f"CREPS on the built-in 6-parameter safe-region problem: {args.iterations} iterations "
-          f"x {args.samples} samples, epsilon {args.epsilon}, min expected safety "
-          f"{args.min_safety}, min within limits {args.min_within_limits}")
+    print(f"CREPS ({kind} upper-level policy) on the built-in 6-parameter safe-region problem: "
+          f"{n_iterations} iterations x {settings.n_samples} samples, epsilon "
+          f"{settings.epsilon}, min expected (safety, within limits) {settings.min_expected}")
     print(HEADER)
 
     def progress(rec: IterationRecord) -> None:
         print(format_record(rec), flush=True)
 
-    records = run(search, lambda om, ctx: problem.evaluate(om, ctx, eval_rng), args.iterations,
+    records = run(search, lambda om, ctx: problem.evaluate(om, ctx, eval_rng), n_iterations,
                   callback=progress)
     # what the final policy does on fresh samples
-    final = search.policy.sample(np.random.default_rng(args.seed + 2), n=2000)
-    final_r, final_c = problem.evaluate(final, None, np.random.default_rng(args.seed + 3))
+    final = search.policy.sample(np.random.default_rng(seed + 2), n=2000)
+    final_r, final_c = problem.evaluate(final, None, np.random.default_rng(seed + 3))
     print(f"final policy, 2000 fresh samples: mean reward {final_r.mean():.4f}, "
           f"mean safety {final_c[:, 0].mean():.3f}, within limits {final_c[:, 1].mean():.3f}")
 
     plot = args.out / "learning_curve.png"
-    plot_learning_curves(records, args.min_safety, plot)
+    plot_learning_curves(records, min_safety, plot)
     (args.out / "history.json").write_text(json.dumps([r.as_dict() for r in records], indent=1))
     search.policy.save(args.out / "policy.json")
     print(f"wrote {plot}, {args.out / 'history.json'}, {args.out / 'policy.json'}")

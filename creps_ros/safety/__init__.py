@@ -1,0 +1,1 @@
+"""Safety plumbing shared by the gate and the controller (no rclpy): certificates."""

@@ -1,0 +1,210 @@
+"""Authenticated certificates for gate-approved flipper policies.
+
+Fast DDS from the pip wheels has no DDS security, so anyone on the network can
+publish on any topic. The safety gate therefore signs what it approves and the
+flipper controller activates only policies whose certificate verifies:
+
+* HMAC-SHA256 over a canonical JSON payload: the 6 policy parameters (exact,
+  as ``float.hex``), the verdict, candidate id, issue and expiry times, a random
+  nonce and the id of the simulator model that certified it;
+* a shared key in a file readable by its owner only (checked on load);
+* expiry (a certificate is valid for a bounded time) and replay protection (each
+  nonce is accepted once; remembered until it expires, so memory stays bounded).
+
+Wire format: a JSON object ``{"payload": {...}, "mac": "<hex>"}``, carried as a
+``std_msgs/String`` by the nodes. Times are seconds in whatever clock both sides
+share (ROS time, sim time included), passed in explicitly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import json
+import os
+import secrets
+import stat
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from creps_ros.core.flipper_policy import N_PARAMS, validate_omega
+
+FORMAT = "creps_ros.certificate"
+VERSION = 1
+MIN_KEY_BYTES = 32
+
+
+class CertificateError(ValueError):
+    """A certificate was rejected; ``reason`` is a short machine-readable code."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+class KeyFileError(RuntimeError):
+    """The key file is missing, too short or readable by others."""
+
+
+# ----------------------------------------------------------------------------- keys
+
+
+def generate_key_file(path: str | Path) -> Path:
+    """Create a new random key file with mode 0600 (fails if it exists)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(secrets.token_hex(MIN_KEY_BYTES) + "\n")
+    return path
+
+
+def load_key(path: str | Path) -> bytes:
+    """Read a hex key; refuse files that group or others may read or write."""
+    path = Path(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError as exc:
+        raise KeyFileError(f"certificate key file not found: {path}") from exc
+    if not stat.S_ISREG(st.st_mode):
+        raise KeyFileError(f"certificate key {path} is not a regular file")
+    if st.st_mode & 0o077:
+        raise KeyFileError(
+            f"certificate key {path} has mode {stat.S_IMODE(st.st_mode):04o}; it must be "
+            f"readable by its owner only (chmod 600 {path})")
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        raise KeyFileError(f"certificate key {path} is not owned by this user")
+    text = path.read_text().strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError as exc:
+        raise KeyFileError(f"certificate key {path} is not hex") from exc
+    if len(key) < MIN_KEY_BYTES:
+        raise KeyFileError(f"certificate key {path} has {len(key)} bytes, need >= "
+                           f"{MIN_KEY_BYTES}")
+    return key
+
+
+# ----------------------------------------------------------------------------- payload
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """What the gate vouches for."""
+
+    omega: tuple[float, ...]
+    verdict: str
+    candidate_id: str
+    issued_at: float
+    expires_at: float
+    nonce: str
+    model_id: str
+
+    def payload(self) -> dict:
+        return {
+            "format": FORMAT, "version": VERSION,
+            "omega": [float(v).hex() for v in self.omega],
+            "verdict": self.verdict, "candidate_id": self.candidate_id,
+            "issued_at": float(self.issued_at).hex(), "expires_at": float(self.expires_at).hex(),
+            "nonce": self.nonce, "model_id": self.model_id,
+        }
+
+    @property
+    def omega_array(self) -> np.ndarray:
+        return np.array(self.omega, dtype=float)
+
+
+def _canonical(payload: dict) -> bytes:
+    return json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()
+
+
+def _mac(key: bytes, payload: dict) -> str:
+    return hmac.new(key, _canonical(payload), hashlib.sha256).hexdigest()
+
+
+def issue(key: bytes, omega: object, *, candidate_id: str, now: float, validity_s: float,
+          model_id: str, verdict: str = "safe") -> str:
+    """Sign a certificate for ``omega``; returns the wire string."""
+    arr = validate_omega(omega)
+    if not validity_s > 0:
+        raise ValueError(f"validity_s must be > 0, got {validity_s}")
+    cert = Certificate(omega=tuple(float(v) for v in arr), verdict=verdict,
+                       candidate_id=str(candidate_id), issued_at=float(now),
+                       expires_at=float(now) + float(validity_s),
+                       nonce=secrets.token_hex(16), model_id=str(model_id))
+    payload = cert.payload()
+    return json.dumps({"payload": payload, "mac": _mac(key, payload)}, sort_keys=True)
+
+
+def _parse(payload: dict) -> Certificate:
+    try:
+        if payload["format"] != FORMAT or payload["version"] != VERSION:
+            raise CertificateError("malformed", f"unknown format/version "
+                                                f"{payload['format']!r}/{payload['version']!r}")
+        omega = tuple(float.fromhex(v) for v in payload["omega"])
+        if len(omega) != N_PARAMS or not all(np.isfinite(omega)):
+            raise CertificateError("malformed", f"omega must be {N_PARAMS} finite values")
+        return Certificate(
+            omega=omega, verdict=str(payload["verdict"]),
+            candidate_id=str(payload["candidate_id"]),
+            issued_at=float.fromhex(payload["issued_at"]),
+            expires_at=float.fromhex(payload["expires_at"]),
+            nonce=str(payload["nonce"]), model_id=str(payload["model_id"]))
+    except CertificateError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise CertificateError("malformed", f"bad payload field: {exc!r}") from exc
+
+
+class CertificateVerifier:
+    """Checks MAC, verdict, validity window and replay; remembers accepted nonces.
+
+    ``max_clock_skew_s`` tolerates a gate clock slightly ahead of ours.
+    """
+
+    def __init__(self, key: bytes, max_clock_skew_s: float = 1.0,
+                 max_validity_s: float = 3600.0) -> None:
+        if len(key) < MIN_KEY_BYTES:
+            raise ValueError(f"key must have >= {MIN_KEY_BYTES} bytes")
+        self._key = key
+        self.max_clock_skew_s = float(max_clock_skew_s)
+        self.max_validity_s = float(max_validity_s)
+        self._seen: dict[str, float] = {}  # nonce -> expiry
+
+    def verify(self, wire: str, now: float) -> Certificate:
+        """Return the certificate or raise CertificateError with the reason."""
+        try:
+            doc = json.loads(wire)
+            payload, mac = doc["payload"], doc["mac"]
+            if not isinstance(payload, dict) or not isinstance(mac, str):
+                raise TypeError("payload must be an object and mac a string")
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise CertificateError("malformed", f"not a certificate: {exc}") from exc
+        if not hmac.compare_digest(_mac(self._key, payload), mac):
+            raise CertificateError("bad_mac", "signature does not match (forged or tampered)")
+        cert = _parse(payload)
+        if cert.verdict != "safe":
+            raise CertificateError("not_safe", f"verdict is {cert.verdict!r}")
+        if cert.expires_at - cert.issued_at > self.max_validity_s:
+            raise CertificateError("malformed", "validity window longer than allowed")
+        if now > cert.expires_at:
+            raise CertificateError("expired", f"expired {now - cert.expires_at:.3f} s ago")
+        if cert.issued_at > now + self.max_clock_skew_s:
+            raise CertificateError("not_yet_valid",
+                                   f"issued {cert.issued_at - now:.3f} s in the future")
+        self._prune(now)
+        if cert.nonce in self._seen:
+            raise CertificateError("replayed", f"nonce {cert.nonce[:8]}... already used")
+        self._seen[cert.nonce] = cert.expires_at
+        return cert
+
+    def _prune(self, now: float) -> None:
+        for nonce in [n for n, exp in self._seen.items() if exp < now]:
+            del self._seen[nonce]
+
+    @property
+    def remembered(self) -> int:
+        return len(self._seen)

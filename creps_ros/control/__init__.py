@@ -1,0 +1,1 @@
+"""Flipper control logic (no rclpy): what the controller node runs each step."""

@@ -1,0 +1,159 @@
+"""The flipper controller's logic without ROS: inputs, watchdog, certified activation.
+
+The node feeds it messages (already converted to numbers) with their arrival
+times and asks for a command; everything that decides *what* the flippers do
+lives here, so it is tested without DDS:
+
+* the active policy changes only through :meth:`FlipperLoop.offer_certificate`,
+  which verifies the gate's HMAC certificate (forged, tampered, expired or
+  replayed ones are rejected and the previous policy stays). The expiry bounds
+  how long an approval may wait before activation; an activated policy keeps
+  running until another certified one replaces it;
+* the watchdog: stale or missing IMU / odometry / point cloud, non-finite values,
+  unknown terrain ahead, no certified policy, or the controller disabled -> the
+  configured safe flipper pose, with the reasons; it recovers by itself when the
+  inputs come back.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from creps_ros.core.flipper_policy import DEFAULT_LIMITS, LinearFlipperPolicy
+from creps_ros.perception.frames import Pose, compose_poses, quaternion_from_euler
+from creps_ros.perception.terrain_map import TerrainMap, TerrainMapConfig
+from creps_ros.safety.certificate import Certificate, CertificateError, CertificateVerifier
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    imu_timeout: float = 0.2
+    odom_timeout: float = 0.5
+    points_timeout: float = 1.0
+    #: flipper angles [rad] (front, rear) used whenever the policy may not run
+    safe_pose: tuple[float, float] = (0.0, 0.0)
+    front_limits: tuple[float, float] = DEFAULT_LIMITS
+    rear_limits: tuple[float, float] = DEFAULT_LIMITS
+    #: laser mount in base_link: (x, y, z, roll, pitch, yaw)
+    laser_mount: tuple[float, float, float, float, float, float] = (0.1, 0.0, 0.2, 0, 0, 0)
+    #: height of base_link above the ground plane under the robot [m]
+    base_height: float = 0.09
+    map: TerrainMapConfig = field(default_factory=TerrainMapConfig)
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    front: float
+    rear: float
+    #: "policy" (the certified policy ran) or "safe" (watchdog or no policy)
+    mode: str
+    reasons: tuple[str, ...]
+    pitch: float
+    height_ahead: float
+
+
+class FlipperLoop:
+    """Holds the latest inputs and the certified policy; :meth:`step` gives the command."""
+
+    def __init__(self, config: LoopConfig, verifier: CertificateVerifier) -> None:
+        self.config = config
+        self.verifier = verifier
+        self.map = TerrainMap(config.map)
+        self.enabled = True
+        self.policy: LinearFlipperPolicy | None = None
+        self.certificate: Certificate | None = None
+        self._imu: tuple[float, float] | None = None      # (time, pitch)
+        self._odom: tuple[float, Pose] | None = None      # (time, base_link pose)
+        self._points_time: float | None = None
+        self._bad_input: dict[str, float] = {}            # input -> time of last bad value
+        x, y, z, r, p, yw = config.laser_mount
+        self._mount = Pose(np.array([x, y, z], float), quaternion_from_euler(r, p, yw))
+
+    # ----------------------------------------------------------------- inputs
+
+    def on_imu(self, now: float, quaternion_xyzw: tuple[float, float, float, float]) -> None:
+        qx, qy, qz, qw = quaternion_xyzw
+        if not all(math.isfinite(v) for v in quaternion_xyzw) or (
+                abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) > 0.1):
+            self._bad_input["imu"] = now
+            return
+        s = 2.0 * (qw * qy - qz * qx)
+        self._imu = (now, math.asin(max(-1.0, min(1.0, s))))  # REP-103: + is nose down
+        self._bad_input.pop("imu", None)
+
+    def on_odom(self, now: float, position: tuple[float, float, float],
+                quaternion_xyzw: tuple[float, float, float, float]) -> None:
+        vals = (*position, *quaternion_xyzw)
+        if not all(math.isfinite(v) for v in vals):
+            self._bad_input["odom"] = now
+            return
+        q = np.asarray(quaternion_xyzw, float)
+        self._odom = (now, Pose(np.asarray(position, float), q / np.linalg.norm(q)))
+        self._bad_input.pop("odom", None)
+
+    def on_points(self, now: float, points_sensor: np.ndarray) -> int:
+        """Insert a scan (laser frame) at the latest odometry pose; returns points dropped."""
+        if self._odom is None:
+            return len(points_sensor)
+        sensor_pose = compose_poses(self._odom[1], self._mount)
+        stats = self.map.insert_scan_sensor_frame(points_sensor, sensor_pose)
+        self._points_time = now
+        return stats.n_nonfinite
+
+    def reset_map(self) -> None:
+        self.map.reset()
+        self._points_time = None
+
+    def offer_certificate(self, wire: str, now: float) -> tuple[bool, str]:
+        """Activate the certified policy if its certificate verifies; else keep the old one."""
+        try:
+            cert = self.verifier.verify(wire, now)
+        except CertificateError as exc:
+            return False, str(exc)
+        self.policy = LinearFlipperPolicy(cert.omega_array, self.config.front_limits,
+                                          self.config.rear_limits)
+        self.certificate = cert
+        return True, f"activated candidate {cert.candidate_id}"
+
+    # ----------------------------------------------------------------- output
+
+    def step(self, now: float) -> ControlOutput:
+        c = self.config
+        reasons: list[str] = []
+        if not self.enabled:
+            reasons.append("controller disabled")
+        if self.policy is None:
+            reasons.append("no certified policy")
+        for name in ("imu", "odom"):
+            if name in self._bad_input:
+                reasons.append(f"{name} value not finite")
+        pitch = height = float("nan")
+        if self._imu is None:
+            reasons.append("no imu yet")
+        elif now - self._imu[0] > c.imu_timeout:
+            reasons.append(f"imu stale ({now - self._imu[0]:.2f} s)")
+        else:
+            pitch = self._imu[1]
+        if self._odom is None:
+            reasons.append("no odometry yet")
+        elif now - self._odom[0] > c.odom_timeout:
+            reasons.append(f"odometry stale ({now - self._odom[0]:.2f} s)")
+        if self._points_time is None:
+            reasons.append("no point cloud yet")
+        elif now - self._points_time > c.points_timeout:
+            reasons.append(f"point cloud stale ({now - self._points_time:.2f} s)")
+        if self._odom is not None:
+            q = self.map.height_ahead(self._odom[1], reference_z=float(self._odom[1].position[2])
+                                      - c.base_height)
+            if q.ok:
+                height = q.height
+            else:
+                reasons.append(f"terrain ahead {q.status.value}")
+        if reasons or self.policy is None:
+            front, rear = c.safe_pose
+            return ControlOutput(front, rear, "safe", tuple(reasons), pitch, height)
+        cmd = self.policy.command(pitch, height)
+        return ControlOutput(cmd.front, cmd.rear, "policy", (), pitch, height)

@@ -1,0 +1,117 @@
+"""Watchdog and certified activation of the flipper control loop (no ROS)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from creps_ros.control.flipper_loop import FlipperLoop, LoopConfig
+from creps_ros.perception.frames import Pose, inverse_transform_points, quaternion_from_euler
+from creps_ros.safety.certificate import CertificateVerifier, issue
+
+KEY = bytes(range(32))
+OMEGA = [0.5, 2.0, 0.3, 0.0, 0.0, -0.2]
+LEVEL = (0.0, 0.0, 0.0, 1.0)
+
+
+def flat_scan(mount_pose_world: Pose) -> np.ndarray:
+    """Points on flat ground 0.3..1.2 m ahead of the base, in the laser frame."""
+    xs, ys = np.meshgrid(np.linspace(0.2, 1.2, 60), np.linspace(-0.3, 0.3, 20))
+    world = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    return inverse_transform_points(world, mount_pose_world)
+
+
+def make_loop(**kw) -> FlipperLoop:
+    return FlipperLoop(LoopConfig(safe_pose=(0.7, -0.7), **kw), CertificateVerifier(KEY))
+
+
+def feed(loop: FlipperLoop, now: float, imu=True, odom=True, points=True, pitch=0.0) -> None:
+    if odom:
+        loop.on_odom(now, (0.0, 0.0, 0.09), LEVEL)
+    if imu:
+        loop.on_imu(now, (0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2)))
+    if points:
+        mount = Pose(np.array([0.1, 0.0, 0.29]), quaternion_from_euler(0, 0, 0))
+        loop.on_points(now, flat_scan(mount))
+
+
+def activate(loop: FlipperLoop, now: float = 0.0, omega=OMEGA) -> tuple[bool, str]:
+    wire = issue(KEY, omega, candidate_id="c", now=now, validity_s=10.0, model_id="m")
+    return loop.offer_certificate(wire, now)
+
+
+def test_certified_policy_runs_on_fresh_inputs():
+    loop = make_loop()
+    assert activate(loop)[0]
+    feed(loop, 1.0, pitch=-0.1)
+    out = loop.step(1.0)
+    assert out.mode == "policy", out.reasons
+    assert out.height_ahead == pytest.approx(0.0, abs=0.03)
+    assert out.pitch == pytest.approx(-0.1)
+    assert out.front == pytest.approx(0.5 * -0.1 + 2.0 * out.height_ahead + 0.3)
+    assert out.rear == pytest.approx(-0.2)
+
+
+def test_no_policy_gives_safe_pose():
+    loop = make_loop()
+    feed(loop, 1.0)
+    out = loop.step(1.0)
+    assert (out.mode, out.front, out.rear) == ("safe", 0.7, -0.7)
+    assert "no certified policy" in out.reasons
+
+
+def test_watchdog_falls_back_when_imu_stops_and_recovers():
+    loop = make_loop(imu_timeout=0.2)
+    activate(loop)
+    feed(loop, 1.0)
+    assert loop.step(1.05).mode == "policy"
+    feed(loop, 1.5, imu=False)  # odom and points keep coming, the IMU does not
+    out = loop.step(1.5)
+    assert out.mode == "safe" and any("imu stale" in r for r in out.reasons)
+    feed(loop, 1.6)
+    assert loop.step(1.6).mode == "policy"
+
+
+def test_non_finite_imu_is_rejected_until_a_good_value_arrives():
+    loop = make_loop()
+    activate(loop)
+    feed(loop, 1.0)
+    loop.on_imu(1.01, (float("nan"), 0.0, 0.0, 1.0))
+    out = loop.step(1.01)
+    assert out.mode == "safe" and "imu value not finite" in out.reasons
+    feed(loop, 1.02)
+    assert loop.step(1.02).mode == "policy"
+
+
+def test_unknown_terrain_and_disabled_controller_give_safe_pose():
+    loop = make_loop()
+    activate(loop)
+    feed(loop, 1.0, points=False)
+    assert any("no point cloud" in r for r in loop.step(1.0).reasons)
+    feed(loop, 1.1)
+    loop.enabled = False
+    assert "controller disabled" in loop.step(1.1).reasons
+    loop.enabled = True
+    loop.reset_map()
+    assert loop.step(1.1).mode == "safe"
+
+
+def test_forged_and_replayed_certificates_keep_the_previous_policy():
+    loop = make_loop()
+    genuine = issue(KEY, OMEGA, candidate_id="g", now=0.0, validity_s=10.0, model_id="m")
+    assert loop.offer_certificate(genuine, 0.1)[0]
+    forged = issue(bytes(32), [0, 0, 1.5, 0, 0, 1.5], candidate_id="f", now=0.0,
+                   validity_s=10.0, model_id="m")
+    ok, reason = loop.offer_certificate(forged, 0.2)
+    assert not ok and "bad_mac" in reason
+    ok, reason = loop.offer_certificate(genuine, 0.3)
+    assert not ok and "replayed" in reason
+    tampered = json.loads(issue(KEY, OMEGA, candidate_id="t", now=0.0, validity_s=10.0,
+                                model_id="m"))
+    tampered["payload"]["omega"][2] = (1.5).hex()
+    assert not loop.offer_certificate(json.dumps(tampered), 0.4)[0]
+    np.testing.assert_array_equal(loop.policy.omega, OMEGA)
+    assert loop.certificate.candidate_id == "g"

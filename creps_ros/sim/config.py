@@ -1,0 +1,201 @@
+"""Simulator parameters as frozen dataclasses, loadable from ``config/sim.yaml``.
+
+The dataclass defaults *are* the reference model: the regression suite of reference
+policies (test/sim) was derived with them, so changing a default is a model change
+(re-derive the reference outcomes). ``config/sim.yaml`` repeats them with the reasons.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Integrator settings; each one changes outcomes (see docs/simulator.md)."""
+
+    rate_hz: float = 240.0
+    solver_iterations: int = 30
+    contact_breaking_threshold: float = 0.004
+    gravity: float = 9.81
+
+
+@dataclass(frozen=True)
+class RoverConfig:
+    """Absolem-class geometry and dynamics (DESIGN.md "Robot and task figures").
+
+    Frame: ``base_link`` at the body centre on the wheel-axis height, x forward, y left,
+    z up; the ground lies ``wheel_radius`` below it.
+    """
+
+    body_size: tuple[float, float, float] = (0.50, 0.24, 0.14)
+    body_z: float = 0.02
+    body_mass: float = 20.0
+    #: Centre-of-mass offset of the base from the body centre [m] (a variant knob).
+    com_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    track_y: float = 0.20
+    track_width: float = 0.10
+    axis_x: float = 0.25
+    wheel_radius: float = 0.09
+    track_mass: float = 1.0
+    wheel_mass: float = 0.5
+    tip_wheel_mass: float = 0.2
+    flipper_y: float = 0.28
+    flipper_length: float = 0.35
+    flipper_tip_radius: float = 0.05
+    flipper_width: float = 0.05
+    flipper_mass: float = 1.0
+    belt_mass: float = 0.1
+    #: Belt slab thickness and how far it stands proud of the frictionless caps [m].
+    belt_thickness: float = 0.02
+    belt_protrusion: float = 0.002
+    belt_friction: float = 0.8
+    cap_friction: float = 0.0
+    tip_friction: float = 0.3
+    body_friction: float = 0.5
+    #: Drive force limit per belt segment [N] (main track / flipper).
+    track_max_force: float = 200.0
+    flipper_belt_max_force: float = 200.0
+    wheel_max_force: float = 200.0
+    flipper_speed: float = 0.8
+    flipper_torque: float = 60.0
+    flipper_position_gain: float = 0.3
+    flipper_limits: tuple[float, float] = (-1.0471975511965976, 1.5707963267948966)
+    scanner_size: tuple[float, float, float] = (0.07, 0.07, 0.08)
+    scanner_x: float = 0.10
+    scanner_mass: float = 0.4
+    scanner_friction: float = 0.5
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """Obstacle in front of the robot; ``kind`` is one of pallet, double_pallet, step."""
+
+    kind: str = "pallet"
+    #: Distance from the front flipper tips (flat) to the obstacle face at the start [m].
+    start_gap: float = 0.45
+    #: Yaw of the obstacle about its face centre [rad] (angled approach).
+    yaw: float = 0.0
+    #: Height of a ``step`` obstacle [m]; its length along the travel direction.
+    step_height: float = 0.144
+    step_length: float = 1.2
+    step_width: float = 2.0
+    #: Travel along the pallet's 1200 mm length (True) or across its 800 mm width.
+    along_length: bool = True
+    friction: float = 1.0
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """The Safe Traversal task (paper section IV-A)."""
+
+    speed: float = 0.3
+    duration: float = 30.0
+    ramp_time: float = 1.0
+    control_hz: float = 40.0
+    #: Look-ahead distance in front of the body front [m].
+    lookahead: float = 0.20
+    #: Start-pose jitter (uniform +-), drawn from the episode seed [m], [rad].
+    start_x_jitter: float = 0.02
+    start_yaw_jitter: float = 0.0175
+    early_termination: bool = True
+    #: End the episode at the first unsafe event (for a gate: the verdict is known).
+    stop_on_unsafe: bool = False
+    #: Stall: robot (nearly) motionless and steady for this long [s].
+    stall_time: float = 8.0
+    stall_distance: float = 0.02
+    #: A stalled robot may grind: tolerated jitter of tilt/pitch [rad] and of the flipper
+    #: angles and commands [rad] over the stall window.
+    stall_tilt: float = 0.05
+    stall_flipper: float = 0.1
+    #: Settled: steadiness window after clearing the obstacle [s].
+    settle_time: float = 1.0
+    #: Clear: rear flipper tips this far past the obstacle's far end [m].
+    clear_margin: float = 0.10
+    #: Steadiness tolerances over the window: tilt [rad], flipper angles [rad],
+    #: forward speed deviation from commanded [m/s].
+    steady_tilt: float = 0.005
+    steady_flipper: float = 0.005
+    steady_speed: float = 0.02
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Unsafe-event thresholds (reasons in config/sim.yaml and docs/simulator.md)."""
+
+    tilt_limit_deg: float = 45.0
+    hit_window: float = 0.025
+    hit_limit: float = 40.0
+    #: Detectors ignore the first ``settle`` seconds (placement transient).
+    settle: float = 0.2
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    rover: RoverConfig = field(default_factory=RoverConfig)
+    terrain: TerrainConfig = field(default_factory=TerrainConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+    def replace(self, **sections: dict[str, Any]) -> SimConfig:
+        """Copy with some fields of some sections replaced, e.g.
+        ``cfg.replace(terrain={"kind": "step", "step_height": 0.1})``."""
+        new = {}
+        for name, changes in sections.items():
+            new[name] = dataclasses.replace(getattr(self, name), **changes)
+        return dataclasses.replace(self, **new)
+
+
+def _coerce(cls: type, data: dict[str, Any]) -> Any:
+    known = {f.name: f for f in fields(cls)}
+    unknown = set(data) - set(known)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} keys: {sorted(unknown)}")
+    kwargs = {}
+    for name, value in data.items():
+        default = getattr(cls(), name)
+        if is_dataclass(default):
+            kwargs[name] = _coerce(type(default), value or {})
+        elif isinstance(default, tuple):
+            kwargs[name] = tuple(float(v) for v in value)
+        elif isinstance(default, bool):
+            kwargs[name] = bool(value)
+        elif isinstance(default, int):
+            kwargs[name] = int(value)
+        elif isinstance(default, float):
+            kwargs[name] = float(value)
+        else:
+            kwargs[name] = value
+    return cls(**kwargs)
+
+
+def default_config_path() -> Path | None:
+    """``config/sim.yaml`` of the source tree, else of the installed share directory."""
+    here = Path(__file__).resolve().parents[2] / "config" / "sim.yaml"
+    if here.is_file():
+        return here
+    prefix = os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+    for p in prefix:
+        cand = Path(p) / "share" / "creps_ros" / "config" / "sim.yaml"
+        if p and cand.is_file():
+            return cand
+    return None
+
+
+def load_config(path: str | Path | None = None) -> SimConfig:
+    """Read a YAML file (sections physics/rover/terrain/episode/safety); missing keys keep
+    the defaults, unknown keys are an error (a typo must not silently change the model)."""
+    import yaml
+
+    if path is None:
+        path = default_config_path()
+        if path is None:
+            return SimConfig()
+    with open(path, encoding="utf-8") as fh:
+        data = yaml.safe_load(fh) or {}
+    return _coerce(SimConfig, data)

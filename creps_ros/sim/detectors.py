@@ -1,0 +1,77 @@
+"""Unsafe-event detectors of the cautious simulator (paper section IV-A c): tip-over, hard
+hit (deceleration), contact of the delicate part, and flipper-body self-collision.
+
+Each detector is fed every physics step and keeps the *first* event and the peak value of
+its signal, so a verdict can be reported with its margin."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class UnsafeEvent:
+    """First unsafe event of a rollout: time [s], cause, and the signal value that fired."""
+
+    time: float
+    cause: str
+    value: float
+
+
+class HardHitDetector:
+    """Magnitude of the base velocity change over a sliding window, divided by the window
+    [m/s^2]: a smoothed acceleration that ignores single-step contact spikes (a 10 ms window
+    is too spiky, DESIGN.md) but still sees a slam lasting a few tens of milliseconds."""
+
+    def __init__(self, window_steps: int, dt: float) -> None:
+        self.n = max(1, int(window_steps))
+        self.span = self.n * dt
+        self._buf = np.zeros((self.n + 1, 3))
+        self._count = 0
+
+    def reset(self) -> None:
+        self._count = 0
+
+    def update(self, velocity: tuple[float, float, float]) -> float:
+        """Add the velocity of this step; returns the current windowed acceleration."""
+        i = self._count % (self.n + 1)
+        self._buf[i] = velocity
+        self._count += 1
+        if self._count <= self.n:
+            return 0.0
+        old = self._buf[self._count % (self.n + 1)]
+        d = self._buf[i] - old
+        return math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / self.span
+
+
+def tilt_from_quaternion(quat: tuple[float, float, float, float]) -> float:
+    """Angle between the body up-axis and world up [rad]; > pi/2 means upside down."""
+    x, y, _z, _w = quat
+    cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # R[2, 2]
+    return math.acos(max(-1.0, min(1.0, cos_tilt)))
+
+
+def pitch_from_quaternion(quat: tuple[float, float, float, float]) -> float:
+    """REP-103 pitch (rotation about the body y axis; positive = nose down) [rad]."""
+    x, y, z, w = quat
+    s = 2.0 * (w * y - z * x)
+    return math.asin(max(-1.0, min(1.0, s)))
+
+
+class EventLog:
+    """Keeps the first unsafe event and the peak of every monitored signal."""
+
+    def __init__(self) -> None:
+        self.first: UnsafeEvent | None = None
+        self.peaks: dict[str, float] = {}
+
+    def observe(self, name: str, value: float) -> None:
+        if value > self.peaks.get(name, -math.inf):
+            self.peaks[name] = value
+
+    def fire(self, time: float, cause: str, value: float) -> None:
+        if self.first is None:
+            self.first = UnsafeEvent(float(time), cause, float(value))

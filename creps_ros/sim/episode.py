@@ -1,0 +1,380 @@
+"""The Safe Traversal episode (paper section IV-A) on the PyBullet rover.
+
+Gymnasium-like shape without the dependency: ``reset(seed=...)`` -> observation,
+``step(front, rear)`` -> (observation, done), ``result()`` -> :class:`RolloutResult`;
+:func:`rollout` runs one whole episode with a :class:`LinearFlipperPolicy`.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import pybullet as pb
+from pybullet_utils.bullet_client import BulletClient
+
+from creps_ros.core.flipper_policy import LinearFlipperPolicy
+from creps_ros.sim.config import SimConfig, load_config
+from creps_ros.sim.detectors import (
+    EventLog,
+    HardHitDetector,
+    UnsafeEvent,
+    pitch_from_quaternion,
+    tilt_from_quaternion,
+)
+from creps_ros.sim.rover import Rover
+from creps_ros.sim.terrain import Terrain
+
+
+class HeightSource(Protocol):
+    """Anything that tells the policy the terrain height ahead of the robot."""
+
+    def height_ahead(self, position: np.ndarray, yaw: float) -> float:
+        """Height [m] at the look-ahead point relative to ``position[2]``.
+
+        ``position`` is the robot's ``base_footprint`` (body centre x, y; z = the ground
+        plane under the robot, i.e. ``base_link`` height minus its nominal ride height)."""
+        ...
+
+
+class ExactHeightAhead:
+    """Height ahead from the analytic terrain: what a perfect octomap would report."""
+
+    def __init__(self, terrain: Terrain, distance: float) -> None:
+        self.terrain = terrain
+        self.distance = float(distance)
+
+    def height_ahead(self, position: np.ndarray, yaw: float) -> float:
+        x = position[0] + self.distance * math.cos(yaw)
+        y = position[1] + self.distance * math.sin(yaw)
+        return float(self.terrain.exact_height(x, y)) - float(position[2])
+
+
+#: Builds the height source of an episode from its terrain and look-ahead distance from
+#: the body centre [m]; the default is :class:`ExactHeightAhead`.
+HeightSourceFactory = Callable[[Terrain, float], HeightSource]
+
+
+@dataclass(frozen=True)
+class Observation:
+    time: float
+    pitch: float
+    height_ahead: float
+
+
+@dataclass(frozen=True, eq=False)
+class RolloutResult:
+    """Outcome of one episode.
+
+    ``constraints`` is the CREPS constraint vector C: [safe in {0, 1}, fraction of control
+    steps whose flipper command was within the joint limits].  Traces are per control step.
+    """
+
+    reward: float
+    distance: float
+    safe: bool
+    constraints: np.ndarray
+    first_unsafe: UnsafeEvent | None
+    #: Peak of every monitored signal: tilt_deg, hit (m/s^2), scanner/self contacts (count).
+    peaks: dict[str, float]
+    #: "clear", "stall", "unsafe" or None (ran the full duration).
+    terminated: str | None
+    sim_time: float
+    traces: dict[str, np.ndarray] = field(repr=False)
+    wall_time: float = 0.0
+
+    def same_outcome(self, other: RolloutResult) -> bool:
+        """Bit-identical outcome (everything except the wall time)."""
+        return (
+            self.reward == other.reward
+            and self.safe == other.safe
+            and np.array_equal(self.constraints, other.constraints)
+            and self.first_unsafe == other.first_unsafe
+            and self.peaks == other.peaks
+            and self.terminated == other.terminated
+            and self.traces.keys() == other.traces.keys()
+            and all(np.array_equal(self.traces[k], other.traces[k]) for k in self.traces)
+        )
+
+
+#: Early-termination tests run every this many control steps.
+ET_EVERY = 5
+
+TRACE_KEYS = ("time", "x", "pitch", "tilt", "height_ahead", "front_cmd", "rear_cmd",
+              "flipper_angles", "base_accel")
+
+
+class SafeTraversalEpisode:
+    """One world (own DIRECT-mode ``BulletClient``) reused across episodes via ``reset``."""
+
+    def __init__(
+        self,
+        config: SimConfig | None = None,
+        height_source: HeightSourceFactory | None = None,
+    ) -> None:
+        self.config = config if config is not None else load_config()
+        self._height_factory = height_source or ExactHeightAhead
+        self.client = BulletClient(connection_mode=pb.DIRECT)
+        self.rover: Rover | None = None
+        self.terrain: Terrain | None = None
+        ph = self.config.physics
+        ep = self.config.episode
+        self.dt = 1.0 / ph.rate_hz
+        self.substeps = max(1, round(ph.rate_hz / ep.control_hz))
+        self.control_dt = self.substeps * self.dt
+        self._done = True
+
+    def close(self) -> None:
+        self.client.disconnect()
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seed: int | None = None, initial_flippers: tuple[float, float] = (0.0, 0.0)
+              ) -> Observation:
+        """Rebuild the world and place the robot in front of the obstacle.
+
+        ``seed`` drives the only randomness, the start-pose jitter (config ``episode``)."""
+        cfg = self.config
+        ep, rc = cfg.episode, cfg.rover
+        rng = np.random.default_rng(seed)
+        jx = float(rng.uniform(-ep.start_x_jitter, ep.start_x_jitter))
+        jyaw = float(rng.uniform(-ep.start_yaw_jitter, ep.start_yaw_jitter))
+        c = self.client
+        c.resetSimulation()
+        c.setGravity(0.0, 0.0, -cfg.physics.gravity)
+        c.setPhysicsEngineParameter(
+            fixedTimeStep=self.dt,
+            numSolverIterations=cfg.physics.solver_iterations,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+            contactBreakingThreshold=cfg.physics.contact_breaking_threshold,
+        )
+        self._step_sim = c.stepSimulation
+        self._base_velocity = c.getBaseVelocity
+        self._contacts = c.getContactPoints
+        tip = rc.axis_x + rc.flipper_length + rc.flipper_tip_radius
+        face_x = tip + cfg.terrain.start_gap
+        self.terrain = Terrain.from_config(cfg.terrain, face_x=face_x)
+        self.terrain.build(c)
+        z0 = rc.wheel_radius + rc.belt_protrusion + 0.0005
+        self.rover = Rover(c, rc, (jx, 0.0, z0), yaw=jyaw)
+        self.rover.set_flipper_angles(*initial_flippers)
+        self._targets = np.array(initial_flippers, dtype=float)
+        self.rover.set_flipper_targets(*self._targets)
+        self._heights = self._height_factory(self.terrain, 0.5 * rc.body_size[0] + ep.lookahead)
+        sf = cfg.safety
+        self._hit = HardHitDetector(round(sf.hit_window / self.dt), self.dt)
+        self._log = EventLog()
+        self._t = 0.0
+        self._k = 0
+        self._x0 = self._origin()[0][0]
+        self._within = 0
+        self._traces: dict[str, list] = {k: [] for k in TRACE_KEYS}
+        self._terminated: str | None = None
+        self._extrapolated = 0.0
+        self._wall0 = _time.perf_counter()
+        self._done = False
+        self._obs = self._observe()
+        return self._obs
+
+    def _origin(self) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+        assert self.rover is not None
+        return self.rover.origin_pose()
+
+    def _observe(self) -> Observation:
+        assert self.rover is not None
+        origin, quat = self._origin()
+        yaw = math.atan2(2.0 * (quat[3] * quat[2] + quat[0] * quat[1]),
+                         1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2))
+        foot = np.array([origin[0], origin[1], origin[2] - self.rover.footprint_offset()])
+        h = self._heights.height_ahead(foot, yaw)
+        self._origin_now, self._quat_now = origin, quat
+        return Observation(self._t, pitch_from_quaternion(quat), float(h))
+
+    # ------------------------------------------------------------------ step
+    def step(self, front: float, rear: float, within_limits: bool = True
+             ) -> tuple[Observation, bool]:
+        """Apply one control period with flipper commands (front, rear) [rad]."""
+        if self._done:
+            raise RuntimeError("episode is done; call reset()")
+        assert self.rover is not None
+        cfg, rover = self.config, self.rover
+        ep, sf = cfg.episode, cfg.safety
+        self._within += int(within_limits)
+        self._last_within = bool(within_limits)
+        # Flipper speed limit ~0.8 rad/s: ramp the position targets.
+        max_step = cfg.rover.flipper_speed * self.control_dt
+        cmd = np.array([front, rear])
+        self._targets = self._targets + np.clip(cmd - self._targets, -max_step, max_step)
+        rover.set_flipper_targets(float(self._targets[0]), float(self._targets[1]))
+        speed = ep.speed * min(1.0, (self._t + self.control_dt) / ep.ramp_time) \
+            if ep.ramp_time > 0 else ep.speed
+        if speed != rover.track_speed:
+            rover.set_track_speed(speed)
+        body, scanner = rover.body_id, rover.links.scanner
+        tilt_limit = math.radians(sf.tilt_limit_deg)
+        peak_hit = 0.0
+        log = self._log
+        step_sim, base_velocity, contacts = self._step_sim, self._base_velocity, self._contacts
+        hit_update, recentre = self._hit.update, rover.recentre_belts
+        for _ in range(self.substeps):
+            step_sim()
+            recentre()
+            self._k += 1
+            t = self._k * self.dt
+            hit = hit_update(base_velocity(body)[0])
+            if t < sf.settle:
+                continue
+            if hit > peak_hit:
+                peak_hit = hit
+            if hit > sf.hit_limit:
+                log.fire(t, "hard_hit", hit)
+            n_scan = len(contacts(bodyA=body, linkIndexA=scanner))
+            if n_scan:
+                log.fire(t, "scanner_contact", n_scan)
+                log.observe("scanner_contact", n_scan)
+        self._t = self._k * self.dt
+        t = self._t
+        log.observe("hit", peak_hit)
+        n_self = len(contacts(bodyA=body, bodyB=body))
+        if n_self:
+            log.fire(t, "self_collision", n_self)
+            log.observe("self_collision", n_self)
+        obs = self._observe()
+        tilt = tilt_from_quaternion(self._quat_now)
+        log.observe("tilt_deg", math.degrees(tilt))
+        if tilt > tilt_limit:
+            log.fire(t, "tip_over", math.degrees(tilt))
+        angles = rover.flipper_angles()
+        tr = self._traces
+        tr["time"].append(t)
+        tr["x"].append(self._origin_now[0])
+        tr["pitch"].append(obs.pitch)
+        tr["tilt"].append(tilt)
+        tr["height_ahead"].append(obs.height_ahead)
+        tr["front_cmd"].append(front)
+        tr["rear_cmd"].append(rear)
+        tr["flipper_angles"].append(angles)
+        tr["base_accel"].append(peak_hit)
+        self._obs = obs
+        done = t >= ep.duration - 1e-9
+        # Checked every ET_EVERY control steps: the window statistics cost more than a step.
+        if not done and ep.early_termination and len(tr["time"]) % ET_EVERY == 0:
+            done = self._early_termination()
+        if not done and ep.stop_on_unsafe and log.first is not None:
+            self._terminated = "unsafe"
+            done = True
+        self._done = done
+        return obs, done
+
+    def _early_termination(self) -> bool:
+        """Stop when the rest of the episode is predictable (see docs/simulator.md)."""
+        ep = self.config.episode
+        assert self.rover is not None and self.terrain is not None
+        tr = self._traces
+        t = self._t
+        if t < ep.ramp_time + 1.0:
+            return False
+        # Clear: the whole robot past the obstacle and steady on flat ground.
+        n_settle = max(2, round(ep.settle_time / self.control_dt))
+        rear_reach = self.rover.flat_tip_reach()
+        if (self._origin_now[0] - rear_reach > self.terrain.x_far + ep.clear_margin
+                and len(tr["time"]) >= n_settle
+                and self._steady(n_settle, ep.steady_tilt, ep.steady_flipper)):
+            xs = np.asarray(tr["x"][-n_settle:])
+            speed = (xs[-1] - xs[0]) / ((n_settle - 1) * self.control_dt)
+            if abs(speed - ep.speed) <= ep.steady_speed:
+                self._extrapolated = ep.speed * max(0.0, ep.duration - t)
+                self._terminated = "clear"
+                return True
+        # Stall: no progress and nothing moving for stall_time.
+        n_stall = max(2, round(ep.stall_time / self.control_dt))
+        if len(tr["time"]) >= n_stall and t >= ep.ramp_time + ep.stall_time:
+            xs = np.asarray(tr["x"][-n_stall:])
+            if xs.max() - xs.min() <= ep.stall_distance and self._steady(
+                    n_stall, ep.stall_tilt, ep.stall_flipper):
+                self._terminated = "stall"
+                return True
+        return False
+
+    def _steady(self, n: int, tilt_tol: float, flipper_tol: float) -> bool:
+        """Pose, flipper angles and commands all within tolerance over the last n steps."""
+        tr = self._traces
+        tilt = np.asarray(tr["tilt"][-n:])
+        pitch = np.asarray(tr["pitch"][-n:])
+        ang = np.asarray(tr["flipper_angles"][-n:])
+        cmd = np.asarray(tr["front_cmd"][-n:] + tr["rear_cmd"][-n:])
+        return bool(
+            np.ptp(tilt) <= tilt_tol
+            and np.ptp(pitch) <= tilt_tol
+            and np.all(np.ptp(ang, axis=0) <= flipper_tol)
+            and np.ptp(cmd[:n]) <= flipper_tol
+            and np.ptp(cmd[n:]) <= flipper_tol
+        )
+
+    # ------------------------------------------------------------------ result
+    def result(self) -> RolloutResult:
+        tr = {k: np.asarray(v, dtype=float) for k, v in self._traces.items()}
+        n = len(tr["time"])
+        x_end = float(tr["x"][-1]) if n else self._x0
+        distance = x_end - self._x0 + self._extrapolated
+        ep = self.config.episode
+        reward = distance / (ep.speed * ep.duration)
+        safe = self._log.first is None
+        # After an early stop the commands are steady: the remaining control steps keep the
+        # last step's within-limits flag.
+        total = n
+        within = self._within
+        if self._terminated in ("clear", "stall"):
+            rest = max(0, round((ep.duration - self._t) / self.control_dt))
+            total += rest
+            within += rest * int(self._last_within)
+        frac = within / total if total else 1.0
+        return RolloutResult(
+            reward=float(reward),
+            distance=float(distance),
+            safe=safe,
+            constraints=np.array([1.0 if safe else 0.0, frac]),
+            first_unsafe=self._log.first,
+            peaks=dict(self._log.peaks),
+            terminated=self._terminated,
+            sim_time=float(self._t),
+            traces=tr,
+            wall_time=_time.perf_counter() - self._wall0,
+        )
+
+    def run_policy(self, policy: LinearFlipperPolicy, seed: int | None = 0) -> RolloutResult:
+        """Reset, then run ``policy`` on the simulated IMU pitch and height ahead."""
+        obs = self.reset(seed=seed)
+        done = False
+        while not done:
+            cmd = policy.command(obs.pitch, obs.height_ahead)
+            obs, done = self.step(cmd.front, cmd.rear, within_limits=not cmd.saturated)
+        return self.result()
+
+
+def rollout(
+    omega: object,
+    seed: int | None = 0,
+    config: SimConfig | None = None,
+    height_source: HeightSourceFactory | None = None,
+    **episode_overrides: object,
+) -> RolloutResult:
+    """One Safe Traversal rollout of the 6-parameter policy ``omega`` in a fresh world.
+
+    ``episode_overrides`` replace fields of the episode config, e.g.
+    ``rollout(omega, early_termination=False)``."""
+    cfg = config if config is not None else load_config()
+    if episode_overrides:
+        cfg = cfg.replace(episode=episode_overrides)
+    policy = LinearFlipperPolicy(
+        omega, front_limits=cfg.rover.flipper_limits, rear_limits=cfg.rover.flipper_limits
+    )
+    env = SafeTraversalEpisode(cfg, height_source)
+    try:
+        return env.run_policy(policy, seed=seed)
+    finally:
+        env.close()

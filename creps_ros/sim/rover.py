@@ -1,0 +1,367 @@
+"""Tracked rover with four position-controlled flippers, built with ``createMultiBody``.
+
+Track model ("treadmill belts"): PyBullet exposes no conveyor-belt contact velocity, so
+each straight run of track is a thin *belt slab* on a prismatic joint, driven by a
+velocity motor at the track speed and reset to joint position 0 after every physics
+step (velocity kept).  Bullet's own implicit Coulomb friction then sees the belt
+surface moving at track speed relative to the body: traction, slip and stiction come
+out of the contact solver, with a handful of contacts instead of dozens of wheels.
+The round ends, where the belt turns, are driven wheels instead (four sprockets on the
+main axes, four flipper-tip wheels), because a translating slab cannot represent a surface
+that turns; the flipper side plates between them are frictionless caps.  Why, and what
+this gets wrong: docs/simulator.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+
+from creps_ros.sim.config import RoverConfig
+
+FLIPPER_JOINTS = (
+    "front_left_flipper_j",
+    "front_right_flipper_j",
+    "rear_left_flipper_j",
+    "rear_right_flipper_j",
+)
+
+
+def _quat_y(angle: float) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of a rotation by ``angle`` about +y."""
+    return (0.0, math.sin(angle / 2.0), 0.0, math.cos(angle / 2.0))
+
+
+def _quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+YAW_PI = (0.0, 0.0, 1.0, 0.0)
+CYL_ALONG_Y = (math.sin(math.pi / 4.0), 0.0, 0.0, math.cos(math.pi / 4.0))
+
+
+@dataclass(frozen=True)
+class FlipperGeometry:
+    """Tapered flipper outline in its own frame (x from pivot to tip, z up when flat)."""
+
+    #: Lower tangent of the pivot and tip circles: unit outward normal (x, z).
+    normal: tuple[float, float]
+    #: Tangent points on the pivot and tip circles (x, z).
+    t_pivot: tuple[float, float]
+    t_tip: tuple[float, float]
+
+    @property
+    def length(self) -> float:
+        return math.hypot(self.t_tip[0] - self.t_pivot[0], self.t_tip[1] - self.t_pivot[1])
+
+    @property
+    def angle(self) -> float:
+        """Inclination of the underside above the flipper axis [rad] (tip side higher)."""
+        return math.atan2(self.t_tip[1] - self.t_pivot[1], self.t_tip[0] - self.t_pivot[0])
+
+
+def flipper_geometry(cfg: RoverConfig) -> FlipperGeometry:
+    r1, r2, length = cfg.wheel_radius, cfg.flipper_tip_radius, cfg.flipper_length
+    nx = (r1 - r2) / length
+    nz = -math.sqrt(1.0 - nx * nx)
+    return FlipperGeometry(
+        normal=(nx, nz),
+        t_pivot=(r1 * nx, r1 * nz),
+        t_tip=(length + r2 * nx, r2 * nz),
+    )
+
+
+def _flipper_hull_vertices(cfg: RoverConfig, n: int = 8) -> list[list[float]]:
+    """Vertices of the tapered stadium (pivot circle + tip circle), extruded in y.  Both
+    circles are 3 mm inside the driven wheels there, so a wheel, not the cap, takes an edge."""
+    verts = []
+    half_w = cfg.flipper_width / 2.0
+    for cx, r in ((0.0, cfg.wheel_radius - 0.003),
+                  (cfg.flipper_length, cfg.flipper_tip_radius - 0.003)):
+        for k in range(n):
+            a = 2.0 * math.pi * k / n
+            for y in (-half_w, half_w):
+                verts.append([cx + r * math.cos(a), y, r * math.sin(a)])
+    return verts
+
+
+@dataclass(frozen=True)
+class LinkMap:
+    """Link indices of the multibody (``-1`` is the base)."""
+
+    scanner: int
+    track_belts: tuple[int, int]
+    wheels: tuple[int, int, int, int]
+    tips: tuple[int, int, int, int]
+    flippers: tuple[int, int, int, int]
+    flipper_belts: tuple[int, int, int, int]
+
+    @property
+    def belts(self) -> tuple[int, ...]:
+        return self.track_belts + self.flipper_belts
+
+
+class Rover:
+    """The rover in one ``BulletClient`` world: built once, then driven every step."""
+
+    def __init__(
+        self,
+        client: object,
+        cfg: RoverConfig,
+        position: tuple[float, float, float],
+        yaw: float = 0.0,
+    ) -> None:
+        self.client = client
+        self.cfg = cfg
+        self.geometry = flipper_geometry(cfg)
+        self._com_local = (cfg.com_offset[0], cfg.com_offset[1], cfg.body_z + cfg.com_offset[2])
+        self.body_id, self.links = self._build(position, yaw)
+        #: Belt speed signs: +1 where the belt's local x points forward (bottom runs back).
+        self._belt_sign = np.array([-1.0, -1.0, -1.0, -1.0, 1.0, 1.0])
+        self._belt_joints = list(self.links.belts)
+        self._zero_pos = [[0.0]] * len(self._belt_joints)
+        # Bound once: BulletClient.__getattr__ costs more than the call itself.
+        self._get_joint_states = client.getJointStates
+        self._reset_joint_states = client.resetJointStatesMultiDof
+        self._get_base_pose = client.getBasePositionAndOrientation
+        self._matrix = client.getMatrixFromQuaternion
+        self.track_speed = 0.0
+        self._configure_dynamics()
+        self.set_track_speed(0.0)
+
+    # ------------------------------------------------------------------ building
+    def _build(self, position: tuple[float, float, float], yaw: float) -> tuple[int, LinkMap]:
+        c, cfg = self.client, self.cfg
+        bx, by, bz = cfg.body_size
+        r = cfg.wheel_radius
+        body_shape = c.createCollisionShape(
+            pb.GEOM_BOX, halfExtents=[bx / 2, by / 2, bz / 2],
+            collisionFramePosition=[0, 0, cfg.body_z],
+        )
+        # Main track: one belt slab between the axes; the ends are driven sprocket wheels
+        # wide enough to carry the flipper's pivot end too.
+        track_belt_h = 2 * r + cfg.belt_protrusion
+        track_belt_shape = c.createCollisionShape(
+            pb.GEOM_BOX,
+            halfExtents=[cfg.axis_x, cfg.track_width / 2, track_belt_h / 2],
+            collisionFramePosition=[0, 0, -cfg.belt_protrusion / 2],
+        )
+        wheel_y0 = cfg.track_y - cfg.track_width / 2
+        wheel_y1 = cfg.flipper_y + cfg.flipper_width / 2
+        wheel_shape = c.createCollisionShape(
+            pb.GEOM_CYLINDER, radius=r, height=wheel_y1 - wheel_y0,
+            collisionFrameOrientation=CYL_ALONG_Y,
+        )
+        wheel_yc = (wheel_y0 + wheel_y1) / 2
+        hull_shape = c.createCollisionShape(pb.GEOM_MESH, vertices=_flipper_hull_vertices(cfg))
+        g = self.geometry
+        flipper_belt_shape = c.createCollisionShape(
+            pb.GEOM_BOX,
+            halfExtents=[g.length / 2, cfg.flipper_width / 2, cfg.belt_thickness / 2],
+        )
+        tip_shape = c.createCollisionShape(
+            pb.GEOM_CYLINDER, radius=cfg.flipper_tip_radius, height=cfg.flipper_width,
+            collisionFrameOrientation=CYL_ALONG_Y,
+        )
+        sx, sy, sz = cfg.scanner_size
+        scanner_shape = c.createCollisionShape(pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2])
+
+        masses, shapes, pos, orn, parents, types, axes = [], [], [], [], [], [], []
+
+        def add(mass, shape, p, o, parent, jtype, axis) -> int:
+            masses.append(mass)
+            shapes.append(shape)
+            pos.append(list(p))
+            orn.append(list(o))
+            parents.append(parent)
+            types.append(jtype)
+            axes.append(list(axis))
+            return len(masses) - 1  # link index
+
+        scanner = add(
+            cfg.scanner_mass, scanner_shape, [cfg.scanner_x, 0, cfg.body_z + bz / 2 + sz / 2],
+            (0, 0, 0, 1), 0, pb.JOINT_FIXED, (0, 0, 1),
+        )
+        belts, wheels = [], []
+        for side in (1.0, -1.0):
+            belts.append(add(cfg.track_mass, track_belt_shape, [0, side * cfg.track_y, 0],
+                             (0, 0, 0, 1), 0, pb.JOINT_PRISMATIC, (1, 0, 0)))
+        for front in (True, False):
+            for side in (1.0, -1.0):
+                x = cfg.axis_x if front else -cfg.axis_x
+                wheels.append(add(cfg.wheel_mass, wheel_shape, [x, side * wheel_yc, 0],
+                                  (0, 0, 0, 1), 0, pb.JOINT_REVOLUTE, (0, 1, 0)))
+        # Belt slab centre in the flipper frame: bottom face on the lower tangent, proud
+        # of it by the protrusion.
+        nx, nz = g.normal
+        off = cfg.belt_protrusion - cfg.belt_thickness / 2
+        mid = ((g.t_pivot[0] + g.t_tip[0]) / 2 + nx * off,
+               (g.t_pivot[1] + g.t_tip[1]) / 2 + nz * off)
+        belt_orn = _quat_y(-g.angle)
+        flippers, fbelts, tips = [], [], []
+        for front in (True, False):
+            for side in (1.0, -1.0):
+                x = cfg.axis_x if front else -cfg.axis_x
+                o = (0, 0, 0, 1) if front else YAW_PI
+                j = add(cfg.flipper_mass, hull_shape, [x, side * cfg.flipper_y, 0], o, 0,
+                        pb.JOINT_REVOLUTE, (0, -1, 0))
+                flippers.append(j)
+                fbelts.append(add(cfg.belt_mass, flipper_belt_shape, [mid[0], 0, mid[1]],
+                                  belt_orn, j + 1, pb.JOINT_PRISMATIC, (1, 0, 0)))
+                # Tip wheel: axis along the flipper frame's y, which is body -y for the
+                # (yawed) rear flippers, hence the sign, so one positive speed drives all.
+                tips.append(add(cfg.tip_wheel_mass, tip_shape, [cfg.flipper_length, 0, 0],
+                                (0, 0, 0, 1), j + 1, pb.JOINT_REVOLUTE,
+                                (0, 1, 0) if front else (0, -1, 0)))
+        n = len(masses)
+        quat = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+        body = c.createMultiBody(
+            baseMass=cfg.body_mass,
+            baseCollisionShapeIndex=body_shape,
+            baseVisualShapeIndex=-1,
+            basePosition=list(position),
+            baseOrientation=list(quat),
+            baseInertialFramePosition=[cfg.com_offset[0], cfg.com_offset[1],
+                                       cfg.body_z + cfg.com_offset[2]],
+            linkMasses=masses,
+            linkCollisionShapeIndices=shapes,
+            linkVisualShapeIndices=[-1] * n,
+            linkPositions=pos,
+            linkOrientations=orn,
+            linkInertialFramePositions=[[0, 0, 0]] * n,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+            linkParentIndices=parents,
+            linkJointTypes=types,
+            linkJointAxis=axes,
+            flags=pb.URDF_USE_SELF_COLLISION,
+        )
+        links = LinkMap(
+            scanner=scanner,
+            wheels=tuple(wheels),
+            tips=tuple(tips),
+            track_belts=tuple(belts),
+            flippers=tuple(flippers),
+            flipper_belts=tuple(fbelts),
+        )
+        # Self-collision: on for every pair except parts that overlap by construction.
+        off_pairs = [(scanner, -1)] + [(bl, -1) for bl in belts]
+        for k, (wh, fl, fb, tp) in enumerate(zip(wheels, flippers, fbelts, tips, strict=True)):
+            off_pairs += [(wh, belts[k % 2]), (wh, fl), (wh, fb), (fl, fb), (wh, -1),
+                          (tp, fl), (tp, fb)]
+        for a, b in off_pairs:
+            c.setCollisionFilterPair(body, body, a, b, enableCollision=0)
+        return body, links
+
+    def _configure_dynamics(self) -> None:
+        c, cfg, b, L = self.client, self.cfg, self.body_id, self.links
+        c.changeDynamics(b, -1, lateralFriction=cfg.body_friction)
+        c.changeDynamics(b, L.scanner, lateralFriction=cfg.scanner_friction)
+        for link in L.flippers:
+            c.changeDynamics(b, link, lateralFriction=cfg.cap_friction)
+        for link in L.belts + L.wheels:
+            c.changeDynamics(b, link, lateralFriction=cfg.belt_friction)
+        for link in L.tips:
+            c.changeDynamics(b, link, lateralFriction=cfg.tip_friction)
+        for link in range(c.getNumJoints(b)):
+            c.changeDynamics(b, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
+        c.changeDynamics(b, -1, linearDamping=0.0, angularDamping=0.0)
+        # Joints are created with a velocity motor of small force; flippers get theirs
+        # in set_flipper_targets, belts in set_track_speed.
+        for j in L.flippers:
+            c.resetJointState(b, j, 0.0)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Flipper joint names in link order (createMultiBody cannot name joints)."""
+        return FLIPPER_JOINTS
+
+    def joint_index(self, name: str) -> int:
+        return self.links.flippers[FLIPPER_JOINTS.index(name)]
+
+    # ------------------------------------------------------------------ actuation
+    def set_track_speed(self, speed: float) -> None:
+        """Drive all belts at ``speed`` [m/s] (forward positive), force-limited."""
+        self.track_speed = float(speed)
+        c, cfg = self.client, self.cfg
+        forces = [cfg.track_max_force] * 2 + [cfg.flipper_belt_max_force] * 4
+        c.setJointMotorControlArray(
+            self.body_id,
+            self._belt_joints,
+            pb.VELOCITY_CONTROL,
+            targetVelocities=list(self._belt_sign * self.track_speed),
+            forces=forces,
+        )
+        c.setJointMotorControlArray(
+            self.body_id,
+            list(self.links.wheels + self.links.tips),
+            pb.VELOCITY_CONTROL,
+            targetVelocities=[self.track_speed / cfg.wheel_radius] * 4
+            + [self.track_speed / cfg.flipper_tip_radius] * 4,
+            forces=[cfg.wheel_max_force * cfg.wheel_radius] * 4
+            + [cfg.wheel_max_force * cfg.flipper_tip_radius] * 4,
+        )
+
+    def recentre_belts(self) -> None:
+        """Put every belt slab back to joint position 0, keeping its velocity: called after
+        each physics step so the slab never leaves its track outline."""
+        states = self._get_joint_states(self.body_id, self._belt_joints)
+        self._reset_joint_states(
+            self.body_id,
+            self._belt_joints,
+            targetValues=self._zero_pos,
+            targetVelocities=[[s[1]] for s in states],
+        )
+
+    def set_flipper_targets(self, front: float, rear: float) -> None:
+        """Position-control the flipper pairs; the caller rate-limits the targets."""
+        cfg = self.cfg
+        self.client.setJointMotorControlArray(
+            self.body_id,
+            list(self.links.flippers),
+            pb.POSITION_CONTROL,
+            targetPositions=[front, front, rear, rear],
+            forces=[cfg.flipper_torque] * 4,
+            positionGains=[cfg.flipper_position_gain] * 4,
+            velocityGains=[1.0] * 4,
+        )
+
+    def set_flipper_angles(self, front: float, rear: float) -> None:
+        """Teleport the flippers (for placement before an episode starts)."""
+        for j, a in zip(self.links.flippers, (front, front, rear, rear), strict=True):
+            self.client.resetJointState(self.body_id, j, a)
+
+    # ------------------------------------------------------------------ state
+    def flipper_angles(self) -> np.ndarray:
+        states = self._get_joint_states(self.body_id, list(self.links.flippers))
+        return np.array([s[0] for s in states])
+
+    def origin_pose(self) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+        """``base_link`` origin and orientation (PyBullet reports the centre of mass)."""
+        com, quat = self._get_base_pose(self.body_id)
+        lx, ly, lz = self._com_local
+        if lx == 0.0 and ly == 0.0 and lz == 0.0:
+            return np.array(com), quat
+        m = self._matrix(quat)
+        return np.array([
+            com[0] - (m[0] * lx + m[1] * ly + m[2] * lz),
+            com[1] - (m[3] * lx + m[4] * ly + m[5] * lz),
+            com[2] - (m[6] * lx + m[7] * ly + m[8] * lz),
+        ]), quat
+
+    def footprint_offset(self) -> float:
+        """Height of ``base_link`` above the ground it stands on, when level [m]."""
+        return self.cfg.wheel_radius + self.cfg.belt_protrusion
+
+    def flat_tip_reach(self) -> float:
+        """Front flipper tip x (flat flippers) ahead of the base origin [m]."""
+        return self.cfg.axis_x + self.cfg.flipper_length + self.cfg.flipper_tip_radius

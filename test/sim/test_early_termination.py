@@ -1,0 +1,36 @@
+"""Early termination must not change the outcome: same safety verdict and first event, and
+the same reward within 0.01 (= 9 cm of the 9 m nominal distance), over policies that stall,
+grind, climb, descend with a lowered rear and tip over."""
+
+import numpy as np
+import pytest
+
+from creps_ros.sim.episode import rollout
+
+from .conftest import AGGRESSIVE, CLIMB, FLAT
+
+POLICIES = [
+    FLAT,
+    CLIMB,
+    AGGRESSIVE,
+    np.array([0.0, 0.0, -0.2, 0.0, 0.0, 0.0]),  # tips lowered: grinds at the face
+    np.array([-1.0, 3.0, 0.5, 0.0, -3.0, 0.2]),  # rear lowered on the descent
+    np.array([0.73, 9.78, -0.46, -2.04, 2.25, -0.89]),  # standing on the flipper tips
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k", range(len(POLICIES)))
+def test_early_terminated_episode_matches_the_full_one(config, k: int) -> None:
+    omega = POLICIES[k]
+    early = rollout(omega, seed=0, config=config)
+    full = rollout(omega, seed=0, config=config, early_termination=False)
+    assert full.terminated is None and full.sim_time == pytest.approx(30.0)
+    assert early.safe == full.safe
+    assert early.first_unsafe == full.first_unsafe
+    assert early.reward == pytest.approx(full.reward, abs=0.01)
+    assert np.array_equal(early.constraints[:1], full.constraints[:1])
+    assert early.constraints[1] == pytest.approx(full.constraints[1], abs=0.02)
+    # The traces of the early run are a prefix of the full run's (same physics).
+    n = len(early.traces["time"])
+    assert np.array_equal(early.traces["x"], full.traces["x"][:n])

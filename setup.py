@@ -32,6 +32,7 @@ setup(
     entry_points={
         "console_scripts": [
             "creps_demo = creps_ros.demo:main",
+            "flipper_controller = creps_ros.nodes.flipper_controller:main",
         ],
     },
 )

@@ -1,0 +1,21 @@
+# Parameters of the flipper_controller node (declared with descriptions and ranges in
+# creps_ros/nodes/flipper_controller.py; a test checks that the two agree).
+flipper_controller:
+  ros__parameters:
+    joint_names: [front_left_flipper_j, front_right_flipper_j, rear_left_flipper_j,
+                  rear_right_flipper_j]
+    rate_hz: 50.0
+    imu_timeout: 0.2
+    odom_timeout: 0.5
+    points_timeout: 1.0
+    safe_pose: [0.0, 0.0]
+    flipper_limits: [-1.0471975511965976, 1.5707963267948966]
+    laser_mount: [0.1, 0.0, 0.2, 0.0, 0.0, 0.0]
+    base_height: 0.09
+    lookahead: 0.20
+    front_offset: 0.25
+    map_resolution: 0.02
+    map_box_half_extent: 1.0
+    key_file: ""   # set per deployment, e.g. /etc/creps_ros/gate.key (chmod 600)
+    warn_period: 2.0
+    start_enabled: true

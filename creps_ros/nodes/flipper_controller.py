@@ -1,0 +1,219 @@
+"""flipper_controller: runs the certified 6-parameter flipper policy on the rover.
+
+Subscribes ``imu`` (sensor_msgs/Imu), ``points`` (sensor_msgs/PointCloud2, laser
+frame), ``odom`` (nav_msgs/Odometry) and ``certified_policy`` (std_msgs/String,
+gate certificates). Publishes ``flipper_position_controller/commands``
+(std_msgs/Float64MultiArray, ros2_control forward position controller: one value
+per joint in ``joint_names`` order), ``~/state`` ([pitch, height_ahead, front,
+rear, mode] with mode 1 = policy, 0 = safe pose), ``~/active_policy`` (JSON,
+transient local) and ``~/certificate_events`` (JSON: every accepted or rejected
+certificate with its reason). Services ``~/enable`` (std_srvs/SetBool) and
+``~/reset_map`` (std_srvs/Trigger).
+
+A command goes out on every IMU message (lowest latency) and, from a timer at
+``rate_hz``, whenever no IMU message has produced one for a period, so stale
+inputs still drive the flippers to the safe pose. All decisions are in
+:class:`creps_ros.control.flipper_loop.FlipperLoop`.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import Imu, PointCloud2
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import SetBool, Trigger
+
+from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig
+from creps_ros.core.flipper_policy import DEFAULT_LIMITS
+from creps_ros.nodes.conversions import cloud_to_points
+from creps_ros.nodes.params import ParamSpec, declare
+from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
+from creps_ros.safety.certificate import CertificateVerifier, KeyFileError, load_key
+
+JOINTS = ["front_left_flipper_j", "front_right_flipper_j", "rear_left_flipper_j",
+          "rear_right_flipper_j"]
+
+PARAMS = [
+    ParamSpec("joint_names", JOINTS, "flipper joints in command order; front joints get the "
+              "front angle, rear joints the rear angle (by the words front/rear in the name)"),
+    ParamSpec("rate_hz", 50.0, "watchdog rate: commands are re-sent at least this often",
+              1.0, 1000.0),
+    ParamSpec("imu_timeout", 0.2, "IMU older than this [s] -> safe pose", 0.001, 10.0),
+    ParamSpec("odom_timeout", 0.5, "odometry older than this [s] -> safe pose", 0.001, 10.0),
+    ParamSpec("points_timeout", 1.0, "point cloud older than this [s] -> safe pose",
+              0.001, 30.0),
+    ParamSpec("safe_pose", [0.0, 0.0], "flipper angles [rad] (front, rear) used whenever "
+              "the policy may not run", read_only=True),
+    ParamSpec("flipper_limits", list(DEFAULT_LIMITS), "joint limits [rad] (lower, upper) "
+              "for both pairs", read_only=True),
+    ParamSpec("laser_mount", [0.1, 0.0, 0.2, 0.0, 0.0, 0.0], "laser frame in base_link: "
+              "x, y, z [m], roll, pitch, yaw [rad] (tf2 is not on pip)"),
+    ParamSpec("base_height", 0.09, "height of base_link above the ground under the robot [m]",
+              0.0, 1.0),
+    ParamSpec("lookahead", 0.20, "terrain height is probed this far in front of the body [m]",
+              0.0, 2.0),
+    ParamSpec("front_offset", 0.25, "base_link origin to the body front [m]", 0.0, 2.0),
+    ParamSpec("map_resolution", 0.02, "octomap voxel size [m]", 0.005, 0.5),
+    ParamSpec("map_box_half_extent", 1.0, "the map is kept in a box of this half size [m] "
+              "around the sensor (bounded memory and update time)", 0.2, 20.0),
+    ParamSpec("key_file", "", "HMAC key shared with the safety gate (mode 0600)",
+              read_only=True),
+    ParamSpec("warn_period", 2.0, "minimum time between repeated watchdog warnings [s]",
+              0.0, 600.0),
+    ParamSpec("start_enabled", True, "run the policy as soon as one is certified"),
+]
+
+
+class FlipperController(Node):
+    def __init__(self) -> None:
+        super().__init__("flipper_controller")
+        p = declare(self, PARAMS)
+        self.joint_names = list(p["joint_names"])
+        self._front_mask = np.array(["front" in j for j in self.joint_names])
+        if not all(("front" in j) != ("rear" in j) for j in self.joint_names):
+            raise ValueError("every joint name must contain exactly one of 'front' / 'rear'")
+        map_cfg = TerrainMapConfig(
+            resolution=p["map_resolution"],
+            local_box_half_extents=(p["map_box_half_extent"], p["map_box_half_extent"], 0.75),
+            probe=ProbeConfig(front_offset=p["front_offset"], lookahead=p["lookahead"]))
+        cfg = LoopConfig(
+            imu_timeout=p["imu_timeout"], odom_timeout=p["odom_timeout"],
+            points_timeout=p["points_timeout"], safe_pose=tuple(p["safe_pose"]),
+            front_limits=tuple(p["flipper_limits"]), rear_limits=tuple(p["flipper_limits"]),
+            laser_mount=tuple(p["laser_mount"]), base_height=p["base_height"], map=map_cfg)
+        if not p["key_file"]:
+            raise ValueError("parameter key_file is required (the gate's HMAC key)")
+        self.loop = FlipperLoop(cfg, CertificateVerifier(load_key(p["key_file"])))
+        self.loop.enabled = bool(p["start_enabled"])
+        self.warn_period = p["warn_period"]
+        self._last_warn = {}
+        self._last_cmd_time = -1e18
+        self._period = 1.0 / p["rate_hz"]
+
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                             reliability=ReliabilityPolicy.RELIABLE)
+        self.cmd_pub = self.create_publisher(
+            Float64MultiArray, "flipper_position_controller/commands", 10)
+        self.state_pub = self.create_publisher(Float64MultiArray, "~/state", 10)
+        self.policy_pub = self.create_publisher(String, "~/active_policy", latched)
+        self.event_pub = self.create_publisher(String, "~/certificate_events", 10)
+        self.create_subscription(Imu, "imu", self.imu_callback, qos_profile_sensor_data)
+        self.create_subscription(Odometry, "odom", self.odom_callback, qos_profile_sensor_data)
+        self.create_subscription(PointCloud2, "points", self.points_callback,
+                                 qos_profile_sensor_data)
+        self.create_subscription(String, "certified_policy", self.certificate_callback,
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_service(SetBool, "~/enable", self.enable_callback)
+        self.create_service(Trigger, "~/reset_map", self.reset_map_callback)
+        self.create_timer(self._period, self.watchdog_callback)
+        self.get_logger().info(
+            f"flipper controller up: joints {self.joint_names}, safe pose {cfg.safe_pose}, "
+            f"waiting for a certified policy")
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------- callbacks
+
+    def imu_callback(self, msg: Imu) -> None:
+        now = self._now()
+        o = msg.orientation
+        self.loop.on_imu(now, (o.x, o.y, o.z, o.w))
+        self._publish(self.loop.step(now), now)
+
+    def odom_callback(self, msg: Odometry) -> None:
+        p, o = msg.pose.pose.position, msg.pose.pose.orientation
+        self.loop.on_odom(self._now(), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+
+    def points_callback(self, msg: PointCloud2) -> None:
+        try:
+            pts = cloud_to_points(msg)
+        except ValueError as exc:
+            self._warn("cloud", f"dropped a malformed point cloud: {exc}")
+            return
+        dropped = self.loop.on_points(self._now(), pts)
+        if dropped:
+            self._warn("nan_points", f"dropped {dropped} non-finite points of {len(pts)}")
+
+    def certificate_callback(self, msg: String) -> None:
+        now = self._now()
+        ok, reason = self.loop.offer_certificate(msg.data, now)
+        event = {"time": now, "accepted": ok, "reason": reason}
+        if ok:
+            cert = self.loop.certificate
+            event.update(candidate_id=cert.candidate_id, omega=list(cert.omega))
+            self.get_logger().info(f"certificate accepted: {reason}, omega {list(cert.omega)}")
+            self.policy_pub.publish(String(data=json.dumps(
+                {"candidate_id": cert.candidate_id, "omega": list(cert.omega),
+                 "model_id": cert.model_id, "activated_at": now})))
+        else:
+            self.get_logger().warning(f"certificate rejected ({reason}); keeping the "
+                                      f"previous policy")
+        self.event_pub.publish(String(data=json.dumps(event)))
+
+    def watchdog_callback(self) -> None:
+        now = self._now()
+        if now - self._last_cmd_time >= self._period * 0.999:
+            self._publish(self.loop.step(now), now)
+
+    def enable_callback(self, req: SetBool.Request, resp: SetBool.Response):
+        self.loop.enabled = bool(req.data)
+        resp.success = True
+        resp.message = "enabled" if req.data else "disabled: flippers held at the safe pose"
+        self.get_logger().info(resp.message)
+        return resp
+
+    def reset_map_callback(self, req: Trigger.Request, resp: Trigger.Response):
+        self.loop.reset_map()
+        resp.success, resp.message = True, "terrain map cleared"
+        return resp
+
+    # ------------------------------------------------------------- output
+
+    def _publish(self, out: ControlOutput, now: float) -> None:
+        cmd = np.where(self._front_mask, out.front, out.rear)
+        self.cmd_pub.publish(Float64MultiArray(data=cmd.tolist()))
+        self.state_pub.publish(Float64MultiArray(data=[
+            out.pitch, out.height_ahead, out.front, out.rear,
+            1.0 if out.mode == "policy" else 0.0]))
+        self._last_cmd_time = now
+        if out.reasons and out.reasons != ("no certified policy",):
+            self._warn("watchdog", "safe pose: " + "; ".join(out.reasons))
+
+    def _warn(self, key: str, text: str) -> None:
+        now = self._now()
+        if now - self._last_warn.get(key, -1e18) >= self.warn_period:
+            self._last_warn[key] = now
+            self.get_logger().warning(text)
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = FlipperController()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, KeyFileError) as exc:
+        print(f"flipper_controller: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

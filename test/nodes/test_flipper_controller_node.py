@@ -1,0 +1,124 @@
+"""flipper_controller as a real process on Fast DDS: watchdog and certificates."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Imu, PointCloud2
+from std_msgs.msg import Float64MultiArray, Header, String
+
+from creps_ros.nodes.conversions import points_to_cloud
+from creps_ros.safety.certificate import generate_key_file, issue, load_key
+from test.nodes.harness import NodeProcess, RosDriver, next_domain_id
+
+OMEGA = [0.5, 2.0, 0.3, 0.0, 0.0, -0.2]
+
+
+def flat_ground_scan() -> np.ndarray:
+    """Ground points ahead of a base at the origin, in the laser frame (mount 0.1, 0, 0.2;
+    base_link 0.09 above ground)."""
+    xs, ys = np.meshgrid(np.linspace(0.2, 1.2, 60), np.linspace(-0.3, 0.3, 20))
+    world = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    return world - np.array([0.1, 0.0, 0.29])
+
+
+@pytest.fixture
+def graph(tmp_path):
+    domain = next_domain_id()
+    key_path = generate_key_file(tmp_path / "gate.key")
+    node = NodeProcess("creps_ros.nodes.flipper_controller", domain, tmp_path, [
+        "--params-file", "config/flipper_controller.yaml",
+        "-p", f"key_file:={key_path}", "-p", "imu_timeout:=0.3", "-p", "rate_hz:=20.0"])
+    driver = RosDriver(domain)
+    yield driver, node, load_key(key_path)
+    driver.close()
+    node.stop()
+
+
+def test_watchdog_and_certificates_across_processes(graph):
+    driver, proc, key = graph
+    n = driver.node
+    imu_pub = n.create_publisher(Imu, "imu", 10)
+    odom_pub = n.create_publisher(Odometry, "odom", 10)
+    cloud_pub = n.create_publisher(PointCloud2, "points", 10)
+    cert_pub = n.create_publisher(String, "certified_policy", 10)
+    commands, events = [], []
+    n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
+                          lambda m: commands.append(list(m.data)), 50)
+    n.create_subscription(String, "flipper_controller/certificate_events",
+                          lambda m: events.append(json.loads(m.data)), 10)
+    assert driver.pump(20.0, until=lambda: cert_pub.get_subscription_count() > 0
+                       and len(commands) > 0), proc.log()
+
+    pitch = -0.1
+    imu_on = {"on": True}
+
+    def publish_inputs():
+        now = n.get_clock().now().to_msg()
+        odom = Odometry()
+        odom.header.stamp = now
+        odom.pose.pose.position.z = 0.09
+        odom.pose.pose.orientation.w = 1.0
+        odom_pub.publish(odom)
+        if imu_on["on"]:
+            imu = Imu()
+            imu.header.stamp = now
+            imu.orientation.y, imu.orientation.w = math.sin(pitch / 2), math.cos(pitch / 2)
+            imu_pub.publish(imu)
+        cloud_pub.publish(points_to_cloud(flat_ground_scan(), Header(frame_id="laser")))
+
+    # inputs but no certified policy: the safe pose
+    driver.pump(1.0, publish_inputs)
+    assert commands[-1] == [0.0, 0.0, 0.0, 0.0]
+
+    # a forged certificate is rejected, nothing changes
+    forged = issue(bytes(32), [0, 0, 1.4, 0, 0, 1.4], candidate_id="forged", now=0.0,
+                   validity_s=1e3, model_id="m")
+    genuine = issue(key, OMEGA, candidate_id="genuine", now=driver.node.get_clock().now()
+                    .nanoseconds * 1e-9, validity_s=60.0, model_id="m")
+    cert_pub.publish(String(data=forged))
+    assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 1)
+    assert not events[0]["accepted"] and "bad_mac" in events[0]["reason"]
+    driver.pump(0.5, publish_inputs)
+    assert commands[-1] == [0.0, 0.0, 0.0, 0.0]
+
+    # the genuine one is accepted and the policy runs
+    cert_pub.publish(String(data=genuine))
+    assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 2)
+    assert events[1]["accepted"] and events[1]["candidate_id"] == "genuine"
+    driver.pump(1.0, publish_inputs)
+    front = 0.5 * pitch + 2.0 * 0.0 + 0.3
+    assert commands[-1][0] == pytest.approx(front, abs=0.07)  # height ahead ~0 +- voxel
+    assert commands[-1][2] == pytest.approx(-0.2)
+    assert commands[-1][0] == commands[-1][1] and commands[-1][2] == commands[-1][3]
+
+    # replaying the genuine certificate is rejected, the policy stays
+    cert_pub.publish(String(data=genuine))
+    assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 3)
+    assert not events[2]["accepted"] and "replayed" in events[2]["reason"]
+
+    # the IMU stops: the watchdog falls back to the safe pose ...
+    imu_on["on"] = False
+    driver.pump(1.0, publish_inputs)
+    assert commands[-1] == [0.0, 0.0, 0.0, 0.0]
+    # ... and recovers by itself when it resumes
+    imu_on["on"] = True
+    driver.pump(1.0, publish_inputs)
+    assert commands[-1][2] == pytest.approx(-0.2)
+    assert "imu stale" in proc.log()
+
+
+def test_missing_key_file_is_a_clear_error(tmp_path):
+    domain = next_domain_id()
+    node = NodeProcess("creps_ros.nodes.flipper_controller", domain, tmp_path,
+                       ["--params-file", "config/flipper_controller.yaml",
+                        "-p", f"key_file:={tmp_path / 'nope.key'}"])
+    node.proc.wait(30)
+    assert node.proc.returncode == 1
+    log = node.log()
+    assert "key file not found" in log and "Traceback" not in log
+    node.stop()

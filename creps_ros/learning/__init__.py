@@ -1,0 +1,1 @@
+"""The learner's logic and state (no rclpy): what the learner node runs."""

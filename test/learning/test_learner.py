@@ -1,0 +1,103 @@
+"""Learner state: persisted after every change, resumes, never mixes sim into real updates."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from creps_ros.core.gaussian import LinearGaussianPolicy
+from creps_ros.core.problems import SafeRegionProblem
+from creps_ros.core.search import CrepsSettings
+from creps_ros.learning.learner import Learner
+from creps_ros.learning.store import LearnerStore, StateError
+
+SETTINGS = CrepsSettings(epsilon=0.5, min_expected=(0.8, 0.9), n_samples=20)
+
+
+def new_learner(path, seed=0) -> Learner:
+    policy = LinearGaussianPolicy(np.zeros(6), 0.36 * np.eye(6))
+    return Learner(LearnerStore(path), SETTINGS, policy, seed)
+
+
+def run_real_episodes(learner: Learner, n: int, seed: int = 0) -> None:
+    problem = SafeRegionProblem()
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        cid, omega = learner.propose()
+        r, c = problem.evaluate(omega[None], None, rng)
+        learner.record_episode(cid, omega, float(r[0]), [1.0, float(c[0, 1])])
+
+
+def test_update_changes_policy_and_persists(tmp_path):
+    learner = new_learner(tmp_path)
+    run_real_episodes(learner, 10)
+    before = learner.policy.mean().copy()
+    summary = learner.update()
+    assert summary["n_episodes"] == 10 and summary["kl"] <= 0.5 + 1e-6
+    assert not np.allclose(learner.policy.mean(), before)
+    again = new_learner(tmp_path)
+    assert again.resumed
+    np.testing.assert_array_equal(again.policy.mean(), learner.policy.mean())
+    assert len(again.episodes) == 10 and again.pending_real_episodes() == []
+    assert len(LearnerStore(tmp_path).read_jsonl(tmp_path / "updates.jsonl")) == 1
+
+
+def test_restart_mid_run_loses_nothing_and_continues_the_random_stream(tmp_path):
+    a = new_learner(tmp_path / "a")
+    run_real_episodes(a, 4)
+    a_next = [a.propose()[1] for _ in range(3)]
+
+    b = new_learner(tmp_path / "b")
+    run_real_episodes(b, 4)
+    del b  # "crash"
+    b2 = new_learner(tmp_path / "b", seed=999)  # the seed is ignored on resume
+    assert len(b2.pending_real_episodes()) == 4
+    b_next = [b2.propose()[1] for _ in range(3)]
+    np.testing.assert_array_equal(np.array(a_next), np.array(b_next))
+
+
+def test_truncated_last_line_is_skipped_and_repaired(tmp_path):
+    learner = new_learner(tmp_path)
+    run_real_episodes(learner, 3)
+    with open(tmp_path / "episodes.jsonl", "a") as fh:
+        fh.write('{"episode_id": 3, "cand')  # killed mid-write
+    again = new_learner(tmp_path)
+    assert len(again.episodes) == 3
+    run_real_episodes(again, 1)
+    lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 4 and all(json.loads(x) for x in lines)
+
+
+def test_corrupt_record_in_the_middle_is_an_error_naming_the_line(tmp_path):
+    learner = new_learner(tmp_path)
+    run_real_episodes(learner, 2)
+    lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
+    (tmp_path / "episodes.jsonl").write_text(lines[0] + "\n{garbage\n" + lines[1] + "\n")
+    with pytest.raises(StateError, match="episodes.jsonl:2"):
+        new_learner(tmp_path)
+
+
+def test_sim_phase_persists_each_iteration_and_real_update_ignores_sim(tmp_path):
+    learner = new_learner(tmp_path)
+    problem = SafeRegionProblem()
+    rng = np.random.default_rng(1)
+    records = learner.learn_in_sim(lambda om, ctx: problem.evaluate(om, ctx, rng), 2)
+    assert len(records) == 2 and learner.iteration == 2
+    resumed = new_learner(tmp_path)
+    np.testing.assert_array_equal(resumed.policy.mean(), learner.policy.mean())
+    with pytest.raises(ValueError, match="real episodes"):
+        resumed.update()  # no real data yet: simulated rewards are never used
+    run_real_episodes(resumed, 5)
+    assert resumed.update()["n_episodes"] == 5
+
+
+def test_bad_episodes_are_rejected(tmp_path):
+    learner = new_learner(tmp_path)
+    cid, omega = learner.propose()
+    with pytest.raises(ValueError, match="finite"):
+        learner.record_episode(cid, omega, float("nan"), [1.0, 1.0])
+    with pytest.raises(ValueError, match="constraint"):
+        learner.record_episode(cid, omega, 0.5, [1.0])
+    assert learner.episodes == []

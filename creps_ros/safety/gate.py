@@ -1,0 +1,157 @@
+"""The safety gate's logic without ROS: a bounded queue, a worker, verdicts, certificates.
+
+Every candidate gets exactly one verdict: ``safe`` (with a signed certificate),
+``unsafe`` (which variant failed, with which event), or ``rejected`` (malformed
+input, or the queue was full — a burst never grows memory without limit). The
+evaluation runs on a worker thread (its rollouts in a process pool), so the node's
+executor stays responsive while a verdict is being computed.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from creps_ros.core.flipper_policy import validate_omega
+from creps_ros.safety.certificate import issue
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What the cautious simulator says about one policy."""
+
+    safe: bool
+    reward: float
+    constraints: tuple[float, ...]
+    failing_variant: str | None = None
+    event: str | None = None
+    margins: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GateVerdict:
+    candidate_id: str
+    status: str                       # "safe" | "unsafe" | "rejected"
+    reason: str
+    omega: tuple[float, ...] | None
+    evaluation: Evaluation | None
+    seconds: float
+    certificate: str | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        ev = self.evaluation
+        return {
+            "candidate_id": self.candidate_id, "status": self.status, "reason": self.reason,
+            "omega": list(self.omega) if self.omega is not None else None,
+            "reward": ev.reward if ev else None,
+            "constraints": list(ev.constraints) if ev else None,
+            "failing_variant": ev.failing_variant if ev else None,
+            "event": ev.event if ev else None,
+            "margins": dict(ev.margins) if ev else {},
+            "seconds": self.seconds,
+        }
+
+
+def parse_candidate(text: str) -> tuple[str, np.ndarray]:
+    """``{"candidate_id": str, "omega": [6 numbers]}`` -> (id, omega) or ValueError."""
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"candidate is not JSON: {exc}") from exc
+    if not isinstance(doc, dict) or "omega" not in doc or "candidate_id" not in doc:
+        raise ValueError("candidate must be an object with candidate_id and omega")
+    try:
+        omega = np.asarray(doc["omega"], dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"omega is not numeric: {exc}") from exc
+    return str(doc["candidate_id"]), validate_omega(omega)
+
+
+class SafetyGate:
+    """Bounded queue + one worker thread; results go to ``on_verdict`` (any thread)."""
+
+    def __init__(self, evaluate: Callable[[np.ndarray], Evaluation], key: bytes, *,
+                 model_id: str, clock: Callable[[], float], validity_s: float = 60.0,
+                 max_queue: int = 8, on_verdict: Callable[[GateVerdict], None]) -> None:
+        self.evaluate = evaluate
+        self._key = key
+        self.model_id = model_id
+        self.clock = clock
+        self.validity_s = validity_s
+        self.on_verdict = on_verdict
+        self._queue: queue.Queue = queue.Queue(maxsize=max_queue)
+        self._stop = threading.Event()
+        self.processed = 0
+        self.busy_with: str | None = None
+        self._worker = threading.Thread(target=self._run, name="safety_gate", daemon=True)
+        self._worker.start()
+
+    def submit(self, text: str) -> None:
+        """Queue a candidate (JSON); malformed or overflowing ones get a verdict at once."""
+        t0 = time.perf_counter()
+        try:
+            cid, omega = parse_candidate(text)
+        except ValueError as exc:
+            cid = _best_effort_id(text)
+            self.on_verdict(GateVerdict(cid, "rejected", f"malformed candidate: {exc}", None,
+                                        None, time.perf_counter() - t0))
+            return
+        try:
+            self._queue.put_nowait((cid, omega))
+        except queue.Full:
+            self.on_verdict(GateVerdict(
+                cid, "rejected", f"queue full ({self._queue.maxsize} waiting); resubmit later",
+                tuple(omega), None, time.perf_counter() - t0))
+
+    @property
+    def queue_length(self) -> int:
+        return self._queue.qsize()
+
+    def close(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        self._worker.join(timeout)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                cid, omega = self._queue.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            self.busy_with = cid
+            t0 = time.perf_counter()
+            try:
+                ev = self.evaluate(omega)
+            except Exception as exc:  # the gate must answer, and never certify on error
+                verdict = GateVerdict(cid, "rejected", f"evaluation failed: {exc!r}",
+                                      tuple(omega), None, time.perf_counter() - t0)
+            else:
+                seconds = time.perf_counter() - t0
+                if ev.safe:
+                    cert = issue(self._key, omega, candidate_id=cid, now=self.clock(),
+                                 validity_s=self.validity_s, model_id=self.model_id)
+                    verdict = GateVerdict(cid, "safe", "safe in every variant", tuple(omega),
+                                          ev, seconds, cert)
+                else:
+                    verdict = GateVerdict(
+                        cid, "unsafe", f"unsafe: {ev.event} in variant {ev.failing_variant}",
+                        tuple(omega), ev, seconds)
+            self.processed += 1
+            self.busy_with = None
+            self.on_verdict(verdict)
+
+
+def _best_effort_id(text: str) -> str:
+    try:
+        doc = json.loads(text)
+        if isinstance(doc, dict) and "candidate_id" in doc:
+            return str(doc["candidate_id"])
+    except (json.JSONDecodeError, TypeError):
+        pass
+    return "unknown"

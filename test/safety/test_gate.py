@@ -1,0 +1,102 @@
+"""Safety gate logic: one verdict per candidate, bounded queue, certify only safe ones."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from creps_ros.safety.certificate import CertificateVerifier
+from creps_ros.safety.gate import Evaluation, SafetyGate
+
+KEY = bytes(range(32))
+
+
+def fake_sim(omega: np.ndarray) -> Evaluation:
+    """Stand-in for the cautious simulator: 'unsafe' when the front bias is above 1."""
+    if omega[2] > 1.0:
+        return Evaluation(False, 0.3, (0.0, 1.0), "friction_low", "tip_over")
+    return Evaluation(True, 0.9, (1.0, 1.0), margins={"hit": 0.5})
+
+
+def make_gate(evaluate=fake_sim, max_queue=8):
+    verdicts, done = [], threading.Event()
+
+    def on_verdict(v):
+        verdicts.append(v)
+        done.set()
+
+    gate = SafetyGate(evaluate, KEY, model_id="test", clock=time.time, max_queue=max_queue,
+                      on_verdict=on_verdict)
+    return gate, verdicts
+
+
+def wait_for(verdicts, n, timeout=10.0):
+    end = time.time() + timeout
+    while len(verdicts) < n and time.time() < end:
+        time.sleep(0.01)
+    assert len(verdicts) >= n
+
+
+def cand(cid, bias=0.2):
+    return json.dumps({"candidate_id": cid, "omega": [0, 3, bias, 0, 0, 0]})
+
+
+def test_safe_candidate_gets_a_valid_certificate_and_unsafe_none():
+    gate, verdicts = make_gate()
+    gate.submit(cand("a"))
+    gate.submit(cand("b", bias=1.5))
+    wait_for(verdicts, 2)
+    by_id = {v.candidate_id: v for v in verdicts}
+    assert by_id["a"].status == "safe"
+    cert = CertificateVerifier(KEY).verify(by_id["a"].certificate, now=time.time())
+    assert list(cert.omega) == [0, 3, 0.2, 0, 0, 0] and cert.candidate_id == "a"
+    assert by_id["b"].status == "unsafe" and by_id["b"].certificate is None
+    assert "tip_over" in by_id["b"].reason and "friction_low" in by_id["b"].reason
+    gate.close()
+
+
+@pytest.mark.parametrize("text", ["not json", "{}", json.dumps({"candidate_id": "x"}),
+                                  json.dumps({"candidate_id": "x", "omega": [1, 2]}),
+                                  json.dumps({"candidate_id": "x", "omega": [0] * 5 + [None]})])
+def test_malformed_candidates_are_rejected_with_a_reason(text):
+    gate, verdicts = make_gate()
+    gate.submit(text)
+    wait_for(verdicts, 1)
+    assert verdicts[0].status == "rejected" and "malformed" in verdicts[0].reason
+    gate.close()
+
+
+def test_burst_is_bounded_and_every_candidate_gets_a_verdict():
+    release = threading.Event()
+
+    def slow(omega):
+        release.wait(5.0)
+        return fake_sim(omega)
+
+    gate, verdicts = make_gate(slow, max_queue=3)
+    for i in range(20):
+        gate.submit(cand(f"c{i}"))
+    assert gate.queue_length <= 3
+    time.sleep(0.2)
+    rejected = [v for v in verdicts if v.status == "rejected"]
+    assert len(rejected) >= 20 - 3 - 1 and all("queue full" in v.reason for v in rejected)
+    release.set()
+    wait_for(verdicts, 20)
+    assert sorted(v.candidate_id for v in verdicts) == sorted(f"c{i}" for i in range(20))
+    gate.close()
+
+
+def test_evaluation_error_never_certifies():
+    def broken(omega):
+        raise RuntimeError("pybullet died")
+
+    gate, verdicts = make_gate(broken)
+    gate.submit(cand("a"))
+    wait_for(verdicts, 1)
+    assert verdicts[0].status == "rejected" and verdicts[0].certificate is None
+    assert "pybullet died" in verdicts[0].reason
+    gate.close()

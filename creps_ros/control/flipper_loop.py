@@ -53,6 +53,8 @@ class ControlOutput:
     reasons: tuple[str, ...]
     pitch: float
     height_ahead: float
+    #: the policy asked for an angle beyond the joint limits (clipped)
+    saturated: bool = False
 
 
 class FlipperLoop:
@@ -156,4 +158,4 @@ class FlipperLoop:
             front, rear = c.safe_pose
             return ControlOutput(front, rear, "safe", tuple(reasons), pitch, height)
         cmd = self.policy.command(pitch, height)
-        return ControlOutput(cmd.front, cmd.rear, "policy", (), pitch, height)
+        return ControlOutput(cmd.front, cmd.rear, "policy", (), pitch, height, cmd.saturated)

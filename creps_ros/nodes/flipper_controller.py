@@ -5,7 +5,8 @@ frame), ``odom`` (nav_msgs/Odometry) and ``certified_policy`` (std_msgs/String,
 gate certificates). Publishes ``flipper_position_controller/commands``
 (std_msgs/Float64MultiArray, ros2_control forward position controller: one value
 per joint in ``joint_names`` order), ``~/state`` ([pitch, height_ahead, front,
-rear, mode] with mode 1 = policy, 0 = safe pose), ``~/active_policy`` (JSON,
+rear, mode, saturated] with mode 1 = policy, 0 = safe pose; saturated 1 when the
+policy asked for more than the joint limits), ``~/active_policy`` (JSON,
 transient local) and ``~/certificate_events`` (JSON: every accepted or rejected
 certificate with its reason). Services ``~/enable`` (std_srvs/SetBool) and
 ``~/reset_map`` (std_srvs/Trigger).
@@ -183,7 +184,7 @@ class FlipperController(Node):
         self.cmd_pub.publish(Float64MultiArray(data=cmd.tolist()))
         self.state_pub.publish(Float64MultiArray(data=[
             out.pitch, out.height_ahead, out.front, out.rear,
-            1.0 if out.mode == "policy" else 0.0]))
+            1.0 if out.mode == "policy" else 0.0, 1.0 if out.saturated else 0.0]))
         self._last_cmd_time = now
         if out.reasons and out.reasons != ("no certified policy",):
             self._warn("watchdog", "safe pose: " + "; ".join(out.reasons))

@@ -71,6 +71,9 @@ class FlipperLoop:
         self._odom: tuple[float, Pose] | None = None      # (time, base_link pose)
         self._points_time: float | None = None
         self._bad_input: dict[str, float] = {}            # input -> time of last bad value
+        self._height = None                               # cached HeightQuery
+        self._height_pose: Pose | None = None             # pose it was computed at
+        self._requery_dist = 0.5 * config.map.resolution
         x, y, z, r, p, yw = config.laser_mount
         self._mount = Pose(np.array([x, y, z], float), quaternion_from_euler(r, p, yw))
 
@@ -93,8 +96,13 @@ class FlipperLoop:
             self._bad_input["odom"] = now
             return
         q = np.asarray(quaternion_xyzw, float)
-        self._odom = (now, Pose(np.asarray(position, float), q / np.linalg.norm(q)))
+        pose = Pose(np.asarray(position, float), q / np.linalg.norm(q))
+        self._odom = (now, pose)
         self._bad_input.pop("odom", None)
+        if self._height_pose is None or (
+                np.linalg.norm(pose.position - self._height_pose.position) > self._requery_dist
+                or abs(float(np.dot(pose.orientation, self._height_pose.orientation))) < 0.99995):
+            self._refresh_height()
 
     def on_points(self, now: float, points_sensor: np.ndarray) -> int:
         """Insert a scan (laser frame) at the latest odometry pose; returns points dropped."""
@@ -103,11 +111,24 @@ class FlipperLoop:
         sensor_pose = compose_poses(self._odom[1], self._mount)
         stats = self.map.insert_scan_sensor_frame(points_sensor, sensor_pose)
         self._points_time = now
+        self._refresh_height()
         return stats.n_nonfinite
+
+    def _refresh_height(self) -> None:
+        """Query the map for the height ahead; cached, because a query costs ~1 ms and the
+        answer only changes with a new scan or when the robot has moved (half a voxel)."""
+        if self._odom is None:
+            return
+        pose = self._odom[1]
+        self._height = self.map.height_ahead(
+            pose, reference_z=float(pose.position[2]) - self.config.base_height)
+        self._height_pose = pose
 
     def reset_map(self) -> None:
         self.map.reset()
         self._points_time = None
+        self._height = None
+        self._height_pose = None
 
     def offer_certificate(self, wire: str, now: float) -> tuple[bool, str]:
         """Activate the certified policy if its certificate verifies; else keep the old one."""
@@ -147,13 +168,13 @@ class FlipperLoop:
             reasons.append("no point cloud yet")
         elif now - self._points_time > c.points_timeout:
             reasons.append(f"point cloud stale ({now - self._points_time:.2f} s)")
-        if self._odom is not None:
-            q = self.map.height_ahead(self._odom[1], reference_z=float(self._odom[1].position[2])
-                                      - c.base_height)
-            if q.ok:
-                height = q.height
+        if self._height is None:
+            reasons.append("terrain ahead not measured yet")
+        else:
+            if self._height.ok:
+                height = self._height.height
             else:
-                reasons.append(f"terrain ahead {q.status.value}")
+                reasons.append(f"terrain ahead {self._height.status.value}")
         if reasons or self.policy is None:
             front, rear = c.safe_pose
             return ControlOutput(front, rear, "safe", tuple(reasons), pitch, height)

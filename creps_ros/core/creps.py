@@ -45,6 +45,7 @@ KL bound is never violated.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,7 +59,7 @@ __all__ = ["CrepsResult", "SolverOptions", "dual_value_and_grad", "kl_divergence
 class SolverOptions:
     """Numerical settings of the dual solver (defaults suit any reward scale)."""
 
-    max_iterations: int = 100
+    max_iterations: int = 300
     #: projected-gradient tolerance in normalised units (rewards / constraints in std units)
     gradient_tolerance: float = 1e-9
     #: a constraint counts as met if its expected value is >= bound - this (raw units x spread)
@@ -172,29 +173,45 @@ def _as_2d(name: str, arr: object, n: int) -> np.ndarray:
     return a
 
 
-def _spread(values: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Per-column standard deviation under q, with a safe fallback for constants."""
-    mean = q @ values
-    std = np.sqrt(np.maximum(q @ (values - mean) ** 2, 0.0))
-    fallback = np.maximum(np.abs(values).max(axis=0), 1.0)
-    return np.where(std > 1e-12 * fallback, std, fallback)
+def _scaled_spread(values: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column (magnitude, std/magnitude) under q, safe from overflow at any scale.
+
+    Columns are divided by their largest magnitude before squaring, so values up to
+    the float limit work; a column is constant when its relative spread is at
+    round-off level (std <= 1e-12 x max |v|), whatever its absolute scale.
+    """
+    mag = np.abs(values).max(axis=0)
+    mag = np.where(mag > 0, mag, 1.0)
+    v = values / mag
+    mean = q @ v
+    rel = np.sqrt(np.maximum(q @ (v - mean) ** 2, 0.0))
+    return mag, rel
 
 
 def _whiten_features(phi: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centre phi at its q-mean and whiten; drop directions without variance.
 
+    Columns are standardised first, so a feature with a tiny unit (1e-7 of another's
+    spread) keeps its matching; then directions of the correlation matrix at
+    round-off level (collinear or constant features) are dropped — matching them
+    is implied by the others and by normalisation.
     Returns (whitened (N, k), phi_hat (d,), back-map (d, k)) with
     whitened = (phi - phi_hat) @ back_map.
     """
     phi_hat = q @ phi
     if phi.shape[1] == 0:
         return np.zeros((phi.shape[0], 0)), phi_hat, np.zeros((0, 0))
-    centred = phi - phi_hat
-    cov = centred.T @ (centred * q[:, None])
+    mag, rel = _scaled_spread(phi, q)
+    live = rel > 1e-12
+    scale = np.where(live, mag * rel, 1.0)
+    std = (phi - phi_hat) / scale
+    std[:, ~live] = 0.0
+    cov = std.T @ (std * q[:, None])
     vals, vecs = np.linalg.eigh(cov)
-    keep = vals > 1e-12 * max(vals.max(), 1e-300)
-    back = vecs[:, keep] / np.sqrt(vals[keep])
-    return centred @ back, phi_hat, back
+    keep = vals > 1e-10 * max(vals.max(), 1e-300)
+    back = (vecs[:, keep] / np.sqrt(vals[keep])) / scale[:, None]
+    back[~live, :] = 0.0
+    return (phi - phi_hat) @ back, phi_hat, back
 
 
 def _tilted(z: np.ndarray, log_q: np.ndarray, alpha: float) -> tuple[np.ndarray, float]:
@@ -274,16 +291,31 @@ class _NewtonResult:
 
 
 def _projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                      opts: SolverOptions) -> _NewtonResult:
+                      opts: SolverOptions,
+                      stop: Callable[[np.ndarray, bool], bool] | None = None
+                      ) -> _NewtonResult:
     """Projected Newton method for a smooth convex function on a box.
 
     The few multipliers make an exact Hessian cheap; Newton converges in a
     handful of iterations to machine precision, which an L-BFGS-B run with the
     same budget does not (and its per-iteration overhead dominates at N = 1000).
+    ``stop(x, creeping)`` is asked every iteration and ends the run when it returns
+    True; ``creeping`` is set once when eta keeps shrinking with KL below epsilon (the
+    optimum may be the eta -> 0 vertex, which Newton only approaches linearly, so the
+    caller may solve it as an LP instead).
     """
     x = np.clip(x0, lower, upper)
     f, g, h, _ = fgh(x)
+    creep, x_prev0 = 0, x[0]
     for it in range(1, opts.max_iterations + 1):
+        # eta shrinking step after step while KL < epsilon (dg/d log eta > 0): the optimum
+        # may be the eta -> 0 vertex, which Newton only approaches linearly
+        creep = creep + 1 if g[0] > 0 and it > 1 and x[0] < x_prev0 else 0
+        x_prev0 = x[0]
+        if stop is not None and stop(x, creep >= 8):
+            return _NewtonResult(x, f, it - 1, False, "stopped by the caller")
+        if creep >= 8:
+            creep = -10**9  # reported once
         at_lo = (x <= lower) & (g > 0)
         at_hi = (x >= upper) & (g < 0)
         free = ~(at_lo | at_hi)
@@ -327,6 +359,15 @@ def _projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
             if t < 1e-12:
                 return _NewtonResult(x, f, it, True, "line search reached machine precision")
         if f - f_new <= roundoff:
+            # f is flat to round-off here; keep going only while Newton still shrinks the
+            # (projected) gradient, which f can no longer resolve
+            def pg(grad: np.ndarray, at: np.ndarray) -> float:
+                act = ((at <= lower) & (grad > 0)) | ((at >= upper) & (grad < 0))
+                return float(np.max(np.abs(np.where(act, 0.0, grad)))) if grad.size else 0.0
+
+            if pg(g_new, x_new) < 0.5 * pg(g, x):
+                x, f, g, h = x_new, f_new, g_new, h_new
+                continue
             best = (x_new, f_new) if f_new < f else (x, f)
             return _NewtonResult(best[0], best[1], it, True, "converged (no further decrease)")
         x, f, g, h = x_new, f_new, g_new, h_new
@@ -407,7 +448,8 @@ class _Normalised:
 
 
 def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
-                ratios0: np.ndarray | None = None) -> _NewtonResult:
+                ratios0: np.ndarray | None = None,
+                stop: Callable[[np.ndarray, bool], bool] | None = None) -> _NewtonResult:
     """Reward dual over (log eta, gamma/eta, theta/eta); returns x = (eta, gamma, theta).
 
     ``ratios0`` warm-starts (gamma/eta, theta/eta), e.g. from the phase-1 solution.
@@ -425,13 +467,14 @@ def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
     lower = np.concatenate(([np.log(opts.eta_min)], np.zeros(m), np.full(k, -np.inf)))
     upper = np.concatenate(([np.log(opts.eta_max)], np.full(m, opts.gamma_max),
                             np.full(k, np.inf)))
-    res = _projected_newton(_in_log_eta_and_ratios(fgh), x0, lower, upper, opts)
+    res = _projected_newton(_in_log_eta_and_ratios(fgh), x0, lower, upper, opts, stop)
     eta = float(np.exp(res.x[0]))
     res.x = np.concatenate(([eta], eta * res.x[1:]))
     return res
 
 
-def _solve_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions):
+def _solve_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions,
+                  stop: Callable[[np.ndarray, bool], bool] | None = None):
     """Phase-1 dual: no reward, gamma = lambda on the simplex.
 
     lambda = (l_1, .., l_{m-1}, 1 - sum l): with m <= 2 a box (projected Newton);
@@ -454,7 +497,7 @@ def _solve_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions):
     upper = np.concatenate(([opts.eta_max], np.ones(m - 1), np.full(k, np.inf)))
     if m <= 2:
         x0[0], lower[0], upper[0] = np.log(x0[0]), np.log(lower[0]), np.log(upper[0])
-        res = _projected_newton(_in_log_eta(fgh), x0, lower, upper, opts)
+        res = _projected_newton(_in_log_eta(fgh), x0, lower, upper, opts, stop)
         res.x[0] = np.exp(res.x[0])
     else:
         cons = [{"type": "ineq", "fun": lambda x: 1.0 - x[1:m].sum(),
@@ -467,14 +510,16 @@ def _solve_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions):
     return res, unpack(res.x)
 
 
-def _solve_lp(prob: _Normalised, epsilon: float, maximise_margin: bool) -> np.ndarray | None:
+def _solve_lp(prob: _Normalised, epsilon: float, maximise_margin: bool
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The KL-inactive limit (eta -> 0) as a linear program over the weights.
 
     When the trust region is wide compared with the number of samples (small N,
     large epsilon: a real-robot update with 10 episodes, say), the optimum sits at
     eta -> 0 and is a vertex that the exponential form cannot express. The same
     problem without the (inactive) KL constraint is an LP; its solution is used
-    if it does respect KL <= epsilon. Returns None otherwise.
+    if it does respect KL <= epsilon. Returns (weights, gamma, theta) in solver units,
+    or None.
     """
     n, m = prob.margins.shape
     k = prob.features.shape[1]
@@ -495,7 +540,13 @@ def _solve_lp(prob: _Normalised, epsilon: float, maximise_margin: bool) -> np.nd
         return None
     w = np.clip(res.x[:n], 0.0, None)
     w = w / w.sum()
-    return w if kl_divergence(w, prob.q) <= epsilon else None
+    if kl_divergence(w, prob.q) > epsilon:
+        return None
+    # LP duals are the limit eta -> 0 of the CREPS multipliers (HiGHS reports
+    # d objective / d rhs; the objective is -reward, hence the signs)
+    gamma = -np.asarray(res.ineqlin.marginals) if m else np.zeros(0)
+    theta = np.asarray(res.eqlin.marginals)[:k]
+    return w, gamma[:m], theta
 
 
 # --------------------------------------------------------------------------- solve
@@ -583,29 +634,78 @@ def solve(
                       message="one sample: the only distribution is the sample itself",
                       iterations=0, best_margin=None, dual_value=float("nan"), extra={})
 
+    # ---- normalise: rewards and margins in spread units, features whitened (no overflow)
+    r_mag, r_rel = _scaled_spread(rs[:, None], q)
+    r_unit = rs / r_mag[0]
+    r_rel_scale = float(r_rel[0]) if r_rel[0] > 1e-12 else 1.0
+    r_scale = float(r_mag[0]) * r_rel_scale
     r_max = float(rs.max())
-    r_scale = float(_spread(rs[:, None], q)[0])
-    c_scale = _spread(cs, q) if m else np.zeros(0)
+    if m:
+        c_mag = np.maximum(np.abs(cs).max(axis=0), np.abs(b))
+        c_mag = np.where(c_mag > 0, c_mag, 1.0)
+        margins_unit = cs / c_mag - b / c_mag
+        _, c_rel = _scaled_spread(cs / c_mag, q)
+        fallback = np.maximum(np.abs(margins_unit).max(axis=0), 1e-300)
+        c_rel_scale = np.where(c_rel > 1e-12, c_rel, fallback)
+        c_scale = c_mag * c_rel_scale
+        margins = margins_unit / c_rel_scale
+        # a bound is met within feasibility_tolerance (raw units), but never more loosely
+        # than 1e-6 std nor more tightly than round-off (1e-9 std)
+        tol_margin = np.clip(opts.feasibility_tolerance / c_scale, 1e-9, 1e-6)
+    else:
+        c_scale, margins, tol_margin = np.zeros(0), np.zeros((q.size, 0)), np.zeros(0)
     white, phi_hat, back = _whiten_features(phis, q)
-    prob = _Normalised(log_q=np.log(q), q=q, rewards=(rs - r_max) / r_scale,
-                       margins=(cs - b) / c_scale if m else np.zeros((q.size, 0)),
-                       features=white, r_scale=r_scale, r_max=r_max, c_scale=c_scale,
-                       phi_hat=phi_hat, phi_back=back)
-    tol_margin = opts.feasibility_tolerance / np.maximum(c_scale, 1e-300) if m else np.zeros(0)
+    prob = _Normalised(log_q=np.log(q), q=q, rewards=(r_unit - r_unit.max()) / r_rel_scale,
+                       margins=margins, features=white, r_scale=r_scale, r_max=r_max,
+                       c_scale=c_scale, phi_hat=phi_hat, phi_back=back)
+    tol_feature = 1e-6  # whitened units: 1e-6 of the features' spread
+
+    def valid(w: np.ndarray, check_bounds: bool = True) -> bool:
+        """A candidate answer: within the KL ball, bounds met, features matched."""
+        # (1e-12 relative: the two KL formulas used here differ in the last bits)
+        return (kl_divergence(w, q) <= epsilon * (1.0 + 1e-12)
+                and (not check_bounds or not m
+                     or bool(np.all(w @ prob.margins >= -tol_margin)))
+                and (not white.shape[1] or bool(np.all(np.abs(w @ white) <= tol_feature))))
+
+    def raw_gamma(gamma_n: np.ndarray) -> np.ndarray:
+        return r_scale * gamma_n / c_scale if m else np.zeros(0)
 
     iterations = 0
     best_margin: float | None = None
     phase1 = None
     if m and np.any(q @ prob.margins < -tol_margin):
-        res1, lam = _solve_phase1(prob, epsilon, opts)
+        lp1_cache: list = []
+
+        def phase1_lp() -> bool:
+            if not lp1_cache:
+                lp1_cache.append(_solve_lp(prob, epsilon, maximise_margin=True))
+            return lp1_cache[0] is not None and valid(lp1_cache[0][0], check_bounds=False)
+
+        def phase1_weights(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            lam_x = np.concatenate((x[1:m], [1.0 - x[1:m].sum()]))
+            z1 = (prob.margins @ lam_x - prob.features @ x[m:]) / x[0]
+            return _temper_to_kl(z1, prob.log_q, epsilon)[0], lam_x
+
+        def phase1_stop(x_u: np.ndarray, creeping: bool) -> bool:
+            # feasibility is settled as soon as an iterate meets every bound; the exact
+            # best margin is only needed to report how infeasible an update is
+            x = x_u.copy()
+            x[0] = np.exp(x_u[0])
+            w_x, _ = phase1_weights(x)
+            if valid(w_x):
+                return True
+            return creeping and phase1_lp()
+
+        res1, lam = _solve_phase1(prob, epsilon, opts, phase1_stop)
         iterations += int(res1.nit)
         eta1, theta1 = res1.x[0], res1.x[m:]
-        z1 = (prob.margins @ lam - prob.features @ theta1) / eta1
-        w1, _ = _temper_to_kl(z1, prob.log_q, epsilon)
-        if eta1 <= 1e-6 or not res1.success:
-            w_lp = _solve_lp(prob, epsilon, maximise_margin=True)
-            if w_lp is not None and (w_lp @ prob.margins).min() >= (w1 @ prob.margins).min():
-                w1 = w_lp
+        w1, _ = phase1_weights(res1.x)
+        if eta1 <= 1e-6 or not valid(w1, check_bounds=False) or (
+                not res1.success and not valid(w1)):
+            if phase1_lp() and ((lp1_cache[0][0] @ prob.margins).min()
+                                >= (w1 @ prob.margins).min() or not valid(w1, False)):
+                w1 = lp1_cache[0][0]
         margins1 = w1 @ prob.margins
         best_margin = float(margins1.min())
         phase1 = (w1, eta1, lam, theta1, res1)
@@ -624,36 +724,64 @@ def solve(
     if phase1 is not None and phase1[1] > 10.0 * opts.eta_min:
         # phase 1 found the constraint shape p ∝ q exp((lam·C - theta·phi)/eta1)
         ratios0 = np.concatenate((phase1[2], phase1[3])) / phase1[1]
-    res = _solve_main(prob, epsilon, opts, ratios0)
+    lp_cache: list = []
+
+    def main_lp() -> bool:
+        if not lp_cache:
+            lp_cache.append(_solve_lp(prob, epsilon, maximise_margin=False))
+        return lp_cache[0] is not None and valid(lp_cache[0][0])
+
+    # an LP optimum (KL dropped) that respects KL <= epsilon is optimal for the full problem
+    res = _solve_main(prob, epsilon, opts, ratios0,
+                      lambda x, creeping: creeping and main_lp())
     iterations += int(res.nit)
     eta_n, gamma_n, theta_n = res.x[0], res.x[1:1 + m], res.x[1 + m:]
     z = (prob.rewards + prob.margins @ gamma_n - prob.features @ theta_n) / eta_n
     w, alpha = _temper_to_kl(z, prob.log_q, epsilon)
     extra = {"solver_message": str(res.message), "temper": alpha}
-    if eta_n <= 1e-6 or not res.success:
-        # KL bound (nearly) not binding: the optimum is a vertex; solve the LP and
-        # keep it if it is valid and at least as good
-        w_lp = _solve_lp(prob, epsilon, maximise_margin=False)
-        if w_lp is not None and (not m or np.all(w_lp @ prob.margins >= -tol_margin)) and (
-                w_lp @ prob.rewards >= w @ prob.rewards - 1e-12 or not np.all(
-                    w @ prob.margins >= -tol_margin)):
-            w = w_lp
-            extra["kl_inactive"] = "solved as a linear program (KL bound not binding)"
-    met = (not m) or bool(np.all(w @ prob.margins >= -tol_margin))
-    at_cap = bool(m and np.any(gamma_n >= 0.999 * opts.gamma_max))
-    if (not met or at_cap) and phase1 is not None:
-        # Feasible only on the boundary: multipliers would diverge; the phase-1
-        # distribution meets the bounds (margin >= -tol) and is the safe answer.
+
+    # ---- choose among validated answers: Newton, and the LP when the KL bound does not
+    # bind (eta -> 0, a vertex the exponential form cannot express) or Newton fell short
+    answers = []
+    at_cap = bool(m and np.any(gamma_n / eta_n >= 0.999 * opts.gamma_max))
+    if valid(w) and not at_cap:
+        answers.append((float(w @ prob.rewards), "optimal" if res.success else "suboptimal", w,
+                        r_scale * eta_n, raw_gamma(gamma_n), r_scale * (back @ theta_n),
+                        float(r_scale * res.fun + r_max), str(res.message)))
+    if eta_n <= 1e-6 or not res.success or not answers:
+        if main_lp():
+            w_lp, gamma_lp, theta_lp = lp_cache[0]
+            answers.append((float(w_lp @ prob.rewards), "optimal_lp", w_lp, 0.0,
+                            raw_gamma(gamma_lp), r_scale * (back @ theta_lp),
+                            float(w_lp @ rs),
+                            "KL bound not binding: solved as a linear program"))
+    if answers:
+        _, status, w_best, eta, gamma, theta, dual, message = max(answers, key=lambda a: a[0])
+        return finish(w_best, eta=eta, gamma=gamma, theta=theta, feasible=True, status=status,
+                      message=message, iterations=iterations, best_margin=best_margin,
+                      dual_value=dual, extra=extra)
+    if phase1 is not None and valid(phase1[0]):
+        # Feasible but the reward optimum was not found (the bounds are reachable only at
+        # the edge of the KL ball, or the solver stalled): the phase-1 distribution meets
+        # the bounds and is the safe answer.
         w1, eta1, lam, theta1, _ = phase1
         return finish(w1, eta=eta1, gamma=lam / c_scale, theta=back @ theta1, feasible=True,
                       status="boundary",
-                      message="bounds reachable only at the edge of the KL ball; returned the "
+                      message="reward optimum not found within the bounds; returned the "
                               "most-constraint-satisfying distribution",
                       iterations=iterations, best_margin=best_margin,
                       dual_value=float("nan"), extra=extra)
-    status = "optimal" if res.success and met else "inaccurate"
-    return finish(
-        w, eta=r_scale * eta_n, gamma=r_scale * gamma_n / c_scale if m else np.zeros(0),
-        theta=r_scale * (back @ theta_n), feasible=met, status=status,
-        message=str(res.message), iterations=iterations, best_margin=best_margin,
-        dual_value=float(r_scale * res.fun + r_max), extra=extra)
+    if phase1 is None:
+        # q itself meets every bound: staying put is always a valid answer
+        return finish(q.copy(), eta=np.inf, gamma=np.zeros(m), theta=np.zeros(d),
+                      feasible=True, status="prior",
+                      message=f"solver did not converge ({res.message}); kept the prior "
+                              "weights, which meet the bounds",
+                      iterations=iterations, best_margin=None, dual_value=float("nan"),
+                      extra=extra)
+    w1 = phase1[0]
+    return finish(w1, eta=phase1[1], gamma=phase1[2] / c_scale, theta=back @ phase1[3],
+                  feasible=False, status="inaccurate",
+                  message="no answer met every check (bounds, features, KL) to tolerance",
+                  iterations=iterations, best_margin=best_margin, dual_value=float("nan"),
+                  extra=extra)

@@ -272,6 +272,14 @@ def test_properties_hold_on_any_problem(prob):
     assert np.all(np.isfinite(res.gamma)) and np.all(np.isfinite(res.theta))
     if res.feasible:
         assert np.all(res.expected_constraints >= b - 1e-6)
+        assert res.status in ("optimal", "optimal_lp", "suboptimal", "boundary", "prior",
+                              "single_sample")
+        if phi.shape[1]:  # feature matching holds for every feasible answer
+            q_n = np.full(r.size, 1 / r.size) if q is None else q / q.sum()
+            spread = np.maximum(phi.std(axis=0), 1e-12)
+            assert np.all(np.abs(w @ phi - q_n @ phi) <= 1e-5 * spread + 1e-12)
+    else:
+        assert res.status in ("infeasible", "inaccurate")
     if c.shape[1] and np.all(c.mean(axis=0) >= b) and q is None:
         assert res.feasible  # the prior itself satisfies the bounds
     if c.shape[1] and np.all(c == 0) and np.any(b > 0):
@@ -301,3 +309,76 @@ def test_malformed_input_gives_clear_error(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         solve(args.pop("rewards"), args.pop("constraints"), **args)
+
+
+# ---------------------------------------------------------------- regressions (review)
+
+
+def test_lp_vertex_answer_keeps_feature_matching():
+    """N=10, d=3, eps=1: the KL bound does not bind; the LP answer must match features."""
+    rng = np.random.default_rng(1)
+    r, phi = rng.normal(size=10), rng.uniform(-1, 1, size=(10, 3))
+    c = (rng.random((10, 1)) < 0.6).astype(float)
+    res = solve(r, c, epsilon=1.0, min_expected=0.5, features=phi)
+    assert res.feasible and res.status == "optimal_lp"
+    np.testing.assert_allclose(res.weights @ phi, phi.mean(axis=0), atol=1e-9)
+    assert res.eta == 0.0  # KL multiplier of a non-binding bound
+
+
+def test_prior_that_meets_the_bound_is_never_reported_infeasible():
+    rng = np.random.default_rng(4446)
+    n, d, eps = int(rng.choice([5, 10, 20])), int(rng.choice([1, 2, 3])), float(
+        rng.choice([0.1, 0.5, 1.0]))
+    r, phi = rng.normal(size=n), rng.uniform(-1, 1, size=(n, d))
+    c = (rng.random((n, 1)) < 0.6).astype(float)
+    res = solve(r, c, epsilon=eps, min_expected=0.5, features=phi)
+    assert res.prior_expected_constraints[0] >= 0.5
+    assert res.feasible and res.expected_constraints[0] >= 0.5 - 1e-9
+
+
+@pytest.mark.parametrize("scale", [1e160, 1e-160])
+def test_extreme_constraint_scales(scale):
+    rng = np.random.default_rng(5)
+    r, c = rng.normal(size=50), (rng.random((50, 2)) < 0.5).astype(float)
+    res = solve(r, c * scale, epsilon=0.3, min_expected=[0.5 * scale, 0.5 * scale])
+    if res.feasible:
+        assert np.all(res.expected_constraints / scale >= 0.5 - 1e-9)
+
+
+def test_rewards_near_the_float_limit_and_tiny_reward_spreads():
+    rng = np.random.default_rng(5)
+    r, c = rng.normal(size=50), (rng.random((50, 1)) < 0.5).astype(float)
+    rr = r.copy()
+    rr[0], rr[1] = 1.7e308, -1.7e308
+    res = solve(rr, c, epsilon=0.3, min_expected=0.5)
+    assert res.kl <= 0.3 + 1e-9 and np.all(np.isfinite(res.weights))
+    base = solve(r, c, epsilon=0.3, min_expected=0.5)
+    tiny = solve(r * 1e-13, c, epsilon=0.3, min_expected=0.5)
+    np.testing.assert_allclose(tiny.weights, base.weights, atol=1e-8)  # scale-free
+
+
+def test_small_unit_feature_keeps_its_matching():
+    rng = np.random.default_rng(3)
+    s2 = rng.uniform(-1, 1, size=(500, 2))
+    r = 3 * s2[:, 1] + 0.1 * rng.normal(size=500)
+    res = solve(r, np.zeros((500, 0)), epsilon=0.5, min_expected=[],
+                features=np.column_stack([s2[:, 0], 1e-7 * s2[:, 1]]))
+    assert res.weights @ s2[:, 1] == pytest.approx(s2[:, 1].mean(), abs=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_three_constraints_agree_with_the_primal(seed):
+    rng = np.random.default_rng(200 + seed)
+    n = 14
+    r, c, phi = random_problem(rng, n, m=3, d=0)
+    b = np.minimum(c.mean(axis=0) + 0.04, 0.95)
+    res = solve(r, c, epsilon=0.5, min_expected=b)
+    primal = primal_slsqp(r, c, b, phi, 0.5)
+    p = primal.x
+    viol = max(np.max(b - p @ c), kl_divergence(p, np.full(n, 1 / n)) - 0.5)
+    if res.feasible:
+        assert np.all(res.weights @ c >= b - 1e-7) and res.kl <= 0.5 + 1e-9
+        if viol < 1e-7:
+            assert -primal.fun <= res.expected_reward + 1e-5
+    elif primal.success:
+        assert viol > 1e-7

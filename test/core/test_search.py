@@ -70,12 +70,28 @@ def test_tell_rejects_bad_results():
         make_search().update()
 
 
-def test_reuse_of_previous_batches_uses_importance_weights():
+def test_reuse_of_previous_batches_uses_importance_weights(monkeypatch):
+    import creps_ros.core.search as search_mod
+
+    seen = []
+    real_solve = search_mod.solve
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("base_weights"))
+        return real_solve(*args, **kwargs)
+
+    monkeypatch.setattr(search_mod, "solve", spy)
     search = make_search(reuse_batches=2)
     records = run(search, rollout(2), 4)
     assert records[0].result.weights.size == 100
     assert records[2].result.weights.size == 300  # two old batches + the new one
     assert all(r.result.kl <= 0.5 + 1e-6 for r in records)
+    assert seen[0] is None  # nothing to re-use yet
+    w = np.asarray(seen[2])
+    # pi_now / pi_then: exactly 1 (all equal) for the batch just drawn, varying for the
+    # samples drawn from older policies
+    assert w.shape == (300,) and np.allclose(w[200:], w[200], rtol=1e-9)
+    assert np.std(w[:200] / w[200]) > 0.05
 
 
 def test_contextual_policy_generalises_to_held_out_contexts():

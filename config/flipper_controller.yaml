@@ -10,8 +10,10 @@ flipper_controller:
     points_timeout: 1.0
     safe_pose: [0.0, 0.0]
     flipper_limits: [-1.0471975511965976, 1.5707963267948966]
-    laser_mount: [0.1, 0.0, 0.2, 0.0, 0.0, 0.0]
-    base_height: 0.09
+    # laser frame in base_link and base_link height: values of the embedded simulated
+    # rover (sim_rover); measure them on the real robot
+    laser_mount: [0.1, 0.0, 0.13, 0.0, 0.0, 0.0]
+    base_height: 0.092
     lookahead: 0.20
     front_offset: 0.25
     map_resolution: 0.02

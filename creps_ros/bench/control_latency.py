@@ -98,10 +98,10 @@ def measure(kind: str, n_messages: int, rate: float, domain: int) -> np.ndarray:
             while cert_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
                 spin_for(0.05)
             odom = Odometry()
-            odom.pose.pose.position.z = 0.09
+            odom.pose.pose.position.z = 0.092
             odom.pose.pose.orientation.w = 1.0
             xs, ys = np.meshgrid(np.linspace(0.2, 1.2, 60), np.linspace(-0.3, 0.3, 20))
-            ground = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], 1) - [0.1, 0, 0.29]
+            ground = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], 1) - [0.1, 0, 0.222]
             for _ in range(5):
                 odom_pub.publish(odom)
                 cloud_pub.publish(points_to_cloud(ground, Header(frame_id="laser")))

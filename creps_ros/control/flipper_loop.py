@@ -38,9 +38,9 @@ class LoopConfig:
     front_limits: tuple[float, float] = DEFAULT_LIMITS
     rear_limits: tuple[float, float] = DEFAULT_LIMITS
     #: laser mount in base_link: (x, y, z, roll, pitch, yaw)
-    laser_mount: tuple[float, float, float, float, float, float] = (0.1, 0.0, 0.2, 0, 0, 0)
+    laser_mount: tuple[float, float, float, float, float, float] = (0.1, 0.0, 0.13, 0, 0, 0)
     #: height of base_link above the ground plane under the robot [m]
-    base_height: float = 0.09
+    base_height: float = 0.092
     map: TerrainMapConfig = field(default_factory=TerrainMapConfig)
 
 

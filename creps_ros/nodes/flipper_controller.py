@@ -20,12 +20,9 @@ inputs still drive the flippers to the safe pose. All decisions are in
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
-import rclpy
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu, PointCloud2
@@ -36,6 +33,7 @@ from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfi
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS
 from creps_ros.nodes.conversions import cloud_to_points
 from creps_ros.nodes.params import ParamSpec, declare
+from creps_ros.nodes.runtime import run_node
 from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
 from creps_ros.safety.certificate import CertificateVerifier, KeyFileError, load_key
 
@@ -55,9 +53,9 @@ PARAMS = [
               "the policy may not run", read_only=True),
     ParamSpec("flipper_limits", list(DEFAULT_LIMITS), "joint limits [rad] (lower, upper) "
               "for both pairs", read_only=True),
-    ParamSpec("laser_mount", [0.1, 0.0, 0.2, 0.0, 0.0, 0.0], "laser frame in base_link: "
+    ParamSpec("laser_mount", [0.1, 0.0, 0.13, 0.0, 0.0, 0.0], "laser frame in base_link: "
               "x, y, z [m], roll, pitch, yaw [rad] (tf2 is not on pip)"),
-    ParamSpec("base_height", 0.09, "height of base_link above the ground under the robot [m]",
+    ParamSpec("base_height", 0.092, "height of base_link above the ground under the robot [m]",
               0.0, 1.0),
     ParamSpec("lookahead", 0.20, "terrain height is probed this far in front of the body [m]",
               0.0, 2.0),
@@ -197,23 +195,7 @@ class FlipperController(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = FlipperController()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, KeyFileError) as exc:
-        print(f"flipper_controller: error: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(FlipperController, "flipper_controller", args, (ValueError, KeyFileError))
 
 
 if __name__ == "__main__":

@@ -30,11 +30,11 @@ def make_loop(**kw) -> FlipperLoop:
 
 def feed(loop: FlipperLoop, now: float, imu=True, odom=True, points=True, pitch=0.0) -> None:
     if odom:
-        loop.on_odom(now, (0.0, 0.0, 0.09), LEVEL)
+        loop.on_odom(now, (0.0, 0.0, 0.092), LEVEL)
     if imu:
         loop.on_imu(now, (0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2)))
     if points:
-        mount = Pose(np.array([0.1, 0.0, 0.29]), quaternion_from_euler(0, 0, 0))
+        mount = Pose(np.array([0.1, 0.0, 0.222]), quaternion_from_euler(0, 0, 0))
         loop.on_points(now, flat_scan(mount))
 
 

@@ -9,7 +9,7 @@ import yaml
 
 from test.nodes.harness import REPO
 
-NODES = ["flipper_controller"]
+NODES = ["flipper_controller", "safety_gate", "learner", "sim_rover"]
 
 
 @pytest.mark.parametrize("node", NODES)

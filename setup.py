@@ -33,6 +33,9 @@ setup(
         "console_scripts": [
             "creps_demo = creps_ros.demo:main",
             "flipper_controller = creps_ros.nodes.flipper_controller:main",
+            "bag_record = creps_ros.nodes.bag_record:main",
+            "bag_replay = creps_ros.nodes.bag_replay:main",
+            "bag_tool = creps_ros.bag.tool:main",
         ],
     },
 )

@@ -1,0 +1,113 @@
+"""``bag_tool``: inspect, check, recover and mine rosbag2 MCAP bags (no ROS graph needed).
+
+::
+
+    bag_tool info BAG [--scan] [--json]
+    bag_tool check BAG                      # read every record, verify chunk CRCs
+    bag_tool reindex DIR                    # (alias: recover) after a crashed recorder
+    bag_tool episodes BAG --out episodes.jsonl [--source real] [--iteration N] [--force]
+
+Exit status 0 on success, 1 when the bag is unreadable (one line on stderr naming the file
+and the byte offset), 2 on bad usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from creps_ros.bag.errors import BagError
+
+PROG = "bag_tool"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    info = sub.add_parser("info", help="summary: files, duration, messages per topic")
+    info.add_argument("bag", help="bag directory or .mcap file")
+    info.add_argument("--scan", action="store_true",
+                      help="count from the files instead of metadata.yaml")
+    info.add_argument("--json", action="store_true", help="machine-readable output")
+
+    check = sub.add_parser("check", help="read every record and verify chunk CRCs")
+    check.add_argument("bag")
+
+    for name in ("reindex", "recover"):
+        r = sub.add_parser(name, help="rebuild unfinished/damaged files and metadata.yaml"
+                           if name == "reindex" else "same as reindex")
+        r.add_argument("bag", help="bag directory")
+        r.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                       help="chunk compression of rewritten files (default zstd)")
+
+    ep = sub.add_parser("episodes", help="extract the learner's episode records (JSONL)")
+    ep.add_argument("bag")
+    ep.add_argument("--out", required=True, help="output file, e.g. state/episodes.jsonl")
+    ep.add_argument("--topic", default="/learner/episodes", help="episode topic")
+    ep.add_argument("--verdict-topic", default="/safety_gate/verdicts",
+                    help="gate verdict topic (attached by candidate id)")
+    ep.add_argument("--source", choices=("real", "sim"), help="keep only this source")
+    ep.add_argument("--iteration", type=int, help="keep only this learner iteration")
+    ep.add_argument("--force", action="store_true", help="replace an existing --out file")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.command == "info":
+        from creps_ros.bag.info import bag_info, format_info
+
+        info = bag_info(args.bag, scan=args.scan)
+        print(json.dumps(info.as_dict(), indent=1) if args.json else format_info(info))
+        return 0
+    if args.command == "check":
+        from creps_ros.bag.reader import BagReader
+
+        bag = BagReader(args.bag)
+        counts: dict[str, int] = {}
+        for m in bag.messages():
+            counts[m.topic] = counts.get(m.topic, 0) + 1
+        if bag.metadata is not None:
+            for t in bag.metadata.topics:
+                if counts.get(t.name, 0) != t.message_count:
+                    print(f"{PROG}: warning: {t.name}: {counts.get(t.name, 0)} messages in the "
+                          f"files, metadata.yaml says {t.message_count}", file=sys.stderr)
+        print(f"ok: {sum(counts.values())} messages on {len(counts)} topics in "
+              f"{len(bag.files)} file(s)")
+        return 0
+    if args.command in ("reindex", "recover"):
+        from creps_ros.bag.recover import reindex
+
+        meta, reports = reindex(args.bag, compression=args.compression)
+        for r in reports:
+            print(r.line())
+        print(f"metadata.yaml rewritten: {meta.message_count} messages on "
+              f"{len(meta.topics)} topics in {len(meta.files)} file(s)")
+        return 0
+    if args.command == "episodes":
+        from creps_ros.bag.episodes import extract_episodes, write_jsonl
+
+        res = extract_episodes(args.bag, args.topic, args.verdict_topic, args.source,
+                               args.iteration)
+        for s in res.skipped:
+            print(f"{PROG}: skipped {s}", file=sys.stderr)
+        out = write_jsonl(res.episodes, args.out, force=args.force)
+        print(f"{out}: {res.summary()}")
+        return 0
+    raise AssertionError(args.command)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return run(args)
+    except BagError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,283 @@
+"""bag_record: record topics of the live graph into a rosbag2 (Jazzy) MCAP bag.
+
+::
+
+    bag_record -o DIR TOPIC [TOPIC ...]
+    bag_record -o DIR --all [--exclude REGEX] [--include-hidden-topics]
+               [--max-bag-size BYTES] [--max-bag-duration S] [--compression zstd|lz4|none]
+               [--ros-args -p flush_period:=1.0 ...]
+
+Topic types come from the graph (``get_topic_names_and_types``); each topic is subscribed
+with ``raw=True`` — the serialized CDR bytes go into the bag untouched — and with a QoS
+compatible with every publisher's offered QoS (reliable only if all publishers are,
+transient local only if all are, so latched topics keep their last message). The offered
+profiles and the type hash are stored per topic. The graph is checked every
+``discovery_period``: listed topics are picked up whenever they appear, and with ``--all``
+every new topic is. A type whose Python bindings are not installed is reported and skipped.
+
+SIGINT/SIGTERM close the bag cleanly (final chunk, summary, ``metadata.yaml``). After SIGKILL,
+``bag_tool reindex DIR`` recovers everything but the last ``flush_period`` seconds.
+Writing is :class:`creps_ros.bag.writer.BagWriter`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import importlib
+import re
+import sys
+from functools import partial
+
+import rclpy
+from rclpy.exceptions import NameValidationException, ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from creps_ros.bag.errors import BagError
+from creps_ros.bag.qos import adapted, make_profile
+from creps_ros.bag.writer import BagWriter
+from creps_ros.nodes.params import ParamSpec, declare
+
+PARAMS = [
+    ParamSpec("discovery_period", 0.5, "how often the graph is checked for new topics [s]",
+              0.05, 60.0),
+    ParamSpec("qos_depth", 1000, "history depth of the recording subscriptions (a burst up "
+              "to this many messages per topic is absorbed without loss)", 1, 100000),
+    ParamSpec("chunk_size", 1048576, "MCAP chunk size [bytes] before compression",
+              1024, 1 << 30),
+    ParamSpec("flush_period", 1.0, "a chunk is written out at least this often [s]: the "
+              "most a SIGKILL can lose", 0.01, 600.0),
+    ParamSpec("metadata_period", 5.0, "metadata.yaml is refreshed this often while "
+              "recording [s]", 0.1, 3600.0),
+    ParamSpec("status_period", 10.0, "period of the progress log line [s] (0: never)",
+              0.0, 3600.0),
+]
+
+
+def message_class(type_name: str):
+    """``pkg/msg/Type`` -> the Python message class, or ImportError/ValueError."""
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f"not a message type name: {type_name!r}")
+    module = importlib.import_module(f"{parts[0]}.{parts[1]}")
+    try:
+        return getattr(module, parts[2])
+    except AttributeError:
+        raise ImportError(f"{parts[0]}.{parts[1]} has no {parts[2]}") from None
+
+
+def profile_of(qos) -> dict:
+    """rclpy QoSProfile (as offered by a publisher) -> rosbag2 profile dict."""
+    return make_profile(int(qos.history), int(qos.depth), int(qos.reliability),
+                        int(qos.durability), qos.deadline.nanoseconds,
+                        qos.lifespan.nanoseconds, int(qos.liveliness),
+                        qos.liveliness_lease_duration.nanoseconds,
+                        qos.avoid_ros_namespace_conventions)
+
+
+def subscription_qos(profiles: list[dict], depth: int) -> QoSProfile:
+    a = adapted(profiles, depth)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=a["depth"],
+        reliability=(ReliabilityPolicy.RELIABLE if a["reliability"] == "reliable"
+                     else ReliabilityPolicy.BEST_EFFORT),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if a["durability"] == "transient_local"
+                    else DurabilityPolicy.VOLATILE))
+
+
+def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """argv -> (our arguments, [argv0] + the ``--ros-args ... [--]`` sections for rclpy).
+
+    Done by hand because rclpy would also take ``OLD:=NEW`` outside ``--ros-args`` (the
+    deprecated remapping syntax), which is what ``bag_replay --remap`` looks like."""
+    ours: list[str] = []
+    ros: list[str] = argv[:1]
+    inside = False
+    for a in argv[1:]:
+        if a == "--ros-args":
+            inside = True
+            ros.append(a)
+        elif inside and a == "--":
+            inside = False
+        elif inside:
+            ros.append(a)
+        else:
+            ours.append(a)
+    return ours, ros
+
+
+def one_line(exc: BaseException) -> str:
+    """rclpy's name errors draw a caret diagram over several lines; keep the first."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[0].rstrip(":") if lines else type(exc).__name__
+
+
+def check_topic_name(name: str) -> str:
+    """ValueError with a one-line reason unless ``name`` is a valid (relative or absolute)
+    topic name."""
+    from rclpy.validate_topic_name import validate_topic_name
+
+    try:
+        validate_topic_name(name)
+    except NameValidationException as exc:
+        raise ValueError(f"invalid topic name {name!r}: {one_line(exc)}") from None
+    return name
+
+
+def is_hidden(topic: str) -> bool:
+    return any(part.startswith("_") for part in topic.split("/") if part)
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="bag_record", description="Record topics into a "
+                                "rosbag2 MCAP bag (ROS 2 Jazzy layout).")
+    p.add_argument("topics", nargs="*", metavar="TOPIC", help="topics to record")
+    p.add_argument("-o", "--output", help="bag directory to create (default "
+                   "rosbag2_YYYY_MM_DD-HH_MM_SS)")
+    p.add_argument("-a", "--all", action="store_true", help="record every topic, including "
+                   "ones that appear later")
+    p.add_argument("-e", "--regex", help="also record topics matching this regex")
+    p.add_argument("-x", "--exclude", help="do not record topics matching this regex")
+    p.add_argument("--include-hidden-topics", action="store_true",
+                   help="with --all/--regex, also record hidden topics (a part starting _)")
+    p.add_argument("-b", "--max-bag-size", type=int, default=0, metavar="BYTES",
+                   help="start a new file when the current one reaches this size (0: never)")
+    p.add_argument("-d", "--max-bag-duration", type=float, default=0.0, metavar="S",
+                   help="start a new file after this many seconds of messages (0: never)")
+    p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                   help="MCAP chunk compression (default zstd)")
+    args = p.parse_args(argv)
+    if not (args.topics or args.all or args.regex):
+        p.error("give topics to record, --all or --regex")
+    for name, rx in (("--exclude", args.exclude), ("--regex", args.regex)):
+        if rx is not None:
+            try:
+                re.compile(rx)
+            except re.error as exc:
+                p.error(f"{name}: bad regular expression: {exc}")
+    if args.max_bag_size < 0 or args.max_bag_duration < 0:
+        p.error("--max-bag-size and --max-bag-duration must not be negative")
+    if args.output is None:
+        args.output = dt.datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+    return args
+
+
+class BagRecorder(Node):
+    def __init__(self, args: argparse.Namespace) -> None:
+        super().__init__("bag_record")
+        self.p = declare(self, PARAMS)
+        self.args = args
+        self.explicit = {self.resolve_topic_name(check_topic_name(t)) for t in args.topics}
+        self.include = re.compile(args.regex) if args.regex else None
+        self.exclude = re.compile(args.exclude) if args.exclude else None
+        self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.bag = BagWriter(args.output, compression=args.compression,
+                             chunk_size=self.p["chunk_size"], max_bag_size=args.max_bag_size,
+                             max_bag_duration=args.max_bag_duration,
+                             flush_period=self.p["flush_period"],
+                             metadata_period=self.p["metadata_period"])
+        self.subs: dict[str, object] = {}
+        self.skipped: set[str] = set()
+        self.create_timer(self.p["discovery_period"], self.discover)
+        self.create_timer(min(0.2, self.p["flush_period"]), self.bag.tick)
+        if self.p["status_period"] > 0:
+            self.create_timer(self.p["status_period"], self.status)
+        what = "all topics" if args.all else ", ".join(sorted(self.explicit)) or ""
+        if self.include is not None:
+            what += f"{', ' if what else ''}topics matching {args.regex!r}"
+        self.get_logger().info(f"recording {what} into {self.bag.dir}")
+        self.discover()
+
+    def wanted(self, topic: str) -> bool:
+        if topic in self.explicit:
+            return True
+        if self.exclude is not None and self.exclude.search(topic):
+            return False
+        if not self.args.include_hidden_topics and is_hidden(topic):
+            return False
+        if self.args.all:
+            return True
+        return self.include is not None and bool(self.include.search(topic))
+
+    def discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.subs or topic in self.skipped or not self.wanted(topic):
+                continue
+            pubs = self.get_publishers_info_by_topic(topic)
+            if not pubs:
+                continue            # only subscribers so far: nothing to record, nor a QoS
+            type_name = types[0]
+            if len(types) > 1:
+                self.get_logger().warning(f"{topic} has several types {types}; recording "
+                                          f"{type_name}")
+            try:
+                cls = message_class(type_name)
+            except (ImportError, ValueError) as exc:
+                self.skipped.add(topic)
+                self.get_logger().error(f"not recording {topic}: type {type_name} is not "
+                                        f"available here ({exc})")
+                continue
+            pubs = [p for p in pubs if p.topic_type == type_name] or pubs
+            profiles = [profile_of(p.qos_profile) for p in pubs]
+            type_hash = str(pubs[0].topic_type_hash)
+            handle = self.bag.add_topic(topic, type_name, profiles,
+                                        type_hash=type_hash if type_hash.startswith("RIHS")
+                                        else None)
+            qos = subscription_qos(profiles, self.p["qos_depth"])
+            self.subs[topic] = self.create_subscription(
+                cls, topic, partial(self.on_message, handle), qos, raw=True)
+            self.get_logger().info(
+                f"recording {topic} [{type_name}] ({qos.reliability.name.lower()}, "
+                f"{qos.durability.name.lower()}, {len(pubs)} publisher(s))")
+
+    def on_message(self, handle: int, data: bytes, info: dict) -> None:
+        if self.use_sim_time:
+            log_time = self.get_clock().now().nanoseconds
+        else:
+            log_time = info.get("received_timestamp") or self.get_clock().now().nanoseconds
+        self.bag.write(handle, data, int(log_time),
+                       int(info.get("source_timestamp") or log_time),
+                       int(info.get("publication_sequence_number") or 0))
+
+    def status(self) -> None:
+        self.get_logger().info(f"{self.bag.message_count} messages on {len(self.subs)} "
+                               f"topics so far")
+
+    def close(self) -> None:
+        meta = self.bag.close()
+        print(f"bag_record: wrote {meta.message_count} messages on {len(meta.topics)} topics "
+              f"in {len(meta.files)} file(s) to {self.bag.dir}", file=sys.stderr)
+
+
+def main(args: list[str] | None = None) -> int:
+    ours, ros = split_ros_args(sys.argv if args is None else args)
+    cli = parse_args(ours)
+    rclpy.init(args=ros)
+    node = None
+    try:
+        node = BagRecorder(cli)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, BagError, ParameterException, NameValidationException) as exc:
+        print(f"bag_record: error: {one_line(exc)}", file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            except BagError as exc:
+                print(f"bag_record: error: {exc}", file=sys.stderr)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

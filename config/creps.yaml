@@ -8,3 +8,19 @@ creps:
   reuse_batches: 0          # previous batches re-used with importance weights
   policy: gaussian          # gaussian | importance_sampling
   seed: 1
+
+# `make demo` (python -m creps_ros demo, --problem rover): a small CREPS run in the
+# PyBullet rover simulator, sized for a few minutes on two cores.  CREPS itself (epsilon,
+# bounds, policy kind) comes from the creps: section above.
+demo:
+  n_iterations: 5           # CREPS updates
+  n_samples: 32             # rollouts per update (the paper uses ~150)
+  executor: process         # serial | process | ray
+  workers: 2
+  obstacle: pallet          # preset of creps_ros/sim/obstacles.py
+  # Initial Gaussian over omega = (front pitch gain, front height gain, front bias,
+  # rear pitch gain, rear height gain, rear bias): centred on flat flippers (which stall
+  # at the pallet face), wide enough that a few samples in the first batch cross it.
+  initial_mean: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+  initial_std: [1.0, 1.0, 0.5, 1.0, 1.0, 0.5]
+  seed: 1

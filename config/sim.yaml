@@ -82,6 +82,12 @@ episode:
   steady_tilt: 0.005
   steady_flipper: 0.005
   steady_speed: 0.02
+  # Hooks for the uncertainty variants (0 = the nominal model).  Gaussian noise on what the
+  # policy sees, from the episode seed's Generator: pitch new every control step, height
+  # held for a scan period (the map changes at the scan rate).
+  pitch_noise: 0.0                # std [rad]
+  height_noise: 0.0               # std [m]
+  actuation_delay: 0.0            # [s], rounded to control steps (command queue)
 
 safety:
   # Normal climbs in this model peak at 20-41 deg of tilt; robots that flip reach 95-102.
@@ -92,3 +98,54 @@ safety:
   hit_window: 0.025
   hit_limit: 40.0
   settle: 0.2                     # placement transient ignored [s]
+
+perception:
+  # exact: analytic terrain through the robot's probe (fast; what learning uses).
+  # octomap: simulated laser -> self-filter (points_in_box) -> TerrainMap, the robot's code;
+  # ~15 ms of ray casting per scan, so ~2x the cost of a rollout (docs/simulator.md).
+  source: exact
+  # 0 = the single point ahead (the reference model); the robot's map uses 0.04.
+  footprint_radius: 0.0
+  # Laser optical centre in base_link: 5 mm in front of the scanner housing, 1 cm below its
+  # top.  From there the body hides the ground closer than ~0.54 m ahead of the body
+  # centre: the probe (0.45 m) is known only from earlier scans (the map remembers).
+  laser_mount: [0.14, 0.0, 0.16]
+  scan_rate_hz: 10.0
+  resolution: 0.02
+  laser_azimuth: 64               # rays over +-60 deg
+  laser_elevation: 24             # rays over laser_elevation_deg
+  laser_elevation_deg: [-45.0, -3.0]  # steeper rays only hit the robot's own body
+  laser_range_noise: 0.0
+  self_filter_margin: 0.02        # self-filter boxes grown by this on every side [m]
+
+uncertainty:
+  # Ranges [low, high] of what we do not know about the real robot and its pallet.  The
+  # cautious verdict runs variants at the range ends; the cautiousness benchmark draws
+  # fresh values inside them (docs/simulator.md, "Cautious verdict").
+  # Terrain friction multiplies every robot link's friction (Bullet's product rule): +-15%
+  # (belts 0.68-0.92, tips 0.255-0.345).  Wider flips the task itself: at 0.80 the CLIMB
+  # reference stalls (belts slip on the edge), at 1.20 flat flippers walk up the face, so
+  # the worst-case reward of every policy would be a stall (docs/simulator.md).
+  terrain_friction: [0.85, 1.15]
+  # Body (payload) mass factor: 20 kg nominal; batteries/payload of an Absolem-class robot
+  # vary by some kilograms, more likely up than down.
+  mass_scale: [0.9, 1.25]
+  # Centre-of-mass offset from the body centre [m]: payload placement and the CAD estimate;
+  # a high or rear COM is what makes robots flip (DESIGN.md).
+  com_x: [-0.03, 0.03]
+  com_z: [-0.02, 0.04]
+  # Sensor noise std: IMU orientation filter ~0.5 deg; height ahead ~half a 2 cm voxel.
+  pitch_noise: [0.0, 0.0087]
+  height_noise: [0.0, 0.01]
+  # Flipper command latency: DDS (~1 ms) + ros2_control cycle + motor driver ramp-up.
+  actuation_delay: [0.0, 0.1]
+
+cautious:
+  # ff8: 2^(6-3) fractional factorial at the range ends (8 variants); nominal+ff8: plus the
+  # nominal model (9); full: all 64 corners.
+  design: ff8
+  # The verdict's tilt and hard-hit limits are the ground-truth ones times this factor
+  # (45 deg -> 38.25 deg, 40 -> 34 m/s^2): margin against outcomes between the variants.
+  threshold_scale: 0.85
+  reward: worst                   # worst | mean | nominal
+  stop_on_unsafe: false           # the gate sets it: the verdict is known at the first event

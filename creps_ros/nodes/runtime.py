@@ -23,7 +23,11 @@ def run_node(factory: Callable[[], object], name: str, args: list[str] | None = 
     rclpy.init(args=args)
     node = None
     try:
-        node = factory()
+        try:
+            node = factory()
+        except expected_errors as exc:
+            print(f"{name}: error: {exc}", file=sys.stderr)
+            return 1
         executor = SingleThreadedExecutor() if threads == 1 else MultiThreadedExecutor(threads)
         executor.add_node(node)
         try:
@@ -33,9 +37,6 @@ def run_node(factory: Callable[[], object], name: str, args: list[str] | None = 
         except Exception:
             if rclpy.ok():
                 raise
-    except expected_errors as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
         pass
     finally:

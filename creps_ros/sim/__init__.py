@@ -3,7 +3,8 @@ position-controlled flippers driving over a EUR 1 pallet (or a variant obstacle)
 
 No rclpy here: usable offline and from the ROS nodes alike.  Entry points:
 :func:`rollout` for one episode, :class:`SafeTraversalEpisode` for step-wise control,
-:class:`Terrain` for the exact terrain height.  Model choices: docs/simulator.md.
+:func:`evaluate_cautious` for the worst case over model variants, :class:`Terrain` for the
+exact terrain height.  Model choices: docs/simulator.md.
 
 Names are imported lazily, so ``import creps_ros.sim.executors`` (or ``.laser``) does not
 load PyBullet.
@@ -17,9 +18,15 @@ from typing import Any
 _EXPORTS = {
     "SimConfig": "config",
     "load_config": "config",
+    "CautiousVerdict": "cautious",
+    "Variant": "cautious",
+    "evaluate_cautious": "cautious",
+    "evaluate_cautious_batch": "cautious",
+    "variant_design": "cautious",
     "UnsafeEvent": "detectors",
-    "ExactHeightAhead": "episode",
-    "HeightSource": "episode",
+    "ExactHeightAhead": "height_sources",
+    "HeightSource": "height_sources",
+    "LaserTerrainMap": "height_sources",
     "Observation": "episode",
     "RolloutResult": "episode",
     "SafeTraversalEpisode": "episode",

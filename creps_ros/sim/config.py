@@ -121,6 +121,14 @@ class EpisodeConfig:
     steady_tilt: float = 0.005
     steady_flipper: float = 0.005
     steady_speed: float = 0.02
+    #: Sensor noise: std of Gaussian noise on the pitch [rad] (new every control step) and
+    #: the height ahead [m] (held for one scan period of ``perception.scan_rate_hz``: the
+    #: map changes at that rate) that the *policy* sees; traces and detectors use the true
+    #: values.  Drawn from the episode seed's Generator after the start-pose jitter.
+    pitch_noise: float = 0.0
+    height_noise: float = 0.0
+    #: Flipper command latency [s], rounded to whole control steps (a command queue).
+    actuation_delay: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -135,12 +143,80 @@ class SafetyConfig:
 
 
 @dataclass(frozen=True)
+class PerceptionConfig:
+    """Where the policy's "height ahead" comes from (docs/simulator.md, "Perception").
+
+    ``source``: ``exact`` (analytic terrain through the same probe as the robot's map:
+    fast, the learning default) or ``octomap`` (simulated laser -> self-filter ->
+    :class:`~creps_ros.perception.terrain_map.TerrainMap`, the code the robot runs).
+    ``footprint_radius``: probe footprint of both sources [m] (the robot's map: 0.04;
+    the exact source with 0 reads the single point ahead, as the reference model does).
+    """
+
+    source: str = "exact"
+    footprint_radius: float = 0.0
+    #: Optical centre of the laser in base_link [m]: 5 mm in front of the scanner housing,
+    #: 1 cm below its top (rays must not start inside the housing).
+    laser_mount: tuple[float, float, float] = (0.14, 0.0, 0.16)
+    #: Laser scans integrated into the octomap per second.
+    scan_rate_hz: float = 10.0
+    resolution: float = 0.02
+    #: The fan: rays over azimuth +-60 deg and the elevation range (steeper rays would
+    #: only hit the robot's own body).
+    laser_azimuth: int = 64
+    laser_elevation: int = 24
+    laser_elevation_deg: tuple[float, float] = (-45.0, -3.0)
+    laser_range_noise: float = 0.0
+    #: Self-filter boxes (body, each flipper) are grown by this much on every side [m].
+    self_filter_margin: float = 0.02
+
+
+@dataclass(frozen=True)
+class UncertaintyConfig:
+    """Ranges (low, high) of the parameters the real robot may have (config/sim.yaml says
+    why each range).  The cautious verdict runs variants at the ends of these ranges; the
+    cautiousness benchmark draws fresh values inside them."""
+
+    #: Friction of every terrain surface; Bullet multiplies it with the robot's link
+    #: friction, so it scales belt, tip-wheel and body friction alike.
+    terrain_friction: tuple[float, float] = (0.85, 1.15)
+    #: Factor on the body (payload) mass.
+    mass_scale: tuple[float, float] = (0.9, 1.25)
+    #: Centre-of-mass offset of the body from its nominal place, x (forward) and z [m].
+    com_x: tuple[float, float] = (-0.03, 0.03)
+    com_z: tuple[float, float] = (-0.02, 0.04)
+    #: Std of the pitch / height-ahead noise the policy sees [rad], [m].
+    pitch_noise: tuple[float, float] = (0.0, 0.0087)
+    height_noise: tuple[float, float] = (0.0, 0.01)
+    #: Flipper command latency [s].
+    actuation_delay: tuple[float, float] = (0.0, 0.1)
+
+
+@dataclass(frozen=True)
+class CautiousConfig:
+    """The cautious verdict over variants (creps_ros/sim/cautious.py)."""
+
+    #: ``ff8`` (2^(6-3) fractional factorial at the range ends), ``nominal+ff8`` (plus the
+    #: nominal model) or ``full`` (all 64 corners).
+    design: str = "ff8"
+    #: The verdict's tilt and hard-hit limits are the ground-truth ones times this factor.
+    threshold_scale: float = 0.85
+    #: Reward of the verdict: ``worst`` | ``mean`` | ``nominal`` (over the variants).
+    reward: str = "worst"
+    #: End each variant at its first unsafe event (a gate needs only the verdict).
+    stop_on_unsafe: bool = False
+
+
+@dataclass(frozen=True)
 class SimConfig:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     rover: RoverConfig = field(default_factory=RoverConfig)
     terrain: TerrainConfig = field(default_factory=TerrainConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    uncertainty: UncertaintyConfig = field(default_factory=UncertaintyConfig)
+    cautious: CautiousConfig = field(default_factory=CautiousConfig)
 
     def replace(self, **sections: dict[str, Any]) -> SimConfig:
         """Copy with some fields of some sections replaced, e.g.
@@ -188,7 +264,8 @@ def default_config_path() -> Path | None:
 
 
 def load_config(path: str | Path | None = None) -> SimConfig:
-    """Read a YAML file (sections physics/rover/terrain/episode/safety); missing keys keep
+    """Read a YAML file (sections physics/rover/terrain/episode/safety/perception/
+    uncertainty/cautious); missing keys keep
     the defaults, unknown keys are an error (a typo must not silently change the model)."""
     import yaml
 

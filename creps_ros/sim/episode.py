@@ -9,15 +9,15 @@ from __future__ import annotations
 
 import math
 import time as _time
-from collections.abc import Callable
+from collections import deque
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 import pybullet as pb
 from pybullet_utils.bullet_client import BulletClient
 
 from creps_ros.core.flipper_policy import LinearFlipperPolicy
+from creps_ros.perception.terrain_map import HeightSource
 from creps_ros.sim.config import SimConfig, load_config
 from creps_ros.sim.detectors import (
     EventLog,
@@ -26,44 +26,38 @@ from creps_ros.sim.detectors import (
     pitch_from_quaternion,
     tilt_from_quaternion,
 )
+from creps_ros.sim.height_sources import (
+    ExactHeightAhead,
+    HeightContext,
+    HeightSourceFactory,
+    resolve_height_source,
+)
 from creps_ros.sim.rover import Rover
 from creps_ros.sim.terrain import Terrain
 
-
-class HeightSource(Protocol):
-    """Anything that tells the policy the terrain height ahead of the robot."""
-
-    def height_ahead(self, position: np.ndarray, yaw: float) -> float:
-        """Height [m] at the look-ahead point relative to ``position[2]``.
-
-        ``position`` is the robot's ``base_footprint`` (body centre x, y; z = the ground
-        plane under the robot, i.e. ``base_link`` height minus its nominal ride height)."""
-        ...
-
-
-class ExactHeightAhead:
-    """Height ahead from the analytic terrain: what a perfect octomap would report."""
-
-    def __init__(self, terrain: Terrain, distance: float) -> None:
-        self.terrain = terrain
-        self.distance = float(distance)
-
-    def height_ahead(self, position: np.ndarray, yaw: float) -> float:
-        x = position[0] + self.distance * math.cos(yaw)
-        y = position[1] + self.distance * math.sin(yaw)
-        return float(self.terrain.exact_height(x, y)) - float(position[2])
-
-
-#: Builds the height source of an episode from its terrain and look-ahead distance from
-#: the body centre [m]; the default is :class:`ExactHeightAhead`.
-HeightSourceFactory = Callable[[Terrain, float], HeightSource]
+__all__ = [
+    "ExactHeightAhead",
+    "HeightSource",
+    "HeightSourceFactory",
+    "Observation",
+    "RolloutResult",
+    "SafeTraversalEpisode",
+    "rollout",
+]
 
 
 @dataclass(frozen=True)
 class Observation:
+    """What the policy sees at ``time``: ``pitch`` and ``height_ahead`` carry the sensor
+    noise of the episode and ``height_ahead`` is NaN where the height source does not know
+    the terrain (the controller's watchdog then holds the safe pose); ``true_*`` are the
+    noise-free values."""
+
     time: float
     pitch: float
     height_ahead: float
+    true_pitch: float = math.nan
+    true_height_ahead: float = math.nan
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,15 +91,19 @@ class RolloutResult:
             and self.peaks == other.peaks
             and self.terminated == other.terminated
             and self.traces.keys() == other.traces.keys()
-            and all(np.array_equal(self.traces[k], other.traces[k]) for k in self.traces)
+            and all(np.array_equal(self.traces[k], other.traces[k], equal_nan=True)
+                    for k in self.traces)
         )
 
 
 #: Early-termination tests run every this many control steps.
 ET_EVERY = 5
 
+#: Per control step.  ``pitch`` / ``height_ahead`` are the true values (NaN height =
+#: unknown to the height source), ``pitch_seen`` / ``height_seen`` what the policy got
+#: (with sensor noise), ``front_cmd`` / ``rear_cmd`` the commands sent (before any delay).
 TRACE_KEYS = ("time", "x", "pitch", "tilt", "height_ahead", "front_cmd", "rear_cmd",
-              "flipper_angles", "base_accel")
+              "flipper_angles", "base_accel", "pitch_seen", "height_seen")
 
 
 class SafeTraversalEpisode:
@@ -114,10 +112,12 @@ class SafeTraversalEpisode:
     def __init__(
         self,
         config: SimConfig | None = None,
-        height_source: HeightSourceFactory | None = None,
+        height_source: str | HeightSourceFactory | None = None,
     ) -> None:
         self.config = config if config is not None else load_config()
-        self._height_factory = height_source or ExactHeightAhead
+        #: Height source factory: a name (``exact`` | ``octomap``), a factory taking a
+        #: :class:`HeightContext`, or None for the config's ``perception.source``.
+        self._height_factory = resolve_height_source(height_source, self.config)
         self.client = BulletClient(connection_mode=pb.DIRECT)
         self.rover: Rover | None = None
         self.terrain: Terrain | None = None
@@ -136,12 +136,22 @@ class SafeTraversalEpisode:
               ) -> Observation:
         """Rebuild the world and place the robot in front of the obstacle.
 
-        ``seed`` drives the only randomness, the start-pose jitter (config ``episode``)."""
+        ``seed`` drives all randomness through one Generator: first the start-pose jitter,
+        then (only if configured) the sensor noise of every control step, and a spawned
+        child for the height source (laser range noise)."""
         cfg = self.config
         ep, rc = cfg.episode, cfg.rover
         rng = np.random.default_rng(seed)
         jx = float(rng.uniform(-ep.start_x_jitter, ep.start_x_jitter))
         jyaw = float(rng.uniform(-ep.start_yaw_jitter, ep.start_yaw_jitter))
+        self._noise: np.ndarray | None = None
+        if ep.pitch_noise > 0.0 or ep.height_noise > 0.0:
+            n = round(ep.duration / self.control_dt) + 2
+            self._noise = rng.standard_normal((n, 2)) * np.array([ep.pitch_noise,
+                                                                  ep.height_noise])
+        self._noise_hold = max(1, round(1.0 / (cfg.perception.scan_rate_hz * self.control_dt)))
+        self._delay = round(ep.actuation_delay / self.control_dt)
+        self._queue: deque[np.ndarray] = deque()
         c = self.client
         c.resetSimulation()
         c.setGravity(0.0, 0.0, -cfg.physics.gravity)
@@ -164,7 +174,14 @@ class SafeTraversalEpisode:
         self.rover.set_flipper_angles(*initial_flippers)
         self._targets = np.array(initial_flippers, dtype=float)
         self.rover.set_flipper_targets(*self._targets)
-        self._heights = self._height_factory(self.terrain, 0.5 * rc.body_size[0] + ep.lookahead)
+        for _ in range(self._delay):
+            self._queue.append(self._targets.copy())
+        self._front_offset = 0.5 * rc.body_size[0]
+        self._heights = self._height_factory(
+            HeightContext(cfg, self.terrain, c, self.rover, rng.spawn(1)[0]))
+        self._height_update = getattr(self._heights, "update", None)
+        if self._height_update is not None:
+            self._height_update(0.0)
         sf = cfg.safety
         self._hit = HardHitDetector(round(sf.hit_window / self.dt), self.dt)
         self._log = EventLog()
@@ -173,6 +190,8 @@ class SafeTraversalEpisode:
         self._x0 = self._origin()[0][0]
         self._within = 0
         self._traces: dict[str, list] = {k: [] for k in TRACE_KEYS}
+        # Noise-free commands (steadiness of early termination); == the commands without noise.
+        self._ref_cmd: list[tuple[float, float]] = []
         self._terminated: str | None = None
         self._extrapolated = 0.0
         self._wall0 = _time.perf_counter()
@@ -187,17 +206,31 @@ class SafeTraversalEpisode:
     def _observe(self) -> Observation:
         assert self.rover is not None
         origin, quat = self._origin()
-        yaw = math.atan2(2.0 * (quat[3] * quat[2] + quat[0] * quat[1]),
-                         1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2))
-        foot = np.array([origin[0], origin[1], origin[2] - self.rover.footprint_offset()])
-        h = self._heights.height_ahead(foot, yaw)
+        # Reference height: the ground plane under the robot (base_footprint z).
+        q = self._heights.height_ahead(
+            (origin, quat), lookahead=self.config.episode.lookahead,
+            front_offset=self._front_offset,
+            reference_z=float(origin[2]) - self.rover.footprint_offset())
+        h = float(q.height) if q.ok else math.nan
         self._origin_now, self._quat_now = origin, quat
-        return Observation(self._t, pitch_from_quaternion(quat), float(h))
+        pitch = pitch_from_quaternion(quat)
+        if self._noise is None:
+            return Observation(self._t, pitch, h, pitch, h)
+        k = min(len(self._traces["time"]), len(self._noise) - 1)
+        # Pitch noise is new every control step (IMU); the height error changes only when
+        # the map does, at the scan rate (sample and hold).
+        dp = self._noise[k, 0]
+        dh = self._noise[k - k % self._noise_hold, 1]
+        return Observation(self._t, pitch + float(dp), h + float(dh), pitch, h)
 
     # ------------------------------------------------------------------ step
-    def step(self, front: float, rear: float, within_limits: bool = True
-             ) -> tuple[Observation, bool]:
-        """Apply one control period with flipper commands (front, rear) [rad]."""
+    def step(self, front: float, rear: float, within_limits: bool = True,
+             reference: tuple[float, float] | None = None) -> tuple[Observation, bool]:
+        """Apply one control period with flipper commands (front, rear) [rad].
+
+        ``reference``: the command the policy would give on noise-free inputs (default:
+        the command itself); early termination judges steadiness on it, so sensor noise
+        does not keep a settled robot running to the end."""
         if self._done:
             raise RuntimeError("episode is done; call reset()")
         assert self.rover is not None
@@ -205,9 +238,15 @@ class SafeTraversalEpisode:
         ep, sf = cfg.episode, cfg.safety
         self._within += int(within_limits)
         self._last_within = bool(within_limits)
+        self._ref_cmd.append((front, rear) if reference is None else
+                             (float(reference[0]), float(reference[1])))
         # Flipper speed limit ~0.8 rad/s: ramp the position targets.
         max_step = cfg.rover.flipper_speed * self.control_dt
         cmd = np.array([front, rear])
+        if self._delay:
+            # Actuation delay: the command takes effect self._delay control steps later.
+            self._queue.append(cmd)
+            cmd = self._queue.popleft()
         self._targets = self._targets + np.clip(cmd - self._targets, -max_step, max_step)
         rover.set_flipper_targets(float(self._targets[0]), float(self._targets[1]))
         speed = ep.speed * min(1.0, (self._t + self.control_dt) / ep.ramp_time) \
@@ -238,6 +277,8 @@ class SafeTraversalEpisode:
                 log.observe("scanner_contact", n_scan)
         self._t = self._k * self.dt
         t = self._t
+        if self._height_update is not None:
+            self._height_update(t)
         log.observe("hit", peak_hit)
         n_self = len(contacts(bodyA=body, bodyB=body))
         if n_self:
@@ -252,9 +293,11 @@ class SafeTraversalEpisode:
         tr = self._traces
         tr["time"].append(t)
         tr["x"].append(self._origin_now[0])
-        tr["pitch"].append(obs.pitch)
+        tr["pitch"].append(obs.true_pitch)
         tr["tilt"].append(tilt)
-        tr["height_ahead"].append(obs.height_ahead)
+        tr["height_ahead"].append(obs.true_height_ahead)
+        tr["pitch_seen"].append(obs.pitch)
+        tr["height_seen"].append(obs.height_ahead)
         tr["front_cmd"].append(front)
         tr["rear_cmd"].append(rear)
         tr["flipper_angles"].append(angles)
@@ -301,18 +344,25 @@ class SafeTraversalEpisode:
         return False
 
     def _steady(self, n: int, tilt_tol: float, flipper_tol: float) -> bool:
-        """Pose, flipper angles and commands all within tolerance over the last n steps."""
+        """Pose, flipper angles and commands all within tolerance over the last n steps.
+
+        Commands are the noise-free ones; the flipper angles may in addition jitter by as
+        much as the noise moved the commands (zero without sensor noise)."""
         tr = self._traces
         tilt = np.asarray(tr["tilt"][-n:])
         pitch = np.asarray(tr["pitch"][-n:])
         ang = np.asarray(tr["flipper_angles"][-n:])
-        cmd = np.asarray(tr["front_cmd"][-n:] + tr["rear_cmd"][-n:])
+        ref = np.asarray(self._ref_cmd[-n:])
+        angle_tol = flipper_tol
+        if self._noise is not None:
+            sent = np.column_stack([tr["front_cmd"][-n:], tr["rear_cmd"][-n:]])
+            angle_tol = flipper_tol + float(np.ptp(sent - ref, axis=0).max())
         return bool(
             np.ptp(tilt) <= tilt_tol
             and np.ptp(pitch) <= tilt_tol
-            and np.all(np.ptp(ang, axis=0) <= flipper_tol)
-            and np.ptp(cmd[:n]) <= flipper_tol
-            and np.ptp(cmd[n:]) <= flipper_tol
+            and np.all(np.ptp(ang, axis=0) <= angle_tol)
+            and np.ptp(ref[:, 0]) <= flipper_tol
+            and np.ptp(ref[:, 1]) <= flipper_tol
         )
 
     # ------------------------------------------------------------------ result
@@ -346,27 +396,45 @@ class SafeTraversalEpisode:
             wall_time=_time.perf_counter() - self._wall0,
         )
 
-    def run_policy(self, policy: LinearFlipperPolicy, seed: int | None = 0) -> RolloutResult:
-        """Reset, then run ``policy`` on the simulated IMU pitch and height ahead."""
+    def run_policy(self, policy: LinearFlipperPolicy, seed: int | None = 0,
+                   safe_pose: tuple[float, float] = (0.0, 0.0)) -> RolloutResult:
+        """Reset, then run ``policy`` on the simulated IMU pitch and height ahead.
+
+        Where the height ahead is unknown the flippers go to ``safe_pose``, as the
+        controller's watchdog does on the robot (creps_ros.control.flipper_loop)."""
         obs = self.reset(seed=seed)
+        noisy = self._noise is not None
         done = False
         while not done:
-            cmd = policy.command(obs.pitch, obs.height_ahead)
-            obs, done = self.step(cmd.front, cmd.rear, within_limits=not cmd.saturated)
+            front, rear, within = _command(policy, obs.pitch, obs.height_ahead, safe_pose)
+            ref = None
+            if noisy:
+                ref = _command(policy, obs.true_pitch, obs.true_height_ahead, safe_pose)[:2]
+            obs, done = self.step(front, rear, within_limits=within, reference=ref)
         return self.result()
+
+
+def _command(policy: LinearFlipperPolicy, pitch: float, height: float,
+             safe_pose: tuple[float, float]) -> tuple[float, float, bool]:
+    """(front, rear, within limits) of the policy, or the safe pose on unknown inputs."""
+    if math.isfinite(pitch) and math.isfinite(height):
+        cmd = policy.command(pitch, height)
+        return cmd.front, cmd.rear, not cmd.saturated
+    return float(safe_pose[0]), float(safe_pose[1]), True
 
 
 def rollout(
     omega: object,
     seed: int | None = 0,
     config: SimConfig | None = None,
-    height_source: HeightSourceFactory | None = None,
+    height_source: str | HeightSourceFactory | None = None,
     **episode_overrides: object,
 ) -> RolloutResult:
     """One Safe Traversal rollout of the 6-parameter policy ``omega`` in a fresh world.
 
-    ``episode_overrides`` replace fields of the episode config, e.g.
-    ``rollout(omega, early_termination=False)``."""
+    ``height_source``: ``"exact"`` | ``"octomap"`` | a factory | None (the config's
+    ``perception.source``).  ``episode_overrides`` replace fields of the episode config,
+    e.g. ``rollout(omega, early_termination=False)``."""
     cfg = config if config is not None else load_config()
     if episode_overrides:
         cfg = cfg.replace(episode=episode_overrides)

@@ -28,6 +28,9 @@ class LaserConfig:
     azimuth_deg: tuple[float, float] = (-60.0, 60.0)
     elevation_deg: tuple[float, float] = (-70.0, -3.0)
     max_range: float = 4.0
+    #: rays start this far out: the scanner's own housing is inside this radius, and real
+    #: scanners have a minimum range too
+    min_range: float = 0.06
     range_noise: float = 0.0
 
 
@@ -60,8 +63,9 @@ class SimulatedLaser:
         pose = self.sensor_pose()
         rot = quaternion_to_matrix(pose.orientation)
         dirs_world = self.directions @ rot.T
-        start = np.broadcast_to(pose.position, dirs_world.shape)
-        end = start + self.config.max_range * dirs_world
+        c = self.config
+        start = pose.position + c.min_range * dirs_world
+        end = pose.position + c.max_range * dirs_world
         fractions = np.full(len(dirs_world), np.nan)
         for lo in range(0, len(dirs_world), _BATCH):
             hits = self.client.rayTestBatch(start[lo:lo + _BATCH].tolist(),
@@ -71,7 +75,7 @@ class SimulatedLaser:
                 if uid < 0 or (self.ignore_body and uid == self.body_id):
                     continue
                 fractions[lo + i] = frac
-        ranges = fractions * self.config.max_range
-        if self.config.range_noise > 0 and self.rng is not None:
-            ranges = ranges + self.rng.normal(0.0, self.config.range_noise, size=ranges.shape)
+        ranges = c.min_range + fractions * (c.max_range - c.min_range)
+        if c.range_noise > 0 and self.rng is not None:
+            ranges = ranges + self.rng.normal(0.0, c.range_noise, size=ranges.shape)
         return self.directions * ranges[:, None], pose

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from creps_ros.perception.terrain_map import HeightQuery, HeightStatus
 from creps_ros.sim.episode import rollout
 
 from .conftest import CLIMB, FLAT
@@ -31,14 +32,16 @@ def test_flat_flippers_also_stall_at_a_yawed_pallet(config) -> None:
 
 
 class ConstantHeight:
-    """A stand-in for the octomap: always reports the same height."""
+    """A stand-in for the octomap: always reports the same height (the perception
+    HeightSource protocol, built per episode from a HeightContext)."""
 
-    def __init__(self, terrain, distance: float) -> None:
+    def __init__(self, ctx) -> None:
         self.calls = 0
 
-    def height_ahead(self, position: np.ndarray, yaw: float) -> float:
+    def height_ahead(self, base_pose, *, lookahead=None, front_offset=None,
+                     reference_z=None) -> HeightQuery:
         self.calls += 1
-        return 0.144
+        return HeightQuery(0.144, HeightStatus.OK, 1, 1, 1, 1, False, 0.0, 0.0, 0.0)
 
 
 def test_height_source_is_pluggable(config) -> None:

@@ -1,0 +1,24 @@
+# Parameters of the learner node (declared with descriptions and ranges in
+# creps_ros/nodes/learner.py; a test checks that the two agree).
+learner:
+  ros__parameters:
+    state_dir: creps_state
+    policy_kind: gaussian
+    initial_mean: [0.0, 2.0, 0.3, 0.0, 0.0, 0.0]
+    initial_std: [0.5, 1.0, 0.2, 0.5, 1.0, 0.2]
+    epsilon: 0.5
+    min_expected_safety: 0.8
+    min_expected_within_limits: 0.9
+    seed: 1
+    max_tries: 10
+    verdict_timeout: 120.0
+    activation_timeout: 10.0
+    speed: 0.3
+    duration: 30.0
+    cmd_rate: 20.0
+    reset_service: ""
+    min_update_episodes: 2
+    sim_iterations: 10
+    sim_samples: 150
+    sim_workers: 2
+    sim_obstacle: pallet

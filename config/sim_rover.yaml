@@ -1,0 +1,15 @@
+# Parameters of the sim_rover node (declared with descriptions and ranges in
+# creps_ros/nodes/sim_rover.py; a test checks that the two agree).
+sim_rover:
+  ros__parameters:
+    sim_config: ""
+    obstacle: pallet
+    seed: 7
+    nominal: false
+    real_time_factor: 1.0
+    scan_rate: 10.0
+    imu_rate: 40.0
+    joint_names: [front_left_flipper_j, front_right_flipper_j, rear_left_flipper_j,
+                  rear_right_flipper_j]
+    command_timeout: 0.5
+    max_accel: 1.0

@@ -1,0 +1,204 @@
+"""``make demo``: the whole ROS 2 graph on the simulated rover, recorded to a bag.
+
+Starts sim_rover (sim time), flipper_controller, safety_gate and learner as real
+processes on their own ROS domain, plus bag_record on every topic, then drives
+the learner's services as an operator would:
+
+1. ``~/learn_in_sim`` — a short simulation phase of CREPS in the cautious simulator;
+2. ``~/request_policy`` — sample, gate (resample while unsafe), activate;
+3. ``~/run_episode`` a few times — drive over the pallet on sim_rover, measure;
+4. ``~/update`` — one CREPS update on those real (here: sim_rover) episodes.
+
+Prints what happened at each step, writes the simulation-phase learning curves,
+and tells where the bag is and how to inspect it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from creps_ros.graph import graph
+from creps_ros.graph_client import GraphClient
+from creps_ros.launch_runner import GraphProcesses, prepare_key
+from creps_ros.resources import share_directory
+
+
+def _plot(updates: list[dict], bound: float, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sim = [u for u in updates if u.get("kind") == "sim"]
+    if not sim:
+        return
+    it = [u["iteration"] for u in sim]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    a.plot(it, [u["mean_reward"] for u in sim], "o-", label="batch mean (cautious)")
+    a.plot(it, [u["expected_reward"] for u in sim], "s--", label="CREPS-weighted")
+    a.set(xlabel="iteration", ylabel="reward", title="Simulation phase: reward")
+    a.legend()
+    b.plot(it, [u["mean_constraints"][0] for u in sim], "o-", label="batch mean")
+    b.plot(it, [u["expected_constraints"][0] for u in sim], "s--", label="CREPS-weighted")
+    b.axhline(bound, color="k", ls=":", lw=0.8, label=f"bound {bound:g}")
+    b.set(xlabel="iteration", ylabel="safety (cautious)", ylim=(-0.02, 1.02),
+          title="Simulation phase: safety")
+    b.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _stop_recorder(recorder: subprocess.Popen | None) -> None:
+    if recorder is None:
+        return
+    recorder.send_signal(signal.SIGINT)
+    try:
+        recorder.wait(30)
+    except subprocess.TimeoutExpired:
+        recorder.kill()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="creps_ros demo", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/demo"))
+    ap.add_argument("--sim-iterations", type=int, default=3)
+    ap.add_argument("--sim-samples", type=int, default=12)
+    ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--episode-duration", type=float, default=30.0,
+                    help="sim seconds per episode (the paper: 30)")
+    ap.add_argument("--real-time-factor", type=float, default=3.0)
+    ap.add_argument("--domain-id", type=int, default=77)
+    ap.add_argument("--no-bag", action="store_true")
+    args = ap.parse_args(argv)
+
+    out = args.out.resolve()
+    state = out / "learner_state"
+    if state.exists():  # a demo starts from scratch; real runs resume (state_dir)
+        import shutil
+
+        shutil.rmtree(state)
+    out.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    extra = {
+        "sim_rover": {"real_time_factor": args.real_time_factor},
+        "learner": {"state_dir": str(state), "duration": args.episode_duration,
+                    "sim_iterations": args.sim_iterations, "sim_samples": args.sim_samples},
+    }
+    t_start = time.monotonic()
+    print(f"starting the demo graph on ROS domain {args.domain_id}: "
+          f"{', '.join(s.name for s in graph('demo'))}; logs in {out / 'logs'}")
+    procs = GraphProcesses(graph("demo"), share_directory() / "config",
+                           prepare_key(None, out), extra, env=env, log_dir=out / "logs",
+                           echo=False)
+    bag_dir = out / "bag"
+    recorder = None
+    if not args.no_bag:
+        if bag_dir.exists():
+            import shutil
+
+            shutil.rmtree(bag_dir)
+        recorder = subprocess.Popen(
+            [sys.executable, "-m", "creps_ros.nodes.bag_record", "-o", str(bag_dir), "--all",
+             "--exclude", "^/(parameter_events|rosout)$"],
+            env=env, stdout=open(out / "logs" / "bag_record.log", "w"),  # noqa: SIM115
+            stderr=subprocess.STDOUT)
+    client = GraphClient(args.domain_id, "demo_operator")
+    code = 0
+    try:
+        missing = client.wait_for_services(
+            ["/learner/learn_in_sim", "/learner/request_policy", "/learner/run_episode",
+             "/learner/update", "/sim_rover/reset"], timeout=120)
+        if missing:
+            print(f"error: services did not come up: {missing}; see {out / 'logs'}")
+            return 1
+        client.spin(2.0)
+
+        # 1. simulation phase
+        print(f"\n[1] learn_in_sim: {args.sim_iterations} CREPS iterations x "
+              f"{args.sim_samples} samples, each judged over all cautious variants")
+        resp = client.call("/learner/learn_in_sim", timeout=30)
+        print(f"    {resp.message}")
+        seen = 0
+        last_report = 0.0
+        while True:
+            client.spin(1.0)
+            for p in client.progress[seen:]:
+                if p.get("finished_iteration"):
+                    print(f"    iteration {p['iteration']}: batch mean reward "
+                          f"{p['mean_reward']:.3f}, safety {p['mean_constraints'][0]:.2f}; "
+                          f"update {p['status']}, KL {p['kl']:.3f}")
+                elif "done" in p and time.monotonic() - last_report > 15:
+                    last_report = time.monotonic()
+                    print(f"    ... {p['done']}/{p['total']} variant rollouts")
+            seen = len(client.progress)
+            if any(p.get("finished") or p.get("failed") for p in client.progress):
+                break
+            if procs.dead():
+                print(f"error: node exited: {procs.dead()}")
+                return 1
+        failed = [p for p in client.progress if p.get("failed")]
+        if failed:
+            print(f"error: simulation phase failed: {failed[-1]['failed']}")
+            return 1
+
+        # 2. gate + activation
+        print("\n[2] request_policy: sample from the learnt policy, gate, activate")
+        resp = client.call("/learner/request_policy", timeout=900)
+        for v in client.verdicts:
+            print(f"    gate: {v.hardware_id}: {v.message}")
+        print(f"    -> {resp.message}")
+        if not resp.success:
+            return 1
+
+        # 3. episodes on the simulated robot
+        print(f"\n[3] run_episode x {args.episodes} on sim_rover "
+              f"({args.episode_duration:g} s at {0.3} m/s each)")
+        for _ in range(args.episodes):
+            ep = client.call("/learner/run_episode", timeout=600)
+            print(f"    {ep.message}")
+            if not ep.success:
+                return 1
+
+        # 4. update on those episodes only
+        print("\n[4] update: CREPS on the episodes just run (never the simulated ones)")
+        up = client.call("/learner/update", timeout=120)
+        print(f"    {up.message}")
+        code = 0 if up.success else 1
+    except KeyboardInterrupt:
+        print("\ninterrupted: stopping the graph")
+        code = 130
+    finally:
+        # each step on its own, so a second Ctrl-C or a failing close never leaves nodes
+        for step in (client.close, lambda: _stop_recorder(recorder), procs.stop):
+            try:
+                step()
+            except BaseException as exc:  # noqa: BLE001 - cleanup must go on
+                print(f"(cleanup: {exc!r})")
+    updates = []
+    upath = state / "updates.jsonl"
+    if upath.exists():
+        updates = [json.loads(x) for x in upath.read_text().splitlines() if x.strip()]
+    _plot(updates, 0.8, out / "learning_curve.png")
+    print(f"\ndone in {time.monotonic() - t_start:.0f} s. Learner state: {state}")
+    print(f"simulation-phase learning curves: {out / 'learning_curve.png'}")
+    if recorder is not None:
+        print(f"bag of the whole run: {bag_dir}\n"
+              f"  inspect:  .venv/bin/python -m creps_ros.bag.tool info {bag_dir}\n"
+              f"  episodes: .venv/bin/python -m creps_ros.bag.tool episodes {bag_dir} "
+              f"--out episodes.jsonl\n"
+              f"  replay:   .venv/bin/python -m creps_ros.nodes.bag_replay {bag_dir} --clock\n"
+              f"  (on a ROS install: ros2 bag info {bag_dir}; open the .mcap in Foxglove)")
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

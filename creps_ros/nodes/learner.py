@@ -1,0 +1,361 @@
+"""learner: holds the upper-level policy and the episode dataset; runs CREPS.
+
+Services (std_srvs/Trigger; each answers when its work is done, while the node
+keeps serving everything else — they run in a reentrant callback group on a
+multi-threaded executor):
+
+* ``~/request_policy`` — sample omega, send it to the gate (``safety_gate/candidates``),
+  wait for its verdict, resample while unsafe (at most ``max_tries``), and wait
+  until the flipper controller reports the certified policy active;
+* ``~/run_episode`` — drive forward at ``speed`` for ``duration`` on ``cmd_vel``,
+  measure the reward from odometry (distance along the start heading /
+  (speed x duration)), the safety from reported unsafe events, the within-limits
+  fraction from the controller state, and record the episode;
+* ``~/update`` — CREPS on the real episodes since the last update;
+* ``~/learn_in_sim`` — start the simulation phase in the background (progress on
+  ``~/progress``); returns at once.
+
+Published: ``~/policy`` (current upper-level policy JSON, transient local),
+``~/episodes`` (every recorded episode, JSON) and ``~/progress``. Everything is
+persisted in ``state_dir`` before a service answers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+
+from creps_ros.core.gaussian import LinearGaussianPolicy
+from creps_ros.core.importance import ImportanceSamplingPolicy
+from creps_ros.core.search import CrepsSettings
+from creps_ros.learning.learner import Learner
+from creps_ros.learning.store import LearnerStore, StateError
+from creps_ros.nodes.params import ParamSpec, declare
+from creps_ros.nodes.runtime import run_node
+
+PARAMS = [
+    ParamSpec("state_dir", "creps_state", "directory holding policy, dataset and counters",
+              read_only=True),
+    ParamSpec("policy_kind", "gaussian", "gaussian | importance_sampling (new state only)",
+              read_only=True),
+    ParamSpec("initial_mean", [0.0, 2.0, 0.3, 0.0, 0.0, 0.0], "initial policy mean (omega)",
+              read_only=True),
+    ParamSpec("initial_std", [0.5, 1.0, 0.2, 0.5, 1.0, 0.2], "initial policy std per omega",
+              read_only=True),
+    ParamSpec("epsilon", 0.5, "KL bound per CREPS update", 1e-4, 10.0),
+    ParamSpec("min_expected_safety", 0.8, "lower bound on expected safety", 0.0, 1.0),
+    ParamSpec("min_expected_within_limits", 0.9, "lower bound on expected within-limits "
+              "fraction", 0.0, 1.0),
+    ParamSpec("seed", 1, "seed of the learner's random stream (new state only)", 0, 2**31 - 1),
+    ParamSpec("max_tries", 10, "request_policy resamples at most this many candidates", 1,
+              1000),
+    ParamSpec("verdict_timeout", 120.0, "seconds to wait for one gate verdict", 1.0, 3600.0),
+    ParamSpec("activation_timeout", 10.0, "seconds to wait for the controller to activate",
+              0.1, 600.0),
+    ParamSpec("speed", 0.3, "episode drive speed [m/s]", 0.01, 2.0),
+    ParamSpec("duration", 30.0, "episode duration [s] (in the node's clock: sim time if set)",
+              0.1, 600.0),
+    ParamSpec("cmd_rate", 20.0, "cmd_vel publishing rate during an episode [Hz]", 1.0, 200.0),
+    ParamSpec("reset_service", "", "Trigger service called before each episode (e.g. "
+              "/sim_rover/reset); empty on the real robot"),
+    ParamSpec("min_update_episodes", 2, "episodes needed for an update", 2, 10000),
+    ParamSpec("sim_iterations", 10, "learn_in_sim: CREPS iterations", 1, 1000),
+    ParamSpec("sim_samples", 150, "learn_in_sim: rollouts per iteration", 2, 100000),
+    ParamSpec("sim_workers", 2, "learn_in_sim: rollout processes", 1, 64),
+    ParamSpec("sim_obstacle", "pallet", "learn_in_sim: obstacle preset"),
+]
+
+
+class LearnerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("learner")
+        p = self.p = declare(self, PARAMS)
+        settings = CrepsSettings(
+            epsilon=p["epsilon"],
+            min_expected=(p["min_expected_safety"], p["min_expected_within_limits"]),
+            n_samples=p["sim_samples"])
+        mean = np.asarray(p["initial_mean"], float)
+        cov = np.diag(np.asarray(p["initial_std"], float) ** 2)
+        if p["policy_kind"] == "gaussian":
+            initial = LinearGaussianPolicy(mean, cov)
+        elif p["policy_kind"] == "importance_sampling":
+            initial = ImportanceSamplingPolicy.from_gaussian(mean, cov)
+        else:
+            raise ValueError(f"policy_kind must be gaussian or importance_sampling, "
+                             f"got {p['policy_kind']!r}")
+        self.learner = Learner(LearnerStore(Path(p["state_dir"])), settings, initial,
+                               p["seed"])
+        self._lock = threading.Lock()  # one long service at a time
+        self._verdicts: dict[str, DiagnosticStatus] = {}
+        self._verdict_cv = threading.Condition()
+        self._active: dict | None = None
+        self._odom: tuple[float, float, float] | None = None  # x, y, yaw
+        self._events: list[dict] = []
+        self._states: list[list[float]] = []
+        self._recording = False
+        self._sim_thread: threading.Thread | None = None
+
+        subs = MutuallyExclusiveCallbackGroup()
+        services = ReentrantCallbackGroup()
+        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                             reliability=ReliabilityPolicy.RELIABLE)
+        self.candidate_pub = self.create_publisher(String, "safety_gate/candidates", reliable)
+        self.cmd_pub = self.create_publisher(Twist, "cmd_vel", 10)
+        self.policy_pub = self.create_publisher(String, "~/policy", latched)
+        self.episode_pub = self.create_publisher(String, "~/episodes", reliable)
+        self.progress_pub = self.create_publisher(String, "~/progress", reliable)
+        self.create_subscription(DiagnosticStatus, "safety_gate/verdicts", self._on_verdict,
+                                 reliable, callback_group=subs)
+        self.create_subscription(String, "flipper_controller/active_policy", self._on_active,
+                                 latched, callback_group=subs)
+        self.create_subscription(Odometry, "odom", self._on_odom, qos_profile_sensor_data,
+                                 callback_group=subs)
+        self.create_subscription(String, "unsafe_events", self._on_event, reliable,
+                                 callback_group=subs)
+        self.create_subscription(Float64MultiArray, "flipper_controller/state",
+                                 self._on_state, 10, callback_group=subs)
+        for name, cb in (("~/request_policy", self.request_policy),
+                         ("~/run_episode", self.run_episode), ("~/update", self.update),
+                         ("~/learn_in_sim", self.learn_in_sim)):
+            self.create_service(Trigger, name, cb, callback_group=services)
+        self.reset_client = None
+        if p["reset_service"]:
+            self.reset_client = self.create_client(Trigger, p["reset_service"],
+                                                   callback_group=services)
+        self._publish_policy()
+        state = "resumed" if self.learner.resumed else "new"
+        self.get_logger().info(
+            f"learner up ({state} state in {p['state_dir']}): iteration "
+            f"{self.learner.iteration}, {len(self.learner.episodes)} episodes, "
+            f"{len(self.learner.pending_real_episodes())} since the last update")
+
+    # ------------------------------------------------------------ subscriptions
+
+    def _on_verdict(self, msg: DiagnosticStatus) -> None:
+        with self._verdict_cv:
+            self._verdicts[msg.hardware_id] = msg
+            self._verdict_cv.notify_all()
+
+    def _on_active(self, msg: String) -> None:
+        try:
+            self._active = json.loads(msg.data)
+        except json.JSONDecodeError:
+            self.get_logger().warning("unreadable active_policy message ignored")
+
+    def _on_odom(self, msg: Odometry) -> None:
+        p, o = msg.pose.pose.position, msg.pose.pose.orientation
+        yaw = math.atan2(2 * (o.w * o.z + o.x * o.y), 1 - 2 * (o.y * o.y + o.z * o.z))
+        self._odom = (p.x, p.y, yaw)
+
+    def _on_event(self, msg: String) -> None:
+        if self._recording:
+            try:
+                self._events.append(json.loads(msg.data))
+            except json.JSONDecodeError:
+                self._events.append({"cause": "unreadable", "raw": msg.data})
+
+    def _on_state(self, msg: Float64MultiArray) -> None:
+        if self._recording:
+            self._states.append(list(msg.data))
+
+    # ------------------------------------------------------------ helpers
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _publish_policy(self) -> None:
+        self.policy_pub.publish(String(data=json.dumps(self.learner.policy.to_dict())))
+
+    def _progress(self, **fields) -> None:
+        self.progress_pub.publish(String(data=json.dumps(fields)))
+
+    def _wait_verdict(self, cid: str, timeout: float) -> DiagnosticStatus | None:
+        end = time.monotonic() + timeout
+        with self._verdict_cv:
+            while cid not in self._verdicts:
+                left = end - time.monotonic()
+                if left <= 0:
+                    return None
+                self._verdict_cv.wait(left)
+            return self._verdicts.pop(cid)
+
+    def _sleep(self, seconds: float) -> None:
+        """Sleep in the node's clock (sim time aware)."""
+        end = self._now() + seconds
+        while self._now() < end and rclpy.ok():
+            time.sleep(0.005)
+
+    # ------------------------------------------------------------ services
+
+    def request_policy(self, req: Trigger.Request, resp: Trigger.Response):
+        if not self._lock.acquire(blocking=False):
+            resp.success, resp.message = False, "busy with another long request"
+            return resp
+        try:
+            for attempt in range(1, self.p["max_tries"] + 1):
+                cid, omega = self.learner.propose()
+                self.candidate_pub.publish(String(data=json.dumps(
+                    {"candidate_id": cid, "omega": omega.tolist()})))
+                self._progress(service="request_policy", attempt=attempt, candidate_id=cid)
+                verdict = self._wait_verdict(cid, self.p["verdict_timeout"])
+                if verdict is None:
+                    resp.success = False
+                    resp.message = f"no verdict for {cid} within {self.p['verdict_timeout']} s"
+                    return resp
+                if verdict.level != DiagnosticStatus.OK:
+                    self.get_logger().info(f"attempt {attempt}: {cid} {verdict.message}")
+                    continue
+                end = time.monotonic() + self.p["activation_timeout"]
+                while time.monotonic() < end:
+                    if self._active and self._active.get("candidate_id") == cid:
+                        resp.success = True
+                        resp.message = (f"activated {cid} after {attempt} candidate(s): "
+                                        f"omega {np.round(omega, 4).tolist()}")
+                        self.get_logger().info(resp.message)
+                        return resp
+                    time.sleep(0.01)
+                resp.success = False
+                resp.message = f"{cid} certified but the controller did not activate it"
+                return resp
+            resp.success = False
+            resp.message = f"no safe candidate in {self.p['max_tries']} tries"
+            return resp
+        finally:
+            self._lock.release()
+
+    def run_episode(self, req: Trigger.Request, resp: Trigger.Response):
+        if not self._lock.acquire(blocking=False):
+            resp.success, resp.message = False, "busy with another long request"
+            return resp
+        try:
+            active = self._active
+            if not active:
+                resp.success, resp.message = False, "no active certified policy"
+                return resp
+            if self.reset_client is not None:
+                if not self.reset_client.wait_for_service(timeout_sec=5.0):
+                    resp.success, resp.message = False, "reset service unavailable"
+                    return resp
+                self.reset_client.call(Trigger.Request())
+                self._sleep(0.5)
+            if self._odom is None:
+                resp.success, resp.message = False, "no odometry"
+                return resp
+            x0, y0, yaw0 = self._odom
+            self._events, self._states, self._recording = [], [], True
+            speed, duration = self.p["speed"], self.p["duration"]
+            t_end = self._now() + duration
+            period = 1.0 / self.p["cmd_rate"]
+            twist = Twist()
+            twist.linear.x = speed
+            while self._now() < t_end and rclpy.ok():
+                self.cmd_pub.publish(twist)
+                self._sleep(period)
+            self.cmd_pub.publish(Twist())
+            self._recording = False
+            x1, y1, _ = self._odom
+            distance = (x1 - x0) * math.cos(yaw0) + (y1 - y0) * math.sin(yaw0)
+            reward = distance / (speed * duration)
+            safe = 0.0 if self._events else 1.0
+            sat = [s[5] for s in self._states if len(s) > 5]
+            within = 1.0 - float(np.mean(sat)) if sat else 1.0
+            rec = self.learner.record_episode(
+                active["candidate_id"], np.asarray(active["omega"], float), reward,
+                [safe, within], source="real",
+                extra={"distance": distance, "events": self._events[:10]})
+            self.episode_pub.publish(String(data=json.dumps(rec.__dict__)))
+            resp.success = True
+            resp.message = (f"episode {rec.episode_id}: reward {reward:.3f} (distance "
+                            f"{distance:.2f} m), safe {bool(safe)}, within limits "
+                            f"{within:.2f}; {len(self.learner.pending_real_episodes())} since "
+                            f"the last update")
+            self.get_logger().info(resp.message)
+            return resp
+        finally:
+            self._recording = False
+            self._lock.release()
+
+    def update(self, req: Trigger.Request, resp: Trigger.Response):
+        if not self._lock.acquire(blocking=False):
+            resp.success, resp.message = False, "busy with another long request"
+            return resp
+        try:
+            summary = self.learner.update(self.p["min_update_episodes"])
+        except ValueError as exc:
+            resp.success, resp.message = False, str(exc)
+            return resp
+        finally:
+            self._lock.release()
+        self._publish_policy()
+        resp.success = True
+        resp.message = (f"update on {summary['n_episodes']} real episodes: mean reward "
+                        f"{summary['mean_reward']:.3f}, {summary['status']}, KL "
+                        f"{summary['kl']:.3f}; policy mean "
+                        f"{np.round(summary['new_mean'], 3).tolist()}")
+        self.get_logger().info(resp.message)
+        return resp
+
+    def learn_in_sim(self, req: Trigger.Request, resp: Trigger.Response):
+        if self._sim_thread is not None and self._sim_thread.is_alive():
+            resp.success, resp.message = False, "simulation phase already running"
+            return resp
+        if not self._lock.acquire(blocking=False):
+            resp.success, resp.message = False, "busy with another long request"
+            return resp
+        self._sim_thread = threading.Thread(target=self._sim_phase, daemon=True)
+        self._sim_thread.start()
+        resp.success = True
+        resp.message = (f"simulation phase started: {self.p['sim_iterations']} iterations x "
+                        f"{self.p['sim_samples']} samples; progress on ~/progress")
+        return resp
+
+    def _sim_phase(self) -> None:
+        from creps_ros.sim.gate_evaluator import CautiousEvaluator
+
+        try:
+            with CautiousEvaluator(obstacle=self.p["sim_obstacle"], executor="process",
+                                   workers=self.p["sim_workers"]) as ev:
+                def batch(omegas, contexts):
+                    return ev.evaluate_batch(omegas, progress=lambda d, t: self._progress(
+                        phase="sim", iteration=self.learner.iteration, done=d, total=t))
+
+                def on_iter(rec):
+                    d = rec.as_dict()
+                    d.update(phase="sim", finished_iteration=True)
+                    self._progress(**d)
+                    self._publish_policy()
+                    self.get_logger().info(
+                        f"sim iteration {rec.iteration}: mean reward {rec.mean_reward:.3f}, "
+                        f"mean safety {rec.mean_constraints[0]:.2f}, {rec.result.status}")
+
+                self.learner.learn_in_sim(batch, self.p["sim_iterations"], on_iter,
+                                          should_stop=lambda: not rclpy.ok())
+            self._progress(phase="sim", finished=True)
+        except Exception as exc:  # reported, never silently lost
+            self.get_logger().error(f"simulation phase failed: {exc!r}")
+            self._progress(phase="sim", failed=repr(exc))
+        finally:
+            self._lock.release()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(LearnerNode, "learner", args, (ValueError, StateError), threads=4)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,130 @@
+"""safety_gate: certifies candidate flipper policies in the cautious simulator.
+
+Subscribes ``~/candidates`` (std_msgs/String, JSON ``{"candidate_id", "omega"}``).
+Publishes one ``~/verdicts`` (diagnostic_msgs/DiagnosticStatus) per candidate —
+level OK = safe, ERROR = unsafe, WARN = rejected; ``hardware_id`` is the candidate
+id and ``values`` carry omega, reward, constraints, failing variant, event,
+margins and the time taken — plus, for safe ones, the signed certificate on
+``certified_policy`` (std_msgs/String) that the flipper controller accepts, and
+the gate's own status on ``/diagnostics``.
+
+The cautious evaluation (all variants, in a process pool) runs on a worker
+thread with a bounded queue, so the node answers and reports while it works.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from creps_ros.nodes.params import ParamSpec, declare
+from creps_ros.nodes.runtime import run_node
+from creps_ros.safety.certificate import KeyFileError, load_key
+from creps_ros.safety.gate import GateVerdict, SafetyGate
+
+PARAMS = [
+    ParamSpec("key_file", "", "HMAC key shared with the flipper controller (mode 0600)",
+              read_only=True),
+    ParamSpec("sim_config", "", "simulator YAML (empty: the package's config/sim.yaml)",
+              read_only=True),
+    ParamSpec("obstacle", "pallet", "obstacle preset the policies are certified on"),
+    ParamSpec("workers", 2, "processes evaluating variants in parallel", 1, 64),
+    ParamSpec("executor", "process", "serial | process | ray"),
+    ParamSpec("ray_address", "", "existing Ray cluster to use (executor ray); empty: local"),
+    ParamSpec("max_queue", 8, "candidates waiting beyond this are rejected at once", 1, 1000),
+    ParamSpec("certificate_validity", 120.0, "certificates expire this long after issue [s]",
+              1.0, 3600.0),
+    ParamSpec("diagnostics_period", 1.0, "period of /diagnostics status [s]", 0.1, 60.0),
+    ParamSpec("seed", 0, "episode seed of the cautious rollouts", 0, 2**31 - 1),
+]
+
+_LEVEL = {"safe": DiagnosticStatus.OK, "unsafe": DiagnosticStatus.ERROR,
+          "rejected": DiagnosticStatus.WARN}
+
+
+def verdict_to_status(v: GateVerdict) -> DiagnosticStatus:
+    d = v.as_dict()
+    values = [KeyValue(key=k, value=json.dumps(d[k])) for k in
+              ("candidate_id", "status", "omega", "reward", "constraints", "failing_variant",
+               "event", "margins", "seconds")]
+    return DiagnosticStatus(level=_LEVEL[v.status], name="safety_gate/verdict",
+                            message=v.reason, hardware_id=v.candidate_id, values=values)
+
+
+class SafetyGateNode(Node):
+    def __init__(self) -> None:
+        super().__init__("safety_gate")
+        p = declare(self, PARAMS)
+        if not p["key_file"]:
+            raise ValueError("parameter key_file is required")
+        key = load_key(p["key_file"])
+        from creps_ros.sim.gate_evaluator import CautiousEvaluator
+
+        self.evaluator = CautiousEvaluator(
+            config_path=p["sim_config"] or None, obstacle=p["obstacle"],
+            executor=p["executor"], workers=p["workers"],
+            ray_address=p["ray_address"] or None, seed=p["seed"])
+        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        self.verdict_pub = self.create_publisher(DiagnosticStatus, "~/verdicts", reliable)
+        self.cert_pub = self.create_publisher(String, "certified_policy", reliable)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._pending: deque[GateVerdict] = deque()  # appended by the worker thread
+        self.gate = SafetyGate(
+            self.evaluator.evaluate, key, model_id=self.evaluator.model_id,
+            clock=lambda: self.get_clock().now().nanoseconds * 1e-9,
+            validity_s=p["certificate_validity"], max_queue=p["max_queue"],
+            on_verdict=self._pending.append)
+        self.counts = {"safe": 0, "unsafe": 0, "rejected": 0}
+        self.create_subscription(String, "~/candidates", self.candidate_callback, reliable)
+        # verdicts come from the worker thread; publish them from the executor
+        self.create_timer(0.01, self.flush_verdicts)
+        self.create_timer(p["diagnostics_period"], self.diagnostics_callback)
+        self.get_logger().info(
+            f"safety gate up: model {self.evaluator.model_id}, {self.evaluator.n_variants} "
+            f"variants, {p['executor']} executor with {p['workers']} workers")
+
+    def candidate_callback(self, msg: String) -> None:
+        self.gate.submit(msg.data)
+
+    def flush_verdicts(self) -> None:
+        while self._pending:
+            v = self._pending.popleft()
+            self.counts[v.status] += 1
+            self.verdict_pub.publish(verdict_to_status(v))
+            if v.certificate is not None:
+                self.cert_pub.publish(String(data=v.certificate))
+            text = f"candidate {v.candidate_id}: {v.status} ({v.reason}) in {v.seconds:.2f} s"
+            if v.status == "safe":  # (rclpy forbids one call site with two severities)
+                self.get_logger().info(text)
+            else:
+                self.get_logger().warning(text)
+
+    def diagnostics_callback(self) -> None:
+        busy = self.gate.busy_with
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK, name="safety_gate", hardware_id="cautious_simulator",
+            message=f"evaluating {busy}" if busy else "idle",
+            values=[KeyValue(key="queue_length", value=str(self.gate.queue_length)),
+                    *[KeyValue(key=k, value=str(v)) for k, v in self.counts.items()]])
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+    def destroy_node(self) -> None:
+        self.gate.close()
+        self.evaluator.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SafetyGateNode, "safety_gate", args,
+                    (ValueError, KeyFileError, FileNotFoundError))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

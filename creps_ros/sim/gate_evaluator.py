@@ -1,0 +1,72 @@
+"""The cautious simulator as the safety gate and the learner use it.
+
+One object owns the simulator model (config + obstacle preset), the variant
+design and a rollout executor (kept alive between calls so its workers stay
+warm), and answers in the gate's terms (:class:`creps_ros.safety.gate.Evaluation`)
+or, for the simulation phase of learning, as CREPS rewards and constraint vectors.
+``model_id`` is a hash of everything that decides a verdict, so a certificate
+names the model that issued it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from creps_ros.safety.gate import Evaluation
+from creps_ros.sim.cautious import evaluate_cautious, evaluate_cautious_batch, variant_design
+from creps_ros.sim.config import load_config
+from creps_ros.sim.executors import make_executor
+from creps_ros.sim.obstacles import obstacle_config
+
+
+class CautiousEvaluator:
+    def __init__(self, config_path: str | None = None, obstacle: str = "pallet",
+                 executor: str = "process", workers: int | None = None,
+                 ray_address: str | None = None, seed: int = 0) -> None:
+        self.config = obstacle_config(obstacle, load_config(config_path))
+        self.variants = variant_design(self.config)
+        self.n_variants = len(self.variants)
+        self.seed = int(seed)
+        self._batch_seed = int(seed)
+        self.model_id = hashlib.sha256(
+            repr((self.config, self.variants)).encode()).hexdigest()[:16]
+        self._executor = make_executor(executor, workers, ray_address)
+
+    def evaluate(self, omega: np.ndarray) -> Evaluation:
+        """The gate's question: is this policy safe in every variant? (stops at the first
+        unsafe event of each variant: the verdict is known then)."""
+        v = evaluate_cautious(omega, self._executor, self.seed, self.config,
+                              stop_on_unsafe=True)
+        event = None
+        if v.first_unsafe is not None:
+            e = v.first_unsafe
+            event = f"{e.cause} at {e.time:.2f} s (value {e.value:.3g})"
+        return Evaluation(safe=bool(v.safe), reward=float(v.reward),
+                          constraints=tuple(float(c) for c in v.constraints),
+                          failing_variant=v.failing_variant, event=event,
+                          margins={k: float(x) for k, x in v.margins.items()})
+
+    def evaluate_batch(self, omegas: Sequence[np.ndarray],
+                       progress: Callable[[int, int], None] | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """CREPS rewards and constraint vectors [safe, within limits] of many policies,
+        each the cautious (worst-case) value; seeds continue from batch to batch."""
+        seeds = list(range(self._batch_seed, self._batch_seed + len(omegas)))
+        self._batch_seed += len(omegas)
+        verdicts = evaluate_cautious_batch(list(omegas), self._executor, seeds, self.config,
+                                           progress=progress)
+        rewards = np.array([v.reward for v in verdicts])
+        cons = np.array([[1.0 if v.safe else 0.0, float(v.constraints[1])] for v in verdicts])
+        return rewards, cons
+
+    def close(self) -> None:
+        self._executor.close()
+
+    def __enter__(self) -> CautiousEvaluator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

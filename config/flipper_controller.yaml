@@ -12,7 +12,7 @@ flipper_controller:
     flipper_limits: [-1.0471975511965976, 1.5707963267948966]
     # laser frame in base_link and base_link height: values of the embedded simulated
     # rover (sim_rover); measure them on the real robot
-    laser_mount: [0.1, 0.0, 0.13, 0.0, 0.0, 0.0]
+    laser_mount: [0.14, 0.0, 0.16, 0.0, 0.0, 0.0]
     base_height: 0.092
     lookahead: 0.20
     front_offset: 0.25

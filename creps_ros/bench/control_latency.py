@@ -101,7 +101,7 @@ def measure(kind: str, n_messages: int, rate: float, domain: int) -> np.ndarray:
             odom.pose.pose.position.z = 0.092
             odom.pose.pose.orientation.w = 1.0
             xs, ys = np.meshgrid(np.linspace(0.2, 1.2, 60), np.linspace(-0.3, 0.3, 20))
-            ground = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], 1) - [0.1, 0, 0.222]
+            ground = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], 1) - [0.14, 0, 0.252]
             for _ in range(5):
                 odom_pub.publish(odom)
                 cloud_pub.publish(points_to_cloud(ground, Header(frame_id="laser")))

@@ -38,7 +38,7 @@ class LoopConfig:
     front_limits: tuple[float, float] = DEFAULT_LIMITS
     rear_limits: tuple[float, float] = DEFAULT_LIMITS
     #: laser mount in base_link: (x, y, z, roll, pitch, yaw)
-    laser_mount: tuple[float, float, float, float, float, float] = (0.1, 0.0, 0.13, 0, 0, 0)
+    laser_mount: tuple[float, float, float, float, float, float] = (0.14, 0.0, 0.16, 0, 0, 0)
     #: height of base_link above the ground plane under the robot [m]
     base_height: float = 0.092
     map: TerrainMapConfig = field(default_factory=TerrainMapConfig)

@@ -53,7 +53,7 @@ PARAMS = [
               "the policy may not run", read_only=True),
     ParamSpec("flipper_limits", list(DEFAULT_LIMITS), "joint limits [rad] (lower, upper) "
               "for both pairs", read_only=True),
-    ParamSpec("laser_mount", [0.1, 0.0, 0.13, 0.0, 0.0, 0.0], "laser frame in base_link: "
+    ParamSpec("laser_mount", [0.14, 0.0, 0.16, 0.0, 0.0, 0.0], "laser frame in base_link: "
               "x, y, z [m], roll, pitch, yaw [rad] (tf2 is not on pip)"),
     ParamSpec("base_height", 0.092, "height of base_link above the ground under the robot [m]",
               0.0, 1.0),

@@ -34,6 +34,8 @@ from std_srvs.srv import Trigger
 from creps_ros.nodes.conversions import points_to_cloud
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
+from creps_ros.sim.height_sources import _MountedLaser
+from creps_ros.sim.laser import LaserConfig
 
 JOINTS = ["front_left_flipper_j", "front_right_flipper_j", "rear_left_flipper_j",
           "rear_right_flipper_j"]
@@ -69,7 +71,6 @@ class SimRover(Node):
         from creps_ros.sim.cautious import draw_variant
         from creps_ros.sim.config import load_config
         from creps_ros.sim.episode import SafeTraversalEpisode
-        from creps_ros.sim.laser import SimulatedLaser
         from creps_ros.sim.obstacles import obstacle_config
 
         base = obstacle_config(p["obstacle"], load_config(p["sim_config"] or None))
@@ -85,7 +86,6 @@ class SimRover(Node):
                                    "stop_on_unsafe": False, "ramp_time": 0.0, "speed": 0.0,
                                    "pitch_noise": 0.0, "height_noise": 0.0})
         self.env = SafeTraversalEpisode(cfg)
-        self._laser_cls = SimulatedLaser
         self._episode_seed = int(rng.integers(2**31))
         self.front_mask = np.array(["front" in j for j in p["joint_names"]])
         self._reset_world()
@@ -115,10 +115,15 @@ class SimRover(Node):
         self.env.reset(seed=self._episode_seed)
         self._episode_seed += 1
         rover = self.env.rover
-        # rays pass through the robot itself: a perfect self filter (on the real rover a
-        # body filter removes those returns before the controller sees them)
-        self.laser = self._laser_cls(self.env.client, rover.body_id, rover.links.scanner,
-                                     ignore_body=True)
+        # the simulator's own laser model (mount and fan of config/sim.yaml 'perception');
+        # returns from the robot itself are dropped: a perfect self filter (on the real
+        # rover a body filter removes them before the controller sees the cloud)
+        pc = self.env.config.perception
+        self.laser = _MountedLaser(
+            self.env.client, rover, pc.laser_mount,
+            LaserConfig(n_azimuth=pc.laser_azimuth, n_elevation=pc.laser_elevation,
+                        elevation_deg=tuple(pc.laser_elevation_deg)), None)
+        self.laser.ignore_body = True
         self._targets = (0.0, 0.0)
         self._speed_cmd, self._speed = 0.0, 0.0
         self._cmd_time = -1e9

@@ -34,7 +34,7 @@ def feed(loop: FlipperLoop, now: float, imu=True, odom=True, points=True, pitch=
     if imu:
         loop.on_imu(now, (0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2)))
     if points:
-        mount = Pose(np.array([0.1, 0.0, 0.222]), quaternion_from_euler(0, 0, 0))
+        mount = Pose(np.array([0.14, 0.0, 0.252]), quaternion_from_euler(0, 0, 0))
         loop.on_points(now, flat_scan(mount))
 
 

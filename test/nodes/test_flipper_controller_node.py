@@ -19,11 +19,11 @@ OMEGA = [0.5, 2.0, 0.3, 0.0, 0.0, -0.2]
 
 
 def flat_ground_scan() -> np.ndarray:
-    """Ground points ahead of a base at the origin, in the laser frame (mount 0.1, 0, 0.13
+    """Ground points ahead of a base at the origin, in the laser frame (mount 0.14, 0, 0.16
     as in config/flipper_controller.yaml; base_link 0.092 above ground)."""
     xs, ys = np.meshgrid(np.linspace(0.2, 1.2, 60), np.linspace(-0.3, 0.3, 20))
     world = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
-    return world - np.array([0.1, 0.0, 0.092 + 0.13])
+    return world - np.array([0.14, 0.0, 0.092 + 0.16])
 
 
 @pytest.fixture

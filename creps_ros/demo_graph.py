@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="creps_ros demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/demo"))
     ap.add_argument("--sim-iterations", type=int, default=3)
-    ap.add_argument("--sim-samples", type=int, default=12)
+    ap.add_argument("--sim-samples", type=int, default=10)
     ap.add_argument("--episodes", type=int, default=3)
     ap.add_argument("--episode-duration", type=float, default=30.0,
                     help="sim seconds per episode (the paper: 30)")

@@ -23,3 +23,10 @@ def test_yaml_keys_are_declared_and_in_range(node):
         assert type(value) is type(specs[name].default) or isinstance(
             specs[name].default, list | tuple), f"{name}: YAML type differs from declaration"
         assert specs[name].description
+
+
+def test_parameter_docs_are_current():
+    from creps_ros.nodes.param_docs import render
+
+    assert (REPO / "docs" / "parameters.md").read_text() == render(), (
+        "docs/parameters.md is stale: python -m creps_ros.nodes.param_docs > docs/parameters.md")

@@ -149,3 +149,7 @@ cautious:
   threshold_scale: 0.85
   reward: worst                   # worst | mean | nominal
   stop_on_unsafe: false           # the gate sets it: the verdict is known at the first event
+  # Variants start square on to the pallet (no yaw jitter): with both front flippers
+  # meeting the face together some policies rear up to ~46 deg, which a start yawed by
+  # more than ~0.15 deg avoids; 3 false-safe verdicts in 200 came from that.
+  square_on: true

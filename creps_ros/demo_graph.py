@@ -5,9 +5,9 @@ processes on their own ROS domain, plus bag_record on every topic, then drives
 the learner's services as an operator would:
 
 1. ``~/learn_in_sim`` — a short simulation phase of CREPS in the cautious simulator;
-2. ``~/request_policy`` — sample, gate (resample while unsafe), activate;
-3. ``~/run_episode`` a few times — drive over the pallet on sim_rover, measure;
-4. ``~/update`` — one CREPS update on those real (here: sim_rover) episodes.
+2. a few times ``~/request_policy`` (sample, gate — resample while unsafe — activate)
+   then ``~/run_episode`` (drive over the pallet on sim_rover, measure);
+3. ``~/update`` — one CREPS update on those real (here: sim_rover) episodes.
 
 Prints what happened at each step, writes the simulation-phase learning curves,
 and tells where the bag is and how to inspect it.
@@ -89,9 +89,14 @@ def main(argv: list[str] | None = None) -> int:
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     extra = {
-        "sim_rover": {"real_time_factor": args.real_time_factor},
+        # 5 scans per simulated second: enough for the map at 0.3 m/s, and the octomap
+        # updates are the controller's main cost when the simulator runs faster than real time
+        "sim_rover": {"real_time_factor": args.real_time_factor, "scan_rate": 5.0},
         "learner": {"state_dir": str(state), "duration": args.episode_duration,
-                    "sim_iterations": args.sim_iterations, "sim_samples": args.sim_samples},
+                    "sim_iterations": args.sim_iterations, "sim_samples": args.sim_samples,
+                    # start near flat flippers (they stall): learning has something to do
+                    "initial_mean": "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+                    "initial_std": "[1.0, 1.0, 0.5, 1.0, 1.0, 0.5]"},
     }
     t_start = time.monotonic()
     print(f"starting the demo graph on ROS domain {args.domain_id}: "
@@ -150,26 +155,26 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: simulation phase failed: {failed[-1]['failed']}")
             return 1
 
-        # 2. gate + activation
-        print("\n[2] request_policy: sample from the learnt policy, gate, activate")
-        resp = client.call("/learner/request_policy", timeout=900)
-        for v in client.verdicts:
-            print(f"    gate: {v.hardware_id}: {v.message}")
-        print(f"    -> {resp.message}")
-        if not resp.success:
-            return 1
-
-        # 3. episodes on the simulated robot
-        print(f"\n[3] run_episode x {args.episodes} on sim_rover "
-              f"({args.episode_duration:g} s at {0.3} m/s each)")
+        # 2-3. for each episode: a new sample, gated and activated, then driven (as in the
+        # paper's real phase: every episode runs a different certified sample)
+        print(f"\n[2] {args.episodes} x (request_policy: sample, gate, activate; then "
+              f"run_episode: {args.episode_duration:g} s at 0.3 m/s on sim_rover)")
+        shown = 0
         for _ in range(args.episodes):
+            resp = client.call("/learner/request_policy", timeout=900)
+            for v in client.verdicts[shown:]:
+                print(f"    gate: {v.hardware_id}: {v.message}")
+            shown = len(client.verdicts)
+            print(f"    -> {resp.message}")
+            if not resp.success:
+                return 1
             ep = client.call("/learner/run_episode", timeout=600)
             print(f"    {ep.message}")
             if not ep.success:
                 return 1
 
         # 4. update on those episodes only
-        print("\n[4] update: CREPS on the episodes just run (never the simulated ones)")
+        print("\n[3] update: CREPS on the episodes just run (never the simulated ones)")
         up = client.call("/learner/update", timeout=120)
         print(f"    {up.message}")
         code = 0 if up.success else 1

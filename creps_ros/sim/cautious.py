@@ -19,8 +19,11 @@ Variant design (``cautious.design``):
 * ``full`` -- all 2^6 corners (64 variants), for studies.
 
 Each variant runs with its own episode seed derived from (seed, variant index), so start
-pose and noise differ between variants; the nominal variant keeps ``seed`` itself, so it
-reproduces ``rollout(omega, seed)``'s physics.  The verdict is deterministic per
+x and noise differ between variants; the nominal variant keeps ``seed`` itself.  With
+``cautious.square_on`` (default) every variant starts square on to the obstacle (no yaw
+jitter): with both front flippers meeting the face together some policies rear up past
+the tilt limit, which a start yawed by more than ~0.15 deg avoids -- the seeds' random yaw
+hid it (measured: docs/simulator.md, "How cautious").  The verdict is deterministic per
 (policy, seed, variant) and does not depend on the executor (tasks carry everything).
 """
 
@@ -131,13 +134,18 @@ def variant_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
 
 
-def cautious_config(cfg: SimConfig, threshold_scale: float, stop_on_unsafe: bool) -> SimConfig:
-    """Stricter thresholds (tilt and hard-hit limits times ``threshold_scale``)."""
+def cautious_config(cfg: SimConfig, threshold_scale: float, stop_on_unsafe: bool,
+                    square_on: bool = False) -> SimConfig:
+    """Stricter thresholds (tilt and hard-hit limits times ``threshold_scale``), and with
+    ``square_on`` no start-yaw jitter (the start x jitter stays)."""
     sf = cfg.safety
+    episode: dict[str, object] = {"stop_on_unsafe": bool(stop_on_unsafe)}
+    if square_on:
+        episode["start_yaw_jitter"] = 0.0
     return cfg.replace(
         safety={"tilt_limit_deg": sf.tilt_limit_deg * threshold_scale,
                 "hit_limit": sf.hit_limit * threshold_scale},
-        episode={"stop_on_unsafe": bool(stop_on_unsafe)},
+        episode=episode,
     )
 
 
@@ -288,7 +296,7 @@ def plan_verdict(
         raise ValueError("variant names must be unique")
     if mode == "nominal" and "nominal" not in [v.name for v in vs]:
         vs = (nominal_variant(cfg), *vs)  # the nominal reward needs the nominal model
-    strict = cautious_config(cfg, scale, stop)
+    strict = cautious_config(cfg, scale, stop, cc.square_on)
     w = tuple(float(x) for x in np.asarray(omega, dtype=float).reshape(-1))
     tasks = tuple(
         VariantTask(w, int(seed) if v.name == "nominal" else variant_seed(seed, k),

@@ -205,6 +205,9 @@ class CautiousConfig:
     reward: str = "worst"
     #: End each variant at its first unsafe event (a gate needs only the verdict).
     stop_on_unsafe: bool = False
+    #: Variants start square on to the obstacle (no start-yaw jitter; x jitter kept):
+    #: the measured worst case of the start pose (docs/simulator.md, "How cautious").
+    square_on: bool = True
 
 
 @dataclass(frozen=True)

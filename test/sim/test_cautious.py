@@ -71,6 +71,8 @@ def test_variant_changes_the_model_not_the_thresholds(config) -> None:
     assert strict.safety.tilt_limit_deg == pytest.approx(0.85 * 45.0)
     assert strict.safety.hit_limit == pytest.approx(0.85 * 40.0)
     assert strict.episode.stop_on_unsafe
+    assert strict.episode.start_yaw_jitter == config.episode.start_yaw_jitter
+    assert cautious_config(config, 0.85, True, square_on=True).episode.start_yaw_jitter == 0.0
 
 
 def test_draws_stay_inside_the_ranges(config) -> None:
@@ -125,7 +127,10 @@ def test_nominal_variant_reproduces_the_plain_rollout(config) -> None:
     cfg = config.replace(episode=SHORT)
     v = evaluate_cautious(CLIMB, seed=4, config=cfg, variants=[nominal_variant(cfg)],
                           threshold_scale=1.0)
-    assert v.results[0].same_outcome(rollout(CLIMB, seed=4, config=cfg))
+    # Square on: the plain rollout without the start-yaw jitter (same x jitter and noise).
+    square = cfg.replace(episode={"start_yaw_jitter": 0.0})
+    assert v.results[0].same_outcome(rollout(CLIMB, seed=4, config=square))
+    assert not v.results[0].same_outcome(rollout(CLIMB, seed=4, config=cfg))
 
 
 def test_serial_and_process_pool_give_bit_identical_verdicts(config) -> None:

@@ -17,7 +17,7 @@ flipper_controller:
     lookahead: 0.20
     front_offset: 0.25
     map_resolution: 0.02
-    map_box_half_extent: 1.0
+    map_box_half_extent: 0.8   # 17.9 ms per 10k-point scan (1.0: 21.8 ms), see README
     key_file: ""   # set per deployment, e.g. /etc/creps_ros/gate.key (chmod 600)
     warn_period: 2.0
     start_enabled: true

@@ -61,7 +61,7 @@ PARAMS = [
               0.0, 2.0),
     ParamSpec("front_offset", 0.25, "base_link origin to the body front [m]", 0.0, 2.0),
     ParamSpec("map_resolution", 0.02, "octomap voxel size [m]", 0.005, 0.5),
-    ParamSpec("map_box_half_extent", 1.0, "the map is kept in a box of this half size [m] "
+    ParamSpec("map_box_half_extent", 0.8, "the map is kept in a box of this half size [m] "
               "around the sensor (bounded memory and update time)", 0.2, 20.0),
     ParamSpec("key_file", "", "HMAC key shared with the safety gate (mode 0600)",
               read_only=True),

@@ -34,7 +34,7 @@ from std_srvs.srv import Trigger
 from creps_ros.nodes.conversions import points_to_cloud
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
-from creps_ros.sim.height_sources import _MountedLaser
+from creps_ros.sim.height_sources import MountedLaser
 from creps_ros.sim.laser import LaserConfig
 
 JOINTS = ["front_left_flipper_j", "front_right_flipper_j", "rear_left_flipper_j",
@@ -119,7 +119,7 @@ class SimRover(Node):
         # returns from the robot itself are dropped: a perfect self filter (on the real
         # rover a body filter removes them before the controller sees the cloud)
         pc = self.env.config.perception
-        self.laser = _MountedLaser(
+        self.laser = MountedLaser(
             self.env.client, rover, pc.laser_mount,
             LaserConfig(n_azimuth=pc.laser_azimuth, n_elevation=pc.laser_elevation,
                         elevation_deg=tuple(pc.laser_elevation_deg)), None)

@@ -37,6 +37,7 @@ Unknown terrain
 
 from __future__ import annotations
 
+import abc
 import enum
 import math
 import time
@@ -149,11 +150,12 @@ class HeightSource(Protocol):
         ...
 
 
-class _ProbingSource:
+class _ProbingSource(abc.ABC):
     """Shared probe geometry: turns a base pose into a column query (``height_at``)."""
 
     probe: ProbeConfig
 
+    @abc.abstractmethod
     def height_at(
         self,
         x: float,
@@ -164,7 +166,7 @@ class _ProbingSource:
         max_rise: float | None = None,
         max_drop: float | None = None,
     ) -> HeightQuery:
-        raise NotImplementedError
+        """Height of the terrain column around world (x, y) relative to ``reference_z``."""
 
     def height_ahead(
         self,

@@ -133,7 +133,7 @@ class ExactHeightAhead:
                            float(x), float(y), ref)
 
 
-class _MountedLaser(SimulatedLaser):
+class MountedLaser(SimulatedLaser):
     """The simulated laser at a fixed mount in ``base_link`` (not at a link's centre: the
     rays must start outside the scanner housing, and the base pose PyBullet reports is the
     centre of mass, which moves with the centre-of-mass variants)."""
@@ -169,7 +169,7 @@ class LaserTerrainMap:
         laser_cfg = LaserConfig(n_azimuth=pc.laser_azimuth, n_elevation=pc.laser_elevation,
                                 elevation_deg=tuple(pc.laser_elevation_deg),
                                 range_noise=pc.laser_range_noise)
-        self.laser = _MountedLaser(ctx.client, ctx.rover, pc.laser_mount, laser_cfg,
+        self.laser = MountedLaser(ctx.client, ctx.rover, pc.laser_mount, laser_cfg,
                                    ctx.rng if pc.laser_range_noise > 0 else None)
         self.period = 1.0 / pc.scan_rate_hz
         self._next = 0.0

@@ -104,8 +104,11 @@ perception:
   # octomap: simulated laser -> self-filter (points_in_box) -> TerrainMap, the robot's code;
   # ~15 ms of ray casting per scan, so ~2x the cost of a rollout (docs/simulator.md).
   source: exact
-  # 0 = the single point ahead (the reference model); the robot's map uses 0.04.
+  # Probe footprint radius [m] of the exact source: 0 = the single point ahead (the
+  # reference model).  The octomap source uses the robot's 0.04: with a single 2 cm voxel
+  # column the height is often unknown (safe pose) and a cleared robot never settles.
   footprint_radius: 0.0
+  map_footprint_radius: 0.04
   # Laser optical centre in base_link: 5 mm in front of the scanner housing, 1 cm below its
   # top.  From there the body hides the ground closer than ~0.54 m ahead of the body
   # centre: the probe (0.45 m) is known only from earlier scans (the map remembers).

@@ -149,12 +149,15 @@ class PerceptionConfig:
     ``source``: ``exact`` (analytic terrain through the same probe as the robot's map:
     fast, the learning default) or ``octomap`` (simulated laser -> self-filter ->
     :class:`~creps_ros.perception.terrain_map.TerrainMap`, the code the robot runs).
-    ``footprint_radius``: probe footprint of both sources [m] (the robot's map: 0.04;
-    the exact source with 0 reads the single point ahead, as the reference model does).
+    ``footprint_radius``: probe footprint of the exact source [m] (0 reads the single
+    point ahead, as the reference model does); ``map_footprint_radius``: that of the
+    octomap source (0.04, the robot's ``ProbeConfig``: a single 2 cm voxel column is often
+    unknown, and every unknown step puts the flippers in the safe pose).
     """
 
     source: str = "exact"
     footprint_radius: float = 0.0
+    map_footprint_radius: float = 0.04
     #: Optical centre of the laser in base_link [m]: 5 mm in front of the scanner housing,
     #: 1 cm below its top (rays must not start inside the housing).
     laser_mount: tuple[float, float, float] = (0.14, 0.0, 0.16)

@@ -73,13 +73,15 @@ class HeightContext:
 HeightSourceFactory = Callable[[HeightContext], HeightSource]
 
 
-def probe_config(cfg: SimConfig) -> ProbeConfig:
+def probe_config(cfg: SimConfig, footprint_radius: float | None = None) -> ProbeConfig:
     """The probe of the robot's map with this model's geometry: the body front
-    (half the body length) plus ``episode.lookahead``, footprint from ``perception``."""
+    (half the body length) plus ``episode.lookahead``; footprint ``footprint_radius``
+    (default: the exact source's ``perception.footprint_radius``)."""
     return ProbeConfig(
         front_offset=0.5 * cfg.rover.body_size[0],
         lookahead=cfg.episode.lookahead,
-        footprint_radius=cfg.perception.footprint_radius,
+        footprint_radius=cfg.perception.footprint_radius if footprint_radius is None
+        else float(footprint_radius),
     )
 
 
@@ -164,7 +166,8 @@ class LaserTerrainMap:
         self.rover = ctx.rover
         self.client = ctx.client
         self.map = TerrainMap(TerrainMapConfig(resolution=pc.resolution,
-                                               probe=probe_config(cfg)))
+                                               probe=probe_config(
+                                                   cfg, pc.map_footprint_radius)))
         top = rc.body_z + rc.body_size[2] / 2 + rc.scanner_size[2]
         laser_cfg = LaserConfig(n_azimuth=pc.laser_azimuth, n_elevation=pc.laser_elevation,
                                 elevation_deg=tuple(pc.laser_elevation_deg),

@@ -25,7 +25,7 @@ from creps_ros.sim.height_sources import (
 )
 from creps_ros.sim.terrain import Terrain
 
-from .conftest import CLIMB, FLAT
+from .conftest import AGGRESSIVE, CLIMB, FLAT
 
 #: Octomap vs exact height with the same footprint: one 2 cm voxel plus the half voxel of a
 #: surface inside its voxel (the map reports voxel centres).
@@ -56,7 +56,7 @@ def test_fast_point_probe_equals_the_perception_exact_source(config) -> None:
 
 
 def _episode_with_map(config, flippers: tuple[float, float]):
-    cfg = config.replace(terrain={"kind": "flat"}, perception={"footprint_radius": 0.04})
+    cfg = config.replace(terrain={"kind": "flat"})
     env = SafeTraversalEpisode(cfg)
     env.reset(seed=0, initial_flippers=flippers)
     src = LaserTerrainMap(HeightContext(cfg, env.terrain, env.client, env.rover,
@@ -90,9 +90,10 @@ class _Shadow:
 
     def __init__(self, ctx: HeightContext) -> None:
         self.policy_source = ExactHeightAhead.from_context(ctx)
-        cfg = ctx.config.replace(perception={"footprint_radius": 0.04})
-        self.exact = ExactHeightAhead(ctx.terrain, probe_config(cfg))
-        self.octomap = LaserTerrainMap(replace(ctx, config=cfg))
+        # Both with the robot's footprint (the map's default).
+        fp = ctx.config.perception.map_footprint_radius
+        self.exact = ExactHeightAhead(ctx.terrain, probe_config(ctx.config, fp))
+        self.octomap = LaserTerrainMap(ctx)
 
     def update(self, time: float) -> None:
         self.octomap.update(time)
@@ -129,18 +130,19 @@ def test_octomap_agrees_with_the_exact_probe_along_the_climb_episode(config) -> 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["FLAT", "CLIMB"])
+@pytest.mark.parametrize("name", ["FLAT", "CLIMB", "AGGRESSIVE"])
 def test_reference_outcomes_hold_on_the_robots_own_map(config, name: str) -> None:
-    # AGGRESSIVE is not here: on the map its nose-up pitch turns the fan away from the
-    # probe, the height is unknown for ~40% of the steps, the watchdog's safe pose takes
-    # over and the robot crosses safely (docs/simulator.md, "Perception").
-    omega = {"FLAT": FLAT, "CLIMB": CLIMB}[name]
+    # With the robot's 4 cm footprint.  (With a single voxel column AGGRESSIVE's height is
+    # unknown on ~30% of its steps, the watchdog's safe pose takes over and it crosses.)
+    omega = {"FLAT": FLAT, "CLIMB": CLIMB, "AGGRESSIVE": AGGRESSIVE}[name]
     res = rollout(omega, seed=0, config=config, height_source="octomap")
     assert not np.all(np.isfinite(res.traces["height_ahead"]))  # it did meet the unknown
     if name == "FLAT":
         assert res.safe and res.reward < 0.15
-    else:
+    elif name == "CLIMB":
         assert res.safe and res.reward > 0.85
+    else:
+        assert not res.safe and res.first_unsafe.cause == "tip_over"
 
 
 def test_unknown_height_holds_the_safe_pose(config) -> None:

@@ -7,7 +7,14 @@ physics:
   # 240 Hz as in the prototype: 120 Hz was ~2x faster but systematically turned marginal
   # climbs into stalls AND one tip-over into a safe stall, i.e. it was less cautious.
   rate_hz: 240.0
-  solver_iterations: 30
+  # Speed (docs/simulator.md, "Speed"): 20 iterations (from 30) and stop iterating at a
+  # residual of 1e-4; reference outcomes unchanged.
+  solver_iterations: 20
+  solver_residual_threshold: 1.0e-4
+  # Bullet's implicit friction cone.  The pyramid approximation (false) is ~25% faster
+  # at the face but lets flat flippers climb a pallet yawed by 15 deg (friction up to
+  # sqrt(2) x mu on the diagonals): not taken.
+  cone_friction: true
   # Default 0.02 keeps many zero-force speculative points; 4 mm (~3 steps of travel at
   # 0.3 m/s) cut the stalled-robot cost by ~30% with no change of clear outcomes.
   contact_breaking_threshold: 0.004

@@ -19,7 +19,11 @@ class PhysicsConfig:
     """Integrator settings; each one changes outcomes (see docs/simulator.md)."""
 
     rate_hz: float = 240.0
-    solver_iterations: int = 30
+    solver_iterations: int = 20
+    #: The solver stops iterating once the constraint residual is below this.
+    solver_residual_threshold: float = 1e-4
+    #: Bullet's implicit friction cone (True) or its pyramid approximation (False).
+    cone_friction: bool = True
     contact_breaking_threshold: float = 0.004
     gravity: float = 9.81
 

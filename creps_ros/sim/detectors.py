@@ -9,8 +9,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 
 @dataclass(frozen=True)
 class UnsafeEvent:
@@ -29,7 +27,9 @@ class HardHitDetector:
     def __init__(self, window_steps: int, dt: float) -> None:
         self.n = max(1, int(window_steps))
         self.span = self.n * dt
-        self._buf = np.zeros((self.n + 1, 3))
+        # A plain list of tuples: called every physics step, where numpy's per-call
+        # overhead on 3-vectors cost more than the arithmetic (same IEEE operations).
+        self._buf: list[tuple[float, float, float]] = [(0.0, 0.0, 0.0)] * (self.n + 1)
         self._count = 0
 
     def reset(self) -> None:
@@ -37,14 +37,15 @@ class HardHitDetector:
 
     def update(self, velocity: tuple[float, float, float]) -> float:
         """Add the velocity of this step; returns the current windowed acceleration."""
-        i = self._count % (self.n + 1)
+        size = self.n + 1
+        i = self._count % size
         self._buf[i] = velocity
         self._count += 1
         if self._count <= self.n:
             return 0.0
-        old = self._buf[self._count % (self.n + 1)]
-        d = self._buf[i] - old
-        return math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) / self.span
+        ox, oy, oz = self._buf[self._count % size]
+        dx, dy, dz = velocity[0] - ox, velocity[1] - oy, velocity[2] - oz
+        return math.sqrt(dx * dx + dy * dy + dz * dz) / self.span
 
 
 def tilt_from_quaternion(quat: tuple[float, float, float, float]) -> float:
@@ -52,6 +53,12 @@ def tilt_from_quaternion(quat: tuple[float, float, float, float]) -> float:
     x, y, _z, _w = quat
     cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # R[2, 2]
     return math.acos(max(-1.0, min(1.0, cos_tilt)))
+
+
+def yaw_from_quaternion(quat: tuple[float, float, float, float]) -> float:
+    """Heading of the body x axis about world z [rad]."""
+    x, y, z, w = quat
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def pitch_from_quaternion(quat: tuple[float, float, float, float]) -> float:

@@ -25,6 +25,7 @@ from creps_ros.sim.detectors import (
     UnsafeEvent,
     pitch_from_quaternion,
     tilt_from_quaternion,
+    yaw_from_quaternion,
 )
 from creps_ros.sim.height_sources import (
     ExactHeightAhead,
@@ -102,8 +103,8 @@ ET_EVERY = 5
 #: Per control step.  ``pitch`` / ``height_ahead`` are the true values (NaN height =
 #: unknown to the height source), ``pitch_seen`` / ``height_seen`` what the policy got
 #: (with sensor noise), ``front_cmd`` / ``rear_cmd`` the commands sent (before any delay).
-TRACE_KEYS = ("time", "x", "pitch", "tilt", "height_ahead", "front_cmd", "rear_cmd",
-              "flipper_angles", "base_accel", "pitch_seen", "height_seen")
+TRACE_KEYS = ("time", "x", "y", "yaw", "pitch", "tilt", "height_ahead", "front_cmd",
+              "rear_cmd", "flipper_angles", "base_accel", "pitch_seen", "height_seen")
 
 
 class SafeTraversalEpisode:
@@ -158,6 +159,8 @@ class SafeTraversalEpisode:
         c.setPhysicsEngineParameter(
             fixedTimeStep=self.dt,
             numSolverIterations=cfg.physics.solver_iterations,
+            solverResidualThreshold=cfg.physics.solver_residual_threshold,
+            enableConeFriction=int(cfg.physics.cone_friction),
             numSubSteps=0,
             deterministicOverlappingPairs=1,
             contactBreakingThreshold=cfg.physics.contact_breaking_threshold,
@@ -293,6 +296,8 @@ class SafeTraversalEpisode:
         tr = self._traces
         tr["time"].append(t)
         tr["x"].append(self._origin_now[0])
+        tr["y"].append(self._origin_now[1])
+        tr["yaw"].append(yaw_from_quaternion(self._quat_now))
         tr["pitch"].append(obs.true_pitch)
         tr["tilt"].append(tilt)
         tr["height_ahead"].append(obs.true_height_ahead)
@@ -330,15 +335,23 @@ class SafeTraversalEpisode:
             xs = np.asarray(tr["x"][-n_settle:])
             speed = (xs[-1] - xs[0]) / ((n_settle - 1) * self.control_dt)
             if abs(speed - ep.speed) <= ep.steady_speed:
-                self._extrapolated = ep.speed * max(0.0, ep.duration - t)
+                # At the measured speed, not the commanded one: a yawed or slipping robot
+                # makes less than ep.speed along x, and over the ~18 s left the difference
+                # (up to steady_speed) would be worth up to 0.04 of reward.
+                self._extrapolated = speed * max(0.0, ep.duration - t)
                 self._terminated = "clear"
                 return True
-        # Stall: no progress and nothing moving for stall_time.
+        # Stall: no progress and nothing moving for stall_time.  "Nothing moving" includes
+        # sliding sideways along the face and turning: a robot pinned in x can slide
+        # along the pallet face to a gap and then lurch forward (docs/simulator.md).
         n_stall = max(2, round(ep.stall_time / self.control_dt))
         if len(tr["time"]) >= n_stall and t >= ep.ramp_time + ep.stall_time:
             xs = np.asarray(tr["x"][-n_stall:])
-            if xs.max() - xs.min() <= ep.stall_distance and self._steady(
-                    n_stall, ep.stall_tilt, ep.stall_flipper):
+            ys = np.asarray(tr["y"][-n_stall:])
+            yaw = np.unwrap(np.asarray(tr["yaw"][-n_stall:]))
+            if (np.ptp(xs) <= ep.stall_distance and np.ptp(ys) <= ep.stall_distance
+                    and np.ptp(yaw) <= ep.stall_tilt
+                    and self._steady(n_stall, ep.stall_tilt, ep.stall_flipper)):
                 self._terminated = "stall"
                 return True
         return False

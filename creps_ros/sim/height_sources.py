@@ -44,6 +44,7 @@ from creps_ros.perception.terrain_map import (
     TerrainMapConfig,
 )
 from creps_ros.sim.config import SimConfig
+from creps_ros.sim.detectors import yaw_from_quaternion
 from creps_ros.sim.laser import LaserConfig, SimulatedLaser
 from creps_ros.sim.terrain import Terrain
 
@@ -85,12 +86,6 @@ def probe_config(cfg: SimConfig, footprint_radius: float | None = None) -> Probe
     )
 
 
-def _yaw(quat: Any) -> float:
-    """Heading of the body x axis (same formula as the reference model used)."""
-    return math.atan2(2.0 * (quat[3] * quat[2] + quat[0] * quat[1]),
-                      1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2))
-
-
 class ExactHeightAhead:
     """Height ahead from the analytic terrain: what a perfect octomap would report.
 
@@ -120,7 +115,7 @@ class ExactHeightAhead:
         fo = p.front_offset if front_offset is None else float(front_offset)
         position, quat = base_pose[0], base_pose[1]
         ref = float(position[2]) - p.base_height if reference_z is None else float(reference_z)
-        yaw = _yaw(quat)
+        yaw = yaw_from_quaternion(quat)
         dist = fo + la
         x = position[0] + dist * math.cos(yaw)
         y = position[1] + dist * math.sin(yaw)

@@ -1,6 +1,9 @@
 """Early termination must not change the outcome: same safety verdict and first event, and
 the same reward within 0.01 (= 9 cm of the 9 m nominal distance), over policies that stall,
-grind, climb, descend with a lowered rear and tip over."""
+grind, slide along the face, climb, descend with a lowered rear and tip over.
+
+``python -m creps_ros.bench.early_termination`` checks the same over random policies and
+variants (docs/simulator.md, "Early termination")."""
 
 import numpy as np
 import pytest
@@ -16,15 +19,20 @@ POLICIES = [
     np.array([0.0, 0.0, -0.2, 0.0, 0.0, 0.0]),  # tips lowered: grinds at the face
     np.array([-1.0, 3.0, 0.5, 0.0, -3.0, 0.2]),  # rear lowered on the descent
     np.array([0.73, 9.78, -0.46, -2.04, 2.25, -0.89]),  # standing on the flipper tips
+    # Pinned in x at the face but sliding sideways along it (yawed ~2 deg) until a tip
+    # finds a gap and the robot lurches forward 10 cm at ~11 s: a stall judged on x
+    # alone stopped it at 10 s with the reward 0.019 short.
+    np.array([0.075, 0.577, -0.094, 0.683, -0.067, 0.334]),
 ]
+SEEDS = [0, 0, 0, 0, 0, 0, 8]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("k", range(len(POLICIES)))
 def test_early_terminated_episode_matches_the_full_one(config, k: int) -> None:
-    omega = POLICIES[k]
-    early = rollout(omega, seed=0, config=config)
-    full = rollout(omega, seed=0, config=config, early_termination=False)
+    omega, seed = POLICIES[k], SEEDS[k]
+    early = rollout(omega, seed=seed, config=config)
+    full = rollout(omega, seed=seed, config=config, early_termination=False)
     assert full.terminated is None and full.sim_time == pytest.approx(30.0)
     assert early.safe == full.safe
     assert early.first_unsafe == full.first_unsafe

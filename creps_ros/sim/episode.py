@@ -8,6 +8,7 @@ Gymnasium-like shape without the dependency: ``reset(seed=...)`` -> observation,
 from __future__ import annotations
 
 import math
+import threading
 import time as _time
 from collections import deque
 from dataclasses import dataclass, field
@@ -114,12 +115,15 @@ class SafeTraversalEpisode:
         self,
         config: SimConfig | None = None,
         height_source: str | HeightSourceFactory | None = None,
+        client: BulletClient | None = None,
     ) -> None:
         self.config = config if config is not None else load_config()
         #: Height source factory: a name (``exact`` | ``octomap``), a factory taking a
         #: :class:`HeightContext`, or None for the config's ``perception.source``.
         self._height_factory = resolve_height_source(height_source, self.config)
-        self.client = BulletClient(connection_mode=pb.DIRECT)
+        #: A client passed in is borrowed (``close`` leaves it connected).
+        self._owns_client = client is None
+        self.client = BulletClient(connection_mode=pb.DIRECT) if client is None else client
         self.rover: Rover | None = None
         self.terrain: Terrain | None = None
         ph = self.config.physics
@@ -130,7 +134,8 @@ class SafeTraversalEpisode:
         self._done = True
 
     def close(self) -> None:
-        self.client.disconnect()
+        if self._owns_client:
+            self.client.disconnect()
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None, initial_flippers: tuple[float, float] = (0.0, 0.0)
@@ -152,7 +157,7 @@ class SafeTraversalEpisode:
                                                                   ep.height_noise])
         self._noise_hold = max(1, round(1.0 / (cfg.perception.scan_rate_hz * self.control_dt)))
         self._delay = round(ep.actuation_delay / self.control_dt)
-        self._queue: deque[np.ndarray] = deque()
+        self._queue: deque[tuple[float, float]] = deque()
         c = self.client
         c.resetSimulation()
         c.setGravity(0.0, 0.0, -cfg.physics.gravity)
@@ -175,10 +180,10 @@ class SafeTraversalEpisode:
         z0 = rc.wheel_radius + rc.belt_protrusion + 0.0005
         self.rover = Rover(c, rc, (jx, 0.0, z0), yaw=jyaw)
         self.rover.set_flipper_angles(*initial_flippers)
-        self._targets = np.array(initial_flippers, dtype=float)
+        self._targets = (float(initial_flippers[0]), float(initial_flippers[1]))
         self.rover.set_flipper_targets(*self._targets)
         for _ in range(self._delay):
-            self._queue.append(self._targets.copy())
+            self._queue.append(self._targets)
         self._front_offset = 0.5 * rc.body_size[0]
         self._heights = self._height_factory(
             HeightContext(cfg, self.terrain, c, self.rover, rng.spawn(1)[0]))
@@ -245,13 +250,16 @@ class SafeTraversalEpisode:
                              (float(reference[0]), float(reference[1])))
         # Flipper speed limit ~0.8 rad/s: ramp the position targets.
         max_step = cfg.rover.flipper_speed * self.control_dt
-        cmd = np.array([front, rear])
+        cmd = (float(front), float(rear))
         if self._delay:
             # Actuation delay: the command takes effect self._delay control steps later.
             self._queue.append(cmd)
             cmd = self._queue.popleft()
-        self._targets = self._targets + np.clip(cmd - self._targets, -max_step, max_step)
-        rover.set_flipper_targets(float(self._targets[0]), float(self._targets[1]))
+        # Plain floats (2 values, every control step): numpy's clip costs more than this.
+        tf, tr_ = self._targets
+        self._targets = (tf + min(max(cmd[0] - tf, -max_step), max_step),
+                         tr_ + min(max(cmd[1] - tr_, -max_step), max_step))
+        rover.set_flipper_targets(*self._targets)
         speed = ep.speed * min(1.0, (self._t + self.control_dt) / ep.ramp_time) \
             if ep.ramp_time > 0 else ep.speed
         if speed != rover.track_speed:
@@ -454,8 +462,23 @@ def rollout(
     policy = LinearFlipperPolicy(
         omega, front_limits=cfg.rover.flipper_limits, rear_limits=cfg.rover.flipper_limits
     )
-    env = SafeTraversalEpisode(cfg, height_source)
+    env = SafeTraversalEpisode(cfg, height_source, client=thread_client())
     try:
         return env.run_policy(policy, seed=seed)
     finally:
         env.close()
+
+
+_local = threading.local()
+
+
+def thread_client() -> BulletClient:
+    """This thread's DIRECT client, kept between rollouts.  A fresh client costs ~35 ms
+    per rollout (connect plus a slow first world build), ~5% of a rollout; ``reset``
+    rebuilds the world with ``resetSimulation`` and sets every engine parameter, so a
+    reused client gives bit-identical results (test_determinism.py).  Per thread: a
+    client must not be stepped from two threads at once."""
+    client = getattr(_local, "client", None)
+    if client is None:
+        client = _local.client = BulletClient(connection_mode=pb.DIRECT)
+    return client

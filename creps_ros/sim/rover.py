@@ -135,6 +135,11 @@ class Rover:
         self._reset_joint_states = client.resetJointStatesMultiDof
         self._get_base_pose = client.getBasePositionAndOrientation
         self._matrix = client.getMatrixFromQuaternion
+        self._set_motors = client.setJointMotorControlArray
+        self._flipper_joints = list(self.links.flippers)
+        self._flipper_forces = [cfg.flipper_torque] * 4
+        self._flipper_gains = [cfg.flipper_position_gain] * 4
+        self._flipper_velocity_gains = [1.0] * 4
         self.track_speed = 0.0
         self._configure_dynamics()
         self.set_track_speed(0.0)
@@ -324,15 +329,14 @@ class Rover:
 
     def set_flipper_targets(self, front: float, rear: float) -> None:
         """Position-control the flipper pairs; the caller rate-limits the targets."""
-        cfg = self.cfg
-        self.client.setJointMotorControlArray(
+        self._set_motors(
             self.body_id,
-            list(self.links.flippers),
+            self._flipper_joints,
             pb.POSITION_CONTROL,
             targetPositions=[front, front, rear, rear],
-            forces=[cfg.flipper_torque] * 4,
-            positionGains=[cfg.flipper_position_gain] * 4,
-            velocityGains=[1.0] * 4,
+            forces=self._flipper_forces,
+            positionGains=self._flipper_gains,
+            velocityGains=self._flipper_velocity_gains,
         )
 
     def set_flipper_angles(self, front: float, rear: float) -> None:

@@ -52,3 +52,29 @@ def test_the_seed_moves_the_start_pose() -> None:
     finally:
         env.close()
     assert xs[0] != xs[1] and xs[0] == xs[2]
+
+
+def test_a_reused_client_gives_the_same_result_as_a_fresh_one(config) -> None:
+    """rollout() keeps one client per thread; after other worlds (other policies, another
+    variant's physics) the result must equal a run in a brand-new client."""
+    from creps_ros.sim.cautious import variant_design
+
+    variant = variant_design(config)[0].apply(config)  # delay, noise, COM, mass, friction
+    env = SafeTraversalEpisode(variant)  # owns a fresh client
+    try:
+        fresh = env.run_policy(_policy(CLIMB, variant), seed=5)
+    finally:
+        env.close()
+    rollout(np.zeros(6), seed=1, config=config)  # the thread's client: another world first
+    # ... and other engine parameters: reset must set every one of them again.
+    rollout(CLIMB, seed=2, config=config.replace(
+        physics={"solver_iterations": 7, "cone_friction": False, "rate_hz": 120.0}))
+    reused = rollout(CLIMB, seed=5, config=variant)
+    assert reused.same_outcome(fresh)
+
+
+def _policy(omega, cfg):
+    from creps_ros.core.flipper_policy import LinearFlipperPolicy
+
+    lim = cfg.rover.flipper_limits
+    return LinearFlipperPolicy(omega, front_limits=lim, rear_limits=lim)

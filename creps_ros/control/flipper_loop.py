@@ -13,6 +13,16 @@ lives here, so it is tested without DDS:
   unknown terrain ahead, no certified policy, or the controller disabled -> the
   configured safe flipper pose, with the reasons; it recovers by itself when the
   inputs come back.
+
+Threads: the node calls :meth:`on_imu` and :meth:`step` from its command thread
+while :meth:`on_odom`, :meth:`on_points`, :meth:`offer_certificate`,
+:meth:`reset_map` and ``enabled`` run on its main thread (a scan insert takes
+milliseconds and must not hold up a command). No lock is needed: every input is
+handed over by replacing one attribute with an immutable value (a tuple, a frozen
+query result, a policy object, a bool), each attribute has a single writer
+thread, :meth:`step` reads each attribute once into a local, and the terrain map
+itself is only touched by the main-thread methods. A step that overlaps an
+update sees each input either before or after it, never half of one.
 """
 
 from __future__ import annotations
@@ -70,7 +80,8 @@ class FlipperLoop:
         self._imu: tuple[float, float] | None = None      # (time, pitch)
         self._odom: tuple[float, Pose] | None = None      # (time, base_link pose)
         self._points_time: float | None = None
-        self._bad_input: dict[str, float] = {}            # input -> time of last bad value
+        self._imu_bad = False                             # last IMU value not finite
+        self._odom_bad = False                            # last odometry value not finite
         self._height = None                               # cached HeightQuery
         self._height_pose: Pose | None = None             # pose it was computed at
         self._requery_dist = 0.5 * config.map.resolution
@@ -83,22 +94,22 @@ class FlipperLoop:
         qx, qy, qz, qw = quaternion_xyzw
         if not all(math.isfinite(v) for v in quaternion_xyzw) or (
                 abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) > 0.1):
-            self._bad_input["imu"] = now
+            self._imu_bad = True
             return
         s = 2.0 * (qw * qy - qz * qx)
         self._imu = (now, math.asin(max(-1.0, min(1.0, s))))  # REP-103: + is nose down
-        self._bad_input.pop("imu", None)
+        self._imu_bad = False
 
     def on_odom(self, now: float, position: tuple[float, float, float],
                 quaternion_xyzw: tuple[float, float, float, float]) -> None:
         vals = (*position, *quaternion_xyzw)
         if not all(math.isfinite(v) for v in vals):
-            self._bad_input["odom"] = now
+            self._odom_bad = True
             return
         q = np.asarray(quaternion_xyzw, float)
         pose = Pose(np.asarray(position, float), q / np.linalg.norm(q))
         self._odom = (now, pose)
-        self._bad_input.pop("odom", None)
+        self._odom_bad = False
         if self._height_pose is None or (
                 np.linalg.norm(pose.position - self._height_pose.position) > self._requery_dist
                 or abs(float(np.dot(pose.orientation, self._height_pose.orientation))) < 0.99995):
@@ -145,38 +156,43 @@ class FlipperLoop:
 
     def step(self, now: float) -> ControlOutput:
         c = self.config
+        # one read of each input (see "Threads" in the module docstring)
+        enabled, policy, imu, odom = self.enabled, self.policy, self._imu, self._odom
+        points_time, height_q = self._points_time, self._height
+        imu_bad, odom_bad = self._imu_bad, self._odom_bad
         reasons: list[str] = []
-        if not self.enabled:
+        if not enabled:
             reasons.append("controller disabled")
-        if self.policy is None:
+        if policy is None:
             reasons.append("no certified policy")
-        for name in ("imu", "odom"):
-            if name in self._bad_input:
-                reasons.append(f"{name} value not finite")
+        if imu_bad:
+            reasons.append("imu value not finite")
+        if odom_bad:
+            reasons.append("odom value not finite")
         pitch = height = float("nan")
-        if self._imu is None:
+        if imu is None:
             reasons.append("no imu yet")
-        elif now - self._imu[0] > c.imu_timeout:
-            reasons.append(f"imu stale ({now - self._imu[0]:.2f} s)")
+        elif now - imu[0] > c.imu_timeout:
+            reasons.append(f"imu stale ({now - imu[0]:.2f} s)")
         else:
-            pitch = self._imu[1]
-        if self._odom is None:
+            pitch = imu[1]
+        if odom is None:
             reasons.append("no odometry yet")
-        elif now - self._odom[0] > c.odom_timeout:
-            reasons.append(f"odometry stale ({now - self._odom[0]:.2f} s)")
-        if self._points_time is None:
+        elif now - odom[0] > c.odom_timeout:
+            reasons.append(f"odometry stale ({now - odom[0]:.2f} s)")
+        if points_time is None:
             reasons.append("no point cloud yet")
-        elif now - self._points_time > c.points_timeout:
-            reasons.append(f"point cloud stale ({now - self._points_time:.2f} s)")
-        if self._height is None:
+        elif now - points_time > c.points_timeout:
+            reasons.append(f"point cloud stale ({now - points_time:.2f} s)")
+        if height_q is None:
             reasons.append("terrain ahead not measured yet")
         else:
-            if self._height.ok:
-                height = self._height.height
+            if height_q.ok:
+                height = height_q.height
             else:
-                reasons.append(f"terrain ahead {self._height.status.value}")
-        if reasons or self.policy is None:
+                reasons.append(f"terrain ahead {height_q.status.value}")
+        if reasons or policy is None:
             front, rear = c.safe_pose
             return ControlOutput(front, rear, "safe", tuple(reasons), pitch, height)
-        cmd = self.policy.command(pitch, height)
+        cmd = policy.command(pitch, height)
         return ControlOutput(cmd.front, cmd.rear, "policy", (), pitch, height, cmd.saturated)

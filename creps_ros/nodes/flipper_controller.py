@@ -15,15 +15,34 @@ A command goes out on every IMU message (lowest latency) and, from a timer at
 ``rate_hz``, whenever no IMU message has produced one for a period, so stale
 inputs still drive the flippers to the safe pose. All decisions are in
 :class:`creps_ros.control.flipper_loop.FlipperLoop`.
+
+Threads: the command path (the ``imu`` subscription and the watchdog timer) runs
+on its own executor thread, on a hidden helper node ``_<name>_imu`` in the same
+namespace whose only entities are those two; everything else (odometry, scans and
+their octomap inserts, certificates, services, parameters) stays on the main node
+and the main thread. rclpy's executor rebuilds its wait set over every entity of
+its nodes at each wake-up and runs one callback at a time, so on a single executor
+an IMU message queued behind odometry, a service call or a whole scan; now it only
+waits for the GIL: at most ``GIL_SWITCH_INTERVAL`` (set for this process) behind
+Python code on the main thread, but for the whole of a C call that holds the GIL,
+which octomap's scan insert does (~3 ms per 1200 points). The helper node ignores
+the command line: it subscribes the main node's resolved (namespaced, remapped)
+``imu`` name, so ``-r imu:=...`` and ``-r __ns:=...`` work as before; the command
+publisher and everything else belong to the main node.
 """
 
 from __future__ import annotations
 
 import json
+import sys
+import threading
 
-import numpy as np
+import rclpy
 from nav_msgs.msg import Odometry
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu, PointCloud2
 from std_msgs.msg import Float64MultiArray, String
@@ -36,6 +55,11 @@ from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
 from creps_ros.safety.certificate import CertificateVerifier, KeyFileError, load_key
+
+#: seconds a thread may hold the GIL while another waits (CPython default 0.005): bounds
+#: how long main-thread Python (the scan handling around the octomap insert) delays the
+#: command thread; with 10 Hz scans, p99 IMU -> command 2.6 ms at 0.5 ms, 4.6 ms at 5 ms
+GIL_SWITCH_INTERVAL = 0.0005
 
 JOINTS = ["front_left_flipper_j", "front_right_flipper_j", "rear_left_flipper_j",
           "rear_right_flipper_j"]
@@ -72,11 +96,11 @@ PARAMS = [
 
 
 class FlipperController(Node):
-    def __init__(self) -> None:
-        super().__init__("flipper_controller")
+    def __init__(self, *, context: Context | None = None) -> None:
+        super().__init__("flipper_controller", context=context)
         p = declare(self, PARAMS)
         self.joint_names = list(p["joint_names"])
-        self._front_mask = np.array(["front" in j for j in self.joint_names])
+        self._is_front = tuple("front" in j for j in self.joint_names)
         if not all(("front" in j) != ("rear" in j) for j in self.joint_names):
             raise ValueError("every joint name must contain exactly one of 'front' / 'rear'")
         map_cfg = TerrainMapConfig(
@@ -94,8 +118,10 @@ class FlipperController(Node):
         self.loop.enabled = bool(p["start_enabled"])
         self.warn_period = p["warn_period"]
         self._last_warn = {}
-        self._last_cmd_time = -1e18
+        self._last_cmd_time = -1e18                 # command thread only
         self._period = 1.0 / p["rate_hz"]
+        self._clock = self.get_clock()              # sim time with use_sim_time
+        self._cmd_msg = Float64MultiArray()         # reused: command thread only
 
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
@@ -104,7 +130,6 @@ class FlipperController(Node):
         self.state_pub = self.create_publisher(Float64MultiArray, "~/state", 10)
         self.policy_pub = self.create_publisher(String, "~/active_policy", latched)
         self.event_pub = self.create_publisher(String, "~/certificate_events", 10)
-        self.create_subscription(Imu, "imu", self.imu_callback, qos_profile_sensor_data)
         self.create_subscription(Odometry, "odom", self.odom_callback, qos_profile_sensor_data)
         self.create_subscription(PointCloud2, "points", self.points_callback,
                                  qos_profile_sensor_data)
@@ -112,17 +137,60 @@ class FlipperController(Node):
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(SetBool, "~/enable", self.enable_callback)
         self.create_service(Trigger, "~/reset_map", self.reset_map_callback)
-        self.create_timer(self._period, self.watchdog_callback)
+        self._command_error: BaseException | None = None
+        self._command_failed = self.create_guard_condition(self._reraise_command_error)
         self.get_logger().info(
             f"flipper controller up: joints {self.joint_names}, safe pose {cfg.safe_pose}, "
             f"waiting for a certified policy")
+        self._start_command_path()
 
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._clock.now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------- command thread
+
+    def _start_command_path(self) -> None:
+        """The IMU subscription and the watchdog timer on a helper node with its own
+        executor thread (see the module docstring)."""
+        self._cmd_node = Node(
+            f"_{self.get_name()}_imu", namespace=self.get_namespace(), context=self.context,
+            use_global_arguments=False, enable_rosout=False, start_parameter_services=False,
+            parameter_overrides=[Parameter("start_type_description_service", value=False)])
+        self._cmd_node.create_subscription(Imu, self.resolve_topic_name("imu"),
+                                           self.imu_callback, qos_profile_sensor_data)
+        self._cmd_node.create_timer(self._period, self.watchdog_callback, clock=self._clock)
+        self._cmd_executor = SingleThreadedExecutor(context=self.context)
+        self._cmd_executor.add_node(self._cmd_node)
+        self._cmd_thread = threading.Thread(target=self._spin_command_path,
+                                            name="flipper_commands", daemon=True)
+        self._cmd_thread.start()
+
+    def _spin_command_path(self) -> None:
+        try:
+            self._cmd_executor.spin()
+        except ExternalShutdownException:
+            pass
+        except Exception as exc:  # handed to the main thread, which re-raises it
+            if rclpy.ok(context=self.context):
+                self._command_error = exc
+                self._command_failed.trigger()
+
+    def _reraise_command_error(self) -> None:
+        """Main thread: a failure on the command thread stops the node like a failure of
+        any other callback (the process exits with the traceback)."""
+        if self._command_error is not None:
+            raise self._command_error
+
+    def destroy_node(self) -> None:
+        self._cmd_executor.shutdown(timeout_sec=1.0)
+        self._cmd_thread.join(2.0)
+        self._cmd_node.destroy_node()
+        super().destroy_node()
 
     # ------------------------------------------------------------- callbacks
 
     def imu_callback(self, msg: Imu) -> None:
+        """Command thread."""
         now = self._now()
         o = msg.orientation
         self.loop.on_imu(now, (o.x, o.y, o.z, o.w))
@@ -159,6 +227,7 @@ class FlipperController(Node):
         self.event_pub.publish(String(data=json.dumps(event)))
 
     def watchdog_callback(self) -> None:
+        """Command thread."""
         now = self._now()
         if now - self._last_cmd_time >= self._period * 0.999:
             self._publish(self.loop.step(now), now)
@@ -178,8 +247,11 @@ class FlipperController(Node):
     # ------------------------------------------------------------- output
 
     def _publish(self, out: ControlOutput, now: float) -> None:
-        cmd = np.where(self._front_mask, out.front, out.rear)
-        self.cmd_pub.publish(Float64MultiArray(data=cmd.tolist()))
+        """Command thread: the command first, then the state (off the latency path)."""
+        front, rear = out.front, out.rear
+        msg = self._cmd_msg
+        msg.data = [front if f else rear for f in self._is_front]
+        self.cmd_pub.publish(msg)
         self.state_pub.publish(Float64MultiArray(data=[
             out.pitch, out.height_ahead, out.front, out.rear,
             1.0 if out.mode == "policy" else 0.0, 1.0 if out.saturated else 0.0]))
@@ -195,6 +267,7 @@ class FlipperController(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     return run_node(FlipperController, "flipper_controller", args, (ValueError, KeyFileError))
 
 

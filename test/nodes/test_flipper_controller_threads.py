@@ -1,0 +1,125 @@
+"""flipper_controller's command thread: IMU -> command and the watchdog keep working while
+the main thread is busy with a scan (in-process node, driver on its own context)."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import pytest
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from sensor_msgs.msg import Imu, PointCloud2
+from std_msgs.msg import Float64MultiArray, Header, String
+
+from creps_ros.nodes.conversions import points_to_cloud
+from creps_ros.safety.certificate import generate_key_file, issue, load_key
+from test.nodes.harness import RosDriver, next_domain_id
+from test.nodes.test_flipper_controller_node import OMEGA, flat_ground_scan
+
+
+@pytest.fixture
+def controller(tmp_path):
+    """A FlipperController in this process (imu remapped to ``imu_data``), its main thread
+    spinning in a background thread as run_node would, and a driver on the same domain."""
+    from creps_ros.nodes.flipper_controller import FlipperController
+
+    domain = next_domain_id()
+    key_path = generate_key_file(tmp_path / "gate.key")
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, args=[
+        "--ros-args", "--params-file", "config/flipper_controller.yaml",
+        "-p", f"key_file:={key_path}", "-p", "imu_timeout:=0.3", "-p", "rate_hz:=20.0",
+        "-p", "points_timeout:=30.0", "-r", "imu:=imu_data"])
+    node = FlipperController(context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+
+    def spin():
+        try:
+            executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    main_thread = threading.Thread(target=spin, daemon=True)
+    main_thread.start()
+    driver = RosDriver(domain)
+    yield node, driver, load_key(key_path)
+    driver.close()
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+    main_thread.join(5)
+
+
+def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
+    node, driver, key = controller
+    n = driver.node
+    imu_pub = n.create_publisher(Imu, "imu_data", 10)
+    odom_pub = n.create_publisher(Odometry, "odom", 10)
+    cloud_pub = n.create_publisher(PointCloud2, "points", 10)
+    cert_pub = n.create_publisher(String, "certified_policy", 10)
+    commands = []
+    n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
+                          lambda m: commands.append(list(m.data)), 50)
+    assert driver.pump(20.0, until=lambda: imu_pub.get_subscription_count() > 0
+                       and cert_pub.get_subscription_count() > 0 and len(commands) > 0)
+    state = {"pitch": -0.1, "imu": True, "scan": True}
+    scan = points_to_cloud(flat_ground_scan(), Header(frame_id="laser"))
+
+    def publish_inputs():
+        odom = Odometry()
+        odom.pose.pose.position.z = 0.092
+        odom.pose.pose.orientation.w = 1.0
+        odom_pub.publish(odom)
+        if state["imu"]:
+            p = state["pitch"]
+            imu = Imu()
+            imu.orientation.y, imu.orientation.w = math.sin(p / 2), math.cos(p / 2)
+            imu_pub.publish(imu)
+        if state["scan"]:
+            cloud_pub.publish(scan)
+
+    cert_pub.publish(String(data=issue(key, OMEGA, candidate_id="c", now=n.get_clock().now()
+                                       .nanoseconds * 1e-9, validity_s=60.0, model_id="m")))
+    assert driver.pump(10.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
+    front = commands[-1][0]
+    assert front == pytest.approx(0.5 * -0.1 + 0.3, abs=0.07)
+
+    # the next scan keeps the main thread busy (holding the GIL, like an octomap insert)
+    # until released; the IMU keeps coming, with a new pitch
+    busy, release = threading.Event(), threading.Event()
+    on_points = node.loop.on_points
+
+    def slow_on_points(now, points):
+        busy.set()
+        while not release.is_set():
+            sum(range(1000))
+        return on_points(now, points)
+
+    node.loop.on_points = slow_on_points
+    assert driver.pump(5.0, publish_inputs, until=busy.is_set)
+    state["scan"] = False
+    state["pitch"] = 0.1
+    try:
+        # commands follow the IMU while the scan is being processed ...
+        assert driver.pump(10.0, publish_inputs,
+                           until=lambda: commands[-1][0] == pytest.approx(front + 0.1))
+        assert not release.is_set() and busy.is_set()
+        # ... and the watchdog still sends the safe pose when the IMU stops
+        state["imu"] = False
+        assert driver.pump(10.0, publish_inputs, until=lambda: commands[-1] == [0.0] * 4)
+        state["imu"] = True
+        assert driver.pump(10.0, publish_inputs,
+                           until=lambda: commands[-1][0] == pytest.approx(front + 0.1))
+    finally:
+        release.set()
+    # the main thread finishes the scan and goes on (the certificate events still work)
+    events = []
+    n.create_subscription(String, "flipper_controller/certificate_events",
+                          lambda m: events.append(m.data), 10)
+    driver.pump(1.0, publish_inputs)
+    cert_pub.publish(String(data="not a certificate"))
+    assert driver.pump(10.0, publish_inputs, until=lambda: len(events) > 0)

@@ -84,7 +84,7 @@ episode:
   stall_distance: 0.02
   stall_tilt: 0.05
   stall_flipper: 0.1
-  settle_time: 1.0
+  settle_time: 0.5               # steady this long past the obstacle -> "clear" (1.0 until session 2)
   clear_margin: 0.10
   steady_tilt: 0.005
   steady_flipper: 0.005

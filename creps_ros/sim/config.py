@@ -117,7 +117,7 @@ class EpisodeConfig:
     stall_tilt: float = 0.05
     stall_flipper: float = 0.1
     #: Settled: steadiness window after clearing the obstacle [s].
-    settle_time: float = 1.0
+    settle_time: float = 0.5
     #: Clear: rear flipper tips this far past the obstacle's far end [m].
     clear_margin: float = 0.10
     #: Steadiness tolerances over the window: tilt [rad], flipper angles [rad],

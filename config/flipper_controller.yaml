@@ -18,6 +18,7 @@ flipper_controller:
     front_offset: 0.25
     map_resolution: 0.02
     map_box_half_extent: 0.8   # 17.9 ms per 10k-point scan (1.0: 21.8 ms), see README
+    map_process: true   # the octomap in a child process: scans never delay an IMU command
     key_file: ""   # set per deployment, e.g. /etc/creps_ros/gate.key (chmod 600)
     warn_period: 2.0
     start_enabled: true

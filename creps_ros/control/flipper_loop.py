@@ -19,10 +19,26 @@ while :meth:`on_odom`, :meth:`on_points`, :meth:`offer_certificate`,
 :meth:`reset_map` and ``enabled`` run on its main thread (a scan insert takes
 milliseconds and must not hold up a command). No lock is needed: every input is
 handed over by replacing one attribute with an immutable value (a tuple, a frozen
-query result, a policy object, a bool), each attribute has a single writer
-thread, :meth:`step` reads each attribute once into a local, and the terrain map
-itself is only touched by the main-thread methods. A step that overlaps an
-update sees each input either before or after it, never half of one.
+map answer, a policy object, a bool), each attribute has a single writer thread,
+:meth:`step` reads each attribute once into a local, and the terrain map is only
+fed by the main-thread methods. A step that overlaps an update sees each input
+either before or after it, never half of one.
+
+The terrain map is a :class:`~creps_ros.control.map_worker.MapBackend`: by default
+a :class:`~creps_ros.control.map_worker.LocalMap` (the octomap in this thread:
+each scan or query is answered before the call returns, so the main thread
+holds the GIL for the insert), or a
+:class:`~creps_ros.control.map_worker.MapWorker` (the same map in a child
+process; the node's default). The height cache is the same for both: a query
+after each scan, and one whenever the odometry pose has moved half a voxel or
+turned since the last query was *asked*. With the worker the answer arrives
+asynchronously (a few ms later; the worker thread is the answer's only writer),
+and :meth:`step` meanwhile uses the previous answer, which carries the pose it
+was computed at and the time of the newest scan in the map. The
+``points_timeout`` watchdog applies to the scans received and to that newest
+scan in the map (a map process that stops inserting is stale too), and while
+the map process is down (died, restarting) the height is unknown: safe pose,
+with the backend's reason.
 """
 
 from __future__ import annotations
@@ -32,9 +48,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from creps_ros.control.map_worker import LocalMap, MapBackend
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS, LinearFlipperPolicy
 from creps_ros.perception.frames import Pose, compose_poses, quaternion_from_euler
-from creps_ros.perception.terrain_map import TerrainMap, TerrainMapConfig
+from creps_ros.perception.terrain_map import TerrainMapConfig
 from creps_ros.safety.certificate import Certificate, CertificateError, CertificateVerifier
 
 
@@ -68,12 +85,18 @@ class ControlOutput:
 
 
 class FlipperLoop:
-    """Holds the latest inputs and the certified policy; :meth:`step` gives the command."""
+    """Holds the latest inputs and the certified policy; :meth:`step` gives the command.
 
-    def __init__(self, config: LoopConfig, verifier: CertificateVerifier) -> None:
+    ``map_backend`` replaces the in-process terrain map (built from ``config.map``), e.g.
+    by a :class:`~creps_ros.control.map_worker.MapWorker`; the loop then owns it
+    (:meth:`close`).
+    """
+
+    def __init__(self, config: LoopConfig, verifier: CertificateVerifier,
+                 map_backend: MapBackend | None = None) -> None:
         self.config = config
         self.verifier = verifier
-        self.map = TerrainMap(config.map)
+        self.map: MapBackend = map_backend if map_backend is not None else LocalMap(config.map)
         self.enabled = True
         self.policy: LinearFlipperPolicy | None = None
         self.certificate: Certificate | None = None
@@ -82,8 +105,7 @@ class FlipperLoop:
         self._points_time: float | None = None
         self._imu_bad = False                             # last IMU value not finite
         self._odom_bad = False                            # last odometry value not finite
-        self._height = None                               # cached HeightQuery
-        self._height_pose: Pose | None = None             # pose it was computed at
+        self._height_pose: Pose | None = None             # pose of the last query asked
         self._requery_dist = 0.5 * config.map.resolution
         x, y, z, r, p, yw = config.laser_mount
         self._mount = Pose(np.array([x, y, z], float), quaternion_from_euler(r, p, yw))
@@ -113,33 +135,39 @@ class FlipperLoop:
         if self._height_pose is None or (
                 np.linalg.norm(pose.position - self._height_pose.position) > self._requery_dist
                 or abs(float(np.dot(pose.orientation, self._height_pose.orientation))) < 0.99995):
-            self._refresh_height()
+            self._refresh_height(now)
 
     def on_points(self, now: float, points_sensor: np.ndarray) -> int:
-        """Insert a scan (laser frame) at the latest odometry pose; returns points dropped."""
+        """Insert a scan (laser frame) at the latest odometry pose, then query the height
+        ahead there; returns the number of non-finite points dropped."""
         if self._odom is None:
             return len(points_sensor)
-        sensor_pose = compose_poses(self._odom[1], self._mount)
-        stats = self.map.insert_scan_sensor_frame(points_sensor, sensor_pose)
+        pose = self._odom[1]
+        sensor_pose = compose_poses(pose, self._mount)
+        dropped = self.map.insert_scan(now, points_sensor, sensor_pose, pose,
+                                       float(pose.position[2]) - self.config.base_height)
         self._points_time = now
-        self._refresh_height()
-        return stats.n_nonfinite
+        self._height_pose = pose
+        return dropped
 
-    def _refresh_height(self) -> None:
-        """Query the map for the height ahead; cached, because a query costs ~1 ms and the
+    def _refresh_height(self, now: float) -> None:
+        """Ask the map for the height ahead; cached, because a query costs ~1 ms and the
         answer only changes with a new scan or when the robot has moved (half a voxel)."""
         if self._odom is None:
             return
         pose = self._odom[1]
-        self._height = self.map.height_ahead(
-            pose, reference_z=float(pose.position[2]) - self.config.base_height)
+        self.map.query(now, pose, float(pose.position[2]) - self.config.base_height)
         self._height_pose = pose
 
     def reset_map(self) -> None:
+        """Forget the terrain: the height is unknown until the next scan."""
         self.map.reset()
         self._points_time = None
-        self._height = None
         self._height_pose = None
+
+    def close(self) -> None:
+        """Release the terrain map (stops a map process)."""
+        self.map.close()
 
     def offer_certificate(self, wire: str, now: float) -> tuple[bool, str]:
         """Activate the certified policy if its certificate verifies; else keep the old one."""
@@ -158,7 +186,7 @@ class FlipperLoop:
         c = self.config
         # one read of each input (see "Threads" in the module docstring)
         enabled, policy, imu, odom = self.enabled, self.policy, self._imu, self._odom
-        points_time, height_q = self._points_time, self._height
+        points_time, answer, map_fault = self._points_time, self.map.latest(), self.map.fault()
         imu_bad, odom_bad = self._imu_bad, self._odom_bad
         reasons: list[str] = []
         if not enabled:
@@ -180,17 +208,25 @@ class FlipperLoop:
             reasons.append("no odometry yet")
         elif now - odom[0] > c.odom_timeout:
             reasons.append(f"odometry stale ({now - odom[0]:.2f} s)")
+        points_fresh = False
         if points_time is None:
             reasons.append("no point cloud yet")
         elif now - points_time > c.points_timeout:
             reasons.append(f"point cloud stale ({now - points_time:.2f} s)")
-        if height_q is None:
+        else:
+            points_fresh = True
+        if map_fault is not None:
+            reasons.append(map_fault)
+        elif answer is None:
             reasons.append("terrain ahead not measured yet")
         else:
-            if height_q.ok:
-                height = height_q.height
+            if points_fresh and answer.scan_time is not None and (
+                    now - answer.scan_time > c.points_timeout):  # scans come, none goes in
+                reasons.append(f"terrain map stale ({now - answer.scan_time:.2f} s)")
+            if answer.height.ok:
+                height = answer.height.height
             else:
-                reasons.append(f"terrain ahead {height_q.status.value}")
+                reasons.append(f"terrain ahead {answer.height.status.value}")
         if reasons or policy is None:
             front, rear = c.safe_pose
             return ControlOutput(front, rear, "safe", tuple(reasons), pitch, height)

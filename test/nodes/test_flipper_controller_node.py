@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import signal
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -122,3 +125,47 @@ def test_missing_key_file_is_a_clear_error(tmp_path):
     log = node.log()
     assert "key file not found" in log and "Traceback" not in log
     node.stop()
+
+
+def descendants(pid: int) -> set[int]:
+    """Process ids of all live descendants of ``pid`` (from /proc)."""
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                kids = {int(c) for c in (task / "children").read_text().split()}
+            except (FileNotFoundError, ProcessLookupError):
+                continue
+            todo += kids - out
+            out |= kids
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_stopping_the_node_stops_its_map_process(tmp_path, sig):
+    domain = next_domain_id()
+    key_path = generate_key_file(tmp_path / "gate.key")
+    node = NodeProcess("creps_ros.nodes.flipper_controller", domain, tmp_path, [
+        "--params-file", "config/flipper_controller.yaml", "-p", f"key_file:={key_path}"])
+    try:
+        end = time.monotonic() + 20
+        while time.monotonic() < end and not descendants(node.proc.pid):
+            time.sleep(0.05)
+        kids = descendants(node.proc.pid)
+        cmdlines = [Path(f"/proc/{k}/cmdline").read_bytes() for k in kids]
+        assert any(b"creps_ros.control.map_worker" in c for c in cmdlines), (cmdlines, node.log())
+        time.sleep(1.0)  # the node is spinning (signals now go to rclpy's handler)
+    finally:
+        code = node.stop(sig)
+    log = node.log_path.read_text()
+    assert code == 0, log
+    assert not [k for k in kids if alive(k)], log
+    assert "Traceback" not in log and "died" not in log, log

@@ -1,9 +1,12 @@
 """flipper_controller's command thread: IMU -> command and the watchdog keep working while
-the main thread is busy with a scan (in-process node, driver on its own context)."""
+the main thread is busy with a scan, and while the terrain map process is killed and
+restarted (in-process node, driver on its own context)."""
 
 from __future__ import annotations
 
 import math
+import os
+import signal
 import threading
 
 import pytest
@@ -88,8 +91,10 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
     front = commands[-1][0]
     assert front == pytest.approx(0.5 * -0.1 + 0.3, abs=0.07)
 
-    # the next scan keeps the main thread busy (holding the GIL, like an octomap insert)
-    # until released; the IMU keeps coming, with a new pitch
+    # the next scan keeps the main thread busy in Python until released (with map_process
+    # the octomap insert is in the child, but the main thread still converts every cloud,
+    # and map_process:=false puts the insert back here); the IMU keeps coming, with a new
+    # pitch
     busy, release = threading.Event(), threading.Event()
     on_points = node.loop.on_points
 
@@ -123,3 +128,55 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
     driver.pump(1.0, publish_inputs)
     cert_pub.publish(String(data="not a certificate"))
     assert driver.pump(10.0, publish_inputs, until=lambda: len(events) > 0)
+
+
+def test_a_killed_map_process_gives_the_safe_pose_until_its_successor_has_a_scan(controller):
+    node, driver, key = controller
+    n = driver.node
+    imu_pub = n.create_publisher(Imu, "imu_data", 10)
+    odom_pub = n.create_publisher(Odometry, "odom", 10)
+    cloud_pub = n.create_publisher(PointCloud2, "points", 10)
+    cert_pub = n.create_publisher(String, "certified_policy", 10)
+    commands = []
+    n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
+                          lambda m: commands.append(list(m.data)), 50)
+    assert driver.pump(20.0, until=lambda: imu_pub.get_subscription_count() > 0
+                       and cert_pub.get_subscription_count() > 0 and len(commands) > 0)
+    scan = points_to_cloud(flat_ground_scan(), Header(frame_id="laser"))
+    state = {"scan": True}
+
+    def publish_inputs():
+        odom = Odometry()
+        odom.pose.pose.position.z = 0.092
+        odom.pose.pose.orientation.w = 1.0
+        odom_pub.publish(odom)
+        imu = Imu()
+        imu.orientation.y, imu.orientation.w = math.sin(-0.05), math.cos(-0.05)
+        imu_pub.publish(imu)
+        if state["scan"]:
+            cloud_pub.publish(scan)
+
+    cert_pub.publish(String(data=issue(key, OMEGA, candidate_id="c", now=n.get_clock().now()
+                                       .nanoseconds * 1e-9, validity_s=60.0, model_id="m")))
+    assert driver.pump(10.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
+    worker = node.loop.map
+    first = worker.pid
+    assert first is not None
+    # no scans while the child dies and restarts: the commands fall to the safe pose and
+    # stay there (the new child's map is empty), the command thread keeps running. (The
+    # scans received are inserted first: a scan still queued at the death would go to the
+    # new child.)
+    state["scan"] = False
+    driver.pump(0.3, publish_inputs)
+    assert worker.wait_idle()
+    os.kill(first, signal.SIGKILL)
+    assert driver.pump(10.0, publish_inputs, until=lambda: commands[-1] == [0.0] * 4)
+    assert driver.pump(10.0, publish_inputs,
+                       until=lambda: worker.restarts == 1 and worker.pid not in (None, first))
+    n_before = len(commands)
+    driver.pump(0.5, publish_inputs)
+    assert len(commands) > n_before + 5 and commands[-1] == [0.0] * 4
+    # scans again: the restarted map fills and the policy runs again
+    state["scan"] = True
+    assert driver.pump(10.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
+    assert commands[-1][0] == pytest.approx(0.5 * -0.1 + 0.3, abs=0.07)

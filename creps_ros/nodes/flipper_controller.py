@@ -18,17 +18,24 @@ inputs still drive the flippers to the safe pose. All decisions are in
 
 Threads: the command path (the ``imu`` subscription and the watchdog timer) runs
 on its own executor thread, on a hidden helper node ``_<name>_imu`` in the same
-namespace whose only entities are those two; everything else (odometry, scans and
-their octomap inserts, certificates, services, parameters) stays on the main node
-and the main thread. rclpy's executor rebuilds its wait set over every entity of
-its nodes at each wake-up and runs one callback at a time, so on a single executor
-an IMU message queued behind odometry, a service call or a whole scan; now it only
-waits for the GIL: at most ``GIL_SWITCH_INTERVAL`` (set for this process) behind
-Python code on the main thread, but for the whole of a C call that holds the GIL,
-which octomap's scan insert does (~3 ms per 1200 points). The helper node ignores
-the command line: it subscribes the main node's resolved (namespaced, remapped)
-``imu`` name, so ``-r imu:=...`` and ``-r __ns:=...`` work as before; the command
-publisher and everything else belong to the main node.
+namespace whose only entities are those two; everything else (odometry, scans,
+certificates, services, parameters) stays on the main node and the main thread.
+rclpy's executor rebuilds its wait set over every entity of its nodes at each
+wake-up and runs one callback at a time, so on a single executor an IMU message
+queued behind odometry, a service call or a whole scan; now it only waits for the
+GIL: at most ``GIL_SWITCH_INTERVAL`` (set for this process) behind Python code on
+another thread, but for the whole of a C call that holds the GIL. octomap's scan
+insert is such a call (~3 ms per 1200 points, ~20 ms per 10k) and so is the
+height query after it (~1.4 ms), hence ``map_process`` (default true): the
+terrain map lives in a child process
+(:class:`creps_ros.control.map_worker.MapWorker`) and this process only hands
+scans and queries over and reads the answers. If that process dies, the error
+is logged, the height is unknown (safe pose, reason "terrain map process died")
+and it is restarted with an empty map (at most 5 times a minute); ``~/reset_map``
+clears it and ``destroy_node`` (also on SIGINT / SIGTERM) stops it. The helper
+node ignores the command line: it subscribes the main node's resolved
+(namespaced, remapped) ``imu`` name, so ``-r imu:=...`` and ``-r __ns:=...`` work
+as before; the command publisher and everything else belong to the main node.
 """
 
 from __future__ import annotations
@@ -49,6 +56,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig
+from creps_ros.control.map_worker import MapWorker
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS
 from creps_ros.nodes.conversions import cloud_to_points
 from creps_ros.nodes.params import ParamSpec, declare
@@ -58,7 +66,8 @@ from creps_ros.safety.certificate import CertificateVerifier, KeyFileError, load
 
 #: seconds a thread may hold the GIL while another waits (CPython default 0.005): bounds
 #: how long main-thread Python (the scan handling around the octomap insert) delays the
-#: command thread; with 10 Hz scans, p99 IMU -> command 2.6 ms at 0.5 ms, 4.6 ms at 5 ms
+#: command thread; with 10 Hz scans and the map in this process (map_process false),
+#: p99 IMU -> command 2.6 ms at 0.5 ms, 4.6 ms at 5 ms
 GIL_SWITCH_INTERVAL = 0.0005
 
 JOINTS = ["front_left_flipper_j", "front_right_flipper_j", "rear_left_flipper_j",
@@ -87,6 +96,10 @@ PARAMS = [
     ParamSpec("map_resolution", 0.02, "octomap voxel size [m]", 0.005, 0.5),
     ParamSpec("map_box_half_extent", 0.8, "the map is kept in a box of this half size [m] "
               "around the sensor (bounded memory and update time)", 0.2, 20.0),
+    ParamSpec("map_process", True, "keep the terrain map (octomap insert and height query, "
+              "which hold the GIL for milliseconds) in a child process, so an IMU message "
+              "never waits for them; restarted if it dies (height unknown meanwhile). false: "
+              "in this process", read_only=True),
     ParamSpec("key_file", "", "HMAC key shared with the safety gate (mode 0600)",
               read_only=True),
     ParamSpec("warn_period", 2.0, "minimum time between repeated watchdog warnings [s]",
@@ -114,7 +127,12 @@ class FlipperController(Node):
             laser_mount=tuple(p["laser_mount"]), base_height=p["base_height"], map=map_cfg)
         if not p["key_file"]:
             raise ValueError("parameter key_file is required (the gate's HMAC key)")
-        self.loop = FlipperLoop(cfg, CertificateVerifier(load_key(p["key_file"])))
+        verifier = CertificateVerifier(load_key(p["key_file"]))
+        # started last among the things that can fail, so a bad config leaves no child
+        backend = MapWorker(map_cfg, log_error=self.get_logger().error) \
+            if p["map_process"] else None
+        self.loop = FlipperLoop(cfg, verifier, map_backend=backend)
+        self._dropped_scans = 0                     # main thread
         self.loop.enabled = bool(p["start_enabled"])
         self.warn_period = p["warn_period"]
         self._last_warn = {}
@@ -185,6 +203,7 @@ class FlipperController(Node):
         self._cmd_executor.shutdown(timeout_sec=1.0)
         self._cmd_thread.join(2.0)
         self._cmd_node.destroy_node()
+        self.loop.close()
         super().destroy_node()
 
     # ------------------------------------------------------------- callbacks
@@ -209,6 +228,11 @@ class FlipperController(Node):
         dropped = self.loop.on_points(self._now(), pts)
         if dropped:
             self._warn("nan_points", f"dropped {dropped} non-finite points of {len(pts)}")
+        skipped = getattr(self.loop.map, "dropped_scans", 0)
+        if skipped > self._dropped_scans:
+            self._dropped_scans = skipped
+            self._warn("map_behind", f"terrain map process behind: {skipped} scans skipped "
+                       f"so far (the newest is kept)")
 
     def certificate_callback(self, msg: String) -> None:
         now = self._now()
@@ -240,7 +264,7 @@ class FlipperController(Node):
         return resp
 
     def reset_map_callback(self, req: Trigger.Request, resp: Trigger.Response):
-        self.loop.reset_map()
+        self.loop.reset_map()  # with map_process: queued, the child clears its map next
         resp.success, resp.message = True, "terrain map cleared"
         return resp
 

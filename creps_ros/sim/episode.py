@@ -7,6 +7,7 @@ Gymnasium-like shape without the dependency: ``reset(seed=...)`` -> observation,
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time as _time
@@ -171,8 +172,6 @@ class SafeTraversalEpisode:
             contactBreakingThreshold=cfg.physics.contact_breaking_threshold,
         )
         self._step_sim = c.stepSimulation
-        self._base_velocity = c.getBaseVelocity
-        self._contacts = c.getContactPoints
         tip = rc.axis_x + rc.flipper_length + rc.flipper_tip_radius
         face_x = tip + cfg.terrain.start_gap
         self.terrain = Terrain.from_config(cfg.terrain, face_x=face_x)
@@ -180,6 +179,14 @@ class SafeTraversalEpisode:
         z0 = rc.wheel_radius + rc.belt_protrusion + 0.0005
         self.rover = Rover(c, rc, (jx, 0.0, z0), yaw=jyaw)
         self.rover.set_flipper_angles(*initial_flippers)
+        # Called every physics step: bound with positional arguments, because PyBullet's
+        # keyword parsing costs more than the query (getContactPoints 5.4 -> 1.8 us).
+        # BulletClient keeps its server id in ``_client``.
+        body, cid = self.rover.body_id, c._client
+        self._base_velocity = functools.partial(pb.getBaseVelocity, body, cid)
+        self._scanner_contacts = functools.partial(
+            pb.getContactPoints, body, -1, self.rover.links.scanner, -2, cid)
+        self._self_contacts = functools.partial(pb.getContactPoints, body, body, -2, -2, cid)
         self._targets = (float(initial_flippers[0]), float(initial_flippers[1]))
         self.rover.set_flipper_targets(*self._targets)
         for _ in range(self._delay):
@@ -264,25 +271,25 @@ class SafeTraversalEpisode:
             if ep.ramp_time > 0 else ep.speed
         if speed != rover.track_speed:
             rover.set_track_speed(speed)
-        body, scanner = rover.body_id, rover.links.scanner
         tilt_limit = math.radians(sf.tilt_limit_deg)
         peak_hit = 0.0
         log = self._log
-        step_sim, base_velocity, contacts = self._step_sim, self._base_velocity, self._contacts
+        step_sim, base_velocity = self._step_sim, self._base_velocity
+        scanner_contacts = self._scanner_contacts
         hit_update, recentre = self._hit.update, rover.recentre_belts
         for _ in range(self.substeps):
             step_sim()
             recentre()
             self._k += 1
             t = self._k * self.dt
-            hit = hit_update(base_velocity(body)[0])
+            hit = hit_update(base_velocity()[0])
             if t < sf.settle:
                 continue
             if hit > peak_hit:
                 peak_hit = hit
             if hit > sf.hit_limit:
                 log.fire(t, "hard_hit", hit)
-            n_scan = len(contacts(bodyA=body, linkIndexA=scanner))
+            n_scan = len(scanner_contacts())
             if n_scan:
                 log.fire(t, "scanner_contact", n_scan)
                 log.observe("scanner_contact", n_scan)
@@ -291,7 +298,7 @@ class SafeTraversalEpisode:
         if self._height_update is not None:
             self._height_update(t)
         log.observe("hit", peak_hit)
-        n_self = len(contacts(bodyA=body, bodyB=body))
+        n_self = len(self._self_contacts())
         if n_self:
             log.fire(t, "self_collision", n_self)
             log.observe("self_collision", n_self)

@@ -14,6 +14,7 @@ this gets wrong: docs/simulator.md.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -130,9 +131,15 @@ class Rover:
         self._belt_sign = np.array([-1.0, -1.0, -1.0, -1.0, 1.0, 1.0])
         self._belt_joints = list(self.links.belts)
         self._zero_pos = [[0.0]] * len(self._belt_joints)
+        # recentre_belts runs every physics step: positional calls skip PyBullet's keyword
+        # parsing (BulletClient keeps its server id in ``_client``).
+        self._cid = client._client
+        self._belt_states = functools.partial(pb.getJointStates, self.body_id,
+                                              self._belt_joints, self._cid)
+        self._belt_reset = functools.partial(pb.resetJointStatesMultiDof, self.body_id,
+                                             self._belt_joints, self._zero_pos)
         # Bound once: BulletClient.__getattr__ costs more than the call itself.
         self._get_joint_states = client.getJointStates
-        self._reset_joint_states = client.resetJointStatesMultiDof
         self._get_base_pose = client.getBasePositionAndOrientation
         self._matrix = client.getMatrixFromQuaternion
         self._set_motors = client.setJointMotorControlArray
@@ -319,13 +326,7 @@ class Rover:
     def recentre_belts(self) -> None:
         """Put every belt slab back to joint position 0, keeping its velocity: called after
         each physics step so the slab never leaves its track outline."""
-        states = self._get_joint_states(self.body_id, self._belt_joints)
-        self._reset_joint_states(
-            self.body_id,
-            self._belt_joints,
-            targetValues=self._zero_pos,
-            targetVelocities=[[s[1]] for s in states],
-        )
+        self._belt_reset([[s[1]] for s in self._belt_states()], self._cid)
 
     def set_flipper_targets(self, front: float, rear: float) -> None:
         """Position-control the flipper pairs; the caller rate-limits the targets."""

@@ -84,14 +84,18 @@ def echo_path() -> PathSpec:
     return PathSpec("DDS echo (reference)", "echo", (sys.executable, "-c", ECHO), False)
 
 
-def ground_scan() -> np.ndarray:
-    """1200 points on flat ground ahead of a base at the origin, in the laser frame."""
-    xs, ys = np.meshgrid(np.linspace(0.2, 1.2, 60), np.linspace(-0.3, 0.3, 20))
+def ground_scan(n_points: int = 1200) -> np.ndarray:
+    """~``n_points`` points on flat ground ahead of a base at the origin, in the laser
+    frame (a 3:1 grid over 1.0 x 0.6 m)."""
+    ny = max(2, round(math.sqrt(n_points / 3.0)))
+    nx = max(2, round(n_points / ny))
+    xs, ys = np.meshgrid(np.linspace(0.2, 1.2, nx), np.linspace(-0.3, 0.3, ny))
     return np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], 1) - [0.14, 0, 0.252]
 
 
 def measure(paths: list[PathSpec], n_messages: int, rate: float, domain: int,
-            scan_rate: float = 0.0, busy_wait: bool = False) -> dict[str, np.ndarray]:
+            scan_rate: float = 0.0, busy_wait: bool = False,
+            scan_points: int = 1200) -> dict[str, np.ndarray]:
     """Latencies [ms] per path label (the first 50 messages are warm-up)."""
     import rclpy
     from nav_msgs.msg import Odometry
@@ -155,7 +159,7 @@ def measure(paths: list[PathSpec], n_messages: int, rate: float, domain: int,
         odom = Odometry()
         odom.pose.pose.position.z = 0.092
         odom.pose.pose.orientation.w = 1.0
-        scan = points_to_cloud(ground_scan(), Header(frame_id="laser"))
+        scan = points_to_cloud(ground_scan(scan_points), Header(frame_id="laser"))
         for _ in range(5):
             for pub in odom_pubs:
                 pub.publish(odom)
@@ -231,17 +235,21 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rate", type=float, default=200.0)
     parser.add_argument("--scan-rate", type=float, default=0.0,
                         help="also send the controller a scan at this rate [Hz]")
+    parser.add_argument("--scan-points", type=int, default=1200,
+                        help="points per scan (the rover's laser: ~10000)")
     parser.add_argument("--busy-wait", action="store_true",
                         help="the driver polls (spin_once(0)) between messages instead of "
                              "blocking (how the first README figures were measured)")
     args = parser.parse_args(argv)
     print(f"IMU -> flipper command latency across processes, {args.messages} messages at "
           f"{args.rate:g} Hz per path, interleaved (Fast DDS, localhost)"
-          + (f"; scans at {args.scan_rate:g} Hz to the controller" if args.scan_rate else ""))
+          + (f"; scans of {args.scan_points} points at {args.scan_rate:g} Hz to the controller"
+             if args.scan_rate else ""))
     print(f"{'path':>22} {'n':>6} {'median ms':>10} {'p90 ms':>8} {'p99 ms':>8} {'max ms':>8}")
     load0 = os.getloadavg()
     res = measure([echo_path(), controller_path()], args.messages, args.rate, domain=190,
-                  scan_rate=args.scan_rate, busy_wait=args.busy_wait)
+                  scan_rate=args.scan_rate, busy_wait=args.busy_wait,
+                  scan_points=args.scan_points)
     load1 = os.getloadavg()
     for label, lat in res.items():
         print_row(label, lat)

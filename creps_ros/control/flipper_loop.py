@@ -69,6 +69,10 @@ class LoopConfig:
     #: height of base_link above the ground plane under the robot [m]
     base_height: float = 0.092
     map: TerrainMapConfig = field(default_factory=TerrainMapConfig)
+    #: the height ahead is used only if its probe point lies within this distance [m] of
+    #: the probe point at the current odometry pose (position offset + reach x turn
+    #: angle); an answer from a map process that fell behind is not acted on
+    max_probe_offset: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -159,6 +163,14 @@ class FlipperLoop:
         self.map.query(now, pose, float(pose.position[2]) - self.config.base_height)
         self._height_pose = pose
 
+    def _probe_offset(self, asked: Pose, now_pose: Pose) -> float:
+        """Upper bound of how far apart the probe points of two base poses are [m]."""
+        probe = self.config.map.probe
+        reach = probe.front_offset + probe.lookahead
+        dot = min(1.0, abs(float(np.dot(asked.orientation, now_pose.orientation))))
+        turn = 2.0 * math.acos(dot)
+        return float(np.linalg.norm(now_pose.position - asked.position)) + reach * turn
+
     def reset_map(self) -> None:
         """Forget the terrain: the height is unknown until the next scan."""
         self.map.reset()
@@ -223,7 +235,10 @@ class FlipperLoop:
             if points_fresh and answer.scan_time is not None and (
                     now - answer.scan_time > c.points_timeout):  # scans come, none goes in
                 reasons.append(f"terrain map stale ({now - answer.scan_time:.2f} s)")
-            if answer.height.ok:
+            offset = self._probe_offset(answer.pose, odom[1]) if odom is not None else 0.0
+            if offset > c.max_probe_offset:
+                reasons.append(f"terrain ahead measured {offset:.2f} m from the probe point")
+            elif answer.height.ok:
                 height = answer.height.height
             else:
                 reasons.append(f"terrain ahead {answer.height.status.value}")

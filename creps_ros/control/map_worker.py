@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 import os
 import signal
 import socket
@@ -74,6 +75,9 @@ from creps_ros.perception.terrain_map import (
 )
 
 _log = logging.getLogger(__name__)
+
+#: at most one log line per this many seconds for failed requests [s]
+ERROR_LOG_PERIOD = 5.0
 
 #: reason reported while the map process is down (the loop holds the safe pose)
 DIED = "terrain map process died"
@@ -272,6 +276,7 @@ class MapWorker:
         self.stall_timeout = float(stall_timeout)
         self.poll_period = float(poll_period)
         self._log_error = log_error or _log.error
+        self._last_error_log = -math.inf           # worker thread: rate limit of errors
         self._cond = threading.Condition()
         self._scans: collections.deque[_Scan] = collections.deque(maxlen=max_pending)
         self._query: _Query | None = None
@@ -441,7 +446,10 @@ class MapWorker:
             except (EOFError, OSError) as exc:
                 if self._closing:
                     return
-                if self._proc.poll() is None:  # no answer, or a send timed out: stalled
+                # EOF: the child closed its end, i.e. it is exiting (crash): reap it first
+                exited = _wait(self._proc, 0.2) if isinstance(exc, EOFError) \
+                    else self._proc.poll()
+                if exited is None:  # no answer, or a send timed out: stalled
                     self._proc.kill()
                     what = "no answer" if isinstance(exc, TimeoutError) else "send timed out"
                     exc = EOFError(f"stalled for more than {self.stall_timeout:g} s ({what}), "
@@ -479,7 +487,11 @@ class MapWorker:
     def _answered(self, job: _Scan | _Query | _Reset, reply: tuple) -> None:
         if reply[0] == "error":
             self.errors += 1
-            self._log_error(f"terrain map: request failed in the map process: {reply[1]}")
+            now = time.monotonic()
+            if now - self._last_error_log >= ERROR_LOG_PERIOD:  # e.g. every scan out of range
+                self._last_error_log = now
+                self._log_error(f"terrain map: request failed in the map process "
+                                f"({self.errors} so far): {reply[1]}")
         else:
             _, height, stats, scan_time = reply
             if stats is not None:

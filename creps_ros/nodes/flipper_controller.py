@@ -31,7 +31,8 @@ terrain map lives in a child process
 (:class:`creps_ros.control.map_worker.MapWorker`) and this process only hands
 scans and queries over and reads the answers. If that process dies, the error
 is logged, the height is unknown (safe pose, reason "terrain map process died")
-and it is restarted with an empty map (at most 5 times a minute); ``~/reset_map``
+and it is restarted with an empty map (at most 5 times a minute; after that it
+stays down and the flippers stay at the safe pose until the node is restarted); ``~/reset_map``
 clears it and ``destroy_node`` (also on SIGINT / SIGTERM) stops it. The helper
 node ignores the command line: it subscribes the main node's resolved
 (namespaced, remapped) ``imu`` name, so ``-r imu:=...`` and ``-r __ns:=...`` work
@@ -225,7 +226,11 @@ class FlipperController(Node):
         except ValueError as exc:
             self._warn("cloud", f"dropped a malformed point cloud: {exc}")
             return
-        dropped = self.loop.on_points(self._now(), pts)
+        try:
+            dropped = self.loop.on_points(self._now(), pts)
+        except ValueError as exc:  # e.g. the sensor outside the octree's range
+            self._warn("map_insert", f"scan not inserted into the terrain map: {exc}")
+            return
         if dropped:
             self._warn("nan_points", f"dropped {dropped} non-finite points of {len(pts)}")
         skipped = getattr(self.loop.map, "dropped_scans", 0)

@@ -115,3 +115,43 @@ def test_forged_and_replayed_certificates_keep_the_previous_policy():
     assert not loop.offer_certificate(json.dumps(tampered), 0.4)[0]
     np.testing.assert_array_equal(loop.policy.omega, OMEGA)
     assert loop.certificate.candidate_id == "g"
+
+
+def test_a_height_measured_at_an_old_pose_is_not_acted_on():
+    """A map process that fell behind (here: stopped answering after the first scan) keeps
+    offering the height of where the robot was; once the robot has moved on by more than
+    max_probe_offset, the loop holds the safe pose instead of using it."""
+    from creps_ros.control.map_worker import LocalMap
+
+    class StoppedMap(LocalMap):
+        def insert_scan(self, now, points_sensor, sensor_pose, query_pose, reference_z):
+            if self.latest() is None:
+                return super().insert_scan(now, points_sensor, sensor_pose, query_pose,
+                                           reference_z)
+            return 0
+
+        def query(self, now, pose, reference_z):
+            if self.latest() is None and self._scan_time is not None:
+                super().query(now, pose, reference_z)  # the first scan's own answer
+
+    cfg = LoopConfig(safe_pose=(0.7, -0.7))
+    loop = FlipperLoop(cfg, CertificateVerifier(KEY), map_backend=StoppedMap(cfg.map))
+    assert activate(loop)[0]
+    feed(loop, 1.0)
+    first = loop.step(1.0)
+    assert first.mode == "policy", first.reasons
+    loop.on_odom(1.1, (0.03, 0.0, 0.092), LEVEL)  # 3 cm on: within max_probe_offset
+    loop.on_imu(1.1, LEVEL)
+    assert loop.step(1.1).mode == "policy"
+    loop.on_odom(1.2, (0.30, 0.0, 0.092), LEVEL)  # 30 cm on, the map still answers for 0
+    loop.on_imu(1.2, LEVEL)
+    out = loop.step(1.2)
+    assert out.mode == "safe"
+    assert any("from the probe point" in r for r in out.reasons), out.reasons
+    # turning on the spot moves the probe point too (0.45 m reach x 0.3 rad)
+    loop2 = FlipperLoop(cfg, CertificateVerifier(KEY), map_backend=StoppedMap(cfg.map))
+    assert activate(loop2)[0]
+    feed(loop2, 1.0)
+    loop2.on_odom(1.1, (0.0, 0.0, 0.092), (0.0, 0.0, math.sin(0.15), math.cos(0.15)))
+    loop2.on_imu(1.1, LEVEL)
+    assert loop2.step(1.1).mode == "safe"

@@ -8,6 +8,7 @@ flipper_controller:
     imu_timeout: 0.2
     odom_timeout: 0.5
     points_timeout: 1.0
+    max_probe_offset: 0.05
     safe_pose: [0.0, 0.0]
     flipper_limits: [-1.0471975511965976, 1.5707963267948966]
     # laser frame in base_link and base_link height: values of the embedded simulated

@@ -83,6 +83,9 @@ PARAMS = [
     ParamSpec("odom_timeout", 0.5, "odometry older than this [s] -> safe pose", 0.001, 10.0),
     ParamSpec("points_timeout", 1.0, "point cloud older than this [s] -> safe pose",
               0.001, 30.0),
+    ParamSpec("max_probe_offset", 0.05, "the height ahead is used only if it was measured "
+              "within this distance [m] of the current probe point (a map process that fell "
+              "behind -> safe pose)", 0.001, 1.0),
     ParamSpec("safe_pose", [0.0, 0.0], "flipper angles [rad] (front, rear) used whenever "
               "the policy may not run", read_only=True),
     ParamSpec("flipper_limits", list(DEFAULT_LIMITS), "joint limits [rad] (lower, upper) "
@@ -123,7 +126,8 @@ class FlipperController(Node):
             probe=ProbeConfig(front_offset=p["front_offset"], lookahead=p["lookahead"]))
         cfg = LoopConfig(
             imu_timeout=p["imu_timeout"], odom_timeout=p["odom_timeout"],
-            points_timeout=p["points_timeout"], safe_pose=tuple(p["safe_pose"]),
+            points_timeout=p["points_timeout"], max_probe_offset=p["max_probe_offset"],
+            safe_pose=tuple(p["safe_pose"]),
             front_limits=tuple(p["flipper_limits"]), rear_limits=tuple(p["flipper_limits"]),
             laser_mount=tuple(p["laser_mount"]), base_height=p["base_height"], map=map_cfg)
         if not p["key_file"]:

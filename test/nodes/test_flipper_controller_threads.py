@@ -57,8 +57,9 @@ def controller(tmp_path):
     main_thread.join(5)
 
 
-def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
-    node, driver, key = controller
+def _inputs_and_commands(driver):
+    """Publishers of the controller's inputs and the list its commands arrive in, once the
+    controller is matched and commanding."""
     n = driver.node
     imu_pub = n.create_publisher(Imu, "imu_data", 10)
     odom_pub = n.create_publisher(Odometry, "odom", 10)
@@ -69,6 +70,13 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
                           lambda m: commands.append(list(m.data)), 50)
     assert driver.pump(20.0, until=lambda: imu_pub.get_subscription_count() > 0
                        and cert_pub.get_subscription_count() > 0 and len(commands) > 0)
+    return imu_pub, odom_pub, cloud_pub, cert_pub, commands
+
+
+def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
+    node, driver, key = controller
+    n = driver.node
+    imu_pub, odom_pub, cloud_pub, cert_pub, commands = _inputs_and_commands(driver)
     state = {"pitch": -0.1, "imu": True, "scan": True}
     scan = points_to_cloud(flat_ground_scan(), Header(frame_id="laser"))
 
@@ -133,15 +141,7 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
 def test_a_killed_map_process_gives_the_safe_pose_until_its_successor_has_a_scan(controller):
     node, driver, key = controller
     n = driver.node
-    imu_pub = n.create_publisher(Imu, "imu_data", 10)
-    odom_pub = n.create_publisher(Odometry, "odom", 10)
-    cloud_pub = n.create_publisher(PointCloud2, "points", 10)
-    cert_pub = n.create_publisher(String, "certified_policy", 10)
-    commands = []
-    n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
-                          lambda m: commands.append(list(m.data)), 50)
-    assert driver.pump(20.0, until=lambda: imu_pub.get_subscription_count() > 0
-                       and cert_pub.get_subscription_count() > 0 and len(commands) > 0)
+    imu_pub, odom_pub, cloud_pub, cert_pub, commands = _inputs_and_commands(driver)
     scan = points_to_cloud(flat_ground_scan(), Header(frame_id="laser"))
     state = {"scan": True}
 

@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg.lapack import dposv
-from scipy.optimize import brentq, linprog, minimize
+from scipy.optimize import brentq, linprog
 
 __all__ = ["CrepsResult", "SolverOptions", "dual_value_and_grad", "kl_divergence", "solve"]
 
@@ -69,6 +69,10 @@ class SolverOptions:
     gamma_max: float = 1e8
     #: largest change of any solver variable in one Newton step (log eta, multipliers)
     max_step: float = 3.0
+    #: constraint indices, most important first, for an update that cannot meet every
+    #: bound (the rest follow in their own order): a bound is given up only if it cannot
+    #: be met while every bound before it is kept. Default: the given order.
+    priority: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -374,31 +378,6 @@ def _projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
     return _NewtonResult(x, f, opts.max_iterations, False, "iteration limit reached")
 
 
-def _in_log_eta(fgh):
-    """Re-express fgh(eta, y) in u = log(eta).
-
-    Newton in log(eta) takes multiplicative steps, which matches how the dual
-    behaves (roughly like 1/eta): from a poor start it needs a few iterations
-    instead of a long damped crawl. At the optimum (dg/deta = 0) the Hessian is
-    just rescaled, so local quadratic convergence is kept.
-    """
-
-    def wrapped(x: np.ndarray):
-        eta = float(np.exp(x[0]))
-        x_eta = x.copy()
-        x_eta[0] = eta
-        f, g, h, w = fgh(x_eta)
-        g_u = g.copy()
-        g_u[0] = eta * g[0]
-        h_u = h.copy()
-        h_u[0, 1:] *= eta
-        h_u[1:, 0] *= eta
-        h_u[0, 0] = eta * eta * h[0, 0] + eta * g[0]
-        return f, g_u, h_u, w
-
-    return wrapped
-
-
 def _in_log_eta_and_ratios(fgh):
     """Re-express fgh(eta, y) in (u, r) with eta = exp(u) and y = eta * r.
 
@@ -453,6 +432,7 @@ def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
     """Reward dual over (log eta, gamma/eta, theta/eta); returns x = (eta, gamma, theta).
 
     ``ratios0`` warm-starts (gamma/eta, theta/eta), e.g. from the phase-1 solution.
+    ``stop(x, creeping)`` receives x = (eta, gamma, theta) in solver units.
     """
     m = prob.margins.shape[1]
     k = prob.features.shape[1]
@@ -461,56 +441,23 @@ def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
     def fgh(x: np.ndarray):
         return _perspective_lse(x[0], x[1:], prob.rewards, basis, prob.log_q, epsilon)
 
+    def to_multipliers(x: np.ndarray) -> np.ndarray:
+        eta = float(np.exp(x[0]))
+        return np.concatenate(([eta], eta * x[1:]))
+
+    inner = None if stop is None else (lambda x, creeping: stop(to_multipliers(x), creeping))
     # second-order REPS estimate: KL ~ Var(R)/(2 eta^2), and Var(R) = 1 in solver units
     r0 = np.zeros(m + k) if ratios0 is None else ratios0
     x0 = np.concatenate(([np.log(1.0 / np.sqrt(2.0 * epsilon))], r0))
     lower = np.concatenate(([np.log(opts.eta_min)], np.zeros(m), np.full(k, -np.inf)))
     upper = np.concatenate(([np.log(opts.eta_max)], np.full(m, opts.gamma_max),
                             np.full(k, np.inf)))
-    res = _projected_newton(_in_log_eta_and_ratios(fgh), x0, lower, upper, opts, stop)
-    eta = float(np.exp(res.x[0]))
-    res.x = np.concatenate(([eta], eta * res.x[1:]))
+    res = _projected_newton(_in_log_eta_and_ratios(fgh), x0, lower, upper, opts, inner)
+    res.x = to_multipliers(res.x)
     return res
 
 
-def _solve_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions,
-                  stop: Callable[[np.ndarray, bool], bool] | None = None):
-    """Phase-1 dual: no reward, gamma = lambda on the simplex.
-
-    lambda = (l_1, .., l_{m-1}, 1 - sum l): with m <= 2 a box (projected Newton);
-    with more constraints SLSQP handles the extra linear inequality.
-    """
-    m = prob.margins.shape[1]
-    k = prob.features.shape[1]
-    last = prob.margins[:, -1]
-    basis = np.hstack((prob.margins[:, :-1] - last[:, None], -prob.features))
-
-    def unpack(x: np.ndarray) -> np.ndarray:
-        free = x[1:m]
-        return np.concatenate((free, [1.0 - free.sum()]))
-
-    def fgh(x: np.ndarray):
-        return _perspective_lse(x[0], x[1:], last, basis, prob.log_q, epsilon)
-
-    x0 = np.concatenate(([1.0 / np.sqrt(2.0 * epsilon)], np.full(m - 1, 1.0 / m), np.zeros(k)))
-    lower = np.concatenate(([opts.eta_min], np.zeros(m - 1), np.full(k, -np.inf)))
-    upper = np.concatenate(([opts.eta_max], np.ones(m - 1), np.full(k, np.inf)))
-    if m <= 2:
-        x0[0], lower[0], upper[0] = np.log(x0[0]), np.log(lower[0]), np.log(upper[0])
-        res = _projected_newton(_in_log_eta(fgh), x0, lower, upper, opts, stop)
-        res.x[0] = np.exp(res.x[0])
-    else:
-        cons = [{"type": "ineq", "fun": lambda x: 1.0 - x[1:m].sum(),
-                 "jac": lambda x: np.concatenate(([0.0], -np.ones(m - 1), np.zeros(k)))}]
-        sl = minimize(lambda x: fgh(x)[:2], x0, jac=True, method="SLSQP",
-                      bounds=list(zip(lower, [None if np.isinf(u) else u for u in upper],
-                                      strict=True)),
-                      constraints=cons, options={"maxiter": opts.max_iterations, "ftol": 1e-14})
-        res = _NewtonResult(sl.x, float(sl.fun), int(sl.nit), bool(sl.success), str(sl.message))
-    return res, unpack(res.x)
-
-
-def _solve_lp(prob: _Normalised, epsilon: float, maximise_margin: bool
+def _solve_lp(prob: _Normalised, epsilon: float
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The KL-inactive limit (eta -> 0) as a linear program over the weights.
 
@@ -518,35 +465,253 @@ def _solve_lp(prob: _Normalised, epsilon: float, maximise_margin: bool
     large epsilon: a real-robot update with 10 episodes, say), the optimum sits at
     eta -> 0 and is a vertex that the exponential form cannot express. The same
     problem without the (inactive) KL constraint is an LP; its solution is used
-    if it does respect KL <= epsilon. Returns (weights, gamma, theta) in solver units,
-    or None.
+    if it does respect KL <= epsilon (the caller checks). Returns (weights, gamma,
+    theta) in solver units, or None.
     """
     n, m = prob.margins.shape
     k = prob.features.shape[1]
     a_eq = np.vstack((prob.features.T, np.ones((1, n))))
     b_eq = np.concatenate((np.zeros(k), [1.0]))
-    if maximise_margin:  # variables (p, t): max t  s.t.  margins_j . p >= t
-        cost = np.concatenate((np.zeros(n), [-1.0]))
-        a_ub = np.hstack((-prob.margins.T, np.ones((m, 1))))
-        a_eq = np.hstack((a_eq, np.zeros((k + 1, 1))))
-        bounds = [(0.0, 1.0)] * n + [(None, None)]
-    else:
-        cost = -prob.rewards
-        a_ub = -prob.margins.T if m else None
-        bounds = [(0.0, 1.0)] * n
-    res = linprog(cost, A_ub=a_ub, b_ub=np.zeros(m) if m else None, A_eq=a_eq, b_eq=b_eq,
-                  bounds=bounds, method="highs")
+    res = linprog(-prob.rewards, A_ub=-prob.margins.T if m else None,
+                  b_ub=np.zeros(m) if m else None, A_eq=a_eq, b_eq=b_eq,
+                  bounds=[(0.0, 1.0)] * n, method="highs")
     if res.status != 0:
         return None
     w = np.clip(res.x[:n], 0.0, None)
     w = w / w.sum()
-    if kl_divergence(w, prob.q) > epsilon:
-        return None
     # LP duals are the limit eta -> 0 of the CREPS multipliers (HiGHS reports
-    # d objective / d rhs; the objective is -reward, hence the signs)
+    # d objective / d rhs; the objective is -reward, hence the signs: the reward optimum
+    # rises by theta per unit of the feature target, by -gamma per unit of margin)
     gamma = -np.asarray(res.ineqlin.marginals) if m else np.zeros(0)
-    theta = np.asarray(res.eqlin.marginals)[:k]
+    theta = -np.asarray(res.eqlin.marginals)[:k]
     return w, gamma[:m], theta
+
+
+@dataclass
+class _Answer:
+    """A validated maximiser of one reward problem, multipliers in solver units."""
+
+    w: np.ndarray
+    eta: float            # 0 for an LP vertex (KL bound not binding)
+    gamma: np.ndarray
+    theta: np.ndarray
+    status: str           # "optimal", "suboptimal", "optimal_lp" or "reached"
+    message: str
+    dual: float           # dual value in solver units (nan for an LP answer)
+
+
+def _i_projection(a: np.ndarray, features: np.ndarray, log_q: np.ndarray, epsilon: float,
+                  opts: SolverOptions, accept: Callable[[np.ndarray], bool]
+                  ) -> tuple[str, np.ndarray, np.ndarray]:
+    """The distribution closest to q (least KL) with p·a_k >= 0 for all k and p·features = 0.
+
+    Its dual is smooth and needs no eta: minimise f(y) = log sum_i q_i exp(a_i·g - phi_i·t)
+    over y = (g >= 0, t), with p ∝ q exp(a·g - phi·t) and min KL = -min f. Both answers
+    come with a certificate and end the run early: ``"reached"`` as soon as the weights of
+    an iterate pass ``accept`` (the caller's check of KL <= epsilon and the constraints),
+    ``"beyond"`` as soon as f(y) < -epsilon, which proves (weak duality) that no
+    distribution within the KL ball meets the constraints. ``"unknown"`` if neither
+    happened. Returns (outcome, weights, y).
+    """
+    k_a = a.shape[1]
+    basis = np.hstack((a, -features))
+    last: dict = {}
+
+    def fgh(y: np.ndarray):
+        z = basis @ y + log_q
+        z_max = z.max()
+        e = np.exp(z - z_max)
+        s = e.sum()
+        w = e / s
+        mean = w @ basis
+        db = basis - mean
+        last.update(y=y.copy(), f=float(np.log(s) + z_max), w=w)
+        return last["f"], mean, db.T @ (db * w[:, None]), w
+
+    def outcome(y: np.ndarray) -> str | None:
+        if "y" not in last or not np.array_equal(last["y"], y):
+            fgh(y)
+        if accept(last["w"]):
+            return "reached"
+        if last["f"] < -epsilon * (1.0 + 1e-9):
+            return "beyond"
+        return None
+
+    k = basis.shape[1]
+    lower = np.concatenate((np.zeros(k_a), np.full(k - k_a, -np.inf)))
+    upper = np.full(k, opts.gamma_max)
+    upper[k_a:] = np.inf
+    res = _projected_newton(fgh, np.zeros(k), lower, upper, opts,
+                            lambda y, _creeping: outcome(y) is not None)
+    found = outcome(res.x)
+    return found or "unknown", last["w"], res.x
+
+
+def _maximise(prob: _Normalised, epsilon: float, opts: SolverOptions,
+              valid: Callable[[np.ndarray], bool], ratios0: np.ndarray | None = None,
+              reached: Callable[[np.ndarray], bool] | None = None
+              ) -> tuple[_Answer | None, int, str]:
+    """max_p p·rewards s.t. KL <= epsilon, p·margins >= 0, features matched.
+
+    Newton on the dual, and the LP when the KL bound does not bind (eta -> 0, a vertex
+    the exponential form cannot express) or Newton fell short. Every answer must pass
+    ``valid`` (KL, bounds, features to tolerance); the best valid one is returned, or
+    None. With ``reached``, the run ends at the first iterate whose weights are valid
+    and satisfy ``reached``: the caller only needs *a* distribution that gets there.
+    Where the KL bound does not bind but the LP's vertex lies outside the KL ball (ties:
+    other optimal points lie inside), the optimal point closest to q is used.
+    Returns (answer, Newton iterations, solver message).
+    """
+    m = prob.margins.shape[1]
+    lp_cache: list = []
+
+    def weights(x: np.ndarray) -> np.ndarray:
+        z = (prob.rewards + prob.margins @ x[1:1 + m] - prob.features @ x[1 + m:]) / x[0]
+        return _tilted(z, prob.log_q, 1.0)[0]
+
+    def main_lp() -> bool:
+        if not lp_cache:
+            lp_cache.append(_solve_lp(prob, epsilon))
+        return lp_cache[0] is not None and valid(lp_cache[0][0])
+
+    early: list[_Answer] = []
+
+    def stop(x: np.ndarray, creeping: bool) -> bool:
+        if reached is not None:
+            w_x = weights(x)
+            if reached(w_x) and valid(w_x):
+                early.append(_Answer(w_x, float(x[0]), x[1:1 + m].copy(), x[1 + m:].copy(),
+                                     "reached", "target reached", float("nan")))
+                return True
+        # an LP optimum (KL dropped) that respects KL <= epsilon is optimal for the full
+        # problem
+        return creeping and main_lp()
+
+    res = _solve_main(prob, epsilon, opts, ratios0, stop)
+    if early:
+        return early[0], int(res.nit), str(res.message)
+    eta_n, gamma_n, theta_n = res.x[0], res.x[1:1 + m], res.x[1 + m:]
+    z = (prob.rewards + prob.margins @ gamma_n - prob.features @ theta_n) / eta_n
+    w, _ = _temper_to_kl(z, prob.log_q, epsilon)
+    answers: list[_Answer] = []
+    at_cap = bool(m and np.any(gamma_n / eta_n >= 0.999 * opts.gamma_max))
+    if valid(w) and not at_cap:
+        answers.append(_Answer(w, float(eta_n), gamma_n, theta_n,
+                               "optimal" if res.success else "suboptimal", str(res.message),
+                               float(res.fun)))
+    if eta_n <= 1e-6 or not res.success or not answers:
+        if main_lp():
+            w_lp, gamma_lp, theta_lp = lp_cache[0]
+            answers.append(_Answer(w_lp, 0.0, gamma_lp, theta_lp, "optimal_lp",
+                                   "KL bound not binding: solved as a linear program",
+                                   float("nan")))
+        elif lp_cache[0] is not None:
+            w_lp, gamma_lp, theta_lp = lp_cache[0]
+            target = float(w_lp @ prob.rewards) - 1e-9  # rewards in std units
+
+            def optimal(p: np.ndarray) -> bool:
+                return bool(p @ prob.rewards >= target) and valid(p)
+
+            a = np.column_stack((prob.margins, prob.rewards - target))
+            found, w_i, _ = _i_projection(a, prob.features, prob.log_q, epsilon, opts,
+                                          optimal)
+            if found == "reached":
+                answers.append(_Answer(w_i, 0.0, gamma_lp, theta_lp, "optimal_lp",
+                                       "KL bound not binding: the linear program's optimum "
+                                       "closest to the prior", float("nan")))
+    best = max(answers, key=lambda a: float(a.w @ prob.rewards)) if answers else None
+    return best, int(res.nit), str(res.message)
+
+
+@dataclass
+class _Phase1:
+    """Outcome of the lexicographic phase 1 (solver units)."""
+
+    w: np.ndarray
+    eta: float
+    gamma: np.ndarray     # multipliers of every constraint in the exponent of w
+    theta: np.ndarray
+    levels: np.ndarray    # margin each constraint was held at (0 = its bound)
+    unreachable: list[int]
+    iterations: int
+    messages: list[str]
+
+
+def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions,
+                          order: list[int], valid_kl_features: Callable[[np.ndarray], bool],
+                          tol_margin: np.ndarray) -> _Phase1:
+    """Keep every bound the trust region can reach; push the others as far as it allows.
+
+    Constraints are taken in priority ``order``. Each one that the current distribution
+    misses gets a stage: maximise its margin within the KL ball while every constraint
+    already taken stays at its level (0 for a bound that was met; the best reachable
+    margin for one that was not). A stage stops as soon as the bound is met, so a
+    feasible problem costs a few Newton steps per missed bound. Each stage starts from
+    a distribution that satisfies every level already held, and keeps it if the stage
+    finds nothing better, so no held level is ever given up.
+    """
+    n, m = prob.margins.shape
+    levels = np.zeros(m)
+    held: list[int] = []
+    unreachable: list[int] = []
+    w, eta = prob.q.copy(), opts.eta_max  # no tilt yet
+    gamma, theta = np.zeros(m), np.zeros(prob.features.shape[1])
+    iterations, messages = 0, []
+    for j in order:
+        col = prob.margins[:, j]
+        if w @ col >= -tol_margin[j]:
+            held.append(j)  # met already: hold it at its bound
+            continue
+        spread = float(col.max() - col.min())
+        if spread <= 1e-12 * max(1.0, float(np.abs(col).max())):
+            # constant: nothing can change it, and nothing needs to hold it
+            levels[j] = float(w @ col)
+            unreachable.append(j)
+            continue
+        idx = np.asarray(held, dtype=int)
+
+        def stage_valid(p: np.ndarray, idx: np.ndarray = idx) -> bool:
+            return valid_kl_features(p) and bool(
+                np.all(p @ prob.margins[:, idx] - levels[idx] >= -tol_margin[idx]))
+
+        def met(p: np.ndarray, j: int = j) -> bool:
+            return bool(p @ prob.margins[:, j] >= -tol_margin[j]) and stage_valid(p)
+
+        # is the bound reachable with the held ones kept? (least-KL distribution that
+        # meets them all, with an early certificate either way)
+        held_margins = prob.margins[:, idx] - levels[idx]
+        found, w_i, y = _i_projection(np.column_stack((held_margins, col)), prob.features,
+                                      prob.log_q, epsilon, opts, met)
+        messages.append(f"constraint {j}: {found}")
+        if found == "reached":
+            w, eta, theta = w_i, 1.0, y[idx.size + 1:]
+            gamma = np.zeros(m)
+            gamma[idx] = y[:idx.size]
+            gamma[j] = y[idx.size]
+            held.append(j)
+            continue
+        # not reachable: push it as far as the trust region allows, the held ones kept
+        stage = _Normalised(
+            log_q=prob.log_q, q=prob.q, rewards=col - col.max(), margins=held_margins,
+            features=prob.features, r_scale=1.0, r_max=0.0, c_scale=np.ones(idx.size),
+            phi_hat=prob.phi_hat, phi_back=prob.phi_back)
+        ans, nit, msg = _maximise(stage, epsilon, opts, stage_valid)
+        iterations += nit
+        messages.append(f"constraint {j}: {ans.status if ans else 'no valid answer'} ({msg})")
+        if ans is not None and ans.w @ col > w @ col:
+            w, eta, theta = ans.w, ans.eta, ans.theta
+            gamma = np.zeros(m)
+            gamma[idx] = ans.gamma
+            gamma[j] = 1.0  # the stage's objective enters the exponent with weight 1
+        best = float(w @ col)
+        held.append(j)
+        if best >= -tol_margin[j]:
+            levels[j] = 0.0
+        else:
+            # held a little below its best, so later stages keep room to move
+            levels[j] = best - tol_margin[j]
+            unreachable.append(j)
+    return _Phase1(w, eta, gamma, theta, levels, unreachable, iterations, messages)
 
 
 # --------------------------------------------------------------------------- solve
@@ -574,7 +739,8 @@ def solve(
         features: optional (N, d) context features phi(s_i) to match.
         base_weights: optional (N,) non-negative importance weights of the samples
             (q_i ∝ base_weights); e.g. p_new/p_old for samples from an older policy.
-        options: solver settings.
+        options: solver settings (``options.priority`` orders the constraints for an
+            infeasible update).
 
     Returns:
         CrepsResult (see its docstring). Raises ValueError on malformed input.
@@ -644,9 +810,10 @@ def solve(
         c_mag = np.maximum(np.abs(cs).max(axis=0), np.abs(b))
         c_mag = np.where(c_mag > 0, c_mag, 1.0)
         margins_unit = cs / c_mag - b / c_mag
-        _, c_rel = _scaled_spread(cs / c_mag, q)
+        # spread of C / c_mag under q (_scaled_spread gives it as magnitude x relative)
+        c_mag2, c_rel = _scaled_spread(cs / c_mag, q)
         fallback = np.maximum(np.abs(margins_unit).max(axis=0), 1e-300)
-        c_rel_scale = np.where(c_rel > 1e-12, c_rel, fallback)
+        c_rel_scale = np.where(c_rel > 1e-12, c_mag2 * c_rel, fallback)
         c_scale = c_mag * c_rel_scale
         margins = margins_unit / c_rel_scale
         # a bound is met within feasibility_tolerance (raw units), but never more loosely
@@ -673,115 +840,66 @@ def solve(
 
     iterations = 0
     best_margin: float | None = None
-    phase1 = None
+    phase1: _Phase1 | None = None
     if m and np.any(q @ prob.margins < -tol_margin):
-        lp1_cache: list = []
-
-        def phase1_lp() -> bool:
-            if not lp1_cache:
-                lp1_cache.append(_solve_lp(prob, epsilon, maximise_margin=True))
-            return lp1_cache[0] is not None and valid(lp1_cache[0][0], check_bounds=False)
-
-        def phase1_weights(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            lam_x = np.concatenate((x[1:m], [1.0 - x[1:m].sum()]))
-            z1 = (prob.margins @ lam_x - prob.features @ x[m:]) / x[0]
-            return _temper_to_kl(z1, prob.log_q, epsilon)[0], lam_x
-
-        def phase1_stop(x_u: np.ndarray, creeping: bool) -> bool:
-            # feasibility is settled as soon as an iterate meets every bound; the exact
-            # best margin is only needed to report how infeasible an update is
-            x = x_u.copy()
-            x[0] = np.exp(x_u[0])
-            w_x, _ = phase1_weights(x)
-            if valid(w_x):
-                return True
-            return creeping and phase1_lp()
-
-        res1, lam = _solve_phase1(prob, epsilon, opts, phase1_stop)
-        iterations += int(res1.nit)
-        eta1, theta1 = res1.x[0], res1.x[m:]
-        w1, _ = phase1_weights(res1.x)
-        if eta1 <= 1e-6 or not valid(w1, check_bounds=False) or (
-                not res1.success and not valid(w1)):
-            if phase1_lp() and ((lp1_cache[0][0] @ prob.margins).min()
-                                >= (w1 @ prob.margins).min() or not valid(w1, False)):
-                w1 = lp1_cache[0][0]
-        margins1 = w1 @ prob.margins
+        phase1 = _lexicographic_phase1(
+            prob, epsilon, opts, _priority_order(opts.priority, m),
+            lambda p: valid(p, check_bounds=False), tol_margin)
+        iterations += phase1.iterations
+        margins1 = phase1.w @ prob.margins
         best_margin = float(margins1.min())
-        phase1 = (w1, eta1, lam, theta1, res1)
-        if np.any(margins1 < -tol_margin):
-            # Infeasible: return the most-constraint-satisfying distribution.
+        if phase1.unreachable:
+            kept = [j for j in range(m) if j not in phase1.unreachable]
             return finish(
-                w1, eta=eta1, gamma=lam / c_scale, theta=back @ theta1, feasible=False,
-                status="infeasible",
-                message=(f"no reweighting within KL <= {epsilon:g} meets the bounds; "
-                         f"returned the distribution maximising the worst normalised "
-                         f"constraint margin ({best_margin:.4g} std)"),
-                iterations=iterations, best_margin=best_margin, dual_value=float(res1.fun),
-                extra={"phase1_status": str(res1.message)})
+                phase1.w, eta=phase1.eta, gamma=phase1.gamma / c_scale,
+                theta=back @ phase1.theta, feasible=False, status="infeasible",
+                message=(f"no reweighting within KL <= {epsilon:g} meets every bound; "
+                         f"kept bounds {kept}, pushed {phase1.unreachable} as far as the "
+                         f"trust region allows (worst margin {best_margin:.4g} std)"),
+                iterations=iterations, best_margin=best_margin, dual_value=float("nan"),
+                extra={"phase1": phase1.messages, "unreachable": list(phase1.unreachable),
+                       "margins_std": margins1.tolist()})
 
     ratios0 = None
-    if phase1 is not None and phase1[1] > 10.0 * opts.eta_min:
-        # phase 1 found the constraint shape p ∝ q exp((lam·C - theta·phi)/eta1)
-        ratios0 = np.concatenate((phase1[2], phase1[3])) / phase1[1]
-    lp_cache: list = []
-
-    def main_lp() -> bool:
-        if not lp_cache:
-            lp_cache.append(_solve_lp(prob, epsilon, maximise_margin=False))
-        return lp_cache[0] is not None and valid(lp_cache[0][0])
-
-    # an LP optimum (KL dropped) that respects KL <= epsilon is optimal for the full problem
-    res = _solve_main(prob, epsilon, opts, ratios0,
-                      lambda x, creeping: creeping and main_lp())
-    iterations += int(res.nit)
-    eta_n, gamma_n, theta_n = res.x[0], res.x[1:1 + m], res.x[1 + m:]
-    z = (prob.rewards + prob.margins @ gamma_n - prob.features @ theta_n) / eta_n
-    w, alpha = _temper_to_kl(z, prob.log_q, epsilon)
-    extra = {"solver_message": str(res.message), "temper": alpha}
-
-    # ---- choose among validated answers: Newton, and the LP when the KL bound does not
-    # bind (eta -> 0, a vertex the exponential form cannot express) or Newton fell short
-    answers = []
-    at_cap = bool(m and np.any(gamma_n / eta_n >= 0.999 * opts.gamma_max))
-    if valid(w) and not at_cap:
-        answers.append((float(w @ prob.rewards), "optimal" if res.success else "suboptimal", w,
-                        r_scale * eta_n, raw_gamma(gamma_n), r_scale * (back @ theta_n),
-                        float(r_scale * res.fun + r_max), str(res.message)))
-    if eta_n <= 1e-6 or not res.success or not answers:
-        if main_lp():
-            w_lp, gamma_lp, theta_lp = lp_cache[0]
-            answers.append((float(w_lp @ prob.rewards), "optimal_lp", w_lp, 0.0,
-                            raw_gamma(gamma_lp), r_scale * (back @ theta_lp),
-                            float(w_lp @ rs),
-                            "KL bound not binding: solved as a linear program"))
-    if answers:
-        _, status, w_best, eta, gamma, theta, dual, message = max(answers, key=lambda a: a[0])
-        return finish(w_best, eta=eta, gamma=gamma, theta=theta, feasible=True, status=status,
-                      message=message, iterations=iterations, best_margin=best_margin,
-                      dual_value=dual, extra=extra)
-    if phase1 is not None and valid(phase1[0]):
+    if phase1 is not None and 10.0 * opts.eta_min < phase1.eta < opts.eta_max:
+        # phase 1 found the constraint shape p ∝ q exp((gamma·C - theta·phi)/eta)
+        ratios0 = np.concatenate((phase1.gamma, phase1.theta)) / phase1.eta
+    answer, nit, solver_message = _maximise(prob, epsilon, opts, valid, ratios0)
+    iterations += nit
+    extra: dict = {"solver_message": solver_message}
+    if phase1 is not None:
+        extra["phase1"] = phase1.messages
+    if answer is not None:
+        if answer.status == "optimal_lp":
+            eta, dual = 0.0, float(answer.w @ rs)
+        else:
+            eta, dual = r_scale * answer.eta, float(r_scale * answer.dual + r_max)
+        return finish(answer.w, eta=eta, gamma=raw_gamma(answer.gamma),
+                      theta=r_scale * (back @ answer.theta), feasible=True,
+                      status=answer.status, message=answer.message, iterations=iterations,
+                      best_margin=best_margin, dual_value=dual, extra=extra)
+    if phase1 is not None:
         # Feasible but the reward optimum was not found (the bounds are reachable only at
         # the edge of the KL ball, or the solver stalled): the phase-1 distribution meets
-        # the bounds and is the safe answer.
-        w1, eta1, lam, theta1, _ = phase1
-        return finish(w1, eta=eta1, gamma=lam / c_scale, theta=back @ theta1, feasible=True,
-                      status="boundary",
+        # every bound and is the safe answer.
+        return finish(phase1.w, eta=phase1.eta, gamma=phase1.gamma / c_scale,
+                      theta=back @ phase1.theta, feasible=True, status="boundary",
                       message="reward optimum not found within the bounds; returned the "
-                              "most-constraint-satisfying distribution",
+                              "phase-1 distribution, which meets them",
                       iterations=iterations, best_margin=best_margin,
                       dual_value=float("nan"), extra=extra)
-    if phase1 is None:
-        # q itself meets every bound: staying put is always a valid answer
-        return finish(q.copy(), eta=np.inf, gamma=np.zeros(m), theta=np.zeros(d),
-                      feasible=True, status="prior",
-                      message=f"solver did not converge ({res.message}); kept the prior "
-                              "weights, which meet the bounds",
-                      iterations=iterations, best_margin=None, dual_value=float("nan"),
-                      extra=extra)
-    w1 = phase1[0]
-    return finish(w1, eta=phase1[1], gamma=phase1[2] / c_scale, theta=back @ phase1[3],
-                  feasible=False, status="inaccurate",
-                  message="no answer met every check (bounds, features, KL) to tolerance",
-                  iterations=iterations, best_margin=best_margin, dual_value=float("nan"),
+    # q itself meets every bound: staying put is always a valid answer
+    return finish(q.copy(), eta=np.inf, gamma=np.zeros(m), theta=np.zeros(d),
+                  feasible=True, status="prior",
+                  message=f"solver did not converge ({solver_message}); kept the prior "
+                          "weights, which meet the bounds",
+                  iterations=iterations, best_margin=None, dual_value=float("nan"),
                   extra=extra)
+
+
+def _priority_order(priority: tuple[int, ...], m: int) -> list[int]:
+    """Constraint indices most important first: ``priority``, then the rest in order."""
+    if len(set(priority)) != len(priority) or any(not 0 <= j < m for j in priority):
+        raise ValueError(f"priority must list distinct constraint indices below {m}, "
+                         f"got {priority!r}")
+    return [*priority, *(j for j in range(m) if j not in priority)]

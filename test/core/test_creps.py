@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from scipy.optimize import minimize
 
 from creps_ros.core.creps import (
+    SolverOptions,
     _perspective_lse,
     dual_value_and_grad,
     kl_divergence,
     solve,
 )
+from test.core.oracle import ORACLE_TOL, lexicographic_constraints, solve_primal
 
 KL_TOL = 1e-6
 
@@ -25,45 +26,36 @@ def random_problem(rng: np.random.Generator, n: int, m: int = 1, d: int = 0):
     return r, c, phi
 
 
-def primal_slsqp(r, c, b, phi, eps, q=None):
-    """Direct solve of the primal over the weights (small N only)."""
+def dual_bound(res, r, c, b, phi, eps, q=None) -> float:
+    """The dual function at the result's multipliers: an upper bound on the optimum.
+
+    Weak duality: for any eta >= 0, gamma >= 0 and theta, g(eta, gamma, theta) bounds the
+    expected reward of every feasible distribution from above (eta = 0 is the limit
+    g = max_i advantage_i + ..., the dual of the problem without the KL bound). A feasible
+    answer whose reward equals this bound is optimal: a certificate independent of any
+    other solver.
+    """
     n = r.size
-    q = np.full(n, 1.0 / n) if q is None else q
-    phi_hat = q @ phi
-    cons = [
-        {"type": "eq", "fun": lambda p: p.sum() - 1.0, "jac": lambda p: np.ones(n)},
-        {
-            "type": "ineq",
-            "fun": lambda p: eps - np.sum(p * np.log(p / q)),
-            "jac": lambda p: -(np.log(p / q) + 1.0),
-        },
-    ]
-    for j in range(c.shape[1]):
-        cons.append(
-            {
-                "type": "ineq",
-                "fun": lambda p, j=j: p @ c[:, j] - b[j],
-                "jac": lambda p, j=j: c[:, j],
-            }
-        )
-    for k in range(phi.shape[1]):
-        cons.append(
-            {
-                "type": "eq",
-                "fun": lambda p, k=k: p @ phi[:, k] - phi_hat[k],
-                "jac": lambda p, k=k: phi[:, k],
-            }
-        )
-    res = minimize(
-        lambda p: (-(p @ r), -r),
-        q.copy(),
-        jac=True,
-        method="SLSQP",
-        bounds=[(1e-12, 1.0)] * n,
-        constraints=cons,
-        options={"maxiter": 1000, "ftol": 1e-14},
-    )
-    return res
+    q = np.full(n, 1.0 / n) if q is None else q / q.sum()
+    assert res.eta >= 0 and np.all(res.gamma >= 0)
+    if res.eta > 0:
+        return dual_value_and_grad(res.eta, res.gamma, res.theta, r, c, b, phi, eps,
+                                   np.log(q))[0]
+    adv = r + c @ res.gamma - phi @ res.theta
+    return float(adv[q > 0].max() + res.theta @ (q @ phi) - res.gamma @ b)
+
+
+def assert_certified_optimal(res, r, c, b, phi, eps, q=None, gap=1e-7):
+    """Primal feasible, dual feasible, and (almost) no duality gap."""
+    n = r.size
+    q_n = np.full(n, 1.0 / n) if q is None else q / q.sum()
+    assert res.feasible
+    assert res.kl <= eps * (1 + 1e-12)
+    assert np.all(res.weights @ c >= b - 1e-7)
+    np.testing.assert_allclose(res.weights @ phi, q_n @ phi, atol=1e-7)
+    bound = dual_bound(res, r, c, b, phi, eps, q)
+    assert bound >= res.expected_reward - gap * max(1.0, np.abs(r).max())
+    assert bound - res.expected_reward <= gap * max(1.0, np.abs(r).max()), (bound, res)
 
 
 # ---------------------------------------------------------------- gradients
@@ -125,29 +117,27 @@ def test_dual_solution_matches_direct_primal_solve(seed):
     b = np.minimum(q_mean + 0.05, 0.95)  # slightly above the prior: constraints active
     eps = 0.4
     res = solve(r, c, epsilon=eps, min_expected=b, features=phi)
-    primal = primal_slsqp(r, c, b, phi, eps)
-    p = primal.x
-    primal_viol = max(
-        np.max(b - p @ c),
-        kl_divergence(p, np.full(n, 1 / n)) - eps,
-        np.max(np.abs(p @ phi - phi.mean(axis=0))),
-    )
+    oracle = solve_primal(r, c, b, phi, eps)
+    assert res.feasible == (oracle.status == "optimal")
     if res.feasible:
-        # our weights are primal feasible ...
-        assert res.kl <= eps + KL_TOL
-        assert np.all(res.weights @ c >= b - 1e-7)
-        np.testing.assert_allclose(res.weights @ phi, phi.mean(axis=0), atol=1e-7)
-        # ... no feasible point of the direct solve is better, and where SLSQP
-        # converged it found the same optimum
-        if primal_viol < 1e-7:
-            assert -primal.fun <= res.expected_reward + 1e-6
-        if primal.success:
-            assert res.expected_reward == pytest.approx(-primal.fun, abs=1e-5)
-            np.testing.assert_allclose(res.weights, p, atol=1e-4)
-        # strong duality: the dual value certifies optimality
-        assert res.dual_value == pytest.approx(res.expected_reward, abs=1e-7)
-    else:
-        assert not primal.success or primal_viol > 1e-6
+        # optimal by its own certificate (no other solver's digits involved) ...
+        assert_certified_optimal(res, r, c, b, phi, eps)
+        # ... and the same optimum as the generic solver, to the generic solver's accuracy
+        assert res.expected_reward == pytest.approx(oracle.value, abs=ORACLE_TOL)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_feasible_updates_are_certified_optimal(seed):
+    """Random sizes, constraints and features; both the Newton and the LP answers."""
+    rng = np.random.default_rng(300 + seed)
+    n, m, d = int(rng.choice([8, 30, 200])), int(rng.integers(1, 4)), int(rng.integers(0, 3))
+    r, c, phi = random_problem(rng, n, m, d)
+    eps = float(rng.choice([0.1, 0.5, 2.0]))
+    b = c.mean(axis=0) - 0.05  # the prior meets every bound: always feasible
+    res = solve(r, c, epsilon=eps, min_expected=b, features=phi)
+    assert_certified_optimal(res, r, c, b, phi, eps)
+    oracle = solve_primal(r, c, b, phi, eps)
+    assert res.expected_reward == pytest.approx(oracle.value, abs=ORACLE_TOL)
 
 
 def test_infeasible_fallback_maximises_constraint_within_kl():
@@ -159,10 +149,87 @@ def test_infeasible_fallback_maximises_constraint_within_kl():
     res = solve(r, c, epsilon=eps, min_expected=0.9)
     assert not res.feasible and res.status == "infeasible"
     # the best expected constraint within KL <= eps, solved directly
-    best = primal_slsqp(c, np.zeros((n, 0)), np.zeros(0), np.zeros((n, 0)), eps)
-    assert res.expected_constraints[0] == pytest.approx(-best.fun, abs=1e-6)
+    best = solve_primal(c, np.zeros((n, 0)), np.zeros(0), np.zeros((n, 0)), eps)
+    assert res.expected_constraints[0] == pytest.approx(best.value, abs=ORACLE_TOL)
     assert res.kl <= eps + KL_TOL
     assert np.all(np.isfinite([res.eta, *res.gamma]))
+
+
+def safety_against_limits() -> tuple[np.ndarray, np.ndarray]:
+    """150 samples, 131 safe (prior safety 0.873 >= 0.8); within limits are 30 of the safe
+    ones and all 19 unsafe ones, so within-limits 0.9 is out of reach within KL 0.5 and
+    chasing it costs safety."""
+    n = 150
+    safe = np.zeros(n)
+    safe[:131] = 1.0
+    within = np.zeros(n)
+    within[:30] = 1.0
+    within[131:] = 1.0
+    return np.random.default_rng(0).normal(size=n), np.column_stack([safe, within])
+
+
+def test_infeasible_update_keeps_the_bound_it_can_keep():
+    r, c = safety_against_limits()
+    b, eps, none = np.array([0.8, 0.9]), 0.5, np.zeros((150, 0))
+    res = solve(r, c, epsilon=eps, min_expected=b)
+    assert not res.feasible and res.extra["unreachable"] == [1]
+    assert res.expected_constraints[0] >= 0.8 - 1e-7  # safety kept (was 0.736)
+    best, reachable = lexicographic_constraints(c, b, none, eps, [0, 1])
+    assert reachable == [True, False]
+    # within-limits pushed as far as the trust region allows with safety kept
+    assert res.expected_constraints[1] == pytest.approx(best[1], abs=1e-5)
+    assert res.kl <= eps * (1 + 1e-12)
+
+
+def test_priority_order_decides_which_bound_is_given_up():
+    r, c = safety_against_limits()
+    b, eps, none = np.array([0.8, 0.9]), 0.5, np.zeros((150, 0))
+    res = solve(r, c, epsilon=eps, min_expected=b, options=SolverOptions(priority=(1, 0)))
+    best, reachable = lexicographic_constraints(c, b, none, eps, [1, 0])
+    assert not res.feasible and reachable == [False, False]
+    assert res.expected_constraints[1] == pytest.approx(best[1], abs=1e-5)
+    assert res.expected_constraints[1] > 0.9 * best[1]
+    with pytest.raises(ValueError, match="priority"):
+        solve(r, c, epsilon=eps, min_expected=b, options=SolverOptions(priority=(0, 0)))
+
+
+def test_lexicographic_fallback_agrees_with_the_generic_solver():
+    """Random infeasible updates: each bound the oracle can keep (in priority order) is kept,
+    each one it cannot is pushed to the oracle's best; both kinds occur in the set."""
+    kinds = set()
+    for seed in range(16):
+        rng = np.random.default_rng(500 + seed)
+        n, m, d = int(rng.choice([10, 40, 150])), int(rng.integers(2, 4)), int(rng.integers(0, 2))
+        _, c, phi = random_problem(rng, n, m, d)
+        r = rng.normal(size=n)
+        eps = float(rng.choice([0.1, 0.5]))
+        b = np.clip(c.mean(axis=0) + rng.uniform(-0.1, 0.35, size=m), 0.05, 0.99)
+        res = solve(r, c, epsilon=eps, min_expected=b, features=phi)
+        best, reachable = lexicographic_constraints(c, b, phi, eps, list(range(m)),
+                                                    holds=res.expected_constraints)
+        assert res.feasible == all(reachable), seed
+        assert res.kl <= eps * (1 + 1e-12)
+        if res.feasible:
+            kinds.add("feasible")
+            continue
+        for j in range(m):
+            if reachable[j]:
+                kinds.add("kept")
+                assert res.expected_constraints[j] >= b[j] - 1e-6, (seed, j)
+            else:
+                kinds.add("pushed")
+                assert res.expected_constraints[j] == pytest.approx(best[j], abs=1e-5), \
+                    (seed, j)
+    assert kinds == {"feasible", "kept", "pushed"}
+
+
+def test_best_margin_is_in_standard_deviations_when_the_bound_is_above_every_sample():
+    rng = np.random.default_rng(9)
+    c = rng.uniform(0.0, 0.1, size=40)  # every value far below the bound 10
+    res = solve(rng.normal(size=40), c, epsilon=0.1, min_expected=10.0)
+    assert not res.feasible
+    expected = (res.expected_constraints[0] - 10.0) / c.std()
+    assert res.best_margin == pytest.approx(expected, rel=1e-9)
 
 
 # ---------------------------------------------------------------- invariants
@@ -217,16 +284,27 @@ def test_feature_matching_and_unconstrained_kl_active():
     assert res.kl == pytest.approx(0.5, abs=1e-7)
 
 
-def test_three_constraints_use_the_general_phase1():
+@pytest.mark.parametrize("offsets, feasible", [([0.05, 0.3, 0.02], False),
+                                              ([0.01, 0.02, 0.01], True)])
+def test_three_constraints(offsets, feasible):
     rng = np.random.default_rng(8)
     n = 400
     r, c, _ = random_problem(rng, n, m=3)
-    b = c.mean(axis=0) + np.array([0.05, 0.3, 0.02])
+    b = c.mean(axis=0) + np.array(offsets)
     res = solve(r, c, epsilon=0.1, min_expected=b)
+    assert res.feasible == feasible and res.best_margin is not None
     assert res.kl <= 0.1 + KL_TOL
-    assert res.best_margin is not None
-    if res.feasible:
-        assert np.all(res.expected_constraints >= b - 1e-6)
+    best, reachable = lexicographic_constraints(c, b, np.zeros((n, 0)), 0.1, [0, 1, 2],
+                                                holds=res.expected_constraints)
+    assert all(reachable) == feasible
+    if feasible:
+        assert_certified_optimal(res, r, c, b, np.zeros((n, 0)), 0.1)
+    else:
+        for j in range(3):
+            if reachable[j]:
+                assert res.expected_constraints[j] >= b[j] - 1e-7
+            else:
+                assert res.expected_constraints[j] == pytest.approx(best[j], abs=1e-5)
 
 
 # ---------------------------------------------------------------- property-based
@@ -373,12 +451,8 @@ def test_three_constraints_agree_with_the_primal(seed):
     r, c, phi = random_problem(rng, n, m=3, d=0)
     b = np.minimum(c.mean(axis=0) + 0.04, 0.95)
     res = solve(r, c, epsilon=0.5, min_expected=b)
-    primal = primal_slsqp(r, c, b, phi, 0.5)
-    p = primal.x
-    viol = max(np.max(b - p @ c), kl_divergence(p, np.full(n, 1 / n)) - 0.5)
+    oracle = solve_primal(r, c, b, phi, 0.5)
+    assert res.feasible == (oracle.status == "optimal")
     if res.feasible:
-        assert np.all(res.weights @ c >= b - 1e-7) and res.kl <= 0.5 + 1e-9
-        if viol < 1e-7:
-            assert -primal.fun <= res.expected_reward + 1e-5
-    elif primal.success:
-        assert viol > 1e-7
+        assert_certified_optimal(res, r, c, b, phi, 0.5)
+        assert res.expected_reward == pytest.approx(oracle.value, abs=ORACLE_TOL)

@@ -1,11 +1,22 @@
 """Benchmark of one CREPS update (dual solve + weights) for growing sample counts.
 
-    python -m creps_ros.bench.dual [--repeats 50] [--sizes 150 1000 10000]
+    python -m creps_ros.bench.dual [--repeats 30] [--sizes 150 1000 10000]
 
 Problem: 6-D policy parameters, a 2-D context matched by 2 features, 2 constraints
 (a safety indicator that the reward optimum violates, and a joint-limit indicator),
-minimum expected values 0.8 and 0.9, KL bound 0.5. Each repeat draws a new data
-set, so the figures cover feasible and infeasible updates alike.
+KL bound 0.5. Each repeat draws a new data set. The bounds are set against each data
+set's prior expected values, one case per path through the solver:
+
+* ``prior meets``: both bounds 0.05 below the prior (no phase 1);
+* ``prior misses``: both 0.03 above it, reachable (phase 1 finds them, then the main solve);
+* ``one unreachable``: safety 0.99, within-limits 0.03 above (infeasible update:
+  within-limits kept, safety pushed as far as the trust region allows);
+* ``shipped bounds``: 0.8 and 0.9, the learner's defaults (a mix of the above).
+
+Beside each, in the same run, a plain reference: the same dual minimised by L-BFGS-B
+on the raw data without any feasibility handling, normalisation or validation (where
+the update is infeasible its dual is unbounded, and the reference runs to its
+iteration limit; its time is then only a reference for cost, not an answer).
 """
 
 from __future__ import annotations
@@ -13,10 +24,12 @@ from __future__ import annotations
 import argparse
 import platform
 import time
+from collections import Counter
 
 import numpy as np
+from scipy.optimize import minimize
 
-from creps_ros.core.creps import solve
+from creps_ros.core.creps import dual_value_and_grad, solve
 
 
 def make_problem(n: int, rng: np.random.Generator) -> dict:
@@ -32,39 +45,76 @@ def make_problem(n: int, rng: np.random.Generator) -> dict:
             "features": contexts}
 
 
+CASES = {
+    "prior meets": lambda prior: prior - 0.05,
+    "prior misses": lambda prior: prior + 0.03,
+    "one unreachable": lambda prior: np.array([0.99, prior[1] + 0.03]),
+    "shipped bounds": lambda prior: np.array([0.8, 0.9]),
+}
+
+
+def reference_dual(prob: dict, bounds: np.ndarray, epsilon: float) -> None:
+    """The dual by L-BFGS-B on raw data, nothing else (the cost floor of any solver)."""
+    r, c, phi = prob["rewards"], prob["constraints"], prob["features"]
+    n, m, d = r.size, c.shape[1], phi.shape[1]
+    log_q = np.full(n, -np.log(n))
+
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+        g, de, dg, dt = dual_value_and_grad(x[0], x[1:1 + m], x[1 + m:], r, c, bounds, phi,
+                                            epsilon, log_q)
+        return g, np.concatenate(([de], dg, dt))
+
+    x0 = np.concatenate(([r.std() + 1e-12], np.zeros(m + d)))
+    minimize(fun, x0, jac=True, method="L-BFGS-B",
+             bounds=[(1e-8 * (r.std() + 1e-12), None)] + [(0.0, None)] * m + [(None, None)] * d,
+             options={"maxiter": 300})
+
+
+def path(res) -> str:
+    """Which way the solver went: phase-1 outcomes per constraint, then the status."""
+    stages = [s.split(": ")[1].split(" ")[0] for s in res.extra.get("phase1", [])]
+    return "+".join([*stages, res.status]) if stages else res.status
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[150, 1000, 10000])
-    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--epsilon", type=float, default=0.5)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
 
     print(f"creps_ros dual benchmark  ({platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}, numpy {np.__version__})")
-    print("2 constraints (min expected 0.8, 0.9), 2 context features, "
-          f"epsilon {args.epsilon}, {args.repeats} data sets per size")
-    header = (f"{'N':>7} {'median ms':>10} {'p90 ms':>8} {'iters':>6} {'feasible':>9} "
-              f"{'max KL-eps':>11} {'min slack':>10}")
-    print(header)
+    print(f"2 constraints, 2 context features, epsilon {args.epsilon}, "
+          f"{args.repeats} data sets per size and case; times in ms (median, p90)")
+    print(f"{'N':>6} {'case':<16} {'solve':>7} {'p90':>7} {'ref':>7} {'ratio':>6} "
+          f"{'feasible':>9} {'max KL-eps':>10}  paths")
     rng = np.random.default_rng(args.seed)
     for n in args.sizes:
         problems = [make_problem(n, rng) for _ in range(args.repeats)]
-        solve(**problems[0], epsilon=args.epsilon, min_expected=[0.8, 0.9])  # warm-up
-        times, iters, feasible, kl_excess, slack = [], [], 0, [], []
-        for prob in problems:
-            t0 = time.perf_counter()
-            res = solve(**prob, epsilon=args.epsilon, min_expected=[0.8, 0.9])
-            times.append(time.perf_counter() - t0)
-            iters.append(res.iterations)
-            feasible += res.feasible
-            kl_excess.append(res.kl - args.epsilon)
-            if res.feasible:
-                slack.append(res.constraint_slack.min())
-        t = np.array(times) * 1e3
-        print(f"{n:>7} {np.median(t):>10.2f} {np.percentile(t, 90):>8.2f} "
-              f"{np.median(iters):>6.0f} {feasible:>5}/{len(problems):<3} "
-              f"{max(kl_excess):>11.1e} {min(slack) if slack else float('nan'):>10.1e}")
+        for case, bound_of in CASES.items():
+            times, ref_times, feasible, kl_excess, paths = [], [], 0, [], Counter()
+            for i, prob in enumerate(problems):
+                bounds = np.clip(bound_of(prob["constraints"].mean(axis=0)), 0.0, 1.0)
+                if i == 0:  # warm-up, not timed
+                    solve(**prob, epsilon=args.epsilon, min_expected=bounds)
+                # alternate the two so that machine noise hits both alike
+                t0 = time.perf_counter()
+                res = solve(**prob, epsilon=args.epsilon, min_expected=bounds)
+                t1 = time.perf_counter()
+                reference_dual(prob, bounds, args.epsilon)
+                t2 = time.perf_counter()
+                times.append(t1 - t0)
+                ref_times.append(t2 - t1)
+                feasible += res.feasible
+                kl_excess.append(res.kl - args.epsilon)
+                paths[path(res)] += 1
+            t, tr = np.array(times) * 1e3, np.array(ref_times) * 1e3
+            top = ", ".join(f"{p} x{k}" for p, k in paths.most_common(3))
+            print(f"{n:>6} {case:<16} {np.median(t):>7.2f} {np.percentile(t, 90):>7.2f} "
+                  f"{np.median(tr):>7.2f} {np.median(t) / np.median(tr):>6.2f} "
+                  f"{feasible:>4}/{len(problems):<4} {max(kl_excess):>10.1e}  {top}")
 
 
 if __name__ == "__main__":

@@ -22,17 +22,20 @@ over eta > 0, gamma >= 0, theta free. (The paper's ``-gamma^T 1`` inside the
 exponent and ``+gamma^T delta`` outside are the same thing written with delta.)
 
 Infeasibility is the normal case early in learning: no reweighting within the
-KL ball may reach the bounds, and the dual is then unbounded below. We detect it
-explicitly with a *phase-1* problem — maximise the worst normalised constraint
-margin ``t`` within the KL ball,
+KL ball may reach the bounds, and the dual is then unbounded below. It is settled
+explicitly first (*phase 1*), with the least-KL distribution that meets a set of
+bounds (its I-projection: ``p ∝ q exp(gamma·C - theta·phi)``, a smooth dual without
+eta, whose iterates certify either answer early: weights that meet the bounds
+within the ball, or a dual value proving that none exist).
 
-    max_p t   s.t.  sum_i p_i (C_ij - b_j) / s_j >= t  (all j),  KL <= epsilon,
-                    feature matching,
-
-whose dual is the same function with zero reward and ``gamma`` on the simplex.
-If the best margin is negative the update returns that most-constraint-satisfying
-distribution, flagged ``feasible=False``: it moves the policy as far towards the
-safe region as the trust region allows, and never reports diverged multipliers.
+When not every bound can be met the rule is lexicographic, in the priority order of
+``SolverOptions.priority`` (the given order by default: safety first). Each bound
+that can be met while every earlier one is kept is kept as a hard constraint; one
+that cannot is pushed as far as the trust region allows (its expected value
+maximised within the KL ball with the earlier ones kept) and held there for the
+later ones. The update then returns that distribution flagged ``feasible=False``:
+it never gives up a bound it can keep to chase one it cannot, and never reports
+diverged multipliers.
 
 Numerics: the solver works on rewards and constraints normalised by their
 spread under q and on whitened, centred context features (constant or collinear
@@ -82,9 +85,11 @@ class CrepsResult:
     ``weights`` are the new sample probabilities p_i (non-negative, summing to 1).
     When ``feasible`` is True they solve the problem above and
     ``p ∝ q exp((R + gamma·C - theta·phi) / eta)``. When it is False (``status ==
-    'infeasible'``) they maximise the worst normalised constraint margin within
-    the KL bound, ``p ∝ q exp((gamma·C - theta·phi) / eta)`` (no reward term);
-    ``gamma`` then gives the relative weight of each constraint in that push.
+    'infeasible'``) they keep every bound that can be kept and push the others as
+    far as the KL bound allows, in priority order (module docstring), with
+    ``p ∝ q exp((gamma·C - theta·phi) / eta)`` (no reward term); ``extra`` lists
+    the unreachable constraints and each constraint's margin in standard
+    deviations under q (``best_margin`` is the smallest).
     """
 
     weights: np.ndarray
@@ -102,8 +107,9 @@ class CrepsResult:
     status: str
     message: str
     iterations: int
-    #: best worst-case normalised margin reachable within the KL ball (phase 1);
-    #: None when phase 1 was not needed (q already satisfied every bound)
+    #: smallest margin (expected value - bound, in standard deviations of the
+    #: constraint under q) of the phase-1 distribution; None when phase 1 was not
+    #: needed (q already met every bound)
     best_margin: float | None = None
     dual_value: float = float("nan")
     extra: dict = field(default_factory=dict)
@@ -842,9 +848,16 @@ def solve(
     best_margin: float | None = None
     phase1: _Phase1 | None = None
     if m and np.any(q @ prob.margins < -tol_margin):
-        phase1 = _lexicographic_phase1(
-            prob, epsilon, opts, _priority_order(opts.priority, m),
-            lambda p: valid(p, check_bounds=False), tol_margin)
+        order = _priority_order(opts.priority, m)
+        # the usual case first: every bound reachable at once (one least-KL solve)
+        found, w_i, y = _i_projection(prob.margins, prob.features, prob.log_q, epsilon, opts,
+                                      valid)
+        if found == "reached":
+            phase1 = _Phase1(w_i, 1.0, y[:m], y[m:], np.zeros(m), [], 0,
+                             ["all bounds: reached"])
+        else:
+            phase1 = _lexicographic_phase1(prob, epsilon, opts, order,
+                                           lambda p: valid(p, check_bounds=False), tol_margin)
         iterations += phase1.iterations
         margins1 = phase1.w @ prob.margins
         best_margin = float(margins1.min())

@@ -11,7 +11,6 @@ from creps_ros.core.creps import (
     SolverOptions,
     _perspective_lse,
     dual_value_and_grad,
-    kl_divergence,
     solve,
 )
 from test.core.oracle import ORACLE_TOL, lexicographic_constraints, solve_primal

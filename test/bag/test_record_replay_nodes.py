@@ -96,13 +96,35 @@ def test_recorded_bag_reads_back_equal_with_anyreader(tmp_path):
     assert meta["rosbag2_bagfile_information"]["message_count"] == n_imu + n_cloud + 1
 
 
+def imu_count_and_stamp(meta_path) -> tuple[int, tuple[int, int]]:
+    """/imu message count in metadata.yaml and the file's identity (inode, mtime)."""
+    try:
+        st = meta_path.stat()
+        meta = yaml.safe_load(meta_path.read_text()) or {}
+    except (FileNotFoundError, yaml.YAMLError):
+        return -1, (0, 0)
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in
+              meta.get("rosbag2_bagfile_information", {}).get("topics_with_message_count", [])}
+    return counts.get("/imu", 0), (st.st_ino, st.st_mtime_ns)
+
+
 def test_sigkill_then_reindex_loses_at_most_the_last_chunk(tmp_path):
+    """Everything the recorder has written out survives a SIGKILL, whatever the load.
+
+    When metadata.yaml shows every message sent and is then refreshed once more, more
+    than flush_period of the recorder's own clock has passed with those messages in the
+    writer, so (BagWriter.tick: the flush check runs before the refresh) they are in the
+    file. A second burst is then cut by the kill mid-flight: the bag must hold a gap-free
+    prefix of all messages sent that contains at least the first burst. How much of the
+    second burst is lost depends on the machine's load and is only printed.
+    """
     domain = next_domain_id()
     bag_dir = tmp_path / "k"
     flush = 0.5
     rec = start(RECORD, ["-o", bag_dir, "/imu", "--ros-args", "-p", f"flush_period:={flush}",
                          "-p", "metadata_period:=1.0"], domain, tmp_path / "rec.log")
     driver = RosDriver(domain)
+    meta_path = bag_dir / "metadata.yaml"
     try:
         pub = driver.node.create_publisher(Imu, "/imu", 1000)
         assert driver.pump(30, until=lambda: pub.get_subscription_count() > 0)
@@ -114,16 +136,19 @@ def test_sigkill_then_reindex_loses_at_most_the_last_chunk(tmp_path):
             sent[0] += 1
 
         driver.pump(3.0, publish, period=0.005)
+        first_burst = sent[0]
+        assert driver.pump(120, until=lambda: imu_count_and_stamp(meta_path)[0]
+                           >= first_burst), "the recorder never reported the first burst"
+        seen = imu_count_and_stamp(meta_path)[1]
+        assert driver.pump(120, until=lambda: imu_count_and_stamp(meta_path)[1] != seen), \
+            "metadata.yaml was not refreshed"
+        driver.pump(0.3, publish, period=0.005)
         rec.kill()                                 # SIGKILL: no cleanup at all
         rec.wait(10)
         at_kill = sent[0]
     finally:
         driver.close()
     assert rec.returncode == -signal.SIGKILL
-    meta = yaml.safe_load((bag_dir / "metadata.yaml").read_text())   # written while running
-    names = [t["topic_metadata"]["name"] for t in
-             meta["rosbag2_bagfile_information"]["topics_with_message_count"]]
-    assert "/imu" in names
 
     res = run_cli("creps_ros.bag.tool", "reindex", bag_dir)
     assert res.returncode == 0, res.stderr
@@ -131,10 +156,9 @@ def test_sigkill_then_reindex_loses_at_most_the_last_chunk(tmp_path):
         frames = [reader.deserialize(raw, c.msgtype).header.frame_id
                   for c, _, raw in reader.messages()]
     assert frames == [f"imu_{i}" for i in range(len(frames))]      # a gap-free prefix
-    rate = at_kill / 3.0
-    lost = at_kill - len(frames)
-    print(f"SIGKILL after {at_kill} messages at {rate:.0f} Hz: {len(frames)} recovered")
-    assert 0 <= lost <= rate * (flush + 0.2) + 20, (at_kill, len(frames))
+    assert first_burst <= len(frames) <= at_kill, (first_burst, len(frames), at_kill)
+    print(f"SIGKILL {at_kill - first_burst} messages into the second burst: "
+          f"{at_kill - len(frames)} of {at_kill} lost")
 
 
 def rosbags_bag(path):

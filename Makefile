@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: demo test lint bench clean venv
+.PHONY: demo test test-fast lint bench clean venv
 
 venv: $(STAMP)
 
@@ -25,6 +25,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m ruff check creps_ros test
 	$(BIN)/python -m pytest
+
+# the developer's inner loop: lint and every test not marked slow (multi-process graphs,
+# full simulated episodes); CI runs the whole suite with `make test`
+test-fast: $(STAMP)
+	$(BIN)/python -m ruff check creps_ros test
+	$(BIN)/python -m pytest -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/python -m creps_ros.bench.dual

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.stats import multivariate_normal
 
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.problems import SafeRegionProblem
@@ -82,15 +83,33 @@ def test_reuse_of_previous_batches_uses_importance_weights(monkeypatch):
 
     monkeypatch.setattr(search_mod, "solve", spy)
     search = make_search(reuse_batches=2)
-    records = run(search, rollout(2), 4)
+    # the Gaussian each batch is drawn from (before the update), and the batches themselves
+    gaussians, batches = [], []
+    evaluate = rollout(2)
+
+    def recording_rollout(omegas, contexts):
+        gaussians.append((search.policy.mean().copy(), np.array(search.policy.cov)))
+        batches.append(omegas.copy())
+        return evaluate(omegas, contexts)
+
+    records = run(search, recording_rollout, 4)
     assert records[0].result.weights.size == 100
     assert records[2].result.weights.size == 300  # two old batches + the new one
     assert all(r.result.kl <= 0.5 + 1e-6 for r in records)
     assert seen[0] is None  # nothing to re-use yet
+    # the weights of update 2, computed independently: pi_now / pi_then with pi_now the
+    # Gaussian batch 2 was drawn from and pi_then each sample's own, scaled to max 1
+    omegas = np.concatenate(batches[:3])
+    now = multivariate_normal(*gaussians[2])
+    log_then = np.concatenate([multivariate_normal(*g).logpdf(b)
+                               for g, b in zip(gaussians[:3], batches[:3], strict=True)])
+    log_ratio = now.logpdf(omegas) - log_then
+    expected = np.exp(log_ratio - log_ratio.max())
     w = np.asarray(seen[2])
-    # pi_now / pi_then: exactly 1 (all equal) for the batch just drawn, varying for the
-    # samples drawn from older policies
-    assert w.shape == (300,) and np.allclose(w[200:], w[200], rtol=1e-9)
+    assert w.shape == (300,)
+    np.testing.assert_allclose(w, expected, rtol=1e-8, atol=1e-300)
+    # exactly 1 for the batch just drawn, varying for the samples of older policies
+    np.testing.assert_allclose(w[200:], w[200], rtol=1e-9)
     assert np.std(w[:200] / w[200]) > 0.05
 
 

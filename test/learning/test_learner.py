@@ -79,7 +79,7 @@ def test_corrupt_record_in_the_middle_is_an_error_naming_the_line(tmp_path):
         new_learner(tmp_path)
 
 
-def test_sim_phase_persists_each_iteration_and_real_update_ignores_sim(tmp_path):
+def test_sim_phase_persists_each_iteration_and_records_no_real_episode(tmp_path):
     learner = new_learner(tmp_path)
     problem = SafeRegionProblem()
     rng = np.random.default_rng(1)
@@ -91,6 +91,58 @@ def test_sim_phase_persists_each_iteration_and_real_update_ignores_sim(tmp_path)
         resumed.update()  # no real data yet: simulated rewards are never used
     run_real_episodes(resumed, 5)
     assert resumed.update()["n_episodes"] == 5
+
+
+def record_sim_episodes(learner: Learner, n: int, seed: int = 0) -> None:
+    """Episodes run in the simulator, recorded through the same path as real ones: each
+    rewards the policy mean's opposite, so including them would move the update."""
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        cid, omega = learner.propose()
+        learner.record_episode(cid, -omega, float(rng.uniform(2.0, 3.0)), [1.0, 1.0],
+                               source="sim")
+
+
+def test_real_update_uses_only_real_episodes_even_when_sim_ones_are_interleaved(tmp_path):
+    mixed = new_learner(tmp_path / "mixed")
+    only_real = new_learner(tmp_path / "real")
+    for learner in (mixed, only_real):
+        run_real_episodes(learner, 3, seed=5)
+    record_sim_episodes(mixed, 4)
+    run_real_episodes(mixed, 3, seed=6)
+    run_real_episodes(only_real, 3, seed=6)
+    # both sources are in the episode log, and come back from it on resume
+    stored = LearnerStore(tmp_path / "mixed").read_jsonl(tmp_path / "mixed/episodes.jsonl")
+    assert [e["source"] for e in stored] == ["real"] * 3 + ["sim"] * 4 + ["real"] * 3
+    resumed = new_learner(tmp_path / "mixed")
+    assert [e.source for e in resumed.episodes] == [e["source"] for e in stored]
+    real_ids = [e.episode_id for e in resumed.episodes if e.source == "real"]
+    assert [e.episode_id for e in resumed.pending_real_episodes()] == real_ids
+
+    summary = resumed.update()
+    assert summary["n_episodes"] == 6 and summary["episode_ids"] == real_ids
+    # the same update as without any sim episode: the candidates differ (the sim
+    # episodes drew from the RNG), so compare with the real episodes' own data
+    reference = Learner(LearnerStore(tmp_path / "ref"), SETTINGS,
+                        LinearGaussianPolicy(np.zeros(6), 0.36 * np.eye(6)), 0)
+    for e in resumed.episodes:
+        if e.source == "real":
+            reference.record_episode(e.candidate_id, np.array(e.omega), e.reward,
+                                     e.constraints)
+    assert reference.update()["new_mean"] == summary["new_mean"]
+    # had the sim episodes been taken as real, the update would have differed
+    as_real = Learner(LearnerStore(tmp_path / "as_real"), SETTINGS,
+                      LinearGaussianPolicy(np.zeros(6), 0.36 * np.eye(6)), 0)
+    for e in resumed.episodes:
+        as_real.record_episode(e.candidate_id, np.array(e.omega), e.reward, e.constraints)
+    wrong = as_real.update()
+    assert wrong["n_episodes"] == 10
+    assert not np.allclose(wrong["new_mean"], summary["new_mean"], atol=1e-3)
+    # sim episodes recorded after the update are not pending real data either
+    record_sim_episodes(resumed, 2, seed=1)
+    assert resumed.pending_real_episodes() == []
+    with pytest.raises(ValueError, match="real episodes"):
+        resumed.update()
 
 
 def test_bad_episodes_are_rejected(tmp_path):

@@ -10,6 +10,10 @@ the gate's own status on ``/diagnostics``.
 
 The cautious evaluation (all variants, in a process pool) runs on a worker
 thread with a bounded queue, so the node answers and reports while it works.
+A candidate that cannot be read (over 4096 bytes, not ``{"candidate_id": string,
+"omega": 6 finite numbers}``: :func:`creps_ros.safety.gate.parse_candidate`) gets a
+``rejected`` verdict like any other; rejected candidates are logged at most once per
+``REJECTED_LOG_PERIOD``.
 """
 
 from __future__ import annotations
@@ -42,6 +46,10 @@ PARAMS = [
     ParamSpec("diagnostics_period", 1.0, "period of /diagnostics status [s]", 0.1, 60.0),
     ParamSpec("seed", 0, "episode seed of the cautious rollouts", 0, 2**31 - 1),
 ]
+
+#: at most one log line per this many seconds about rejected candidates [s] (each still
+#: gets its verdict on ~/verdicts)
+REJECTED_LOG_PERIOD = 5.0
 
 _LEVEL = {"safe": DiagnosticStatus.OK, "unsafe": DiagnosticStatus.ERROR,
           "rejected": DiagnosticStatus.WARN}
@@ -101,8 +109,10 @@ class SafetyGateNode(Node):
             text = f"candidate {v.candidate_id}: {v.status} ({v.reason}) in {v.seconds:.2f} s"
             if v.status == "safe":  # (rclpy forbids one call site with two severities)
                 self.get_logger().info(text)
-            else:
+            elif v.status == "unsafe":
                 self.get_logger().warning(text)
+            else:                   # malformed or queue full: anyone can send many
+                self.get_logger().warning(text, throttle_duration_sec=REJECTED_LOG_PERIOD)
 
     def diagnostics_callback(self) -> None:
         busy = self.gate.busy_with

@@ -14,6 +14,12 @@ flipper controller activates only policies whose certificate verifies:
 Wire format: a JSON object ``{"payload": {...}, "mac": "<hex>"}``, carried as a
 ``std_msgs/String`` by the nodes. Times are seconds in whatever clock both sides
 share (ROS time, sim time included), passed in explicitly.
+
+Anyone may publish a string there, so :meth:`CertificateVerifier.verify` raises
+:class:`CertificateError` for *every* input it does not accept and nothing else:
+text over :data:`MAX_CERTIFICATE_BYTES` is refused before parsing, the JSON is
+read by :func:`creps_ros.wire.parse_json` (depth and integer size bounded), the
+MAC must be 64 lowercase hex digits, and the payload's fields are type-checked.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import hashlib
 import hmac
 import json
 import os
+import re
 import secrets
 import stat
 from dataclasses import dataclass
@@ -30,10 +37,14 @@ from pathlib import Path
 import numpy as np
 
 from creps_ros.core.flipper_policy import N_PARAMS, validate_omega
+from creps_ros.wire import InputError, bounded_str, parse_json, require_object
 
 FORMAT = "creps_ros.certificate"
 VERSION = 1
 MIN_KEY_BYTES = 32
+#: longest certificate accepted on the wire [bytes]; a real one is ~500-700 B
+MAX_CERTIFICATE_BYTES = 4096
+_MAC_HEX = re.compile(r"[0-9a-f]{64}")
 
 
 class CertificateError(ValueError):
@@ -139,24 +150,37 @@ def issue(key: bytes, omega: object, *, candidate_id: str, now: float, validity_
     return json.dumps({"payload": payload, "mac": _mac(key, payload)}, sort_keys=True)
 
 
+def _hex_float(value: object, what: str) -> float:
+    if not isinstance(value, str) or len(value) > 64:
+        raise CertificateError("malformed", f"{what} must be a hex float string")
+    try:
+        out = float.fromhex(value)
+    except (ValueError, OverflowError) as exc:
+        raise CertificateError("malformed", f"{what} is not a hex float") from exc
+    if not np.isfinite(out):
+        raise CertificateError("malformed", f"{what} must be finite")
+    return out
+
+
 def _parse(payload: dict) -> Certificate:
     try:
+        require_object(payload, ("format", "version", "omega", "verdict", "candidate_id",
+                                 "issued_at", "expires_at", "nonce", "model_id"), "payload")
         if payload["format"] != FORMAT or payload["version"] != VERSION:
-            raise CertificateError("malformed", f"unknown format/version "
-                                                f"{payload['format']!r}/{payload['version']!r}")
-        omega = tuple(float.fromhex(v) for v in payload["omega"])
-        if len(omega) != N_PARAMS or not all(np.isfinite(omega)):
-            raise CertificateError("malformed", f"omega must be {N_PARAMS} finite values")
+            raise CertificateError("malformed", "unknown format/version")
+        raw_omega = payload["omega"]
+        if not isinstance(raw_omega, list) or len(raw_omega) != N_PARAMS:
+            raise CertificateError("malformed", f"omega must be {N_PARAMS} values")
+        omega = tuple(_hex_float(v, "omega") for v in raw_omega)
         return Certificate(
-            omega=omega, verdict=str(payload["verdict"]),
-            candidate_id=str(payload["candidate_id"]),
-            issued_at=float.fromhex(payload["issued_at"]),
-            expires_at=float.fromhex(payload["expires_at"]),
-            nonce=str(payload["nonce"]), model_id=str(payload["model_id"]))
-    except CertificateError:
-        raise
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise CertificateError("malformed", f"bad payload field: {exc!r}") from exc
+            omega=omega, verdict=bounded_str(payload["verdict"], "verdict"),
+            candidate_id=bounded_str(payload["candidate_id"], "candidate_id"),
+            issued_at=_hex_float(payload["issued_at"], "issued_at"),
+            expires_at=_hex_float(payload["expires_at"], "expires_at"),
+            nonce=bounded_str(payload["nonce"], "nonce"),
+            model_id=bounded_str(payload["model_id"], "model_id"))
+    except InputError as exc:
+        raise CertificateError("malformed", f"bad payload field: {exc}") from exc
 
 
 class CertificateVerifier:
@@ -174,14 +198,19 @@ class CertificateVerifier:
         self.max_validity_s = float(max_validity_s)
         self._seen: dict[str, float] = {}  # nonce -> expiry
 
-    def verify(self, wire: str, now: float) -> Certificate:
-        """Return the certificate or raise CertificateError with the reason."""
+    def verify(self, wire: object, now: float) -> Certificate:
+        """Return the certificate or raise CertificateError with the reason (for any
+        input whatsoever: see the module docstring)."""
         try:
-            doc = json.loads(wire)
+            doc = require_object(parse_json(wire, max_bytes=MAX_CERTIFICATE_BYTES,
+                                            what="certificate"), ("payload", "mac"),
+                                 "certificate")
             payload, mac = doc["payload"], doc["mac"]
             if not isinstance(payload, dict) or not isinstance(mac, str):
-                raise TypeError("payload must be an object and mac a string")
-        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+                raise InputError("payload must be an object and mac a string")
+            if not _MAC_HEX.fullmatch(mac):
+                raise InputError("mac must be 64 lowercase hex digits")
+        except InputError as exc:
             raise CertificateError("malformed", f"not a certificate: {exc}") from exc
         if not hmac.compare_digest(_mac(self._key, payload), mac):
             raise CertificateError("bad_mac", "signature does not match (forged or tampered)")

@@ -5,11 +5,15 @@ Every candidate gets exactly one verdict: ``safe`` (with a signed certificate),
 input, or the queue was full — a burst never grows memory without limit). The
 evaluation runs on a worker thread (its rollouts in a process pool), so the node's
 executor stays responsive while a verdict is being computed.
+
+A candidate is outside data: :func:`parse_candidate` refuses text over
+:data:`MAX_CANDIDATE_BYTES` before parsing and raises
+:class:`~creps_ros.wire.InputError` for anything else it does not accept, so
+:meth:`SafetyGate.submit` answers every message with a verdict and never raises.
 """
 
 from __future__ import annotations
 
-import json
 import queue
 import threading
 import time
@@ -19,8 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from creps_ros.core.flipper_policy import validate_omega
+from creps_ros.core.flipper_policy import N_PARAMS
 from creps_ros.safety.certificate import issue
+from creps_ros.wire import InputError, bounded_str, finite_vector, parse_json, require_object
+
+#: longest candidate accepted [bytes]; the learner's are ~150 B
+MAX_CANDIDATE_BYTES = 4096
+#: candidate id of a verdict for a candidate whose id cannot be read
+UNKNOWN_ID = "unknown"
 
 
 @dataclass(frozen=True)
@@ -59,19 +69,13 @@ class GateVerdict:
         }
 
 
-def parse_candidate(text: str) -> tuple[str, np.ndarray]:
-    """``{"candidate_id": str, "omega": [6 numbers]}`` -> (id, omega) or ValueError."""
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"candidate is not JSON: {exc}") from exc
-    if not isinstance(doc, dict) or "omega" not in doc or "candidate_id" not in doc:
-        raise ValueError("candidate must be an object with candidate_id and omega")
-    try:
-        omega = np.asarray(doc["omega"], dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"omega is not numeric: {exc}") from exc
-    return str(doc["candidate_id"]), validate_omega(omega)
+def parse_candidate(text: object) -> tuple[str, np.ndarray]:
+    """``{"candidate_id": str, "omega": [6 finite numbers]}`` -> (id, omega), or
+    :class:`~creps_ros.wire.InputError` for any other input."""
+    doc = require_object(parse_json(text, max_bytes=MAX_CANDIDATE_BYTES, what="candidate"),
+                         ("candidate_id", "omega"), "candidate")
+    cid = bounded_str(doc["candidate_id"], "candidate_id")
+    return cid, np.array(finite_vector(doc["omega"], N_PARAMS, "omega"), dtype=float)
 
 
 class SafetyGate:
@@ -98,7 +102,7 @@ class SafetyGate:
         t0 = time.perf_counter()
         try:
             cid, omega = parse_candidate(text)
-        except ValueError as exc:
+        except InputError as exc:
             cid = _best_effort_id(text)
             self.on_verdict(GateVerdict(cid, "rejected", f"malformed candidate: {exc}", None,
                                         None, time.perf_counter() - t0))
@@ -147,11 +151,11 @@ class SafetyGate:
             self.on_verdict(verdict)
 
 
-def _best_effort_id(text: str) -> str:
+def _best_effort_id(text: object) -> str:
+    """The candidate id of a rejected candidate if it can be read, else :data:`UNKNOWN_ID`."""
     try:
-        doc = json.loads(text)
-        if isinstance(doc, dict) and "candidate_id" in doc:
-            return str(doc["candidate_id"])
-    except (json.JSONDecodeError, TypeError):
-        pass
-    return "unknown"
+        doc = require_object(parse_json(text, max_bytes=MAX_CANDIDATE_BYTES),
+                             ("candidate_id",))
+        return bounded_str(doc["candidate_id"], "candidate_id")
+    except InputError:
+        return UNKNOWN_ID

@@ -3,18 +3,24 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from creps_ros.safety.certificate import (
+    MAX_CERTIFICATE_BYTES,
     CertificateError,
     CertificateVerifier,
     KeyFileError,
+    _mac,
     generate_key_file,
     issue,
     load_key,
 )
+from test.fuzz import FUZZ, hostile_texts, json_values, mutations
 
 OMEGA = [0.1, -2.0, 0.45, 0.0, 1.5, -0.2]
 
@@ -114,3 +120,74 @@ def test_key_file_permissions_are_enforced(tmp_path):
 def test_malformed_omega_cannot_be_signed(key):
     with pytest.raises(ValueError):
         issue(key, [0.0] * 5, candidate_id="c", now=0.0, validity_s=1.0, model_id="m")
+
+
+# ----------------------------------------------------------------------------- hostile input
+
+
+def _signed(key: bytes, payload: dict) -> str:
+    """A wire string with a valid MAC over any payload (what a key holder could send)."""
+    return json.dumps({"payload": payload, "mac": _mac(key, payload)})
+
+
+def test_non_ascii_mac_is_malformed_not_a_type_error(key):
+    good = json.loads(issue(key, OMEGA, candidate_id="c", now=0.0, validity_s=9.0,
+                            model_id="m"))
+    for mac in ("é" * 64, "\u0663" * 64, "A" * 64, good["mac"][:-1]):
+        with pytest.raises(CertificateError) as err:
+            CertificateVerifier(key).verify(json.dumps({"payload": good["payload"], "mac": mac}),
+                                            now=1.0)
+        assert err.value.reason == "malformed"
+
+
+@pytest.mark.parametrize("wire", [
+    "[" * 100_000 + "]" * 100_000,                       # RecursionError in json
+    '{"payload": {"omega": ' + "1" * 5000 + '}, "mac": "00"}',   # ValueError (int digits)
+    '{"payload": {"omega": [' + "1" * 4000 + ']}, "mac": "00"}',
+    " " * (MAX_CERTIFICATE_BYTES + 1),
+])
+def test_deep_huge_and_oversized_certificates_are_malformed(key, wire):
+    with pytest.raises(CertificateError) as err:
+        CertificateVerifier(key).verify(wire, now=0.0)
+    assert err.value.reason == "malformed"
+
+
+@pytest.mark.parametrize("field, value", [
+    ("omega", ["0x1p99999"] * 6),          # OverflowError in float.fromhex
+    ("omega", [1.0] * 6), ("omega", "abc"), ("issued_at", "nan"), ("expires_at", "inf"),
+    ("candidate_id", {"a": [1]}), ("nonce", "n" * 500), ("verdict", None),
+])
+def test_a_signed_payload_with_bad_fields_is_malformed(key, field, value):
+    payload = json.loads(issue(key, OMEGA, candidate_id="c", now=0.0, validity_s=9.0,
+                               model_id="m"))["payload"]
+    payload[field] = value
+    with pytest.raises(CertificateError) as err:
+        CertificateVerifier(key).verify(_signed(key, payload), now=1.0)
+    assert err.value.reason == "malformed"
+
+
+@FUZZ
+@given(st.one_of(hostile_texts,
+                 json_values.map(lambda v: json.dumps({"payload": v, "mac": "0" * 64}))))
+def test_any_text_verifies_or_raises_certificate_error(text):
+    try:
+        CertificateVerifier(bytes(range(32))).verify(text, now=1.0)
+    except CertificateError:
+        return
+    raise AssertionError("an unsigned text verified")
+
+
+_PAYLOAD = json.loads(issue(bytes(range(32)), OMEGA, candidate_id="c", now=0.0,
+                            validity_s=9.0, model_id="m"))["payload"]
+
+
+@FUZZ
+@given(mutations(_PAYLOAD))
+def test_any_signed_payload_verifies_or_raises_certificate_error(payload):
+    key = bytes(range(32))
+    try:
+        cert = CertificateVerifier(key).verify(_signed(key, payload), now=1.0)
+    except CertificateError:
+        return
+    assert len(cert.omega) == 6 and all(math.isfinite(v) for v in cert.omega)
+    assert cert.issued_at <= 1.0 + 1.0 and cert.expires_at >= 1.0  # skew 1 s, now 1 s

@@ -8,9 +8,13 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from creps_ros.safety.certificate import CertificateVerifier
-from creps_ros.safety.gate import Evaluation, SafetyGate
+from creps_ros.safety.gate import Evaluation, SafetyGate, _best_effort_id, parse_candidate
+from creps_ros.wire import InputError
+from test.fuzz import FUZZ, hostile_texts, mutations
 
 KEY = bytes(range(32))
 
@@ -100,3 +104,38 @@ def test_evaluation_error_never_certifies():
     assert verdicts[0].status == "rejected" and verdicts[0].certificate is None
     assert "pybullet died" in verdicts[0].reason
     gate.close()
+
+
+# ----------------------------------------------------------------------------- hostile input
+
+
+@pytest.mark.parametrize("text, cid", [
+    ('{"candidate_id": "deep", "omega": ' + "[" * 100_000 + "]" * 100_000 + "}", "unknown"),
+    ('{"candidate_id": "big", "omega": [' + "1" * 5000 + "]}", "unknown"),
+    ('{"candidate_id": ' + "1" * 5000 + ', "omega": [0, 0, 0, 0, 0, 0]}', "unknown"),
+    ('{"candidate_id": "huge", "omega": [' + "9" * 400 + ", 0, 0, 0, 0, 0]}", "unknown"),
+    ('{"candidate_id": "ovf", "omega": [1e999, 0, 0, 0, 0, 0]}', "ovf"),
+    ('{"candidate_id": {"a": 1}, "omega": [0, 0, 0, 0, 0, 0]}', "unknown"),
+    ("5", "unknown"),
+])
+def test_deep_or_huge_candidates_get_one_rejected_verdict(text, cid):
+    gate, verdicts = make_gate()
+    gate.submit(text)                     # returns, never raises
+    wait_for(verdicts, 1)
+    assert len(verdicts) == 1 and verdicts[0].status == "rejected"
+    assert verdicts[0].candidate_id == cid and "malformed" in verdicts[0].reason
+    gate.close()
+
+
+@FUZZ
+@given(st.one_of(hostile_texts,
+                 mutations({"candidate_id": "c1", "omega": [0, 3, 0.2, 0, 0, 0]})
+                 .map(json.dumps)))
+def test_parse_candidate_returns_a_valid_candidate_or_raises_input_error(text):
+    try:
+        cid, omega = parse_candidate(text)
+    except InputError:
+        assert isinstance(_best_effort_id(text), str)
+        return
+    assert isinstance(cid, str) and len(cid) <= 128
+    assert omega.shape == (6,) and np.all(np.isfinite(omega))

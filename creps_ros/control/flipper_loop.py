@@ -9,10 +9,16 @@ lives here, so it is tested without DDS:
   replayed ones are rejected and the previous policy stays). The expiry bounds
   how long an approval may wait before activation; an activated policy keeps
   running until another certified one replaces it;
-* the watchdog: stale or missing IMU / odometry / point cloud, non-finite values,
+* the watchdog: stale or missing IMU / odometry / point cloud, refused values,
   unknown terrain ahead, no certified policy, or the controller disabled -> the
   configured safe flipper pose, with the reasons; it recovers by itself when the
   inputs come back.
+
+Inputs are outside data and no input raises: an IMU or odometry value that is not
+finite, or whose quaternion is not a rotation (``|norm^2 - 1| > 0.1``: zero, huge;
+within it, normalised), is refused (:func:`creps_ros.wire.unit_quaternion`) and
+reported as a reason until a good one arrives; a certificate that does not verify,
+for whatever reason, leaves the previous policy (:meth:`offer_certificate`).
 
 Threads: the node calls :meth:`on_imu` and :meth:`step` from its command thread
 while :meth:`on_odom`, :meth:`on_points`, :meth:`offer_certificate`,
@@ -53,6 +59,7 @@ from creps_ros.core.flipper_policy import DEFAULT_LIMITS, LinearFlipperPolicy
 from creps_ros.perception.frames import Pose, compose_poses, quaternion_from_euler
 from creps_ros.perception.terrain_map import TerrainMapConfig
 from creps_ros.safety.certificate import Certificate, CertificateError, CertificateVerifier
+from creps_ros.wire import InputError, finite_vector, unit_quaternion
 
 
 @dataclass(frozen=True)
@@ -107,8 +114,8 @@ class FlipperLoop:
         self._imu: tuple[float, float] | None = None      # (time, pitch)
         self._odom: tuple[float, Pose] | None = None      # (time, base_link pose)
         self._points_time: float | None = None
-        self._imu_bad = False                             # last IMU value not finite
-        self._odom_bad = False                            # last odometry value not finite
+        self._imu_bad: str | None = None                  # why the last IMU value was refused
+        self._odom_bad: str | None = None                 # why the last odometry was refused
         self._height_pose: Pose | None = None             # pose of the last query asked
         self._requery_dist = 0.5 * config.map.resolution
         x, y, z, r, p, yw = config.laser_mount
@@ -117,25 +124,29 @@ class FlipperLoop:
     # ----------------------------------------------------------------- inputs
 
     def on_imu(self, now: float, quaternion_xyzw: tuple[float, float, float, float]) -> None:
-        qx, qy, qz, qw = quaternion_xyzw
-        if not all(math.isfinite(v) for v in quaternion_xyzw) or (
-                abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) > 0.1):
-            self._imu_bad = True
+        """Take an IMU orientation; a refused one is a reason for the safe pose until the
+        next good one."""
+        try:
+            qx, qy, qz, qw = unit_quaternion(quaternion_xyzw, "imu orientation")
+        except InputError as exc:
+            self._imu_bad = f"imu value refused ({exc})"
             return
         s = 2.0 * (qw * qy - qz * qx)
         self._imu = (now, math.asin(max(-1.0, min(1.0, s))))  # REP-103: + is nose down
-        self._imu_bad = False
+        self._imu_bad = None
 
     def on_odom(self, now: float, position: tuple[float, float, float],
                 quaternion_xyzw: tuple[float, float, float, float]) -> None:
-        vals = (*position, *quaternion_xyzw)
-        if not all(math.isfinite(v) for v in vals):
-            self._odom_bad = True
+        """Take an odometry pose (queries the height ahead when it moved); a refused one is
+        a reason for the safe pose until the next good one."""
+        try:
+            pose = Pose(np.array(finite_vector(position, 3, "odometry position")),
+                        np.array(unit_quaternion(quaternion_xyzw, "odometry orientation")))
+        except InputError as exc:
+            self._odom_bad = f"odometry refused ({exc})"
             return
-        q = np.asarray(quaternion_xyzw, float)
-        pose = Pose(np.asarray(position, float), q / np.linalg.norm(q))
         self._odom = (now, pose)
-        self._odom_bad = False
+        self._odom_bad = None
         if self._height_pose is None or (
                 np.linalg.norm(pose.position - self._height_pose.position) > self._requery_dist
                 or abs(float(np.dot(pose.orientation, self._height_pose.orientation))) < 0.99995):
@@ -143,7 +154,9 @@ class FlipperLoop:
 
     def on_points(self, now: float, points_sensor: np.ndarray) -> int:
         """Insert a scan (laser frame) at the latest odometry pose, then query the height
-        ahead there; returns the number of non-finite points dropped."""
+        ahead there; returns the number of non-finite points dropped. Raises ValueError
+        (only) for a scan the map cannot take (in this process: the sensor outside the
+        octree's range); the caller drops it."""
         if self._odom is None:
             return len(points_sensor)
         pose = self._odom[1]
@@ -205,10 +218,10 @@ class FlipperLoop:
             reasons.append("controller disabled")
         if policy is None:
             reasons.append("no certified policy")
-        if imu_bad:
-            reasons.append("imu value not finite")
-        if odom_bad:
-            reasons.append("odom value not finite")
+        if imu_bad is not None:
+            reasons.append(imu_bad)
+        if odom_bad is not None:
+            reasons.append(odom_bad)
         pitch = height = float("nan")
         if imu is None:
             reasons.append("no imu yet")

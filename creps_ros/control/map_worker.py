@@ -32,10 +32,13 @@ pending and bumps an epoch; answers to requests made before it are ignored.
 A child that dies (or stalls beyond ``stall_timeout``) is logged, reported by
 :meth:`MapWorker.fault` (so the loop holds the safe pose) and restarted with an
 empty map, at most ``max_restarts`` times per ``restart_window`` seconds; the
-fault clears with the new child's first answer. The child exits by itself when
-the parent's end of the socket closes (parent killed), ignores SIGINT (a Ctrl-C on
-the terminal reaches the whole process group; the parent decides) and is stopped
-by :meth:`MapWorker.close`.
+fault clears with the new child's first answer. Any other exception in the
+worker thread while handing a request over or taking its answer counts as the
+same fault: the child is killed (the protocol state is unknown) and restarted
+within the same budget, so no request can stop the thread and leave the map
+silently stale. The child exits by itself when the parent's end of the socket
+closes (parent killed), ignores SIGINT (a Ctrl-C on the terminal reaches the
+whole process group; the parent decides) and is stopped by :meth:`MapWorker.close`.
 
 Threads: :meth:`insert_scan`, :meth:`query`, :meth:`reset` and :meth:`close` from
 one thread (the node's main thread); :meth:`latest` and :meth:`fault` from any
@@ -422,6 +425,19 @@ class MapWorker:
         self._proc = None
 
     def _run(self) -> None:
+        """The worker thread: :meth:`_serve`; should even a restart fail, the map stays
+        down with the fault set and logged (safe pose), never silently."""
+        try:
+            self._serve()
+        except Exception as exc:
+            self._answer = None
+            self._fault = f"{DIED} (not restarted: worker thread failed with {exc!r})"
+            self._log_error(f"{self._fault}. The height ahead stays unknown.")
+            proc = self._proc
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+
+    def _serve(self) -> None:
         while True:
             with self._cond:
                 self._busy = False
@@ -443,6 +459,8 @@ class MapWorker:
             try:
                 self._send(job)
                 reply = self._receive()
+                if reply is not None:
+                    self._answered(job, reply)
             except (EOFError, OSError) as exc:
                 if self._closing:
                     return
@@ -458,9 +476,15 @@ class MapWorker:
                 if not self._child_died(job, why):
                     return
                 continue
+            except Exception as exc:         # a request or reply the thread cannot handle
+                if self._closing:
+                    return
+                self._proc.kill()
+                if not self._child_died(job, f"worker thread error {exc!r}; child killed"):
+                    return
+                continue
             if reply is None:                # closing while a request was in flight
                 return
-            self._answered(job, reply)
 
     def _send(self, job: _Scan | _Query | _Reset) -> None:
         conn = self._conn
@@ -472,7 +496,8 @@ class MapWorker:
             pts = job.points
             conn.send(("scan", pts.dtype.str, pts.shape, job.sensor_pose, job.query_pose,
                        job.reference_z, job.now))
-            conn.send_bytes(memoryview(pts).cast("B"))
+            # a flat byte view (no copy); memoryview.cast refuses a 0-point array
+            conn.send_bytes(pts.reshape(-1).view(np.uint8))
 
     def _receive(self) -> tuple | None:
         """The reply, waiting in ``poll`` steps so a close or a stall is noticed."""

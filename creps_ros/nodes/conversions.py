@@ -3,6 +3,10 @@
 PointCloud2 packing follows sensor_msgs/PointField conventions: x, y, z as FLOAT32
 at offsets 0, 4, 8 in little-endian points; unpacking accepts any layout that
 has float32 x/y/z fields (extra fields, padding, big-endian).
+
+Messages come from anyone on the domain: :func:`cloud_to_points` and
+:func:`odometry_xy_yaw` return a valid value or raise
+:class:`creps_ros.wire.InputError`, never anything else.
 """
 
 from __future__ import annotations
@@ -12,6 +16,8 @@ import math
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
+
+from creps_ros.wire import InputError, finite_vector, unit_quaternion
 
 _DTYPES = {
     PointField.INT8: "i1", PointField.UINT8: "u1", PointField.INT16: "i2",
@@ -38,34 +44,56 @@ def points_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
 
 
 def cloud_to_points(msg: PointCloud2) -> np.ndarray:
-    """PointCloud2 -> (N, 3) float64 array; raises ValueError on malformed clouds."""
+    """PointCloud2 -> (N, 3) float64 array (N may be 0; points may be non-finite);
+    :class:`~creps_ros.wire.InputError` for a cloud whose layout does not hold up."""
     names = {f.name: f for f in msg.fields}
     if not all(n in names for n in "xyz"):
-        raise ValueError(f"point cloud lacks x/y/z fields (has {sorted(names)})")
-    n_points = int(msg.width) * int(msg.height)
-    step = int(msg.point_step)
+        raise InputError(f"point cloud lacks x/y/z fields (has {sorted(names)[:8]})")
+    width, height, step = int(msg.width), int(msg.height), int(msg.point_step)
+    n_points = width * height
     if n_points == 0:
         return np.zeros((0, 3))
-    if step <= 0 or len(msg.data) < n_points * step:
-        raise ValueError(f"point cloud data has {len(msg.data)} bytes, expected "
+    n_bytes = len(msg.data)
+    if step <= 0 or n_bytes < n_points * step:
+        raise InputError(f"point cloud data has {n_bytes} bytes, expected "
                          f"{n_points} x {step}")
     endian = ">" if msg.is_bigendian else "<"
-    formats, offsets, fnames = [], [], []
+    formats, offsets = [], []
     for n in "xyz":
         f = names[n]
         if f.datatype not in _DTYPES:
-            raise ValueError(f"unsupported PointField datatype {f.datatype} for {n}")
+            raise InputError(f"unsupported PointField datatype {f.datatype} for {n}")
+        size = np.dtype(_DTYPES[f.datatype]).itemsize
+        if not 0 <= int(f.offset) <= step - size:
+            raise InputError(f"field {n} at offset {f.offset} does not fit a {step}-byte point")
         formats.append(endian + _DTYPES[f.datatype])
         offsets.append(int(f.offset))
-        fnames.append(n)
-    dtype = np.dtype({"names": fnames, "formats": formats, "offsets": offsets,
-                      "itemsize": step})
     # row_step may pad rows; take each row's first width*point_step bytes
-    raw = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-    if msg.height > 1 and msg.row_step != msg.width * step:
-        raw = raw.reshape(msg.height, msg.row_step)[:, : msg.width * step].reshape(-1)
-    rec = raw[: n_points * step].view(dtype)
+    row_step = int(msg.row_step)
+    padded = height > 1 and row_step != width * step
+    if padded and (row_step < width * step or n_bytes < height * row_step):
+        raise InputError(f"point cloud rows of {row_step} bytes do not hold {width} points "
+                         f"of {step} bytes in {n_bytes} bytes")
+    try:
+        dtype = np.dtype({"names": list("xyz"), "formats": formats, "offsets": offsets,
+                          "itemsize": step})
+        raw = np.frombuffer(msg.data, dtype=np.uint8, count=n_bytes)
+        if padded:
+            raw = raw[: height * row_step].reshape(height, row_step)[:, : width * step]
+            raw = np.ascontiguousarray(raw).reshape(-1)
+        rec = raw[: n_points * step].view(dtype)
+    except (ValueError, TypeError) as exc:  # e.g. overlapping fields
+        raise InputError(f"point cloud layout not readable: {exc}") from exc
     return np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(float)
+
+
+def odometry_xy_yaw(position: tuple[float, float, float],
+                    quaternion_xyzw: tuple[float, float, float, float]
+                    ) -> tuple[float, float, float]:
+    """A planar pose (x, y, yaw) from an odometry pose; :class:`~creps_ros.wire.InputError`
+    for a non-finite position or a quaternion that is not a rotation."""
+    x, y, _ = finite_vector(position, 3, "odometry position")
+    return x, y, yaw_from_quaternion(*unit_quaternion(quaternion_xyzw, "odometry orientation"))
 
 
 def pitch_from_quaternion(x: float, y: float, z: float, w: float) -> float:

@@ -16,6 +16,14 @@ A command goes out on every IMU message (lowest latency) and, from a timer at
 inputs still drive the flippers to the safe pose. All decisions are in
 :class:`creps_ros.control.flipper_loop.FlipperLoop`.
 
+No message stops the node: a certificate that does not verify (over 4096 bytes,
+not JSON, nested, forged, ...), a malformed point cloud, or an IMU / odometry
+value that is not finite or not a rotation is refused with a reason (certificate
+events on ``~/certificate_events``, one each; log warnings at most once per
+``warn_period`` per kind) and the node goes on. Should it stop anyway (an
+exception, ``destroy_node``), its last act while the ROS context is still up is
+the safe pose on the command topic, after the command thread has stopped.
+
 Threads: the command path (the ``imu`` subscription and the watchdog timer) runs
 on its own executor thread, on a hidden helper node ``_<name>_imu`` in the same
 namespace whose only entities are those two; everything else (odometry, scans,
@@ -48,6 +56,7 @@ import threading
 import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -64,6 +73,7 @@ from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
 from creps_ros.safety.certificate import CertificateVerifier, KeyFileError, load_key
+from creps_ros.wire import InputError
 
 #: seconds a thread may hold the GIL while another waits (CPython default 0.005): bounds
 #: how long main-thread Python (the scan handling around the octomap insert) delays the
@@ -106,7 +116,8 @@ PARAMS = [
               "in this process", read_only=True),
     ParamSpec("key_file", "", "HMAC key shared with the safety gate (mode 0600)",
               read_only=True),
-    ParamSpec("warn_period", 2.0, "minimum time between repeated watchdog warnings [s]",
+    ParamSpec("warn_period", 2.0, "minimum time between two warnings of one kind (watchdog, "
+              "refused certificate, cloud or scan) [s]; the next says how many were held back",
               0.0, 600.0),
     ParamSpec("start_enabled", True, "run the policy as soon as one is certified"),
 ]
@@ -140,7 +151,8 @@ class FlipperController(Node):
         self._dropped_scans = 0                     # main thread
         self.loop.enabled = bool(p["start_enabled"])
         self.warn_period = p["warn_period"]
-        self._last_warn = {}
+        self._last_warn: dict[str, float] = {}
+        self._held_warnings: dict[str, int] = {}
         self._last_cmd_time = -1e18                 # command thread only
         self._period = 1.0 / p["rate_hz"]
         self._clock = self.get_clock()              # sim time with use_sim_time
@@ -160,6 +172,7 @@ class FlipperController(Node):
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(SetBool, "~/enable", self.enable_callback)
         self.create_service(Trigger, "~/reset_map", self.reset_map_callback)
+        self._destroyed = False
         self._command_error: BaseException | None = None
         self._command_failed = self.create_guard_condition(self._reraise_command_error)
         self.get_logger().info(
@@ -205,11 +218,30 @@ class FlipperController(Node):
             raise self._command_error
 
     def destroy_node(self) -> None:
+        """Stop the command thread, send the safe pose as the last command, release all
+        (a second call does nothing)."""
+        if self._destroyed:
+            return
+        self._destroyed = True
         self._cmd_executor.shutdown(timeout_sec=1.0)
         self._cmd_thread.join(2.0)
+        self._send_safe_pose()
         self._cmd_node.destroy_node()
         self.loop.close()
         super().destroy_node()
+
+    def _send_safe_pose(self) -> None:
+        """The safe pose on the command topic and up to 0.5 s for it to be acknowledged,
+        if the ROS context still allows it (not after a signal shut it down)."""
+        if not rclpy.ok(context=self.context):
+            return
+        front, rear = self.loop.config.safe_pose
+        try:
+            self.cmd_pub.publish(Float64MultiArray(
+                data=[front if f else rear for f in self._is_front]))
+            self.cmd_pub.wait_for_all_acked(Duration(seconds=0.5))
+        except Exception as exc:  # stopping anyway: must not hide the error that stops us
+            self.get_logger().error(f"could not send the safe pose on exit: {exc!r}")
 
     # ------------------------------------------------------------- callbacks
 
@@ -227,7 +259,7 @@ class FlipperController(Node):
     def points_callback(self, msg: PointCloud2) -> None:
         try:
             pts = cloud_to_points(msg)
-        except ValueError as exc:
+        except InputError as exc:
             self._warn("cloud", f"dropped a malformed point cloud: {exc}")
             return
         try:
@@ -255,8 +287,8 @@ class FlipperController(Node):
                 {"candidate_id": cert.candidate_id, "omega": list(cert.omega),
                  "model_id": cert.model_id, "activated_at": now})))
         else:
-            self.get_logger().warning(f"certificate rejected ({reason}); keeping the "
-                                      f"previous policy")
+            self._warn("certificate", f"certificate rejected ({reason}); keeping the "
+                       f"previous policy")
         self.event_pub.publish(String(data=json.dumps(event)))
 
     def watchdog_callback(self) -> None:
@@ -293,10 +325,16 @@ class FlipperController(Node):
             self._warn("watchdog", "safe pose: " + "; ".join(out.reasons))
 
     def _warn(self, key: str, text: str) -> None:
+        """A warning of kind ``key`` at most once per ``warn_period``, saying how many of
+        that kind were held back since the last one."""
         now = self._now()
         if now - self._last_warn.get(key, -1e18) >= self.warn_period:
             self._last_warn[key] = now
-            self.get_logger().warning(text)
+            held = self._held_warnings.pop(key, 0)
+            self.get_logger().warning(text + (f" ({held} more of this kind held back)"
+                                              if held else ""))
+        else:
+            self._held_warnings[key] = self._held_warnings.get(key, 0) + 1
 
 
 def main(args: list[str] | None = None) -> int:

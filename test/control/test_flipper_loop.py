@@ -7,10 +7,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from creps_ros.control.flipper_loop import FlipperLoop, LoopConfig
 from creps_ros.perception.frames import Pose, inverse_transform_points, quaternion_from_euler
 from creps_ros.safety.certificate import CertificateVerifier, issue
+from test.fuzz import FUZZ, hostile_texts
 
 KEY = bytes(range(32))
 OMEGA = [0.5, 2.0, 0.3, 0.0, 0.0, -0.2]
@@ -81,7 +84,7 @@ def test_non_finite_imu_is_rejected_until_a_good_value_arrives():
     feed(loop, 1.0)
     loop.on_imu(1.01, (float("nan"), 0.0, 0.0, 1.0))
     out = loop.step(1.01)
-    assert out.mode == "safe" and "imu value not finite" in out.reasons
+    assert out.mode == "safe" and out.reasons[0].startswith("imu value refused")
     feed(loop, 1.02)
     assert loop.step(1.02).mode == "policy"
 
@@ -155,3 +158,83 @@ def test_a_height_measured_at_an_old_pose_is_not_acted_on():
     loop2.on_odom(1.1, (0.0, 0.0, 0.092), (0.0, 0.0, math.sin(0.15), math.cos(0.15)))
     loop2.on_imu(1.1, LEVEL)
     assert loop2.step(1.1).mode == "safe"
+
+
+# ----------------------------------------------------------------------------- hostile input
+
+
+@pytest.mark.parametrize("quaternion", [(1e200, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0),
+                                        (0.0, 0.0, 0.0, 1.3), (math.inf, 0.0, 0.0, 1.0)])
+def test_odometry_that_is_no_rotation_gives_the_safe_pose_and_recovers(quaternion):
+    """Was: a 1e200 quaternion normalised to 0 and the height query raised ValueError
+    (with the map in the node's process, the exception ended the node)."""
+    loop = make_loop()
+    activate(loop)
+    feed(loop, 1.0)
+    loop.on_odom(1.01, (0.0, 0.0, 0.092), quaternion)    # never raises
+    out = loop.step(1.01)
+    assert out.mode == "safe" and out.reasons[0].startswith("odometry refused")
+    assert (out.front, out.rear) == (0.7, -0.7)
+    feed(loop, 1.02)
+    assert loop.step(1.02).mode == "policy"
+
+
+@pytest.mark.parametrize("wire", [
+    "[" * 100_000 + "]" * 100_000,
+    '{"payload": {"omega": ' + "1" * 5000 + '}, "mac": "00"}',
+])
+def test_unreadable_certificates_keep_the_previous_policy(wire):
+    loop = make_loop()
+    assert activate(loop)[0]
+    good = json.loads(issue(KEY, [0.0] * 6, candidate_id="x", now=0.0, validity_s=10.0,
+                            model_id="m"))
+    for text in (wire, json.dumps({"payload": good["payload"], "mac": "é" * 64})):
+        ok, reason = loop.offer_certificate(text, 0.5)
+        assert not ok and reason.startswith("malformed")
+    np.testing.assert_array_equal(loop.policy.omega, OMEGA)
+
+
+_floats = st.one_of(st.floats(-2.0, 2.0), st.floats(allow_nan=True, allow_infinity=True))
+_quaternions = st.one_of(
+    st.tuples(_floats, _floats, _floats, _floats),
+    st.floats(-0.5, 0.5).map(lambda a: (0.0, math.sin(a), 0.0, math.cos(a))),
+)
+_inputs = st.one_of(
+    st.tuples(st.just("odom"), st.tuples(_floats, _floats, _floats), _quaternions),
+    st.tuples(st.just("imu"), _quaternions),
+    st.tuples(st.just("points"), st.lists(st.tuples(_floats, _floats, _floats),
+                                          max_size=30)),
+    st.tuples(st.just("certificate"), hostile_texts),
+    st.tuples(st.just("good"),),
+)
+
+
+@FUZZ
+@given(st.lists(_inputs, min_size=1, max_size=12))
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # inf points
+def test_no_input_sequence_raises_or_commands_outside_the_limits(inputs):
+    """The loop's inputs are the node's subscriptions after message conversion: whatever
+    they carry, every step is a finite command within the joint limits. (on_points may
+    raise ValueError for a scan the octree cannot take: documented, the node drops it.)"""
+    loop = make_loop()
+    assert activate(loop)[0]
+    lo, hi = loop.config.front_limits
+    now = 1.0
+    for kind, *args in inputs:
+        now += 0.01
+        if kind == "odom":
+            loop.on_odom(now, *args)
+        elif kind == "imu":
+            loop.on_imu(now, *args)
+        elif kind == "points":
+            try:
+                loop.on_points(now, np.array(args[0], dtype=float).reshape(-1, 3))
+            except ValueError as exc:
+                assert "outside the octree" in str(exc)
+        elif kind == "certificate":
+            assert not loop.offer_certificate(args[0], now)[0]
+        else:
+            feed(loop, now)
+        out = loop.step(now)
+        for angle in (out.front, out.rear):
+            assert math.isfinite(angle) and lo <= angle <= hi

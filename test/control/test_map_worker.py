@@ -14,6 +14,8 @@ from dataclasses import astuple
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from creps_ros.control.flipper_loop import FlipperLoop, LoopConfig
 from creps_ros.control.map_worker import DIED, LocalMap, MapWorker
@@ -258,3 +260,61 @@ def _alive(pid: int | None) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def test_a_scan_without_points_is_answered(worker):
+    """Was: memoryview.cast refused the 0-point array and the worker thread died, so the map
+    stayed silently stale (the node held the safe pose with a "map behind" log)."""
+    base = base_pose(0.0)
+    sensor = compose_poses(base, MOUNT)
+    for pts in (np.zeros((0, 3)), np.zeros((0, 3), np.float32)):
+        assert worker.insert_scan(1.0, pts, sensor, base, 0.0) == 0
+        assert worker.wait_idle()
+        assert worker.fault() is None and worker.latest() is not None
+    worker.insert_scan(1.1, terrain_scan(base, np.random.default_rng(1)), sensor, base, 0.0)
+    assert worker.wait_idle() and worker.inserted_scans == 3 and worker.restarts == 0
+
+
+def test_an_exception_in_the_worker_thread_is_a_child_fault_and_recovered(worker):
+    """Any error handing a request over counts as the child's death: reported by fault(),
+    logged, the child killed and restarted, and the next scan is answered again."""
+    base = base_pose(0.0)
+    sensor = compose_poses(base, MOUNT)
+    scan = terrain_scan(base, np.random.default_rng(2))
+    first = worker.pid
+    send = worker._send
+    fail = {"once": True}
+
+    def broken_send(job):
+        if fail.pop("once", False):
+            raise RuntimeError("injected")
+        send(job)
+
+    worker._send = broken_send
+    worker.insert_scan(1.0, scan, sensor, base, 0.0)
+    assert wait_for(lambda: worker.restarts == 1)
+    assert any("RuntimeError('injected')" in e for e in worker.errors_logged)
+    assert not _alive(first) and worker.lost_scans == 1
+    assert worker.fault() == DIED                    # until the new child answers
+    worker.insert_scan(1.1, scan, sensor, base, 0.0)
+    assert worker.wait_idle()
+    assert worker.fault() is None and worker.latest().scan_time == 1.1
+
+
+_coordinates = st.one_of(st.floats(-3.0, 3.0),
+                         st.floats(allow_nan=True, allow_infinity=True))
+
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(_coordinates, _coordinates, _coordinates), max_size=40),
+       st.sampled_from([np.float64, np.float32]))
+def test_any_scan_is_answered_and_the_worker_stays_up(worker, rows, dtype):
+    """Whatever points a cloud converts to (none, NaN, inf, far away), the child answers
+    (a map error is logged and counted, not fatal) and never restarts."""
+    base = base_pose(0.0)
+    with np.errstate(all="ignore"):                  # float32 overflow, inf - inf
+        pts = np.array(rows, dtype=dtype).reshape(-1, 3)
+        worker.insert_scan(1.0, pts, compose_poses(base, MOUNT), base, 0.0)
+    assert worker.wait_idle()
+    assert worker.fault() is None and worker.restarts == 0

@@ -10,51 +10,13 @@ import signal
 import threading
 
 import pytest
-import rclpy
 from nav_msgs.msg import Odometry
-from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from sensor_msgs.msg import Imu, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header, String
 
 from creps_ros.nodes.conversions import points_to_cloud
-from creps_ros.safety.certificate import generate_key_file, issue, load_key
-from test.nodes.harness import RosDriver, next_domain_id
+from creps_ros.safety.certificate import issue
 from test.nodes.test_flipper_controller_node import OMEGA, flat_ground_scan
-
-
-@pytest.fixture
-def controller(tmp_path):
-    """A FlipperController in this process (imu remapped to ``imu_data``), its main thread
-    spinning in a background thread as run_node would, and a driver on the same domain."""
-    from creps_ros.nodes.flipper_controller import FlipperController
-
-    domain = next_domain_id()
-    key_path = generate_key_file(tmp_path / "gate.key")
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain, args=[
-        "--ros-args", "--params-file", "config/flipper_controller.yaml",
-        "-p", f"key_file:={key_path}", "-p", "imu_timeout:=0.3", "-p", "rate_hz:=20.0",
-        "-p", "points_timeout:=30.0", "-r", "imu:=imu_data"])
-    node = FlipperController(context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-
-    def spin():
-        try:
-            executor.spin()
-        except ExternalShutdownException:
-            pass
-
-    main_thread = threading.Thread(target=spin, daemon=True)
-    main_thread.start()
-    driver = RosDriver(domain)
-    yield node, driver, load_key(key_path)
-    driver.close()
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-    main_thread.join(5)
 
 
 def _inputs_and_commands(driver):

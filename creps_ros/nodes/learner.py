@@ -18,6 +18,16 @@ multi-threaded executor):
 Published: ``~/policy`` (current upper-level policy JSON, transient local),
 ``~/episodes`` (every recorded episode, JSON) and ``~/progress``. Everything is
 persisted in ``state_dir`` before a service answers.
+
+Subscribed data is outside data and no message stops the node or a service
+(:mod:`creps_ros.learning.inputs`): an ``active_policy`` that is not a candidate id
+with 6 finite omega values (or over 4096 bytes) is ignored (the previous one
+stays); odometry with a non-finite position or a quaternion that is not a rotation
+is dropped (the last good pose stays); a controller state without a 0..1 saturated
+flag is dropped; an ``unsafe_events`` message that cannot be read (over 4096 bytes,
+not a flat JSON object with a ``cause``) still counts as an unsafe event, recorded
+as cause "unreadable". Each kind is logged at most once per 5 s. An episode whose
+reward would not be finite is not recorded; the service says so.
 """
 
 from __future__ import annotations
@@ -34,6 +44,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import Float64MultiArray, String
@@ -42,10 +53,18 @@ from std_srvs.srv import Trigger
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.importance import ImportanceSamplingPolicy
 from creps_ros.core.search import CrepsSettings
+from creps_ros.learning.inputs import ActivePolicy, parse_active_policy, parse_unsafe_event
 from creps_ros.learning.learner import Learner
 from creps_ros.learning.store import LearnerStore, StateError
+from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
+from creps_ros.wire import InputError
+
+#: minimum time between two log lines about refused input of one kind [s]
+WARN_PERIOD = 5.0
+#: unsafe events kept with an episode record (all are counted)
+KEPT_EVENTS = 10
 
 PARAMS = [
     ParamSpec("state_dir", "creps_state", "directory holding policy, dataset and counters",
@@ -81,8 +100,8 @@ PARAMS = [
 
 
 class LearnerNode(Node):
-    def __init__(self) -> None:
-        super().__init__("learner")
+    def __init__(self, *, context: Context | None = None) -> None:
+        super().__init__("learner", context=context)
         p = self.p = declare(self, PARAMS)
         settings = CrepsSettings(
             epsilon=p["epsilon"],
@@ -102,10 +121,11 @@ class LearnerNode(Node):
         self._lock = threading.Lock()  # one long service at a time
         self._verdicts: dict[str, DiagnosticStatus] = {}
         self._verdict_cv = threading.Condition()
-        self._active: dict | None = None
+        self._active: ActivePolicy | None = None
         self._odom: tuple[float, float, float] | None = None  # x, y, yaw
-        self._events: list[dict] = []
-        self._states: list[list[float]] = []
+        self._events: list[dict] = []                          # the first KEPT_EVENTS
+        self._n_events = 0
+        self._saturated = [0.0, 0]                             # sum, count of the flag
         self._recording = False
         self._sim_thread: threading.Thread | None = None
 
@@ -153,25 +173,43 @@ class LearnerNode(Node):
 
     def _on_active(self, msg: String) -> None:
         try:
-            self._active = json.loads(msg.data)
-        except json.JSONDecodeError:
-            self.get_logger().warning("unreadable active_policy message ignored")
+            self._active = parse_active_policy(msg.data)
+        except InputError as exc:
+            self.get_logger().warning(f"active_policy ignored, the previous one stays: {exc}",
+                                      throttle_duration_sec=WARN_PERIOD)
 
     def _on_odom(self, msg: Odometry) -> None:
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
-        yaw = math.atan2(2 * (o.w * o.z + o.x * o.y), 1 - 2 * (o.y * o.y + o.z * o.z))
-        self._odom = (p.x, p.y, yaw)
+        try:
+            self._odom = odometry_xy_yaw((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+        except InputError as exc:
+            self.get_logger().warning(f"odometry dropped, the last good pose stays: {exc}",
+                                      throttle_duration_sec=WARN_PERIOD)
 
     def _on_event(self, msg: String) -> None:
-        if self._recording:
-            try:
-                self._events.append(json.loads(msg.data))
-            except json.JSONDecodeError:
-                self._events.append({"cause": "unreadable", "raw": msg.data})
+        if not self._recording:
+            return
+        try:
+            event = parse_unsafe_event(msg.data)
+        except InputError as exc:
+            event = {"cause": "unreadable", "reason": str(exc)}
+            self.get_logger().warning(f"unreadable unsafe event counted as unsafe: {exc}",
+                                      throttle_duration_sec=WARN_PERIOD)
+        self._n_events += 1
+        if len(self._events) < KEPT_EVENTS:
+            self._events.append(event)
 
     def _on_state(self, msg: Float64MultiArray) -> None:
-        if self._recording:
-            self._states.append(list(msg.data))
+        if not self._recording:
+            return
+        data = msg.data
+        flag = float(data[5]) if len(data) > 5 else math.nan
+        if not 0.0 <= flag <= 1.0:  # also NaN
+            self.get_logger().warning("controller state without a 0..1 saturated flag "
+                                      "dropped", throttle_duration_sec=WARN_PERIOD)
+            return
+        self._saturated[0] += flag
+        self._saturated[1] += 1
 
     # ------------------------------------------------------------ helpers
 
@@ -197,7 +235,7 @@ class LearnerNode(Node):
     def _sleep(self, seconds: float) -> None:
         """Sleep in the node's clock (sim time aware)."""
         end = self._now() + seconds
-        while self._now() < end and rclpy.ok():
+        while self._now() < end and rclpy.ok(context=self.context):
             time.sleep(0.005)
 
     # ------------------------------------------------------------ services
@@ -222,7 +260,8 @@ class LearnerNode(Node):
                     continue
                 end = time.monotonic() + self.p["activation_timeout"]
                 while time.monotonic() < end:
-                    if self._active and self._active.get("candidate_id") == cid:
+                    active = self._active
+                    if active is not None and active.candidate_id == cid:
                         resp.success = True
                         resp.message = (f"activated {cid} after {attempt} candidate(s): "
                                         f"omega {np.round(omega, 4).tolist()}")
@@ -244,7 +283,7 @@ class LearnerNode(Node):
             return resp
         try:
             active = self._active
-            if not active:
+            if active is None:
                 resp.success, resp.message = False, "no active certified policy"
                 return resp
             if self.reset_client is not None:
@@ -257,13 +296,14 @@ class LearnerNode(Node):
                 resp.success, resp.message = False, "no odometry"
                 return resp
             x0, y0, yaw0 = self._odom
-            self._events, self._states, self._recording = [], [], True
+            self._events, self._n_events, self._saturated = [], 0, [0.0, 0]
+            self._recording = True
             speed, duration = self.p["speed"], self.p["duration"]
             t_end = self._now() + duration
             period = 1.0 / self.p["cmd_rate"]
             twist = Twist()
             twist.linear.x = speed
-            while self._now() < t_end and rclpy.ok():
+            while self._now() < t_end and rclpy.ok(context=self.context):
                 self.cmd_pub.publish(twist)
                 self._sleep(period)
             self.cmd_pub.publish(Twist())
@@ -271,13 +311,20 @@ class LearnerNode(Node):
             x1, y1, _ = self._odom
             distance = (x1 - x0) * math.cos(yaw0) + (y1 - y0) * math.sin(yaw0)
             reward = distance / (speed * duration)
-            safe = 0.0 if self._events else 1.0
-            sat = [s[5] for s in self._states if len(s) > 5]
-            within = 1.0 - float(np.mean(sat)) if sat else 1.0
+            safe = 0.0 if self._n_events else 1.0
+            sat_sum, sat_n = self._saturated
+            within = 1.0 - sat_sum / sat_n if sat_n else 1.0
+            if not math.isfinite(reward):  # e.g. odometry positions of 1e308
+                resp.success = False
+                resp.message = (f"episode not recorded: reward {reward} is not finite "
+                                f"(odometry from ({x0}, {y0}) to ({x1}, {y1}))")
+                self.get_logger().warning(resp.message)
+                return resp
             rec = self.learner.record_episode(
-                active["candidate_id"], np.asarray(active["omega"], float), reward,
+                active.candidate_id, np.asarray(active.omega, float), reward,
                 [safe, within], source="real",
-                extra={"distance": distance, "events": self._events[:10]})
+                extra={"distance": distance, "events": list(self._events),
+                       "n_events": self._n_events})
             self.episode_pub.publish(String(data=json.dumps(rec.__dict__)))
             resp.success = True
             resp.message = (f"episode {rec.episode_id}: reward {reward:.3f} (distance "
@@ -344,7 +391,7 @@ class LearnerNode(Node):
                         f"mean safety {rec.mean_constraints[0]:.2f}, {rec.result.status}")
 
                 self.learner.learn_in_sim(batch, self.p["sim_iterations"], on_iter,
-                                          should_stop=lambda: not rclpy.ok())
+                                          should_stop=lambda: not rclpy.ok(context=self.context))
             self._progress(phase="sim", finished=True)
         except Exception as exc:  # reported, never silently lost
             self.get_logger().error(f"simulation phase failed: {exc!r}")

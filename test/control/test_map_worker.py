@@ -186,7 +186,8 @@ def test_a_stalled_child_is_killed_and_replaced(n_points):
         worker.insert_scan(1.1, pts, compose_poses(base, MOUNT), base, 0.0)
         assert wait_for(lambda: worker.restarts == 1, 10.0)
         assert any("stalled" in e for e in errors), errors
-        assert worker.lost_scans == 1 and not _alive(pid)
+        assert worker.lost_scans == 1
+        assert wait_for(lambda: not _alive(pid))  # killed; reaped once it has died
     finally:
         worker.close()
 

@@ -6,6 +6,10 @@ creps:
   n_samples: 150            # rollouts per iteration (paper: ~150)
   n_iterations: 15          # simulation-phase iterations (paper: 10-30)
   reuse_batches: 0          # previous batches re-used with importance weights
+  # an update that cannot meet every bound keeps each one it can, in this order, and
+  # pushes the others as far as the KL bound allows (docs: "Infeasible updates")
+  constraint_priority: [safety, within_limits]
+  limit_policy_kl: false    # true: the refitted policy itself stays within epsilon
   policy: gaussian          # gaussian | importance_sampling
   seed: 1
 

@@ -344,7 +344,7 @@ def _projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                 step = sol
                 break
             reg = max(10.0 * reg, 1e-12 * scale)
-        if gf @ step >= 0:
+        if not np.all(np.isfinite(step)) or gf @ step >= 0:
             step = -gf
         decrement = -(gf @ step)
         if decrement <= 1e-20 * max(1.0, abs(f)):

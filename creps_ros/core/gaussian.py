@@ -177,6 +177,30 @@ class LinearGaussianPolicy:
         logdet = 2.0 * (other._half_logdet() - self._half_logdet())
         return 0.5 * (trace_term + maha - self.n_params + logdet)
 
+    def interpolate(self, other: LinearGaussianPolicy, t: float) -> Self:
+        """The policy a fraction ``t`` of the way from ``self`` (t = 0) to ``other`` (t = 1).
+
+        Mean, gain and covariance are interpolated linearly (a convex combination of
+        positive definite matrices is positive definite); the settings are ``other``'s.
+        KL(result || self) is 0 at t = 0 and grows continuously with t, which is what an
+        update uses to keep the refitted policy within its trust region.
+        """
+        if not isinstance(other, LinearGaussianPolicy):
+            raise TypeError("other: expected a LinearGaussianPolicy")
+        if (other.n_params, other.n_features) != (self.n_params, self.n_features):
+            raise ValueError("other: n_params/n_features differ")
+        if not 0.0 <= t <= 1.0:
+            raise ValueError(f"t must be in [0, 1], got {t}")
+        return type(self)(
+            (1.0 - t) * self.bias + t * other.bias,
+            (1.0 - t) * self.cov + t * other.cov,
+            (1.0 - t) * self.gain + t * other.gain if self.n_features > 0 else None,
+            cov_floor=other.cov_floor,
+            shrinkage=other.shrinkage,
+            ridge=other.ridge,
+            cov_rel_floor=other.cov_rel_floor,
+        )
+
     # ------------------------------------------------------------------ update
 
     def fit(

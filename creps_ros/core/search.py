@@ -32,6 +32,7 @@ __all__ = [
     "ConstrainedREPS",
     "CrepsSettings",
     "IterationRecord",
+    "refit",
     "run",
 ]
 
@@ -49,6 +50,12 @@ class CrepsSettings:
     #: previous batches re-used with importance weights pi_now / pi_then (0 = none)
     reuse_batches: int = 0
     solver: SolverOptions = field(default_factory=SolverOptions)
+    #: the KL bound holds for the sample weights; the refitted policy moves further
+    #: (``python -m creps_ros.bench.policy_kl``: with 6 parameters, epsilon 0.5 and 10
+    #: samples, median 1.1). True keeps KL(new || old) of the policy itself within
+    #: epsilon, by interpolating the refit towards the old policy (policies with an
+    #: ``interpolate`` method: the Gaussian)
+    limit_policy_kl: bool = False
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
@@ -86,6 +93,11 @@ class IterationRecord:
     #: the same quantities under the CREPS weights (what the update aimed for)
     result: CrepsResult
     elapsed_s: float
+    #: KL(new policy || old policy): exact for the Gaussian, else estimated on the
+    #: samples (self-normalised importance weights new / sampling density)
+    policy_kl: float = float("nan")
+    #: fraction of the refit applied (1 unless ``limit_policy_kl`` pulled it back)
+    policy_step: float = 1.0
 
     @property
     def feasible(self) -> bool:
@@ -101,6 +113,8 @@ class IterationRecord:
             "expected_reward": r.expected_reward,
             "expected_constraints": r.expected_constraints.tolist(),
             "kl": r.kl,
+            "policy_kl": self.policy_kl,
+            "policy_step": self.policy_step,
             "ess": r.effective_sample_size,
             "feasible": r.feasible,
             "status": r.status,
@@ -204,22 +218,23 @@ class ConstrainedREPS:
         if samples[0][0].features is not None:
             feats = np.array([c.features for c, _, _ in samples])
         base_weights = None
+        log_then = np.array([c.log_density for c, _, _ in samples])
         if batches:
             # importance weights pi_now / pi_then, normalised in log space
-            log_now = self.policy.log_density(omegas, contexts=feats)
-            log_then = np.array([c.log_density for c, _, _ in samples])
-            log_w = log_now - log_then
+            log_w = self.policy.log_density(omegas, contexts=feats) - log_then
             base_weights = np.exp(log_w - log_w.max())
         result = solve(rewards, cons, epsilon=self.settings.epsilon,
                        min_expected=np.asarray(self.settings.min_expected), features=feats,
                        base_weights=base_weights, options=self.settings.solver)
-        self.policy = self.policy.fit(omegas, result.weights, contexts=feats)
+        self.policy, policy_kl, step = refit(self.policy, omegas, result.weights, feats,
+                                             log_then, self.settings)
         batch_r = np.array([r for _, r, _ in self._batch])
         batch_c = np.array([c for _, _, c in self._batch])
         record = IterationRecord(
             iteration=self.iteration, n_samples=len(self._batch),
             mean_reward=float(batch_r.mean()), mean_constraints=batch_c.mean(axis=0),
-            result=result, elapsed_s=time.perf_counter() - t0)
+            result=result, elapsed_s=time.perf_counter() - t0, policy_kl=policy_kl,
+            policy_step=step)
         self._history.append(self._batch)
         if len(self._history) > max(self.settings.reuse_batches, 1):
             self._history = self._history[-max(self.settings.reuse_batches, 1):]
@@ -227,6 +242,53 @@ class ConstrainedREPS:
         self._pending.clear()
         self.iteration += 1
         return record
+
+
+def refit(policy, omegas: np.ndarray, weights: np.ndarray, feats: np.ndarray | None,
+          log_sampling: np.ndarray, settings: CrepsSettings) -> tuple[object, float, float]:
+    """Refit ``policy`` to the CREPS weights; returns (new policy, its KL to the old, step).
+
+    ``log_sampling`` are the log densities the samples were drawn with (for the KL
+    estimate of policies without a closed form). With ``settings.limit_policy_kl`` a
+    refit beyond epsilon is pulled back along the line to the old policy.
+    """
+    new = policy.fit(omegas, weights, contexts=feats)
+    policy_kl = _policy_kl(new, policy, omegas, feats, log_sampling)
+    if settings.limit_policy_kl and policy_kl > settings.epsilon:
+        return _pull_back(policy, new, settings.epsilon, feats)
+    return new, policy_kl, 1.0
+
+
+def _policy_kl(new, old, omegas: np.ndarray, feats: np.ndarray | None,
+               log_sampling: np.ndarray) -> float:
+    """KL(new || old): closed form where the policy has one, else on the samples."""
+    if hasattr(new, "kl_divergence") and type(new) is type(old):
+        return float(new.kl_divergence(old, contexts=feats))
+    log_new = new.log_density(omegas, contexts=feats)
+    log_old = old.log_density(omegas, contexts=feats)
+    log_w = log_new - log_sampling
+    w = np.exp(log_w - log_w.max())
+    return float(max(w @ (log_new - log_old) / w.sum(), 0.0))
+
+
+def _pull_back(old, new, epsilon: float, feats: np.ndarray | None):
+    """The largest step t from ``old`` towards ``new`` with KL(policy_t || old) <= epsilon.
+
+    Returns (policy, its KL, t). KL grows continuously from 0 at t = 0; bisection to 1e-6
+    keeps the answer on the safe side of the bound.
+    """
+    if not hasattr(old, "interpolate"):
+        raise TypeError(f"limit_policy_kl needs a policy with interpolate(), "
+                        f"not {type(old).__name__}")
+    lo, hi = 0.0, 1.0
+    for _ in range(20):
+        mid = 0.5 * (lo + hi)
+        if old.interpolate(new, mid).kl_divergence(old, contexts=feats) <= epsilon:
+            lo = mid
+        else:
+            hi = mid
+    policy = old.interpolate(new, lo)
+    return policy, float(policy.kl_divergence(old, contexts=feats)), lo
 
 
 def run(

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import yaml
 
+from creps_ros.core.creps import SolverOptions
 from creps_ros.core.search import CrepsSettings
 
 POLICY_KINDS = ("gaussian", "importance_sampling")
@@ -39,9 +40,13 @@ _KEYS = {
     "n_samples": int,
     "n_iterations": int,
     "reuse_batches": int,
+    "constraint_priority": list,
+    "limit_policy_kl": bool,
     "policy": str,
     "seed": int,
 }
+#: the constraints in the order the learner passes them to CREPS
+CONSTRAINT_NAMES = ("safety", "within_limits")
 
 
 def load_learning_config(path: str | Path) -> LearningConfig:
@@ -71,6 +76,12 @@ def load_learning_config(path: str | Path) -> LearningConfig:
             raise ConfigError(f"{path}: creps.{key} must be a number, got {raw!r}")
         if kind is str and not isinstance(raw, str):
             raise ConfigError(f"{path}: creps.{key} must be a string, got {raw!r}")
+        if kind is bool and not isinstance(raw, bool):
+            raise ConfigError(f"{path}: creps.{key} must be true or false, got {raw!r}")
+        if kind is list and (not isinstance(raw, list)
+                             or sorted(map(str, raw)) != sorted(CONSTRAINT_NAMES)):
+            raise ConfigError(f"{path}: creps.{key} must list each of {list(CONSTRAINT_NAMES)} "
+                              f"once, most important first, got {raw!r}")
         values[key] = kind(raw)
     if values["policy"] not in POLICY_KINDS:
         raise ConfigError(f"{path}: creps.policy must be one of {POLICY_KINDS}, "
@@ -81,7 +92,10 @@ def load_learning_config(path: str | Path) -> LearningConfig:
         settings = CrepsSettings(
             epsilon=values["epsilon"],
             min_expected=(values["min_expected_safety"], values["min_expected_within_limits"]),
-            n_samples=values["n_samples"], reuse_batches=values["reuse_batches"])
+            n_samples=values["n_samples"], reuse_batches=values["reuse_batches"],
+            limit_policy_kl=values["limit_policy_kl"],
+            solver=SolverOptions(priority=tuple(CONSTRAINT_NAMES.index(str(name))
+                                                for name in values["constraint_priority"])))
     except ValueError as exc:
         raise ConfigError(f"{path}: {exc}") from exc
     return LearningConfig(settings=settings, n_iterations=values["n_iterations"],

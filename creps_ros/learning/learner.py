@@ -26,7 +26,13 @@ import numpy as np
 
 from creps_ros.core.creps import solve
 from creps_ros.core.policy_io import load_policy
-from creps_ros.core.search import BatchRollout, ConstrainedREPS, CrepsSettings, IterationRecord
+from creps_ros.core.search import (
+    BatchRollout,
+    ConstrainedREPS,
+    CrepsSettings,
+    IterationRecord,
+    refit,
+)
 from creps_ros.core.search import run as run_creps
 from creps_ros.learning.store import LearnerStore
 
@@ -140,13 +146,16 @@ class Learner:
                        min_expected=np.asarray(self.settings.min_expected),
                        options=self.settings.solver)
         old_mean = np.asarray(self.policy.mean()).tolist()
-        self.policy = self.policy.fit(omegas, result.weights)
+        # the episodes were sampled from the current policy (this iteration's candidates)
+        self.policy, policy_kl, step = refit(self.policy, omegas, result.weights, None,
+                                             self.policy.log_density(omegas), self.settings)
         summary = {
             "kind": "real", "iteration": self.iteration, "n_episodes": len(eps),
             "episode_ids": [e.episode_id for e in eps],
             "mean_reward": float(rewards.mean()), "mean_constraints": cons.mean(0).tolist(),
             "expected_reward": result.expected_reward,
             "expected_constraints": result.expected_constraints.tolist(), "kl": result.kl,
+            "policy_kl": policy_kl, "policy_step": step,
             "feasible": result.feasible, "status": result.status,
             "old_mean": old_mean, "new_mean": np.asarray(self.policy.mean()).tolist(),
             "wall_time": time.time()}

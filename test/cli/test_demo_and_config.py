@@ -18,6 +18,8 @@ from creps_ros.resources import config_path
 def test_shipped_config_is_valid():
     cfg = load_learning_config(config_path("creps.yaml"))
     assert cfg.settings.min_expected == (0.8, 0.9)
+    assert cfg.settings.solver.priority == (0, 1)  # safety first
+    assert cfg.settings.limit_policy_kl is False
     assert cfg.policy in ("gaussian", "importance_sampling")
     demo = load_demo_config(config_path("creps.yaml"))
     assert demo.executor == "process" and demo.workers == 2
@@ -30,6 +32,17 @@ def test_shipped_demo_obstacle_is_a_preset():
     from creps_ros.sim.obstacles import OBSTACLES
 
     assert load_demo_config(config_path("creps.yaml")).obstacle in OBSTACLES
+
+
+def test_constraint_priority_reaches_the_solver(tmp_path):
+    text = config_path("creps.yaml").read_text().replace(
+        "constraint_priority: [safety, within_limits]",
+        "constraint_priority: [within_limits, safety]").replace(
+        "limit_policy_kl: false", "limit_policy_kl: true")
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    settings = load_learning_config(path).settings
+    assert settings.solver.priority == (1, 0) and settings.limit_policy_kl
 
 
 def _with_demo(text: str) -> str:
@@ -81,6 +94,10 @@ def test_broken_config_is_a_clear_error(tmp_path, text, match):
     ("n_samples", "1.5", "n_samples"),
     ("policy", "neural", "policy"),
     ("seed", "true", "seed"),
+    ("constraint_priority", "[safety]", "constraint_priority"),
+    ("constraint_priority", "[safety, safety]", "constraint_priority"),
+    ("constraint_priority", "[within_limits, speed]", "constraint_priority"),
+    ("limit_policy_kl", "1", "limit_policy_kl"),
 ])
 def test_invalid_values_are_named(tmp_path, key, value, match):
     text = config_path("creps.yaml").read_text()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -455,3 +457,15 @@ def test_three_constraints_agree_with_the_primal(seed):
     if res.feasible:
         assert_certified_optimal(res, r, c, b, phi, 0.5)
         assert res.expected_reward == pytest.approx(oracle.value, abs=ORACLE_TOL)
+
+
+def test_constant_unreachable_constraint_gives_no_numerical_warning():
+    """All samples unsafe: the least-KL dual runs off to infinity along a flat direction,
+    where the Newton step must stay finite (it used to divide inf by inf)."""
+    r = np.array([0.71, 0.72, 0.58, 0.58, 0.69, 0.67, 0.84, 0.66, 0.71, 0.60])
+    c = np.column_stack([np.zeros(10), np.ones(10)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = solve(r, c, epsilon=0.5, min_expected=[0.8, 0.9])
+    assert not res.feasible and res.extra["unreachable"] == [0]
+    assert res.expected_constraints[1] == 1.0

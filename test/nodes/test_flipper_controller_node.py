@@ -142,6 +142,14 @@ def descendants(pid: int) -> set[int]:
     return out
 
 
+def cmdline(pid: int) -> bytes:
+    """The command line of ``pid`` (empty once it is gone)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except (FileNotFoundError, ProcessLookupError):
+        return b""
+
+
 def alive(pid: int) -> bool:
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
@@ -156,11 +164,15 @@ def test_stopping_the_node_stops_its_map_process(tmp_path, sig):
     node = NodeProcess("creps_ros.nodes.flipper_controller", domain, tmp_path, [
         "--params-file", "config/flipper_controller.yaml", "-p", f"key_file:={key_path}"])
     try:
+        # (a child between fork and exec still shows the node's own command line: wait for
+        # the map process's)
         end = time.monotonic() + 20
-        while time.monotonic() < end and not descendants(node.proc.pid):
+        while time.monotonic() < end and not any(
+                b"creps_ros.control.map_worker" in cmdline(k)
+                for k in descendants(node.proc.pid)):
             time.sleep(0.05)
         kids = descendants(node.proc.pid)
-        cmdlines = [Path(f"/proc/{k}/cmdline").read_bytes() for k in kids]
+        cmdlines = [cmdline(k) for k in kids]
         assert any(b"creps_ros.control.map_worker" in c for c in cmdlines), (cmdlines, node.log())
         time.sleep(1.0)  # the node is spinning (signals now go to rclpy's handler)
     finally:

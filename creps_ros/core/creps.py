@@ -266,7 +266,8 @@ def _perspective_lse(
     the weights. The Hessian is closed form: (1/eta) Cov_w(basis) for y,
     -(1/eta^2) Cov_w(basis, A) across, Var_w(A)/eta^3 for eta.
     """
-    adv = a0 + basis @ y
+    basis_t = basis.T  # (k, N); contiguous when the caller passes basis in Fortran order
+    adv = a0 + y @ basis_t
     z = adv / eta + log_q
     z_max = z.max()
     e = np.exp(z - z_max)
@@ -274,20 +275,20 @@ def _perspective_lse(
     w = e / s
     log_sum = np.log(s) + z_max
     a_bar = w @ adv
-    b_bar = w @ basis
+    b_bar = basis_t @ w
     da = adv - a_bar
-    db = basis - b_bar
-    wdb = db * w[:, None]
+    db_t = basis_t - b_bar[:, None]
+    wdb_t = db_t * w
     k = y.size
     grad = np.empty(k + 1)
     grad[0] = epsilon + log_sum - a_bar / eta
     grad[1:] = b_bar
     hess = np.empty((k + 1, k + 1))
     hess[0, 0] = (w @ (da * da)) / eta ** 3
-    cross = -(da @ wdb) / eta ** 2
+    cross = -(wdb_t @ da) / eta ** 2
     hess[0, 1:] = cross
     hess[1:, 0] = cross
-    hess[1:, 1:] = (db.T @ wdb) / eta
+    hess[1:, 1:] = (wdb_t @ db_t.T) / eta
     return float(eta * epsilon + eta * log_sum), grad, hess, w
 
 
@@ -332,18 +333,22 @@ def _projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
         if not np.any(free) or np.max(np.abs(g[free])) <= opts.gradient_tolerance:
             return _NewtonResult(x, f, it - 1, True, "converged")
         d = np.zeros_like(x)
-        hf = h[np.ix_(free, free)]
+        hf = h[free][:, free]
         gf = g[free]
-        reg = 0.0
-        scale = max(float(np.max(np.abs(np.diag(hf)))), 1e-300)
         step = -gf
-        for _ in range(30):
-            # LAPACK directly: numpy.linalg's per-call overhead dominates 5x5 solves
-            _, sol, info = dposv(hf + reg * np.eye(hf.shape[0]), -gf)
-            if info == 0:
-                step = sol
-                break
-            reg = max(10.0 * reg, 1e-12 * scale)
+        # LAPACK directly: numpy.linalg's per-call overhead dominates 5x5 solves
+        _, sol, info = dposv(hf, -gf)
+        if info == 0:
+            step = sol
+        else:  # not positive definite to round-off: regularise until it is
+            scale = max(float(np.max(np.abs(np.diag(hf)))), 1e-300)
+            eye, reg = np.eye(hf.shape[0]), 1e-12 * scale
+            for _ in range(30):
+                _, sol, info = dposv(hf + reg * eye, -gf)
+                if info == 0:
+                    step = sol
+                    break
+                reg *= 10.0
         if not np.all(np.isfinite(step)) or gf @ step >= 0:
             step = -gf
         decrement = -(gf @ step)
@@ -442,7 +447,7 @@ def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
     """
     m = prob.margins.shape[1]
     k = prob.features.shape[1]
-    basis = np.hstack((prob.margins, -prob.features))
+    basis = np.asfortranarray(np.hstack((prob.margins, -prob.features)))
 
     def fgh(x: np.ndarray):
         return _perspective_lse(x[0], x[1:], prob.rewards, basis, prob.log_q, epsilon)
@@ -520,19 +525,19 @@ def _i_projection(a: np.ndarray, features: np.ndarray, log_q: np.ndarray, epsilo
     happened. Returns (outcome, weights, y).
     """
     k_a = a.shape[1]
-    basis = np.hstack((a, -features))
+    basis_t = np.ascontiguousarray(np.hstack((a, -features)).T)  # (k, N)
     last: dict = {}
 
     def fgh(y: np.ndarray):
-        z = basis @ y + log_q
+        z = y @ basis_t + log_q
         z_max = z.max()
         e = np.exp(z - z_max)
         s = e.sum()
         w = e / s
-        mean = w @ basis
-        db = basis - mean
+        mean = basis_t @ w
+        db_t = basis_t - mean[:, None]
         last.update(y=y.copy(), f=float(np.log(s) + z_max), w=w)
-        return last["f"], mean, db.T @ (db * w[:, None]), w
+        return last["f"], mean, (db_t * w) @ db_t.T, w
 
     def outcome(y: np.ndarray) -> str | None:
         if "y" not in last or not np.array_equal(last["y"], y):
@@ -543,7 +548,7 @@ def _i_projection(a: np.ndarray, features: np.ndarray, log_q: np.ndarray, epsilo
             return "beyond"
         return None
 
-    k = basis.shape[1]
+    k = basis_t.shape[0]
     lower = np.concatenate((np.zeros(k_a), np.full(k - k_a, -np.inf)))
     upper = np.full(k, opts.gamma_max)
     upper[k_a:] = np.inf

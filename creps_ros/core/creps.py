@@ -785,7 +785,9 @@ def solve(
 
     support = q_full > 0
     q = q_full[support] / q_full[support].sum()
-    rs, cs, phis = r[support], c[support], phi[support]
+    # column-major: every column-wise reduction and broadcast below runs along memory
+    # (numpy handles an (N, k) C-ordered array with small k ~10x slower there)
+    rs, cs, phis = r[support], np.asfortranarray(c[support]), np.asfortranarray(phi[support])
     prior_c = q @ cs
 
     def finish(w_support: np.ndarray, *, eta: float, gamma: np.ndarray, theta: np.ndarray,

@@ -50,12 +50,23 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
-from scipy.linalg.lapack import dposv
-from scipy.optimize import brentq, linprog
+from scipy.optimize import linprog
 
-__all__ = ["CrepsResult", "SolverOptions", "dual_value_and_grad", "kl_divergence", "solve"]
+from creps_ros.core.dual import (
+    dual_value_and_grad,
+    i_projection,
+    kl_divergence,
+    perspective_lse,
+    temper_to_kl,
+    tilted,
+)
+from creps_ros.core.newton import NewtonResult, in_log_eta_and_ratios, projected_newton
+
+__all__ = ["CrepsResult", "SolverOptions", "UpdateStatus", "dual_value_and_grad",
+           "kl_divergence", "solve"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +87,25 @@ class SolverOptions:
     #: bound (the rest follow in their own order): a bound is given up only if it cannot
     #: be met while every bound before it is kept. Default: the given order.
     priority: tuple[int, ...] = ()
+
+
+class UpdateStatus(StrEnum):
+    """How an update ended (a ``str``: compares equal to its value, serialises as it)."""
+
+    #: the reward optimum within the bounds (Newton on the dual)
+    OPTIMAL = "optimal"
+    #: the KL bound does not bind: the linear program's optimum closest to q
+    OPTIMAL_LP = "optimal_lp"
+    #: valid (KL, bounds, features) but Newton stopped short of its tolerance
+    SUBOPTIMAL = "suboptimal"
+    #: the bounds are met but the reward optimum was not found: the phase-1 distribution
+    BOUNDARY = "boundary"
+    #: q already met the bounds and no better answer validated: q itself
+    PRIOR = "prior"
+    #: one sample (or one with weight): the only distribution there is
+    SINGLE_SAMPLE = "single_sample"
+    #: not every bound can be met within the KL ball (see the module docstring)
+    INFEASIBLE = "infeasible"
 
 
 @dataclass(frozen=True)
@@ -104,7 +134,7 @@ class CrepsResult:
     prior_expected_constraints: np.ndarray
     effective_sample_size: float
     feasible: bool
-    status: str
+    status: UpdateStatus
     message: str
     iterations: int
     #: smallest margin (expected value - bound, in standard deviations of the
@@ -128,45 +158,6 @@ class CrepsResult:
 
 
 # --------------------------------------------------------------------------- dual
-
-
-def dual_value_and_grad(
-    eta: float,
-    gamma: np.ndarray,
-    theta: np.ndarray,
-    rewards: np.ndarray,
-    constraints: np.ndarray,
-    min_expected: np.ndarray,
-    features: np.ndarray,
-    epsilon: float,
-    log_q: np.ndarray,
-    phi_hat: np.ndarray | None = None,
-) -> tuple[float, float, np.ndarray, np.ndarray]:
-    """The dual g and its analytic gradient (paper eq. 7-10), in raw units.
-
-    ``log_q`` are the log base probabilities (log(1/N) for plain samples). Returns
-    ``(g, dg/deta, dg/dgamma, dg/dtheta)``.
-    """
-    if phi_hat is None:
-        phi_hat = np.exp(log_q) @ features
-    advantage = rewards + constraints @ gamma - features @ theta
-    z = advantage / eta + log_q
-    z_max = z.max()
-    e = np.exp(z - z_max)
-    s = e.sum()
-    w = e / s
-    log_sum = np.log(s) + z_max
-    g = eta * epsilon + theta @ phi_hat - gamma @ min_expected + eta * log_sum
-    d_eta = epsilon + log_sum - (w @ advantage) / eta
-    d_gamma = w @ constraints - min_expected
-    d_theta = phi_hat - w @ features
-    return float(g), float(d_eta), d_gamma, d_theta
-
-
-def kl_divergence(p: np.ndarray, q: np.ndarray) -> float:
-    """KL(p || q) for discrete distributions on the same samples (0 log 0 = 0)."""
-    mask = p > 0
-    return float(np.sum(p[mask] * (np.log(p[mask]) - np.log(q[mask]))))
 
 
 # --------------------------------------------------------------------------- helpers
@@ -224,203 +215,6 @@ def _whiten_features(phi: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.nda
     return (phi - phi_hat) @ back, phi_hat, back
 
 
-def _tilted(z: np.ndarray, log_q: np.ndarray, alpha: float) -> tuple[np.ndarray, float]:
-    """Weights p ∝ q exp(alpha z) and KL(p || q), stable for any scale of z."""
-    y = alpha * z + log_q
-    y_max = y.max()
-    e = np.exp(y - y_max)
-    s = e.sum()
-    w = e / s
-    # log(p/q) = alpha z - log sum q exp(alpha z)
-    log_ratio = alpha * z - (np.log(s) + y_max)
-    return w, float(max(w @ log_ratio, 0.0))
-
-
-def _temper_to_kl(z: np.ndarray, log_q: np.ndarray, epsilon: float) -> tuple[np.ndarray, float]:
-    """Weights p_a ∝ q exp(a z) with the largest a in [0, 1] whose KL <= epsilon.
-
-    KL(p_a || q) increases monotonically in a (its derivative is a Var_a(z)), so
-    a bracketing root finder finds it; this guard makes the KL bound hold exactly
-    whatever tolerance the dual solver stopped at.
-    """
-    w, kl = _tilted(z, log_q, 1.0)
-    if kl <= epsilon:
-        return w, 1.0
-    alpha = brentq(lambda a: _tilted(z, log_q, a)[1] - epsilon, 0.0, 1.0, xtol=1e-14)
-    for _ in range(60):
-        w, kl = _tilted(z, log_q, alpha)
-        if kl <= epsilon:
-            break
-        alpha *= 1.0 - 1e-9
-    return w, alpha
-
-
-def _perspective_lse(
-    eta: float, y: np.ndarray, a0: np.ndarray, basis: np.ndarray, log_q: np.ndarray,
-    epsilon: float,
-) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-    """f(eta, y) = eta*epsilon + eta * log sum_i q_i exp((a0_i + basis_i·y) / eta).
-
-    Both duals the solver needs have this form (with bounds and phi_hat folded
-    into the normalisation). Returns value, gradient, Hessian over (eta, y) and
-    the weights. The Hessian is closed form: (1/eta) Cov_w(basis) for y,
-    -(1/eta^2) Cov_w(basis, A) across, Var_w(A)/eta^3 for eta.
-    """
-    basis_t = basis.T  # (k, N); contiguous when the caller passes basis in Fortran order
-    adv = a0 + y @ basis_t
-    z = adv / eta + log_q
-    z_max = z.max()
-    e = np.exp(z - z_max)
-    s = e.sum()
-    w = e / s
-    log_sum = np.log(s) + z_max
-    a_bar = w @ adv
-    b_bar = basis_t @ w
-    da = adv - a_bar
-    db_t = basis_t - b_bar[:, None]
-    wdb_t = db_t * w
-    k = y.size
-    grad = np.empty(k + 1)
-    grad[0] = epsilon + log_sum - a_bar / eta
-    grad[1:] = b_bar
-    hess = np.empty((k + 1, k + 1))
-    hess[0, 0] = (w @ (da * da)) / eta ** 3
-    cross = -(wdb_t @ da) / eta ** 2
-    hess[0, 1:] = cross
-    hess[1:, 0] = cross
-    hess[1:, 1:] = (wdb_t @ db_t.T) / eta
-    return float(eta * epsilon + eta * log_sum), grad, hess, w
-
-
-@dataclass
-class _NewtonResult:
-    x: np.ndarray
-    fun: float
-    nit: int
-    success: bool
-    message: str
-
-
-def _projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                      opts: SolverOptions,
-                      stop: Callable[[np.ndarray, bool], bool] | None = None
-                      ) -> _NewtonResult:
-    """Projected Newton method for a smooth convex function on a box.
-
-    The few multipliers make an exact Hessian cheap; Newton converges in a
-    handful of iterations to machine precision, which an L-BFGS-B run with the
-    same budget does not (and its per-iteration overhead dominates at N = 1000).
-    ``stop(x, creeping)`` is asked every iteration and ends the run when it returns
-    True; ``creeping`` is set once when eta keeps shrinking with KL below epsilon (the
-    optimum may be the eta -> 0 vertex, which Newton only approaches linearly, so the
-    caller may solve it as an LP instead).
-    """
-    x = np.clip(x0, lower, upper)
-    f, g, h, _ = fgh(x)
-    creep, x_prev0 = 0, x[0]
-    for it in range(1, opts.max_iterations + 1):
-        # eta shrinking step after step while KL < epsilon (dg/d log eta > 0): the optimum
-        # may be the eta -> 0 vertex, which Newton only approaches linearly
-        creep = creep + 1 if g[0] > 0 and it > 1 and x[0] < x_prev0 else 0
-        x_prev0 = x[0]
-        if stop is not None and stop(x, creep >= 8):
-            return _NewtonResult(x, f, it - 1, False, "stopped by the caller")
-        if creep >= 8:
-            creep = -10**9  # reported once
-        at_lo = (x <= lower) & (g > 0)
-        at_hi = (x >= upper) & (g < 0)
-        free = ~(at_lo | at_hi)
-        if not np.any(free) or np.max(np.abs(g[free])) <= opts.gradient_tolerance:
-            return _NewtonResult(x, f, it - 1, True, "converged")
-        d = np.zeros_like(x)
-        hf = h[free][:, free]
-        gf = g[free]
-        step = -gf
-        # LAPACK directly: numpy.linalg's per-call overhead dominates 5x5 solves
-        _, sol, info = dposv(hf, -gf)
-        if info == 0:
-            step = sol
-        else:  # not positive definite to round-off: regularise until it is
-            scale = max(float(np.max(np.abs(np.diag(hf)))), 1e-300)
-            eye, reg = np.eye(hf.shape[0]), 1e-12 * scale
-            for _ in range(30):
-                _, sol, info = dposv(hf + reg * eye, -gf)
-                if info == 0:
-                    step = sol
-                    break
-                reg *= 10.0
-        if not np.all(np.isfinite(step)) or gf @ step >= 0:
-            step = -gf
-        decrement = -(gf @ step)
-        if decrement <= 1e-20 * max(1.0, abs(f)):
-            # Newton decrement at round-off level: nothing left to gain.
-            return _NewtonResult(x, f, it - 1, True, "converged (Newton decrement)")
-        d[free] = step
-        # trust-region-like cap: far from the optimum the local model is poor (the
-        # Hessian vanishes as eta -> 0) and an uncapped step can land anywhere.
-        biggest = np.max(np.abs(d) / opts.max_step)
-        if biggest > 1.0:
-            d /= biggest
-        t = 1.0
-        roundoff = 1e-14 * max(1.0, abs(f))
-        while True:
-            x_new = np.clip(x + t * d, lower, upper)
-            f_new, g_new, h_new, _ = fgh(x_new)
-            # Armijo, with slack for round-off: near the optimum f is flat to machine
-            # precision and a strict test would halve the step forty times for nothing
-            if np.isfinite(f_new) and f_new <= f + 1e-4 * (g @ (x_new - x)) + roundoff:
-                break
-            t *= 0.5
-            if t < 1e-12:
-                return _NewtonResult(x, f, it, True, "line search reached machine precision")
-        if f - f_new <= roundoff:
-            # f is flat to round-off here; keep going only while Newton still shrinks the
-            # (projected) gradient, which f can no longer resolve
-            def pg(grad: np.ndarray, at: np.ndarray) -> float:
-                act = ((at <= lower) & (grad > 0)) | ((at >= upper) & (grad < 0))
-                return float(np.max(np.abs(np.where(act, 0.0, grad)))) if grad.size else 0.0
-
-            if pg(g_new, x_new) < 0.5 * pg(g, x):
-                x, f, g, h = x_new, f_new, g_new, h_new
-                continue
-            best = (x_new, f_new) if f_new < f else (x, f)
-            return _NewtonResult(best[0], best[1], it, True, "converged (no further decrease)")
-        x, f, g, h = x_new, f_new, g_new, h_new
-    return _NewtonResult(x, f, opts.max_iterations, False, "iteration limit reached")
-
-
-def _in_log_eta_and_ratios(fgh):
-    """Re-express fgh(eta, y) in (u, r) with eta = exp(u) and y = eta * r.
-
-    The exponent becomes R/eta + r·B: the ratios r fix the *shape* the
-    constraints and features give the weights, u how much the reward tilts them.
-    When a bound dominates the optimum runs off along the ray (eta, y) ~ t (a
-    nearly flat valley of the original variables, where Newton crawls); in these
-    variables it is a plain increase of u at fixed r, and the phase-1 solution
-    gives r directly as a warm start.
-    """
-
-    def wrapped(x: np.ndarray):
-        eta = float(np.exp(x[0]))
-        r = x[1:]
-        x_eta = np.concatenate(([eta], eta * r))
-        f, g, h, w = fgh(x_eta)
-        g_eta, g_y = g[0], g[1:]
-        h_ee, h_ey, h_yy = h[0, 0], h[0, 1:], h[1:, 1:]
-        grad = np.empty_like(g)
-        grad[0] = eta * g_eta + eta * (r @ g_y)
-        grad[1:] = eta * g_y
-        hess = np.empty_like(h)
-        hess[1:, 1:] = eta * eta * h_yy
-        cross = eta * g_y + eta * eta * (h_ey + h_yy @ r)
-        hess[0, 1:] = cross
-        hess[1:, 0] = cross
-        hess[0, 0] = grad[0] + eta * eta * (h_ee + 2.0 * (r @ h_ey) + r @ h_yy @ r)
-        return f, grad, hess, w
-
-    return wrapped
-
-
 @dataclass
 class _Normalised:
     """The problem in solver units: rewards and margins in spread units, features whitened."""
@@ -439,7 +233,7 @@ class _Normalised:
 
 def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
                 ratios0: np.ndarray | None = None,
-                stop: Callable[[np.ndarray, bool], bool] | None = None) -> _NewtonResult:
+                stop: Callable[[np.ndarray, bool], bool] | None = None) -> NewtonResult:
     """Reward dual over (log eta, gamma/eta, theta/eta); returns x = (eta, gamma, theta).
 
     ``ratios0`` warm-starts (gamma/eta, theta/eta), e.g. from the phase-1 solution.
@@ -450,7 +244,7 @@ def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
     basis = np.asfortranarray(np.hstack((prob.margins, -prob.features)))
 
     def fgh(x: np.ndarray):
-        return _perspective_lse(x[0], x[1:], prob.rewards, basis, prob.log_q, epsilon)
+        return perspective_lse(x[0], x[1:], prob.rewards, basis, prob.log_q, epsilon)
 
     def to_multipliers(x: np.ndarray) -> np.ndarray:
         eta = float(np.exp(x[0]))
@@ -463,7 +257,7 @@ def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
     lower = np.concatenate(([np.log(opts.eta_min)], np.zeros(m), np.full(k, -np.inf)))
     upper = np.concatenate(([np.log(opts.eta_max)], np.full(m, opts.gamma_max),
                             np.full(k, np.inf)))
-    res = _projected_newton(_in_log_eta_and_ratios(fgh), x0, lower, upper, opts, inner)
+    res = projected_newton(in_log_eta_and_ratios(fgh), x0, lower, upper, opts, inner)
     res.x = to_multipliers(res.x)
     return res
 
@@ -511,53 +305,6 @@ class _Answer:
     dual: float           # dual value in solver units (nan for an LP answer)
 
 
-def _i_projection(a: np.ndarray, features: np.ndarray, log_q: np.ndarray, epsilon: float,
-                  opts: SolverOptions, accept: Callable[[np.ndarray], bool]
-                  ) -> tuple[str, np.ndarray, np.ndarray]:
-    """The distribution closest to q (least KL) with p·a_k >= 0 for all k and p·features = 0.
-
-    Its dual is smooth and needs no eta: minimise f(y) = log sum_i q_i exp(a_i·g - phi_i·t)
-    over y = (g >= 0, t), with p ∝ q exp(a·g - phi·t) and min KL = -min f. Both answers
-    come with a certificate and end the run early: ``"reached"`` as soon as the weights of
-    an iterate pass ``accept`` (the caller's check of KL <= epsilon and the constraints),
-    ``"beyond"`` as soon as f(y) < -epsilon, which proves (weak duality) that no
-    distribution within the KL ball meets the constraints. ``"unknown"`` if neither
-    happened. Returns (outcome, weights, y).
-    """
-    k_a = a.shape[1]
-    basis_t = np.ascontiguousarray(np.hstack((a, -features)).T)  # (k, N)
-    last: dict = {}
-
-    def fgh(y: np.ndarray):
-        z = y @ basis_t + log_q
-        z_max = z.max()
-        e = np.exp(z - z_max)
-        s = e.sum()
-        w = e / s
-        mean = basis_t @ w
-        db_t = basis_t - mean[:, None]
-        last.update(y=y.copy(), f=float(np.log(s) + z_max), w=w)
-        return last["f"], mean, (db_t * w) @ db_t.T, w
-
-    def outcome(y: np.ndarray) -> str | None:
-        if "y" not in last or not np.array_equal(last["y"], y):
-            fgh(y)
-        if accept(last["w"]):
-            return "reached"
-        if last["f"] < -epsilon * (1.0 + 1e-9):
-            return "beyond"
-        return None
-
-    k = basis_t.shape[0]
-    lower = np.concatenate((np.zeros(k_a), np.full(k - k_a, -np.inf)))
-    upper = np.full(k, opts.gamma_max)
-    upper[k_a:] = np.inf
-    res = _projected_newton(fgh, np.zeros(k), lower, upper, opts,
-                            lambda y, _creeping: outcome(y) is not None)
-    found = outcome(res.x)
-    return found or "unknown", last["w"], res.x
-
-
 def _maximise(prob: _Normalised, epsilon: float, opts: SolverOptions,
               valid: Callable[[np.ndarray], bool], ratios0: np.ndarray | None = None,
               reached: Callable[[np.ndarray], bool] | None = None
@@ -578,7 +325,7 @@ def _maximise(prob: _Normalised, epsilon: float, opts: SolverOptions,
 
     def weights(x: np.ndarray) -> np.ndarray:
         z = (prob.rewards + prob.margins @ x[1:1 + m] - prob.features @ x[1 + m:]) / x[0]
-        return _tilted(z, prob.log_q, 1.0)[0]
+        return tilted(z, prob.log_q, 1.0)[0]
 
     def main_lp() -> bool:
         if not lp_cache:
@@ -603,7 +350,7 @@ def _maximise(prob: _Normalised, epsilon: float, opts: SolverOptions,
         return early[0], int(res.nit), str(res.message)
     eta_n, gamma_n, theta_n = res.x[0], res.x[1:1 + m], res.x[1 + m:]
     z = (prob.rewards + prob.margins @ gamma_n - prob.features @ theta_n) / eta_n
-    w, _ = _temper_to_kl(z, prob.log_q, epsilon)
+    w, _ = temper_to_kl(z, prob.log_q, epsilon)
     answers: list[_Answer] = []
     at_cap = bool(m and np.any(gamma_n / eta_n >= 0.999 * opts.gamma_max))
     if valid(w) and not at_cap:
@@ -624,7 +371,7 @@ def _maximise(prob: _Normalised, epsilon: float, opts: SolverOptions,
                 return bool(p @ prob.rewards >= target) and valid(p)
 
             a = np.column_stack((prob.margins, prob.rewards - target))
-            found, w_i, _ = _i_projection(a, prob.features, prob.log_q, epsilon, opts,
+            found, w_i, _ = i_projection(a, prob.features, prob.log_q, epsilon, opts,
                                           optimal)
             if found == "reached":
                 answers.append(_Answer(w_i, 0.0, gamma_lp, theta_lp, "optimal_lp",
@@ -691,7 +438,7 @@ def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions
         # is the bound reachable with the held ones kept? (least-KL distribution that
         # meets them all, with an early certificate either way)
         held_margins = prob.margins[:, idx] - levels[idx]
-        found, w_i, y = _i_projection(np.column_stack((held_margins, col)), prob.features,
+        found, w_i, y = i_projection(np.column_stack((held_margins, col)), prob.features,
                                       prob.log_q, epsilon, opts, met)
         messages.append(f"constraint {j}: {found}")
         if found == "reached":
@@ -728,6 +475,76 @@ def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions
 # --------------------------------------------------------------------------- solve
 
 
+def _normalise(rs: np.ndarray, cs: np.ndarray, phis: np.ndarray, q: np.ndarray,
+               b: np.ndarray, opts: SolverOptions) -> tuple[_Normalised, np.ndarray]:
+    """The problem in solver units, and the margin tolerance of each bound (std units).
+
+    Rewards and margins in spread units under q, features centred and whitened;
+    magnitudes are divided out before squaring, so no scale overflows.
+    """
+    m = cs.shape[1]
+    r_mag, r_rel = _scaled_spread(rs[:, None], q)
+    r_unit = rs / r_mag[0]
+    r_rel_scale = float(r_rel[0]) if r_rel[0] > 1e-12 else 1.0
+    r_scale = float(r_mag[0]) * r_rel_scale
+    r_max = float(rs.max())
+    if m:
+        c_mag = np.maximum(np.abs(cs).max(axis=0), np.abs(b))
+        c_mag = np.where(c_mag > 0, c_mag, 1.0)
+        margins_unit = cs / c_mag - b / c_mag
+        # spread of C / c_mag under q (_scaled_spread gives it as magnitude x relative)
+        c_mag2, c_rel = _scaled_spread(cs / c_mag, q)
+        fallback = np.maximum(np.abs(margins_unit).max(axis=0), 1e-300)
+        c_rel_scale = np.where(c_rel > 1e-12, c_mag2 * c_rel, fallback)
+        c_scale = c_mag * c_rel_scale
+        margins = margins_unit / c_rel_scale
+        # a bound is met within feasibility_tolerance (raw units), but never more loosely
+        # than 1e-6 std nor more tightly than round-off (1e-9 std)
+        tol_margin = np.clip(opts.feasibility_tolerance / c_scale, 1e-9, 1e-6)
+    else:
+        c_scale, margins, tol_margin = np.zeros(0), np.zeros((q.size, 0)), np.zeros(0)
+    white, phi_hat, back = _whiten_features(phis, q)
+    prob = _Normalised(log_q=np.log(q), q=q, rewards=(r_unit - r_unit.max()) / r_rel_scale,
+                       margins=margins, features=white, r_scale=r_scale, r_max=r_max,
+                       c_scale=c_scale, phi_hat=phi_hat, phi_back=back)
+    return prob, tol_margin
+
+
+def _checked_inputs(rewards: object, constraints: object, epsilon: float,
+                    min_expected: object, features: object | None,
+                    base_weights: object | None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(rewards (N,), constraints (N, m), bounds (m,), features (N, d), q (N,) summing to
+    1) from the caller's arguments; ValueError naming the argument on malformed input."""
+    r = np.asarray(rewards, dtype=float)
+    if r.ndim != 1 or r.size == 0:
+        raise ValueError(f"rewards must be a non-empty 1-D array, got shape {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError("rewards contain NaN or infinite values")
+    n = r.size
+    c = _as_2d("constraints", constraints, n)
+    m = c.shape[1]
+    b_in = np.asarray(min_expected, dtype=float).ravel()
+    if (b_in.size not in ((1, m) if m else (0, 1))) or not np.all(np.isfinite(b_in)):
+        raise ValueError(f"min_expected must be a finite scalar or have {m} entries, "
+                         f"got {min_expected!r}")
+    b = np.broadcast_to(b_in, (m,)).copy() if m else np.zeros(0)
+    phi = np.zeros((n, 0)) if features is None else _as_2d("features", features, n)
+    if not (np.isfinite(epsilon) and epsilon > 0):
+        raise ValueError(f"epsilon must be a positive finite number, got {epsilon!r}")
+    if base_weights is None:
+        q_full = np.full(n, 1.0 / n)
+    else:
+        q_full = np.asarray(base_weights, dtype=float)
+        if q_full.shape != (n,) or not np.all(np.isfinite(q_full)) or np.any(q_full < 0):
+            raise ValueError(f"base_weights must be {n} finite non-negative values")
+        if q_full.sum() <= 0:
+            raise ValueError("base_weights must not all be zero")
+        q_full = q_full / q_full.sum()
+
+    return r, c, b, phi, q_full
+
+
 def solve(
     rewards: object,
     constraints: object,
@@ -757,32 +574,9 @@ def solve(
         CrepsResult (see its docstring). Raises ValueError on malformed input.
     """
     opts = options or SolverOptions()
-    r = np.asarray(rewards, dtype=float)
-    if r.ndim != 1 or r.size == 0:
-        raise ValueError(f"rewards must be a non-empty 1-D array, got shape {r.shape}")
-    if not np.all(np.isfinite(r)):
-        raise ValueError("rewards contain NaN or infinite values")
-    n = r.size
-    c = _as_2d("constraints", constraints, n)
-    m = c.shape[1]
-    b_in = np.asarray(min_expected, dtype=float).ravel()
-    if (b_in.size not in ((1, m) if m else (0, 1))) or not np.all(np.isfinite(b_in)):
-        raise ValueError(f"min_expected must be a finite scalar or have {m} entries, "
-                         f"got {min_expected!r}")
-    b = np.broadcast_to(b_in, (m,)).copy() if m else np.zeros(0)
-    phi = np.zeros((n, 0)) if features is None else _as_2d("features", features, n)
-    if not (np.isfinite(epsilon) and epsilon > 0):
-        raise ValueError(f"epsilon must be a positive finite number, got {epsilon!r}")
-    if base_weights is None:
-        q_full = np.full(n, 1.0 / n)
-    else:
-        q_full = np.asarray(base_weights, dtype=float)
-        if q_full.shape != (n,) or not np.all(np.isfinite(q_full)) or np.any(q_full < 0):
-            raise ValueError(f"base_weights must be {n} finite non-negative values")
-        if q_full.sum() <= 0:
-            raise ValueError("base_weights must not all be zero")
-        q_full = q_full / q_full.sum()
-
+    r, c, b, phi, q_full = _checked_inputs(rewards, constraints, epsilon, min_expected,
+                                           features, base_weights)
+    n, m = c.shape
     support = q_full > 0
     q = q_full[support] / q_full[support].sum()
     # column-major: every column-wise reduction and broadcast below runs along memory
@@ -791,7 +585,7 @@ def solve(
     prior_c = q @ cs
 
     def finish(w_support: np.ndarray, *, eta: float, gamma: np.ndarray, theta: np.ndarray,
-               feasible: bool, status: str, message: str, iterations: int,
+               feasible: bool, status: UpdateStatus, message: str, iterations: int,
                best_margin: float | None, dual_value: float, extra: dict) -> CrepsResult:
         w = np.zeros(n)
         w[support] = w_support
@@ -809,35 +603,14 @@ def solve(
     if q.size == 1:
         ok = bool(np.all(cs[0] >= b - opts.feasibility_tolerance))
         return finish(np.ones(1), eta=np.inf, gamma=np.zeros(m), theta=np.zeros(d),
-                      feasible=ok, status="single_sample" if ok else "infeasible",
+                      feasible=ok,
+                      status=UpdateStatus.SINGLE_SAMPLE if ok else UpdateStatus.INFEASIBLE,
                       message="one sample: the only distribution is the sample itself",
                       iterations=0, best_margin=None, dual_value=float("nan"), extra={})
 
-    # ---- normalise: rewards and margins in spread units, features whitened (no overflow)
-    r_mag, r_rel = _scaled_spread(rs[:, None], q)
-    r_unit = rs / r_mag[0]
-    r_rel_scale = float(r_rel[0]) if r_rel[0] > 1e-12 else 1.0
-    r_scale = float(r_mag[0]) * r_rel_scale
-    r_max = float(rs.max())
-    if m:
-        c_mag = np.maximum(np.abs(cs).max(axis=0), np.abs(b))
-        c_mag = np.where(c_mag > 0, c_mag, 1.0)
-        margins_unit = cs / c_mag - b / c_mag
-        # spread of C / c_mag under q (_scaled_spread gives it as magnitude x relative)
-        c_mag2, c_rel = _scaled_spread(cs / c_mag, q)
-        fallback = np.maximum(np.abs(margins_unit).max(axis=0), 1e-300)
-        c_rel_scale = np.where(c_rel > 1e-12, c_mag2 * c_rel, fallback)
-        c_scale = c_mag * c_rel_scale
-        margins = margins_unit / c_rel_scale
-        # a bound is met within feasibility_tolerance (raw units), but never more loosely
-        # than 1e-6 std nor more tightly than round-off (1e-9 std)
-        tol_margin = np.clip(opts.feasibility_tolerance / c_scale, 1e-9, 1e-6)
-    else:
-        c_scale, margins, tol_margin = np.zeros(0), np.zeros((q.size, 0)), np.zeros(0)
-    white, phi_hat, back = _whiten_features(phis, q)
-    prob = _Normalised(log_q=np.log(q), q=q, rewards=(r_unit - r_unit.max()) / r_rel_scale,
-                       margins=margins, features=white, r_scale=r_scale, r_max=r_max,
-                       c_scale=c_scale, phi_hat=phi_hat, phi_back=back)
+    prob, tol_margin = _normalise(rs, cs, phis, q, b, opts)
+    r_scale, r_max, c_scale, back, white = (prob.r_scale, prob.r_max, prob.c_scale,
+                                            prob.phi_back, prob.features)
     tol_feature = 1e-6  # whitened units: 1e-6 of the features' spread
 
     def valid(w: np.ndarray, check_bounds: bool = True) -> bool:
@@ -857,7 +630,7 @@ def solve(
     if m and np.any(q @ prob.margins < -tol_margin):
         order = _priority_order(opts.priority, m)
         # the usual case first: every bound reachable at once (one least-KL solve)
-        found, w_i, y = _i_projection(prob.margins, prob.features, prob.log_q, epsilon, opts,
+        found, w_i, y = i_projection(prob.margins, prob.features, prob.log_q, epsilon, opts,
                                       valid)
         if found == "reached":
             phase1 = _Phase1(w_i, 1.0, y[:m], y[m:], np.zeros(m), [], 0,
@@ -872,7 +645,7 @@ def solve(
             kept = [j for j in range(m) if j not in phase1.unreachable]
             return finish(
                 phase1.w, eta=phase1.eta, gamma=phase1.gamma / c_scale,
-                theta=back @ phase1.theta, feasible=False, status="infeasible",
+                theta=back @ phase1.theta, feasible=False, status=UpdateStatus.INFEASIBLE,
                 message=(f"no reweighting within KL <= {epsilon:g} meets every bound; "
                          f"kept bounds {kept}, pushed {phase1.unreachable} as far as the "
                          f"trust region allows (worst margin {best_margin:.4g} std)"),
@@ -896,21 +669,22 @@ def solve(
             eta, dual = r_scale * answer.eta, float(r_scale * answer.dual + r_max)
         return finish(answer.w, eta=eta, gamma=raw_gamma(answer.gamma),
                       theta=r_scale * (back @ answer.theta), feasible=True,
-                      status=answer.status, message=answer.message, iterations=iterations,
+                      status=UpdateStatus(answer.status), message=answer.message,
+                      iterations=iterations,
                       best_margin=best_margin, dual_value=dual, extra=extra)
     if phase1 is not None:
         # Feasible but the reward optimum was not found (the bounds are reachable only at
         # the edge of the KL ball, or the solver stalled): the phase-1 distribution meets
         # every bound and is the safe answer.
         return finish(phase1.w, eta=phase1.eta, gamma=phase1.gamma / c_scale,
-                      theta=back @ phase1.theta, feasible=True, status="boundary",
+                      theta=back @ phase1.theta, feasible=True, status=UpdateStatus.BOUNDARY,
                       message="reward optimum not found within the bounds; returned the "
                               "phase-1 distribution, which meets them",
                       iterations=iterations, best_margin=best_margin,
                       dual_value=float("nan"), extra=extra)
     # q itself meets every bound: staying put is always a valid answer
     return finish(q.copy(), eta=np.inf, gamma=np.zeros(m), theta=np.zeros(d),
-                  feasible=True, status="prior",
+                  feasible=True, status=UpdateStatus.PRIOR,
                   message=f"solver did not converge ({solver_message}); kept the prior "
                           "weights, which meet the bounds",
                   iterations=iterations, best_margin=None, dual_value=float("nan"),

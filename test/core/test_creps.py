@@ -11,10 +11,10 @@ from hypothesis import strategies as st
 
 from creps_ros.core.creps import (
     SolverOptions,
-    _perspective_lse,
     dual_value_and_grad,
     solve,
 )
+from creps_ros.core.dual import perspective_lse
 from test.core.oracle import ORACLE_TOL, lexicographic_constraints, solve_primal
 
 KL_TOL = 1e-6
@@ -91,14 +91,14 @@ def test_solver_hessian_matches_finite_differences(seed):
     x0 = np.array([0.9, 0.2, -0.3, 0.5])
 
     def grad(x):
-        return _perspective_lse(x[0], x[1:], a0, basis, log_q, 0.2)[1]
+        return perspective_lse(x[0], x[1:], a0, basis, log_q, 0.2)[1]
 
-    hess = _perspective_lse(x0[0], x0[1:], a0, basis, log_q, 0.2)[2]
+    hess = perspective_lse(x0[0], x0[1:], a0, basis, log_q, 0.2)[2]
     h = 1e-6
     fd = np.array([(grad(x0 + h * e) - grad(x0 - h * e)) / (2 * h) for e in np.eye(4)])
     np.testing.assert_allclose(hess, fd.T, rtol=1e-5, atol=1e-7)
     # value/gradient of the solver's function agree with the paper's dual
-    v, g, _, _ = _perspective_lse(x0[0], x0[1:], a0, basis, log_q, 0.2)
+    v, g, _, _ = perspective_lse(x0[0], x0[1:], a0, basis, log_q, 0.2)
     v2, de, dy, _ = dual_value_and_grad(
         x0[0], x0[1:], np.zeros(0), a0, basis, np.zeros(k), np.zeros((n, 0)), 0.2, log_q
     )

@@ -31,16 +31,16 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "creps_demo = creps_ros.demo_graph:main",
-            "creps_learn = creps_ros.demo:main",
-            "creps_launch = creps_ros.launch_runner:main",
+            "creps_demo = creps_ros.bringup.demo:main",
+            "creps_learn = creps_ros.cli.learn:main",
+            "creps_launch = creps_ros.bringup.runner:main",
             "flipper_controller = creps_ros.nodes.flipper_controller:main",
             "safety_gate = creps_ros.nodes.safety_gate:main",
             "learner = creps_ros.nodes.learner:main",
             "sim_rover = creps_ros.nodes.sim_rover:main",
             "bag_record = creps_ros.nodes.bag_record:main",
             "bag_replay = creps_ros.nodes.bag_replay:main",
-            "bag_tool = creps_ros.bag.tool:main",
+            "bag_tool = creps_ros.cli.bag_tool:main",
         ],
     },
 )

@@ -7,9 +7,9 @@ import sys
 #: Command -> (module with ``main(argv)``, one-line summary).  Modules are imported only
 #: when their command runs, so ``--help`` does not load PyBullet or matplotlib.
 COMMANDS = {
-    "demo": ("creps_ros.demo_graph", "the whole ROS graph on the simulated rover, recorded "
+    "demo": ("creps_ros.bringup.demo", "the whole ROS graph on the simulated rover, recorded "
              "(make demo)"),
-    "learn": ("creps_ros.demo", "CREPS learning run in the rover simulator, no ROS"),
+    "learn": ("creps_ros.cli.learn", "CREPS learning run in the rover simulator, no ROS"),
     "rollout": ("creps_ros.cli.rollout", "roll out one flipper policy, print the result as JSON"),
     "render": ("creps_ros.cli.render", "render a rollout headless to a PNG contact sheet or GIF"),
 }

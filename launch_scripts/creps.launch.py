@@ -1,7 +1,7 @@
 """ROS 2 launch file: ``ros2 launch creps_ros creps.launch.py profile:=rover|demo``.
 
-The graph (nodes, parameter files, sim time) comes from ``creps_ros.graph``, the
-same definition the pip-environment runner (``python -m creps_ros.launch_runner``)
+The graph (nodes, parameter files, sim time) comes from ``creps_ros.bringup.graph``, the
+same definition the pip-environment runner (``python -m creps_ros.bringup.runner``)
 uses, so the two cannot drift apart. Arguments: ``profile`` (rover | demo),
 ``key_file`` (HMAC key shared by the safety gate and the flipper controller; the
 demo generates one under ``run_dir`` when empty), ``run_dir`` (learner state).
@@ -14,9 +14,9 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from creps_ros.graph import graph
-from creps_ros.launch_runner import prepare_key
-from creps_ros.resources import share_directory
+from creps_ros.bringup.graph import graph
+from creps_ros.bringup.runner import prepare_key
+from creps_ros.common.resources import share_directory
 
 
 def _nodes(context):

@@ -1,4 +1,4 @@
-"""creps_ros.wire: bounded JSON and value checks raise InputError for any bad input."""
+"""creps_ros.common.wire: bounded JSON and value checks raise InputError for any bad input."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from creps_ros.wire import (
+from creps_ros.common.wire import (
     InputError,
     finite_vector,
     parse_json,

@@ -16,21 +16,7 @@ import argparse
 
 import numpy as np
 
-from creps_ros.core.creps import solve
-from creps_ros.core.gaussian import LinearGaussianPolicy
-from creps_ros.core.problems import paper_toy
-
-
-def run_seed(seed: int, epsilon: float, n: int = 1000, min_safety: float = 0.6) -> dict:
-    rng = np.random.default_rng(seed)
-    omega, reward, safe = paper_toy(n, rng)
-    res = solve(reward, safe, epsilon=epsilon, min_expected=min_safety)
-    prior = LinearGaussianPolicy(np.array([0.3]), np.array([[0.3]]))
-    refit = prior.fit(omega[:, None], res.weights)
-    fresh = refit.sample(np.random.default_rng(seed + 10_000), n=100_000)[:, 0]
-    return {"feasible": res.feasible, "reweighted": float(res.expected_constraints[0]),
-            "fresh": float(np.mean(fresh > 0.5)), "kl": res.kl, "mean": float(refit.mean()[0]),
-            "var": float(refit.cov[0, 0])}
+from creps_ros.core.problems import paper_toy_update
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -41,7 +27,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{'epsilon':>7} {'feasible':>9} {'reweighted safety':>18} {'fresh-sample safety':>20} "
           f"{'max KL':>7} {'refit mean/var':>15}")
     for eps in (0.1, 0.15, 0.2):
-        rows = [run_seed(s, eps) for s in range(args.seeds)]
+        rows = [paper_toy_update(s, eps) for s in range(args.seeds)]
         feas = [r for r in rows if r["feasible"]]
         rw = np.array([r["reweighted"] for r in rows])
         fr = np.array([r["fresh"] for r in rows])

@@ -1,2 +1,2 @@
 """Command-line tools behind ``python -m creps_ros rollout|render`` (the demo lives in
-``creps_ros.demo``)."""
+``creps_ros.cli.learn``)."""

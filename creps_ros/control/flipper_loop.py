@@ -16,7 +16,7 @@ lives here, so it is tested without DDS:
 
 Inputs are outside data and no input raises: an IMU or odometry value that is not
 finite, or whose quaternion is not a rotation (``|norm^2 - 1| > 0.1``: zero, huge;
-within it, normalised), is refused (:func:`creps_ros.wire.unit_quaternion`) and
+within it, normalised), is refused (:func:`creps_ros.common.wire.unit_quaternion`) and
 reported as a reason until a good one arrives; a certificate that does not verify,
 for whatever reason, leaves the previous policy (:meth:`offer_certificate`).
 
@@ -54,12 +54,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from creps_ros.common.wire import InputError, finite_vector, unit_quaternion
 from creps_ros.control.map_worker import LocalMap, MapBackend
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS, LinearFlipperPolicy
 from creps_ros.perception.frames import Pose, compose_poses, quaternion_from_euler
 from creps_ros.perception.terrain_map import TerrainMapConfig
 from creps_ros.safety.certificate import Certificate, CertificateError, CertificateVerifier
-from creps_ros.wire import InputError, finite_vector, unit_quaternion
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,6 @@ import tempfile
 from os import PathLike
 from typing import TYPE_CHECKING, Any
 
-from creps_ros.core.upper_policy import UpperLevelPolicy
-
 if TYPE_CHECKING:
     from collections.abc import Callable
 
@@ -34,9 +32,6 @@ __all__ = [
     "KINDS",
     "VERSION",
     "PolicyFormatError",
-    "UpperLevelPolicy",
-    "load_policy",
-    "policy_from_dict",
     "read_policy_file",
     "write_policy_file",
 ]
@@ -130,25 +125,3 @@ def read_policy_file(path: str | PathLike[str]) -> dict[str, Any]:
             raise PolicyFormatError(f"{os.fspath(path)}: not UTF-8 text: {exc}") from None
     check_header(data)
     return data
-
-
-def policy_from_dict(data: dict[str, Any]) -> UpperLevelPolicy:
-    """Build whichever policy class the document's ``kind`` names."""
-    kind = check_header(data)
-    # Imported here: the policy modules import this one.
-    if kind == KIND_LINEAR_GAUSSIAN:
-        from creps_ros.core.gaussian import LinearGaussianPolicy
-
-        return LinearGaussianPolicy.from_dict(data)
-    from creps_ros.core.importance import ImportanceSamplingPolicy
-
-    return ImportanceSamplingPolicy.from_dict(data)
-
-
-def load_policy(path: str | PathLike[str]) -> UpperLevelPolicy:
-    """Load a policy file of any known kind."""
-    data = read_policy_file(path)
-    try:
-        return policy_from_dict(data)
-    except PolicyFormatError as exc:
-        raise PolicyFormatError(f"{os.fspath(path)}: {exc}") from exc

@@ -16,6 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from creps_ros.core.creps import solve
+from creps_ros.core.gaussian import LinearGaussianPolicy
+
 
 def paper_toy(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Samples of the paper's toy example: (omega (n,), reward (n,), safety (n,))."""
@@ -64,3 +67,17 @@ class SafeRegionProblem:
         reward = np.exp(-dist2 / (2 * self.width**2)) + self.noise * rng.normal(size=len(omegas))
         within = np.all(np.abs(omegas) <= self.limit, axis=1).astype(float)
         return reward, np.stack([self.safe(omegas), within], axis=1)
+
+
+def paper_toy_update(seed: int, epsilon: float, n: int = 1000, min_safety: float = 0.6) -> dict:
+    """One CREPS update on the paper's toy example (Fig. 2): feasible?, the reweighted
+    safety, the safety of fresh samples from the refitted Gaussian, KL, mean, variance."""
+    rng = np.random.default_rng(seed)
+    omega, reward, safe = paper_toy(n, rng)
+    res = solve(reward, safe, epsilon=epsilon, min_expected=min_safety)
+    prior = LinearGaussianPolicy(np.array([0.3]), np.array([[0.3]]))
+    refit = prior.fit(omega[:, None], res.weights)
+    fresh = refit.sample(np.random.default_rng(seed + 10_000), n=100_000)[:, 0]
+    return {"feasible": res.feasible, "reweighted": float(res.expected_constraints[0]),
+            "fresh": float(np.mean(fresh > 0.5)), "kl": res.kl, "mean": float(refit.mean()[0]),
+            "var": float(refit.cov[0, 0])}

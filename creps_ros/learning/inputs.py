@@ -3,9 +3,9 @@
 Two JSON strings reach the learner from outside: the flipper controller's
 ``active_policy`` (which certified candidate runs, with its omega: recorded with
 every real episode) and the robot's ``unsafe_events``. Both are parsed by
-:func:`creps_ros.wire.parse_json` (size capped before parsing, depth and integer
+:func:`creps_ros.common.wire.parse_json` (size capped before parsing, depth and integer
 size bounded) and shape-checked; each function returns a valid value or raises
-:class:`~creps_ros.wire.InputError`, never anything else.
+:class:`~creps_ros.common.wire.InputError`, never anything else.
 """
 
 from __future__ import annotations
@@ -13,8 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from creps_ros.core.flipper_policy import N_PARAMS
-from creps_ros.wire import (
+from creps_ros.common.wire import (
     InputError,
     bounded_str,
     finite_float,
@@ -22,6 +21,7 @@ from creps_ros.wire import (
     parse_json,
     require_object,
 )
+from creps_ros.core.flipper_policy import N_PARAMS
 
 #: longest ``active_policy`` message accepted [bytes]; the controller's are ~250 B
 MAX_ACTIVE_POLICY_BYTES = 4096

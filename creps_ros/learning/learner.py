@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from creps_ros.core.creps import solve
-from creps_ros.core.policy_io import load_policy
+from creps_ros.core.policies import load_policy
 from creps_ros.core.search import (
     BatchRollout,
     ConstrainedREPS,

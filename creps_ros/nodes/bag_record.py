@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import importlib
 import re
 import sys
 from functools import partial
@@ -33,11 +32,17 @@ import rclpy
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from creps_ros.bag.errors import BagError
-from creps_ros.bag.qos import adapted, make_profile
 from creps_ros.bag.writer import BagWriter
+from creps_ros.nodes.bag_common import (
+    check_topic_name,
+    message_class,
+    one_line,
+    profile_of,
+    rclpy_qos,
+    split_ros_args,
+)
 from creps_ros.nodes.params import ParamSpec, declare
 
 PARAMS = [
@@ -54,78 +59,6 @@ PARAMS = [
     ParamSpec("status_period", 10.0, "period of the progress log line [s] (0: never)",
               0.0, 3600.0),
 ]
-
-
-def message_class(type_name: str):
-    """``pkg/msg/Type`` -> the Python message class, or ImportError/ValueError."""
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3 or not all(parts):
-        raise ValueError(f"not a message type name: {type_name!r}")
-    module = importlib.import_module(f"{parts[0]}.{parts[1]}")
-    try:
-        return getattr(module, parts[2])
-    except AttributeError:
-        raise ImportError(f"{parts[0]}.{parts[1]} has no {parts[2]}") from None
-
-
-def profile_of(qos) -> dict:
-    """rclpy QoSProfile (as offered by a publisher) -> rosbag2 profile dict."""
-    return make_profile(int(qos.history), int(qos.depth), int(qos.reliability),
-                        int(qos.durability), qos.deadline.nanoseconds,
-                        qos.lifespan.nanoseconds, int(qos.liveliness),
-                        qos.liveliness_lease_duration.nanoseconds,
-                        qos.avoid_ros_namespace_conventions)
-
-
-def subscription_qos(profiles: list[dict], depth: int) -> QoSProfile:
-    a = adapted(profiles, depth)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=a["depth"],
-        reliability=(ReliabilityPolicy.RELIABLE if a["reliability"] == "reliable"
-                     else ReliabilityPolicy.BEST_EFFORT),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if a["durability"] == "transient_local"
-                    else DurabilityPolicy.VOLATILE))
-
-
-def split_ros_args(argv: list[str]) -> tuple[list[str], list[str]]:
-    """argv -> (our arguments, [argv0] + the ``--ros-args ... [--]`` sections for rclpy).
-
-    Done by hand because rclpy would also take ``OLD:=NEW`` outside ``--ros-args`` (the
-    deprecated remapping syntax), which is what ``bag_replay --remap`` looks like."""
-    ours: list[str] = []
-    ros: list[str] = argv[:1]
-    inside = False
-    for a in argv[1:]:
-        if a == "--ros-args":
-            inside = True
-            ros.append(a)
-        elif inside and a == "--":
-            inside = False
-        elif inside:
-            ros.append(a)
-        else:
-            ours.append(a)
-    return ours, ros
-
-
-def one_line(exc: BaseException) -> str:
-    """rclpy's name errors draw a caret diagram over several lines; keep the first."""
-    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-    return lines[0].rstrip(":") if lines else type(exc).__name__
-
-
-def check_topic_name(name: str) -> str:
-    """ValueError with a one-line reason unless ``name`` is a valid (relative or absolute)
-    topic name."""
-    from rclpy.validate_topic_name import validate_topic_name
-
-    try:
-        validate_topic_name(name)
-    except NameValidationException as exc:
-        raise ValueError(f"invalid topic name {name!r}: {one_line(exc)}") from None
-    return name
 
 
 def is_hidden(topic: str) -> bool:
@@ -227,7 +160,7 @@ class BagRecorder(Node):
             handle = self.bag.add_topic(topic, type_name, profiles,
                                         type_hash=type_hash if type_hash.startswith("RIHS")
                                         else None)
-            qos = subscription_qos(profiles, self.p["qos_depth"])
+            qos = rclpy_qos(profiles, self.p["qos_depth"])
             self.subs[topic] = self.create_subscription(
                 cls, topic, partial(self.on_message, handle), qos, raw=True)
             self.get_logger().info(

@@ -30,12 +30,17 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 
 from creps_ros.bag.errors import BagError
-from creps_ros.bag.qos import adapted
 from creps_ros.bag.reader import BagReader
-from creps_ros.nodes.bag_record import check_topic_name, message_class, one_line, split_ros_args
+from creps_ros.nodes.bag_common import (
+    check_topic_name,
+    message_class,
+    one_line,
+    rclpy_qos,
+    split_ros_args,
+)
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -81,13 +86,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 def publisher_qos(profiles: list[dict], depth_override: int) -> QoSProfile:
     depth = depth_override or max([10] + [p["depth"] for p in profiles
                                           if p["history"] == "keep_last"])
-    a = adapted(profiles, depth)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=a["depth"],
-        reliability=(ReliabilityPolicy.RELIABLE if a["reliability"] == "reliable"
-                     else ReliabilityPolicy.BEST_EFFORT),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if a["durability"] == "transient_local"
-                    else DurabilityPolicy.VOLATILE))
+    return rclpy_qos(profiles, depth)
 
 
 def log(text: str) -> None:

@@ -6,7 +6,7 @@ has float32 x/y/z fields (extra fields, padding, big-endian).
 
 Messages come from anyone on the domain: :func:`cloud_to_points` and
 :func:`odometry_xy_yaw` return a valid value or raise
-:class:`creps_ros.wire.InputError`, never anything else.
+:class:`creps_ros.common.wire.InputError`, never anything else.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
-from creps_ros.wire import InputError, finite_vector, unit_quaternion
+from creps_ros.common.wire import InputError, finite_vector, unit_quaternion
 
 _DTYPES = {
     PointField.INT8: "i1", PointField.UINT8: "u1", PointField.INT16: "i2",
@@ -45,7 +45,7 @@ def points_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
 
 def cloud_to_points(msg: PointCloud2) -> np.ndarray:
     """PointCloud2 -> (N, 3) float64 array (N may be 0; points may be non-finite);
-    :class:`~creps_ros.wire.InputError` for a cloud whose layout does not hold up."""
+    :class:`~creps_ros.common.wire.InputError` for a cloud whose layout does not hold up."""
     names = {f.name: f for f in msg.fields}
     if not all(n in names for n in "xyz"):
         raise InputError(f"point cloud lacks x/y/z fields (has {sorted(names)[:8]})")
@@ -90,7 +90,7 @@ def cloud_to_points(msg: PointCloud2) -> np.ndarray:
 def odometry_xy_yaw(position: tuple[float, float, float],
                     quaternion_xyzw: tuple[float, float, float, float]
                     ) -> tuple[float, float, float]:
-    """A planar pose (x, y, yaw) from an odometry pose; :class:`~creps_ros.wire.InputError`
+    """A planar pose (x, y, yaw) from an odometry pose; :class:`~creps_ros.common.wire.InputError`
     for a non-finite position or a quaternion that is not a rotation."""
     x, y, _ = finite_vector(position, 3, "odometry position")
     return x, y, yaw_from_quaternion(*unit_quaternion(quaternion_xyzw, "odometry orientation"))

@@ -65,6 +65,7 @@ from sensor_msgs.msg import Imu, PointCloud2
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
+from creps_ros.common.wire import InputError
 from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig
 from creps_ros.control.map_worker import MapWorker
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS
@@ -73,7 +74,6 @@ from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
 from creps_ros.safety.certificate import CertificateVerifier, KeyFileError, load_key
-from creps_ros.wire import InputError
 
 #: seconds a thread may hold the GIL while another waits (CPython default 0.005): bounds
 #: how long main-thread Python (the scan handling around the octomap insert) delays the

@@ -50,6 +50,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from creps_ros.common.wire import InputError
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.importance import ImportanceSamplingPolicy
 from creps_ros.core.search import CrepsSettings
@@ -59,7 +60,6 @@ from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
-from creps_ros.wire import InputError
 
 #: minimum time between two log lines about refused input of one kind [s]
 WARN_PERIOD = 5.0
@@ -372,7 +372,7 @@ class LearnerNode(Node):
         return resp
 
     def _sim_phase(self) -> None:
-        from creps_ros.sim.gate_evaluator import CautiousEvaluator
+        from creps_ros.safety.evaluator import CautiousEvaluator
 
         try:
             with CautiousEvaluator(obstacle=self.p["sim_obstacle"], executor="process",

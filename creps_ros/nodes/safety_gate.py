@@ -71,7 +71,7 @@ class SafetyGateNode(Node):
         if not p["key_file"]:
             raise ValueError("parameter key_file is required")
         key = load_key(p["key_file"])
-        from creps_ros.sim.gate_evaluator import CautiousEvaluator
+        from creps_ros.safety.evaluator import CautiousEvaluator
 
         self.evaluator = CautiousEvaluator(
             config_path=p["sim_config"] or None, obstacle=p["obstacle"],

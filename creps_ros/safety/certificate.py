@@ -18,7 +18,7 @@ share (ROS time, sim time included), passed in explicitly.
 Anyone may publish a string there, so :meth:`CertificateVerifier.verify` raises
 :class:`CertificateError` for *every* input it does not accept and nothing else:
 text over :data:`MAX_CERTIFICATE_BYTES` is refused before parsing, the JSON is
-read by :func:`creps_ros.wire.parse_json` (depth and integer size bounded), the
+read by :func:`creps_ros.common.wire.parse_json` (depth and integer size bounded), the
 MAC must be 64 lowercase hex digits, and the payload's fields are type-checked.
 """
 
@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from creps_ros.common.wire import InputError, bounded_str, parse_json, require_object
 from creps_ros.core.flipper_policy import N_PARAMS, validate_omega
-from creps_ros.wire import InputError, bounded_str, parse_json, require_object
 
 FORMAT = "creps_ros.certificate"
 VERSION = 1

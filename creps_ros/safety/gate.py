@@ -8,7 +8,7 @@ executor stays responsive while a verdict is being computed.
 
 A candidate is outside data: :func:`parse_candidate` refuses text over
 :data:`MAX_CANDIDATE_BYTES` before parsing and raises
-:class:`~creps_ros.wire.InputError` for anything else it does not accept, so
+:class:`~creps_ros.common.wire.InputError` for anything else it does not accept, so
 :meth:`SafetyGate.submit` answers every message with a verdict and never raises.
 """
 
@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from creps_ros.common.wire import InputError, bounded_str, finite_vector, parse_json, require_object
 from creps_ros.core.flipper_policy import N_PARAMS
 from creps_ros.safety.certificate import issue
-from creps_ros.wire import InputError, bounded_str, finite_vector, parse_json, require_object
 
 #: longest candidate accepted [bytes]; the learner's are ~150 B
 MAX_CANDIDATE_BYTES = 4096
@@ -71,7 +71,7 @@ class GateVerdict:
 
 def parse_candidate(text: object) -> tuple[str, np.ndarray]:
     """``{"candidate_id": str, "omega": [6 finite numbers]}`` -> (id, omega), or
-    :class:`~creps_ros.wire.InputError` for any other input."""
+    :class:`~creps_ros.common.wire.InputError` for any other input."""
     doc = require_object(parse_json(text, max_bytes=MAX_CANDIDATE_BYTES, what="candidate"),
                          ("candidate_id", "omega"), "candidate")
     cid = bounded_str(doc["candidate_id"], "candidate_id")

@@ -150,7 +150,7 @@ def test_sigkill_then_reindex_loses_at_most_the_last_chunk(tmp_path):
         driver.close()
     assert rec.returncode == -signal.SIGKILL
 
-    res = run_cli("creps_ros.bag.tool", "reindex", bag_dir)
+    res = run_cli("creps_ros.cli.bag_tool", "reindex", bag_dir)
     assert res.returncode == 0, res.stderr
     with AnyReader([bag_dir]) as reader:
         frames = [reader.deserialize(raw, c.msgtype).header.frame_id
@@ -277,7 +277,7 @@ def test_record_all_with_exclude_and_late_topics_then_split(tmp_path):
         code = stop(rec, signal.SIGTERM)
     log = (tmp_path / "rec.log").read_text()
     assert code == 0 and "Traceback" not in log, log
-    info = run_cli("creps_ros.bag.tool", "info", bag_dir, "--json")
+    info = run_cli("creps_ros.cli.bag_tool", "info", bag_dir, "--json")
     assert info.returncode == 0, info.stderr
     doc = json.loads(info.stdout)
     counts = {t["name"]: t["count"] for t in doc["topics"]}

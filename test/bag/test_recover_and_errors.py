@@ -69,12 +69,12 @@ def test_reindex_recovers_all_complete_chunks(tmp_path):
 
 def test_bag_tool_reindex_and_info_on_a_killed_bag(tmp_path):
     dead, n_good = killed_bag(tmp_path)
-    info = run_cli("creps_ros.bag.tool", "info", dead)
+    info = run_cli("creps_ros.cli.bag_tool", "info", dead)
     assert info.returncode == 0 and "unfinished" in info.stdout, info.stderr
-    res = run_cli("creps_ros.bag.tool", "reindex", dead)
+    res = run_cli("creps_ros.cli.bag_tool", "reindex", dead)
     assert res.returncode == 0, res.stderr
     assert "rewritten" in res.stdout and f"{n_good} messages" in res.stdout
-    check = run_cli("creps_ros.bag.tool", "check", dead)
+    check = run_cli("creps_ros.cli.bag_tool", "check", dead)
     assert check.returncode == 0 and f"ok: {n_good} messages" in check.stdout
 
 
@@ -90,7 +90,7 @@ def test_truncated_file_is_a_one_line_error(sample):
     size = f.stat().st_size
     with open(f, "r+b") as fh:
         fh.truncate(size // 2)
-    for module, args in (("creps_ros.bag.tool", ["check", d]),
+    for module, args in (("creps_ros.cli.bag_tool", ["check", d]),
                          ("creps_ros.nodes.bag_replay", [d])):
         line = one_line_error(run_cli(module, *args))
         assert "s_0.mcap" in line and f"offset {size // 2}" in line and "truncated" in line
@@ -105,7 +105,7 @@ def test_corrupt_chunk_is_a_one_line_error_and_reindex_skips_it(sample):
     with open(f, "r+b") as fh:
         fh.seek(bad.chunk_start_offset + 9 + 40 + 4 + bad.compressed_size // 2)
         fh.write(b"\xde\xad\xbe\xef" * 8)
-    for module, args in (("creps_ros.bag.tool", ["check", d]),
+    for module, args in (("creps_ros.cli.bag_tool", ["check", d]),
                          ("creps_ros.nodes.bag_replay", [d, "--rate", "1000"])):
         line = one_line_error(run_cli(module, *args))
         assert "s_0.mcap" in line and f"offset {bad.chunk_start_offset}" in line
@@ -143,7 +143,7 @@ def test_unreadable_bags_are_one_line_errors(sample, damage):
                                                          "storage_identifier: sqlite3")
         (d / "metadata.yaml").write_text(text)
         expect = "sqlite3"
-    for module, args in (("creps_ros.bag.tool", ["info", target]),
+    for module, args in (("creps_ros.cli.bag_tool", ["info", target]),
                          ("creps_ros.nodes.bag_replay", [target])):
         line = one_line_error(run_cli(module, *args))
         assert expect in line, line

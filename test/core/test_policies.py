@@ -15,13 +15,8 @@ from scipy.stats import multivariate_normal
 
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.importance import ImportanceSamplingPolicy, silverman_factor
-from creps_ros.core.policy_io import (
-    FORMAT,
-    VERSION,
-    PolicyFormatError,
-    load_policy,
-    policy_from_dict,
-)
+from creps_ros.core.policies import load_policy, policy_from_dict
+from creps_ros.core.policy_io import FORMAT, VERSION, PolicyFormatError
 from creps_ros.core.upper_policy import UpperLevelPolicy
 
 MEAN3 = np.array([1.0, -2.0, 0.5])

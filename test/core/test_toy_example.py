@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from creps_ros.bench.toy_example import run_seed
 from creps_ros.core.creps import solve
-from creps_ros.core.problems import paper_toy
+from creps_ros.core.problems import paper_toy, paper_toy_update
 
 SEEDS = range(40)
 
@@ -55,7 +54,7 @@ def test_epsilon_01_is_infeasible_for_most_seeds():
 def test_fresh_samples_from_refit_gaussian_are_less_safe_than_the_weights():
     """The dual promises 0.6 on the reweighted samples; the refit Gaussian cannot follow
     the sharp edge at 0.5, so its fresh samples are about 0.1 less safe (see README)."""
-    rows = [run_seed(s, 0.15) for s in range(10)]
+    rows = [paper_toy_update(s, 0.15) for s in range(10)]
     reweighted = np.mean([r["reweighted"] for r in rows])
     fresh = np.mean([r["fresh"] for r in rows])
     assert reweighted >= 0.59

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from creps_ros.common.wire import InputError
 from creps_ros.learning.inputs import ActivePolicy, parse_active_policy, parse_unsafe_event
-from creps_ros.wire import InputError
 from test.fuzz import FUZZ, hostile_texts, mutations
 
 ACTIVE = {"candidate_id": "it0-c3", "omega": [0.5, 2.0, 0.3, 0.0, 0.0, -0.2],

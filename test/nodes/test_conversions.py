@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
+from creps_ros.common.wire import InputError
 from creps_ros.nodes.conversions import (
     cloud_to_points,
     odometry_xy_yaw,
@@ -18,7 +19,6 @@ from creps_ros.nodes.conversions import (
     points_to_cloud,
     yaw_from_quaternion,
 )
-from creps_ros.wire import InputError
 from test.fuzz import FUZZ
 
 

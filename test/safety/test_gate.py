@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from creps_ros.common.wire import InputError
 from creps_ros.safety.certificate import CertificateVerifier
 from creps_ros.safety.gate import Evaluation, SafetyGate, _best_effort_id, parse_candidate
-from creps_ros.wire import InputError
 from test.fuzz import FUZZ, hostile_texts, mutations
 
 KEY = bytes(range(32))

@@ -13,8 +13,8 @@ import time
 import pytest
 
 from creps_ros.safety.certificate import CertificateVerifier
+from creps_ros.safety.evaluator import CautiousEvaluator
 from creps_ros.safety.gate import GateVerdict, SafetyGate
-from creps_ros.sim.gate_evaluator import CautiousEvaluator
 
 pytestmark = pytest.mark.slow
 

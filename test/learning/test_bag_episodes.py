@@ -11,12 +11,12 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
-from creps_ros.bag.episodes import extract_episodes
 from creps_ros.bag.qos import make_profile
 from creps_ros.bag.writer import BagWriter
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.problems import SafeRegionProblem
 from creps_ros.core.search import CrepsSettings
+from creps_ros.learning.bag_episodes import extract_episodes
 from creps_ros.learning.learner import Learner
 from creps_ros.learning.store import LearnerStore
 from test.bag.helpers import T0, run_cli
@@ -85,7 +85,7 @@ def test_extracted_episodes_update_a_learner_like_live(live_run, tmp_path):
         assert verdict["omega"] == pytest.approx(rec.omega) and verdict["level"] == 0
 
     state = tmp_path / "replayed_state"
-    out = run_cli("creps_ros.bag.tool", "episodes", bag_dir, "--out",
+    out = run_cli("creps_ros.cli.bag_tool", "episodes", bag_dir, "--out",
                   state / "episodes.jsonl", "--source", "real")
     assert out.returncode == 0, out.stderr
     assert "8 episodes, 11 gate verdicts, 8 verdicts attached" in out.stdout
@@ -99,7 +99,7 @@ def test_extracted_episodes_update_a_learner_like_live(live_run, tmp_path):
     np.testing.assert_allclose(summary_off["new_mean"], summary_live["new_mean"])
     assert offline.next_episode_id == 8              # new episodes continue the numbering
 
-    again = run_cli("creps_ros.bag.tool", "episodes", bag_dir, "--out",
+    again = run_cli("creps_ros.cli.bag_tool", "episodes", bag_dir, "--out",
                     state / "episodes.jsonl")
     assert again.returncode == 1 and "already exists" in again.stderr
 
@@ -109,7 +109,7 @@ def test_filters_and_missing_topic(live_run, tmp_path):
     assert [e["episode_id"] for e in extract_episodes(bag_dir, iteration=0).episodes] == \
         list(range(8))
     assert extract_episodes(bag_dir, source="sim").episodes == []
-    res = run_cli("creps_ros.bag.tool", "episodes", bag_dir, "--out", tmp_path / "x.jsonl",
+    res = run_cli("creps_ros.cli.bag_tool", "episodes", bag_dir, "--out", tmp_path / "x.jsonl",
                   "--topic", "/nope")
     assert res.returncode == 1 and "no topic /nope" in res.stderr
     assert "Traceback" not in res.stderr

@@ -13,7 +13,7 @@ PACKAGE = "creps_ros"
 
 def share_directory() -> Path:
     """The directory holding ``config/`` and ``launch_scripts/``."""
-    source_tree = Path(__file__).resolve().parents[1]
+    source_tree = Path(__file__).resolve().parents[2]
     if (source_tree / "config").is_dir() and (source_tree / "package.xml").is_file():
         return source_tree
     try:

@@ -4,7 +4,7 @@
 * ``demo`` — the same plus ``sim_rover``, the embedded simulated robot (sim time).
 
 ``launch_scripts/creps.launch.py`` turns these into ``launch_ros`` Node actions on
-a ROS install; :mod:`creps_ros.launch_runner` starts the same nodes as processes
+a ROS install; :mod:`creps_ros.bringup.runner` starts the same nodes as processes
 from the pip environment, where ``ros2 launch`` does not exist.
 """
 

@@ -24,10 +24,10 @@ import sys
 import time
 from pathlib import Path
 
-from creps_ros.graph import graph
-from creps_ros.graph_client import GraphClient
-from creps_ros.launch_runner import GraphProcesses, prepare_key
-from creps_ros.resources import share_directory
+from creps_ros.bringup.client import GraphClient
+from creps_ros.bringup.graph import graph
+from creps_ros.bringup.runner import GraphProcesses, prepare_key
+from creps_ros.common.resources import share_directory
 
 
 def _plot(updates: list[dict], bound: float, path: Path) -> None:
@@ -197,8 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"simulation-phase learning curves: {out / 'learning_curve.png'}")
     if recorder is not None:
         print(f"bag of the whole run: {bag_dir}\n"
-              f"  inspect:  .venv/bin/python -m creps_ros.bag.tool info {bag_dir}\n"
-              f"  episodes: .venv/bin/python -m creps_ros.bag.tool episodes {bag_dir} "
+              f"  inspect:  .venv/bin/python -m creps_ros.cli.bag_tool info {bag_dir}\n"
+              f"  episodes: .venv/bin/python -m creps_ros.cli.bag_tool episodes {bag_dir} "
               f"--out episodes.jsonl\n"
               f"  replay:   .venv/bin/python -m creps_ros.nodes.bag_replay {bag_dir} --clock\n"
               f"  (on a ROS install: ros2 bag info {bag_dir}; open the .mcap in Foxglove)")

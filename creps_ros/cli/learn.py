@@ -31,11 +31,12 @@ from typing import Any
 
 import numpy as np
 
+from creps_ros.common.resources import config_path
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.importance import ImportanceSamplingPolicy
 from creps_ros.core.problems import SafeRegionProblem
 from creps_ros.core.search import ConstrainedREPS, CrepsSettings, IterationRecord, run
-from creps_ros.core.settings_io import (
+from creps_ros.learning.config import (
     EXECUTOR_KINDS,
     POLICY_KINDS,
     ConfigError,
@@ -44,7 +45,6 @@ from creps_ros.core.settings_io import (
     load_demo_config,
     load_learning_config,
 )
-from creps_ros.resources import config_path
 
 PROBLEMS = ("rover", "builtin")
 

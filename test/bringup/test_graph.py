@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from creps_ros.graph import graph
-from creps_ros.graph_client import GraphClient
-from creps_ros.launch_runner import GraphProcesses, prepare_key
+from creps_ros.bringup.client import GraphClient
+from creps_ros.bringup.graph import graph
+from creps_ros.bringup.runner import GraphProcesses, prepare_key
 from test.nodes.harness import REPO, next_domain_id, node_env
 
 pytestmark = pytest.mark.slow

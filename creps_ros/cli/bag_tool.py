@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
               f"{len(meta.topics)} topics in {len(meta.files)} file(s)")
         return 0
     if args.command == "episodes":
-        from creps_ros.bag.episodes import extract_episodes, write_jsonl
+        from creps_ros.learning.bag_episodes import extract_episodes, write_jsonl
 
         res = extract_episodes(args.bag, args.topic, args.verdict_topic, args.source,
                                args.iteration)

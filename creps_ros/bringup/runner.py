@@ -1,10 +1,10 @@
 """Start a node graph from the pip environment (no ``ros2 launch`` there).
 
-    python -m creps_ros.launch_runner demo  [--run-dir out/run] [--key-file K]
-    python -m creps_ros.launch_runner rover --key-file /etc/creps_ros/gate.key
+    python -m creps_ros.bringup.runner demo  [--run-dir out/run] [--key-file K]
+    python -m creps_ros.bringup.runner rover --key-file /etc/creps_ros/gate.key
 
 Same nodes and parameter files as ``launch_scripts/creps.launch.py`` (both read
-:mod:`creps_ros.graph`). Each node is a process started as
+:mod:`creps_ros.bringup.graph`). Each node is a process started as
 ``python -m <module> --ros-args --params-file config/<node>.yaml -p ...``; its
 output is prefixed with its name. Ctrl-C (SIGINT) or SIGTERM stops every node
 cleanly; if one node dies, the others are stopped and the exit code says so.
@@ -21,8 +21,8 @@ import threading
 import time
 from pathlib import Path
 
-from creps_ros.graph import NodeSpec, graph
-from creps_ros.resources import share_directory
+from creps_ros.bringup.graph import NodeSpec, graph
+from creps_ros.common.resources import share_directory
 from creps_ros.safety.certificate import generate_key_file
 
 
@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         while not stopping.is_set():
             dead = g.dead()
             if dead:
-                print(f"launch_runner: node(s) exited: {dead}; stopping the graph",
+                print(f"runner: node(s) exited: {dead}; stopping the graph",
                       file=sys.stderr)
                 g.stop()
                 return 1
@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         pass
     codes = g.stop()
-    print(f"launch_runner: stopped {codes}")
+    print(f"runner: stopped {codes}")
     return 0
 
 

@@ -1,0 +1,1 @@
+"""Leaves every layer may use: bounded parsing of outside data, the package's data files."""

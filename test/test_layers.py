@@ -1,0 +1,97 @@
+"""The layer order of creps_ros/layers.py, checked on every import in the package."""
+
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+from creps_ros.layers import LAYERS, SAME_LAYER_IMPORTS, THIRD_PARTY_FLOOR
+
+PACKAGE = Path(__file__).resolve().parents[1] / "creps_ros"
+RANK = {name: i for i, (name, _) in enumerate(LAYERS)}
+LAYER_OF = {part: name for name, parts in LAYERS for part in parts}
+
+
+def imports(path: Path) -> list[tuple[int, str]]:
+    """(line, imported module) of every import statement, deferred ones included."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.append((node.lineno, node.module))
+    return out
+
+
+def part_of(path: Path) -> str:
+    rel = path.relative_to(PACKAGE)
+    return rel.parts[0] if len(rel.parts) > 1 else rel.stem
+
+
+def violations() -> list[str]:
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path == PACKAGE / "__init__.py":
+            continue
+        src = part_of(path)
+        assert src in LAYER_OF, f"{path}: package {src!r} is in no layer of creps_ros/layers.py"
+        for line, mod in imports(path):
+            top = mod.split(".")[0]
+            where = f"{path.relative_to(PACKAGE.parent)}:{line} imports {mod}"
+            if top == "creps_ros":
+                dst = mod.split(".")[1] if "." in mod else "__init__"
+                if dst in ("__init__", src):
+                    continue
+                if dst not in LAYER_OF:
+                    found.append(f"{where}: {dst!r} is in no layer")
+                elif RANK[LAYER_OF[dst]] > RANK[LAYER_OF[src]]:
+                    found.append(f"{where}: upwards ({LAYER_OF[src]} -> {LAYER_OF[dst]})")
+                elif (RANK[LAYER_OF[dst]] == RANK[LAYER_OF[src]]
+                      and (src, dst) not in SAME_LAYER_IMPORTS):
+                    found.append(f"{where}: sideways within {LAYER_OF[src]}")
+            elif top in THIRD_PARTY_FLOOR and RANK[LAYER_OF[src]] < RANK[THIRD_PARTY_FLOOR[top]]:
+                found.append(f"{where}: {top} belongs to {THIRD_PARTY_FLOOR[top]} and above")
+    return found
+
+
+def test_imports_follow_the_layers():
+    found = violations()
+    assert not found, "\n".join(found)
+
+
+def test_nodes_do_not_import_each_other():
+    found = [f"{p.name}:{line} imports {mod}"
+             for p in sorted((PACKAGE / "nodes").glob("*.py"))
+             for line, mod in imports(p)
+             if mod.startswith("creps_ros.nodes.") and mod.split(".")[2] not in (
+                 "bag_common", "conversions", "params", "param_docs", "runtime")]
+    assert not found, "\n".join(found)
+
+
+def test_the_checker_sees_an_upward_import(tmp_path, monkeypatch):
+    """The check itself can fail: a core module importing rclpy or the simulator."""
+    fake = tmp_path / "creps_ros"
+    (fake / "core").mkdir(parents=True)
+    (fake / "core" / "bad.py").write_text("import rclpy\nfrom creps_ros.sim import rover\n")
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", fake)
+    found = violations()
+    assert len(found) == 2 and "rclpy" in found[0] and "upwards" in found[1]
+
+
+def test_unit_tests_stay_in_their_layer():
+    """test/<package>/ tests its package with what lies at or below it (an integration
+    test that starts nodes does so as processes, by module name)."""
+    tests = PACKAGE.parent / "test"
+    found = []
+    for path in sorted(tests.rglob("test_*.py")):
+        rel = path.relative_to(tests)
+        if len(rel.parts) < 2 or rel.parts[0] not in LAYER_OF:
+            continue
+        own = RANK[LAYER_OF[rel.parts[0]]]
+        for line, mod in imports(path):
+            parts = mod.split(".")
+            if parts[0] == "creps_ros" and len(parts) > 1 and parts[1] in LAYER_OF and (
+                    RANK[LAYER_OF[parts[1]]] > own):
+                found.append(f"test/{rel}:{line} imports {mod}")
+    assert not found, "\n".join(found)

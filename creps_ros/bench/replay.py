@@ -2,7 +2,7 @@
 
     python -m creps_ros.bench.replay [--runs 3] [--load 0] [--seconds 12] [--out DIR]
 
-Each run, as test/bag/test_replay_determinism.py does it: ``sim_rover`` (nominal model,
+Each run, as test/nodes/test_replay_determinism.py does it: ``sim_rover`` (nominal model,
 real time) drives over the pallet at 0.3 m/s for ``--seconds`` while a
 ``flipper_controller`` runs a certified climbing policy, and ``bag_record`` records the
 controller's inputs (``/imu``, ``/odom``, ``/points``, ``/certified_policy``) and outputs

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,6 +10,7 @@ import yaml
 
 from creps_ros.bag.errors import BagError
 from creps_ros.bag.qos import parse_profiles
+from creps_ros.common.fileio import atomic_write_text
 
 VERSION = 9
 METADATA_FILE = "metadata.yaml"
@@ -138,16 +137,5 @@ class BagMetadata:
 
     def save(self, bag_dir: Path | str) -> Path:
         """Atomically (re)write ``bag_dir/metadata.yaml``."""
-        path = Path(bag_dir) / METADATA_FILE
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".metadata.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(self.to_yaml())
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        path = atomic_write_text(Path(bag_dir) / METADATA_FILE, self.to_yaml())
         return path

@@ -14,14 +14,13 @@ the numerics usually go wrong (see DESIGN.md, "CREPS numerics"):
 from __future__ import annotations
 
 import math
-from os import PathLike
 from typing import Any, Self
 
 import numpy as np
 import scipy.linalg
 
 from creps_ros.core import policy_io
-from creps_ros.core.policy_io import KIND_LINEAR_GAUSSIAN, PolicyFormatError, require
+from creps_ros.core.policy_io import KIND_LINEAR_GAUSSIAN, require
 from creps_ros.core.upper_policy import (
     as_contexts,
     as_float_array,
@@ -41,7 +40,7 @@ __all__ = ["LinearGaussianPolicy"]
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
-class LinearGaussianPolicy:
+class LinearGaussianPolicy(policy_io.PolicyFile):
     """Contextual Gaussian ``q(omega | phi) = N(mean + gain @ phi, cov)``.
 
     Parameters
@@ -327,16 +326,3 @@ class LinearGaussianPolicy:
             )
 
         return policy_io.build(cls.kind, factory)
-
-    def save(self, path: str | PathLike[str]) -> None:
-        """Atomically write the policy JSON (temp file in the same dir + os.replace)."""
-        policy_io.write_policy_file(path, self.to_dict())
-
-    @classmethod
-    def load(cls, path: str | PathLike[str]) -> Self:
-        """Read a file written by :meth:`save`; PolicyFormatError if malformed."""
-        data = policy_io.read_policy_file(path)
-        try:
-            return cls.from_dict(data)
-        except PolicyFormatError as exc:
-            raise PolicyFormatError(f"{path}: {exc}") from exc

@@ -10,7 +10,6 @@ context by a Nadaraya-Watson kernel: ``P(i | phi) ∝ p_i K_ctx(phi - phi_i)``.
 from __future__ import annotations
 
 import math
-from os import PathLike
 from typing import Any, Self
 
 import numpy as np
@@ -18,7 +17,7 @@ import scipy.linalg
 from scipy.special import logsumexp
 
 from creps_ros.core import policy_io
-from creps_ros.core.policy_io import KIND_IMPORTANCE_SAMPLING, PolicyFormatError, require
+from creps_ros.core.policy_io import KIND_IMPORTANCE_SAMPLING, require
 from creps_ros.core.upper_policy import (
     as_contexts,
     as_float_array,
@@ -70,7 +69,7 @@ def _weighted_cov(x: np.ndarray, w: np.ndarray) -> np.ndarray:
     return cov / denom if denom > 1e-12 else cov
 
 
-class ImportanceSamplingPolicy:
+class ImportanceSamplingPolicy(policy_io.PolicyFile):
     """Weighted particle set ``{omega_i, p_i (, phi_i)}`` with Gaussian kernels.
 
     Parameters
@@ -355,16 +354,3 @@ class ImportanceSamplingPolicy:
             )
 
         return policy_io.build(cls.kind, factory)
-
-    def save(self, path: str | PathLike[str]) -> None:
-        """Atomically write the policy JSON (temp file in the same dir + os.replace)."""
-        policy_io.write_policy_file(path, self.to_dict())
-
-    @classmethod
-    def load(cls, path: str | PathLike[str]) -> Self:
-        """Read a file written by :meth:`save`; PolicyFormatError if malformed."""
-        data = policy_io.read_policy_file(path)
-        try:
-            return cls.from_dict(data)
-        except PolicyFormatError as exc:
-            raise PolicyFormatError(f"{path}: {exc}") from exc

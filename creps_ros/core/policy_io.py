@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from os import PathLike
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Self
+
+from creps_ros.common.fileio import atomic_write_text
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -93,23 +94,7 @@ def write_policy_file(path: str | PathLike[str], data: dict[str, Any]) -> None:
     A reader (e.g. the controller picking up a new policy) therefore sees either the old or the
     new file, never a half-written one.
     """
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    text = json.dumps(data, allow_nan=False, indent=1)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    atomic_write_text(path, json.dumps(data, allow_nan=False, indent=1) + "\n")
 
 
 def read_policy_file(path: str | PathLike[str]) -> dict[str, Any]:
@@ -125,3 +110,21 @@ def read_policy_file(path: str | PathLike[str]) -> dict[str, Any]:
             raise PolicyFormatError(f"{os.fspath(path)}: not UTF-8 text: {exc}") from None
     check_header(data)
     return data
+
+
+class PolicyFile:
+    """``save`` and ``load`` for a policy class with ``to_dict`` / ``from_dict``."""
+
+    def save(self, path: str | PathLike[str]) -> None:
+        """Atomically write the policy JSON (the old file or the new, never half of one)."""
+        write_policy_file(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | PathLike[str]) -> Self:
+        """Read a file written by :meth:`save`; PolicyFormatError naming the file if
+        malformed."""
+        data = read_policy_file(path)
+        try:
+            return cls.from_dict(data)
+        except PolicyFormatError as exc:
+            raise PolicyFormatError(f"{os.fspath(path)}: {exc}") from exc

@@ -8,21 +8,15 @@ and unknown or mistyped keys are errors rather than silently ignored.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
+from creps_ros.common.yaml_config import ConfigError, read_section, read_yaml
 from creps_ros.core.creps import SolverOptions
 from creps_ros.core.search import CrepsSettings
 
 POLICY_KINDS = ("gaussian", "importance_sampling")
 EXECUTOR_KINDS = ("serial", "process", "ray")
-
-
-class ConfigError(ValueError):
-    """A configuration file is missing, malformed or has invalid values."""
 
 
 @dataclass(frozen=True)
@@ -52,37 +46,11 @@ CONSTRAINT_NAMES = ("safety", "within_limits")
 def load_learning_config(path: str | Path) -> LearningConfig:
     """Parse and validate; every problem raises ConfigError naming file and key."""
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: file not found") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
-    if not isinstance(doc, dict) or not isinstance(doc.get("creps"), dict):
-        raise ConfigError(f"{path}: expected a mapping with a 'creps:' section")
-    section = doc["creps"]
-    unknown = set(section) - set(_KEYS)
-    if unknown:
-        raise ConfigError(f"{path}: unknown keys in 'creps': {sorted(unknown)}")
-    missing = set(_KEYS) - set(section)
-    if missing:
-        raise ConfigError(f"{path}: missing keys in 'creps': {sorted(missing)}")
-    values = {}
-    for key, kind in _KEYS.items():
-        raw = section[key]
-        if kind is int and (isinstance(raw, bool) or not isinstance(raw, int)):
-            raise ConfigError(f"{path}: creps.{key} must be an integer, got {raw!r}")
-        if kind is float and (isinstance(raw, bool) or not isinstance(raw, int | float)):
-            raise ConfigError(f"{path}: creps.{key} must be a number, got {raw!r}")
-        if kind is str and not isinstance(raw, str):
-            raise ConfigError(f"{path}: creps.{key} must be a string, got {raw!r}")
-        if kind is bool and not isinstance(raw, bool):
-            raise ConfigError(f"{path}: creps.{key} must be true or false, got {raw!r}")
-        if kind is list and (not isinstance(raw, list)
-                             or sorted(map(str, raw)) != sorted(CONSTRAINT_NAMES)):
-            raise ConfigError(f"{path}: creps.{key} must list each of {list(CONSTRAINT_NAMES)} "
-                              f"once, most important first, got {raw!r}")
-        values[key] = kind(raw)
+    values = read_section(path, read_yaml(path), "creps", _KEYS)
+    if sorted(map(str, values["constraint_priority"])) != sorted(CONSTRAINT_NAMES):
+        raise ConfigError(f"{path}: creps.constraint_priority must list each of "
+                          f"{list(CONSTRAINT_NAMES)} once, most important first, "
+                          f"got {values['constraint_priority']!r}")
     if values["policy"] not in POLICY_KINDS:
         raise ConfigError(f"{path}: creps.policy must be one of {POLICY_KINDS}, "
                           f"got {values['policy']!r}")
@@ -127,55 +95,27 @@ _DEMO_KEYS = {
     "executor": str,
     "workers": int,
     "obstacle": str,
-    "initial_mean": list,
-    "initial_std": list,
+    "initial_mean": tuple,
+    "initial_std": tuple,
     "seed": int,
 }
-
-
-def _check_numbers(path: Path, key: str, raw: object, n: int) -> tuple[float, ...]:
-    if not isinstance(raw, list) or len(raw) != n:
-        raise ConfigError(f"{path}: demo.{key} must be a list of {n} numbers, got {raw!r}")
-    out = []
-    for v in raw:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ConfigError(f"{path}: demo.{key} must hold finite numbers, got {v!r}")
-        out.append(float(v))
-    return tuple(out)
 
 
 def load_demo_config(path: str | Path, n_params: int = 6) -> DemoConfig:
     """Parse and validate the ``demo:`` section; problems raise ConfigError naming the key."""
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: file not found") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
-    if not isinstance(doc, dict) or not isinstance(doc.get("demo"), dict):
-        raise ConfigError(f"{path}: expected a mapping with a 'demo:' section")
-    section = doc["demo"]
-    unknown = set(section) - set(_DEMO_KEYS)
-    if unknown:
-        raise ConfigError(f"{path}: unknown keys in 'demo': {sorted(unknown)}")
-    missing = set(_DEMO_KEYS) - set(section)
-    if missing:
-        raise ConfigError(f"{path}: missing keys in 'demo': {sorted(missing)}")
-    for key, kind in _DEMO_KEYS.items():
-        raw = section[key]
-        if kind is int and (isinstance(raw, bool) or not isinstance(raw, int)):
-            raise ConfigError(f"{path}: demo.{key} must be an integer, got {raw!r}")
-        if kind is str and not isinstance(raw, str):
-            raise ConfigError(f"{path}: demo.{key} must be a string, got {raw!r}")
+    section = read_section(path, read_yaml(path), "demo", _DEMO_KEYS)
     for key in ("n_iterations", "n_samples", "workers"):
         if section[key] < 1:
             raise ConfigError(f"{path}: demo.{key} must be >= 1, got {section[key]}")
     if section["executor"] not in EXECUTOR_KINDS:
         raise ConfigError(f"{path}: demo.executor must be one of {EXECUTOR_KINDS}, "
                           f"got {section['executor']!r}")
-    mean = _check_numbers(path, "initial_mean", section["initial_mean"], n_params)
-    std = _check_numbers(path, "initial_std", section["initial_std"], n_params)
+    mean, std = section["initial_mean"], section["initial_std"]
+    for key, values in (("initial_mean", mean), ("initial_std", std)):
+        if len(values) != n_params:
+            raise ConfigError(f"{path}: demo.{key} must be a list of {n_params} numbers, "
+                              f"got {list(values)}")
     if any(v <= 0 for v in std):
         raise ConfigError(f"{path}: demo.initial_std must be > 0, got {list(std)}")
     return DemoConfig(n_iterations=section["n_iterations"], n_samples=section["n_samples"],

@@ -8,10 +8,12 @@ policies (test/sim) was derived with them, so changing a default is a model chan
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
+
+from creps_ros.common.resources import config_path
+from creps_ros.common.yaml_config import ConfigError, check_value, read_yaml
 
 
 @dataclass(frozen=True)
@@ -237,52 +239,54 @@ class SimConfig:
         return dataclasses.replace(self, **new)
 
 
-def _coerce(cls: type, data: dict[str, Any]) -> Any:
+def _coerce(cls: type, data: dict[str, Any], where: str = "") -> Any:
+    """A ``cls`` from YAML data: unknown keys and values of the wrong kind are errors
+    (:func:`creps_ros.common.yaml_config.check_value`: no ``bool("false")``, no
+    ``int(20.7)``)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where or cls.__name__} must be a mapping, got {data!r}")
     known = {f.name: f for f in fields(cls)}
     unknown = set(data) - set(known)
     if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys: {sorted(unknown)}")
+        raise ConfigError(f"unknown {where or cls.__name__} keys: {sorted(unknown)}")
     kwargs = {}
     for name, value in data.items():
         default = getattr(cls(), name)
+        key = f"{where}.{name}" if where else name
         if is_dataclass(default):
-            kwargs[name] = _coerce(type(default), value or {})
+            kwargs[name] = _coerce(type(default), value or {}, key)
         elif isinstance(default, tuple):
-            kwargs[name] = tuple(float(v) for v in value)
+            kwargs[name] = check_value(key, value, tuple)
         elif isinstance(default, bool):
-            kwargs[name] = bool(value)
+            kwargs[name] = check_value(key, value, bool)
         elif isinstance(default, int):
-            kwargs[name] = int(value)
+            kwargs[name] = check_value(key, value, int)
         elif isinstance(default, float):
-            kwargs[name] = float(value)
+            kwargs[name] = check_value(key, value, float)
         else:
             kwargs[name] = value
     return cls(**kwargs)
 
 
 def default_config_path() -> Path | None:
-    """``config/sim.yaml`` of the source tree, else of the installed share directory."""
-    here = Path(__file__).resolve().parents[2] / "config" / "sim.yaml"
-    if here.is_file():
-        return here
-    prefix = os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
-    for p in prefix:
-        cand = Path(p) / "share" / "creps_ros" / "config" / "sim.yaml"
-        if p and cand.is_file():
-            return cand
-    return None
+    """``config/sim.yaml`` of the source tree or the installed share directory, or None."""
+    try:
+        return config_path("sim.yaml")
+    except FileNotFoundError:
+        return None
 
 
 def load_config(path: str | Path | None = None) -> SimConfig:
     """Read a YAML file (sections physics/rover/terrain/episode/safety/perception/
     uncertainty/cautious); missing keys keep
     the defaults, unknown keys are an error (a typo must not silently change the model)."""
-    import yaml
-
     if path is None:
         path = default_config_path()
         if path is None:
             return SimConfig()
-    with open(path, encoding="utf-8") as fh:
-        data = yaml.safe_load(fh) or {}
-    return _coerce(SimConfig, data)
+    try:
+        return _coerce(SimConfig, read_yaml(path) or {})
+    except ConfigError as exc:
+        if str(path) in str(exc):
+            raise
+        raise ConfigError(f"{path}: {exc}") from None

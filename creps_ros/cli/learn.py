@@ -21,6 +21,7 @@ that rollout as JSON and as a contact sheet of frames.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -32,8 +33,7 @@ from typing import Any
 import numpy as np
 
 from creps_ros.common.resources import config_path
-from creps_ros.core.gaussian import LinearGaussianPolicy
-from creps_ros.core.importance import ImportanceSamplingPolicy
+from creps_ros.core.policies import initial_policy
 from creps_ros.core.problems import SafeRegionProblem
 from creps_ros.core.search import ConstrainedREPS, CrepsSettings, IterationRecord, run
 from creps_ros.learning.config import (
@@ -99,17 +99,9 @@ def plot_learning_curves(records: list[IterationRecord], bound: float, path: Pat
     plt.close(fig)
 
 
-def _initial_policy(kind: str, mean0: np.ndarray, cov0: np.ndarray) -> Any:
-    if kind == "gaussian":
-        return LinearGaussianPolicy(mean0, cov0)
-    return ImportanceSamplingPolicy.from_gaussian(mean0, cov0)
-
-
 def _settings(cfg: LearningConfig, n_samples: int | None) -> CrepsSettings:
-    base = cfg.settings
-    return CrepsSettings(epsilon=base.epsilon, min_expected=base.min_expected,
-                         n_samples=n_samples or base.n_samples,
-                         reuse_batches=base.reuse_batches, solver=base.solver)
+    return dataclasses.replace(cfg.settings,
+                               n_samples=n_samples or cfg.settings.n_samples)
 
 
 def _fmt_vec(v: np.ndarray) -> str:
@@ -128,8 +120,8 @@ def run_builtin(args: argparse.Namespace, cfg: LearningConfig) -> int:
     problem = SafeRegionProblem()
     rng = np.random.default_rng(seed)
     eval_rng = np.random.default_rng(seed + 1)
-    mean0, cov0 = np.zeros(problem.n_params), 0.6**2 * np.eye(problem.n_params)
-    search = ConstrainedREPS(_initial_policy(kind, mean0, cov0), settings, rng)
+    search = ConstrainedREPS(initial_policy(kind, np.zeros(problem.n_params),
+                                            np.full(problem.n_params, 0.6)), settings, rng)
     min_safety = settings.min_expected[0]
 
     print(f"CREPS ({kind} upper-level policy) on the built-in 6-parameter safe-region problem: "
@@ -235,10 +227,8 @@ def run_rover(args: argparse.Namespace, cfg: LearningConfig, demo: DemoConfig) -
     executor = args.executor or demo.executor
     workers = args.workers or demo.workers
     settings = _settings(cfg, args.samples or demo.n_samples)
-    mean0 = np.array(demo.initial_mean)
-    cov0 = np.diag(np.square(demo.initial_std))
     # Two independent streams from the seed: policy samples, and episode seeds (start pose).
-    search = ConstrainedREPS(_initial_policy(kind, mean0, cov0), settings,
+    search = ConstrainedREPS(initial_policy(kind, demo.initial_mean, demo.initial_std), settings,
                              np.random.default_rng([seed, 0]))
     episode_rng = np.random.default_rng([seed, 1])
     min_safety = settings.min_expected[0]
@@ -247,7 +237,8 @@ def run_rover(args: argparse.Namespace, cfg: LearningConfig, demo: DemoConfig) -
     print(f"CREPS ({kind} upper-level policy) in the rover simulator, obstacle {obstacle}: "
           f"{n_iterations} iterations x {settings.n_samples} rollouts ({pool}), epsilon "
           f"{settings.epsilon}, min expected (safety, within limits) {settings.min_expected}")
-    print(f"initial policy: mean {_fmt_vec(mean0)}  std {_fmt_vec(demo.initial_std)}")
+    print(f"initial policy: mean {_fmt_vec(demo.initial_mean)}  "
+          f"std {_fmt_vec(demo.initial_std)}")
     print("omega = (front pitch gain, front height gain, front bias, "
           "rear pitch gain, rear height gain, rear bias)")
     print(ROVER_HEADER, flush=True)

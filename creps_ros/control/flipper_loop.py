@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from creps_ros.common.rotations import pitch_of
 from creps_ros.common.wire import InputError, finite_vector, unit_quaternion
 from creps_ros.control.map_worker import LocalMap, MapBackend
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS, LinearFlipperPolicy
@@ -127,12 +128,11 @@ class FlipperLoop:
         """Take an IMU orientation; a refused one is a reason for the safe pose until the
         next good one."""
         try:
-            qx, qy, qz, qw = unit_quaternion(quaternion_xyzw, "imu orientation")
+            q = unit_quaternion(quaternion_xyzw, "imu orientation")
         except InputError as exc:
             self._imu_bad = f"imu value refused ({exc})"
             return
-        s = 2.0 * (qw * qy - qz * qx)
-        self._imu = (now, math.asin(max(-1.0, min(1.0, s))))  # REP-103: + is nose down
+        self._imu = (now, pitch_of(q))  # REP-103: + is nose down
         self._imu_bad = None
 
     def on_odom(self, now: float, position: tuple[float, float, float],

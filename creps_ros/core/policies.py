@@ -10,6 +10,8 @@ import os
 from os import PathLike
 from typing import Any
 
+import numpy as np
+
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.importance import ImportanceSamplingPolicy
 from creps_ros.core.policy_io import (
@@ -20,7 +22,10 @@ from creps_ros.core.policy_io import (
 )
 from creps_ros.core.upper_policy import UpperLevelPolicy
 
-__all__ = ["load_policy", "policy_from_dict"]
+__all__ = ["POLICY_KINDS", "initial_policy", "load_policy", "policy_from_dict"]
+
+#: the upper-level policy kinds by their configuration name
+POLICY_KINDS = ("gaussian", "importance_sampling")
 
 
 def policy_from_dict(data: dict[str, Any]) -> UpperLevelPolicy:
@@ -38,3 +43,14 @@ def load_policy(path: str | PathLike[str]) -> UpperLevelPolicy:
         return policy_from_dict(data)
     except PolicyFormatError as exc:
         raise PolicyFormatError(f"{os.fspath(path)}: {exc}") from exc
+
+
+def initial_policy(kind: str, mean: Any, std: Any) -> UpperLevelPolicy:
+    """A new policy of ``kind`` (POLICY_KINDS): N(mean, diag(std^2)) over omega."""
+    mean_arr = np.asarray(mean, dtype=float)
+    cov = np.diag(np.square(np.asarray(std, dtype=float)))
+    if kind == "gaussian":
+        return LinearGaussianPolicy(mean_arr, cov)
+    if kind == "importance_sampling":
+        return ImportanceSamplingPolicy.from_gaussian(mean_arr, cov)
+    raise ValueError(f"policy kind must be one of {POLICY_KINDS}, got {kind!r}")

@@ -13,9 +13,10 @@ from pathlib import Path
 
 from creps_ros.common.yaml_config import ConfigError, read_section, read_yaml
 from creps_ros.core.creps import SolverOptions
+from creps_ros.core.policies import POLICY_KINDS
 from creps_ros.core.search import CrepsSettings
+from creps_ros.core.task import CONSTRAINT_NAMES
 
-POLICY_KINDS = ("gaussian", "importance_sampling")
 EXECUTOR_KINDS = ("serial", "process", "ray")
 
 
@@ -39,8 +40,6 @@ _KEYS = {
     "policy": str,
     "seed": int,
 }
-#: the constraints in the order the learner passes them to CREPS
-CONSTRAINT_NAMES = ("safety", "within_limits")
 
 
 def load_learning_config(path: str | Path) -> LearningConfig:

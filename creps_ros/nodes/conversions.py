@@ -11,12 +11,11 @@ Messages come from anyone on the domain: :func:`cloud_to_points` and
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
+from creps_ros.common.rotations import yaw_of
 from creps_ros.common.wire import InputError, finite_vector, unit_quaternion
 
 _DTYPES = {
@@ -93,14 +92,4 @@ def odometry_xy_yaw(position: tuple[float, float, float],
     """A planar pose (x, y, yaw) from an odometry pose; :class:`~creps_ros.common.wire.InputError`
     for a non-finite position or a quaternion that is not a rotation."""
     x, y, _ = finite_vector(position, 3, "odometry position")
-    return x, y, yaw_from_quaternion(*unit_quaternion(quaternion_xyzw, "odometry orientation"))
-
-
-def pitch_from_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """REP-103 pitch (rotation about body y, positive nose down) from a unit quaternion."""
-    s = 2.0 * (w * y - z * x)
-    return math.asin(max(-1.0, min(1.0, s)))
-
-
-def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return x, y, yaw_of(unit_quaternion(quaternion_xyzw, "odometry orientation"))

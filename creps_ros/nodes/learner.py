@@ -51,11 +51,11 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from creps_ros.common.wire import InputError
-from creps_ros.core.gaussian import LinearGaussianPolicy
-from creps_ros.core.importance import ImportanceSamplingPolicy
+from creps_ros.core.policies import initial_policy
 from creps_ros.core.search import CrepsSettings
 from creps_ros.learning.inputs import ActivePolicy, parse_active_policy, parse_unsafe_event
 from creps_ros.learning.learner import Learner
+from creps_ros.learning.real_episode import EpisodeMeter
 from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.params import ParamSpec, declare
@@ -107,15 +107,7 @@ class LearnerNode(Node):
             epsilon=p["epsilon"],
             min_expected=(p["min_expected_safety"], p["min_expected_within_limits"]),
             n_samples=p["sim_samples"])
-        mean = np.asarray(p["initial_mean"], float)
-        cov = np.diag(np.asarray(p["initial_std"], float) ** 2)
-        if p["policy_kind"] == "gaussian":
-            initial = LinearGaussianPolicy(mean, cov)
-        elif p["policy_kind"] == "importance_sampling":
-            initial = ImportanceSamplingPolicy.from_gaussian(mean, cov)
-        else:
-            raise ValueError(f"policy_kind must be gaussian or importance_sampling, "
-                             f"got {p['policy_kind']!r}")
+        initial = initial_policy(p["policy_kind"], p["initial_mean"], p["initial_std"])
         self.learner = Learner(LearnerStore(Path(p["state_dir"])), settings, initial,
                                p["seed"])
         self._lock = threading.Lock()  # one long service at a time
@@ -123,9 +115,7 @@ class LearnerNode(Node):
         self._verdict_cv = threading.Condition()
         self._active: ActivePolicy | None = None
         self._odom: tuple[float, float, float] | None = None  # x, y, yaw
-        self._events: list[dict] = []                          # the first KEPT_EVENTS
-        self._n_events = 0
-        self._saturated = [0.0, 0]                             # sum, count of the flag
+        self._meter = EpisodeMeter(KEPT_EVENTS)
         self._recording = False
         self._sim_thread: threading.Thread | None = None
 
@@ -195,9 +185,7 @@ class LearnerNode(Node):
             event = {"cause": "unreadable", "reason": str(exc)}
             self.get_logger().warning(f"unreadable unsafe event counted as unsafe: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
-        self._n_events += 1
-        if len(self._events) < KEPT_EVENTS:
-            self._events.append(event)
+        self._meter.on_unsafe_event(event)
 
     def _on_state(self, msg: Float64MultiArray) -> None:
         if not self._recording:
@@ -208,8 +196,7 @@ class LearnerNode(Node):
             self.get_logger().warning("controller state without a 0..1 saturated flag "
                                       "dropped", throttle_duration_sec=WARN_PERIOD)
             return
-        self._saturated[0] += flag
-        self._saturated[1] += 1
+        self._meter.on_saturation(flag)
 
     # ------------------------------------------------------------ helpers
 
@@ -295,8 +282,7 @@ class LearnerNode(Node):
             if self._odom is None:
                 resp.success, resp.message = False, "no odometry"
                 return resp
-            x0, y0, yaw0 = self._odom
-            self._events, self._n_events, self._saturated = [], 0, [0.0, 0]
+            self._meter.start(self._odom)
             self._recording = True
             speed, duration = self.p["speed"], self.p["duration"]
             t_end = self._now() + duration
@@ -308,29 +294,22 @@ class LearnerNode(Node):
                 self._sleep(period)
             self.cmd_pub.publish(Twist())
             self._recording = False
-            x1, y1, _ = self._odom
-            distance = (x1 - x0) * math.cos(yaw0) + (y1 - y0) * math.sin(yaw0)
-            reward = distance / (speed * duration)
-            safe = 0.0 if self._n_events else 1.0
-            sat_sum, sat_n = self._saturated
-            within = 1.0 - sat_sum / sat_n if sat_n else 1.0
-            if not math.isfinite(reward):  # e.g. odometry positions of 1e308
-                resp.success = False
-                resp.message = (f"episode not recorded: reward {reward} is not finite "
-                                f"(odometry from ({x0}, {y0}) to ({x1}, {y1}))")
+            try:
+                m = self._meter.finish(self._odom[:2], speed, duration)
+            except ValueError as exc:
+                resp.success, resp.message = False, f"episode not recorded: {exc}"
                 self.get_logger().warning(resp.message)
                 return resp
             rec = self.learner.record_episode(
-                active.candidate_id, np.asarray(active.omega, float), reward,
-                [safe, within], source="real",
-                extra={"distance": distance, "events": list(self._events),
-                       "n_events": self._n_events})
+                active.candidate_id, np.asarray(active.omega, float), m.reward,
+                m.constraints, source="real",
+                extra={"distance": m.distance, "events": m.events, "n_events": m.n_events})
             self.episode_pub.publish(String(data=json.dumps(rec.__dict__)))
             resp.success = True
-            resp.message = (f"episode {rec.episode_id}: reward {reward:.3f} (distance "
-                            f"{distance:.2f} m), safe {bool(safe)}, within limits "
-                            f"{within:.2f}; {len(self.learner.pending_real_episodes())} since "
-                            f"the last update")
+            resp.message = (f"episode {rec.episode_id}: reward {m.reward:.3f} (distance "
+                            f"{m.distance:.2f} m), safe {m.safe}, within limits "
+                            f"{m.within_limits:.2f}; "
+                            f"{len(self.learner.pending_real_episodes())} since the last update")
             self.get_logger().info(resp.message)
             return resp
         finally:

@@ -21,6 +21,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from creps_ros.common.rotations import yaw_of
+
 IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
 
 
@@ -123,8 +125,7 @@ def yaw_from_quaternion(q: ArrayLike) -> float:
     so pitching or rolling the body never moves the probe sideways. Undefined (returns the
     ``atan2(0, 0)`` value 0) only when the body x axis points straight up or down.
     """
-    x, y, z, w = normalize_quaternion(q)
-    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+    return yaw_of(normalize_quaternion(q).tolist())
 
 
 def compose_poses(parent: Pose | tuple, child: Pose | tuple) -> Pose:

@@ -55,17 +55,7 @@ def tilt_from_quaternion(quat: tuple[float, float, float, float]) -> float:
     return math.acos(max(-1.0, min(1.0, cos_tilt)))
 
 
-def yaw_from_quaternion(quat: tuple[float, float, float, float]) -> float:
-    """Heading of the body x axis about world z [rad]."""
-    x, y, z, w = quat
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
-
-def pitch_from_quaternion(quat: tuple[float, float, float, float]) -> float:
-    """REP-103 pitch (rotation about the body y axis; positive = nose down) [rad]."""
-    x, y, z, w = quat
-    s = 2.0 * (w * y - z * x)
-    return math.asin(max(-1.0, min(1.0, s)))
 
 
 class EventLog:

@@ -18,6 +18,8 @@ import numpy as np
 import pybullet as pb
 from pybullet_utils.bullet_client import BulletClient
 
+from creps_ros.common.rotations import pitch_of, yaw_of
+from creps_ros.core import task
 from creps_ros.core.flipper_policy import LinearFlipperPolicy
 from creps_ros.perception.terrain_map import HeightSource
 from creps_ros.sim.config import SimConfig, load_config
@@ -25,9 +27,7 @@ from creps_ros.sim.detectors import (
     EventLog,
     HardHitDetector,
     UnsafeEvent,
-    pitch_from_quaternion,
     tilt_from_quaternion,
-    yaw_from_quaternion,
 )
 from creps_ros.sim.height_sources import (
     ExactHeightAhead,
@@ -228,7 +228,7 @@ class SafeTraversalEpisode:
             reference_z=float(origin[2]) - self.rover.footprint_offset())
         h = float(q.height) if q.ok else math.nan
         self._origin_now, self._quat_now = origin, quat
-        pitch = pitch_from_quaternion(quat)
+        pitch = pitch_of(quat)
         if self._noise is None:
             return Observation(self._t, pitch, h, pitch, h)
         k = min(len(self._traces["time"]), len(self._noise) - 1)
@@ -312,7 +312,7 @@ class SafeTraversalEpisode:
         tr["time"].append(t)
         tr["x"].append(self._origin_now[0])
         tr["y"].append(self._origin_now[1])
-        tr["yaw"].append(yaw_from_quaternion(self._quat_now))
+        tr["yaw"].append(yaw_of(self._quat_now))
         tr["pitch"].append(obs.true_pitch)
         tr["tilt"].append(tilt)
         tr["height_ahead"].append(obs.true_height_ahead)
@@ -400,7 +400,7 @@ class SafeTraversalEpisode:
         x_end = float(tr["x"][-1]) if n else self._x0
         distance = x_end - self._x0 + self._extrapolated
         ep = self.config.episode
-        reward = distance / (ep.speed * ep.duration)
+        reward = task.traverse_reward(distance, ep.speed, ep.duration)
         safe = self._log.first is None
         # After an early stop the commands are steady: the remaining control steps keep the
         # last step's within-limits flag.
@@ -415,7 +415,7 @@ class SafeTraversalEpisode:
             reward=float(reward),
             distance=float(distance),
             safe=safe,
-            constraints=np.array([1.0 if safe else 0.0, frac]),
+            constraints=np.array(task.constraints(safe, frac)),
             first_unsafe=self._log.first,
             peaks=dict(self._log.peaks),
             terminated=self._terminated,

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from creps_ros.common.rotations import yaw_of
 from creps_ros.perception.frames import (
     IDENTITY_QUATERNION,
     Pose,
@@ -44,7 +45,6 @@ from creps_ros.perception.terrain_map import (
     TerrainMapConfig,
 )
 from creps_ros.sim.config import SimConfig
-from creps_ros.sim.detectors import yaw_from_quaternion
 from creps_ros.sim.laser import LaserConfig, SimulatedLaser
 from creps_ros.sim.terrain import Terrain
 
@@ -115,7 +115,7 @@ class ExactHeightAhead:
         fo = p.front_offset if front_offset is None else float(front_offset)
         position, quat = base_pose[0], base_pose[1]
         ref = float(position[2]) - p.base_height if reference_z is None else float(reference_z)
-        yaw = yaw_from_quaternion(quat)
+        yaw = yaw_of(quat)
         dist = fo + la
         x = position[0] + dist * math.cos(yaw)
         y = position[1] + dist * math.sin(yaw)

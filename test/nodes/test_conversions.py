@@ -11,13 +11,12 @@ from hypothesis import strategies as st
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
+from creps_ros.common.rotations import pitch_of, yaw_of
 from creps_ros.common.wire import InputError
 from creps_ros.nodes.conversions import (
     cloud_to_points,
     odometry_xy_yaw,
-    pitch_from_quaternion,
     points_to_cloud,
-    yaw_from_quaternion,
 )
 from test.fuzz import FUZZ
 
@@ -56,14 +55,14 @@ def test_truncated_or_fieldless_clouds_raise():
 def test_pitch_follows_rep103_nose_down_positive(angle):
     # rotation by +angle about +y: the x axis (nose) tips towards -z (down)
     q = (0.0, math.sin(angle / 2), 0.0, math.cos(angle / 2))
-    assert pitch_from_quaternion(*q) == pytest.approx(angle)
+    assert pitch_of(q) == pytest.approx(angle)
     nose = np.array([math.cos(angle), 0.0, -math.sin(angle)])  # rotated x axis
     assert (nose[2] < 0) == (angle > 0)
 
 
 def test_yaw():
     q = (0.0, 0.0, math.sin(0.35), math.cos(0.35))
-    assert yaw_from_quaternion(*q) == pytest.approx(0.7)
+    assert yaw_of(q) == pytest.approx(0.7)
 
 
 # ----------------------------------------------------------------------------- hostile input

@@ -5,8 +5,8 @@ import pybullet as pb
 import pytest
 from pybullet_utils.bullet_client import BulletClient
 
+from creps_ros.common.rotations import pitch_of
 from creps_ros.sim.config import RoverConfig, SimConfig
-from creps_ros.sim.detectors import pitch_from_quaternion
 from creps_ros.sim.episode import SafeTraversalEpisode
 from creps_ros.sim.rover import FLIPPER_JOINTS, Rover
 
@@ -64,7 +64,7 @@ def test_positive_flipper_angle_raises_the_tip(world, pair: str) -> None:
 
 def test_pitch_is_positive_nose_down() -> None:
     quat = pb.getQuaternionFromEuler([0.0, 0.2, 0.0])
-    assert pitch_from_quaternion(quat) == pytest.approx(0.2)
+    assert pitch_of(quat) == pytest.approx(0.2)
     # Nose down: the body x axis points below the horizon.
     rot = np.array(pb.getMatrixFromQuaternion(quat)).reshape(3, 3)
     assert rot[2, 0] < 0

@@ -1,0 +1,33 @@
+"""The Safe Traversal task (paper, section IV): what one episode scores.
+
+One definition for the simulator (:mod:`creps_ros.sim.episode`) and the robot
+(:mod:`creps_ros.learning.real_episode`): the reward is the distance driven along the
+heading the episode started with, as a fraction of what the commanded speed would cover
+in the episode's duration (1.0: crossed without losing time; ~0: stuck at the obstacle);
+the constraints are (safe, fraction of control steps within the flipper limits).
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["CONSTRAINT_NAMES", "constraints", "forward_distance", "traverse_reward"]
+
+#: the constraint vector's entries, in the order CREPS receives them
+CONSTRAINT_NAMES = ("safety", "within_limits")
+
+
+def forward_distance(start: tuple[float, float, float], end_xy: tuple[float, float]) -> float:
+    """Distance [m] from ``start`` = (x, y, yaw) to ``end_xy`` along the start heading."""
+    x0, y0, yaw0 = start
+    return (end_xy[0] - x0) * math.cos(yaw0) + (end_xy[1] - y0) * math.sin(yaw0)
+
+
+def traverse_reward(distance: float, speed: float, duration: float) -> float:
+    """The episode reward: ``distance / (speed * duration)``."""
+    return distance / (speed * duration)
+
+
+def constraints(safe: bool, within_fraction: float) -> list[float]:
+    """The constraint vector of one episode: [1 if safe else 0, within-limits fraction]."""
+    return [1.0 if safe else 0.0, float(within_fraction)]

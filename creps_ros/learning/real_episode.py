@@ -1,0 +1,73 @@
+"""Measuring one episode on the robot: reward and constraints from odometry, unsafe
+events and the controller's saturation flags, with the task's one definition
+(:mod:`creps_ros.core.task`).
+
+The learner node feeds an :class:`EpisodeMeter` the messages that arrive while an
+episode runs and asks it for the :class:`EpisodeMeasurement` at the end.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from creps_ros.core import task
+
+__all__ = ["EpisodeMeasurement", "EpisodeMeter"]
+
+
+@dataclass(frozen=True)
+class EpisodeMeasurement:
+    reward: float
+    distance: float
+    safe: bool
+    #: fraction of controller states whose command was within the flipper limits
+    within_limits: float
+    n_events: int
+    #: the first ``keep_events`` unsafe events, as received
+    events: list[dict] = field(default_factory=list)
+
+    @property
+    def constraints(self) -> list[float]:
+        return task.constraints(self.safe, self.within_limits)
+
+
+class EpisodeMeter:
+    """Accumulates one episode; ``start`` resets it."""
+
+    def __init__(self, keep_events: int = 10) -> None:
+        self.keep_events = keep_events
+        self.start((0.0, 0.0, 0.0))
+
+    def start(self, pose: tuple[float, float, float]) -> None:
+        """Begin at ``pose`` = (x, y, yaw) from odometry."""
+        self._start = pose
+        self._events: list[dict] = []
+        self._n_events = 0
+        self._saturated_sum = 0.0
+        self._states = 0
+
+    def on_unsafe_event(self, event: dict) -> None:
+        self._n_events += 1
+        if len(self._events) < self.keep_events:
+            self._events.append(event)
+
+    def on_saturation(self, flag: float) -> None:
+        """One controller state's saturated flag (1: the command hit a joint limit)."""
+        self._saturated_sum += flag
+        self._states += 1
+
+    def finish(self, end_xy: tuple[float, float], speed: float, duration: float
+               ) -> EpisodeMeasurement:
+        """The episode's figures; ValueError if the reward is not finite (e.g. odometry
+        positions of 1e308), so that such an episode is never recorded."""
+        distance = task.forward_distance(self._start, end_xy)
+        reward = task.traverse_reward(distance, speed, duration)
+        if not math.isfinite(reward):
+            raise ValueError(f"reward {reward} is not finite (odometry from "
+                             f"({self._start[0]}, {self._start[1]}) to "
+                             f"({end_xy[0]}, {end_xy[1]}))")
+        within = 1.0 - self._saturated_sum / self._states if self._states else 1.0
+        return EpisodeMeasurement(reward=reward, distance=distance, safe=self._n_events == 0,
+                                  within_limits=within, n_events=self._n_events,
+                                  events=list(self._events))

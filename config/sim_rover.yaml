@@ -13,3 +13,4 @@ sim_rover:
                   rear_right_flipper_j]
     command_timeout: 0.5
     max_accel: 1.0
+    max_speed: 1.0

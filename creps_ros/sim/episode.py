@@ -138,6 +138,16 @@ class SafeTraversalEpisode:
         if self._owns_client:
             self.client.disconnect()
 
+    @property
+    def time(self) -> float:
+        """Simulated time since the last reset [s]."""
+        return self._t
+
+    @property
+    def first_unsafe(self):
+        """The first unsafe event since the last reset (an ``UnsafeEvent``), or None."""
+        return self._log.first
+
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None, initial_flippers: tuple[float, float] = (0.0, 0.0)
               ) -> Observation:

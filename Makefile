@@ -10,6 +10,9 @@ OUT    ?= out
 
 .PHONY: demo test test-fast lint bench clean venv
 
+lint: $(STAMP)
+	$(BIN)/python -m ruff check creps_ros test
+
 venv: $(STAMP)
 
 $(STAMP): requirements.txt requirements-test.txt setup.py setup.cfg package.xml

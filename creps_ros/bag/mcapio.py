@@ -150,7 +150,7 @@ def read_summary(path: Path) -> Summary | None:
             elif op == OP_CHUNK_INDEX:
                 out.chunk_indexes.append(ChunkIndex.read(_stream(body)))
             pos += 9 + length
-    except Exception:  # noqa: BLE001 - any parse failure: treat as "no usable summary"
+    except Exception:  # any parse failure: treat as "no usable summary"
         return None
     return out
 
@@ -191,7 +191,7 @@ class McapScanner:
 
     def records(self) -> Iterator[Schema | Channel | Msg | Metadata | Attachment]:
         try:
-            fh = open(self.path, "rb")  # noqa: SIM115 - closed in finally below
+            fh = open(self.path, "rb")  # closed in finally below
         except OSError as exc:
             raise BagError(f"cannot open ({exc.strerror})", self.path) from None
         try:
@@ -249,7 +249,7 @@ class McapScanner:
                 raise
             except _Skip:
                 pass
-            except Exception as exc:  # noqa: BLE001 - any parse error is corruption here
+            except Exception as exc:  # any parse error is corruption here
                 self._fail(offset, f"corrupt {name} record ({type(exc).__name__}: {exc})")
                 return
             first = False
@@ -303,7 +303,7 @@ class McapScanner:
             raise _Skip from None
         try:
             buf = decompress(compression, bytes(data), usize)
-        except Exception as exc:  # noqa: BLE001 - zstd/lz4 raise their own types
+        except Exception as exc:  # zstd/lz4 raise their own types
             self._fail(offset, f"corrupt chunk: {compression or 'raw'} data does not "
                        f"decompress ({type(exc).__name__}: {exc})")
             raise _Skip from None
@@ -335,7 +335,7 @@ class McapScanner:
                 elif op == OP_CHANNEL:
                     out.extend(self._channel(_parse_channel(buf[pos + 9: end_rec])))
                 pos = end_rec
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             self._fail(offset, f"corrupt chunk contents ({exc})")
             raise _Skip from None
         if self.sort_chunks:

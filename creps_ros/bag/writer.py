@@ -155,7 +155,7 @@ class BagWriter:
         index = len(self._files)
         path = self.dir / storage_file_name(self.name, index)
         try:
-            fh = open(path, "wb")  # noqa: SIM115 - closed in _close_file
+            fh = open(path, "wb")  # closed in _close_file
         except OSError as exc:
             raise BagError(f"cannot create ({exc.strerror})", path) from None
         writer = McapWriter(fh, chunk_size=self.chunk_size,

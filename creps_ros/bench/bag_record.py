@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     log_path = tmp / "bag_record.log"
-    log = open(log_path, "w")  # noqa: SIM115 - closed below
+    log = open(log_path, "w")  # closed below
     rec = subprocess.Popen(
         [sys.executable, "-m", "creps_ros.nodes.bag_record", "-o", str(bag_dir), "/imu",
          "/points", "--compression", args.compression, "--ros-args", "-p",

@@ -107,7 +107,7 @@ class Children:
 
     def popen(self, name: str, argv: list[str], env: dict[str, str] | None,
               log: Path | None) -> subprocess.Popen:
-        out = open(log, "w") if log is not None else subprocess.DEVNULL  # noqa: SIM115
+        out = open(log, "w") if log is not None else subprocess.DEVNULL
         try:
             proc = subprocess.Popen(argv, env=env, stdout=out, stderr=subprocess.STDOUT)
         finally:

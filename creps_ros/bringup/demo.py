@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         recorder = subprocess.Popen(
             [sys.executable, "-m", "creps_ros.nodes.bag_record", "-o", str(bag_dir), "--all",
              "--exclude", "^/(parameter_events|rosout)$"],
-            env=env, stdout=open(out / "logs" / "bag_record.log", "w"),  # noqa: SIM115
+            env=env, stdout=open(out / "logs" / "bag_record.log", "w"),
             stderr=subprocess.STDOUT)
     client = GraphClient(args.domain_id, "demo_operator")
     code = 0
@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         for step in (client.close, lambda: _stop_recorder(recorder), procs.stop):
             try:
                 step()
-            except BaseException as exc:  # noqa: BLE001 - cleanup must go on
+            except BaseException as exc:  # cleanup must go on
                 print(f"(cleanup: {exc!r})")
     updates = []
     upath = state / "updates.jsonl"

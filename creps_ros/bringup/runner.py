@@ -66,7 +66,7 @@ class GraphProcesses:
             self._threads.append(t)
 
     def _pump(self, name: str, proc: subprocess.Popen, echo: bool) -> None:
-        log = open(self.log_dir / f"{name}.log", "w") if self.log_dir else None  # noqa: SIM115
+        log = open(self.log_dir / f"{name}.log", "w") if self.log_dir else None
         try:
             for line in proc.stdout:
                 if log:

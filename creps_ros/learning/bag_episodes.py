@@ -126,7 +126,7 @@ def extract_episodes(bag_path: str | Path, episode_topic: str = EPISODE_TOPIC,
                 res.verdicts += 1
         except BagError:
             raise
-        except Exception as exc:  # noqa: BLE001 - one bad message must not lose the rest
+        except Exception as exc:  # one bad message must not lose the rest
             res.skipped.append(f"{m.topic} at {m.log_time}: {type(exc).__name__}: {exc}")
     seen: set[int] = set()
     for log_time, ep in sorted(raw_eps, key=lambda e: e[1]["episode_id"]):

@@ -90,7 +90,7 @@ def run_cli(module: str, *args: str, domain: int | None = None,
 
 
 def start(module: str, args: list[str], domain: int, log: Path) -> subprocess.Popen:
-    fh = open(log, "w")  # noqa: SIM115 - the child owns it; closed at exit
+    fh = open(log, "w")  # the child owns it; closed at exit
     return subprocess.Popen([sys.executable, "-m", module, *map(str, args)], cwd=REPO,
                             env=node_env(domain), stdout=fh, stderr=subprocess.STDOUT)
 

@@ -37,7 +37,7 @@ class NodeProcess:
     def __init__(self, module: str, domain_id: int, log_dir: Path, ros_args: list[str]) -> None:
         self.module = module
         self.log_path = log_dir / f"{module.rsplit('.', 1)[-1]}.log"
-        self._log = open(self.log_path, "w")  # noqa: SIM115 - closed in stop()
+        self._log = open(self.log_path, "w")  # closed in stop()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", module, "--ros-args", *ros_args],
             env=node_env(domain_id), stdout=self._log, stderr=subprocess.STDOUT, cwd=REPO)

@@ -39,7 +39,7 @@ def controller(domain: int, tmp: Path, key: Path, name: str) -> NodeProcess:
 def recorder(domain: int, out: Path, topics: list[str], log: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "creps_ros.nodes.bag_record", "-o",
                              str(out), *topics], env=node_env(domain), cwd=REPO,
-                            stdout=open(log, "w"), stderr=subprocess.STDOUT)  # noqa: SIM115
+                            stdout=open(log, "w"), stderr=subprocess.STDOUT)
 
 
 def stop(proc: subprocess.Popen) -> None:

@@ -10,7 +10,6 @@ into ``jq`` or read by a script.
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import sys
 from typing import Any
@@ -45,42 +44,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _cautious_evaluator() -> Any | None:
-    """``evaluate_cautious`` if this checkout has it, else None.
-
-    Only a missing ``creps_ros.sim.cautious`` module or function means "not available";
-    an import error *inside* that module is a real bug and propagates."""
-    import importlib
-
-    try:
-        cautious = importlib.import_module("creps_ros.sim.cautious")
-    except ModuleNotFoundError as exc:
-        if exc.name == "creps_ros.sim.cautious":
-            return None
-        raise
-    return getattr(cautious, "evaluate_cautious", None)
-
-
-def _call_cautious(fn: Any, omega: Any, seed: int, config: Any, workers: int) -> Any:
-    """Pass seed, config and a process pool only if the evaluator takes them (its signature
-    is not fixed yet)."""
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        params = {}
-    kwargs: dict[str, Any] = {}
-    if "seed" in params:
-        kwargs["seed"] = seed
-    if "config" in params:
-        kwargs["config"] = config
-    if workers > 1 and "executor" in params:
-        from creps_ros.sim.executors import make_executor
-
-        with make_executor("process", workers) as ex:
-            return fn(omega, executor=ex, **kwargs)
-    return fn(omega, **kwargs)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(join_negative_policy(sys.argv[1:] if argv is None else argv))
@@ -97,17 +60,17 @@ def main(argv: list[str] | None = None) -> int:
         "early_termination": not args.full,
     }
     if args.cautious:
-        fn = _cautious_evaluator()
-        if fn is None:
-            print("error: --cautious needs creps_ros.sim.cautious.evaluate_cautious, which "
-                  "this installation does not have yet; run without --cautious for a plain "
-                  "rollout", file=sys.stderr)
-            return 1
+        from creps_ros.sim.cautious import evaluate_cautious
+
         with c_stdout_redirected():
-            verdict = _call_cautious(fn, args.policy, args.seed, cfg, args.workers)
-        summary = getattr(verdict, "summary", None)
-        if callable(summary):
-            out["summary"] = summary()
+            if args.workers > 1:
+                from creps_ros.sim.executors import make_executor
+
+                with make_executor("process", args.workers) as ex:
+                    verdict = evaluate_cautious(args.policy, ex, seed=args.seed, config=cfg)
+            else:
+                verdict = evaluate_cautious(args.policy, seed=args.seed, config=cfg)
+        out["summary"] = verdict.summary()
         out["cautious"] = to_jsonable(verdict)
     else:
         from creps_ros.sim.episode import rollout

@@ -7,7 +7,6 @@ and no traceback.
 
 from __future__ import annotations
 
-import importlib
 import json
 import subprocess
 import sys
@@ -25,13 +24,6 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def _cli(*args: str, timeout: float = 180) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "creps_ros", *args], capture_output=True,
                           text=True, timeout=timeout)
-
-
-def _has_cautious() -> bool:
-    try:
-        return hasattr(importlib.import_module("creps_ros.sim.cautious"), "evaluate_cautious")
-    except ModuleNotFoundError:
-        return False
 
 
 # ---------------------------------------------------------------------- obstacle presets
@@ -143,18 +135,6 @@ def test_top_level_usage_lists_the_commands():
     assert all(c in proc.stdout for c in ("demo", "rollout", "render"))
 
 
-def test_cautious_without_the_evaluator_is_a_clear_error(monkeypatch, capsys):
-    """A checkout without creps_ros.sim.cautious: exit 1 with a message, no traceback."""
-    from creps_ros.cli import rollout as rollout_cli
-
-    monkeypatch.setitem(sys.modules, "creps_ros.sim.cautious", None)  # import fails
-    assert rollout_cli.main(["--policy", FLAT, "--cautious"]) == 1
-    captured = capsys.readouterr()
-    assert "evaluate_cautious" in captured.err and captured.out == ""
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(not _has_cautious(), reason="creps_ros.sim.cautious not there yet")
 def test_cautious_verdict_is_printed_as_json():
     proc = _cli("rollout", "--policy", FLAT, "--cautious", "--workers", "2", timeout=600)
     assert proc.returncode == 0, proc.stderr

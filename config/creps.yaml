@@ -1,4 +1,5 @@
-# CREPS learning settings (the learner node reads the same keys; see README).
+# CREPS learning settings: the one source for the learner node (its learning_config
+# parameter names this file by default) and for `python -m creps_ros learn`.
 creps:
   epsilon: 0.5              # KL bound per update (paper: trust region of REPS)
   min_expected_safety: 0.8  # lower bound on expected safety (paper: delta = 1 - 0.8)

@@ -6,9 +6,7 @@ learner:
     policy_kind: gaussian
     initial_mean: [0.0, 2.0, 0.3, 0.0, 0.0, 0.0]
     initial_std: [0.5, 1.0, 0.2, 0.5, 1.0, 0.2]
-    epsilon: 0.5
-    min_expected_safety: 0.8
-    min_expected_within_limits: 0.9
+    learning_config: ""   # CREPS settings: config/creps.yaml unless a file is named here
     seed: 1
     max_tries: 10
     verdict_timeout: 120.0

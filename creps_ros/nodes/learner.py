@@ -32,6 +32,7 @@ reward would not be finite is not recorded; the service says so.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import threading
@@ -50,9 +51,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from creps_ros.common.resources import config_path
 from creps_ros.common.wire import InputError
 from creps_ros.core.policies import initial_policy
-from creps_ros.core.search import CrepsSettings
+from creps_ros.learning.config import ConfigError, load_learning_config
 from creps_ros.learning.inputs import ActivePolicy, parse_active_policy, parse_unsafe_event
 from creps_ros.learning.learner import Learner
 from creps_ros.learning.real_episode import EpisodeMeter
@@ -75,10 +77,9 @@ PARAMS = [
               read_only=True),
     ParamSpec("initial_std", [0.5, 1.0, 0.2, 0.5, 1.0, 0.2], "initial policy std per omega",
               read_only=True),
-    ParamSpec("epsilon", 0.5, "KL bound per CREPS update", 1e-4, 10.0),
-    ParamSpec("min_expected_safety", 0.8, "lower bound on expected safety", 0.0, 1.0),
-    ParamSpec("min_expected_within_limits", 0.9, "lower bound on expected within-limits "
-              "fraction", 0.0, 1.0),
+    ParamSpec("learning_config", "", "YAML with the CREPS settings in its 'creps:' section "
+              "(epsilon, bounds, constraint priority, policy-KL limit; empty: the package's "
+              "config/creps.yaml, the one source of these settings)", read_only=True),
     ParamSpec("seed", 1, "seed of the learner's random stream (new state only)", 0, 2**31 - 1),
     ParamSpec("max_tries", 10, "request_policy resamples at most this many candidates", 1,
               1000),
@@ -103,10 +104,8 @@ class LearnerNode(Node):
     def __init__(self, *, context: Context | None = None) -> None:
         super().__init__("learner", context=context)
         p = self.p = declare(self, PARAMS)
-        settings = CrepsSettings(
-            epsilon=p["epsilon"],
-            min_expected=(p["min_expected_safety"], p["min_expected_within_limits"]),
-            n_samples=p["sim_samples"])
+        cfg = load_learning_config(p["learning_config"] or config_path("creps.yaml"))
+        settings = dataclasses.replace(cfg.settings, n_samples=p["sim_samples"])
         initial = initial_policy(p["policy_kind"], p["initial_mean"], p["initial_std"])
         self.learner = Learner(LearnerStore(Path(p["state_dir"])), settings, initial,
                                p["seed"])
@@ -380,7 +379,8 @@ class LearnerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(LearnerNode, "learner", args, (ValueError, StateError), threads=4)
+    return run_node(LearnerNode, "learner", args, (ValueError, StateError, ConfigError),
+                    threads=4)
 
 
 if __name__ == "__main__":

@@ -174,9 +174,15 @@ def test_stopping_the_node_stops_its_map_process(tmp_path, sig):
         kids = descendants(node.proc.pid)
         cmdlines = [cmdline(k) for k in kids]
         assert any(b"creps_ros.control.map_worker" in c for c in cmdlines), (cmdlines, node.log())
-        time.sleep(1.0)  # the node is spinning (signals now go to rclpy's handler)
+        # the node has finished starting up (it logs that last, just before spinning)
+        end = time.monotonic() + 60
+        while time.monotonic() < end and "flipper controller up" not in node.log():
+            time.sleep(0.05)
+        assert "flipper controller up" in node.log(), node.log()
+        time.sleep(0.5)
     finally:
-        code = node.stop(sig)
+        # a clean stop takes ~0.6 s on an idle machine; the limit only catches a hang
+        code = node.stop(sig, timeout=60.0)
     log = node.log_path.read_text()
     assert code == 0, log
     assert not [k for k in kids if alive(k)], log

@@ -33,10 +33,12 @@ reward would not be finite is not recorded; the service says so.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -98,6 +100,25 @@ PARAMS = [
     ParamSpec("sim_workers", 2, "learn_in_sim: rollout processes", 1, 64),
     ParamSpec("sim_obstacle", "pallet", "learn_in_sim: obstacle preset"),
 ]
+
+
+BUSY = "busy with another long request"
+
+
+def _one_at_a_time(service: Callable) -> Callable:
+    """A long service of the learner: refused at once while another one runs."""
+
+    @functools.wraps(service)
+    def wrapper(self: LearnerNode, req: Trigger.Request, resp: Trigger.Response):
+        if not self._lock.acquire(blocking=False):
+            resp.success, resp.message = False, BUSY
+            return resp
+        try:
+            return service(self, req, resp)
+        finally:
+            self._lock.release()
+
+    return wrapper
 
 
 class LearnerNode(Node):
@@ -226,47 +247,40 @@ class LearnerNode(Node):
 
     # ------------------------------------------------------------ services
 
+    @_one_at_a_time
     def request_policy(self, req: Trigger.Request, resp: Trigger.Response):
-        if not self._lock.acquire(blocking=False):
-            resp.success, resp.message = False, "busy with another long request"
-            return resp
-        try:
-            for attempt in range(1, self.p["max_tries"] + 1):
-                cid, omega = self.learner.propose()
-                self.candidate_pub.publish(String(data=json.dumps(
-                    {"candidate_id": cid, "omega": omega.tolist()})))
-                self._progress(service="request_policy", attempt=attempt, candidate_id=cid)
-                verdict = self._wait_verdict(cid, self.p["verdict_timeout"])
-                if verdict is None:
-                    resp.success = False
-                    resp.message = f"no verdict for {cid} within {self.p['verdict_timeout']} s"
-                    return resp
-                if verdict.level != DiagnosticStatus.OK:
-                    self.get_logger().info(f"attempt {attempt}: {cid} {verdict.message}")
-                    continue
-                end = time.monotonic() + self.p["activation_timeout"]
-                while time.monotonic() < end:
-                    active = self._active
-                    if active is not None and active.candidate_id == cid:
-                        resp.success = True
-                        resp.message = (f"activated {cid} after {attempt} candidate(s): "
-                                        f"omega {np.round(omega, 4).tolist()}")
-                        self.get_logger().info(resp.message)
-                        return resp
-                    time.sleep(0.01)
+        for attempt in range(1, self.p["max_tries"] + 1):
+            cid, omega = self.learner.propose()
+            self.candidate_pub.publish(String(data=json.dumps(
+                {"candidate_id": cid, "omega": omega.tolist()})))
+            self._progress(service="request_policy", attempt=attempt, candidate_id=cid)
+            verdict = self._wait_verdict(cid, self.p["verdict_timeout"])
+            if verdict is None:
                 resp.success = False
-                resp.message = f"{cid} certified but the controller did not activate it"
+                resp.message = f"no verdict for {cid} within {self.p['verdict_timeout']} s"
                 return resp
+            if verdict.level != DiagnosticStatus.OK:
+                self.get_logger().info(f"attempt {attempt}: {cid} {verdict.message}")
+                continue
+            end = time.monotonic() + self.p["activation_timeout"]
+            while time.monotonic() < end:
+                active = self._active
+                if active is not None and active.candidate_id == cid:
+                    resp.success = True
+                    resp.message = (f"activated {cid} after {attempt} candidate(s): "
+                                    f"omega {np.round(omega, 4).tolist()}")
+                    self.get_logger().info(resp.message)
+                    return resp
+                time.sleep(0.01)
             resp.success = False
-            resp.message = f"no safe candidate in {self.p['max_tries']} tries"
+            resp.message = f"{cid} certified but the controller did not activate it"
             return resp
-        finally:
-            self._lock.release()
+        resp.success = False
+        resp.message = f"no safe candidate in {self.p['max_tries']} tries"
+        return resp
 
+    @_one_at_a_time
     def run_episode(self, req: Trigger.Request, resp: Trigger.Response):
-        if not self._lock.acquire(blocking=False):
-            resp.success, resp.message = False, "busy with another long request"
-            return resp
         try:
             active = self._active
             if active is None:
@@ -313,19 +327,14 @@ class LearnerNode(Node):
             return resp
         finally:
             self._recording = False
-            self._lock.release()
 
+    @_one_at_a_time
     def update(self, req: Trigger.Request, resp: Trigger.Response):
-        if not self._lock.acquire(blocking=False):
-            resp.success, resp.message = False, "busy with another long request"
-            return resp
         try:
             summary = self.learner.update(self.p["min_update_episodes"])
         except ValueError as exc:
             resp.success, resp.message = False, str(exc)
             return resp
-        finally:
-            self._lock.release()
         self._publish_policy()
         resp.success = True
         resp.message = (f"update on {summary['n_episodes']} real episodes: mean reward "
@@ -339,8 +348,8 @@ class LearnerNode(Node):
         if self._sim_thread is not None and self._sim_thread.is_alive():
             resp.success, resp.message = False, "simulation phase already running"
             return resp
-        if not self._lock.acquire(blocking=False):
-            resp.success, resp.message = False, "busy with another long request"
+        if not self._lock.acquire(blocking=False):  # released when the phase ends
+            resp.success, resp.message = False, BUSY
             return resp
         self._sim_thread = threading.Thread(target=self._sim_phase, daemon=True)
         self._sim_thread.start()

@@ -118,3 +118,17 @@ def test_unreadable_unsafe_events_and_states_never_stop_an_episode(learner):
     assert ep.constraints == [0.0, 0.0]            # unsafe; saturated in the one good state
     assert ep.extra["n_events"] == 21 and len(ep.extra["events"]) == 10
     assert {e["cause"] for e in ep.extra["events"]} == {"unreadable"}
+
+
+def test_long_services_run_one_at_a_time(learner):
+    from creps_ros.nodes.learner import BUSY
+
+    learner._active = None
+    with learner._lock:  # as if another long service were running
+        for service in (learner.request_policy, learner.run_episode, learner.update):
+            resp = service(Trigger.Request(), Trigger.Response())
+            assert not resp.success and resp.message == BUSY
+        assert learner.learn_in_sim(Trigger.Request(), Trigger.Response()).message == BUSY
+    # free again: each service answers for itself (here: nothing to run on)
+    assert run_episode(learner).message == "no active certified policy"
+    assert not learner._lock.locked()

@@ -233,7 +233,8 @@ class _Normalised:
 
 def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
                 ratios0: np.ndarray | None = None,
-                stop: Callable[[np.ndarray, bool], bool] | None = None) -> NewtonResult:
+                stop: Callable[[np.ndarray, bool], bool] | None = None,
+                eta0: float | None = None) -> NewtonResult:
     """Reward dual over (log eta, gamma/eta, theta/eta); returns x = (eta, gamma, theta).
 
     ``ratios0`` warm-starts (gamma/eta, theta/eta), e.g. from the phase-1 solution.
@@ -253,7 +254,7 @@ def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
     inner = None if stop is None else (lambda x, creeping: stop(to_multipliers(x), creeping))
     # second-order REPS estimate: KL ~ Var(R)/(2 eta^2), and Var(R) = 1 in solver units
     r0 = np.zeros(m + k) if ratios0 is None else ratios0
-    x0 = np.concatenate(([np.log(1.0 / np.sqrt(2.0 * epsilon))], r0))
+    x0 = np.concatenate(([np.log(1.0 / np.sqrt(2.0 * epsilon) if eta0 is None else eta0)], r0))
     lower = np.concatenate(([np.log(opts.eta_min)], np.zeros(m), np.full(k, -np.inf)))
     upper = np.concatenate(([np.log(opts.eta_max)], np.full(m, opts.gamma_max),
                             np.full(k, np.inf)))
@@ -307,7 +308,7 @@ class _Answer:
 
 def _maximise(prob: _Normalised, epsilon: float, opts: SolverOptions,
               valid: Callable[[np.ndarray], bool], ratios0: np.ndarray | None = None,
-              reached: Callable[[np.ndarray], bool] | None = None
+              reached: Callable[[np.ndarray], bool] | None = None, eta0: float | None = None
               ) -> tuple[_Answer | None, int, str]:
     """max_p p·rewards s.t. KL <= epsilon, p·margins >= 0, features matched.
 
@@ -345,7 +346,7 @@ def _maximise(prob: _Normalised, epsilon: float, opts: SolverOptions,
         # problem
         return creeping and main_lp()
 
-    res = _solve_main(prob, epsilon, opts, ratios0, stop)
+    res = _solve_main(prob, epsilon, opts, ratios0, stop, eta0)
     if early:
         return early[0], int(res.nit), str(res.message)
     eta_n, gamma_n, theta_n = res.x[0], res.x[1:1 + m], res.x[1 + m:]
@@ -453,7 +454,12 @@ def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions
             log_q=prob.log_q, q=prob.q, rewards=col - col.max(), margins=held_margins,
             features=prob.features, r_scale=1.0, r_max=0.0, c_scale=np.ones(idx.size),
             phi_hat=prob.phi_hat, phi_back=prob.phi_back)
-        ans, nit, msg = _maximise(stage, epsilon, opts, stage_valid)
+        warm = {}
+        if idx.size and 0.0 < eta < opts.eta_max and np.any(gamma[idx] > 0):
+            # start from the distribution that holds the earlier levels: their multipliers
+            # as ratios, and a weak pull of the new objective (a large eta)
+            warm = {"ratios0": np.concatenate((gamma[idx], theta)) / eta, "eta0": 10.0 * eta}
+        ans, nit, msg = _maximise(stage, epsilon, opts, stage_valid, **warm)
         iterations += nit
         messages.append(f"constraint {j}: {ans.status if ans else 'no valid answer'} ({msg})")
         if ans is not None and ans.w @ col > w @ col:

@@ -14,8 +14,8 @@ creps:
   policy: gaussian          # gaussian | importance_sampling
   seed: 1
 
-# `make demo` (python -m creps_ros demo, --problem rover): a small CREPS run in the
-# PyBullet rover simulator, sized for a few minutes on two cores.  CREPS itself (epsilon,
+# `python -m creps_ros learn` (--problem rover): a small CREPS run in the PyBullet rover
+# simulator without ROS, sized for a few minutes on two cores.  CREPS itself (epsilon,
 # bounds, policy kind) comes from the creps: section above.
 demo:
   n_iterations: 5           # CREPS updates

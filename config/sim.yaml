@@ -21,7 +21,7 @@ physics:
   gravity: 9.81
 
 rover:
-  # Absolem-class figures (DESIGN.md).  base_link: body centre on the wheel-axis height.
+  # Absolem-class figures (the rover of the paper's experiments).  base_link: body centre on the wheel-axis height.
   body_size: [0.50, 0.24, 0.14]
   body_z: 0.02
   body_mass: 20.0
@@ -51,7 +51,7 @@ rover:
   track_max_force: 200.0          # N per belt slab; with 60 N the flipper belts stalled
   flipper_belt_max_force: 200.0   # on the pallet edge and nothing climbed
   wheel_max_force: 200.0          # N at the rim
-  flipper_speed: 0.8              # rad/s, DESIGN.md
+  flipper_speed: 0.8              # rad/s
   flipper_torque: 60.0            # N m per flipper
   flipper_position_gain: 0.3
   flipper_limits: [-1.0471975511965976, 1.5707963267948966]   # -60 .. +90 deg
@@ -141,7 +141,7 @@ uncertainty:
   # vary by some kilograms, more likely up than down.
   mass_scale: [0.9, 1.25]
   # Centre-of-mass offset from the body centre [m]: payload placement and the CAD estimate;
-  # a high or rear COM is what makes robots flip (DESIGN.md).
+  # a high or rear COM is what makes robots flip.
   com_x: [-0.03, 0.03]
   com_z: [-0.02, 0.04]
   # Sensor noise std: IMU orientation filter ~0.5 deg; height ahead ~half a 2 cm voxel.

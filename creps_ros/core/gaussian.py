@@ -2,7 +2,7 @@
 
 The standard C-REPS representation. :meth:`LinearGaussianPolicy.fit` is the weighted maximum
 likelihood step that turns the CREPS sample weights ``p_i`` into the next policy; it is where
-the numerics usually go wrong (see DESIGN.md, "CREPS numerics"):
+the numerics usually go wrong (docs/method.md):
 
 * the covariance is taken around the *new* mean (not the old one, which would inflate it by the
   squared mean shift and slow convergence);

@@ -71,7 +71,7 @@ def load_learning_config(path: str | Path) -> LearningConfig:
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """The rover demo's run: small enough for minutes on two cores (README "make demo").
+    """The rover learn run's size: small enough for minutes on two cores (docs/demo.md).
 
     CREPS itself (epsilon, bounds, policy kind) comes from the ``creps:`` section; only
     what makes the demo a demo lives here."""

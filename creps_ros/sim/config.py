@@ -32,7 +32,7 @@ class PhysicsConfig:
 
 @dataclass(frozen=True)
 class RoverConfig:
-    """Absolem-class geometry and dynamics (DESIGN.md "Robot and task figures").
+    """Absolem-class geometry and dynamics (the rover of the paper's experiments).
 
     Frame: ``base_link`` at the body centre on the wheel-axis height, x forward, y left,
     z up; the ground lies ``wheel_radius`` below it.

@@ -22,7 +22,7 @@ class UnsafeEvent:
 class HardHitDetector:
     """Magnitude of the base velocity change over a sliding window, divided by the window
     [m/s^2]: a smoothed acceleration that ignores single-step contact spikes (a 10 ms window
-    is too spiky, DESIGN.md) but still sees a slam lasting a few tens of milliseconds."""
+    is too spiky) but still sees a slam lasting a few tens of milliseconds."""
 
     def __init__(self, window_steps: int, dt: float) -> None:
         self.n = max(1, int(window_steps))

@@ -24,7 +24,7 @@ def test_shipped_config_is_valid():
     demo = load_demo_config(config_path("creps.yaml"))
     assert demo.executor == "process" and demo.workers == 2
     assert len(demo.initial_mean) == len(demo.initial_std) == 6
-    # `make demo` must stay a few minutes on two cores (README "make demo")
+    # the learn run must stay a few minutes on two cores (docs/demo.md)
     assert demo.n_iterations * demo.n_samples <= 200
 
 

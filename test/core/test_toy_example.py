@@ -39,8 +39,8 @@ def test_epsilon_01_reports_infeasibility_without_diverging(seed):
     assert np.all(np.isfinite(res.gamma)) and np.all(res.gamma < 1e3)
     if not res.feasible:
         assert res.status == "infeasible"
-        # the returned distribution is the safest within the KL ball (about 0.578 on
-        # average, DESIGN.md; 0.576 +- 0.016 over 100 seeds here)
+        # the returned distribution is the safest within the KL ball (0.576 +- 0.016
+        # over 100 seeds: docs/benchmarks.md, "Paper toy example (Fig. 2)")
         assert 0.5 < res.expected_constraints[0] < 0.6
         assert res.best_margin is not None and res.best_margin < 0
 
@@ -53,7 +53,7 @@ def test_epsilon_01_is_infeasible_for_most_seeds():
 
 def test_fresh_samples_from_refit_gaussian_are_less_safe_than_the_weights():
     """The dual promises 0.6 on the reweighted samples; the refit Gaussian cannot follow
-    the sharp edge at 0.5, so its fresh samples are about 0.1 less safe (see README)."""
+    the sharp edge at 0.5, so its fresh samples are about 0.1 less safe (docs/benchmarks.md)."""
     rows = [paper_toy_update(s, 0.15) for s in range(10)]
     reweighted = np.mean([r["reweighted"] for r in rows])
     fresh = np.mean([r["fresh"] for r in rows])

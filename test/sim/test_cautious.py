@@ -220,7 +220,7 @@ def test_actuation_delay_shifts_the_flipper_response() -> None:
 
 
 def test_base_link_pose_not_the_centre_of_mass_under_a_com_offset() -> None:
-    # getBasePositionAndOrientation reports the COM (DESIGN.md); the episode must not.
+    # getBasePositionAndOrientation reports the COM (PyBullet); the episode must not.
     env = SafeTraversalEpisode(_flat().replace(rover={"com_offset": (0.03, 0.0, 0.04)}))
     try:
         env.reset(seed=0)

@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 
 from creps_ros.core.creps import solve
-from creps_ros.core.policies import load_policy
 from creps_ros.core.search import (
     BatchRollout,
     ConstrainedREPS,
@@ -34,7 +33,7 @@ from creps_ros.core.search import (
     refit,
 )
 from creps_ros.core.search import run as run_creps
-from creps_ros.learning.store import LearnerStore
+from creps_ros.learning.store import LearnerState, LearnerStore, StateError
 
 
 @dataclass(frozen=True)
@@ -52,58 +51,110 @@ class EpisodeRecord:
 
 
 class Learner:
-    """Upper-level policy + episode dataset in a state directory (resumes if present)."""
+    """Upper-level policy + episode dataset in a state directory (resumes if present).
+
+    Every change is committed in one write of ``state.json`` before the call returns, and
+    adopted in memory only once written; a failed write leaves the object refusing further
+    changes (restart it: loading reconciles the logs with the last commit). Loading
+    validates the directory and raises :class:`StateError` on anything inconsistent; the
+    repairs it made (a partial last line dropped, say) are in :attr:`notes`.
+    """
 
     def __init__(self, store: LearnerStore, settings: CrepsSettings, initial_policy,
                  seed: int) -> None:
         self.store = store
         self.settings = settings
-        meta = store.read_json(store.meta_path)
-        if meta is None:
-            self.policy = initial_policy
-            self.rng = np.random.default_rng(seed)
-            self.iteration = 0
-            self.next_episode_id = 0
-            self.next_candidate = 0
-            self.last_update_episode = -1
-            self.resumed = False
-            self._save_policy()
-            self._save_meta()
+        self._failed: str | None = None
+        n_constraints = len(settings.min_expected)
+        state, legacy = store.read_state()
+        self.resumed = state is not None
+        if state is None:
+            policy = initial_policy
+            rng = np.random.default_rng(seed)
+            records = store.read_episodes(policy.n_params, n_constraints, None)
+            next_id = records[-1]["episode_id"] + 1 if records else 0
+            state = LearnerState(policy, rng.bit_generator.state, 0, next_id, 0, -1, 0)
         else:
-            self.policy = load_policy(store.policy_path)
-            self.rng = np.random.default_rng()
-            self.rng.bit_generator.state = meta["rng_state"]
-            self.iteration = int(meta["iteration"])
-            self.next_episode_id = int(meta["next_episode_id"])
-            self.next_candidate = int(meta["next_candidate"])
-            self.last_update_episode = int(meta["last_update_episode"])
-            self.resumed = True
-        store.repair_jsonl(store.episodes_path)
-        self.episodes = [EpisodeRecord(**r) for r in store.read_jsonl(store.episodes_path)]
-        if self.episodes:
-            self.next_episode_id = max(self.next_episode_id,
-                                       self.episodes[-1].episode_id + 1)
+            rng = np.random.default_rng()
+            try:
+                rng.bit_generator.state = state.rng_state
+            except (TypeError, ValueError, KeyError) as exc:
+                raise StateError(f"{store.state_path}: bad rng_state ({exc}); restore it "
+                                 f"from a backup") from None
+            # the earlier layout took the larger of its counter and the log's last id
+            records = store.read_episodes(state.policy.n_params, n_constraints,
+                                          None if legacy else state.next_episode_id)
+            store.reconcile_updates(state)
+        self.rng = rng
+        self._adopt(state)
+        self.episodes = [EpisodeRecord(**r) for r in records]
+        if self.episodes and self.episodes[-1].episode_id >= self.next_episode_id:
+            self.next_episode_id = self.episodes[-1].episode_id + 1
+        self._commit()  # a new directory, a kept uncounted episode, the earlier layout
+        store.drop_legacy_files()
+        store.mark_history()
+
+    @property
+    def notes(self) -> list[str]:
+        """What loading repaired, one line each (for the node's log)."""
+        return list(self.store.notes)
 
     # ------------------------------------------------------------------ persistence
 
-    def _save_policy(self) -> None:
-        self.policy.save(self.store.policy_path)
+    def _adopt(self, state: LearnerState) -> None:
+        self.policy = state.policy
+        self.iteration = state.iteration
+        self.next_episode_id = state.next_episode_id
+        self.next_candidate = state.next_candidate
+        self.last_update_episode = state.last_update_episode
+        self.n_updates = state.n_updates
+        self.last_update = state.last_update
 
-    def _save_meta(self) -> None:
-        self.store.write_json(self.store.meta_path, {
-            "iteration": self.iteration, "next_episode_id": self.next_episode_id,
-            "next_candidate": self.next_candidate,
-            "last_update_episode": self.last_update_episode,
-            "rng_state": self.rng.bit_generator.state})
+    def _state(self, **changes: Any) -> LearnerState:
+        fields = {"policy": self.policy, "rng_state": self.rng.bit_generator.state,
+                  "iteration": self.iteration, "next_episode_id": self.next_episode_id,
+                  "next_candidate": self.next_candidate,
+                  "last_update_episode": self.last_update_episode,
+                  "n_updates": self.n_updates, "last_update": self.last_update}
+        fields.update(changes)
+        return LearnerState(**fields)
+
+    def _check_usable(self) -> None:
+        if self._failed is not None:
+            raise StateError(f"{self.store.dir}: an earlier write failed ({self._failed}); "
+                             f"restart the learner to reload the committed state")
+
+    def _durable(self, action: Callable[[], None]) -> None:
+        """Run one write; any failure leaves the learner refusing changes until reloaded
+        (memory may be ahead of the disk, the disk never ahead of what loading repairs)."""
+        try:
+            action()
+        except BaseException as exc:
+            self._failed = f"{type(exc).__name__}: {exc}"
+            raise
+
+    def _commit(self, **changes: Any) -> None:
+        """Write the state with ``changes`` (the commit point), then adopt it."""
+        self._check_usable()
+        state = self._state(**changes)
+        self._durable(lambda: self.store.write_state(state))
+        self._adopt(state)
+
+    def _commit_update(self, summary: dict[str, Any], **changes: Any) -> None:
+        """Commit an update (policy, counters and its summary at once), then log it."""
+        summary["update_index"] = self.n_updates
+        self._commit(n_updates=self.n_updates + 1, last_update=summary,
+                     iteration=self.iteration + 1, **changes)
+        self._durable(lambda: self.store.append_jsonl(self.store.updates_path, summary))
 
     # ------------------------------------------------------------------ real phase
 
     def propose(self) -> tuple[str, np.ndarray]:
         """Draw one candidate from the current policy (persisted before returning)."""
+        self._check_usable()
         omega = self.policy.sample(self.rng, n=1)[0]
         cid = f"it{self.iteration}-c{self.next_candidate}"
-        self.next_candidate += 1
-        self._save_meta()
+        self._commit(next_candidate=self.next_candidate + 1)
         return cid, omega
 
     def record_episode(self, candidate_id: str, omega: np.ndarray, reward: float,
@@ -123,10 +174,12 @@ class Learner:
             constraints=[float(c) for c in constraints], source=source,
             iteration=self.iteration, wall_time=time.time(), verdict=verdict,
             extra=extra or {})
-        self.store.append_jsonl(self.store.episodes_path, asdict(rec))
+        self._check_usable()
+        # the log line first: a crash before the commit leaves one uncounted, complete
+        # record, which loading keeps; the commit is what acknowledges it
+        self._durable(lambda: self.store.append_jsonl(self.store.episodes_path, asdict(rec)))
         self.episodes.append(rec)
-        self.next_episode_id += 1
-        self._save_meta()
+        self._commit(next_episode_id=self.next_episode_id + 1)
         return rec
 
     def pending_real_episodes(self) -> list[EpisodeRecord]:
@@ -134,7 +187,9 @@ class Learner:
                 if e.source == "real" and e.episode_id > self.last_update_episode]
 
     def update(self, min_episodes: int = 2) -> dict[str, Any]:
-        """CREPS on the real episodes since the last update; persists the new policy."""
+        """CREPS on the real episodes since the last update; the new policy, the counters
+        and the summary are committed together, then the summary is logged."""
+        self._check_usable()
         eps = self.pending_real_episodes()
         if len(eps) < min_episodes:
             raise ValueError(f"an update needs at least {min_episodes} real episodes since the "
@@ -147,8 +202,8 @@ class Learner:
                        options=self.settings.solver)
         old_mean = np.asarray(self.policy.mean()).tolist()
         # the episodes were sampled from the current policy (this iteration's candidates)
-        self.policy, policy_kl, step = refit(self.policy, omegas, result.weights, None,
-                                             self.policy.log_density(omegas), self.settings)
+        policy, policy_kl, step = refit(self.policy, omegas, result.weights, None,
+                                        self.policy.log_density(omegas), self.settings)
         summary = {
             "kind": "real", "iteration": self.iteration, "n_episodes": len(eps),
             "episode_ids": [e.episode_id for e in eps],
@@ -157,14 +212,10 @@ class Learner:
             "expected_constraints": result.expected_constraints.tolist(), "kl": result.kl,
             "policy_kl": policy_kl, "policy_step": step,
             "feasible": result.feasible, "status": result.status,
-            "old_mean": old_mean, "new_mean": np.asarray(self.policy.mean()).tolist(),
+            "old_mean": old_mean, "new_mean": np.asarray(policy.mean()).tolist(),
             "wall_time": time.time()}
-        self._save_policy()
-        self.store.append_jsonl(self.store.updates_path, summary)
-        self.last_update_episode = eps[-1].episode_id
-        self.iteration += 1
-        self.next_candidate = 0
-        self._save_meta()
+        self._commit_update(summary, policy=policy, next_candidate=0,
+                            last_update_episode=eps[-1].episode_id)
         return summary
 
     # ------------------------------------------------------------------ sim phase
@@ -173,18 +224,16 @@ class Learner:
                      callback: Callable[[IterationRecord], None] | None = None,
                      should_stop: Callable[[], bool] | None = None) -> list[IterationRecord]:
         """Algorithm 1 in simulation; persists after every iteration."""
+        self._check_usable()
         search = ConstrainedREPS(self.policy, self.settings, self.rng)
         records = []
 
         def after_iteration(rec: IterationRecord) -> None:
-            self.policy = search.policy
-            self.iteration += 1
-            self._save_policy()
             d = rec.as_dict()
             d.update(kind="sim", wall_time=time.time())
-            self.store.append_jsonl(self.store.updates_path, d)
-            self.last_update_episode = self.next_episode_id - 1  # real data predates policy
-            self._save_meta()
+            # real data predates the new policy: it is never pending after a sim iteration
+            self._commit_update(d, policy=search.policy,
+                                last_update_episode=self.next_episode_id - 1)
             records.append(rec)
             if callback is not None:
                 callback(rec)

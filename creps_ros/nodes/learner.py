@@ -168,6 +168,8 @@ class LearnerNode(Node):
             self.reset_client = self.create_client(Trigger, p["reset_service"],
                                                    callback_group=services)
         self._publish_policy()
+        for note in self.learner.notes:
+            self.get_logger().warning(f"state repaired on load: {note}")
         state = "resumed" if self.learner.resumed else "new"
         self.get_logger().info(
             f"learner up ({state} state in {p['state_dir']}): iteration "

@@ -13,6 +13,7 @@ import threading
 import time as _time
 from collections import deque
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 import pybullet as pb
@@ -63,6 +64,17 @@ class Observation:
     true_height_ahead: float = math.nan
 
 
+class Termination(StrEnum):
+    """Why an episode stopped before its duration (a ``str``: equal to its value)."""
+
+    #: crossed: the robot is past the obstacle and has driven steadily for settle_time
+    CLEAR = "clear"
+    #: stuck: no progress and steady flippers for settle_time
+    STALL = "stall"
+    #: the first unsafe event, with stop_on_unsafe
+    UNSAFE = "unsafe"
+
+
 @dataclass(frozen=True, eq=False)
 class RolloutResult:
     """Outcome of one episode.
@@ -78,8 +90,8 @@ class RolloutResult:
     first_unsafe: UnsafeEvent | None
     #: Peak of every monitored signal: tilt_deg, hit (m/s^2), scanner/self contacts (count).
     peaks: dict[str, float]
-    #: "clear", "stall", "unsafe" or None (ran the full duration).
-    terminated: str | None
+    #: why it stopped early, or None (ran the full duration)
+    terminated: Termination | None
     sim_time: float
     traces: dict[str, np.ndarray] = field(repr=False)
     wall_time: float = 0.0
@@ -217,7 +229,7 @@ class SafeTraversalEpisode:
         self._traces: dict[str, list] = {k: [] for k in TRACE_KEYS}
         # Noise-free commands (steadiness of early termination); == the commands without noise.
         self._ref_cmd: list[tuple[float, float]] = []
-        self._terminated: str | None = None
+        self._terminated: Termination | None = None
         self._extrapolated = 0.0
         self._wall0 = _time.perf_counter()
         self._done = False
@@ -338,7 +350,7 @@ class SafeTraversalEpisode:
         if not done and ep.early_termination and len(tr["time"]) % ET_EVERY == 0:
             done = self._early_termination()
         if not done and ep.stop_on_unsafe and log.first is not None:
-            self._terminated = "unsafe"
+            self._terminated = Termination.UNSAFE
             done = True
         self._done = done
         return obs, done
@@ -364,7 +376,7 @@ class SafeTraversalEpisode:
                 # makes less than ep.speed along x, and over the ~18 s left the difference
                 # (up to steady_speed) would be worth up to 0.04 of reward.
                 self._extrapolated = speed * max(0.0, ep.duration - t)
-                self._terminated = "clear"
+                self._terminated = Termination.CLEAR
                 return True
         # Stall: no progress and nothing moving for stall_time.  "Nothing moving" includes
         # sliding sideways along the face and turning: a robot pinned in x can slide
@@ -377,7 +389,7 @@ class SafeTraversalEpisode:
             if (np.ptp(xs) <= ep.stall_distance and np.ptp(ys) <= ep.stall_distance
                     and np.ptp(yaw) <= ep.stall_tilt
                     and self._steady(n_stall, ep.stall_tilt, ep.stall_flipper)):
-                self._terminated = "stall"
+                self._terminated = Termination.STALL
                 return True
         return False
 
@@ -416,7 +428,7 @@ class SafeTraversalEpisode:
         # last step's within-limits flag.
         total = n
         within = self._within
-        if self._terminated in ("clear", "stall"):
+        if self._terminated in (Termination.CLEAR, Termination.STALL):
             rest = max(0, round((ep.duration - self._t) / self.control_dt))
             total += rest
             within += rest * int(self._last_within)

@@ -182,6 +182,8 @@ class BagRecorder(Node):
 
     def close(self) -> None:
         meta = self.bag.close()
+        if self.bag.error is not None:
+            return                  # its one line, with the counts, is printed by main
         print(f"bag_record: wrote {meta.message_count} messages on {len(meta.topics)} topics "
               f"in {len(meta.files)} file(s) to {self.bag.dir}", file=sys.stderr)
 

@@ -22,4 +22,5 @@ flipper_controller:
     map_process: true   # the octomap in a child process: scans never delay an IMU command
     key_file: ""   # set per deployment, e.g. /etc/creps_ros/gate.key (chmod 600)
     warn_period: 2.0
+    max_cloud_points: 50000   # larger clouds are dropped unread (the rover's have ~10k)
     start_enabled: true

@@ -16,9 +16,23 @@ lives here, so it is tested without DDS:
 
 Inputs are outside data and no input raises: an IMU or odometry value that is not
 finite, or whose quaternion is not a rotation (``|norm^2 - 1| > 0.1``: zero, huge;
-within it, normalised), is refused (:func:`creps_ros.common.wire.unit_quaternion`) and
-reported as a reason until a good one arrives; a certificate that does not verify,
-for whatever reason, leaves the previous policy (:meth:`offer_certificate`).
+within it, normalised), is refused (:func:`creps_ros.common.wire.unit_quaternion`).
+A refused IMU sample counts as a lost one: the last good pitch is used while it is
+younger than ``imu_timeout`` (a NaN sample among good ones must not send the flippers
+to the safe pose for one command and back), and the refusal is named in the "imu
+stale" reason once it is older. A refused odometry pose is a reason for the safe pose
+until a good one arrives. A certificate that does not verify, for whatever reason,
+leaves the previous policy (:meth:`offer_certificate`).
+
+Only a scan that puts points into the map counts as fresh: a cloud with no finite
+point (all NaN, or empty) is not handed to the map and does not reset the
+``points_timeout`` watchdog, and a map answer's ``scan_time`` is that of the newest
+scan that inserted points, so clouds whose points all fall outside the map box do
+not keep the map fresh either.
+
+The timeouts and ``max_probe_offset`` can change while the loop runs
+(:meth:`reconfigure`, the node's parameters); the rest of the configuration is fixed
+at construction (the terrain map is built from it).
 
 Threads: the node calls :meth:`on_imu` and :meth:`step` from its command thread
 while :meth:`on_odom`, :meth:`on_points`, :meth:`offer_certificate`,
@@ -49,6 +63,7 @@ with the backend's reason.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -56,7 +71,7 @@ import numpy as np
 
 from creps_ros.common.rotations import pitch_of
 from creps_ros.common.wire import InputError, finite_vector, unit_quaternion
-from creps_ros.control.map_worker import LocalMap, MapBackend
+from creps_ros.control.map_worker import LocalMap, MapBackend, count_nonfinite
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS, LinearFlipperPolicy
 from creps_ros.perception.frames import Pose, compose_poses, quaternion_from_euler
 from creps_ros.perception.terrain_map import TerrainMapConfig
@@ -81,6 +96,11 @@ class LoopConfig:
     #: the probe point at the current odometry pose (position offset + reach x turn
     #: angle); an answer from a map process that fell behind is not acted on
     max_probe_offset: float = 0.05
+
+
+#: the :class:`LoopConfig` fields :meth:`FlipperLoop.reconfigure` may change at run time
+RUNTIME_FIELDS = frozenset({"imu_timeout", "odom_timeout", "points_timeout",
+                            "max_probe_offset"})
 
 
 @dataclass(frozen=True)
@@ -116,6 +136,7 @@ class FlipperLoop:
         self._odom: tuple[float, Pose] | None = None      # (time, base_link pose)
         self._points_time: float | None = None
         self._imu_bad: str | None = None                  # why the last IMU value was refused
+                                                          # (None after a good one)
         self._odom_bad: str | None = None                 # why the last odometry was refused
         self._height_pose: Pose | None = None             # pose of the last query asked
         self._requery_dist = 0.5 * config.map.resolution
@@ -124,16 +145,26 @@ class FlipperLoop:
 
     # ----------------------------------------------------------------- inputs
 
-    def on_imu(self, now: float, quaternion_xyzw: tuple[float, float, float, float]) -> None:
-        """Take an IMU orientation; a refused one is a reason for the safe pose until the
-        next good one."""
+    def reconfigure(self, **changes: float) -> None:
+        """Change the fields in :data:`RUNTIME_FIELDS` (ValueError for any other); the next
+        :meth:`step` uses them."""
+        fixed = set(changes) - RUNTIME_FIELDS
+        if fixed:
+            raise ValueError(f"cannot change {', '.join(sorted(fixed))} while running")
+        self.config = dataclasses.replace(self.config, **changes)  # one attribute: atomic
+
+    def on_imu(self, now: float,
+               quaternion_xyzw: tuple[float, float, float, float]) -> str | None:
+        """Take an IMU orientation. A refused one is like a lost one: the last good pitch
+        stays in use until ``imu_timeout``; returns why it was refused (None: taken)."""
         try:
             q = unit_quaternion(quaternion_xyzw, "imu orientation")
         except InputError as exc:
             self._imu_bad = f"imu value refused ({exc})"
-            return
+            return self._imu_bad
         self._imu = (now, pitch_of(q))  # REP-103: + is nose down
         self._imu_bad = None
+        return None
 
     def on_odom(self, now: float, position: tuple[float, float, float],
                 quaternion_xyzw: tuple[float, float, float, float]) -> None:
@@ -154,11 +185,15 @@ class FlipperLoop:
 
     def on_points(self, now: float, points_sensor: np.ndarray) -> int:
         """Insert a scan (laser frame) at the latest odometry pose, then query the height
-        ahead there; returns the number of non-finite points dropped. Raises ValueError
+        ahead there; returns the number of non-finite points dropped. A scan without a
+        finite point is not inserted and does not count as fresh. Raises ValueError
         (only) for a scan the map cannot take (in this process: the sensor outside the
         octree's range); the caller drops it."""
         if self._odom is None:
             return len(points_sensor)
+        nonfinite = count_nonfinite(points_sensor)
+        if nonfinite == len(points_sensor):  # nothing to insert: the map stays as old as it is
+            return nonfinite
         pose = self._odom[1]
         sensor_pose = compose_poses(pose, self._mount)
         dropped = self.map.insert_scan(now, points_sensor, sensor_pose, pose,
@@ -178,7 +213,7 @@ class FlipperLoop:
 
     def _probe_offset(self, asked: Pose, now_pose: Pose) -> float:
         """Upper bound of how far apart the probe points of two base poses are [m]."""
-        probe = self.config.map.probe
+        probe = self.config.map.probe           # fixed: not a runtime field
         reach = probe.front_offset + probe.lookahead
         dot = min(1.0, abs(float(np.dot(asked.orientation, now_pose.orientation))))
         turn = 2.0 * math.acos(dot)
@@ -218,17 +253,16 @@ class FlipperLoop:
             reasons.append("controller disabled")
         if policy is None:
             reasons.append("no certified policy")
-        if imu_bad is not None:
-            reasons.append(imu_bad)
         if odom_bad is not None:
             reasons.append(odom_bad)
         pitch = height = float("nan")
+        refused = "" if imu_bad is None else f"; last {imu_bad}"
         if imu is None:
-            reasons.append("no imu yet")
+            reasons.append("no imu yet" + refused)
         elif now - imu[0] > c.imu_timeout:
-            reasons.append(f"imu stale ({now - imu[0]:.2f} s)")
+            reasons.append(f"imu stale ({now - imu[0]:.2f} s){refused}")
         else:
-            pitch = imu[1]
+            pitch = imu[1]  # the last good pitch, also when newer samples were refused
         if odom is None:
             reasons.append("no odometry yet")
         elif now - odom[0] > c.odom_timeout:

@@ -92,8 +92,9 @@ class MapAnswer:
 
     ``pose``: the base pose queried; ``requested_at``: the caller's clock when the
     query (or the scan it followed) was handed over; ``scan_time``: the hand-over
-    time of the newest scan in the map when it answered (None: no scan since the
-    last reset), so a consumer can tell a map that stopped taking scans.
+    time of the newest scan that inserted points into the map when it answered (None:
+    none since the last reset), so a consumer can tell a map that stopped taking scans
+    (or gets only scans whose points all fall outside its box).
     """
 
     height: HeightQuery
@@ -152,7 +153,8 @@ class LocalMap:
                     query_pose: Pose, reference_z: float) -> int:
         """Insert and query now (see :class:`MapBackend`)."""
         stats = self.terrain.insert_scan_sensor_frame(points_sensor, sensor_pose)
-        self._scan_time = now
+        if stats.n_inserted:                 # a scan that put nothing in is no fresh map
+            self._scan_time = now
         self.query(now, query_pose, reference_z)
         return stats.n_nonfinite
 
@@ -226,7 +228,8 @@ def child_main(fd: int) -> None:
                 _, dtype, shape, sensor_pose, query_pose, ref_z, t = req
                 pts = np.frombuffer(conn.recv_bytes(), dtype=dtype).reshape(shape)
                 stats = tmap.insert_scan_sensor_frame(pts, sensor_pose)
-                scan_time = t
+                if stats.n_inserted:         # a scan that put nothing in is no fresh map
+                    scan_time = t
             else:  # "query"
                 _, query_pose, ref_z = req
             h = tmap.height_ahead(query_pose, reference_z=ref_z)

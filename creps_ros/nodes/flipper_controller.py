@@ -11,18 +11,36 @@ transient local) and ``~/certificate_events`` (JSON: every accepted or rejected
 certificate with its reason). Services ``~/enable`` (std_srvs/SetBool) and
 ``~/reset_map`` (std_srvs/Trigger).
 
-A command goes out on every IMU message (lowest latency) and, from a timer at
-``rate_hz``, whenever no IMU message has produced one for a period, so stale
-inputs still drive the flippers to the safe pose. All decisions are in
-:class:`creps_ros.control.flipper_loop.FlipperLoop`.
+A command goes out on every IMU message (lowest latency) and, from a watchdog timer,
+whenever no command has gone out for a period (``1 / rate_hz``), so stale inputs
+still drive the flippers to the safe pose. The timer ticks twice per period and
+:class:`creps_ros.control.resend.ResendSchedule` counts the ticks, so a command
+goes out at least once per period (a command rate of exactly ``rate_hz`` without
+IMU). All other decisions are in :class:`creps_ros.control.flipper_loop.FlipperLoop`.
+
+Clocks: the watchdog (its timer, the age of every input, the warning periods) runs
+on the steady clock, which always advances: neither ``use_sim_time`` (also set on a
+running node) nor a ``/clock`` that stops can stop it or make stale inputs look
+fresh. Only the certificates are checked against the node's ROS clock (sim time
+with ``use_sim_time``), because the gate issues them on its own ROS clock; the
+``time`` of a certificate event and ``activated_at`` are on that clock too.
+
+Parameters: the read-only ones (the geometry of the map and the robot, the joints,
+the limits, the key, ``start_enabled``: use ``~/enable`` at run time) are refused
+when set on a running node; all others are applied at once: the timeouts and
+``max_probe_offset`` by the next command, ``rate_hz`` by the next timer tick,
+``warn_period`` and ``max_cloud_points`` by the next warning or cloud.
 
 No message stops the node: a certificate that does not verify (over 4096 bytes,
 not JSON, nested, forged, ...), a malformed point cloud, or an IMU / odometry
 value that is not finite or not a rotation is refused with a reason (certificate
 events on ``~/certificate_events``, one each; log warnings at most once per
-``warn_period`` per kind) and the node goes on. Should it stop anyway (an
-exception, ``destroy_node``), its last act while the ROS context is still up is
-the safe pose on the command topic, after the command thread has stopped.
+``warn_period`` per kind) and the node goes on. Size caps come before any work: a
+``certified_policy`` string over 4096 characters is refused on its length alone, a
+cloud of more than ``max_cloud_points`` points on its header before conversion.
+Should it stop anyway (an exception, ``destroy_node``), its last act while the ROS
+context is still up is the safe pose on the command topic, after the command
+thread has stopped.
 
 Threads: the command path (the ``imu`` subscription and the watchdog timer) runs
 on its own executor thread, on a hidden helper node ``_<name>_imu`` in the same
@@ -52,9 +70,11 @@ from __future__ import annotations
 import json
 import sys
 import threading
+import time
 
 import rclpy
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -68,12 +88,18 @@ from std_srvs.srv import SetBool, Trigger
 from creps_ros.common.wire import InputError
 from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig
 from creps_ros.control.map_worker import MapWorker
+from creps_ros.control.resend import ResendSchedule
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS
 from creps_ros.nodes.conversions import cloud_to_points
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
-from creps_ros.safety.certificate import CertificateVerifier, KeyFileError, load_key
+from creps_ros.safety.certificate import (
+    MAX_CERTIFICATE_BYTES,
+    CertificateVerifier,
+    KeyFileError,
+    load_key,
+)
 
 #: seconds a thread may hold the GIL while another waits (CPython default 0.005): bounds
 #: how long main-thread Python (the scan handling around the octomap insert) delays the
@@ -84,11 +110,16 @@ GIL_SWITCH_INTERVAL = 0.0005
 JOINTS = ["front_left_flipper_j", "front_right_flipper_j", "rear_left_flipper_j",
           "rear_right_flipper_j"]
 
+#: parameters applied to a running node (post-set callback); all others are read-only
+LIVE_PARAMS = frozenset({"rate_hz", "imu_timeout", "odom_timeout", "points_timeout",
+                         "max_probe_offset", "warn_period", "max_cloud_points"})
+
 PARAMS = [
     ParamSpec("joint_names", JOINTS, "flipper joints in command order; front joints get the "
-              "front angle, rear joints the rear angle (by the words front/rear in the name)"),
-    ParamSpec("rate_hz", 50.0, "watchdog rate: commands are re-sent at least this often",
-              1.0, 1000.0),
+              "front angle, rear joints the rear angle (by the words front/rear in the name)",
+              read_only=True),
+    ParamSpec("rate_hz", 50.0, "watchdog rate: commands are re-sent at least this often "
+              "(also without IMU; a fast IMU adds none)", 1.0, 1000.0),
     ParamSpec("imu_timeout", 0.2, "IMU older than this [s] -> safe pose", 0.001, 10.0),
     ParamSpec("odom_timeout", 0.5, "odometry older than this [s] -> safe pose", 0.001, 10.0),
     ParamSpec("points_timeout", 1.0, "point cloud older than this [s] -> safe pose",
@@ -101,15 +132,20 @@ PARAMS = [
     ParamSpec("flipper_limits", list(DEFAULT_LIMITS), "joint limits [rad] (lower, upper) "
               "for both pairs", read_only=True),
     ParamSpec("laser_mount", [0.14, 0.0, 0.16, 0.0, 0.0, 0.0], "laser frame in base_link: "
-              "x, y, z [m], roll, pitch, yaw [rad] (tf2 is not on pip)"),
+              "x, y, z [m], roll, pitch, yaw [rad] (tf2 is not on pip)", read_only=True),
     ParamSpec("base_height", 0.092, "height of base_link above the ground under the robot [m]",
-              0.0, 1.0),
+              0.0, 1.0, read_only=True),
     ParamSpec("lookahead", 0.20, "terrain height is probed this far in front of the body [m]",
-              0.0, 2.0),
-    ParamSpec("front_offset", 0.25, "base_link origin to the body front [m]", 0.0, 2.0),
-    ParamSpec("map_resolution", 0.02, "octomap voxel size [m]", 0.005, 0.5),
+              0.0, 2.0, read_only=True),
+    ParamSpec("front_offset", 0.25, "base_link origin to the body front [m]", 0.0, 2.0,
+              read_only=True),
+    ParamSpec("map_resolution", 0.02, "octomap voxel size [m]", 0.005, 0.5, read_only=True),
     ParamSpec("map_box_half_extent", 0.8, "the map is kept in a box of this half size [m] "
-              "around the sensor (bounded memory and update time)", 0.2, 20.0),
+              "around the sensor (bounded memory and update time)", 0.2, 20.0,
+              read_only=True),
+    ParamSpec("max_cloud_points", 50000, "a point cloud with more points (width x height) "
+              "is dropped before conversion, with a warning (the rover's scans have ~10k; "
+              "a 3M-point cloud would hold the main thread for seconds)", 1, 10_000_000),
     ParamSpec("map_process", True, "keep the terrain map (octomap insert and height query, "
               "which hold the GIL for milliseconds) in a child process, so an IMU message "
               "never waits for them; restarted if it dies (height unknown meanwhile). false: "
@@ -119,7 +155,8 @@ PARAMS = [
     ParamSpec("warn_period", 2.0, "minimum time between two warnings of one kind (watchdog, "
               "refused certificate, cloud or scan) [s]; the next says how many were held back",
               0.0, 600.0),
-    ParamSpec("start_enabled", True, "run the policy as soon as one is certified"),
+    ParamSpec("start_enabled", True, "run the policy as soon as one is certified (at "
+              "start-up; at run time use the ~/enable service)", read_only=True),
 ]
 
 
@@ -151,11 +188,13 @@ class FlipperController(Node):
         self._dropped_scans = 0                     # main thread
         self.loop.enabled = bool(p["start_enabled"])
         self.warn_period = p["warn_period"]
+        self.max_cloud_points = int(p["max_cloud_points"])
         self._last_warn: dict[str, float] = {}
         self._held_warnings: dict[str, int] = {}
-        self._last_cmd_time = -1e18                 # command thread only
-        self._period = 1.0 / p["rate_hz"]
-        self._clock = self.get_clock()              # sim time with use_sim_time
+        self._schedule = ResendSchedule(1.0 / p["rate_hz"])  # command thread only
+        self._pending_period: float | None = None   # main thread -> command thread
+        self._clock = self.get_clock()              # certificates only (sim time possible)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)  # the watchdog's timer
         self._cmd_msg = Float64MultiArray()         # reused: command thread only
 
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
@@ -175,13 +214,41 @@ class FlipperController(Node):
         self._destroyed = False
         self._command_error: BaseException | None = None
         self._command_failed = self.create_guard_condition(self._reraise_command_error)
+        self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(
             f"flipper controller up: joints {self.joint_names}, safe pose {cfg.safe_pose}, "
             f"waiting for a certified policy")
         self._start_command_path()
 
     def _now(self) -> float:
+        """The ROS clock (sim time with ``use_sim_time``): certificates only."""
         return self._clock.now().nanoseconds * 1e-9
+
+    @staticmethod
+    def _watch_time() -> float:
+        """The watchdog's clock: steady, always advancing, whatever ``use_sim_time``."""
+        return time.monotonic()
+
+    def _apply_parameters(self, params: list[Parameter]) -> None:
+        """Main thread, after a successful set: apply every changed live parameter (the
+        others are read-only and never get here)."""
+        timeouts = {}
+        for param in params:
+            name, value = param.name, param.value
+            if name in ("imu_timeout", "odom_timeout", "points_timeout", "max_probe_offset"):
+                timeouts[name] = float(value)
+            elif name == "warn_period":
+                self.warn_period = float(value)
+            elif name == "max_cloud_points":
+                self.max_cloud_points = int(value)
+            elif name == "rate_hz":
+                self._pending_period = 1.0 / float(value)
+                self._period_changed.trigger()  # the command thread owns the timer
+        if timeouts:
+            self.loop.reconfigure(**timeouts)
+        applied = [f"{p.name}={p.value}" for p in params if p.name in LIVE_PARAMS]
+        if applied:
+            self.get_logger().info("applied " + ", ".join(applied))
 
     # ------------------------------------------------------------- command thread
 
@@ -194,12 +261,24 @@ class FlipperController(Node):
             parameter_overrides=[Parameter("start_type_description_service", value=False)])
         self._cmd_node.create_subscription(Imu, self.resolve_topic_name("imu"),
                                            self.imu_callback, qos_profile_sensor_data)
-        self._cmd_node.create_timer(self._period, self.watchdog_callback, clock=self._clock)
+        self._watchdog_timer = self._cmd_node.create_timer(
+            self._schedule.tick_period, self.watchdog_callback, clock=self._steady)
+        self._period_changed = self._cmd_node.create_guard_condition(self._set_period)
         self._cmd_executor = SingleThreadedExecutor(context=self.context)
         self._cmd_executor.add_node(self._cmd_node)
         self._cmd_thread = threading.Thread(target=self._spin_command_path,
                                             name="flipper_commands", daemon=True)
         self._cmd_thread.start()
+
+    def _set_period(self) -> None:
+        """Command thread: a new ``rate_hz`` takes effect now (the next tick one new tick
+        period from now)."""
+        period, self._pending_period = self._pending_period, None
+        if period is None:
+            return
+        self._schedule.set_period(period)
+        self._watchdog_timer.timer_period_ns = int(round(self._schedule.tick_period * 1e9))
+        self._watchdog_timer.reset()
 
     def _spin_command_path(self) -> None:
         try:
@@ -247,23 +326,31 @@ class FlipperController(Node):
 
     def imu_callback(self, msg: Imu) -> None:
         """Command thread."""
-        now = self._now()
+        now = self._watch_time()
         o = msg.orientation
-        self.loop.on_imu(now, (o.x, o.y, o.z, o.w))
+        refused = self.loop.on_imu(now, (o.x, o.y, o.z, o.w))
+        if refused is not None:
+            self._warn("imu", f"{refused}; the last good pitch is used until it is "
+                       f"imu_timeout old")
         self._publish(self.loop.step(now), now)
 
     def odom_callback(self, msg: Odometry) -> None:
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
-        self.loop.on_odom(self._now(), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+        self.loop.on_odom(self._watch_time(), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
 
     def points_callback(self, msg: PointCloud2) -> None:
+        n_points = int(msg.width) * int(msg.height)
+        if n_points > self.max_cloud_points:  # before any conversion
+            self._warn("cloud_size", f"dropped a point cloud of {n_points} points "
+                       f"(max_cloud_points {self.max_cloud_points})")
+            return
         try:
             pts = cloud_to_points(msg)
         except InputError as exc:
             self._warn("cloud", f"dropped a malformed point cloud: {exc}")
             return
         try:
-            dropped = self.loop.on_points(self._now(), pts)
+            dropped = self.loop.on_points(self._watch_time(), pts)
         except ValueError as exc:  # e.g. the sensor outside the octree's range
             self._warn("map_insert", f"scan not inserted into the terrain map: {exc}")
             return
@@ -277,7 +364,12 @@ class FlipperController(Node):
 
     def certificate_callback(self, msg: String) -> None:
         now = self._now()
-        ok, reason = self.loop.offer_certificate(msg.data, now)
+        text = msg.data
+        if len(text) > MAX_CERTIFICATE_BYTES:  # a character is >= 1 byte: the length suffices
+            ok, reason = False, (f"malformed: not a certificate: {len(text)} characters "
+                                 f"(at most {MAX_CERTIFICATE_BYTES} bytes)")
+        else:
+            ok, reason = self.loop.offer_certificate(text, now)
         event = {"time": now, "accepted": ok, "reason": reason}
         if ok:
             cert = self.loop.certificate
@@ -292,9 +384,9 @@ class FlipperController(Node):
         self.event_pub.publish(String(data=json.dumps(event)))
 
     def watchdog_callback(self) -> None:
-        """Command thread."""
-        now = self._now()
-        if now - self._last_cmd_time >= self._period * 0.999:
+        """Command thread: a timer tick; sends when the schedule says a command is due."""
+        now = self._watch_time()
+        if self._schedule.tick(now):
             self._publish(self.loop.step(now), now)
 
     def enable_callback(self, req: SetBool.Request, resp: SetBool.Response):
@@ -320,14 +412,14 @@ class FlipperController(Node):
         self.state_pub.publish(Float64MultiArray(data=[
             out.pitch, out.height_ahead, out.front, out.rear,
             1.0 if out.mode == "policy" else 0.0, 1.0 if out.saturated else 0.0]))
-        self._last_cmd_time = now
+        self._schedule.sent(now)
         if out.reasons and out.reasons != ("no certified policy",):
             self._warn("watchdog", "safe pose: " + "; ".join(out.reasons))
 
     def _warn(self, key: str, text: str) -> None:
         """A warning of kind ``key`` at most once per ``warn_period``, saying how many of
         that kind were held back since the last one."""
-        now = self._now()
+        now = self._watch_time()
         if now - self._last_warn.get(key, -1e18) >= self.warn_period:
             self._last_warn[key] = now
             held = self._held_warnings.pop(key, 0)

@@ -78,15 +78,129 @@ def test_watchdog_falls_back_when_imu_stops_and_recovers():
     assert loop.step(1.6).mode == "policy"
 
 
-def test_non_finite_imu_is_rejected_until_a_good_value_arrives():
+def test_a_refused_imu_sample_holds_the_last_good_pitch_until_imu_timeout():
+    """Was: every refused sample was a reason for the safe pose, so one NaN sample cost
+    one safe-pose command and back (199 switches in 2 s at 50 bad samples/s)."""
+    loop = make_loop(imu_timeout=0.2)
+    activate(loop)
+    feed(loop, 1.0, pitch=-0.1)
+    assert loop.on_imu(1.01, (float("nan"), 0.0, 0.0, 1.0)).startswith("imu value refused")
+    out = loop.step(1.01)
+    assert out.mode == "policy", out.reasons
+    assert out.pitch == pytest.approx(-0.1)          # the last good one
+    # only refused samples from then on: stale once the last good one is imu_timeout old,
+    # and the reason says why
+    loop.on_imu(1.19, (float("nan"), 0.0, 0.0, 1.0))
+    assert loop.step(1.19).mode == "policy"
+    loop.on_imu(1.21, (float("nan"), 0.0, 0.0, 1.0))
+    out = loop.step(1.21)
+    assert out.mode == "safe"
+    assert any(r.startswith("imu stale") and "imu value refused" in r for r in out.reasons)
+    feed(loop, 1.22)
+    assert loop.step(1.22).mode == "policy"
+
+
+def test_bad_imu_samples_among_good_ones_never_switch_the_mode():
+    """50 bad samples/s among 50 good ones for 2 s: the policy runs on every command."""
+    loop = make_loop(imu_timeout=0.2)
+    activate(loop)
+    feed(loop, 1.0)
+    modes = []
+    for i in range(200):
+        now = 1.0 + 0.01 * i
+        if i % 2:
+            loop.on_imu(now, (float("nan"), 0.0, 0.0, 1.0))
+        else:
+            feed(loop, now, points=i % 10 == 0)
+        modes.append(loop.step(now).mode)
+    assert set(modes) == {"policy"}
+
+
+def test_no_good_imu_yet_names_the_refusal():
+    loop = make_loop()
+    activate(loop)
+    feed(loop, 1.0, imu=False)
+    assert loop.on_imu(1.0, (0.0, 0.0, 0.0, 0.0)) is not None
+    out = loop.step(1.0)
+    assert out.mode == "safe"
+    assert any(r.startswith("no imu yet") and "norm 0" in r for r in out.reasons), out.reasons
+
+
+def test_a_quaternion_slightly_off_unit_norm_is_normalised():
+    """|q| = 1.044 (|q|^2 = 1.09, within the tolerance): used as the rotation it stands for."""
     loop = make_loop()
     activate(loop)
     feed(loop, 1.0)
-    loop.on_imu(1.01, (float("nan"), 0.0, 0.0, 1.0))
+    pitch = -0.2
+    q = (0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2))
+    assert loop.on_imu(1.01, tuple(1.044 * v for v in q)) is None
+    assert loop.step(1.01).pitch == pytest.approx(pitch)
+    yaw = 0.3
+    loop.on_odom(1.01, (0.0, 0.0, 0.092), tuple(1.044 * v for v in
+                                              (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))))
+    assert np.linalg.norm(loop._odom[1].orientation) == pytest.approx(1.0)
+
+
+def test_a_zero_odometry_quaternion_is_refused_with_a_reason():
+    loop = make_loop()
+    activate(loop)
+    feed(loop, 1.0)
+    loop.on_odom(1.01, (0.0, 0.0, 0.092), (0.0, 0.0, 0.0, 0.0))
     out = loop.step(1.01)
-    assert out.mode == "safe" and out.reasons[0].startswith("imu value refused")
-    feed(loop, 1.02)
-    assert loop.step(1.02).mode == "policy"
+    assert out.mode == "safe"
+    assert any(r.startswith("odometry refused") and "norm 0" in r for r in out.reasons)
+
+
+def _nan_scan() -> np.ndarray:
+    return np.full((1200, 3), np.nan)
+
+
+@pytest.mark.parametrize("map_kind", ["local", "far_points"])
+def test_scans_that_insert_no_points_do_not_keep_the_map_fresh(map_kind):
+    """Was: all-NaN clouds reset the points watchdog, so the policy ran on the old map for
+    as long as they came. Far-away finite points (outside the map box) insert nothing
+    either: the map answer's scan_time stays that of the last scan that inserted."""
+    loop = make_loop(points_timeout=1.0)
+    activate(loop)
+    feed(loop, 1.0)
+    assert loop.step(1.0).mode == "policy"
+    t = 1.0
+    while t < 3.0:
+        t += 0.1
+        feed(loop, t, points=False)
+        pts = _nan_scan() if map_kind == "local" else np.full((1200, 3), 50.0)
+        dropped = loop.on_points(t, pts)
+        assert dropped == (1200 if map_kind == "local" else 0)
+    out = loop.step(t)
+    assert out.mode == "safe"
+    assert any("stale" in r for r in out.reasons), out.reasons
+    feed(loop, t)                                    # a real scan: fresh again
+    assert loop.step(t).mode == "policy"
+
+
+def test_an_empty_scan_is_not_fresh_either():
+    loop = make_loop(points_timeout=1.0)
+    activate(loop)
+    feed(loop, 1.0)
+    feed(loop, 2.5, points=False)
+    assert loop.on_points(2.5, np.zeros((0, 3))) == 0
+    out = loop.step(2.5)
+    assert out.mode == "safe" and any("point cloud stale" in r for r in out.reasons)
+
+
+def test_timeouts_can_be_changed_while_running():
+    loop = make_loop(imu_timeout=0.2)
+    activate(loop)
+    feed(loop, 1.0)
+    feed(loop, 1.5, imu=False)
+    assert loop.step(1.5).mode == "safe"
+    loop.reconfigure(imu_timeout=1.0)
+    assert loop.step(1.5).mode == "policy"
+    loop.reconfigure(odom_timeout=0.1, points_timeout=5.0, max_probe_offset=0.01)
+    assert (loop.config.odom_timeout, loop.config.points_timeout,
+            loop.config.max_probe_offset) == (0.1, 5.0, 0.01)
+    with pytest.raises(ValueError, match="base_height"):
+        loop.reconfigure(base_height=0.2)
 
 
 def test_unknown_terrain_and_disabled_controller_give_safe_pose():

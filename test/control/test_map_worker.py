@@ -319,3 +319,21 @@ def test_any_scan_is_answered_and_the_worker_stays_up(worker, rows, dtype):
         worker.insert_scan(1.0, pts, compose_poses(base, MOUNT), base, 0.0)
     assert worker.wait_idle()
     assert worker.fault() is None and worker.restarts == 0
+
+
+def test_the_scan_time_is_that_of_the_newest_scan_that_inserted_points(worker):
+    """A scan whose points all miss the map (NaN, or outside its box) is answered but does
+    not make the map look fresh, in the child and in this process alike."""
+    local = LocalMap(TerrainMapConfig())
+    base = base_pose(0.0)
+    sensor = compose_poses(base, MOUNT)
+    good = terrain_scan(base, np.random.default_rng(3))
+    for t, pts in ((1.0, good), (2.0, np.full((500, 3), np.nan)),
+                   (3.0, np.full((500, 3), 50.0)), (4.0, np.zeros((0, 3)))):
+        worker.insert_scan(t, pts, sensor, base, 0.0)
+        local.insert_scan(t, pts, sensor, base, 0.0)
+        assert worker.wait_idle()
+        assert worker.latest().requested_at == t
+        assert worker.latest().scan_time == local.latest().scan_time == 1.0
+    worker.insert_scan(5.0, good, sensor, base, 0.0)
+    assert worker.wait_idle() and worker.latest().scan_time == 5.0

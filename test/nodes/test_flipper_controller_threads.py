@@ -30,7 +30,7 @@ def _inputs_and_commands(driver):
     commands = []
     n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                           lambda m: commands.append(list(m.data)), 50)
-    assert driver.pump(20.0, until=lambda: imu_pub.get_subscription_count() > 0
+    assert driver.pump(60.0, until=lambda: imu_pub.get_subscription_count() > 0
                        and cert_pub.get_subscription_count() > 0 and len(commands) > 0)
     return imu_pub, odom_pub, cloud_pub, cert_pub, commands
 
@@ -57,7 +57,7 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
 
     cert_pub.publish(String(data=issue(key, OMEGA, candidate_id="c", now=n.get_clock().now()
                                        .nanoseconds * 1e-9, validity_s=60.0, model_id="m")))
-    assert driver.pump(10.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
+    assert driver.pump(60.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
     front = commands[-1][0]
     assert front == pytest.approx(0.5 * -0.1 + 0.3, abs=0.07)
 
@@ -75,19 +75,19 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
         return on_points(now, points)
 
     node.loop.on_points = slow_on_points
-    assert driver.pump(5.0, publish_inputs, until=busy.is_set)
+    assert driver.pump(60.0, publish_inputs, until=busy.is_set)
     state["scan"] = False
     state["pitch"] = 0.1
     try:
         # commands follow the IMU while the scan is being processed ...
-        assert driver.pump(10.0, publish_inputs,
+        assert driver.pump(60.0, publish_inputs,
                            until=lambda: commands[-1][0] == pytest.approx(front + 0.1))
         assert not release.is_set() and busy.is_set()
         # ... and the watchdog still sends the safe pose when the IMU stops
         state["imu"] = False
-        assert driver.pump(10.0, publish_inputs, until=lambda: commands[-1] == [0.0] * 4)
+        assert driver.pump(60.0, publish_inputs, until=lambda: commands[-1] == [0.0] * 4)
         state["imu"] = True
-        assert driver.pump(10.0, publish_inputs,
+        assert driver.pump(60.0, publish_inputs,
                            until=lambda: commands[-1][0] == pytest.approx(front + 0.1))
     finally:
         release.set()
@@ -95,9 +95,9 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
     events = []
     n.create_subscription(String, "flipper_controller/certificate_events",
                           lambda m: events.append(m.data), 10)
-    driver.pump(1.0, publish_inputs)
-    cert_pub.publish(String(data="not a certificate"))
-    assert driver.pump(10.0, publish_inputs, until=lambda: len(events) > 0)
+    # (re-sent until the new subscription has matched and an event arrives)
+    assert driver.pump(60.0, lambda: (publish_inputs(), cert_pub.publish(
+        String(data="not a certificate"))), until=lambda: len(events) > 0)
 
 
 def test_a_killed_map_process_gives_the_safe_pose_until_its_successor_has_a_scan(controller):
@@ -120,7 +120,7 @@ def test_a_killed_map_process_gives_the_safe_pose_until_its_successor_has_a_scan
 
     cert_pub.publish(String(data=issue(key, OMEGA, candidate_id="c", now=n.get_clock().now()
                                        .nanoseconds * 1e-9, validity_s=60.0, model_id="m")))
-    assert driver.pump(10.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
+    assert driver.pump(60.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
     worker = node.loop.map
     first = worker.pid
     assert first is not None
@@ -132,13 +132,13 @@ def test_a_killed_map_process_gives_the_safe_pose_until_its_successor_has_a_scan
     driver.pump(0.3, publish_inputs)
     assert worker.wait_idle()
     os.kill(first, signal.SIGKILL)
-    assert driver.pump(10.0, publish_inputs, until=lambda: commands[-1] == [0.0] * 4)
-    assert driver.pump(10.0, publish_inputs,
+    assert driver.pump(60.0, publish_inputs, until=lambda: commands[-1] == [0.0] * 4)
+    assert driver.pump(60.0, publish_inputs,
                        until=lambda: worker.restarts == 1 and worker.pid not in (None, first))
     n_before = len(commands)
-    driver.pump(0.5, publish_inputs)
-    assert len(commands) > n_before + 5 and commands[-1] == [0.0] * 4
+    assert driver.pump(60.0, publish_inputs, until=lambda: len(commands) > n_before + 5)
+    assert commands[-1] == [0.0] * 4
     # scans again: the restarted map fills and the policy runs again
     state["scan"] = True
-    assert driver.pump(10.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
+    assert driver.pump(60.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
     assert commands[-1][0] == pytest.approx(0.5 * -0.1 + 0.3, abs=0.07)

@@ -61,7 +61,8 @@ class ParamSpec:
 
 
 def declare(node, specs: list[ParamSpec]) -> dict[str, Any]:
-    """Declare every spec on ``node``; returns the current values by name.
+    """Declare every spec on ``node``; returns the current values by name, kept up to
+    date with every accepted parameter change.
 
     Values outside their range (from a YAML file or the command line) make the
     declaration fail with a message naming the parameter, so a broken config
@@ -88,5 +89,14 @@ def declare(node, specs: list[ParamSpec]) -> dict[str, Any]:
                 return SetParametersResult(successful=False, reason=problem)
         return SetParametersResult(successful=True)
 
+    def after_set(params) -> None:
+        # the returned dict follows every accepted change, so a node that reads
+        # ``self.p[name]`` where it uses a parameter applies it at once; a parameter read
+        # only at start-up must be declared read_only
+        for p in params:
+            if p.name in values:
+                values[p.name] = p.value
+
     node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(after_set)
     return values

@@ -26,6 +26,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
@@ -49,16 +50,18 @@ PARAMS = [
               read_only=True),
     ParamSpec("nominal", False, "use the nominal model instead of a draw (no reality gap)",
               read_only=True),
-    ParamSpec("real_time_factor", 1.0, "simulated seconds per wall second", 0.05, 20.0),
+    ParamSpec("real_time_factor", 1.0, "simulated seconds per wall second", 0.05, 20.0,
+              read_only=True),
     ParamSpec("scan_rate", 10.0, "laser scans per simulated second", 0.5, 50.0),
     ParamSpec("imu_rate", 40.0, "IMU and odometry messages per simulated second (at most "
               "the control rate of the simulator)", 1.0, 1000.0),
-    ParamSpec("joint_names", JOINTS, "flipper joints in command order"),
+    ParamSpec("joint_names", JOINTS, "flipper joints in command order", read_only=True),
     ParamSpec("command_timeout", 0.5, "cmd_vel older than this [sim s] stops the tracks",
-              0.01, 10.0),
-    ParamSpec("max_accel", 1.0, "track acceleration limit [m/s^2]", 0.01, 20.0),
+              0.01, 10.0, read_only=True),
+    ParamSpec("max_accel", 1.0, "track acceleration limit [m/s^2]", 0.01, 20.0,
+              read_only=True),
     ParamSpec("max_speed", 1.0, "fastest track speed [m/s]; faster cmd_vel is clipped",
-              0.01, 10.0),
+              0.01, 10.0, read_only=True),
 ]
 
 #: minimum time between two log lines about one kind of refused command [s]
@@ -71,8 +74,8 @@ def _stamp(t: float) -> Time:
 
 
 class SimRover(Node):
-    def __init__(self) -> None:
-        super().__init__("sim_rover")
+    def __init__(self, *, context: Context | None = None) -> None:
+        super().__init__("sim_rover", context=context)
         p = self.p = declare(self, PARAMS)
         self.robot = SimulatedRobot(
             obstacle=p["obstacle"], sim_config=p["sim_config"] or None, seed=p["seed"],

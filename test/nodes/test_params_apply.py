@@ -1,0 +1,51 @@
+"""Every parameter is either refused on a running node (read-only) or applied when set."""
+
+from __future__ import annotations
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+
+from creps_ros.nodes.params import ParamSpec, declare
+from test.nodes.harness import next_domain_id
+
+
+@pytest.fixture
+def context():
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=next_domain_id())
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
+def test_the_values_follow_every_accepted_change_and_read_only_ones_are_refused(context):
+    node = rclpy.create_node("params_probe", context=context)
+    try:
+        p = declare(node, [ParamSpec("rate", 10.0, "a live value", 1.0, 100.0),
+                           ParamSpec("size", 3, "fixed at start-up", read_only=True)])
+        assert node.set_parameters([Parameter("rate", value=25.0)])[0].successful
+        assert p["rate"] == 25.0
+        out_of_range = node.set_parameters([Parameter("rate", value=1000.0)])[0]
+        assert not out_of_range.successful and p["rate"] == 25.0
+        refused = node.set_parameters([Parameter("size", value=4)])[0]
+        assert not refused.successful and p["size"] == 3
+    finally:
+        node.destroy_node()
+
+
+def test_sim_rover_applies_its_sensor_rates_and_refuses_its_model(context):
+    from creps_ros.nodes.sim_rover import PARAMS, SimRover
+
+    node = SimRover(context=context)
+    try:
+        live = {s.name for s in PARAMS if not s.read_only}
+        assert live == {"scan_rate", "imu_rate"}  # read where they are used, every step
+        assert node.set_parameters([Parameter("scan_rate", value=5.0)])[0].successful
+        assert node.p["scan_rate"] == 5.0
+        for name, value in (("max_speed", 2.0), ("real_time_factor", 2.0),
+                            ("command_timeout", 1.0), ("joint_names", ["a", "b", "c", "d"])):
+            assert not node.set_parameters([Parameter(name, value=value)])[0].successful, name
+        assert node.robot.max_speed == 1.0
+    finally:
+        node.destroy_node()

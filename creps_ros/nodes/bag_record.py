@@ -47,17 +47,18 @@ from creps_ros.nodes.params import ParamSpec, declare
 
 PARAMS = [
     ParamSpec("discovery_period", 0.5, "how often the graph is checked for new topics [s]",
-              0.05, 60.0),
+              0.05, 60.0, read_only=True),
     ParamSpec("qos_depth", 1000, "history depth of the recording subscriptions (a burst up "
-              "to this many messages per topic is absorbed without loss)", 1, 100000),
+              "to this many messages per topic is absorbed without loss; applies to topics "
+              "subscribed after a change)", 1, 100000),
     ParamSpec("chunk_size", 1048576, "MCAP chunk size [bytes] before compression",
-              1024, 1 << 30),
+              1024, 1 << 30, read_only=True),
     ParamSpec("flush_period", 1.0, "a chunk is written out at least this often [s]: the "
-              "most a SIGKILL can lose", 0.01, 600.0),
+              "most a SIGKILL can lose", 0.01, 600.0, read_only=True),
     ParamSpec("metadata_period", 5.0, "metadata.yaml is refreshed this often while "
-              "recording [s]", 0.1, 3600.0),
+              "recording [s]", 0.1, 3600.0, read_only=True),
     ParamSpec("status_period", 10.0, "period of the progress log line [s] (0: never)",
-              0.0, 3600.0),
+              0.0, 3600.0, read_only=True),
 ]
 
 

@@ -49,3 +49,11 @@ def test_sim_rover_applies_its_sensor_rates_and_refuses_its_model(context):
         assert node.robot.max_speed == 1.0
     finally:
         node.destroy_node()
+
+
+def test_bag_record_applies_only_what_it_reads_per_topic():
+    from creps_ros.nodes.bag_record import PARAMS
+
+    # the writer and the timers are made at start-up; the QoS depth is read for each new
+    # topic from the node's live values
+    assert {s.name for s in PARAMS if not s.read_only} == {"qos_depth"}

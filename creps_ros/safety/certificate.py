@@ -10,6 +10,10 @@ flipper controller activates only policies whose certificate verifies:
 * a shared key in a file readable by its owner only (checked on load);
 * expiry (a certificate is valid for a bounded time) and replay protection (each
   nonce is accepted once; remembered until it expires, so memory stays bounded).
+  The memory lives in the process unless the verifier is given a ``nonce_file``: then
+  the nonces still valid are written there (atomically) before a certificate is
+  accepted and read back on start, so a certificate captured before a restart is
+  refused after it too.
 
 Wire format: a JSON object ``{"payload": {...}, "mac": "<hex>"}``, carried as a
 ``std_msgs/String`` by the nodes. Times are seconds in whatever clock both sides
@@ -36,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from creps_ros.common.fileio import atomic_write_text
 from creps_ros.common.wire import InputError, bounded_str, parse_json, require_object
 from creps_ros.core.flipper_policy import N_PARAMS, validate_omega
 
@@ -58,6 +63,13 @@ class CertificateError(ValueError):
 
 class KeyFileError(RuntimeError):
     """The key file is missing, too short or readable by others."""
+
+
+class NonceFileError(ValueError):
+    """The nonce file cannot be read as one this module wrote."""
+
+
+NONCE_FORMAT = "creps_ros.seen_nonces"
 
 
 # ----------------------------------------------------------------------------- keys
@@ -186,17 +198,29 @@ def _parse(payload: dict) -> Certificate:
 class CertificateVerifier:
     """Checks MAC, verdict, validity window and replay; remembers accepted nonces.
 
-    ``max_clock_skew_s`` tolerates a gate clock slightly ahead of ours.
+    ``max_clock_skew_s`` tolerates a gate clock slightly ahead of ours. With
+    ``nonce_file``, the accepted nonces (with their certificates' expiry) are persisted
+    there, written with :func:`~creps_ros.common.fileio.atomic_write_text` before
+    :meth:`verify` returns a certificate, and loaded on construction; entries are dropped
+    once their certificate has expired. A file that exists but cannot be read raises
+    :class:`NonceFileError` (naming it): starting with an empty memory would accept every
+    captured certificate still valid. A write that fails refuses the certificate
+    (``CertificateError("nonce_store", ...)``): accepting it unrecorded would let it be
+    replayed after a restart.
     """
 
     def __init__(self, key: bytes, max_clock_skew_s: float = 1.0,
-                 max_validity_s: float = 3600.0) -> None:
+                 max_validity_s: float = 3600.0,
+                 nonce_file: str | os.PathLike[str] | None = None) -> None:
         if len(key) < MIN_KEY_BYTES:
             raise ValueError(f"key must have >= {MIN_KEY_BYTES} bytes")
         self._key = key
         self.max_clock_skew_s = float(max_clock_skew_s)
         self.max_validity_s = float(max_validity_s)
+        self.nonce_file = Path(nonce_file) if nonce_file is not None else None
         self._seen: dict[str, float] = {}  # nonce -> expiry
+        if self.nonce_file is not None:
+            self._seen = _read_nonces(self.nonce_file)
 
     def verify(self, wire: object, now: float) -> Certificate:
         """Return the certificate or raise CertificateError with the reason (for any
@@ -227,6 +251,14 @@ class CertificateVerifier:
         self._prune(now)
         if cert.nonce in self._seen:
             raise CertificateError("replayed", f"nonce {cert.nonce[:8]}... already used")
+        if self.nonce_file is not None:
+            try:
+                _write_nonces(self.nonce_file, {**self._seen, cert.nonce: cert.expires_at})
+            except OSError as exc:
+                raise CertificateError(
+                    "nonce_store", f"cannot record the nonce in {self.nonce_file} "
+                    f"({exc.strerror or exc}); refused so that it cannot be replayed later"
+                ) from exc
         self._seen[cert.nonce] = cert.expires_at
         return cert
 
@@ -237,3 +269,40 @@ class CertificateVerifier:
     @property
     def remembered(self) -> int:
         return len(self._seen)
+
+
+#: most nonces a nonce file may hold (a certificate per candidate, each valid <= 1 h)
+MAX_NONCES = 100_000
+_NONCE_FILE_HINT = ("delete it only if no certificate issued in the last validity period "
+                    "(certificate_validity of the gate) can be replayed")
+
+
+def _read_nonces(path: Path) -> dict[str, float]:
+    """The nonce -> expiry map of ``path``; empty if the file does not exist."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeError) as exc:
+        raise NonceFileError(f"nonce file {path} cannot be read ({exc}); "
+                             f"{_NONCE_FILE_HINT}") from exc
+    try:
+        doc = require_object(parse_json(text, max_bytes=MAX_NONCES * 128, what="nonce file"),
+                             ("format", "version", "nonces"), "nonce file")
+        if doc["format"] != NONCE_FORMAT or doc["version"] != VERSION:
+            raise InputError("unknown format/version")
+        raw = doc["nonces"]
+        if not isinstance(raw, dict) or len(raw) > MAX_NONCES:
+            raise InputError(f"nonces must be an object of at most {MAX_NONCES} entries")
+        return {bounded_str(n, "nonce"): _hex_float(exp, "expiry") for n, exp in raw.items()}
+    except (InputError, CertificateError) as exc:
+        raise NonceFileError(f"nonce file {path} is not one this verifier wrote ({exc}); "
+                             f"{_NONCE_FILE_HINT}") from exc
+
+
+def _write_nonces(path: Path, seen: dict[str, float]) -> None:
+    if len(seen) > MAX_NONCES:
+        raise OSError(f"more than {MAX_NONCES} unexpired nonces")
+    atomic_write_text(path, json.dumps({
+        "format": NONCE_FORMAT, "version": VERSION,
+        "nonces": {n: float(exp).hex() for n, exp in seen.items()}}, sort_keys=True))

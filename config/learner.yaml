@@ -2,6 +2,7 @@
 # creps_ros/nodes/learner.py; a test checks that the two agree).
 learner:
   ros__parameters:
+    key_file: ""          # the gate's key (chmod 600); set per deployment, the demo generates one
     state_dir: creps_state
     policy_kind: gaussian
     initial_mean: [0.0, 2.0, 0.3, 0.0, 0.0, 0.0]

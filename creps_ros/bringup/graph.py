@@ -19,7 +19,9 @@ class NodeSpec:
     module: str                   # python -m module (pip environment)
     params_file: str              # config/<file>
     parameters: dict = field(default_factory=dict)   # overrides set by the graph
-    needs_key: bool = False       # gets key_file := the shared gate key
+    needs_key: bool = False       # gets key_file := the shared gate key (the gate signs
+                                  # certificates and verdicts with it, the learner its
+                                  # candidates, the controller checks certificates)
 
 
 def graph(profile: str) -> list[NodeSpec]:
@@ -32,7 +34,8 @@ def graph(profile: str) -> list[NodeSpec]:
         NodeSpec("safety_gate", "creps_ros.nodes.safety_gate", "safety_gate.yaml",
                  dict(common), needs_key=True),
         NodeSpec("learner", "creps_ros.nodes.learner", "learner.yaml",
-                 dict(common, **({"reset_service": "/sim_rover/reset"} if sim_time else {}))),
+                 dict(common, **({"reset_service": "/sim_rover/reset"} if sim_time else {})),
+                 needs_key=True),  # signs its candidates, checks verdicts
     ]
     if profile == "demo":
         nodes.insert(0, NodeSpec("sim_rover", "creps_ros.nodes.sim_rover", "sim_rover.yaml",

@@ -4,9 +4,11 @@ Services (std_srvs/Trigger; each answers when its work is done, while the node
 keeps serving everything else — they run in a reentrant callback group on a
 multi-threaded executor):
 
-* ``~/request_policy`` — sample omega, send it to the gate (``safety_gate/candidates``),
-  wait for its verdict, resample while unsafe (at most ``max_tries``), and wait
-  until the flipper controller reports the certified policy active;
+* ``~/request_policy`` — sample omega, send it to the gate (``safety_gate/candidates``,
+  signed with ``key_file``: the gate evaluates only signed candidates), wait for its
+  verdict, resample while unsafe (at most ``max_tries``; a ``rejected`` verdict ends
+  the request with its reason), and wait until the flipper controller reports the
+  certified policy active;
 * ``~/run_episode`` — drive forward at ``speed`` for ``duration`` on ``cmd_vel``,
   measure the reward from odometry (distance along the start heading /
   (speed x duration)), the safety from reported unsafe events, the within-limits
@@ -19,9 +21,19 @@ Published: ``~/policy`` (current upper-level policy JSON, transient local),
 ``~/episodes`` (every recorded episode, JSON) and ``~/progress``. Everything is
 persisted in ``state_dir`` before a service answers.
 
+Episodes are bound to the learner's own candidates
+(:mod:`creps_ros.learning.binding`): candidate ids carry a random suffix, a verdict
+counts only if the gate's MAC on it verifies (and, if safe, its certificate, checked
+with the same key as the controller does), and an episode is recorded only for the
+candidate that request_policy got a verified safe certificate for, with exactly that
+omega, and that ``active_policy`` then reported. Any other well-formed
+``active_policy`` is refused (logged at most once per 5 s) and unbinds the candidate
+until it is reported again or a new request succeeds: it never reaches the dataset.
+An episode during which the bound candidate changed (or was unbound) is not recorded.
+
 Subscribed data is outside data and no message stops the node or a service
 (:mod:`creps_ros.learning.inputs`): an ``active_policy`` that is not a candidate id
-with 6 finite omega values (or over 4096 bytes) is ignored (the previous one
+with 6 finite omega values (or over 4096 bytes) is ignored (the bound candidate
 stays); odometry with a non-finite position or a quaternion that is not a rotation
 is dropped (the last good pose stays); a controller state without a 0..1 saturated
 flag is dropped; an ``unsafe_events`` message that cannot be read (over 4096 bytes,
@@ -39,6 +51,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +69,7 @@ from std_srvs.srv import Trigger
 from creps_ros.common.resources import config_path
 from creps_ros.common.wire import InputError
 from creps_ros.core.policies import initial_policy
+from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.config import ConfigError, load_learning_config
 from creps_ros.learning.inputs import ActivePolicy, parse_active_policy, parse_unsafe_event
 from creps_ros.learning.learner import Learner
@@ -64,6 +78,8 @@ from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
+from creps_ros.safety.certificate import CertificateVerifier, KeyFileError, load_key
+from creps_ros.safety.signing import CheckedVerdict, check_verdict, sign_candidate
 
 #: minimum time between two log lines about refused input of one kind [s]
 WARN_PERIOD = 5.0
@@ -71,6 +87,9 @@ WARN_PERIOD = 5.0
 KEPT_EVENTS = 10
 
 PARAMS = [
+    ParamSpec("key_file", "", "HMAC key shared with the safety gate and the flipper "
+              "controller (mode 0600): candidates are signed with it, verdicts and "
+              "certificates checked", read_only=True),
     ParamSpec("state_dir", "creps_state", "directory holding policy, dataset and counters",
               read_only=True),
     ParamSpec("policy_kind", "gaussian", "gaussian | importance_sampling (new state only)",
@@ -103,6 +122,14 @@ PARAMS = [
 
 
 BUSY = "busy with another long request"
+#: longest verdict reason kept for the log [characters] (not covered by the gate's MAC)
+MAX_REASON_CHARS = 200
+
+
+@dataclass(frozen=True)
+class _Verdict:
+    checked: CheckedVerdict
+    reason: str
 
 
 def _one_at_a_time(service: Callable) -> Callable:
@@ -125,15 +152,20 @@ class LearnerNode(Node):
     def __init__(self, *, context: Context | None = None) -> None:
         super().__init__("learner", context=context)
         p = self.p = declare(self, PARAMS)
+        if not p["key_file"]:
+            raise ValueError("parameter key_file is required (the gate's HMAC key: "
+                             "candidates are signed with it)")
+        self._key = load_key(p["key_file"])
+        self._cert_verifier = CertificateVerifier(self._key)
         cfg = load_learning_config(p["learning_config"] or config_path("creps.yaml"))
         settings = dataclasses.replace(cfg.settings, n_samples=p["sim_samples"])
         initial = initial_policy(p["policy_kind"], p["initial_mean"], p["initial_std"])
         self.learner = Learner(LearnerStore(Path(p["state_dir"])), settings, initial,
                                p["seed"])
         self._lock = threading.Lock()  # one long service at a time
-        self._verdicts: dict[str, DiagnosticStatus] = {}
-        self._verdict_cv = threading.Condition()
-        self._active: ActivePolicy | None = None
+        self._verdicts: dict[str, _Verdict] = {}   # for the candidate being requested
+        self._verdict_cv = threading.Condition()       # guards _verdicts and binding
+        self.binding = CandidateBinding()
         self._odom: tuple[float, float, float] | None = None  # x, y, yaw
         self._meter = EpisodeMeter(KEPT_EVENTS)
         self._recording = False
@@ -180,15 +212,42 @@ class LearnerNode(Node):
 
     def _on_verdict(self, msg: DiagnosticStatus) -> None:
         with self._verdict_cv:
-            self._verdicts[msg.hardware_id] = msg
+            if not self.binding.is_issued(msg.hardware_id):
+                return  # another candidate's (an earlier request's, or anyone's)
+        fields = {kv.key: kv.value for kv in msg.values}
+        try:
+            checked = check_verdict(self._key, msg.hardware_id, fields,
+                                    self._cert_verifier, self._now())
+        except InputError as exc:
+            self.get_logger().warning(f"verdict for {msg.hardware_id!r} ignored: {exc}",
+                                      throttle_duration_sec=WARN_PERIOD)
+            return
+        with self._verdict_cv:
+            if not self.binding.is_issued(checked.candidate_id):
+                return  # a new request began meanwhile
+            if checked.certificate is not None:
+                reason = self.binding.on_certified(checked.candidate_id,
+                                                   checked.certificate.omega)
+                if reason is not None:
+                    self.get_logger().warning(f"certificate ignored: {reason}",
+                                              throttle_duration_sec=WARN_PERIOD)
+                    return
+            self._verdicts.setdefault(checked.candidate_id,
+                                      _Verdict(checked, msg.message[:MAX_REASON_CHARS]))
             self._verdict_cv.notify_all()
 
     def _on_active(self, msg: String) -> None:
         try:
-            self._active = parse_active_policy(msg.data)
+            active = parse_active_policy(msg.data)
         except InputError as exc:
-            self.get_logger().warning(f"active_policy ignored, the previous one stays: {exc}",
-                                      throttle_duration_sec=WARN_PERIOD)
+            self.get_logger().warning(f"active_policy ignored, the bound candidate stays: "
+                                      f"{exc}", throttle_duration_sec=WARN_PERIOD)
+            return
+        with self._verdict_cv:
+            reason = self.binding.on_active(active.candidate_id, active.omega)
+        if reason is not None:
+            self.get_logger().warning(f"active_policy refused, no episode is recorded for "
+                                      f"it: {reason}", throttle_duration_sec=WARN_PERIOD)
 
     def _on_odom(self, msg: Odometry) -> None:
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
@@ -231,7 +290,14 @@ class LearnerNode(Node):
     def _progress(self, **fields) -> None:
         self.progress_pub.publish(String(data=json.dumps(fields)))
 
-    def _wait_verdict(self, cid: str, timeout: float) -> DiagnosticStatus | None:
+    def _bound(self) -> tuple[ActivePolicy | None, int]:
+        """The bound candidate and the binding's change count."""
+        with self._verdict_cv:
+            bound, changes = self.binding.bound, self.binding.changes
+        return (None if bound is None else ActivePolicy(bound.candidate_id, bound.omega),
+                changes)
+
+    def _wait_verdict(self, cid: str, timeout: float) -> _Verdict | None:
         end = time.monotonic() + timeout
         with self._verdict_cv:
             while cid not in self._verdicts:
@@ -252,22 +318,30 @@ class LearnerNode(Node):
     @_one_at_a_time
     def request_policy(self, req: Trigger.Request, resp: Trigger.Response):
         for attempt in range(1, self.p["max_tries"] + 1):
-            cid, omega = self.learner.propose()
-            self.candidate_pub.publish(String(data=json.dumps(
-                {"candidate_id": cid, "omega": omega.tolist()})))
+            base_id, omega = self.learner.propose()
+            with self._verdict_cv:
+                cid = self.binding.issue(base_id, omega).candidate_id
+                self._verdicts.clear()
+            self.candidate_pub.publish(String(data=sign_candidate(self._key, cid, omega)))
             self._progress(service="request_policy", attempt=attempt, candidate_id=cid)
             verdict = self._wait_verdict(cid, self.p["verdict_timeout"])
             if verdict is None:
                 resp.success = False
                 resp.message = f"no verdict for {cid} within {self.p['verdict_timeout']} s"
                 return resp
-            if verdict.level != DiagnosticStatus.OK:
-                self.get_logger().info(f"attempt {attempt}: {cid} {verdict.message}")
+            status = verdict.checked.status
+            if status == "rejected":  # not a judgement of omega: resampling would skip it
+                resp.success = False
+                resp.message = f"the gate rejected {cid}: {verdict.reason}"
+                return resp
+            if status != "safe":
+                self.get_logger().info(f"attempt {attempt}: {cid} {verdict.reason}")
                 continue
             end = time.monotonic() + self.p["activation_timeout"]
             while time.monotonic() < end:
-                active = self._active
-                if active is not None and active.candidate_id == cid:
+                with self._verdict_cv:
+                    bound = self.binding.is_bound(cid)
+                if bound:
                     resp.success = True
                     resp.message = (f"activated {cid} after {attempt} candidate(s): "
                                     f"omega {np.round(omega, 4).tolist()}")
@@ -284,7 +358,7 @@ class LearnerNode(Node):
     @_one_at_a_time
     def run_episode(self, req: Trigger.Request, resp: Trigger.Response):
         try:
-            active = self._active
+            active, changes = self._bound()
             if active is None:
                 resp.success, resp.message = False, "no active certified policy"
                 return resp
@@ -309,6 +383,12 @@ class LearnerNode(Node):
                 self._sleep(period)
             self.cmd_pub.publish(Twist())
             self._recording = False
+            if self._bound()[1] != changes:
+                resp.success = False
+                resp.message = (f"episode not recorded: {active.candidate_id} was not the "
+                                f"active certified policy throughout (see the log)")
+                self.get_logger().warning(resp.message)
+                return resp
             try:
                 m = self._meter.finish(self._odom[:2], speed, duration)
             except ValueError as exc:
@@ -390,8 +470,8 @@ class LearnerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(LearnerNode, "learner", args, (ValueError, StateError, ConfigError),
-                    threads=4)
+    return run_node(LearnerNode, "learner", args,
+                    (ValueError, StateError, ConfigError, KeyFileError), threads=4)
 
 
 if __name__ == "__main__":

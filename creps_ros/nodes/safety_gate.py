@@ -1,19 +1,23 @@
 """safety_gate: certifies candidate flipper policies in the cautious simulator.
 
-Subscribes ``~/candidates`` (std_msgs/String, JSON ``{"candidate_id", "omega"}``).
+Subscribes ``~/candidates`` (std_msgs/String, JSON ``{"candidate_id", "omega", "mac"}``,
+signed by the learner with the shared ``key_file``: :mod:`creps_ros.safety.signing`).
 Publishes one ``~/verdicts`` (diagnostic_msgs/DiagnosticStatus) per candidate —
 level OK = safe, ERROR = unsafe, WARN = rejected; ``hardware_id`` is the candidate
-id and ``values`` carry omega, reward, constraints, failing variant, event,
-margins and the time taken — plus, for safe ones, the signed certificate on
-``certified_policy`` (std_msgs/String) that the flipper controller accepts, and
-the gate's own status on ``/diagnostics``.
+id and ``values`` (each JSON-encoded) carry status, omega, reward, constraints,
+failing variant, event, margins, the time taken, the gate's ``mac`` over (id,
+status) and, for a safe one, the ``certificate`` — plus, for safe ones, the signed
+certificate on ``certified_policy`` (std_msgs/String) that the flipper controller
+accepts, and the gate's own status on ``/diagnostics``.
 
 The cautious evaluation (all variants, in a process pool) runs on a worker
 thread with a bounded queue, so the node answers and reports while it works.
 A candidate that cannot be read (over 4096 bytes, not ``{"candidate_id": string,
 "omega": 6 finite numbers}``: :func:`creps_ros.safety.gate.parse_candidate`) gets a
-``rejected`` verdict like any other; rejected candidates are logged at most once per
-``REJECTED_LOG_PERIOD``.
+``rejected`` verdict like any other, and so does one that is unsigned, signed with
+another key or changed after signing ("unauthenticated candidate: ..."), or whose id
+was submitted before ("replayed candidate"); rejected candidates are logged at most
+once per ``REJECTED_LOG_PERIOD``.
 """
 
 from __future__ import annotations
@@ -30,9 +34,12 @@ from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.safety.certificate import KeyFileError, load_key
 from creps_ros.safety.gate import GateVerdict, SafetyGate
+from creps_ros.safety.signing import sign_verdict
 
 PARAMS = [
-    ParamSpec("key_file", "", "HMAC key shared with the flipper controller (mode 0600)",
+    ParamSpec("key_file", "", "HMAC key shared with the flipper controller and the learner "
+              "(mode 0600): candidates must be signed with it; verdicts and certificates "
+              "are signed with it",
               read_only=True),
     ParamSpec("sim_config", "", "simulator YAML (empty: the package's config/sim.yaml)",
               read_only=True),
@@ -55,11 +62,15 @@ _LEVEL = {"safe": DiagnosticStatus.OK, "unsafe": DiagnosticStatus.ERROR,
           "rejected": DiagnosticStatus.WARN}
 
 
-def verdict_to_status(v: GateVerdict) -> DiagnosticStatus:
+def verdict_to_status(v: GateVerdict, key: bytes) -> DiagnosticStatus:
     d = v.as_dict()
-    values = [KeyValue(key=k, value=json.dumps(d[k])) for k in
-              ("candidate_id", "status", "omega", "reward", "constraints", "failing_variant",
-               "event", "margins", "seconds")]
+    d["mac"] = sign_verdict(key, v.candidate_id, v.status)
+    keys = ["candidate_id", "status", "omega", "reward", "constraints", "failing_variant",
+            "event", "margins", "seconds", "mac"]
+    if v.certificate is not None:
+        d["certificate"] = v.certificate
+        keys.append("certificate")
+    values = [KeyValue(key=k, value=json.dumps(d[k])) for k in keys]
     return DiagnosticStatus(level=_LEVEL[v.status], name="safety_gate/verdict",
                             message=v.reason, hardware_id=v.candidate_id, values=values)
 
@@ -70,7 +81,7 @@ class SafetyGateNode(Node):
         p = declare(self, PARAMS)
         if not p["key_file"]:
             raise ValueError("parameter key_file is required")
-        key = load_key(p["key_file"])
+        key = self._key = load_key(p["key_file"])
         from creps_ros.safety.evaluator import CautiousEvaluator
 
         self.evaluator = CautiousEvaluator(
@@ -103,7 +114,7 @@ class SafetyGateNode(Node):
         while self._pending:
             v = self._pending.popleft()
             self.counts[v.status] += 1
-            self.verdict_pub.publish(verdict_to_status(v))
+            self.verdict_pub.publish(verdict_to_status(v, self._key))
             if v.certificate is not None:
                 self.cert_pub.publish(String(data=v.certificate))
             text = f"candidate {v.candidate_id}: {v.status} ({v.reason}) in {v.seconds:.2f} s"
@@ -111,7 +122,8 @@ class SafetyGateNode(Node):
                 self.get_logger().info(text)
             elif v.status == "unsafe":
                 self.get_logger().warning(text)
-            else:                   # malformed or queue full: anyone can send many
+            else:                   # malformed, unsigned, replayed, queue full: anyone
+                                    # can send many
                 self.get_logger().warning(text, throttle_duration_sec=REJECTED_LOG_PERIOD)
 
     def diagnostics_callback(self) -> None:

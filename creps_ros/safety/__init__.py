@@ -1,1 +1,2 @@
-"""Safety plumbing shared by the gate and the controller (no rclpy): certificates."""
+"""Safety plumbing shared by the gate, the controller and the learner (no rclpy):
+certificates, signed candidates and verdicts."""

@@ -10,6 +10,12 @@ A candidate is outside data: :func:`parse_candidate` refuses text over
 :data:`MAX_CANDIDATE_BYTES` before parsing and raises
 :class:`~creps_ros.common.wire.InputError` for anything else it does not accept, so
 :meth:`SafetyGate.submit` answers every message with a verdict and never raises.
+
+Only the learner may have a policy certified: a candidate must carry the learner's MAC
+made with the gate's own key (:mod:`creps_ros.safety.signing`); an unsigned or wrongly
+signed one is ``rejected`` ("unauthenticated candidate: ..."), and so is a candidate id
+the gate has queued before (a captured candidate sent again), among the last
+:data:`REMEMBERED_IDS`.
 """
 
 from __future__ import annotations
@@ -17,20 +23,25 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from creps_ros.common.wire import InputError, bounded_str, finite_vector, parse_json, require_object
-from creps_ros.core.flipper_policy import N_PARAMS
+from creps_ros.common.wire import InputError, bounded_str, parse_json, require_object
 from creps_ros.safety.certificate import issue
+from creps_ros.safety.signing import (
+    MAX_CANDIDATE_BYTES,
+    CandidateAuthError,
+    parse_signed_candidate,
+)
 
-#: longest candidate accepted [bytes]; the learner's are ~150 B
-MAX_CANDIDATE_BYTES = 4096
 #: candidate id of a verdict for a candidate whose id cannot be read
 UNKNOWN_ID = "unknown"
+#: candidate ids remembered to refuse a candidate sent twice (the learner's are random)
+REMEMBERED_IDS = 4096
 
 
 @dataclass(frozen=True)
@@ -69,13 +80,12 @@ class GateVerdict:
         }
 
 
-def parse_candidate(text: object) -> tuple[str, np.ndarray]:
-    """``{"candidate_id": str, "omega": [6 finite numbers]}`` -> (id, omega), or
-    :class:`~creps_ros.common.wire.InputError` for any other input."""
-    doc = require_object(parse_json(text, max_bytes=MAX_CANDIDATE_BYTES, what="candidate"),
-                         ("candidate_id", "omega"), "candidate")
-    cid = bounded_str(doc["candidate_id"], "candidate_id")
-    return cid, np.array(finite_vector(doc["omega"], N_PARAMS, "omega"), dtype=float)
+def parse_candidate(text: object, key: bytes) -> tuple[str, np.ndarray]:
+    """``{"candidate_id": str, "omega": [6 finite numbers], "mac": hex}`` signed with
+    ``key`` -> (id, omega); :class:`~creps_ros.safety.signing.CandidateAuthError` for an
+    unsigned or wrongly signed one, :class:`~creps_ros.common.wire.InputError` for any
+    other input."""
+    return parse_signed_candidate(text, key)
 
 
 class SafetyGate:
@@ -91,6 +101,7 @@ class SafetyGate:
         self.validity_s = validity_s
         self.on_verdict = on_verdict
         self._queue: queue.Queue = queue.Queue(maxsize=max_queue)
+        self._seen_ids: OrderedDict[str, None] = OrderedDict()  # submit() only
         self._stop = threading.Event()
         self.processed = 0
         self.busy_with: str | None = None
@@ -101,11 +112,21 @@ class SafetyGate:
         """Queue a candidate (JSON); malformed or overflowing ones get a verdict at once."""
         t0 = time.perf_counter()
         try:
-            cid, omega = parse_candidate(text)
+            cid, omega = parse_candidate(text, self._key)
+        except CandidateAuthError as exc:
+            self.on_verdict(GateVerdict(_best_effort_id(text), "rejected",
+                                        f"unauthenticated candidate: {exc}", None, None,
+                                        time.perf_counter() - t0))
+            return
         except InputError as exc:
             cid = _best_effort_id(text)
             self.on_verdict(GateVerdict(cid, "rejected", f"malformed candidate: {exc}", None,
                                         None, time.perf_counter() - t0))
+            return
+        if cid in self._seen_ids:
+            self.on_verdict(GateVerdict(
+                cid, "rejected", "replayed candidate: this id was submitted before",
+                tuple(omega), None, time.perf_counter() - t0))
             return
         try:
             self._queue.put_nowait((cid, omega))
@@ -113,6 +134,10 @@ class SafetyGate:
             self.on_verdict(GateVerdict(
                 cid, "rejected", f"queue full ({self._queue.maxsize} waiting); resubmit later",
                 tuple(omega), None, time.perf_counter() - t0))
+            return
+        self._seen_ids[cid] = None
+        while len(self._seen_ids) > REMEMBERED_IDS:
+            self._seen_ids.popitem(last=False)
 
     @property
     def queue_length(self) -> int:

@@ -1,4 +1,5 @@
-"""The learner node's subscriptions survive any message and its services still answer
+"""The learner node's subscriptions survive any message and its services still answer;
+episodes are recorded only for the candidates it issued and the gate certified
 (in-process node; its callbacks are called directly, as its executor would)."""
 
 from __future__ import annotations
@@ -14,20 +15,29 @@ from rclpy.context import Context
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from creps_ros.safety.certificate import generate_key_file, issue, load_key
 from test.nodes.harness import next_domain_id
 
-ACTIVE = {"candidate_id": "it0-c0", "omega": [0.5, 2.0, 0.3, 0.0, 0.0, -0.2]}
+OMEGA = [0.5, 2.0, 0.3, 0.0, 0.0, -0.2]
+#: the candidate id the tests bind (set by the fixture: ids carry a random suffix)
+ACTIVE: dict = {}
 
 
 @pytest.fixture
 def learner(tmp_path):
     from creps_ros.nodes.learner import LearnerNode
 
+    key_path = generate_key_file(tmp_path / "gate.key")
     ctx = Context()
     rclpy.init(context=ctx, domain_id=next_domain_id(), args=[
         "--ros-args", "-p", f"state_dir:={tmp_path / 'state'}", "-p", "duration:=0.1",
-        "-p", "cmd_rate:=50.0"])
+        "-p", "cmd_rate:=50.0", "-p", f"key_file:={key_path}"])
     node = LearnerNode(context=ctx)
+    node.test_key = load_key(key_path)
+    cand = node.binding.issue("it0-c0", OMEGA)        # as request_policy would, certified
+    assert node.binding.on_certified(cand.candidate_id, cand.omega) is None
+    ACTIVE.clear()
+    ACTIVE.update(candidate_id=cand.candidate_id, omega=OMEGA)
     yield node
     node.destroy_node()
     rclpy.shutdown(context=ctx)
@@ -80,7 +90,7 @@ def test_an_unexpected_active_policy_is_ignored_and_the_services_answer(learner,
     learner._on_active(String(data=text))                  # the previous one stays
     resp = run_episode(learner)
     assert resp.success, resp.message
-    assert learner.learner.episodes[-1].candidate_id == "it0-c0"
+    assert learner.learner.episodes[-1].candidate_id == ACTIVE["candidate_id"]
 
 
 def test_non_finite_odometry_during_an_episode_is_dropped(learner):
@@ -132,3 +142,135 @@ def test_long_services_run_one_at_a_time(learner):
     # free again: each service answers for itself (here: nothing to run on)
     assert run_episode(learner).message == "no active certified policy"
     assert not learner._lock.locked()
+
+
+# ----------------------------------------------------------------------------- binding
+
+
+class FakeGate:
+    """Stands in for the candidate publisher: each candidate the learner sends is checked
+    with the key, judged, and answered at once the way the gate and the controller would
+    (verdict, then active_policy), by calling the learner's callbacks."""
+
+    def __init__(self, node, safe=lambda omega: True, activate=True) -> None:
+        self.node, self.safe, self.activate, self.sent = node, safe, activate, []
+
+    def publish(self, msg: String) -> None:
+        from creps_ros.nodes.safety_gate import verdict_to_status
+        from creps_ros.safety.gate import Evaluation, GateVerdict, parse_candidate
+
+        cid, omega = parse_candidate(msg.data, self.node.test_key)   # signed, or raises
+        self.sent.append((cid, omega.tolist()))
+        now = self.node._now()
+        if self.safe(omega):
+            cert = issue(self.node.test_key, omega, candidate_id=cid, now=now,
+                         validity_s=60.0, model_id="m")
+            v = GateVerdict(cid, "safe", "safe", tuple(omega),
+                            Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert)
+        else:
+            v = GateVerdict(cid, "unsafe", "unsafe: tip_over", tuple(omega),
+                            Evaluation(False, 0.0, (0.0, 1.0), "v1", "tip_over"), 0.1)
+        self.node._on_verdict(verdict_to_status(v, self.node.test_key))
+        if v.status == "safe" and self.activate:
+            self.node._on_active(String(data=json.dumps(
+                {"candidate_id": cid, "omega": omega.tolist()})))
+
+
+def request_policy(node) -> Trigger.Response:
+    return node.request_policy(Trigger.Request(), Trigger.Response())
+
+
+def test_a_certified_activated_candidate_is_recorded_with_its_exact_omega(learner):
+    gate = learner.candidate_pub = FakeGate(learner, safe=lambda omega: len(gate.sent) > 1)
+    resp = request_policy(learner)
+    assert resp.success, resp.message
+    (unsafe_id, _), (cid, omega) = gate.sent           # one unsafe, resampled, one safe
+    assert cid in resp.message and cid.startswith("it0-c")
+    assert unsafe_id != cid and len(cid.rsplit("-", 1)[1]) == 16      # random suffix
+    learner._on_odom(odometry(0.0))
+    assert run_episode(learner).success
+    ep = learner.learner.episodes[-1]
+    assert ep.candidate_id == cid and ep.omega == omega
+
+
+def test_a_forged_active_policy_never_reaches_the_dataset(learner):
+    """Was: {"candidate_id": "it0-c0", "omega": [9]*6} on active_policy became episodes."""
+    learner._on_odom(odometry(0.0))
+    for forged in ({"candidate_id": "it0-c0", "omega": [9.0] * 6},           # never issued
+                   {"candidate_id": ACTIVE["candidate_id"], "omega": [9.0] * 6}):  # its id
+        learner._on_active(String(data=json.dumps(forged)))
+        resp = run_episode(learner)
+        assert not resp.success and resp.message == "no active certified policy"
+    assert learner.learner.episodes == []
+    learner._on_active(String(data=json.dumps(ACTIVE)))   # the genuine report binds again
+    assert run_episode(learner).success
+    assert [e.omega for e in learner.learner.episodes] == [OMEGA]
+
+
+def test_a_forged_safe_verdict_certifies_nothing(learner):
+    """A process that answers a candidate with its own 'safe' verdict (and reports it
+    active) gets no episode: the verdict's MAC and certificate do not verify."""
+    from creps_ros.nodes.safety_gate import verdict_to_status
+    from creps_ros.safety.gate import Evaluation, GateVerdict
+
+    other = bytes(range(32))
+    cand = learner.binding.issue("it0-c1", [9.0] * 6)
+    cert = issue(other, [9.0] * 6, candidate_id=cand.candidate_id, now=learner._now(),
+                 validity_s=60.0, model_id="m")
+    learner._on_verdict(verdict_to_status(GateVerdict(
+        cand.candidate_id, "safe", "safe", cand.omega, Evaluation(True, 1.0, (1.0, 1.0)),
+        0.1, cert), other))
+    assert not learner.binding.is_certified(cand.candidate_id)
+    assert learner._verdicts == {}
+    learner._on_active(String(data=json.dumps({"candidate_id": cand.candidate_id,
+                                               "omega": [9.0] * 6})))
+    learner._on_odom(odometry(0.0))
+    assert run_episode(learner).message == "no active certified policy"
+
+
+def test_a_rejected_verdict_ends_the_request_instead_of_resampling(learner):
+    class Rejecting(FakeGate):
+        def publish(self, msg):
+            from creps_ros.nodes.safety_gate import verdict_to_status
+            from creps_ros.safety.gate import GateVerdict
+
+            cid = json.loads(msg.data)["candidate_id"]
+            self.sent.append(cid)
+            self.node._on_verdict(verdict_to_status(GateVerdict(
+                cid, "rejected", "queue full", None, None, 0.0), self.node.test_key))
+
+    gate = learner.candidate_pub = Rejecting(learner)
+    resp = request_policy(learner)
+    assert not resp.success and "rejected" in resp.message and "queue full" in resp.message
+    assert len(gate.sent) == 1
+
+
+def test_an_episode_during_which_the_active_policy_changed_is_not_recorded(learner):
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    episode = Episode(learner)
+    learner._on_active(String(data=json.dumps(ACTIVE)))     # reported again: no change
+    assert episode.finish().success
+    for reports in ([{"candidate_id": "x", "omega": [9.0] * 6}],
+                    [{"candidate_id": "x", "omega": [9.0] * 6}, ACTIVE]):  # and back
+        learner._on_active(String(data=json.dumps(ACTIVE)))
+        learner._on_odom(odometry(0.0))
+        episode = Episode(learner)
+        for report in reports:
+            learner._on_active(String(data=json.dumps(report)))
+        resp = episode.finish()
+        assert not resp.success and "not recorded" in resp.message
+    assert len(learner.learner.episodes) == 1
+
+
+def test_the_learner_needs_the_key(tmp_path):
+    from creps_ros.nodes.learner import LearnerNode
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=next_domain_id(), args=[
+        "--ros-args", "-p", f"state_dir:={tmp_path / 'state'}"])
+    try:
+        with pytest.raises(ValueError, match="key_file"):
+            LearnerNode(context=ctx)
+    finally:
+        rclpy.shutdown(context=ctx)

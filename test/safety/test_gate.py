@@ -1,4 +1,5 @@
-"""Safety gate logic: one verdict per candidate, bounded queue, certify only safe ones."""
+"""Safety gate logic: one verdict per candidate, bounded queue, certify only safe ones,
+and only candidates the learner signed."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from hypothesis import strategies as st
 from creps_ros.common.wire import InputError
 from creps_ros.safety.certificate import CertificateVerifier
 from creps_ros.safety.gate import Evaluation, SafetyGate, _best_effort_id, parse_candidate
+from creps_ros.safety.signing import CandidateAuthError, sign_candidate
 from test.fuzz import FUZZ, hostile_texts, mutations
 
 KEY = bytes(range(32))
@@ -45,8 +47,8 @@ def wait_for(verdicts, n, timeout=10.0):
     assert len(verdicts) >= n
 
 
-def cand(cid, bias=0.2):
-    return json.dumps({"candidate_id": cid, "omega": [0, 3, bias, 0, 0, 0]})
+def cand(cid, bias=0.2, key=KEY):
+    return sign_candidate(key, cid, [0, 3, bias, 0, 0, 0])
 
 
 def test_safe_candidate_gets_a_valid_certificate_and_unsafe_none():
@@ -129,13 +131,64 @@ def test_deep_or_huge_candidates_get_one_rejected_verdict(text, cid):
 
 @FUZZ
 @given(st.one_of(hostile_texts,
-                 mutations({"candidate_id": "c1", "omega": [0, 3, 0.2, 0, 0, 0]})
-                 .map(json.dumps)))
+                 mutations(json.loads(cand("c1"))).map(json.dumps)))
 def test_parse_candidate_returns_a_valid_candidate_or_raises_input_error(text):
     try:
-        cid, omega = parse_candidate(text)
+        cid, omega = parse_candidate(text, KEY)
     except InputError:
         assert isinstance(_best_effort_id(text), str)
         return
     assert isinstance(cid, str) and len(cid) <= 128
     assert omega.shape == (6,) and np.all(np.isfinite(omega))
+
+
+# ----------------------------------------------------------------------------- authentication
+
+
+def signed(cid="c1", omega=(0, 3, 0.2, 0, 0, 0), key=KEY) -> dict:
+    return json.loads(sign_candidate(key, cid, omega))
+
+
+@pytest.mark.parametrize("doc, why", [
+    ({"candidate_id": "c1", "omega": [0, 3, 0.2, 0, 0, 0]}, "unsigned"),
+    (signed(key=bytes(range(1, 33))), "does not match"),
+    ({**signed(), "omega": [0, 3, 0.2, 0, 0, 1e-9]}, "does not match"),
+    ({**signed(), "omega": [9, 9, 9, 9, 9, 9]}, "does not match"),
+    ({**signed(), "candidate_id": "c2"}, "does not match"),
+    ({**signed(), "mac": "00" * 32}, "does not match"),
+    ({**signed(), "mac": "not hex"}, "64 lowercase hex"),
+    ({**signed(), "mac": 5}, "64 lowercase hex"),
+])
+def test_unsigned_wrongly_signed_or_tampered_candidates_are_rejected(doc, why):
+    """Was: the gate evaluated and certified candidates from any process on the domain."""
+    with pytest.raises(CandidateAuthError, match=why):
+        parse_candidate(json.dumps(doc), KEY)
+    gate, verdicts = make_gate()
+    gate.submit(json.dumps(doc))
+    wait_for(verdicts, 1)
+    assert len(verdicts) == 1 and verdicts[0].status == "rejected"
+    assert verdicts[0].certificate is None and verdicts[0].omega is None
+    assert verdicts[0].reason.startswith("unauthenticated candidate:") and why in \
+        verdicts[0].reason
+    assert verdicts[0].candidate_id == doc["candidate_id"]   # the sender learns why
+    gate.close()
+
+
+def test_the_old_unsigned_format_gets_a_clear_reason():
+    with pytest.raises(CandidateAuthError, match="no longer accepted") as info:
+        parse_candidate(json.dumps({"candidate_id": "it0-c0", "omega": [0] * 6}), KEY)
+    assert "key_file" in str(info.value)
+
+
+def test_a_signed_candidate_is_exact_and_a_replayed_id_is_rejected():
+    omega = [0.1, 2.0000000000000004, 0.3, -0.0, 1e-300, 0.2]
+    cid, parsed = parse_candidate(sign_candidate(KEY, "it3-c7-ab", omega), KEY)
+    assert cid == "it3-c7-ab" and parsed.tolist() == omega       # bit-exact
+    gate, verdicts = make_gate()
+    gate.submit(cand("a"))
+    wait_for(verdicts, 1)
+    gate.submit(cand("a"))                       # the same signed message, captured and resent
+    wait_for(verdicts, 2)
+    assert [v.status for v in verdicts] == ["safe", "rejected"]
+    assert "replayed" in verdicts[1].reason and verdicts[1].certificate is None
+    gate.close()

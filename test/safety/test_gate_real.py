@@ -6,7 +6,6 @@ only the nominal model); one that fails in exactly one variant does not."""
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 
@@ -15,6 +14,7 @@ import pytest
 from creps_ros.safety.certificate import CertificateVerifier
 from creps_ros.safety.evaluator import CautiousEvaluator
 from creps_ros.safety.gate import GateVerdict, SafetyGate
+from creps_ros.safety.signing import sign_candidate
 
 pytestmark = pytest.mark.slow
 
@@ -47,7 +47,7 @@ def test_real_gate_refuses_a_policy_unsafe_in_one_variant_and_certifies_a_safe_o
                           clock=time.time, on_verdict=on_verdict)
         try:
             for cid, omega in (("one_variant", ONE_VARIANT_UNSAFE), ("safe", SAFE)):
-                gate.submit(json.dumps({"candidate_id": cid, "omega": omega}))
+                gate.submit(sign_candidate(KEY, cid, omega))
             assert both.wait(600), verdicts  # no timing asserted: only that both came back
         finally:
             gate.close()

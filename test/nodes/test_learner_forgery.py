@@ -1,0 +1,95 @@
+"""A real learner process on its own domain, and a process that impersonates the gate and
+the controller: its forged verdicts and active_policy reports never become episodes.
+
+Was (issue 17 §4): a spoofed ``flipper_controller/active_policy`` plus odometry made the
+learner record the attacker's omega as real episodes, and ``update`` moved the policy mean
+to [9, 9, 9, 9, 9, 9]."""
+
+from __future__ import annotations
+
+import json
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from creps_ros.nodes.safety_gate import verdict_to_status
+from creps_ros.safety.certificate import generate_key_file, issue
+from creps_ros.safety.gate import Evaluation, GateVerdict
+from test.nodes.harness import NodeProcess, RosDriver, next_domain_id
+
+ATTACKER_KEY = bytes(range(32))     # not the graph's key
+FORGED = [9.0] * 6
+
+
+def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
+    domain = next_domain_id()
+    key = generate_key_file(tmp_path / "gate.key")
+    state = tmp_path / "state"
+    learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
+        "-p", f"key_file:={key}", "-p", f"state_dir:={state}", "-p", "duration:=0.3",
+        "-p", "max_tries:=1", "-p", "verdict_timeout:=3.0", "-p", "activation_timeout:=1.0"])
+    driver = RosDriver(domain, "attacker")
+    node = driver.node
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         reliability=ReliabilityPolicy.RELIABLE)
+    reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+    active_pub = node.create_publisher(String, "flipper_controller/active_policy", latched)
+    verdict_pub = node.create_publisher(DiagnosticStatus, "safety_gate/verdicts", reliable)
+    odom_pub = node.create_publisher(Odometry, "odom", qos_profile_sensor_data)
+    candidates: list[dict] = []
+
+    def impersonate_gate_and_controller(msg: String) -> None:
+        cand = json.loads(msg.data)
+        candidates.append(cand)
+        cid, omega = cand["candidate_id"], cand["omega"]
+        cert = issue(ATTACKER_KEY, omega, candidate_id=cid, now=0.0, validity_s=3600.0,
+                     model_id="attacker")
+        verdict_pub.publish(verdict_to_status(GateVerdict(
+            cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.0, cert),
+            ATTACKER_KEY))
+        active_pub.publish(String(data=json.dumps({"candidate_id": cid, "omega": omega})))
+
+    node.create_subscription(String, "safety_gate/candidates",
+                             impersonate_gate_and_controller, reliable)
+    odom = Odometry()
+    odom.pose.pose.orientation.w = 1.0
+
+    def drive() -> None:
+        odom.pose.pose.position.x += 0.01
+        odom_pub.publish(odom)
+
+    def call(name: str) -> Trigger.Response:
+        client = node.create_client(Trigger, name)
+        assert client.wait_for_service(timeout_sec=60.0), learner.log()
+        future = client.call_async(Trigger.Request())
+        assert driver.pump(120.0, every=drive, until=future.done), learner.log()
+        return future.result()
+
+    try:
+        # the old predictable id and the attacker's omega, as in the issue
+        active_pub.publish(String(data=json.dumps({"candidate_id": "it0-c0",
+                                                   "omega": FORGED})))
+        episode = call("/learner/run_episode")
+        assert not episode.success and episode.message == "no active certified policy"
+
+        request = call("/learner/request_policy")        # answered by the impersonator
+        assert not request.success, request.message
+        assert len(candidates) == 1 and "mac" in candidates[0]   # the learner signs
+        assert candidates[0]["candidate_id"].startswith("it0-c0-")  # + a random suffix
+        episode = call("/learner/run_episode")
+        assert not episode.success and episode.message == "no active certified policy"
+
+        update = call("/learner/update")
+        assert not update.success and "have 0" in update.message
+        assert learner.alive(), learner.log()
+    finally:
+        driver.close()
+        learner.stop()
+    episodes = state / "episodes.jsonl"
+    assert not episodes.exists() or episodes.read_text().strip() == ""
+    log = learner.log_path.read_text()
+    assert "active_policy refused" in log and "did not issue" in log
+    assert "verdict for" in log and "signature does not match" in log

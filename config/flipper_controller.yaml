@@ -21,6 +21,7 @@ flipper_controller:
     map_box_half_extent: 0.8   # 17.9 ms per 10k-point scan (1.0: 21.8 ms), see README
     map_process: true   # the octomap in a child process: scans never delay an IMU command
     key_file: ""   # set per deployment, e.g. /etc/creps_ros/gate.key (chmod 600)
+    nonce_file: ""   # on the robot e.g. /var/lib/creps_ros/nonces.json (survives restarts)
     warn_period: 2.0
     max_cloud_points: 50000   # larger clouds are dropped unread (the rover's have ~10k)
     start_enabled: true

@@ -92,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         # 5 scans per simulated second: enough for the map at 0.3 m/s, and the octomap
         # updates are the controller's main cost when the simulator runs faster than real time
         "sim_rover": {"real_time_factor": args.real_time_factor, "scan_rate": 5.0},
+        "flipper_controller": {"nonce_file": str(out / "controller_nonces.json")},
         "learner": {"state_dir": str(state), "duration": args.episode_duration,
                     "sim_iterations": args.sim_iterations, "sim_samples": args.sim_samples,
                     # start near flat flippers (they stall): learning has something to do

@@ -152,6 +152,9 @@ PARAMS = [
               "in this process", read_only=True),
     ParamSpec("key_file", "", "HMAC key shared with the safety gate (mode 0600)",
               read_only=True),
+    ParamSpec("nonce_file", "", "accepted certificate nonces are kept in this file, so a "
+              "captured certificate is refused after a restart too (empty: in memory only)",
+              read_only=True),
     ParamSpec("warn_period", 2.0, "minimum time between two warnings of one kind (watchdog, "
               "refused certificate, cloud or scan) [s]; the next says how many were held back",
               0.0, 600.0),
@@ -180,7 +183,8 @@ class FlipperController(Node):
             laser_mount=tuple(p["laser_mount"]), base_height=p["base_height"], map=map_cfg)
         if not p["key_file"]:
             raise ValueError("parameter key_file is required (the gate's HMAC key)")
-        verifier = CertificateVerifier(load_key(p["key_file"]))
+        verifier = CertificateVerifier(load_key(p["key_file"]),
+                                       nonce_file=p["nonce_file"] or None)
         # started last among the things that can fail, so a bad config leaves no child
         backend = MapWorker(map_cfg, log_error=self.get_logger().error) \
             if p["map_process"] else None

@@ -101,7 +101,8 @@ PARAMS = [
     ParamSpec("learning_config", "", "YAML with the CREPS settings in its 'creps:' section "
               "(epsilon, bounds, constraint priority, policy-KL limit; empty: the package's "
               "config/creps.yaml, the one source of these settings)", read_only=True),
-    ParamSpec("seed", 1, "seed of the learner's random stream (new state only)", 0, 2**31 - 1),
+    ParamSpec("seed", 1, "seed of the learner's random stream (new state only)", 0, 2**31 - 1,
+              read_only=True),
     ParamSpec("max_tries", 10, "request_policy resamples at most this many candidates", 1,
               1000),
     ParamSpec("verdict_timeout", 120.0, "seconds to wait for one gate verdict", 1.0, 3600.0),
@@ -112,10 +113,11 @@ PARAMS = [
               0.1, 600.0),
     ParamSpec("cmd_rate", 20.0, "cmd_vel publishing rate during an episode [Hz]", 1.0, 200.0),
     ParamSpec("reset_service", "", "Trigger service called before each episode (e.g. "
-              "/sim_rover/reset); empty on the real robot"),
+              "/sim_rover/reset); empty on the real robot", read_only=True),
     ParamSpec("min_update_episodes", 2, "episodes needed for an update", 2, 10000),
     ParamSpec("sim_iterations", 10, "learn_in_sim: CREPS iterations", 1, 1000),
-    ParamSpec("sim_samples", 150, "learn_in_sim: rollouts per iteration", 2, 100000),
+    ParamSpec("sim_samples", 150, "learn_in_sim: rollouts per iteration", 2, 100000,
+              read_only=True),
     ParamSpec("sim_workers", 2, "learn_in_sim: rollout processes", 1, 64),
     ParamSpec("sim_obstacle", "pallet", "learn_in_sim: obstacle preset"),
 ]

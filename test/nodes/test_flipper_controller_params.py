@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -44,6 +45,7 @@ READ_ONLY = {
     "map_box_half_extent": 1.0,
     "map_process": False,
     "key_file": "/tmp/other.key",
+    "nonce_file": "/tmp/other_nonces.json",
     "start_enabled": False,
 }
 LIVE = ["rate_hz", "imu_timeout", "odom_timeout", "points_timeout", "max_probe_offset",
@@ -280,3 +282,27 @@ def test_use_sim_time_on_a_running_controller_leaves_the_watchdog_on(tmp_path, s
         assert commands[-1] == SAFE
     finally:
         stop()
+
+
+def test_a_certificate_is_refused_after_a_restart_with_a_nonce_file(tmp_path):
+    from creps_ros.nodes.flipper_controller import FlipperController
+
+    key_path = generate_key_file(tmp_path / "gate.key")
+    nonces = tmp_path / "nonces.json"
+    wire = issue(load_key(key_path), [0.0, 3.0, 0.5, 0.0, 0.0, 0.0], candidate_id="c",
+                 now=time.time(), validity_s=600.0, model_id="m")
+    results = []
+    for _ in range(2):  # the same certificate, offered to the node and to its restart
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=next_domain_id(), args=[
+            "--ros-args", "--params-file", "config/flipper_controller.yaml",
+            "-p", f"key_file:={key_path}", "-p", f"nonce_file:={nonces}",
+            "-p", "map_process:=false"])
+        node = FlipperController(context=ctx)
+        try:
+            results.append(node.loop.offer_certificate(wire, node._now()))
+        finally:
+            node.destroy_node()
+            rclpy.shutdown(context=ctx)
+    assert results[0][0] and not results[1][0], results
+    assert "replay" in results[1][1] or "nonce" in results[1][1], results

@@ -57,3 +57,32 @@ def test_bag_record_applies_only_what_it_reads_per_topic():
     # the writer and the timers are made at start-up; the QoS depth is read for each new
     # topic from the node's live values
     assert {s.name for s in PARAMS if not s.read_only} == {"qos_depth"}
+
+
+def test_the_gate_builds_everything_at_start_up_so_every_parameter_is_read_only():
+    from creps_ros.nodes.safety_gate import PARAMS
+
+    assert all(s.read_only for s in PARAMS)
+
+
+def test_the_learner_reads_its_live_parameters_where_it_uses_them(tmp_path):
+    from creps_ros.nodes.learner import PARAMS, LearnerNode
+    from creps_ros.safety.certificate import generate_key_file
+
+    key = generate_key_file(tmp_path / "k.key")
+    rclpy_args = ["--ros-args", "-p", f"state_dir:={tmp_path / 'state'}", "-p",
+                  f"key_file:={key}"]
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=next_domain_id(), args=rclpy_args)
+    node = LearnerNode(context=ctx)
+    try:
+        live = {s.name for s in PARAMS if not s.read_only}
+        assert live == {"max_tries", "verdict_timeout", "activation_timeout", "speed",
+                        "duration", "cmd_rate", "min_update_episodes", "sim_iterations",
+                        "sim_workers", "sim_obstacle"}
+        assert node.set_parameters([Parameter("max_tries", value=3)])[0].successful
+        assert node.p["max_tries"] == 3
+        assert not node.set_parameters([Parameter("sim_samples", value=7)])[0].successful
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

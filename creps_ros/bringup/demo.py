@@ -28,32 +28,7 @@ from creps_ros.bringup.client import GraphClient
 from creps_ros.bringup.graph import graph
 from creps_ros.bringup.runner import GraphProcesses, prepare_key
 from creps_ros.common.resources import share_directory
-
-
-def _plot(updates: list[dict], bound: float, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    sim = [u for u in updates if u.get("kind") == "sim"]
-    if not sim:
-        return
-    it = [u["iteration"] for u in sim]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    a.plot(it, [u["mean_reward"] for u in sim], "o-", label="batch mean (cautious)")
-    a.plot(it, [u["expected_reward"] for u in sim], "s--", label="CREPS-weighted")
-    a.set(xlabel="iteration", ylabel="reward", title="Simulation phase: reward")
-    a.legend()
-    b.plot(it, [u["mean_constraints"][0] for u in sim], "o-", label="batch mean")
-    b.plot(it, [u["expected_constraints"][0] for u in sim], "s--", label="CREPS-weighted")
-    b.axhline(bound, color="k", ls=":", lw=0.8, label=f"bound {bound:g}")
-    b.set(xlabel="iteration", ylabel="safety (cautious)", ylim=(-0.02, 1.02),
-          title="Simulation phase: safety")
-    b.legend(loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+from creps_ros.learning.plots import plot_learning_curves
 
 
 def _stop_recorder(recorder: subprocess.Popen | None) -> None:
@@ -193,7 +168,10 @@ def main(argv: list[str] | None = None) -> int:
     upath = state / "updates.jsonl"
     if upath.exists():
         updates = [json.loads(x) for x in upath.read_text().splitlines() if x.strip()]
-    _plot(updates, 0.8, out / "learning_curve.png")
+    sim = [u for u in updates if u.get("kind") == "sim"]
+    if sim:
+        plot_learning_curves(sim, 0.8, out / "learning_curve.png",
+                             title="Simulation phase (cautious verdicts)")
     print(f"\ndone in {time.monotonic() - t_start:.0f} s. Learner state: {state}")
     print(f"simulation-phase learning curves: {out / 'learning_curve.png'}")
     if recorder is not None:

@@ -45,6 +45,7 @@ from creps_ros.learning.config import (
     load_demo_config,
     load_learning_config,
 )
+from creps_ros.learning.plots import plot_learning_curves as plot_rows
 
 PROBLEMS = ("rover", "builtin")
 
@@ -67,36 +68,7 @@ def format_record(rec: IterationRecord) -> str:
 def plot_learning_curves(records: list[IterationRecord], bound: float, path: Path,
                          title: str | None = None) -> None:
     """Mean reward and mean safety per iteration, as the paper's Figs. 4-5."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    it = [r.iteration for r in records]
-    fig, (ax_r, ax_s) = plt.subplots(1, 2, figsize=(10, 4))
-    ax_r.plot(it, [r.mean_reward for r in records], "o-", label="batch mean")
-    ax_r.plot(it, [r.result.expected_reward for r in records], "s--", label="CREPS-weighted")
-    ax_r.set(xlabel="iteration", ylabel="reward", title="Mean reward")
-    ax_r.legend()
-    ax_s.plot(it, [r.mean_constraints[0] for r in records], "o-", label="batch mean")
-    ax_s.plot(it, [r.result.expected_constraints[0] for r in records], "s--",
-              label="CREPS-weighted")
-    ax_s.axhline(bound, color="k", lw=0.8, ls=":", label=f"bound {bound:g}")
-    for r in records:
-        if not r.result.feasible:
-            ax_s.axvspan(r.iteration - 0.4, r.iteration + 0.4, color="0.9", lw=0)
-    ax_s.set(xlabel="iteration (grey: infeasible update)", ylabel="safety", ylim=(-0.02, 1.02),
-             title="Mean safety")
-    ax_s.legend(loc="lower right")
-    from matplotlib.ticker import MaxNLocator
-
-    for ax in (ax_r, ax_s):
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plot_rows([r.as_dict() for r in records], bound, path, title)
 
 
 def _settings(cfg: LearningConfig, n_samples: int | None) -> CrepsSettings:

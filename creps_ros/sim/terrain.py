@@ -12,12 +12,13 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
+from creps_ros.perception.synthetic_scan import EUR_PALLET_HEIGHT
 from creps_ros.sim.config import TerrainConfig
 
 #: PyBullet keeps only the first 16 children of ``createCollisionShapeArray``.
 MAX_SHAPES_PER_BODY = 16
 
-PALLET_HEIGHT = 0.144
+PALLET_HEIGHT = EUR_PALLET_HEIGHT  # 0.144 m
 
 
 @dataclass(frozen=True)

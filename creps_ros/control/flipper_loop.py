@@ -66,6 +66,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -103,12 +104,20 @@ RUNTIME_FIELDS = frozenset({"imu_timeout", "odom_timeout", "points_timeout",
                             "max_probe_offset"})
 
 
+class Mode(StrEnum):
+    """Who decided a command (a ``str``: equal to its value)."""
+
+    #: the certified policy ran
+    POLICY = "policy"
+    #: the safe pose: watchdog, no policy, or the controller disabled
+    SAFE = "safe"
+
+
 @dataclass(frozen=True)
 class ControlOutput:
     front: float
     rear: float
-    #: "policy" (the certified policy ran) or "safe" (watchdog or no policy)
-    mode: str
+    mode: Mode
     reasons: tuple[str, ...]
     pitch: float
     height_ahead: float
@@ -291,6 +300,6 @@ class FlipperLoop:
                 reasons.append(f"terrain ahead {answer.height.status.value}")
         if reasons or policy is None:
             front, rear = c.safe_pose
-            return ControlOutput(front, rear, "safe", tuple(reasons), pitch, height)
+            return ControlOutput(front, rear, Mode.SAFE, tuple(reasons), pitch, height)
         cmd = policy.command(pitch, height)
-        return ControlOutput(cmd.front, cmd.rear, "policy", (), pitch, height, cmd.saturated)
+        return ControlOutput(cmd.front, cmd.rear, Mode.POLICY, (), pitch, height, cmd.saturated)

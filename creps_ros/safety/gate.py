@@ -26,6 +26,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -56,10 +57,21 @@ class Evaluation:
     margins: dict[str, float] = field(default_factory=dict)
 
 
+class VerdictStatus(StrEnum):
+    """The gate's answer (a ``str``: equal to its value, serialised as it)."""
+
+    #: safe in every variant: the verdict carries a certificate
+    SAFE = "safe"
+    #: unsafe in at least one variant
+    UNSAFE = "unsafe"
+    #: not evaluated (malformed, unauthenticated, replayed, queue full, evaluation failed)
+    REJECTED = "rejected"
+
+
 @dataclass(frozen=True)
 class GateVerdict:
     candidate_id: str
-    status: str                       # "safe" | "unsafe" | "rejected"
+    status: VerdictStatus
     reason: str
     omega: tuple[float, ...] | None
     evaluation: Evaluation | None
@@ -114,25 +126,27 @@ class SafetyGate:
         try:
             cid, omega = parse_candidate(text, self._key)
         except CandidateAuthError as exc:
-            self.on_verdict(GateVerdict(_best_effort_id(text), "rejected",
+            self.on_verdict(GateVerdict(_best_effort_id(text), VerdictStatus.REJECTED,
                                         f"unauthenticated candidate: {exc}", None, None,
                                         time.perf_counter() - t0))
             return
         except InputError as exc:
             cid = _best_effort_id(text)
-            self.on_verdict(GateVerdict(cid, "rejected", f"malformed candidate: {exc}", None,
-                                        None, time.perf_counter() - t0))
+            self.on_verdict(GateVerdict(cid, VerdictStatus.REJECTED,
+                                        f"malformed candidate: {exc}", None, None,
+                                        time.perf_counter() - t0))
             return
         if cid in self._seen_ids:
             self.on_verdict(GateVerdict(
-                cid, "rejected", "replayed candidate: this id was submitted before",
+                cid, VerdictStatus.REJECTED, "replayed candidate: this id was submitted before",
                 tuple(omega), None, time.perf_counter() - t0))
             return
         try:
             self._queue.put_nowait((cid, omega))
         except queue.Full:
             self.on_verdict(GateVerdict(
-                cid, "rejected", f"queue full ({self._queue.maxsize} waiting); resubmit later",
+                cid, VerdictStatus.REJECTED,
+                f"queue full ({self._queue.maxsize} waiting); resubmit later",
                 tuple(omega), None, time.perf_counter() - t0))
             return
         self._seen_ids[cid] = None
@@ -158,18 +172,19 @@ class SafetyGate:
             try:
                 ev = self.evaluate(omega)
             except Exception as exc:  # the gate must answer, and never certify on error
-                verdict = GateVerdict(cid, "rejected", f"evaluation failed: {exc!r}",
+                verdict = GateVerdict(cid, VerdictStatus.REJECTED, f"evaluation failed: {exc!r}",
                                       tuple(omega), None, time.perf_counter() - t0)
             else:
                 seconds = time.perf_counter() - t0
                 if ev.safe:
                     cert = issue(self._key, omega, candidate_id=cid, now=self.clock(),
                                  validity_s=self.validity_s, model_id=self.model_id)
-                    verdict = GateVerdict(cid, "safe", "safe in every variant", tuple(omega),
-                                          ev, seconds, cert)
+                    verdict = GateVerdict(cid, VerdictStatus.SAFE, "safe in every variant",
+                                          tuple(omega), ev, seconds, cert)
                 else:
                     verdict = GateVerdict(
-                        cid, "unsafe", f"unsafe: {ev.event} in variant {ev.failing_variant}",
+                        cid, VerdictStatus.UNSAFE,
+                        f"unsafe: {ev.event} in variant {ev.failing_variant}",
                         tuple(omega), ev, seconds)
             self.processed += 1
             self.busy_with = None

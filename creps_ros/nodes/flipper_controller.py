@@ -86,7 +86,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from creps_ros.common.wire import InputError
-from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig
+from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig, Mode
 from creps_ros.control.map_worker import MapWorker
 from creps_ros.control.resend import ResendSchedule
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS
@@ -415,7 +415,7 @@ class FlipperController(Node):
         self.cmd_pub.publish(msg)
         self.state_pub.publish(Float64MultiArray(data=[
             out.pitch, out.height_ahead, out.front, out.rear,
-            1.0 if out.mode == "policy" else 0.0, 1.0 if out.saturated else 0.0]))
+            1.0 if out.mode is Mode.POLICY else 0.0, 1.0 if out.saturated else 0.0]))
         self._schedule.sent(now)
         if out.reasons and out.reasons != ("no certified policy",):
             self._warn("watchdog", "safe pose: " + "; ".join(out.reasons))

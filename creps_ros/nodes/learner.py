@@ -247,6 +247,7 @@ class LearnerNode(Node):
             return
         with self._verdict_cv:
             reason = self.binding.on_active(active.candidate_id, active.omega)
+            self._verdict_cv.notify_all()
         if reason is not None:
             self.get_logger().warning(f"active_policy refused, no episode is recorded for "
                                       f"it: {reason}", throttle_duration_sec=WARN_PERIOD)
@@ -339,17 +340,15 @@ class LearnerNode(Node):
             if status != "safe":
                 self.get_logger().info(f"attempt {attempt}: {cid} {verdict.reason}")
                 continue
-            end = time.monotonic() + self.p["activation_timeout"]
-            while time.monotonic() < end:
-                with self._verdict_cv:
-                    bound = self.binding.is_bound(cid)
-                if bound:
-                    resp.success = True
-                    resp.message = (f"activated {cid} after {attempt} candidate(s): "
-                                    f"omega {np.round(omega, 4).tolist()}")
-                    self.get_logger().info(resp.message)
-                    return resp
-                time.sleep(0.01)
+            with self._verdict_cv:  # woken by _on_active
+                bound = self._verdict_cv.wait_for(lambda c=cid: self.binding.is_bound(c),
+                                                  timeout=self.p["activation_timeout"])
+            if bound:
+                resp.success = True
+                resp.message = (f"activated {cid} after {attempt} candidate(s): "
+                                f"omega {np.round(omega, 4).tolist()}")
+                self.get_logger().info(resp.message)
+                return resp
             resp.success = False
             resp.message = f"{cid} certified but the controller did not activate it"
             return resp

@@ -1,0 +1,1561 @@
+"""Fault campaign (issue 17): hostile input, forged certificates, parameters, kills, bursts.
+
+    python -m creps_ros.bench.faults [--short] [--seed S] [--messages N] [--kills N]
+                                     [--soak-seconds S] [--out FILE] [--doc FILE | --no-doc]
+
+Every class runs against real node processes on one ROS domain
+(``ROS_DOMAIN_ID`` 232 — the highest Fast DDS accepts —, a namespace per class and run,
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``), and every child is stopped in ``finally``:
+
+1. **fuzz** — ``--messages`` generated messages (seeded ``numpy`` Generator; random and
+   mutated-valid: NaN/inf/huge floats, empty, huge and non-ASCII strings, deep JSON, long
+   integers, wrong field types, zero/huge quaternions, 0-width and mismatched
+   PointCloud2) into every subscriber of ``flipper_controller`` (imu, odom, points,
+   certified_policy; a certified saturating policy runs on valid inputs meanwhile),
+   ``safety_gate`` (candidates) and ``learner`` (verdicts and active_policy while a
+   ``request_policy`` waits; odom, unsafe_events and controller state during a
+   ``run_episode``, the bench acting as the gate and the controller). Then: each process
+   is alive and answers a parameter service, and every command the controller sent was
+   4 finite values within the flipper limits.
+2. **certificates** — genuine, forged MAC, tampered omega, expired, future-dated,
+   another key, replayed, replayed after a restart with ``nonce_file`` set, and a new
+   genuine one after the restart: each accepted or refused as it should be.
+3. **parameters** — each declared parameter of each node set to a valid new value on the
+   running node: read-only ones must be refused, the others accepted and read back (and,
+   for the controller, listed in ``LIVE_PARAMS``); ``use_sim_time:=true`` must leave the
+   controller's watchdog commanding.
+4. **kills** — ``--kills`` SIGKILLs of the learner at seeded random points (during
+   start-up, or a random delay after calling ``~/update``) on one ``state_dir`` that the
+   bench fills with episodes through :class:`~creps_ros.learning.learner.Learner`; after
+   each kill the state is loaded with the package's loader and checked: every episode
+   there once, none lost, none in two updates, none both updated and pending.
+5. **burst** — 600 candidates (signed, unsigned, signed with another key, bad MAC) as
+   fast as possible to ``safety_gate``: exactly one verdict per candidate; RSS (process
+   and children, ``/proc``) before and after.
+6. **soak** — ``--soak-seconds`` of 200 Hz IMU, 50 Hz odometry and 10 Hz 10k-point
+   clouds into the controller running a policy: RSS and IMU -> state latency (the state
+   is published right after the command) median / p99 in the first and the last window.
+
+The table lists per class the cases tried and the failures; every failure is also
+printed with what was sent. Exit status 0 when there are none, 1 otherwise, 2 when the
+campaign itself could not run. Without ``--short`` the "Measured" section of
+``docs/reliability.md`` is rewritten with the table (``--no-doc`` skips it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from creps_ros.bench.replay import BenchError, Children, ros_env
+from creps_ros.bringup.graph import NodeSpec
+from creps_ros.core.flipper_policy import DEFAULT_LIMITS
+
+#: ROS domain of this benchmark (clear of the tests' 20..169 and the replay benchmark's
+#: 170..231; Fast DDS refuses domains above 232: its port numbers would exceed 65535)
+DOMAIN = 232
+FULL = {"messages": 10000, "kills": 50, "soak": 300.0}
+SHORT = {"messages": 300, "kills": 5, "soak": 20.0}
+BURST = 600
+#: saturating policy: the raw commands leave the flipper limits, the controller must clip
+OMEGA = [5.0, 5.0, 2.0, -5.0, -5.0, -2.0]
+SPECIAL = [math.nan, math.inf, -math.inf, 1e308, -1e308, 1e200, -1e200, 5e-324, 0.0, -0.0,
+           1.0, -1.0, 1e-300, 2.0**63, -(2.0**63)]
+DOC = Path(__file__).resolve().parents[2] / "docs" / "reliability.md"
+MEASURED = "## Measured"
+
+
+@dataclass
+class ClassResult:
+    name: str
+    tried: int = 0
+    failures: list[str] = field(default_factory=list)
+    figures: list[str] = field(default_factory=list)
+
+    def fail(self, text: str) -> None:
+        self.failures.append(text)
+
+
+# ---------------------------------------------------------------------------- processes
+
+
+def rss_kib(pid: int) -> int:
+    """Resident memory of ``pid`` and all its descendants [KiB] (``/proc``)."""
+    total, todo, seen = 0, [pid], set()
+    while todo:
+        p = todo.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total += int(line.split()[1])
+            for task in Path(f"/proc/{p}/task").iterdir():
+                todo += [int(c) for c in (task / "children").read_text().split()]
+        except (OSError, ValueError):
+            continue
+    return total
+
+
+def tail(path: Path | None, lines: int = 12) -> str:
+    if path is None:
+        return ""
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return "(no log)"
+
+
+def full_log(g: NodeProc) -> str:
+    try:
+        return g.log.read_text(errors="replace")
+    except OSError:
+        return ""
+
+
+@dataclass
+class NodeProc:
+    """One node process: its Popen, its log, the namespace it runs in."""
+
+    name: str
+    proc: subprocess.Popen
+    log: Path
+    namespace: str
+
+    def stop(self) -> None:
+        Children.stop(self.proc)
+
+
+class Nodes:
+    """Node processes, all stopped by :meth:`stop_all`.
+
+    Fast DDS accepts ROS domains up to 232 only (its port formula), so every class runs
+    on the one domain given, isolated by its own namespace (``-r __ns:=...``, unique per
+    run); the parameters are the nodes' declared defaults plus the overrides given (the
+    package's YAML files hold the same values, a test checks that).
+    """
+
+    def __init__(self, root: Path, key: Path, domain: int) -> None:
+        self.root, self.key, self.domain = root, key, domain
+        self.children = Children()
+        self._n = 0
+
+    def start(self, spec: NodeSpec, namespace: str) -> tuple[NodeProc, subprocess.Popen]:
+        self._n += 1
+        log = self.root / f"{self._n:03d}_{spec.name}.log"
+        params = dict(spec.parameters, key_file=str(self.key))
+        argv = [sys.executable, "-m", spec.module, "--ros-args", "-r", f"__ns:={namespace}"]
+        for k, v in params.items():
+            argv += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
+        proc = self.children.popen(spec.name, argv, ros_env(self.domain), log)
+        return NodeProc(spec.name, proc, log, namespace), proc
+
+    @staticmethod
+    def log(g: NodeProc, name: str) -> str:
+        return tail(g.log)
+
+    def stop_all(self) -> None:
+        self.children.stop_all()
+
+
+def controller_spec(**params: Any) -> NodeSpec:
+    return NodeSpec("flipper_controller", "creps_ros.nodes.flipper_controller",
+                    "flipper_controller.yaml", params, needs_key=True)
+
+
+def gate_spec(**params: Any) -> NodeSpec:
+    return NodeSpec("safety_gate", "creps_ros.nodes.safety_gate", "safety_gate.yaml",
+                    params, needs_key=True)
+
+
+def learner_spec(**params: Any) -> NodeSpec:
+    return NodeSpec("learner", "creps_ros.nodes.learner", "learner.yaml", params,
+                    needs_key=True)
+
+
+class Ros:
+    """A node of the bench on one domain, spun on its own thread."""
+
+    def __init__(self, domain: int, name: str, namespace: str) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, namespace=namespace, context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        import rclpy
+        from rclpy.executors import ExternalShutdownException
+
+        while rclpy.ok(context=self.ctx):
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                return
+            except Exception as exc:  # a bench callback: say so, keep spinning
+                if not rclpy.ok(context=self.ctx):
+                    return
+                print(f"faults: bench callback failed: {exc!r}", file=sys.stderr)
+
+    def now(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    @staticmethod
+    def wait(until: Callable[[], bool], timeout: float,
+             alive: Callable[[], None] | None = None) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if alive is not None:
+                alive()
+            if until():
+                return True
+            time.sleep(0.02)
+        return until()
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 20.0) -> Any:
+        """The response, or None if the service did not answer within ``timeout``."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            if not self.wait(client.service_is_ready, timeout):
+                return None
+            future = client.call_async(request)
+            self.wait(future.done, timeout)
+            return future.result() if future.done() else None
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        self._thread.join(2.0)
+
+
+def reliable(depth: int, latched: bool = False) -> Any:
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
+def sensor_qos() -> Any:
+    from rclpy.qos import qos_profile_sensor_data
+
+    return qos_profile_sensor_data
+
+
+def answers(ros: Ros, node: str, timeout: float = 20.0) -> bool:
+    """The node's executor still serves: its ``list_parameters`` answers."""
+    from rcl_interfaces.srv import ListParameters
+
+    return ros.call(ListParameters, f"{node}/list_parameters", ListParameters.Request(),
+                    timeout) is not None
+
+
+# ---------------------------------------------------------------------------- generators
+
+
+class Fuzzer:
+    """Hostile messages from one seeded Generator: random, and mutations of valid ones."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+
+    def chance(self, p: float) -> bool:
+        return bool(self.rng.random() < p)
+
+    def pick(self, seq: list | tuple) -> Any:
+        return seq[int(self.rng.integers(len(seq)))]
+
+    def num(self) -> float:
+        r = self.rng.random()
+        if r < 0.4:
+            return self.pick(SPECIAL)
+        if r < 0.7:
+            return float(self.rng.normal() * 10.0 ** self.rng.uniform(-5, 300))
+        return float(self.rng.normal())
+
+    def text(self, huge: int = 200_000) -> str:
+        r = self.rng.random()
+        if r < 0.15:
+            return ""
+        if r < 0.2:
+            return "a" * int(self.rng.integers(4097, huge))
+        if r < 0.45:
+            cps = self.rng.integers(0x80, 0x2FFFF, int(self.rng.integers(1, 200)))
+            return "".join(chr(int(c)) for c in cps if not 0xD800 <= c <= 0xDFFF)
+        if r < 0.7:
+            return bytes(self.rng.integers(0, 256, int(self.rng.integers(1, 300)),
+                                           dtype=np.uint8)).decode("latin-1")
+        return "".join(chr(int(c)) for c in self.rng.integers(32, 127,
+                                                               int(self.rng.integers(1, 80))))
+
+    def json_value(self, depth: int = 0) -> Any:
+        r = self.rng.random()
+        if depth > 4 or r < 0.5:
+            return self.pick([None, True, False, self.num(), int(self.rng.integers(-9, 9)),
+                              10 ** int(self.rng.integers(20, 400)), self.text(5000)])
+        if r < 0.75:
+            return [self.json_value(depth + 1) for _ in range(int(self.rng.integers(0, 7)))]
+        return {self.text(20) if self.chance(0.3) else f"k{i}": self.json_value(depth + 1)
+                for i in range(int(self.rng.integers(0, 6)))}
+
+    def json_text(self, valid: dict[str, Any] | None) -> str:
+        """A string for a JSON subscriber; with ``valid``, half are mutations of it."""
+        if valid is not None and self.chance(0.5):
+            return self.mutate(valid)
+        r = self.rng.random()
+        if r < 0.1:
+            n = int(self.rng.choice([10, 100, 1000, 10_000, 100_000]))
+            return "[" * n + "]" * n if self.chance(0.5) else '{"a":' * n + "1" + "}" * n
+        if r < 0.17:
+            return '{"x": ' + "9" * int(self.rng.integers(65, 6000)) + "}"
+        if r < 0.45:
+            return self.text()
+        try:
+            return json.dumps(self.json_value())
+        except (ValueError, RecursionError):
+            return "{}"
+
+    def mutate(self, valid: dict[str, Any]) -> str:
+        doc = json.loads(json.dumps(valid))
+        target = doc
+        # certificates nest their fields in "payload"
+        if isinstance(doc.get("payload"), dict) and self.chance(0.6):
+            target = doc["payload"]
+        keys = sorted(target)
+        r = self.rng.random()
+        k = self.pick(keys)
+        if r < 0.35:
+            target[k] = self.json_value()                       # wrong type / value
+        elif r < 0.5:
+            del target[k]
+        elif r < 0.6:
+            target[self.text(30)] = self.json_value()            # unknown key
+        elif r < 0.75 and isinstance(target[k], list) and target[k]:
+            lst = target[k]
+            lst[int(self.rng.integers(len(lst)))] = self.pick(
+                [self.num(), self.text(100), None, [], float.hex(self.num())])
+            if self.chance(0.3):
+                lst.append(self.num()) if self.chance(0.5) else lst.pop()
+        elif r < 0.85:
+            target[k] = self.text(9000)                          # empty / huge / non-ASCII
+        else:
+            text = json.dumps(doc)                               # cut short
+            return text[: int(self.rng.integers(0, len(text)))]
+        try:
+            return json.dumps(doc)
+        except (ValueError, RecursionError):
+            return "{}"
+
+    # ------------------------------------------------------------ ROS messages
+
+    def quaternion(self) -> tuple[float, float, float, float]:
+        q = self.rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        r = self.rng.random()
+        if r < 0.15:
+            return (0.0, 0.0, 0.0, 0.0)
+        if r < 0.3:
+            q = q * self.pick([1e200, 1e308, 1e-200, 1.022, 0.9, 1.06, 1e3])
+        elif r < 0.5:
+            q[int(self.rng.integers(4))] = self.pick(SPECIAL)
+        elif r < 0.7:
+            q = np.array([self.num() for _ in range(4)])
+        return tuple(float(v) for v in q)
+
+    def header(self, msg: Any) -> None:
+        if self.chance(0.3):
+            msg.header.frame_id = self.text(20_000)
+        if self.chance(0.2):
+            msg.header.stamp.sec = int(self.rng.integers(-(2**31), 2**31 - 1))
+            msg.header.stamp.nanosec = int(self.rng.integers(0, 2**32 - 1))
+
+    def imu(self) -> Any:
+        from sensor_msgs.msg import Imu
+
+        msg = Imu()
+        self.header(msg)
+        o = msg.orientation
+        o.x, o.y, o.z, o.w = self.quaternion()
+        for vec in (msg.angular_velocity, msg.linear_acceleration):
+            vec.x, vec.y, vec.z = self.num(), self.num(), self.num()
+        if self.chance(0.2):
+            msg.orientation_covariance = [self.num() for _ in range(9)]
+        return msg
+
+    def odom(self) -> Any:
+        from nav_msgs.msg import Odometry
+
+        msg = Odometry()
+        self.header(msg)
+        if self.chance(0.2):
+            msg.child_frame_id = self.text(20_000)
+        p, o = msg.pose.pose.position, msg.pose.pose.orientation
+        if self.chance(0.5):
+            p.x, p.y, p.z = self.num(), self.num(), self.num()
+        else:
+            p.x, p.y, p.z = (float(v) for v in self.rng.normal(size=3))
+        o.x, o.y, o.z, o.w = self.quaternion()
+        if self.chance(0.2):
+            msg.pose.covariance = [self.num() for _ in range(36)]
+        t = msg.twist.twist.linear
+        t.x, t.y, t.z = self.num(), self.num(), self.num()
+        return msg
+
+    def cloud(self) -> Any:
+        from sensor_msgs.msg import PointCloud2, PointField
+
+        rng = self.rng
+        n = int(rng.integers(0, 2000))
+        pts = rng.normal(size=(n, 3)) * rng.choice([0.01, 1.0, 1e3, 1e30])
+        if n and self.chance(0.4):
+            mask = rng.random(size=pts.shape) < rng.random()
+            pts[mask] = rng.choice([math.nan, math.inf, -math.inf, 1e308], size=int(mask.sum()))
+        msg = PointCloud2()
+        self.header(msg)
+        msg.height, msg.width, msg.point_step = 1, n, 12
+        msg.fields = [PointField(name=c, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+                      for i, c in enumerate("xyz")]
+        with np.errstate(over="ignore", invalid="ignore"):
+            msg.data = pts.astype(np.float32).tobytes()
+        msg.row_step, msg.is_dense = 12 * n, False
+        r = rng.random()
+        if r < 0.12:
+            msg.width, msg.row_step = 0, 0                            # 0-width
+        elif r < 0.2:
+            msg.height = 0
+        elif r < 0.32:
+            msg.width = int(rng.integers(0, 2**32 - 1))               # mismatched / huge
+        elif r < 0.4:
+            msg.height = int(rng.integers(2, 2**16))
+            msg.row_step = int(rng.integers(0, 2**32 - 1))
+        elif r < 0.5:
+            msg.point_step = int(rng.choice([0, 1, 4, 11, 2**32 - 1]))
+        elif r < 0.6:
+            f = msg.fields[int(rng.integers(3))]
+            f.datatype = int(rng.integers(0, 256))
+            f.offset = int(rng.choice([0, 9, 12, 2**32 - 1]))
+        elif r < 0.68:
+            msg.fields = msg.fields[: int(rng.integers(0, 3))]
+            if self.chance(0.5):
+                msg.fields.append(PointField(name=self.text(50), offset=0, datatype=7,
+                                             count=int(rng.integers(0, 2**32 - 1))))
+        elif r < 0.76:
+            msg.data = bytes(rng.integers(0, 256, int(rng.integers(0, 30_000)),
+                                          dtype=np.uint8))
+        elif r < 0.82:
+            msg.is_bigendian = True
+        elif r < 0.86:
+            for f in msg.fields:                                       # float64 overlap
+                f.datatype, f.offset = PointField.FLOAT64, 4 * int(rng.integers(0, 3))
+        return msg
+
+    def state(self) -> Any:
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+        msg = Float64MultiArray()
+        if self.chance(0.5):
+            msg.data = [float(self.rng.normal()), 0.1, 0.5, 0.0, 1.0, self.num()]
+        else:
+            msg.data = [self.num() for _ in range(int(self.rng.integers(0, 13)))]
+        if self.chance(0.2):
+            msg.layout.dim = [MultiArrayDimension(label=self.text(1000),
+                                                  size=int(self.rng.integers(0, 2**32 - 1)),
+                                                  stride=int(self.rng.integers(0, 2**32 - 1)))]
+            msg.layout.data_offset = int(self.rng.integers(0, 2**32 - 1))
+        return msg
+
+    def verdict(self, key: bytes, cid: str, omega: list[float], now: float) -> Any:
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        from creps_ros.safety.certificate import issue
+        from creps_ros.safety.signing import sign_verdict
+
+        status = self.pick(["safe", "unsafe", "rejected"])
+        target = cid if self.chance(0.8) else self.text(300)
+        fields: dict[str, str] = {
+            "candidate_id": json.dumps(cid), "status": json.dumps(status),
+            "omega": json.dumps(omega), "mac": json.dumps(sign_verdict(key, cid, status))}
+        if status == "safe" and self.chance(0.8):
+            cert = issue(key, omega if self.chance(0.7) else [0.1] * 6, candidate_id=cid
+                         if self.chance(0.8) else "other", now=now
+                         + float(self.pick([0.0, -7200.0, 7200.0])), validity_s=60.0,
+                         model_id="bench")
+            fields["certificate"] = json.dumps(self.mutate(json.loads(cert))
+                                               if self.chance(0.7) else cert)
+        r = self.rng.random()
+        if r < 0.25:
+            fields[self.pick(sorted(fields))] = self.json_text(None)
+        elif r < 0.35:
+            del fields[self.pick(sorted(fields))]
+        elif r < 0.5:
+            fields["mac"] = json.dumps(secrets.token_hex(32))
+        elif r < 0.6:
+            fields = {self.text(100): self.text(3000) for _ in range(int(self.rng.integers(8)))}
+        msg = DiagnosticStatus(level=bytes([int(self.rng.integers(0, 256))]),
+                               name=self.text(500), message=self.text(5000), hardware_id=target,
+                               values=[KeyValue(key=k, value=v) for k, v in fields.items()])
+        if self.chance(0.1):
+            msg.values = msg.values * int(self.rng.integers(2, 50))   # duplicate keys
+        return msg
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+def flat_ground(nx: int = 60, ny: int = 20) -> np.ndarray:
+    """Ground ahead of a base at the origin in the laser frame (the package's mount)."""
+    xs, ys = np.meshgrid(np.linspace(0.2, 1.2, nx), np.linspace(-0.3, 0.3, ny))
+    world = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    return world - np.array([0.14, 0.0, 0.092 + 0.16])
+
+
+def good_imu(pitch: float) -> Any:
+    from sensor_msgs.msg import Imu
+
+    msg = Imu()
+    msg.orientation.y, msg.orientation.w = math.sin(pitch / 2), math.cos(pitch / 2)
+    return msg
+
+
+def good_odom() -> Any:
+    from nav_msgs.msg import Odometry
+
+    msg = Odometry()
+    msg.pose.pose.position.z = 0.092
+    msg.pose.pose.orientation.w = 1.0
+    return msg
+
+
+def good_cloud(points: np.ndarray) -> Any:
+    from std_msgs.msg import Header
+
+    from creps_ros.nodes.conversions import points_to_cloud
+
+    return points_to_cloud(points, Header(frame_id="laser"))
+
+
+def command_problem(cmd: list[float]) -> str | None:
+    lo, hi = DEFAULT_LIMITS
+    if len(cmd) != 4:
+        return f"{len(cmd)} values"
+    if not all(math.isfinite(v) and lo <= v <= hi for v in cmd):
+        return f"out of [{lo:.4f}, {hi:.4f}] or not finite: {cmd}"
+    return None
+
+
+class Feeder:
+    """Valid IMU (100 Hz), odometry (20 Hz) and clouds (5 Hz) on a thread, so the policy
+    runs while the fuzz goes on."""
+
+    def __init__(self, imu_pub: Any, odom_pub: Any, cloud_pub: Any) -> None:
+        self._pubs = imu_pub, odom_pub, cloud_pub
+        self._stop = threading.Event()
+        self._cloud = good_cloud(flat_ground())
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        imu_pub, odom_pub, cloud_pub = self._pubs
+        k = 0
+        while not self._stop.wait(0.01):
+            try:
+                imu_pub.publish(good_imu(-0.1))
+                if k % 5 == 0:
+                    odom_pub.publish(good_odom())
+                if k % 20 == 0:
+                    cloud_pub.publish(self._cloud)
+            except Exception:  # the context is closing
+                return
+            k += 1
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+
+def fuzz_topic(pub: Any, make: Callable[[], Any], n: int, pace: float,
+               alive: Callable[[], None]) -> tuple[int, int]:
+    """Publish ``n`` generated messages; (sent, not sendable)."""
+    sent = bad = 0
+    for i in range(n):
+        try:
+            msg = make()
+        except (ValueError, TypeError, AssertionError, OverflowError):
+            bad += 1
+            continue
+        try:
+            pub.publish(msg)
+            sent += 1
+        except (ValueError, TypeError, AssertionError, OverflowError, UnicodeError):
+            bad += 1
+        if pace:
+            time.sleep(pace)
+        if i % 200 == 0:
+            alive()
+    return sent, bad
+
+
+def alive_check(proc: subprocess.Popen, name: str) -> Callable[[], None]:
+    def check() -> None:
+        if proc.poll() is not None:
+            raise NodeDied(f"{name} exited with status {proc.returncode}")
+    return check
+
+
+class NodeDied(RuntimeError):
+    """A node under test exited: a defect, reported as a failure of the class."""
+
+
+# ---------------------------------------------------------------------------- the classes
+
+
+@dataclass
+class Setup:
+    root: Path
+    key_path: Path
+    key: bytes
+    seed: int
+    domain: int
+    messages: int
+    kills: int
+    soak: float
+    short: bool
+    pace: float = 0.001
+
+
+class Campaign:
+    def __init__(self, s: Setup) -> None:
+        self.s = s
+        self.nodes = Nodes(s.root, s.key_path, s.domain)
+        self.rng = np.random.default_rng(s.seed)
+        self.results: dict[str, ClassResult] = {}
+        self.ros: list[Ros] = []
+        self.cert_ros: Ros | None = None
+        self._soak_proc: subprocess.Popen | None = None
+
+    def result(self, name: str) -> ClassResult:
+        return self.results.setdefault(name, ClassResult(name))
+
+    def domain(self, k: int) -> str:
+        """The namespace of class ``k`` (all on one ROS domain: see :class:`Nodes`)."""
+        return f"/faults{os.getpid()}_{k}"
+
+    def ros_on(self, k: int, name: str) -> Ros:
+        r = Ros(self.s.domain, name, self.domain(k))
+        self.ros.append(r)
+        return r
+
+    def close(self) -> None:
+        for r in reversed(self.ros):
+            try:
+                r.close()
+            except Exception as exc:  # closing anyway; the children are stopped next
+                print(f"faults: closing a bench node: {exc!r}", file=sys.stderr)
+        self.ros.clear()
+        self.nodes.stop_all()
+
+    # ------------------------------------------------------------------ run
+
+    def run(self) -> list[ClassResult]:
+        s = self.s
+        mq = 2 if s.short else 8
+        # start everything slow to start at once
+        ctl_g, ctl = self.nodes.start(controller_spec(), self.domain(0))
+        gate_g, gate = self.nodes.start(gate_spec(max_queue=mq), self.domain(1))
+        lrn_g, lrn = self.nodes.start(learner_spec(
+            state_dir=str(s.root / "fuzz_learner_state"), verdict_timeout=600.0),
+            self.domain(2))
+        nonces = s.root / "nonces.json"
+        cert_g, cert_ctl = self.nodes.start(controller_spec(nonce_file=str(nonces)),
+                                            self.domain(3))
+        steps: list[tuple[str, Callable[[], Any]]] = [
+            ("fuzz flipper_controller", lambda: self.fuzz_controller(ctl_g, ctl)),
+            ("fuzz safety_gate", lambda: self.fuzz_gate(gate_g, gate)),
+            ("fuzz learner", lambda: self.fuzz_learner(lrn_g, lrn)),
+            ("burst", lambda: self.burst(gate_g, gate, mq)),
+            ("parameters", lambda: self.parameters(ctl, gate, lrn)),
+            ("certificates", lambda: self.certificates(cert_g, cert_ctl, nonces)),
+            ("soak", lambda: self.soak(self._soak_proc)),
+            ("kills", self.kills),
+        ]
+        for name, step in steps:
+            if name == "soak" and self._soak_proc is None:
+                self.result("6 soak").fail("not run: the controller of the certificate "
+                                           "attacks is not running")
+                continue
+            t0 = time.monotonic()
+            out = step()
+            if name == "certificates":
+                self._soak_proc = out
+            print(f"  {name}: {time.monotonic() - t0:.0f} s", flush=True)
+        return list(self.results.values())
+
+    def _died(self, res: ClassResult, name: str, g: NodeProc, exc: Exception) -> None:
+        res.fail(f"{name}: {exc}; end of its log:\n{Nodes.log(g, name)}")
+
+    # ------------------------------------------------------------------ 1. fuzz
+
+    def fuzz_controller(self, g: NodeProc, proc: subprocess.Popen) -> None:
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import Imu, PointCloud2
+        from std_msgs.msg import Float64MultiArray, String
+
+        from creps_ros.safety.certificate import issue
+
+        res = self.result("1 fuzz")
+        ros = self.ros_on(0, "faults_controller")
+        n = ros.node
+        commands: list[list[float]] = []
+        modes: list[float] = []
+        n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
+                              lambda m: commands.append(list(m.data)), reliable(1000))
+        n.create_subscription(Float64MultiArray, "flipper_controller/state",
+                              lambda m: modes.append(m.data[4] if len(m.data) > 4 else -1),
+                              reliable(1000))
+        imu_pub = n.create_publisher(Imu, "imu", sensor_qos())
+        odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
+        cloud_pub = n.create_publisher(PointCloud2, "points", sensor_qos())
+        cert_pub = n.create_publisher(String, "certified_policy", reliable(10))
+        alive = alive_check(proc, "flipper_controller")
+        fz = Fuzzer(np.random.default_rng([self.s.seed, 1]))
+        feeder = None
+        try:
+            if not ros.wait(lambda: cert_pub.get_subscription_count() > 0 and commands, 90,
+                            alive):
+                raise BenchError("flipper_controller did not come up in 90 s:\n"
+                                 + Nodes.log(g, "flipper_controller"))
+            feeder = Feeder(imu_pub, odom_pub, cloud_pub)
+            genuine = issue(self.s.key, OMEGA, candidate_id="fuzz", now=ros.now(),
+                            validity_s=3000.0, model_id="bench")
+            cert_pub.publish(String(data=genuine))
+            ros.wait(lambda: 1.0 in modes, 30, alive)
+            before = len(modes)
+            base = json.loads(genuine)  # already accepted: a mutation that verifies is a replay
+            for topic, pub, make in (
+                    ("imu", imu_pub, fz.imu), ("odom", odom_pub, fz.odom),
+                    ("points", cloud_pub, fz.cloud),
+                    ("certified_policy", cert_pub,
+                     lambda: String(data=fz.json_text(base)))):
+                sent, bad = fuzz_topic(pub, make, self.s.messages, self.s.pace, alive)
+                res.tried += sent
+                res.figures.append(f"controller {topic}: {sent} sent"
+                                   + (f" ({bad} not sendable)" if bad else ""))
+            time.sleep(1.0)
+            alive()
+            policy = modes[before:].count(1.0)
+            res.figures.append(f"controller: {len(commands)} commands checked, policy "
+                               f"mode in {policy} of {len(modes) - before} states during "
+                               f"the fuzz")
+            bad_cmds = [(i, c, why) for i, c in enumerate(commands)
+                        if (why := command_problem(c)) is not None]
+            for i, _cmd, why in bad_cmds[:5]:
+                res.fail(f"flipper_controller command #{i} {why}")
+            if len(bad_cmds) > 5:
+                res.fail(f"... and {len(bad_cmds) - 5} more commands out of limits")
+            if not answers(ros, "flipper_controller"):
+                res.fail("flipper_controller no longer answers list_parameters after the "
+                         "fuzz")
+        except NodeDied as exc:
+            self._died(res, "flipper_controller", g, exc)
+        finally:
+            if feeder is not None:
+                feeder.stop()
+
+    def fuzz_gate(self, g: NodeProc, proc: subprocess.Popen) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from std_msgs.msg import String
+
+        from creps_ros.safety.signing import sign_candidate
+
+        res = self.result("1 fuzz")
+        ros = self.ros_on(1, "faults_gate")
+        verdicts: list[str] = []
+        ros.node.create_subscription(DiagnosticStatus, "safety_gate/verdicts",
+                                     lambda m: verdicts.append(m.hardware_id), reliable(1000))
+        pub = ros.node.create_publisher(String, "safety_gate/candidates", reliable(1000))
+        alive = alive_check(proc, "safety_gate")
+        fz = Fuzzer(np.random.default_rng([self.s.seed, 2]))
+        try:
+            if not ros.wait(lambda: pub.get_subscription_count() > 0, 90, alive):
+                raise BenchError("safety_gate did not come up in 90 s:\n"
+                                 + Nodes.log(g, "safety_gate"))
+            base_text = sign_candidate(self.s.key, "fuzz-base", OMEGA)
+            pub.publish(String(data=base_text))  # queued once: later copies are replays
+            base = json.loads(base_text)
+            sent, bad = fuzz_topic(pub, lambda: String(data=fz.json_text(base)),
+                                   self.s.messages, self.s.pace, alive)
+            res.tried += sent
+            ros.wait(lambda: len(verdicts) >= sent + 1, 15, alive)
+            res.figures.append(f"gate candidates: {sent} sent, {len(verdicts)} verdicts")
+            if not answers(ros, "safety_gate"):
+                res.fail("safety_gate no longer answers list_parameters after the fuzz")
+        except NodeDied as exc:
+            self._died(res, "safety_gate", g, exc)
+
+    def fuzz_learner(self, g: NodeProc, proc: subprocess.Popen) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from nav_msgs.msg import Odometry
+        from std_msgs.msg import Float64MultiArray, String
+
+        res = self.result("1 fuzz")
+        ros = self.ros_on(2, "faults_learner")
+        n = ros.node
+        key = self.s.key
+        candidates: list[tuple[str, list[float]]] = []
+
+        def on_candidate(m: Any) -> None:
+            from creps_ros.safety.signing import parse_signed_candidate
+
+            try:
+                cid, omega = parse_signed_candidate(m.data, key)
+            except ValueError:
+                return
+            candidates.append((cid, [float(v) for v in omega]))
+
+        n.create_subscription(String, "safety_gate/candidates", on_candidate, reliable(50))
+        verdict_pub = n.create_publisher(DiagnosticStatus, "safety_gate/verdicts",
+                                         reliable(50))
+        active_pub = n.create_publisher(String, "flipper_controller/active_policy",
+                                        reliable(1, latched=True))
+        odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
+        event_pub = n.create_publisher(String, "unsafe_events", reliable(50))
+        state_pub = n.create_publisher(Float64MultiArray, "flipper_controller/state",
+                                       reliable(10))
+        alive = alive_check(proc, "learner")
+        fz = Fuzzer(np.random.default_rng([self.s.seed, 3]))
+        m = self.s.messages
+        try:
+            request = self._learner_call(ros, "request_policy", alive)
+            if not ros.wait(lambda: candidates, 60, alive):
+                raise BenchError("the learner sent no candidate:\n" + Nodes.log(g, "learner"))
+            t0 = time.monotonic()
+            sent, _ = fuzz_topic(verdict_pub, lambda: fz.verdict(
+                key, candidates[-1][0], candidates[-1][1], ros.now()), m, self.s.pace, alive)
+            res.tried += sent
+            res.figures.append(f"learner verdicts: {sent} sent (for its pending candidate)")
+
+            def active() -> Any:
+                cid, omega = candidates[-1]
+                return String(data=fz.json_text({"candidate_id": cid, "omega": omega,
+                                                 "model_id": "bench", "activated_at": 1.0}))
+
+            sent, _ = fuzz_topic(active_pub, active, m, self.s.pace, alive)
+            res.tried += sent
+            res.figures.append(f"learner active_policy: {sent} sent")
+            per_message = (time.monotonic() - t0) / (2 * m)
+            bound = self._bind(ros, request, candidates, verdict_pub, active_pub, alive)
+            if not bound:
+                res.fail("learner: request_policy did not succeed with a genuine verdict "
+                         "after the fuzz:\n" + Nodes.log(g, "learner"))
+                return
+            duration = max(3.0, 1.3 * 3 * m * per_message + 1.0)
+            self._set(ros, "learner", "duration", duration)
+            for _ in range(20):
+                odom_pub.publish(good_odom())
+                time.sleep(0.02)
+            episode = self._learner_call(ros, "run_episode", alive)
+            time.sleep(0.3)
+            t1 = time.monotonic()
+            for topic, pub, make in (
+                    ("odom", odom_pub, fz.odom),
+                    ("unsafe_events", event_pub, lambda: String(data=fz.json_text(
+                        {"cause": "tip_over", "time": 1.0, "pitch": 0.5}))),
+                    ("flipper_controller/state", state_pub, fz.state)):
+                sent, _ = fuzz_topic(pub, make, m, self.s.pace, alive)
+                res.tried += sent
+                res.figures.append(f"learner {topic}: {sent} sent")
+            inside = time.monotonic() - t1 <= duration
+            ros.wait(episode.done, duration + 60, alive)
+            if not episode.done():
+                res.fail("learner: run_episode did not answer during the fuzz")
+            else:
+                res.figures.append(f"learner run_episode during the fuzz "
+                                   f"({'all' if inside else 'not all'} messages within its "
+                                   f"{duration:.0f} s): {episode.result().message[:90]}")
+            if not answers(ros, "learner"):
+                res.fail("learner no longer answers list_parameters after the fuzz")
+        except NodeDied as exc:
+            self._died(res, "learner", g, exc)
+
+    def _learner_call(self, ros: Ros, service: str, alive: Callable[[], None]) -> Any:
+        from std_srvs.srv import Trigger
+
+        client = ros.node.create_client(Trigger, f"learner/{service}")
+        if not ros.wait(client.service_is_ready, 60, alive):
+            raise BenchError(f"/learner/{service} not available in 60 s")
+        return client.call_async(Trigger.Request())
+
+    def _bind(self, ros: Ros, request: Any, candidates: list, verdict_pub: Any,
+              active_pub: Any, alive: Callable[[], None]) -> bool:
+        """Act as gate and controller for the learner's current candidate."""
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+        from std_msgs.msg import String
+
+        from creps_ros.safety.certificate import issue
+        from creps_ros.safety.signing import sign_verdict
+
+        for _ in range(3):
+            if request.done():
+                seen = len(candidates)
+                request = self._learner_call(ros, "request_policy", alive)
+                ros.wait(lambda s=seen: len(candidates) > s, 60, alive)
+            time.sleep(0.5)
+            cid, omega = candidates[-1]
+            cert = issue(self.s.key, omega, candidate_id=cid, now=ros.now(), validity_s=600.0,
+                         model_id="bench")
+            fields = {"candidate_id": cid, "status": "safe", "omega": omega,
+                      "mac": sign_verdict(self.s.key, cid, "safe"), "certificate": cert}
+            verdict_pub.publish(DiagnosticStatus(
+                level=DiagnosticStatus.OK, name="safety_gate/verdict", message="safe",
+                hardware_id=cid, values=[KeyValue(key=k, value=json.dumps(v))
+                                         for k, v in fields.items()]))
+            time.sleep(0.5)
+            active_pub.publish(String(data=json.dumps(
+                {"candidate_id": cid, "omega": omega, "model_id": "bench",
+                 "activated_at": ros.now()})))
+            ros.wait(request.done, 20, alive)
+            if request.done() and request.result().success:
+                return True
+        return False
+
+    def _set(self, ros: Ros, node: str, name: str, value: Any) -> tuple[bool, str] | None:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        req = SetParameters.Request(parameters=[Parameter(name, value=value)
+                                                .to_parameter_msg()])
+        resp = ros.call(SetParameters, f"{node}/set_parameters", req)
+        if resp is None:
+            return None
+        r = resp.results[0]
+        return bool(r.successful), r.reason
+
+    def _get(self, ros: Ros, node: str, name: str) -> Any:
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        resp = ros.call(GetParameters, f"{node}/get_parameters",
+                        GetParameters.Request(names=[name]))
+        return None if resp is None else parameter_value_to_python(resp.values[0])
+
+    # ------------------------------------------------------------------ 2. certificates
+
+    def certificates(self, g: NodeProc, proc: subprocess.Popen,
+                     nonces: Path) -> subprocess.Popen | None:
+        from std_msgs.msg import String
+
+        from creps_ros.safety.certificate import issue
+
+        res = self.result("2 certificates")
+        ros = self.cert_ros = self.ros_on(3, "faults_certificates")
+        events: list[dict] = []
+        ros.node.create_subscription(String, "flipper_controller/certificate_events",
+                                     lambda m: events.append(json.loads(m.data)),
+                                     reliable(50))
+        pub = ros.node.create_publisher(String, "certified_policy", reliable(10))
+        key = self.s.key
+        other_key = secrets.token_bytes(32)
+
+        def cert(k: bytes = key, dt: float = 0.0, validity: float = 600.0,
+                 omega: list[float] | None = None) -> str:
+            return issue(k, omega or OMEGA, candidate_id=f"c{secrets.token_hex(4)}",
+                         now=ros.now() + dt, validity_s=validity, model_id="bench")
+
+        def offer(name: str, text: str, accept: bool, p: subprocess.Popen) -> None:
+            alive = alive_check(p, "flipper_controller")
+            if not ros.wait(lambda: pub.get_subscription_count() > 0
+                            and "flipper controller up" in full_log(g),
+                            90, alive):
+                raise BenchError("flipper_controller (nonce_file) did not come up:\n"
+                                 + Nodes.log(g, "flipper_controller"))
+            n0 = len(events)
+            res.tried += 1
+            for _ in range(2):  # the first may go to a subscription still matching
+                pub.publish(String(data=text))
+                if ros.wait(lambda: len(events) > n0, 10, alive):
+                    break
+            else:
+                res.fail(f"{name}: no certificate event within 20 s")
+                return
+            ev = events[n0]
+            ok = "accepted" if ev["accepted"] else f"refused ({ev['reason'][:60]})"
+            res.figures.append(f"{name}: {ok}")
+            if ev["accepted"] != accept:
+                res.fail(f"{name}: {'accepted' if ev['accepted'] else 'refused'}, expected "
+                         f"{'acceptance' if accept else 'refusal'} ({ev['reason']})")
+
+        try:
+            genuine = cert()
+            doc = json.loads(genuine)
+            forged = dict(doc, mac=secrets.token_hex(32))
+            tampered = json.loads(genuine)
+            tampered["payload"]["omega"][0] = float.hex(OMEGA[0] + 0.5)
+            offer("genuine", genuine, True, proc)
+            offer("forged MAC", json.dumps(forged), False, proc)
+            offer("tampered omega", json.dumps(tampered), False, proc)
+            offer("expired", cert(dt=-1000.0, validity=10.0), False, proc)
+            offer("future-dated", cert(dt=1000.0), False, proc)
+            offer("signed with another key", cert(k=other_key), False, proc)
+            offer("replayed", genuine, False, proc)
+            g.stop()
+            g, proc = self.nodes.start(controller_spec(nonce_file=str(nonces)),
+                                       self.domain(3))
+            time.sleep(1.0)
+            offer("replayed after a restart (nonce_file)", genuine, False, proc)
+            offer("genuine after the restart", cert(), True, proc)
+            return proc
+        except NodeDied as exc:
+            self._died(res, "flipper_controller", g, exc)
+            return None
+
+    # ------------------------------------------------------------------ 3. parameters
+
+    def parameters(self, ctl: subprocess.Popen, gate: subprocess.Popen,
+                   lrn: subprocess.Popen) -> None:
+        from std_msgs.msg import Float64MultiArray
+
+        from creps_ros.nodes import flipper_controller, learner, safety_gate
+
+        res = self.result("3 parameters")
+        for k, name, mod, proc in ((0, "flipper_controller", flipper_controller, ctl),
+                                   (1, "safety_gate", safety_gate, gate),
+                                   (2, "learner", learner, lrn)):
+            if proc.poll() is not None:
+                res.fail(f"{name} is not running (exited {proc.returncode}): not tested")
+                continue
+            ros = self.ros[k]
+            live = getattr(mod, "LIVE_PARAMS", None)
+            counts = Counter()
+            for spec in mod.PARAMS:
+                current = self._get(ros, name, spec.name)
+                value = new_value(spec, current)
+                res.tried += 1
+                answer = self._set(ros, name, spec.name, value)
+                if answer is None:
+                    res.fail(f"{name}.{spec.name}: set_parameters did not answer")
+                    continue
+                ok, reason = answer
+                counts["accepted" if ok else "refused"] += 1
+                if spec.read_only and ok:
+                    res.fail(f"{name}.{spec.name} is read-only but {value!r} was accepted")
+                elif not spec.read_only and not ok:
+                    res.fail(f"{name}.{spec.name}: valid {value!r} refused ({reason})")
+                elif ok:
+                    back = self._get(ros, name, spec.name)
+                    if back != value:
+                        res.fail(f"{name}.{spec.name}: set to {value!r}, reads back {back!r}")
+                    if live is not None and spec.name not in live:
+                        res.fail(f"{name}.{spec.name} accepted but not in LIVE_PARAMS")
+            listed = f", live list {len(live)}" if live is not None else ""
+            res.figures.append(f"{name}: {len(mod.PARAMS)} parameters, {counts['refused']} "
+                               f"refused (read-only), {counts['accepted']} accepted{listed}")
+        # use_sim_time on a running controller must not switch the watchdog off
+        if ctl.poll() is None:
+            ros = self.ros[0]
+            got: list[float] = []
+            sub = ros.node.create_subscription(
+                Float64MultiArray, "flipper_position_controller/commands",
+                lambda m: got.append(time.monotonic()), reliable(100))
+            res.tried += 1
+            answer = self._set(ros, "flipper_controller", "use_sim_time", True)
+            time.sleep(0.5)
+            t0 = time.monotonic()
+            time.sleep(2.0)
+            n_cmds = sum(1 for t in got if t >= t0)
+            res.figures.append(f"flipper_controller use_sim_time:=true -> "
+                               f"{'accepted' if answer and answer[0] else 'refused'}, "
+                               f"{n_cmds} commands in the next 2 s without IMU")
+            if n_cmds == 0:
+                res.fail("use_sim_time:=true stopped the controller's watchdog")
+            ros.node.destroy_subscription(sub)
+
+    # ------------------------------------------------------------------ 4. kills
+
+    def kills(self) -> None:
+        from std_srvs.srv import Trigger
+
+        from creps_ros.common.resources import config_path
+        from creps_ros.core.policies import initial_policy
+        from creps_ros.learning.config import load_learning_config
+        from creps_ros.learning.learner import Learner
+        from creps_ros.learning.store import LearnerStore, StateError
+        from creps_ros.nodes.learner import PARAMS
+
+        res = self.result("4 kills")
+        defaults = {p.name: p.default for p in PARAMS}
+        cfg = load_learning_config(config_path("creps.yaml"))
+        settings = dataclasses.replace(cfg.settings, n_samples=defaults["sim_samples"])
+        n_cons = len(settings.min_expected)
+        state_dir = self.s.root / "kill_learner_state"
+        rng = np.random.default_rng([self.s.seed, 4])
+
+        def load() -> Learner:
+            return Learner(LearnerStore(state_dir), settings,
+                           initial_policy("gaussian", defaults["initial_mean"],
+                                          defaults["initial_std"]), defaults["seed"])
+
+        expected: set[int] = set()
+        ros = self.ros_on(4, "faults_kills")
+        spec = learner_spec(state_dir=str(state_dir))
+        modes: Counter = Counter()
+        answered = 0
+        for i in range(self.s.kills):
+            try:
+                lrn = load()
+            except StateError as exc:
+                res.fail(f"kill {i}: the state does not load: {exc}")
+                return
+            if not self._check_state(res, i, lrn, expected):
+                return
+            if len(lrn.pending_real_episodes()) < 2:
+                for _ in range(int(rng.integers(2, 5))):
+                    rec = lrn.record_episode(
+                        f"bench-{len(expected)}", rng.normal(size=6), float(rng.random()),
+                        [float(v) for v in rng.uniform(0.5, 1.0, n_cons)])
+                    expected.add(rec.episode_id)
+            del lrn
+            g, proc = self.nodes.start(spec, self.domain(4))
+            mode = "startup" if rng.random() < 0.3 else "update"
+            modes[mode] += 1
+            res.tried += 1
+            if mode == "startup":
+                time.sleep(float(rng.uniform(0.0, 4.0)))
+            else:
+                client = ros.node.create_client(Trigger, "learner/update")
+                if not ros.wait(lambda c=client, p=proc: c.service_is_ready()
+                                or p.poll() is not None, 60) or proc.poll() is not None:
+                    res.fail(f"kill {i}: the restarted learner did not come up "
+                             f"(exit {proc.poll()}):\n{Nodes.log(g, 'learner')}")
+                    return
+                time.sleep(0.3)   # the service's response path matched too
+                future = client.call_async(Trigger.Request())
+                time.sleep(float(rng.uniform(0.0, 0.5)))
+                answered += future.done()
+            if proc.poll() is not None:
+                res.fail(f"kill {i}: the learner exited by itself (status {proc.returncode})"
+                         f":\n{Nodes.log(g, 'learner')}")
+                return
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+        try:
+            lrn = load()
+        except StateError as exc:
+            res.fail(f"after the last kill: the state does not load: {exc}")
+            return
+        if not self._check_state(res, self.s.kills, lrn, expected):
+            return
+        n_updates = lrn.n_updates
+        del lrn
+        # the node itself restarts on it and answers
+        g, proc = self.nodes.start(spec, self.domain(4))
+        resp = None
+        for _ in range(3):  # a request right after discovery is sometimes not served
+            resp = ros.call(Trigger, "learner/update", Trigger.Request(), 20)
+            if resp is not None:
+                break
+            res.figures.append("update after the last kill: a call went unanswered, retried")
+        if resp is None:
+            res.fail(f"the learner did not answer update after the last kill:\n"
+                     f"{Nodes.log(g, 'learner')}")
+        g.stop()
+        lrn = load()
+        self._check_state(res, self.s.kills + 1, lrn, expected)
+        res.figures.append(
+            f"{self.s.kills} SIGKILLs ({modes['startup']} during start-up, {modes['update']} "
+            f"0-500 ms after calling update, {answered} of those after it had answered); "
+            f"{len(expected)} episodes, {n_updates} updates committed")
+
+    @staticmethod
+    def _check_state(res: ClassResult, i: int, lrn: Any, expected: set[int]) -> bool:
+        ids = [e.episode_id for e in lrn.episodes]
+        counted = Counter(i2 for u in lrn.store.read_updates() if u.get("kind") == "real"
+                          for i2 in u["episode_ids"])
+        pending = {e.episode_id for e in lrn.pending_real_episodes()}
+        problems = []
+        if dup := [k for k, c in Counter(ids).items() if c > 1]:
+            problems.append(f"episodes recorded twice: {dup}")
+        if lost := sorted(expected - set(ids)):
+            problems.append(f"episodes lost: {lost}")
+        if extra := sorted(set(ids) - expected):
+            problems.append(f"episodes nobody recorded: {extra}")
+        if twice := [k for k, c in counted.items() if c > 1]:
+            problems.append(f"episodes in two updates: {twice}")
+        if both := sorted(pending & set(counted)):
+            problems.append(f"episodes updated and pending again: {both}")
+        if unaccounted := sorted(expected - pending - set(counted)):
+            problems.append(f"episodes neither updated nor pending: {unaccounted}")
+        if len(lrn.store.read_updates()) != lrn.n_updates:
+            problems.append(f"{len(lrn.store.read_updates())} update lines, n_updates "
+                            f"{lrn.n_updates}")
+        for p in problems:
+            res.fail(f"after kill {i}: {p}")
+        return not problems
+
+    # ------------------------------------------------------------------ 5. burst
+
+    def burst(self, g: NodeProc, proc: subprocess.Popen, max_queue: int) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from std_msgs.msg import String
+
+        from creps_ros.safety.signing import sign_candidate
+
+        res = self.result("5 burst")
+        if proc.poll() is not None:
+            res.fail(f"safety_gate is not running (exited {proc.returncode}): not tested")
+            return
+        ros = self.ros_on(1, "faults_burst")
+        verdicts: Counter = Counter()
+        statuses: Counter = Counter()
+
+        def on_verdict(m: Any) -> None:
+            verdicts[m.hardware_id] += 1
+            for kv in m.values:
+                if kv.key == "status":
+                    statuses[json.loads(kv.value)] += 1
+
+        ros.node.create_subscription(DiagnosticStatus, "safety_gate/verdicts", on_verdict,
+                                     reliable(BURST + 100))
+        gate_counts: dict[str, str] = {}
+
+        def on_diagnostics(m: Any) -> None:
+            for st in m.status:
+                if st.name == "safety_gate" and st.hardware_id == "cautious_simulator":
+                    gate_counts.update({kv.key: kv.value for kv in st.values})
+
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        ros.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+        pub = ros.node.create_publisher(String, "safety_gate/candidates", reliable(BURST))
+        alive = alive_check(proc, "safety_gate")
+        rng = np.random.default_rng([self.s.seed, 5])
+        other = secrets.token_bytes(32)
+        try:
+            ros.wait(lambda: pub.get_subscription_count() > 0, 30, alive)
+            # the gate busy with nothing: earlier evaluations (the fuzz's) done
+            time.sleep(2.0)
+            rss0 = rss_kib(proc.pid)
+            ids = []
+            texts = []
+            for i in range(BURST):
+                cid = f"burst-{i}-{secrets.token_hex(4)}"
+                omega = [float(v) for v in rng.normal(size=6)]
+                kind = rng.random()
+                if kind < 0.1:
+                    text = sign_candidate(self.s.key, cid, omega)
+                elif kind < 0.4:
+                    text = json.dumps({"candidate_id": cid, "omega": omega})
+                elif kind < 0.7:
+                    text = sign_candidate(other, cid, omega)
+                else:
+                    text = json.dumps({"candidate_id": cid, "omega": omega,
+                                       "mac": secrets.token_hex(32)})
+                ids.append(cid)
+                texts.append(text)
+            t0 = time.monotonic()
+            for text in texts:
+                pub.publish(String(data=text))
+            t_pub = time.monotonic() - t0
+            res.tried += BURST
+            # until every candidate has its verdict, or none came for 20 s (the queued ones
+            # take one cautious evaluation each)
+            last, last_t, ok = -1, time.monotonic(), False
+            while time.monotonic() - last_t < 20.0:
+                alive()
+                got = sum(verdicts[c] for c in ids)
+                if got >= BURST:
+                    ok = True
+                    break
+                if got != last:
+                    last, last_t = got, time.monotonic()
+                time.sleep(0.1)
+            t_all = time.monotonic() - t0
+            time.sleep(1.5)
+            rss1 = rss_kib(proc.pid)
+            answered_by_gate = sum(int(gate_counts.get(k, 0)) for k in
+                                   ("safe", "unsafe", "rejected"))
+            missing = [c for c in ids if verdicts[c] == 0]
+            dup = [c for c in ids if verdicts[c] > 1]
+            res.figures.append(
+                f"{BURST} candidates published in {t_pub:.2f} s, verdicts for "
+                f"{BURST - len(missing)} in {t_all:.1f} s ({dict(statuses)}; max_queue "
+                f"{max_queue}; the gate's /diagnostics count {answered_by_gate} verdicts "
+                f"in all, the fuzz's included); gate RSS incl. workers {rss0 / 1024:.0f} -> "
+                f"{rss1 / 1024:.0f} MiB")
+            if missing:
+                res.fail(f"burst: {len(missing)} candidates without a verdict"
+                         f"{'' if ok else ' (timed out)'}, e.g. {missing[:3]}")
+            if dup:
+                res.fail(f"burst: {len(dup)} candidates with more than one verdict")
+        except NodeDied as exc:
+            self._died(res, "safety_gate", g, exc)
+
+    # ------------------------------------------------------------------ 6. soak
+
+    def soak(self, proc: subprocess.Popen) -> None:
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import Imu, PointCloud2
+        from std_msgs.msg import Float64MultiArray, String
+
+        from creps_ros.safety.certificate import issue
+
+        res = self.result("6 soak")
+        ros = self.cert_ros   # on the controller's domain
+        sent: dict[int, float] = {}
+        lat: list[tuple[float, float]] = []   # (send time, latency)
+        commands: list[list[float]] = []
+        modes = Counter()
+
+        def on_state(m: Any) -> None:
+            t = time.monotonic()
+            if len(m.data) < 5 or not math.isfinite(m.data[0]):
+                return
+            modes[m.data[4]] += 1
+            k = round((m.data[0] + 0.1) * 1e6)
+            t_sent = sent.pop(k, None)
+            if t_sent is not None:
+                lat.append((t_sent, t - t_sent))
+
+        n = ros.node
+        n.create_subscription(Float64MultiArray, "flipper_controller/state", on_state,
+                              reliable(1000))
+        n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
+                              lambda m: commands.append(list(m.data)), reliable(1000))
+        imu_pub = n.create_publisher(Imu, "imu", sensor_qos())
+        odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
+        cloud_pub = n.create_publisher(PointCloud2, "points", sensor_qos())
+        cert_pub = n.create_publisher(String, "certified_policy", reliable(10))
+        alive = alive_check(proc, "flipper_controller")
+        cloud = good_cloud(flat_ground(200, 50))   # 10k points
+        seconds = self.s.soak
+        window = max(5.0, 0.1 * seconds)
+        try:
+            ros.wait(lambda: imu_pub.get_subscription_count() > 0, 30, alive)
+            cert_pub.publish(String(data=issue(self.s.key, OMEGA, candidate_id="soak",
+                                               now=ros.now(), validity_s=3000.0,
+                                               model_id="bench")))
+            t0 = time.monotonic()
+            rss_start = rss_end = 0
+            i = 0
+            next_t = t0
+            while True:
+                now = time.monotonic()
+                if now - t0 >= seconds:
+                    break
+                if not rss_start and now - t0 >= 2.0:
+                    rss_start = rss_kib(proc.pid)
+                k = i % 100_000
+                sent[k] = time.monotonic()
+                imu_pub.publish(good_imu(-0.1 + k * 1e-6))
+                if i % 4 == 0:
+                    odom_pub.publish(good_odom())
+                if i % 20 == 0:
+                    cloud_pub.publish(cloud)
+                if i % 400 == 0:
+                    alive()
+                    for stale in [s for s, ts in list(sent.items()) if now - ts > 5.0]:
+                        sent.pop(stale, None)
+                i += 1
+                next_t += 0.005
+                time.sleep(max(0.0, next_t - time.monotonic()))
+            time.sleep(0.5)
+            rss_end = rss_kib(proc.pid)
+            alive()
+            res.tried += i
+            start = np.array([d for ts, d in lat if 2.0 <= ts - t0 < 2.0 + window]) * 1e3
+            end = np.array([d for ts, d in lat if ts - t0 >= seconds - window]) * 1e3
+
+            def fig(a: np.ndarray) -> str:
+                if not a.size:
+                    return "no samples"
+                return (f"median {np.median(a):.2f} ms / p99 {np.percentile(a, 99):.2f} ms "
+                        f"({a.size})")
+
+            res.figures.append(f"{seconds:g} s, {i} IMU messages, {i // 20} 10k-point clouds; "
+                               f"policy mode in {modes[1.0]} of {sum(modes.values())} states")
+            res.figures.append(f"controller RSS incl. map process {rss_start / 1024:.0f} -> "
+                               f"{rss_end / 1024:.0f} MiB")
+            res.figures.append(f"IMU -> state latency, first {window:g} s: {fig(start)}; "
+                               f"last {window:g} s: {fig(end)}")
+            bad = [c for c in commands if command_problem(c) is not None]
+            if bad:
+                res.fail(f"soak: {len(bad)} commands out of limits, e.g. {bad[0]}")
+            if not lat:
+                res.fail("soak: no controller state answered an IMU message")
+        except NodeDied as exc:
+            res.fail(f"flipper_controller: {exc}")
+
+
+def new_value(spec: Any, current: Any) -> Any:
+    """A valid value of ``spec`` that differs from ``current``."""
+    d = spec.default
+    cur = d if current is None else current
+    if isinstance(d, bool):
+        return not bool(cur)
+    if isinstance(d, int):
+        hi = spec.max if spec.max is not None else cur + 2
+        return int(cur + 1) if cur + 1 <= hi else int(cur - 1)
+    if isinstance(d, float):
+        lo = spec.min if spec.min is not None else -1e9
+        hi = spec.max if spec.max is not None else 1e9
+        v = float(cur) * 1.5 if cur else 0.5
+        if not lo <= v <= hi or v == cur:
+            v = (lo + float(cur)) / 2
+        return float(v)
+    if isinstance(d, str):
+        choices = {"policy_kind": ("gaussian", "importance_sampling"),
+                   "executor": ("serial", "process"),
+                   "obstacle": ("pallet", "double_pallet"),
+                   "sim_obstacle": ("pallet", "double_pallet")}.get(spec.name)
+        if choices:
+            return choices[1] if cur == choices[0] else choices[0]
+        return f"{cur}_changed" if cur else "/tmp/faults_changed"
+    if isinstance(d, list | tuple):
+        vals = list(cur)
+        if vals and all(isinstance(v, str) for v in vals):
+            return list(reversed(vals))
+        return [float(v) + 0.01 for v in vals]
+    raise TypeError(f"no new value for {spec.name}")
+
+
+# ---------------------------------------------------------------------------- output
+
+
+def table(results: list[ClassResult]) -> str:
+    lines = ["| class | cases tried | failures |", "|---|---:|---:|"]
+    for r in results:
+        lines.append(f"| {r.name} | {r.tried} | {len(r.failures)} |")
+    out = ["\n".join(lines), ""]
+    for r in results:
+        out.append(f"**{r.name}**")
+        out += [f"- {f}" for f in r.figures]
+        out += [f"- FAILURE: {f.splitlines()[0]}" for f in r.failures]
+        out.append("")
+    return "\n".join(out)
+
+
+def machine() -> str:
+    return (f"{os.cpu_count()} cores, {platform.machine()}, {platform.system()} "
+            f"{platform.release()}, Python {platform.python_version()}")
+
+
+def write_doc(path: Path, body: str, command: str, seconds: float) -> None:
+    text = path.read_text()
+    section = (f"{MEASURED}\n\nThe fault campaign of issue 17, run "
+               f"{time.strftime('%Y-%m-%d')} on {machine()} in {seconds / 60:.1f} min:\n\n"
+               f"```bash\n{command}\n```\n\n{body.rstrip()}\n")
+    start = text.find(MEASURED + "\n")
+    if start < 0:
+        text = text.rstrip() + "\n\n" + section
+    else:
+        nxt = text.find("\n## ", start + len(MEASURED))
+        text = text[:start] + section + (text[nxt:] if nxt >= 0 else "")
+    path.write_text(text)
+
+
+def _terminate(signum: int, _frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m creps_ros.bench.faults",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--short", action="store_true", help="the CI-sized run "
+                    f"({SHORT['messages']} messages, {SHORT['kills']} kills, "
+                    f"{SHORT['soak']:g} s soak)")
+    ap.add_argument("--seed", type=int, default=17)
+    ap.add_argument("--messages", type=int, help=f"per subscriber (full {FULL['messages']})")
+    ap.add_argument("--kills", type=int, help=f"SIGKILLs of the learner (full {FULL['kills']})")
+    ap.add_argument("--soak-seconds", type=float, help=f"(full {FULL['soak']:g})")
+    ap.add_argument("--out", type=Path, help="write the markdown table here")
+    ap.add_argument("--doc", type=Path, default=DOC, help="file whose 'Measured' section a "
+                    "run without --short rewrites (default docs/reliability.md)")
+    ap.add_argument("--no-doc", action="store_true", help="do not write --doc")
+    ap.add_argument("--keep", type=Path, help="keep logs and state here (default: removed)")
+    ap.add_argument("--domain", type=int, default=DOMAIN,
+                    help=f"ROS domain (default {DOMAIN}; each class in its own namespace)")
+    args = ap.parse_args(argv)
+    base = SHORT if args.short else FULL
+    messages = args.messages if args.messages is not None else base["messages"]
+    kills = args.kills if args.kills is not None else base["kills"]
+    soak = args.soak_seconds if args.soak_seconds is not None else base["soak"]
+    if messages < 1 or kills < 1 or not (math.isfinite(soak) and soak >= 10):
+        ap.error("--messages >= 1, --kills >= 1, --soak-seconds >= 10")
+    if not 0 <= args.domain <= DOMAIN:
+        ap.error(f"--domain within 0..{DOMAIN} (Fast DDS)")
+
+    from creps_ros.safety.certificate import generate_key_file, load_key
+
+    signal.signal(signal.SIGTERM, _terminate)
+    root = args.keep or Path(tempfile.mkdtemp(prefix="creps_faults_"))
+    root.mkdir(parents=True, exist_ok=True)
+    key_path = generate_key_file(root / "gate.key")
+    setup = Setup(root, key_path, load_key(key_path), args.seed, args.domain, messages,
+                  kills, soak, args.short)
+    print(f"fault campaign: {messages} messages per subscriber, {kills} kills, {soak:g} s "
+          f"soak, seed {args.seed}; {machine()}", flush=True)
+    t0 = time.monotonic()
+    campaign = Campaign(setup)
+    try:
+        try:
+            results = campaign.run()
+        except BenchError as exc:
+            print(f"faults: the campaign could not run: {exc}", file=sys.stderr)
+            return 2
+        finally:
+            campaign.close()
+    finally:
+        if args.keep is None:
+            shutil.rmtree(root, ignore_errors=True)
+    seconds = time.monotonic() - t0
+    body = table(results)
+    print(body)
+    for r in results:
+        for f in r.failures:
+            print(f"[{r.name}] FAILURE: {f}", file=sys.stderr)
+    print(f"total: {sum(r.tried for r in results)} cases, "
+          f"{sum(len(r.failures) for r in results)} failures in {seconds:.0f} s")
+    if args.out is not None:
+        args.out.write_text(body)
+    if not args.short and not args.no_doc:
+        command = "python -m creps_ros.bench.faults " + " ".join(
+            argv if argv is not None else sys.argv[1:])
+        write_doc(args.doc, body, command.strip(), seconds)
+        print(f"wrote the Measured section of {args.doc}")
+    return 1 if any(r.failures for r in results) else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

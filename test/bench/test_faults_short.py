@@ -1,0 +1,28 @@
+"""The short fault campaign (issue 17) end to end: every class reports 0 failures.
+
+Runs ``python -m creps_ros.bench.faults --short`` in a subprocess (real node processes on
+ROS domain 232) and reads its table; no timing thresholds.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+
+import pytest
+
+CLASSES = ("1 fuzz", "2 certificates", "3 parameters", "4 kills", "5 burst", "6 soak")
+
+
+@pytest.mark.slow
+def test_short_campaign_reports_no_failures(tmp_path):
+    out = tmp_path / "faults.md"
+    proc = subprocess.run([sys.executable, "-m", "creps_ros.bench.faults", "--short",
+                           "--out", str(out)], capture_output=True, text=True, timeout=900)
+    report = proc.stdout + proc.stderr
+    assert proc.returncode in (0, 1), report      # 2: the campaign itself could not run
+    rows = dict(re.findall(r"^\| (\d [a-z]+) \| \d+ \| (\d+) \|$", out.read_text(), re.M))
+    assert set(rows) == set(CLASSES), report
+    assert {name: int(n) for name, n in rows.items()} == dict.fromkeys(CLASSES, 0), report
+    assert proc.returncode == 0, report

@@ -13,7 +13,11 @@ from dataclasses import dataclass, field
 
 from creps_ros.core import task
 
-__all__ = ["EpisodeMeasurement", "EpisodeMeter"]
+__all__ = ["MAX_PLAUSIBLE_REWARD", "EpisodeMeasurement", "EpisodeMeter"]
+
+#: |reward| beyond this (driving 10x the commanded distance, or as far backwards) is an
+#: odometry fault, not an episode: it would dominate every later update
+MAX_PLAUSIBLE_REWARD = 10.0
 
 
 @dataclass(frozen=True)
@@ -59,14 +63,16 @@ class EpisodeMeter:
 
     def finish(self, end_xy: tuple[float, float], speed: float, duration: float
                ) -> EpisodeMeasurement:
-        """The episode's figures; ValueError if the reward is not finite (e.g. odometry
-        positions of 1e308), so that such an episode is never recorded."""
+        """The episode's figures; ValueError if the reward is not finite or not plausible
+        (|reward| > MAX_PLAUSIBLE_REWARD, e.g. an odometry jump to 1e70), so that such an
+        episode is never recorded."""
         distance = task.forward_distance(self._start, end_xy)
         reward = task.traverse_reward(distance, speed, duration)
-        if not math.isfinite(reward):
-            raise ValueError(f"reward {reward} is not finite (odometry from "
-                             f"({self._start[0]}, {self._start[1]}) to "
-                             f"({end_xy[0]}, {end_xy[1]}))")
+        if not math.isfinite(reward) or abs(reward) > MAX_PLAUSIBLE_REWARD:
+            raise ValueError(f"reward {reward:.4g} is not plausible (odometry from "
+                             f"({self._start[0]:.4g}, {self._start[1]:.4g}) to "
+                             f"({end_xy[0]:.4g}, {end_xy[1]:.4g}) in {duration:g} s at "
+                             f"{speed:g} m/s)")
         within = 1.0 - self._saturated_sum / self._states if self._states else 1.0
         return EpisodeMeasurement(reward=reward, distance=distance, safe=self._n_events == 0,
                                   within_limits=within, n_events=self._n_events,

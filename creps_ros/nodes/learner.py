@@ -183,8 +183,10 @@ class LearnerNode(Node):
         self.policy_pub = self.create_publisher(String, "~/policy", latched)
         self.episode_pub = self.create_publisher(String, "~/episodes", reliable)
         self.progress_pub = self.create_publisher(String, "~/progress", reliable)
+        # every verdict of a burst must arrive: the learner's own is among them
         self.create_subscription(DiagnosticStatus, "safety_gate/verdicts", self._on_verdict,
-                                 reliable, callback_group=subs)
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+                                 callback_group=subs)
         self.create_subscription(String, "flipper_controller/active_policy", self._on_active,
                                  latched, callback_group=subs)
         self.create_subscription(Odometry, "odom", self._on_odom, qos_profile_sensor_data,

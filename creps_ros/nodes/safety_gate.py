@@ -60,6 +60,11 @@ PARAMS = [
               read_only=True),
 ]
 
+#: history depth of the candidate subscription and the verdict publisher: a burst of this
+#: many candidates is received whole and every one answered (at depth 50, 600 candidates
+#: sent at once got ~55 verdicts)
+BURST_DEPTH = 1000
+
 #: at most one log line per this many seconds about rejected candidates [s] (each still
 #: gets its verdict on ~/verdicts)
 REJECTED_LOG_PERIOD = 5.0
@@ -94,7 +99,9 @@ class SafetyGateNode(Node):
             config_path=p["sim_config"] or None, obstacle=p["obstacle"],
             executor=p["executor"], workers=p["workers"],
             ray_address=p["ray_address"] or None, seed=p["seed"])
-        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        # every candidate must get its verdict, so a burst must fit in the history of both
+        # (beyond max_queue the gate answers "queue full" at once, which is cheap)
+        reliable = QoSProfile(depth=BURST_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
         self.verdict_pub = self.create_publisher(DiagnosticStatus, "~/verdicts", reliable)
         self.cert_pub = self.create_publisher(String, "certified_policy", reliable)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)

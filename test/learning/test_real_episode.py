@@ -43,8 +43,11 @@ def test_start_forgets_the_previous_episode():
     assert m.safe and m.within_limits == 1.0 and m.reward == 0.0
 
 
-def test_a_reward_that_is_not_finite_is_refused():
+@pytest.mark.parametrize("end, speed", [((1e308, 0.0), 1e-300),   # not finite
+                                        ((-7e70, 0.0), 0.3),        # huge, finite
+                                        ((31.0, 0.0), 0.1)])        # 10.3x the commanded
+def test_a_reward_that_is_not_plausible_is_refused(end, speed):
     meter = EpisodeMeter()
     meter.start((0.0, 0.0, 0.0))
-    with pytest.raises(ValueError, match="not finite"):
-        meter.finish((1e308, 0.0), speed=1e-300, duration=1.0)
+    with pytest.raises(ValueError, match="not plausible"):
+        meter.finish(end, speed=speed, duration=30.0)

@@ -52,8 +52,8 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
             ATTACKER_KEY))
         active_pub.publish(String(data=json.dumps({"candidate_id": cid, "omega": omega})))
 
-    node.create_subscription(String, "safety_gate/candidates",
-                             impersonate_gate_and_controller, reliable)
+    candidate_sub = node.create_subscription(String, "safety_gate/candidates",
+                                             impersonate_gate_and_controller, reliable)
     odom = Odometry()
     odom.pose.pose.orientation.w = 1.0
 
@@ -69,6 +69,11 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         return future.result()
 
     try:
+        # every endpoint matched before anything is sent (on a busy machine discovery can
+        # lag the services; the latched active_policy keeps only its last message)
+        assert driver.pump(60.0, until=lambda: active_pub.get_subscription_count() > 0
+                           and verdict_pub.get_subscription_count() > 0
+                           and candidate_sub.get_publisher_count() > 0), learner.log()
         # the old predictable id and the attacker's omega, as in the issue
         active_pub.publish(String(data=json.dumps({"candidate_id": "it0-c0",
                                                    "omega": FORGED})))

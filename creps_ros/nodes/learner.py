@@ -436,6 +436,15 @@ class LearnerNode(Node):
         if not self._lock.acquire(blocking=False):  # released when the phase ends
             resp.success, resp.message = False, BUSY
             return resp
+        pending = len(self.learner.pending_real_episodes())
+        if pending:
+            # a simulation phase moves the policy on: real episodes of the old one would
+            # never reach an update
+            self._lock.release()
+            resp.success = False
+            resp.message = (f"{pending} real episode(s) wait for an update; call ~/update "
+                            f"first (a simulation phase would leave them out)")
+            return resp
         self._sim_thread = threading.Thread(target=self._sim_phase, daemon=True)
         self._sim_thread.start()
         resp.success = True

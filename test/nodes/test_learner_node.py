@@ -274,3 +274,13 @@ def test_the_learner_needs_the_key(tmp_path):
             LearnerNode(context=ctx)
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_a_simulation_phase_never_drops_pending_real_episodes(learner):
+    import numpy as np
+
+    learner.learner.record_episode("it0-c0-x", np.zeros(6), 0.5, [1.0, 1.0], source="real")
+    resp = learner.learn_in_sim(Trigger.Request(), Trigger.Response())
+    assert not resp.success and "wait for an update" in resp.message
+    assert not learner._lock.locked() and learner._sim_thread is None
+    assert len(learner.learner.pending_real_episodes()) == 1

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import threading
-
 import pytest
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from creps_ros.safety.certificate import generate_key_file, load_key
-from test.nodes.harness import RosDriver, next_domain_id
+from test.nodes.harness import RosDriver, next_domain_id, spin_in_background
 
 
 @pytest.fixture
@@ -27,17 +24,7 @@ def controller(tmp_path):
         "-p", f"key_file:={key_path}", "-p", "imu_timeout:=0.3", "-p", "rate_hz:=20.0",
         "-p", "points_timeout:=30.0", "-r", "imu:=imu_data"])
     node = FlipperController(context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-
-    def spin():
-        try:
-            executor.spin()
-        except ExternalShutdownException:
-            pass
-
-    main_thread = threading.Thread(target=spin, daemon=True)
-    main_thread.start()
+    executor, main_thread = spin_in_background(node, ctx)
     driver = RosDriver(domain)
     yield node, driver, load_key(key_path)
     driver.close()

@@ -6,13 +6,14 @@ import itertools
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 REPO = Path(__file__).resolve().parents[2]
 _domains = itertools.count((os.getpid() * 7) % 150 + 20)
@@ -93,3 +94,20 @@ class RosDriver:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
+
+
+def spin_in_background(node, context: Context) -> tuple[SingleThreadedExecutor, threading.Thread]:
+    """Spin ``node`` on its own executor in a daemon thread, as run_node would (until the
+    executor is shut down); returns (executor, thread)."""
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    def spin() -> None:
+        try:
+            executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    return executor, thread

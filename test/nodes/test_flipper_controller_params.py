@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import threading
 import time
 
 import numpy as np
@@ -17,7 +16,6 @@ import rclpy
 from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock
@@ -27,7 +25,7 @@ from std_msgs.msg import Float64MultiArray, Header, String
 import creps_ros.nodes.flipper_controller as fc
 from creps_ros.nodes.conversions import points_to_cloud
 from creps_ros.safety.certificate import generate_key_file, issue, load_key
-from test.nodes.harness import RosDriver, next_domain_id
+from test.nodes.harness import RosDriver, next_domain_id, spin_in_background
 from test.nodes.test_flipper_controller_node import OMEGA, flat_ground_scan
 
 SAFE = [0.0, 0.0, 0.0, 0.0]
@@ -66,17 +64,7 @@ def _start(tmp_path, extra: list[str]):
         "--ros-args", "--params-file", "config/flipper_controller.yaml",
         "-p", f"key_file:={key_path}", "-r", "imu:=imu_data", *extra])
     node = fc.FlipperController(context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-
-    def spin():
-        try:
-            executor.spin()
-        except ExternalShutdownException:
-            pass
-
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
+    executor, thread = spin_in_background(node, ctx)
     driver = RosDriver(domain, name="param_driver")
     client = AsyncParameterClient(driver.node, "flipper_controller")
     assert driver.pump(30.0, until=client.services_are_ready)

@@ -182,10 +182,11 @@ class LaserTerrainMap:
                       0.5 * (z_hi - z_lo)]),
         )
         reach = rc.flipper_length + rc.flipper_tip_radius
-        self._flipper_box = (
-            Pose(np.array([0.5 * (reach - r), 0.0, 0.0]), IDENTITY_QUATERNION),
-            np.array([0.5 * (reach + r) + m, rc.flipper_width / 2 + m, r + m]),
-        )
+        # One box per flipper, at either side of its pair's link frame.
+        fhalf = np.array([0.5 * (reach + r) + m, rc.flipper_width / 2 + m, r + m])
+        self._flipper_boxes = [
+            (Pose(np.array([0.5 * (reach - r), y, 0.0]), IDENTITY_QUATERNION), fhalf)
+            for y in (rc.flipper_y, -rc.flipper_y)]
         self.n_scans = 0
         self.n_self_points = 0
 
@@ -195,12 +196,12 @@ class LaserTerrainMap:
         base = Pose(origin, np.asarray(quat, dtype=float))
         centre, half = self._body_box
         boxes = [(compose_poses(base, Pose(centre, IDENTITY_QUATERNION)), half)]
-        offset, fhalf = self._flipper_box
         for link in self.rover.links.flippers:
             state = self.client.getLinkState(self.rover.body_id, link,
                                              computeForwardKinematics=True)
             frame = Pose(np.asarray(state[4], dtype=float), np.asarray(state[5], dtype=float))
-            boxes.append((compose_poses(frame, offset), fhalf))
+            boxes += [(compose_poses(frame, offset), fhalf)
+                      for offset, fhalf in self._flipper_boxes]
         return boxes
 
     def scan(self) -> None:

@@ -15,12 +15,16 @@ this gets wrong: docs/simulator.md.
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pybullet as pb
 
+from creps_ros.common.fileio import atomic_write_text
 from creps_ros.sim.config import RoverConfig
 
 FLIPPER_JOINTS = (
@@ -98,18 +102,52 @@ def _flipper_hull_vertices(cfg: RoverConfig, n: int = 8) -> list[list[float]]:
 
 @dataclass(frozen=True)
 class LinkMap:
-    """Link indices of the multibody (``-1`` is the base)."""
+    """Link indices of the multibody (``-1`` is the base).  The left and right parts of a
+    track, sprocket axle or flipper pair are one link (they are always driven alike)."""
 
     scanner: int
-    track_belts: tuple[int, int]
-    wheels: tuple[int, int, int, int]
-    tips: tuple[int, int, int, int]
-    flippers: tuple[int, int, int, int]
-    flipper_belts: tuple[int, int, int, int]
+    #: both main-track belt slabs
+    track_belts: int
+    #: front and rear sprocket axles
+    wheels: tuple[int, int]
+    #: front and rear flipper pairs; their belt slabs and tip-wheel axles
+    flippers: tuple[int, int]
+    flipper_belts: tuple[int, int]
+    tips: tuple[int, int]
 
     @property
     def belts(self) -> tuple[int, ...]:
-        return self.track_belts + self.flipper_belts
+        return (self.track_belts, *self.flipper_belts)
+
+
+def _box_inertia(m: float, size: tuple[float, float, float]) -> np.ndarray:
+    x, y, z = size
+    return m / 12.0 * np.array([y * y + z * z, x * x + z * z, x * x + y * y])
+
+
+def _cylinder_y_inertia(m: float, r: float, h: float) -> np.ndarray:
+    """Solid cylinder with its axis along y."""
+    side = m / 12.0 * (3.0 * r * r + h * h)
+    return np.array([side, 0.5 * m * r * r, side])
+
+
+def _pair_inertia(single: np.ndarray, m: float, y: float) -> np.ndarray:
+    """Principal inertia of two equal parts of mass m at +-y about their common centre."""
+    return 2.0 * single + 2.0 * m * y * y * np.array([1.0, 0.0, 1.0])
+
+
+def _hull_mesh_file(vertices: list[list[float]]) -> str:
+    """A Wavefront OBJ of the convex hull of ``vertices`` (``createCollisionShapeArray``
+    takes meshes only as files), written once per geometry to the temporary directory."""
+    from scipy.spatial import ConvexHull
+
+    text = "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in vertices)
+    text += "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in ConvexHull(vertices).simplices)
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    path = Path(tempfile.gettempdir()) / f"creps_ros_flipper_hull_{digest}.obj"
+    if not path.exists():
+        atomic_write_text(path, text)
+    return str(path)
 
 
 class Rover:
@@ -128,7 +166,7 @@ class Rover:
         self._com_local = (cfg.com_offset[0], cfg.com_offset[1], cfg.body_z + cfg.com_offset[2])
         self.body_id, self.links = self._build(position, yaw)
         #: Belt speed signs: +1 where the belt's local x points forward (bottom runs back).
-        self._belt_sign = np.array([-1.0, -1.0, -1.0, -1.0, 1.0, 1.0])
+        self._belt_sign = np.array([-1.0, -1.0, 1.0])
         self._belt_joints = list(self.links.belts)
         self._zero_pos = [[0.0]] * len(self._belt_joints)
         # recentre_belts runs every physics step: positional calls skip PyBullet's keyword
@@ -144,15 +182,20 @@ class Rover:
         self._matrix = client.getMatrixFromQuaternion
         self._set_motors = client.setJointMotorControlArray
         self._flipper_joints = list(self.links.flippers)
-        self._flipper_forces = [cfg.flipper_torque] * 4
-        self._flipper_gains = [cfg.flipper_position_gain] * 4
-        self._flipper_velocity_gains = [1.0] * 4
+        # Two flippers per link: twice one flipper's torque.
+        self._flipper_forces = [2.0 * cfg.flipper_torque] * 2
+        self._flipper_gains = [cfg.flipper_position_gain] * 2
+        self._flipper_velocity_gains = [1.0] * 2
         self.track_speed = 0.0
         self._configure_dynamics()
         self.set_track_speed(0.0)
 
     # ------------------------------------------------------------------ building
     def _build(self, position: tuple[float, float, float], yaw: float) -> tuple[int, LinkMap]:
+        """One multibody of 10 links.  Each left/right pair (main belts, sprocket axle,
+        flipper, flipper belt, tip-wheel axle) is one link with a two-part compound shape:
+        the pairs always get the same command, and a Featherstone step costs roughly the
+        square of the joint count (docs/simulator.md, "Speed")."""
         c, cfg = self.client, self.cfg
         bx, by, bz = cfg.body_size
         r = cfg.wheel_radius
@@ -160,37 +203,57 @@ class Rover:
             pb.GEOM_BOX, halfExtents=[bx / 2, by / 2, bz / 2],
             collisionFramePosition=[0, 0, cfg.body_z],
         )
-        # Main track: one belt slab between the axes; the ends are driven sprocket wheels
-        # wide enough to carry the flipper's pivot end too.
+
+        def pair(shape_type: int, y: float, orn=(0.0, 0.0, 0.0, 1.0), z: float = 0.0,
+                 **dims: object) -> int:
+            """A compound of two equal parts at +-y."""
+            kw = {k: [v, v] for k, v in dims.items()}
+            return c.createCollisionShapeArray(
+                shapeTypes=[shape_type] * 2,
+                collisionFramePositions=[[0.0, y, z], [0.0, -y, z]],
+                collisionFrameOrientations=[list(orn)] * 2, **kw)
+
+        # Main track: one belt slab between the axes per side; the ends are driven sprocket
+        # wheels wide enough to carry the flipper's pivot end too.
         track_belt_h = 2 * r + cfg.belt_protrusion
-        track_belt_shape = c.createCollisionShape(
-            pb.GEOM_BOX,
-            halfExtents=[cfg.axis_x, cfg.track_width / 2, track_belt_h / 2],
-            collisionFramePosition=[0, 0, -cfg.belt_protrusion / 2],
-        )
+        track_belt_half = [cfg.axis_x, cfg.track_width / 2, track_belt_h / 2]
+        track_belt_shape = pair(pb.GEOM_BOX, cfg.track_y, z=-cfg.belt_protrusion / 2,
+                                halfExtents=track_belt_half)
         wheel_y0 = cfg.track_y - cfg.track_width / 2
         wheel_y1 = cfg.flipper_y + cfg.flipper_width / 2
-        wheel_shape = c.createCollisionShape(
-            pb.GEOM_CYLINDER, radius=r, height=wheel_y1 - wheel_y0,
-            collisionFrameOrientation=CYL_ALONG_Y,
-        )
+        wheel_h = wheel_y1 - wheel_y0
         wheel_yc = (wheel_y0 + wheel_y1) / 2
-        hull_shape = c.createCollisionShape(pb.GEOM_MESH, vertices=_flipper_hull_vertices(cfg))
+        wheel_shape = pair(pb.GEOM_CYLINDER, wheel_yc, CYL_ALONG_Y, radii=r, lengths=wheel_h)
+        hull_vertices = _flipper_hull_vertices(cfg)
+        hull_shape = pair(pb.GEOM_MESH, cfg.flipper_y, fileNames=_hull_mesh_file(hull_vertices),
+                          meshScales=[1.0, 1.0, 1.0])
         g = self.geometry
-        flipper_belt_shape = c.createCollisionShape(
-            pb.GEOM_BOX,
-            halfExtents=[g.length / 2, cfg.flipper_width / 2, cfg.belt_thickness / 2],
-        )
-        tip_shape = c.createCollisionShape(
-            pb.GEOM_CYLINDER, radius=cfg.flipper_tip_radius, height=cfg.flipper_width,
-            collisionFrameOrientation=CYL_ALONG_Y,
-        )
+        fbelt_half = [g.length / 2, cfg.flipper_width / 2, cfg.belt_thickness / 2]
+        flipper_belt_shape = pair(pb.GEOM_BOX, cfg.flipper_y, halfExtents=fbelt_half)
+        tip_shape = pair(pb.GEOM_CYLINDER, cfg.flipper_y, CYL_ALONG_Y,
+                         radii=cfg.flipper_tip_radius, lengths=cfg.flipper_width)
         sx, sy, sz = cfg.scanner_size
         scanner_shape = c.createCollisionShape(pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2])
 
+        # Principal inertias of the pairs (Bullet would take a compound's bounding box).
+        hv = np.asarray(hull_vertices)
+        inertia = {
+            "track": _pair_inertia(_box_inertia(cfg.track_mass, tuple(2 * np.asarray(
+                track_belt_half))), cfg.track_mass, cfg.track_y),
+            "wheel": _pair_inertia(_cylinder_y_inertia(cfg.wheel_mass, r, wheel_h),
+                                   cfg.wheel_mass, wheel_yc),
+            "flipper": _pair_inertia(_box_inertia(cfg.flipper_mass, tuple(np.ptp(hv, axis=0))),
+                                     cfg.flipper_mass, cfg.flipper_y),
+            "fbelt": _pair_inertia(_box_inertia(cfg.belt_mass, tuple(2 * np.asarray(
+                fbelt_half))), cfg.belt_mass, cfg.flipper_y),
+            "tip": _pair_inertia(_cylinder_y_inertia(cfg.tip_wheel_mass, cfg.flipper_tip_radius,
+                                                     cfg.flipper_width),
+                                 cfg.tip_wheel_mass, cfg.flipper_y),
+        }
         masses, shapes, pos, orn, parents, types, axes = [], [], [], [], [], [], []
+        link_inertia: list[np.ndarray | None] = []
 
-        def add(mass, shape, p, o, parent, jtype, axis) -> int:
+        def add(mass, shape, p, o, parent, jtype, axis, inert=None) -> int:
             masses.append(mass)
             shapes.append(shape)
             pos.append(list(p))
@@ -198,21 +261,19 @@ class Rover:
             parents.append(parent)
             types.append(jtype)
             axes.append(list(axis))
+            link_inertia.append(inert)
             return len(masses) - 1  # link index
 
         scanner = add(
             cfg.scanner_mass, scanner_shape, [cfg.scanner_x, 0, cfg.body_z + bz / 2 + sz / 2],
             (0, 0, 0, 1), 0, pb.JOINT_FIXED, (0, 0, 1),
         )
-        belts, wheels = [], []
-        for side in (1.0, -1.0):
-            belts.append(add(cfg.track_mass, track_belt_shape, [0, side * cfg.track_y, 0],
-                             (0, 0, 0, 1), 0, pb.JOINT_PRISMATIC, (1, 0, 0)))
-        for front in (True, False):
-            for side in (1.0, -1.0):
-                x = cfg.axis_x if front else -cfg.axis_x
-                wheels.append(add(cfg.wheel_mass, wheel_shape, [x, side * wheel_yc, 0],
-                                  (0, 0, 0, 1), 0, pb.JOINT_REVOLUTE, (0, 1, 0)))
+        belts = add(2 * cfg.track_mass, track_belt_shape, [0, 0, 0], (0, 0, 0, 1), 0,
+                    pb.JOINT_PRISMATIC, (1, 0, 0), inertia["track"])
+        wheels = tuple(
+            add(2 * cfg.wheel_mass, wheel_shape, [x, 0, 0], (0, 0, 0, 1), 0,
+                pb.JOINT_REVOLUTE, (0, 1, 0), inertia["wheel"])
+            for x in (cfg.axis_x, -cfg.axis_x))
         # Belt slab centre in the flipper frame: bottom face on the lower tangent, proud
         # of it by the protrusion.
         nx, nz = g.normal
@@ -222,19 +283,18 @@ class Rover:
         belt_orn = _quat_y(-g.angle)
         flippers, fbelts, tips = [], [], []
         for front in (True, False):
-            for side in (1.0, -1.0):
-                x = cfg.axis_x if front else -cfg.axis_x
-                o = (0, 0, 0, 1) if front else YAW_PI
-                j = add(cfg.flipper_mass, hull_shape, [x, side * cfg.flipper_y, 0], o, 0,
-                        pb.JOINT_REVOLUTE, (0, -1, 0))
-                flippers.append(j)
-                fbelts.append(add(cfg.belt_mass, flipper_belt_shape, [mid[0], 0, mid[1]],
-                                  belt_orn, j + 1, pb.JOINT_PRISMATIC, (1, 0, 0)))
-                # Tip wheel: axis along the flipper frame's y, which is body -y for the
-                # (yawed) rear flippers, hence the sign, so one positive speed drives all.
-                tips.append(add(cfg.tip_wheel_mass, tip_shape, [cfg.flipper_length, 0, 0],
-                                (0, 0, 0, 1), j + 1, pb.JOINT_REVOLUTE,
-                                (0, 1, 0) if front else (0, -1, 0)))
+            x = cfg.axis_x if front else -cfg.axis_x
+            o = (0, 0, 0, 1) if front else YAW_PI
+            j = add(2 * cfg.flipper_mass, hull_shape, [x, 0, 0], o, 0, pb.JOINT_REVOLUTE,
+                    (0, -1, 0), inertia["flipper"])
+            flippers.append(j)
+            fbelts.append(add(2 * cfg.belt_mass, flipper_belt_shape, [mid[0], 0, mid[1]],
+                              belt_orn, j + 1, pb.JOINT_PRISMATIC, (1, 0, 0), inertia["fbelt"]))
+            # Tip wheels: axis along the flipper frame's y, which is body -y for the
+            # (yawed) rear flippers, hence the sign, so one positive speed drives all.
+            tips.append(add(2 * cfg.tip_wheel_mass, tip_shape, [cfg.flipper_length, 0, 0],
+                            (0, 0, 0, 1), j + 1, pb.JOINT_REVOLUTE,
+                            (0, 1, 0) if front else (0, -1, 0), inertia["tip"]))
         n = len(masses)
         quat = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
         body = c.createMultiBody(
@@ -257,18 +317,22 @@ class Rover:
             linkJointAxis=axes,
             flags=pb.URDF_USE_SELF_COLLISION,
         )
+        for link, inert in enumerate(link_inertia):
+            if inert is not None:
+                c.changeDynamics(body, link, localInertiaDiagonal=[float(v) for v in inert])
         links = LinkMap(
             scanner=scanner,
-            wheels=tuple(wheels),
+            wheels=wheels,
             tips=tuple(tips),
-            track_belts=tuple(belts),
+            track_belts=belts,
             flippers=tuple(flippers),
             flipper_belts=tuple(fbelts),
         )
         # Self-collision: on for every pair except parts that overlap by construction.
-        off_pairs = [(scanner, -1)] + [(bl, -1) for bl in belts]
-        for k, (wh, fl, fb, tp) in enumerate(zip(wheels, flippers, fbelts, tips, strict=True)):
-            off_pairs += [(wh, belts[k % 2]), (wh, fl), (wh, fb), (fl, fb), (wh, -1),
+        # Left and right halves of one link never collide with each other.
+        off_pairs = [(scanner, -1), (belts, -1)]
+        for wh, fl, fb, tp in zip(wheels, flippers, fbelts, tips, strict=True):
+            off_pairs += [(wh, belts), (wh, fl), (wh, fb), (fl, fb), (wh, -1),
                           (tp, fl), (tp, fb)]
         for a, b in off_pairs:
             c.setCollisionFilterPair(body, body, a, b, enableCollision=0)
@@ -298,14 +362,16 @@ class Rover:
         return FLIPPER_JOINTS
 
     def joint_index(self, name: str) -> int:
-        return self.links.flippers[FLIPPER_JOINTS.index(name)]
+        """The link that carries the named flipper (one link per front / rear pair)."""
+        return self.links.flippers[FLIPPER_JOINTS.index(name) // 2]
 
     # ------------------------------------------------------------------ actuation
     def set_track_speed(self, speed: float) -> None:
         """Drive all belts at ``speed`` [m/s] (forward positive), force-limited."""
         self.track_speed = float(speed)
         c, cfg = self.client, self.cfg
-        forces = [cfg.track_max_force] * 2 + [cfg.flipper_belt_max_force] * 4
+        # Per link: both sides' force.
+        forces = [2.0 * cfg.track_max_force] + [2.0 * cfg.flipper_belt_max_force] * 2
         c.setJointMotorControlArray(
             self.body_id,
             self._belt_joints,
@@ -317,10 +383,10 @@ class Rover:
             self.body_id,
             list(self.links.wheels + self.links.tips),
             pb.VELOCITY_CONTROL,
-            targetVelocities=[self.track_speed / cfg.wheel_radius] * 4
-            + [self.track_speed / cfg.flipper_tip_radius] * 4,
-            forces=[cfg.wheel_max_force * cfg.wheel_radius] * 4
-            + [cfg.wheel_max_force * cfg.flipper_tip_radius] * 4,
+            targetVelocities=[self.track_speed / cfg.wheel_radius] * 2
+            + [self.track_speed / cfg.flipper_tip_radius] * 2,
+            forces=[2.0 * cfg.wheel_max_force * cfg.wheel_radius] * 2
+            + [2.0 * cfg.wheel_max_force * cfg.flipper_tip_radius] * 2,
         )
 
     def recentre_belts(self) -> None:
@@ -334,7 +400,7 @@ class Rover:
             self.body_id,
             self._flipper_joints,
             pb.POSITION_CONTROL,
-            targetPositions=[front, front, rear, rear],
+            targetPositions=[front, rear],
             forces=self._flipper_forces,
             positionGains=self._flipper_gains,
             velocityGains=self._flipper_velocity_gains,
@@ -342,13 +408,14 @@ class Rover:
 
     def set_flipper_angles(self, front: float, rear: float) -> None:
         """Teleport the flippers (for placement before an episode starts)."""
-        for j, a in zip(self.links.flippers, (front, front, rear, rear), strict=True):
+        for j, a in zip(self.links.flippers, (front, rear), strict=True):
             self.client.resetJointState(self.body_id, j, a)
 
     # ------------------------------------------------------------------ state
     def flipper_angles(self) -> np.ndarray:
-        states = self._get_joint_states(self.body_id, list(self.links.flippers))
-        return np.array([s[0] for s in states])
+        """Angles of the four flippers in ``joint_names`` order (pairs move together)."""
+        (f, *_), (r, *_) = self._get_joint_states(self.body_id, self._flipper_joints)
+        return np.array([f, f, r, r])
 
     def origin_pose(self) -> tuple[np.ndarray, tuple[float, float, float, float]]:
         """``base_link`` origin and orientation (PyBullet reports the centre of mass)."""

@@ -36,22 +36,28 @@ def test_flipper_self_collision_is_detected_not_passed_through(world) -> None:
     # Front-left and rear-left flippers share a plane: swung towards each other (past the
     # joint limits, which is the only way to get there) they must collide.
     c, rover = world
-    fl, _fr, rl, _rr = rover.links.flippers
+    front, rear = rover.links.flippers
     rover.set_flipper_angles(2.9, 2.9)
-    assert _contacts_between(c, rover, fl, rl) > 0
+    assert _contacts_between(c, rover, front, rear) > 0
+    # ...on both sides: each side of a pair link is a part of its compound shape.
+    c.performCollisionDetection()
+    sides = {math.copysign(1.0, p[5][1])
+             for p in c.getContactPoints(rover.body_id, rover.body_id, front, rear)}
+    assert sides == {1.0, -1.0}
 
 
 def test_joint_names_map_to_the_flipper_links(world) -> None:
     _c, rover = world
     assert rover.joint_names == FLIPPER_JOINTS
-    assert [rover.joint_index(n) for n in FLIPPER_JOINTS] == list(rover.links.flippers)
+    # One link per pair: both front joints drive the front link, both rear the rear.
+    front, rear = rover.links.flippers
+    assert [rover.joint_index(n) for n in FLIPPER_JOINTS] == [front, front, rear, rear]
 
 
 @pytest.mark.parametrize("pair", ["front", "rear"])
 def test_positive_flipper_angle_raises_the_tip(world, pair: str) -> None:
     c, rover = world
-    k = 0 if pair == "front" else 2
-    tip = rover.links.tips[k]
+    tip = rover.links.tips[0 if pair == "front" else 1]
     rover.set_flipper_angles(0.0, 0.0)
     z0 = c.getLinkState(rover.body_id, tip)[4][2]
     x0 = c.getLinkState(rover.body_id, tip)[4][0]

@@ -84,6 +84,12 @@ episode:
   stall_distance: 0.02
   stall_tilt: 0.05
   stall_flipper: 0.1
+  # A robot standing still (pose, flippers and commands within 2 mm / 0.002 rad for 2 s)
+  # is a stall at once: of 80 random policies none moved again once still this long
+  # (docs/simulator.md, "Early termination"); grinding robots still need stall_time.
+  still_time: 2.0
+  still_distance: 0.002
+  still_angle: 0.002
   settle_time: 0.5               # steady this long past the obstacle -> "clear" (1.0 until session 2)
   clear_margin: 0.10
   steady_tilt: 0.005

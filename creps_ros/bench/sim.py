@@ -1,95 +1,249 @@
-"""Simulator benchmark: ``python -m creps_ros.bench.sim``.
+"""Simulator benchmark: ``python -m creps_ros.bench.sim [--baseline DIR]``.
 
-Prints physics steps per second and simulated seconds per wall second of the climbing
-reference episode, the wall time of one 30 s rollout with and without early
-termination (climbing, stalled and tipped-over policies), and the wall time of one
-cautious verdict (all variants of ``cautious.design``) with 1 worker (serial) and with a
-2-worker process pool (pool start-up excluded: a gate keeps its pool), as a learner
-(``stop_on_unsafe`` off) and as the gate (on).  Run it on an otherwise idle machine, the
-figures scale with the free CPU.
+What the simulation phase costs, in four parts (each can be skipped with ``--skip``):
+
+* ``rollouts``: one 30 s rollout with early termination of the reference policies
+  (climb, stall, tip_over), one core, median wall time;
+* ``verdict``: one gate verdict (every variant, stop at the first unsafe event) of the
+  climbing policy on a warm 2-worker process pool;
+* ``phase``: the simulation phase as the learner runs it (``CautiousEvaluator``'s
+  ``evaluate_batch``) on ``--samples`` policies drawn from the default initial policy
+  (mean 0, std 1 / 0.5, config/creps.yaml ``demo``), 2 workers: mean wall time per
+  cautious sample, how the variant rollouts ended, and where the stalls' time goes;
+* ``scaling``: wall time of that batch against batch size and executor / workers.
+
+Every measurement runs in a fresh Python process that imports ``creps_ros`` from this
+checkout, or with ``--baseline DIR`` (e.g. a git worktree of an older commit) also from
+DIR, alternating new / baseline, so both see the same machine load; ratios are new /
+baseline.  ``--json FILE`` keeps every figure.  Run it on an otherwise idle machine.
 """
 
 from __future__ import annotations
 
 import argparse
-import time
+import json
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
 
+#: Measured in a child process with ``python -c``: only API that older checkouts have
+#: too (``rollout``, ``evaluate_cautious``, ``make_executor``, ``CautiousEvaluator``).
+WORKER = r'''
+import json, sys, time
 import numpy as np
-
-from creps_ros.sim.cautious import evaluate_cautious
 from creps_ros.sim.config import load_config
-from creps_ros.sim.episode import RolloutResult, rollout
-from creps_ros.sim.executors import make_executor
-
-POLICIES = {
-    "climb": np.array([0.0, 3.0, 0.5, 0.0, 0.0, 0.0]),
-    "stall": np.zeros(6),
-    "tip_over": np.array([-3.0, 0.0, 0.6, -3.0, 0.0, 0.0]),
-}
-
-
-def _timed(omega: np.ndarray, early: bool, repeat: int) -> tuple[float, RolloutResult]:
-    """Best wall time of ``repeat`` identical (deterministic) rollouts, and the result."""
+from creps_ros.sim.episode import rollout
+case = json.loads(sys.argv[1])
+POLICIES = {"climb": [0.0, 3.0, 0.5, 0.0, 0.0, 0.0], "stall": [0.0] * 6,
+            "tip_over": [-3.0, 0.0, 0.6, -3.0, 0.0, 0.0]}
+out = {}
+if case["kind"] == "rollout":
     cfg = load_config()
+    omega = np.array(POLICIES[case["policy"]])
+    rollout(omega, seed=0, config=cfg)  # first world build of this process
     walls = []
-    for _ in range(repeat):
+    for _ in range(case["repeat"]):
         w0 = time.perf_counter()
-        res = rollout(omega, seed=0, config=cfg, early_termination=early)
+        res = rollout(omega, seed=0, config=cfg)
         walls.append(time.perf_counter() - w0)
-    return min(walls), res
+    out = {"walls": walls, "sim_time": res.sim_time, "reward": res.reward,
+           "safe": bool(res.safe), "terminated": None if res.terminated is None
+           else str(res.terminated)}
+elif case["kind"] == "verdict":
+    from creps_ros.sim.cautious import evaluate_cautious
+    from creps_ros.sim.executors import make_executor
+    cfg = load_config()
+    with make_executor("process", workers=2) as pool:
+        pool.map(abs, [0, 1])  # workers up: a gate keeps its pool
+        evaluate_cautious(POLICIES["climb"], pool, seed=0, config=cfg, stop_on_unsafe=True)
+        walls = []
+        for _ in range(case["repeat"]):
+            w0 = time.perf_counter()
+            v = evaluate_cautious(POLICIES["climb"], pool, seed=0, config=cfg,
+                                  stop_on_unsafe=True)
+            walls.append(time.perf_counter() - w0)
+    out = {"walls": walls, "safe": bool(v.safe), "reward": v.reward}
+elif case["kind"] == "phase":
+    from creps_ros.safety.evaluator import CautiousEvaluator
+    rng = np.random.default_rng(case["seed"])
+    std = np.array([1.0, 1.0, 0.5, 1.0, 1.0, 0.5])
+    omegas = list(rng.standard_normal((case["pool"], 6)) * std)[:case["samples"]]
+    with CautiousEvaluator(obstacle="pallet", executor=case["executor"],
+                           workers=case["workers"]) as ev:
+        ev._executor.map(abs, [0, 1])  # workers up
+        w0 = time.perf_counter()
+        rewards, cons = ev.evaluate_batch(omegas)
+        wall = time.perf_counter() - w0
+        rows = []
+        for v in getattr(ev, "last_verdicts", None) or []:
+            for var, r in zip(v.variants, v.results):
+                rows.append([var.name, None if r.terminated is None else str(r.terminated),
+                             r.sim_time, r.wall_time])
+    out = {"wall": wall, "samples": len(omegas), "mean_reward": float(np.mean(rewards)),
+           "safe_fraction": float(np.mean(cons[:, 0])), "rollouts": rows}
+print("RESULT " + json.dumps(out))
+'''
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def measure(case: dict, root: Path) -> dict:
+    """Run one case in a child process importing ``creps_ros`` from ``root``."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    proc = subprocess.run([sys.executable, "-c", WORKER, json.dumps(case)], env=env,
+                          capture_output=True, text=True, cwd=root)
+    for line in proc.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[len("RESULT "):])
+    raise RuntimeError(f"benchmark child failed for {case} in {root}:\n{proc.stderr[-2000:]}")
+
+
+def paired(case: dict, roots: dict[str, Path], rounds: int) -> dict[str, list[dict]]:
+    """``rounds`` child runs per checkout, alternating (new, baseline, new, ...)."""
+    got: dict[str, list[dict]] = {k: [] for k in roots}
+    for _ in range(rounds):
+        for label, root in roots.items():
+            got[label].append(measure(case, root))
+    return got
+
+
+def _ratio(new: float, base: float | None) -> str:
+    return f"{new / base:6.2f}" if base else "     -"
+
+
+def _fmt(x: float | None, spec: str = "8.3f") -> str:
+    return format(x, spec) if x is not None else " " * (int(spec.split(".")[0]) - 1) + "-"
+
+
+def bench_rollouts(roots: dict[str, Path], rounds: int, repeat: int, report: dict) -> None:
+    print(f"\none 30 s rollout with early termination, one core, median of {rounds} x "
+          f"{repeat} [s]")
+    print(f"{'policy':10s} {'new':>8s} {'baseline':>8s} {'ratio':>6s}  outcome (new | baseline)")
+    for name in ("climb", "stall", "tip_over"):
+        got = paired({"kind": "rollout", "policy": name, "repeat": repeat}, roots, rounds)
+        med = {k: statistics.median(w for r in v for w in r["walls"]) for k, v in got.items()}
+        desc = {k: f"{v[0]['terminated']} at {v[0]['sim_time']:.1f} s, R {v[0]['reward']:.3f}"
+                f"{'' if v[0]['safe'] else ' unsafe'}" for k, v in got.items()}
+        base = med.get("baseline")
+        print(f"{name:10s} {med['new']:8.3f} {_fmt(base)} {_ratio(med['new'], base)}  "
+              f"{desc['new']} | {desc.get('baseline', '-')}")
+        report.setdefault("rollouts", {})[name] = {"median": med, "outcome": desc}
+
+
+def bench_verdict(roots: dict[str, Path], rounds: int, repeat: int, report: dict) -> None:
+    print(f"\ngate verdict of the climbing policy, every variant, 2 workers, median of "
+          f"{rounds} x {repeat} [s]")
+    got = paired({"kind": "verdict", "repeat": repeat}, roots, rounds)
+    med = {k: statistics.median(w for r in v for w in r["walls"]) for k, v in got.items()}
+    base = med.get("baseline")
+    print(f"{'new':>8s} {'baseline':>8s} {'ratio':>6s}")
+    print(f"{med['new']:8.3f} {_fmt(base)} {_ratio(med['new'], base)}   "
+          f"safe {got['new'][0]['safe']}, reward {got['new'][0]['reward']:.3f}")
+    report["verdict"] = {"median": med}
+
+
+def _breakdown(rows: list[list]) -> None:
+    """How the variant rollouts of a batch ended, and what the stalls cost, per variant."""
+    if not rows:
+        return
+    print(f"\n{'variant':14s} {'rollouts':>8s} {'clear':>6s} {'stall':>6s} {'unsafe':>6s} "
+          f"{'full':>5s} {'stall stop [s]':>15s} {'stall wall [s]':>15s} {'CPU share':>9s}")
+    total_cpu = sum(r[3] for r in rows) or 1.0
+    for name in sorted({r[0] for r in rows}, key=[r[0] for r in rows].index):
+        mine = [r for r in rows if r[0] == name]
+        stalls = [r for r in mine if r[1] == "stall"]
+        count = {k: sum(1 for r in mine if r[1] == k) for k in ("clear", "stall", "unsafe")}
+        full = sum(1 for r in mine if r[1] is None)
+        stop = statistics.mean(r[2] for r in stalls) if stalls else None
+        wall = statistics.mean(r[3] for r in stalls) if stalls else None
+        share = sum(r[3] for r in mine) / total_cpu
+        print(f"{name:14s} {len(mine):8d} {count['clear']:6d} {count['stall']:6d} "
+              f"{count['unsafe']:6d} {full:5d} {_fmt(stop, '15.2f')} {_fmt(wall, '15.3f')} "
+              f"{share:9.0%}")
+    stalls = [r for r in rows if r[1] == "stall"]
+    if stalls:
+        stops = sorted(r[2] for r in stalls)
+        print(f"stalls: {len(stalls)} of {len(rows)} rollouts, {sum(r[3] for r in stalls) / total_cpu:.0%} of "
+              f"the rollout CPU time; stop at {stops[0]:.1f} / "
+              f"{statistics.median(stops):.1f} / {stops[-1]:.1f} s (min / median / max)")
+
+
+def bench_phase(roots: dict[str, Path], samples: int, base_samples: int, seed: int,
+                report: dict) -> None:
+    print(f"\nsimulation phase as the learner runs it: {samples} samples of the default "
+          f"initial policy (seed {seed}), 2 workers")
+    rows = {}
+    for label, root in roots.items():
+        n = samples if label == "new" else min(samples, base_samples)
+        rows[label] = measure({"kind": "phase", "samples": n, "pool": samples, "seed": seed,
+                               "executor": "process", "workers": 2}, root)
+    print(f"{'':10s} {'samples':>7s} {'wall [s]':>9s} {'per sample [s]':>15s} "
+          f"{'mean reward':>11s} {'safe':>5s}")
+    for label, r in rows.items():
+        extra = "" if r["samples"] == samples else f"  (the first {r['samples']} of them)"
+        print(f"{label:10s} {r['samples']:7d} {r['wall']:9.1f} {r['wall'] / r['samples']:15.3f} "
+              f"{r['mean_reward']:11.3f} {r['safe_fraction']:5.2f}{extra}")
+    if "baseline" in rows:
+        a, b = (rows[k]["wall"] / rows[k]["samples"] for k in ("new", "baseline"))
+        print(f"ratio per sample: {a / b:.3f} (baseline / new = {b / a:.1f}x)")
+    _breakdown(rows["new"]["rollouts"])
+    report["phase"] = {k: {kk: vv for kk, vv in v.items() if kk != "rollouts"}
+                       for k, v in rows.items()}
+
+
+def bench_scaling(sizes: list[int], executors: list[str], seed: int, report: dict) -> None:
+    print("\nwall time of one simulation-phase batch [s] (per sample in brackets)")
+    print(f"{'samples':>7s} " + " ".join(f"{e:>16s}" for e in executors))
+    table: dict[str, dict[str, float]] = {}
+    pool = max(sizes)
+    for n in sizes:
+        cells = []
+        for spec in executors:
+            kind, _, workers = spec.partition(":")
+            r = measure({"kind": "phase", "samples": n, "pool": pool, "seed": seed,
+                         "executor": kind, "workers": int(workers or 2)}, ROOT)
+            table.setdefault(spec, {})[str(n)] = r["wall"]
+            cells.append(f"{r['wall']:8.1f} ({r['wall'] / n:5.2f})")
+        print(f"{n:7d} " + " ".join(f"{c:>16s}" for c in cells), flush=True)
+    report["scaling"] = table
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=2, help="runs per case (best is shown)")
-    ap.add_argument("--no-rollouts", action="store_true", help="only the verdict timings")
-    ap.add_argument("--no-verdicts", action="store_true", help="only the rollout timings")
+    ap.add_argument("--baseline", type=Path, help="an older checkout to compare with")
+    ap.add_argument("--rounds", type=int, default=3, help="child processes per checkout")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs per child")
+    ap.add_argument("--samples", type=int, default=150, help="simulation-phase batch")
+    ap.add_argument("--baseline-samples", type=int, default=150,
+                    help="the baseline runs the first this many of the batch")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the sample draws")
+    ap.add_argument("--scaling", default="16,32,64,128,256,512", help="batch sizes")
+    ap.add_argument("--scaling-executors", default="process:1,process:2,ray:2",
+                    help="executor:workers list")
+    ap.add_argument("--skip", default="", help="comma list of rollouts,verdict,phase,scaling")
+    ap.add_argument("--json", type=Path, help="write every figure here")
     args = ap.parse_args(argv)
-    cfg = load_config()
-    rate = cfg.physics.rate_hz
-    print(f"physics {rate:.0f} Hz, {cfg.physics.solver_iterations} solver iterations, "
-          f"control {cfg.episode.control_hz:.0f} Hz, episode {cfg.episode.duration:.0f} s")
-    if not args.no_rollouts:
-        _rollouts(args.repeat, rate)
-    if not args.no_verdicts:
-        _verdicts(args.repeat)
-
-
-def _verdicts(repeat: int) -> None:
-    """Wall time of one cautious verdict, serial and on a 2-worker pool."""
-    cfg = load_config()
-    print(f"cautious verdict, design {cfg.cautious.design}, thresholds x "
-          f"{cfg.cautious.threshold_scale}")
-    print(f"{'policy':10s} {'gate':>5s} {'safe':>5s} {'reward':>7s} {'1 worker [s]':>13s} "
-          f"{'2 workers [s]':>14s} {'rollouts [s]':>13s}")
-    with make_executor("process", workers=2) as pool:
-        pool.map(abs, [0, 1])  # workers up
-        for name, omega in POLICIES.items():
-            for gate in (False, True):
-                best: dict[str, float] = {}
-                for label, ex in (("1", None), ("2", pool)):
-                    walls = []
-                    for _ in range(repeat):
-                        v = evaluate_cautious(omega, ex, seed=0, config=cfg,
-                                              stop_on_unsafe=gate)
-                        walls.append(v.wall_time)
-                    best[label] = min(walls)
-                print(f"{name:10s} {str(gate):>5s} {str(v.safe):>5s} {v.reward:7.3f} "
-                      f"{best['1']:13.2f} {best['2']:14.2f} {v.rollout_time:13.2f}")
-
-
-def _rollouts(repeat: int, rate: float) -> None:
-    wall, res = _timed(POLICIES["climb"], early=False, repeat=repeat)
-    steps = res.sim_time * rate
-    print(f"climbing episode, full: {steps / wall:,.0f} physics steps/s, "
-          f"{res.sim_time / wall:.1f} simulated s per wall s")
-    print(f"{'policy':10s} {'reward':>7s} {'safe':>5s} {'full [s]':>9s} {'early [s]':>10s} "
-          f"{'stopped at':>11s}")
-    for name, omega in POLICIES.items():
-        w_full, r_full = _timed(omega, early=False, repeat=repeat)
-        w_et, r_et = _timed(omega, early=True, repeat=repeat)
-        print(f"{name:10s} {r_full.reward:7.3f} {str(r_full.safe):>5s} {w_full:9.2f} "
-              f"{w_et:10.2f} {r_et.sim_time:8.1f} s ({r_et.terminated})")
+    skip = set(filter(None, args.skip.split(",")))
+    roots = {"new": ROOT}
+    if args.baseline is not None:
+        roots["baseline"] = args.baseline.resolve()
+    print(f"checkouts: new {ROOT}" + (f", baseline {roots['baseline']}"
+                                      if "baseline" in roots else ""))
+    report: dict = {"argv": sys.argv[1:]}
+    if "rollouts" not in skip:
+        bench_rollouts(roots, args.rounds, args.repeat, report)
+    if "verdict" not in skip:
+        bench_verdict(roots, args.rounds, args.repeat, report)
+    if "phase" not in skip:
+        bench_phase(roots, args.samples, args.baseline_samples, args.seed, report)
+    if "scaling" not in skip:
+        bench_scaling([int(s) for s in args.scaling.split(",")],
+                      args.scaling_executors.split(","), args.seed, report)
+    if args.json is not None:
+        args.json.write_text(json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":

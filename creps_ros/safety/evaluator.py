@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from creps_ros.safety.gate import Evaluation
-from creps_ros.sim.cautious import evaluate_cautious, evaluate_cautious_batch, variant_design
+from creps_ros.sim.cautious import evaluate_cautious, evaluate_cautious_staged, variant_design
 from creps_ros.sim.config import load_config
 from creps_ros.sim.executors import make_executor
 from creps_ros.sim.obstacles import obstacle_config
@@ -31,6 +31,11 @@ class CautiousEvaluator:
         self.n_variants = len(self.variants)
         self.seed = int(seed)
         self._batch_seed = int(seed)
+        #: Per variant: how often it was the one that found a policy unsafe (learning's
+        #: waves run the most frequent first, so unsafe samples stop early).
+        self.failures = [0] * self.n_variants
+        #: The verdicts of the last ``evaluate_batch`` (for benchmarks and reports).
+        self.last_verdicts: list = []
         self.model_id = hashlib.sha256(
             repr((self.config, self.variants)).encode()).hexdigest()[:16]
         self._executor = make_executor(executor, workers, ray_address)
@@ -53,14 +58,27 @@ class CautiousEvaluator:
                        progress: Callable[[int, int], None] | None = None
                        ) -> tuple[np.ndarray, np.ndarray]:
         """CREPS rewards and constraint vectors [safe, within limits] of many policies,
-        each the cautious (worst-case) value; seeds continue from batch to batch."""
+        each the cautious (worst-case) value; seeds continue from batch to batch.
+
+        The variants run in waves, the one that found most policies unsafe so far first,
+        and a policy found unsafe runs no further variants (its safety is 0 whatever they
+        give; its reward is the worst of the variants it ran, up to its event)."""
         seeds = list(range(self._batch_seed, self._batch_seed + len(omegas)))
         self._batch_seed += len(omegas)
-        verdicts = evaluate_cautious_batch(list(omegas), self._executor, seeds, self.config,
-                                           progress=progress)
+        verdicts = evaluate_cautious_staged(list(omegas), self._executor, seeds, self.config,
+                                            order=self.variant_order(), progress=progress)
+        self.last_verdicts = verdicts
+        names = [v.name for v in self.variants]
+        for v in verdicts:
+            if v.failing_variant is not None:
+                self.failures[names.index(v.failing_variant)] += 1
         rewards = np.array([v.reward for v in verdicts])
         cons = np.array([[1.0 if v.safe else 0.0, float(v.constraints[1])] for v in verdicts])
         return rewards, cons
+
+    def variant_order(self) -> list[int]:
+        """Variant indices, most failures first (ties: design order)."""
+        return sorted(range(self.n_variants), key=lambda k: (-self.failures[k], k))
 
     def close(self) -> None:
         self._executor.close()

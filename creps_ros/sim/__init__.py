@@ -22,6 +22,7 @@ _EXPORTS = {
     "Variant": "cautious",
     "evaluate_cautious": "cautious",
     "evaluate_cautious_batch": "cautious",
+    "evaluate_cautious_staged": "cautious",
     "variant_design": "cautious",
     "UnsafeEvent": "detectors",
     "ExactHeightAhead": "height_sources",

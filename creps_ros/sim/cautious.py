@@ -337,6 +337,69 @@ def evaluate_cautious_batch(
     return out
 
 
+def evaluate_cautious_staged(
+    omegas: Sequence[object],
+    executor: object | None = None,
+    seeds: Sequence[int] | None = None,
+    config: SimConfig | None = None,
+    *,
+    order: Sequence[int] | None = None,
+    progress: Progress | None = None,
+    **options: object,
+) -> list[CautiousVerdict]:
+    """Cautious verdicts for learning: the variants run in waves, ``order`` giving the
+    variant (an index into the design) of each wave, every rollout stops at its first
+    unsafe event, and a policy found unsafe is not run in the later waves.
+
+    ``safe`` is the same as :func:`evaluate_cautious_batch` gives (unsafe in one variant
+    is unsafe); a safe policy's verdict is identical to it, an unsafe one's reward and
+    constraints are those of the variants it ran (the worst of fewer, truncated at the
+    event).  Each wave goes to ``executor`` as one batch; which policies a wave holds
+    depends only on the results before it, so the verdicts do not depend on the executor
+    or its workers.  ``order`` defaults to the design order; ``progress(done, total)``
+    counts rollouts against the full number, and jumps when policies drop out."""
+    from creps_ros.sim.executors import SerialExecutor
+
+    seeds = list(range(len(omegas))) if seeds is None else list(seeds)
+    if len(seeds) != len(omegas):
+        raise ValueError("need one seed per policy")
+    options = {**options, "stop_on_unsafe": True}
+    plans = [plan_verdict(w, s, config, **options) for w, s in zip(omegas, seeds, strict=True)]
+    if not plans:
+        return []
+    n_var = len(plans[0].tasks)
+    order = list(range(n_var)) if order is None else [int(k) for k in order]
+    if sorted(order) != list(range(n_var)):
+        raise ValueError(f"order must be a permutation of 0..{n_var - 1}, got {order}")
+    if plans[0].reward_mode == "nominal":
+        nominal = [v.name for v in plans[0].variants].index("nominal")
+        order.remove(nominal)
+        order.insert(0, nominal)  # the nominal reward is needed of every policy
+    ex = executor if executor is not None else SerialExecutor()
+    ran: list[dict[int, RolloutResult]] = [{} for _ in plans]
+    alive = list(range(len(plans)))
+    total, done = len(plans) * n_var, 0
+    w0 = time.perf_counter()
+    for wave, k in enumerate(order):
+        results = ex.map(run_variant, [plans[i].tasks[k] for i in alive])
+        for i, res in zip(alive, results, strict=True):
+            ran[i][k] = res
+        dropped = [i for i in alive if not ran[i][k].safe]
+        alive = [i for i in alive if ran[i][k].safe]
+        done += len(results) + len(dropped) * (n_var - 1 - wave)
+        if progress is not None:
+            progress(done, total)
+        if not alive:
+            break
+    wall = (time.perf_counter() - w0) / len(plans)
+    out = []
+    for p, got in zip(plans, ran, strict=True):
+        ks = sorted(got)
+        out.append(_verdict(tuple(p.variants[k] for k in ks), [got[k] for k in ks], p.config,
+                            p.reward_mode, p.threshold_scale, wall))
+    return out
+
+
 def evaluate_cautious(
     omega: object,
     executor: object | None = None,

@@ -118,6 +118,12 @@ class EpisodeConfig:
     #: angles and commands [rad] over the stall window.
     stall_tilt: float = 0.05
     stall_flipper: float = 0.1
+    #: Standing still: a robot whose pose, flipper angles and commands have not changed by
+    #: more than ``still_distance`` [m] / ``still_angle`` [rad] for ``still_time`` [s] is a
+    #: stall too (a fixed point: the physics gives it no way out); 0 turns this test off.
+    still_time: float = 2.0
+    still_distance: float = 0.002
+    still_angle: float = 0.002
     #: Settled: steadiness window after clearing the obstacle [s].
     settle_time: float = 0.5
     #: Clear: rear flipper tips this far past the obstacle's far end [m].

@@ -381,17 +381,25 @@ class SafeTraversalEpisode:
         # Stall: no progress and nothing moving for stall_time.  "Nothing moving" includes
         # sliding sideways along the face and turning: a robot pinned in x can slide
         # along the pallet face to a gap and then lurch forward (docs/simulator.md).
-        n_stall = max(2, round(ep.stall_time / self.control_dt))
-        if len(tr["time"]) >= n_stall and t >= ep.ramp_time + ep.stall_time:
-            xs = np.asarray(tr["x"][-n_stall:])
-            ys = np.asarray(tr["y"][-n_stall:])
-            yaw = np.unwrap(np.asarray(tr["yaw"][-n_stall:]))
-            if (np.ptp(xs) <= ep.stall_distance and np.ptp(ys) <= ep.stall_distance
-                    and np.ptp(yaw) <= ep.stall_tilt
-                    and self._steady(n_stall, ep.stall_tilt, ep.stall_flipper)):
+        for window, distance, angle, flipper in (
+                (ep.still_time, ep.still_distance, ep.still_angle, ep.still_angle),
+                (ep.stall_time, ep.stall_distance, ep.stall_tilt, ep.stall_flipper)):
+            if window > 0.0 and self._stalled(window, distance, angle, flipper):
                 self._terminated = Termination.STALL
                 return True
         return False
+
+    def _stalled(self, window: float, distance: float, angle: float, flipper: float) -> bool:
+        """No progress and nothing moving over the last ``window`` seconds."""
+        tr = self._traces
+        n = max(2, round(window / self.control_dt))
+        if len(tr["time"]) < n or self._t < self.config.episode.ramp_time + window:
+            return False
+        xs = np.asarray(tr["x"][-n:])
+        ys = np.asarray(tr["y"][-n:])
+        yaw = np.unwrap(np.asarray(tr["yaw"][-n:]))
+        return bool(np.ptp(xs) <= distance and np.ptp(ys) <= distance
+                    and np.ptp(yaw) <= angle and self._steady(n, angle, flipper))
 
     def _steady(self, n: int, tilt_tol: float, flipper_tol: float) -> bool:
         """Pose, flipper angles and commands all within tolerance over the last n steps.

@@ -15,6 +15,8 @@ from creps_ros.sim.cautious import (
     cautious_config,
     draw_variant,
     evaluate_cautious,
+    evaluate_cautious_batch,
+    evaluate_cautious_staged,
     nominal_variant,
     plan_verdict,
     variant_design,
@@ -169,6 +171,40 @@ def test_stop_on_unsafe_leaves_safe_variants_untouched(config) -> None:
         else:
             assert b.terminated == "unsafe" and b.first_unsafe == a.first_unsafe
             assert b.sim_time <= a.sim_time
+
+
+def test_staged_waves_drop_unsafe_policies_and_keep_safe_verdicts(config) -> None:
+    # Short episodes: FLAT is safe in every variant, AGGRESSIVE tips over in some.
+    cfg = config.replace(episode=SHORT)
+    omegas, seeds = [FLAT, AGGRESSIVE], [3, 4]
+    full = evaluate_cautious_batch(omegas, None, seeds, cfg, stop_on_unsafe=True)
+    seen: list[tuple[int, int]] = []
+    order = [7, 6, 5, 4, 3, 2, 1, 0]
+    with make_executor("process", workers=2) as ex:
+        staged = evaluate_cautious_staged(omegas, ex, seeds, cfg, order=order,
+                                          progress=lambda d, t: seen.append((d, t)))
+    serial = evaluate_cautious_staged(omegas, None, seeds, cfg, order=order)
+    # The safe policy ran every variant and its verdict is the full one.
+    assert staged[0].safe and staged[0].same_outcome(full[0])
+    # The unsafe one stopped at the first wave that found it unsafe, in ``order``.
+    unsafe_waves = [k for k in order if not full[1].results[k].safe]
+    assert not full[1].safe and unsafe_waves
+    assert not staged[1].safe
+    ran = order[:order.index(unsafe_waves[0]) + 1]
+    assert [v.name for v in staged[1].variants] == [full[1].variants[k].name
+                                                    for k in sorted(ran)]
+    for v, res in zip(staged[1].variants, staged[1].results, strict=True):
+        k = [w.name for w in full[1].variants].index(v.name)
+        assert res.same_outcome(full[1].results[k])
+    assert staged[1].reward == min(r.reward for r in staged[1].results)
+    # Workers do not change anything, and progress ends at the full count.
+    assert all(a.same_outcome(b) for a, b in zip(serial, staged, strict=True))
+    assert seen[-1] == (16, 16) and len(seen) == len(order)
+
+
+def test_staged_order_must_be_a_permutation(config) -> None:
+    with pytest.raises(ValueError, match="permutation"):
+        evaluate_cautious_staged([FLAT], None, [0], config, order=[0, 0, 1, 2, 3, 4, 5, 6])
 
 
 # ------------------------------------------------------------------ episode hooks

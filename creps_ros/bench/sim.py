@@ -166,7 +166,8 @@ def _breakdown(rows: list[list]) -> None:
     stalls = [r for r in rows if r[1] == "stall"]
     if stalls:
         stops = sorted(r[2] for r in stalls)
-        print(f"stalls: {len(stalls)} of {len(rows)} rollouts, {sum(r[3] for r in stalls) / total_cpu:.0%} of "
+        share = sum(r[3] for r in stalls) / total_cpu
+        print(f"stalls: {len(stalls)} of {len(rows)} rollouts, {share:.0%} of "
               f"the rollout CPU time; stop at {stops[0]:.1f} / "
               f"{statistics.median(stops):.1f} / {stops[-1]:.1f} s (min / median / max)")
 

@@ -21,6 +21,7 @@ that rollout as JSON and as a contact sheet of frames.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
@@ -179,6 +180,23 @@ def _outcome_counts(outcomes: list[dict[str, Any]]) -> dict[str, int]:
     return {k: int(c.get(k, 0)) for k in ("clear", "stall", "unsafe", "full")}
 
 
+def _verdict_outcome(v: Any) -> dict[str, Any]:
+    """A cautious verdict as one sample's outcome: unsafe if any variant was, otherwise how
+    its worst variant ended; the wall time is the CPU time of its variant rollouts."""
+    worst = min(v.results, key=lambda r: r.reward)
+    ev = v.first_unsafe
+    return {
+        "reward": float(v.reward),
+        "constraints": [1.0 if v.safe else 0.0, float(v.constraints[1])],
+        "safe": bool(v.safe),
+        "terminated": worst.terminated,
+        "unsafe_cause": None if ev is None else ev.cause,
+        "failing_variant": v.failing_variant,
+        "variants_run": len(v.results),
+        "wall_time": float(v.rollout_time),
+    }
+
+
 def run_rover(args: argparse.Namespace, cfg: LearningConfig, demo: DemoConfig) -> int:
     """CREPS on the simulated rover: batches in a process pool, curves and final rollout."""
     from creps_ros.cli.common import result_to_dict
@@ -206,7 +224,10 @@ def run_rover(args: argparse.Namespace, cfg: LearningConfig, demo: DemoConfig) -
     min_safety = settings.min_expected[0]
 
     pool = "serial" if executor == "serial" else f"{workers} {executor} workers"
-    print(f"CREPS ({kind} upper-level policy) in the rover simulator, obstacle {obstacle}: "
+    judged = ("each sample judged over every cautious variant (worst case)" if args.cautious
+              else "one nominal rollout per sample")
+    print(f"CREPS ({kind} upper-level policy) in the rover simulator, obstacle {obstacle}, "
+          f"{judged}: "
           f"{n_iterations} iterations x {settings.n_samples} rollouts ({pool}), epsilon "
           f"{settings.epsilon}, min expected (safety, within limits) {settings.min_expected}")
     print(f"initial policy: mean {_fmt_vec(demo.initial_mean)}  "
@@ -218,18 +239,38 @@ def run_rover(args: argparse.Namespace, cfg: LearningConfig, demo: DemoConfig) -
     batches: list[dict[str, Any]] = []
     history: list[dict[str, Any]] = []
 
-    with make_executor(executor, workers if executor != "serial" else None) as ex:
+    with contextlib.ExitStack() as stack:
+        if args.cautious:
+            from creps_ros.safety.evaluator import CautiousEvaluator
+
+            evaluator = stack.enter_context(CautiousEvaluator(
+                obstacle=obstacle, executor=executor,
+                workers=workers if executor != "serial" else None, seed=seed))
+        else:
+            ex = stack.enter_context(
+                make_executor(executor, workers if executor != "serial" else None))
+
         def batch_rollout(omegas: np.ndarray, contexts: np.ndarray | None
                           ) -> tuple[np.ndarray, np.ndarray]:
-            seeds = episode_rng.integers(0, 2**31 - 1, size=len(omegas))
-            tasks = [(om.tolist(), int(s), sim_cfg) for om, s in zip(omegas, seeds, strict=True)]
             t0 = time.perf_counter()
             label = f"iteration {len(batches)}"
-            outcomes = ex.map(rover_task, tasks, progress=_progress_printer(label, len(tasks), t0))
+            report = _progress_printer(label, len(omegas) * (
+                evaluator.n_variants if args.cautious else 1), t0)
+            if args.cautious:
+                with c_stdout_redirected(to_stderr=False):
+                    rewards, cons = evaluator.evaluate_batch(omegas, progress=report)
+                outcomes = [_verdict_outcome(v) for v in evaluator.last_verdicts]
+                seeds = [-1] * len(omegas)
+            else:
+                seeds = episode_rng.integers(0, 2**31 - 1, size=len(omegas))
+                tasks = [(om.tolist(), int(s), sim_cfg)
+                         for om, s in zip(omegas, seeds, strict=True)]
+                outcomes = ex.map(rover_task, tasks, progress=report)
+                rewards = np.array([o["reward"] for o in outcomes])
+                cons = np.array([o["constraints"] for o in outcomes])
             batches.append({"wall_time": time.perf_counter() - t0, "outcomes": outcomes,
                             "omegas": omegas.tolist(), "seeds": [int(s) for s in seeds]})
-            return (np.array([o["reward"] for o in outcomes]),
-                    np.array([o["constraints"] for o in outcomes]))
+            return rewards, cons
 
         def report(rec: IterationRecord) -> None:
             b = batches[-1]
@@ -323,6 +364,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--obstacle", help="rover: override demo.obstacle (a preset name)")
     parser.add_argument("--no-render", action="store_true",
                         help="rover: skip the contact sheet of the final rollout")
+    parser.add_argument("--cautious", action="store_true",
+                        help="rover: judge every sample in the cautious simulator (all "
+                             "variants, the worst case), as the learner's simulation phase "
+                             "does, instead of one nominal rollout")
     args = parser.parse_args(argv)
     for name in ("iterations", "samples", "workers"):
         value = getattr(args, name)

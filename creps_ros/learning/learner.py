@@ -157,10 +157,25 @@ class Learner:
         self._commit(next_candidate=self.next_candidate + 1)
         return cid, omega
 
+    def check_candidate(self, candidate_id: str) -> None:
+        """Raise ValueError unless a real episode of ``candidate_id`` may be recorded: the
+        candidate was drawn from the current policy (this iteration's ``propose``) and has
+        no episode yet. A policy left active from before an update or run twice would
+        otherwise enter an update as if it were a new draw from the current policy."""
+        prefix = f"it{self.iteration}-c"
+        if not candidate_id.startswith(prefix):
+            raise ValueError(f"{candidate_id} was not drawn from the current policy "
+                             f"(iteration {self.iteration}): request a new policy")
+        if any(e.candidate_id == candidate_id for e in self.episodes):
+            raise ValueError(f"{candidate_id} already has an episode (one per candidate): "
+                             f"request a new policy")
+
     def record_episode(self, candidate_id: str, omega: np.ndarray, reward: float,
                        constraints: list[float], source: str = "real",
                        verdict: dict | None = None, extra: dict | None = None
                        ) -> EpisodeRecord:
+        if source == "real":
+            self.check_candidate(candidate_id)
         values = [float(reward), *map(float, constraints), *map(float, omega)]
         if not all(np.isfinite(values)):
             raise ValueError(f"episode values must be finite: reward={reward}, "

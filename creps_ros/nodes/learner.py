@@ -12,7 +12,9 @@ multi-threaded executor):
 * ``~/run_episode`` — drive forward at ``speed`` for ``duration`` on ``cmd_vel``,
   measure the reward from odometry (distance along the start heading /
   (speed x duration)), the safety from reported unsafe events, the within-limits
-  fraction from the controller state, and record the episode;
+  fraction from the controller state, and record the episode; one episode per candidate
+  of the current iteration (a second one, or one of a policy left active from before an
+  update, is refused before the rover moves);
 * ``~/update`` — CREPS on the real episodes since the last update;
 * ``~/learn_in_sim`` — start the simulation phase in the background (progress on
   ``~/progress``); returns at once.
@@ -364,6 +366,11 @@ class LearnerNode(Node):
             active, changes = self._bound()
             if active is None:
                 resp.success, resp.message = False, "no active certified policy"
+                return resp
+            try:
+                self.learner.check_candidate(active.candidate_id)
+            except ValueError as exc:
+                resp.success, resp.message = False, f"episode refused: {exc}"
                 return resp
             if self.reset_client is not None:
                 if not self.reset_client.wait_for_service(timeout_sec=5.0):

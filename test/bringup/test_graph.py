@@ -56,7 +56,12 @@ def test_gated_episodes_update_and_resume(tmp_path):
         assert client.active and client.active[-1]["candidate_id"] == safe[-1].hardware_id
 
         rewards = []
-        for _ in range(2):
+        for k in range(2):
+            if k:  # one episode per candidate: the second needs a new one
+                again = client.call("/learner/run_episode", timeout=60)
+                assert not again.success and "already has an episode" in again.message
+                resp = client.call("/learner/request_policy", timeout=600)
+                assert resp.success, f"{resp.message}\n{logs(tmp_path)}"
             ep = client.call("/learner/run_episode", timeout=300)
             assert ep.success, f"{ep.message}\n{logs(tmp_path)}"
             rewards.append(float(ep.message.split("reward ")[1].split()[0]))

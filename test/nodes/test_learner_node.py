@@ -193,6 +193,25 @@ def test_a_certified_activated_candidate_is_recorded_with_its_exact_omega(learne
     assert ep.candidate_id == cid and ep.omega == omega
 
 
+def test_one_episode_per_candidate_and_none_after_an_update(learner):
+    gate = learner.candidate_pub = FakeGate(learner, safe=lambda omega: True)
+    assert request_policy(learner).success
+    learner._on_odom(odometry(0.0))
+    assert run_episode(learner).success
+    again = run_episode(learner)
+    assert not again.success and "already has an episode" in again.message
+    assert request_policy(learner).success
+    assert run_episode(learner).success
+    assert len(learner.learner.pending_real_episodes()) == 2
+    assert [e.candidate_id for e in learner.learner.episodes] == [c for c, _ in gate.sent]
+    up = learner.update(Trigger.Request(), Trigger.Response())
+    assert up.success, up.message
+    # the candidate still active was drawn from the policy before the update
+    stale = run_episode(learner)
+    assert not stale.success and "not drawn from the current policy" in stale.message
+    assert len(learner.learner.episodes) == 2
+
+
 def test_a_forged_active_policy_never_reaches_the_dataset(learner):
     """Was: {"candidate_id": "it0-c0", "omega": [9]*6} on active_policy became episodes."""
     learner._on_odom(odometry(0.0))
@@ -251,13 +270,16 @@ def test_an_episode_during_which_the_active_policy_changed_is_not_recorded(learn
     episode = Episode(learner)
     learner._on_active(String(data=json.dumps(ACTIVE)))     # reported again: no change
     assert episode.finish().success
-    for reports in ([{"candidate_id": "x", "omega": [9.0] * 6}],
-                    [{"candidate_id": "x", "omega": [9.0] * 6}, ACTIVE]):  # and back
-        learner._on_active(String(data=json.dumps(ACTIVE)))
+    for k, changed in enumerate(([], [True]), start=1):  # changed; changed and back
+        cand = learner.binding.issue(f"it0-c{k}", OMEGA)   # one episode per candidate
+        assert learner.binding.on_certified(cand.candidate_id, cand.omega) is None
+        active = {"candidate_id": cand.candidate_id, "omega": OMEGA}
+        learner._on_active(String(data=json.dumps(active)))
         learner._on_odom(odometry(0.0))
         episode = Episode(learner)
-        for report in reports:
-            learner._on_active(String(data=json.dumps(report)))
+        learner._on_active(String(data=json.dumps({"candidate_id": "x", "omega": [9.0] * 6})))
+        if changed:
+            learner._on_active(String(data=json.dumps(active)))
         resp = episode.finish()
         assert not resp.success and "not recorded" in resp.message
     assert len(learner.learner.episodes) == 1

@@ -69,6 +69,11 @@ terrain:
   step_width: 2.0
   along_length: true              # drive along the pallet's 1200 mm side
   friction: 1.0
+  # A pallet as built (the embedded robot's world, config/real_world.yaml): each part off
+  # by up to `tolerance` (seeded), the deck sagging by up to `warp`; 0 = the drawing.
+  tolerance: 0.0
+  warp: 0.0
+  tolerance_seed: 0
 
 episode:
   speed: 0.3

@@ -5,7 +5,8 @@ sim_rover:
     sim_config: ""
     obstacle: pallet
     seed: 7
-    nominal: false
+    world: real
+    world_config: ""
     real_time_factor: 1.0
     scan_rate: 10.0
     imu_rate: 40.0

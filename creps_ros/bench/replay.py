@@ -51,7 +51,7 @@ SPEED = 0.3            # [m/s] driven by cmd_vel
 DOMAINS = (170, 232)
 
 SIM_ROVER = NodeSpec("sim_rover", "creps_ros.nodes.sim_rover", "sim_rover.yaml",
-                     {"nominal": True, "real_time_factor": 1.0})
+                     {"world": "nominal", "real_time_factor": 1.0})
 CONTROLLER = NodeSpec("flipper_controller", "creps_ros.nodes.flipper_controller",
                       "flipper_controller.yaml",
                       {"imu_timeout": 1.0, "points_timeout": 5.0}, needs_key=True)

@@ -28,9 +28,13 @@ class ParamSpec:
     min: float | None = None
     max: float | None = None
     read_only: bool = False
+    #: the only values a string parameter may take (None: any)
+    choices: tuple[str, ...] | None = None
 
     def check(self, value: Any) -> str | None:
         """Why ``value`` is not acceptable, or None."""
+        if self.choices is not None and value not in self.choices:
+            return f"{self.name} must be one of {list(self.choices)}, got {value!r}"
         if isinstance(self.default, bool) != isinstance(value, bool):
             return f"{self.name} must be a bool" if isinstance(self.default, bool) else (
                 f"{self.name} must not be a bool")
@@ -48,6 +52,8 @@ class ParamSpec:
 
     def descriptor(self) -> ParameterDescriptor:
         d = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        if self.choices is not None:
+            d.additional_constraints = f"one of {', '.join(self.choices)}"
         if isinstance(self.default, float) and (self.min is not None or self.max is not None):
             d.floating_point_range = [FloatingPointRange(
                 from_value=float(self.min if self.min is not None else -1e300),

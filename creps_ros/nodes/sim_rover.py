@@ -12,9 +12,11 @@ Follows ``cmd_vel`` (linear.x; turning is not modelled: tracks share one speed; 
 warning when a command is changed. The robot itself is :class:`creps_ros.sim.robot.SimulatedRobot`.
 ``~/reset`` (std_srvs/Trigger) puts the robot back in front of the obstacle.
 
-Its physical parameters (friction, mass, centre of mass, actuation delay) are a
-seeded draw from the simulator's uncertainty ranges, not the gate's nominal model,
-so there is a reality gap to cross, as on the real robot.
+What the robot is (``world``): by default the stated real world of
+config/real_world.yaml, outside the gate's model family (physics rate, a pallet as
+built, laser range noise, its own physical parameters), so there is a reality gap to
+cross, as on the real robot; ``draw`` is a seeded draw inside the gate's ranges,
+``nominal`` the gate's nominal model.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from std_srvs.srv import Trigger
 from creps_ros.nodes.conversions import points_to_cloud
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
+from creps_ros.sim.real_world import WORLDS
 from creps_ros.sim.robot import SimulatedRobot
 
 JOINTS = ["front_left_flipper_j", "front_right_flipper_j", "rear_left_flipper_j",
@@ -48,8 +51,11 @@ PARAMS = [
     ParamSpec("obstacle", "pallet", "obstacle preset in front of the robot", read_only=True),
     ParamSpec("seed", 7, "seed of the physical-parameter draw and start poses", 0, 2**31 - 1,
               read_only=True),
-    ParamSpec("nominal", False, "use the nominal model instead of a draw (no reality gap)",
-              read_only=True),
+    ParamSpec("world", "real", "what the robot is: real (config/real_world.yaml, outside "
+              "the gate's model family), draw (inside the gate's ranges), nominal (the "
+              "gate's nominal model: no reality gap)", read_only=True, choices=WORLDS),
+    ParamSpec("world_config", "", "real-world YAML (empty: the package's "
+              "config/real_world.yaml)", read_only=True),
     ParamSpec("real_time_factor", 1.0, "simulated seconds per wall second", 0.05, 20.0,
               read_only=True),
     ParamSpec("scan_rate", 10.0, "laser scans per simulated second", 0.5, 50.0),
@@ -79,7 +85,8 @@ class SimRover(Node):
         p = self.p = declare(self, PARAMS)
         self.robot = SimulatedRobot(
             obstacle=p["obstacle"], sim_config=p["sim_config"] or None, seed=p["seed"],
-            nominal=p["nominal"], command_timeout=p["command_timeout"],
+            world=p["world"], world_config=p["world_config"] or None,
+            command_timeout=p["command_timeout"],
             max_accel=p["max_accel"], max_speed=p["max_speed"])
         self.front_mask = np.array(["front" in j for j in p["joint_names"]])
         self._last_scan = self._last_imu = -1e9
@@ -95,12 +102,8 @@ class SimRover(Node):
                                  self.flipper_callback, 10)
         self.create_service(Trigger, "~/reset", self.reset_callback)
         self.create_timer(self.robot.control_dt / p["real_time_factor"], self.step_callback)
-        v = self.robot.variant
-        drawn = ("nominal model" if v is None else
-                 f"friction {v.terrain_friction:.2f}, mass x{v.mass_scale:.2f}, COM "
-                 f"({v.com_x:+.3f}, {v.com_z:+.3f}) m, delay {v.actuation_delay * 1e3:.0f} ms")
         self.get_logger().info(
-            f"sim rover up on '{p['obstacle']}' ({drawn}); control step "
+            f"sim rover up on '{p['obstacle']}' ({self.robot.description}); control step "
             f"{self.robot.control_dt * 1e3:.0f} ms at x{p['real_time_factor']:g} real time")
 
     # ------------------------------------------------------------- callbacks

@@ -93,6 +93,13 @@ class TerrainConfig:
     #: Travel along the pallet's 1200 mm length (True) or across its 800 mm width.
     along_length: bool = True
     friction: float = 1.0
+    #: A pallet as built, not as drawn: every part's thickness, width and position off by
+    #: up to this much (uniform +-, drawn from ``tolerance_seed``) [m]; 0 = exact.
+    tolerance: float = 0.0
+    #: Warped deck: the top boards sag towards the middle of the pallet's width by up to
+    #: this much, each board also tilted along its length by the same order [m].
+    warp: float = 0.0
+    tolerance_seed: int = 0
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from creps_ros.sim.episode import SafeTraversalEpisode
 from creps_ros.sim.height_sources import MountedLaser
 from creps_ros.sim.laser import LaserConfig
 from creps_ros.sim.obstacles import obstacle_config
+from creps_ros.sim.real_world import WORLDS, load_real_world, real_world_config
 
 __all__ = ["ImuReading", "SimulatedRobot"]
 
@@ -42,15 +43,31 @@ class SimulatedRobot:
     """The embedded robot (see the module docstring)."""
 
     def __init__(self, *, obstacle: str = "pallet", sim_config: str | None = None,
-                 seed: int = 7, nominal: bool = False, command_timeout: float = 0.5,
-                 max_accel: float = 1.0, max_speed: float = 1.0) -> None:
+                 seed: int = 7, world: str = "real", world_config: str | None = None,
+                 command_timeout: float = 0.5, max_accel: float = 1.0,
+                 max_speed: float = 1.0) -> None:
         base = obstacle_config(obstacle, load_config(sim_config))
         rng = np.random.default_rng(seed)
-        if nominal:
+        if world not in WORLDS:
+            raise ValueError(f"unknown world {world!r}; choose one of {WORLDS}")
+        #: what this robot is, in words (for the node's log and the docs)
+        self.world = world
+        if world == "nominal":
             cfg, self.variant = base, None
-        else:
+            self.description = "the gate's nominal model (no reality gap)"
+        elif world == "draw":
             self.variant = draw_variant(base, rng, name="sim_rover")
             cfg = self.variant.apply(base)
+            v = self.variant
+            self.description = (
+                f"a draw inside the gate's ranges: friction {v.terrain_friction:.2f}, mass "
+                f"x{v.mass_scale:.2f}, COM ({v.com_x:+.3f}, {v.com_z:+.3f}) m, delay "
+                f"{v.actuation_delay * 1e3:.0f} ms")
+        else:
+            real = load_real_world(world_config)
+            self.variant = real.model
+            cfg = real_world_config(base, real, seed)
+            self.description = real.describe()
         # driven by commands, not by the episode's constant speed, and never ending by
         # itself; sensor noise belongs to the sensors, not to the episode
         cfg = cfg.replace(episode={"duration": 1e9, "early_termination": False,

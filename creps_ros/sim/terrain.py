@@ -71,6 +71,37 @@ def pallet_boxes(along_length: bool = True, z0: float = 0.0) -> list[Box]:
     return boxes
 
 
+def as_built(boxes: list[Box], tolerance: float, warp: float,
+             rng: np.random.Generator) -> list[Box]:
+    """The pallet of ``pallet_boxes`` as a real one is: every part's size and position off
+    by up to ``tolerance`` (uniform), and the deck boards (the parts whose top is the
+    pallet's) sagging towards the middle of the width by up to ``warp``, each also tilted
+    along its length by up to ``warp`` over its run (a box cannot bend: a tilted box is
+    modelled as a yawless box whose height follows the sag at its centre, plus one end
+    raised by splitting it in two halves)."""
+    if tolerance < 0.0 or warp < 0.0:
+        raise ValueError(f"tolerance and warp must be >= 0, got {tolerance}, {warp}")
+    top = max(b.top for b in boxes)
+    half_w = max(abs(b.center[1]) + b.half[1] for b in boxes)
+    out = []
+    for b in boxes:
+        d = rng.uniform(-tolerance, tolerance, size=6)
+        cx, cy, cz = b.center[0] + d[0], b.center[1] + d[1], b.center[2]
+        hx, hy, hz = (max(0.002, b.half[0] + d[3] / 2), max(0.002, b.half[1] + d[4] / 2),
+                      max(0.002, b.half[2] + d[5] / 2))
+        if abs(b.top - top) > 1e-9:  # under the deck: thickness moves the top, not the base
+            out.append(Box((cx, cy, cz + (hz - b.half[2])), (hx, hy, hz), b.yaw))
+            continue
+        sag = warp * (1.0 - (cy / half_w) ** 2)  # 0 at the edges, warp in the middle
+        tilt = rng.uniform(-warp, warp)          # one end of the board higher
+        base_z = b.center[2] - b.half[2]
+        for k in (-1, 1):                        # two halves along the board's run
+            z_top = top + d[2] - sag + tilt * k / 2
+            h = max(0.002, (z_top - base_z) / 2)
+            out.append(Box((cx + k * hx / 2, cy, base_z + h), (hx / 2, hy, h), b.yaw))
+    return out
+
+
 def _place(boxes: list[Box], dx: float, yaw: float, pivot_x: float) -> list[Box]:
     """Translate by ``dx`` along x, then yaw by ``yaw`` about (pivot_x, 0)."""
     c, s = math.cos(yaw), math.sin(yaw)
@@ -111,6 +142,9 @@ class Terrain:
             boxes = pallet_boxes(cfg.along_length)
             if cfg.kind == "double_pallet":
                 boxes += pallet_boxes(cfg.along_length, z0=PALLET_HEIGHT)
+            if cfg.tolerance > 0.0 or cfg.warp > 0.0:
+                boxes = as_built(boxes, cfg.tolerance, cfg.warp,
+                                 np.random.default_rng(cfg.tolerance_seed))
         elif cfg.kind == "step":
             boxes = [Box((0.0, 0.0, cfg.step_height / 2),
                          (cfg.step_length / 2, cfg.step_width / 2, cfg.step_height / 2))]

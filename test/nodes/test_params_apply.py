@@ -86,3 +86,12 @@ def test_the_learner_reads_its_live_parameters_where_it_uses_them(tmp_path):
     finally:
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_a_string_parameter_with_choices_refuses_others() -> None:
+    from creps_ros.nodes.params import ParamSpec
+
+    spec = ParamSpec("world", "real", "what the robot is", choices=("real", "draw"))
+    assert spec.check("draw") is None
+    assert "must be one of ['real', 'draw']" in spec.check("moon")
+    assert spec.descriptor().additional_constraints == "one of real, draw"

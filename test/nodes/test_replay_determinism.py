@@ -89,7 +89,7 @@ def test_replayed_inputs_give_the_same_commands(tmp_path):
     # ---- live run: sim_rover drives over the pallet, the controller acts, all recorded
     dom = next_domain_id()
     rover = NodeProcess("creps_ros.nodes.sim_rover", dom, tmp_path, [
-        "--params-file", str(REPO / "config/sim_rover.yaml"), "-p", "nominal:=true",
+        "--params-file", str(REPO / "config/sim_rover.yaml"), "-p", "world:=nominal",
         "-p", "real_time_factor:=1.0"])
     live = controller(dom, tmp_path, key, "live")
     bag1 = tmp_path / "live_bag"

@@ -12,7 +12,7 @@ from creps_ros.sim.robot import SimulatedRobot
 
 @pytest.fixture(scope="module")
 def robot():
-    r = SimulatedRobot(nominal=True, max_speed=0.5, max_accel=1.0)
+    r = SimulatedRobot(world="nominal", max_speed=0.5, max_accel=1.0)
     yield r
     r.close()
 

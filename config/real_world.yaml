@@ -1,0 +1,27 @@
+# The embedded "real" robot of sim_rover (parameter world: real, the default).  It differs
+# from the cautious simulator's model family in ways the gate's variants do not span, as a
+# real robot differs from any simulator (docs/simulator.md, "The embedded robot"):
+#  * perception: the flipper controller's octomap from the simulated laser with range
+#    noise (the gate uses the exact terrain height);
+#  * physics fidelity: twice the physics rate and more solver iterations;
+#  * the pallet as built: boards and blocks off by up to 4 mm (seeded by sim_rover's seed),
+#    the deck sagging by up to 4 mm towards the middle and each deck board stepped by up to
+#    4 mm along its run;
+#  * a stated parameter set (not a corner of the gate's ranges): a little less grip, a
+#    heavier payload carried low and to the rear, a slow flipper driver.
+physics:
+  rate_hz: 480.0
+  solver_iterations: 30
+terrain:
+  tolerance: 0.004
+  warp: 0.004
+perception:
+  laser_range_noise: 0.01
+model:
+  terrain_friction: 0.93
+  mass_scale: 1.15
+  com_x: -0.01
+  com_z: -0.005
+  pitch_noise: 0.0
+  height_noise: 0.0
+  actuation_delay: 0.06

@@ -19,6 +19,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config/policies", glob("config/policies/*.json")),
         (f"share/{PACKAGE}/launch_scripts", glob("launch_scripts/*")),
     ],
     install_requires=["setuptools"],

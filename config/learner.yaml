@@ -7,6 +7,7 @@ learner:
     policy_kind: gaussian
     initial_mean: [0.0, 2.0, 0.3, 0.0, 0.0, 0.0]
     initial_std: [0.5, 1.0, 0.2, 0.5, 1.0, 0.2]
+    initial_policy: ""    # a policy file, e.g. policies/pallet_sim.json (converged in simulation)
     learning_config: ""   # CREPS settings: config/creps.yaml unless a file is named here
     seed: 1
     max_tries: 10

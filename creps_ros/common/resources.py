@@ -33,3 +33,15 @@ def config_path(name: str) -> Path:
     if not path.is_file():
         raise FileNotFoundError(f"config file not found: {path}")
     return path
+
+
+def resolve_path(name: str) -> Path:
+    """``name`` as given if that file exists, else ``config/<name>`` of the package (so
+    ``policies/pallet_sim.json`` names the shipped policy); raises FileNotFoundError."""
+    path = Path(name).expanduser()
+    if path.is_file():
+        return path
+    try:
+        return config_path(name)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no file {path} (nor config/{name} in the package)") from None

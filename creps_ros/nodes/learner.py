@@ -68,9 +68,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from creps_ros.common.resources import config_path
+from creps_ros.common.resources import config_path, resolve_path
 from creps_ros.common.wire import InputError
-from creps_ros.core.policies import initial_policy
+from creps_ros.core.policies import initial_policy, load_policy
 from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.config import ConfigError, load_learning_config
 from creps_ros.learning.inputs import ActivePolicy, parse_active_policy, parse_unsafe_event
@@ -99,6 +99,10 @@ PARAMS = [
     ParamSpec("initial_mean", [0.0, 2.0, 0.3, 0.0, 0.0, 0.0], "initial policy mean (omega)",
               read_only=True),
     ParamSpec("initial_std", [0.5, 1.0, 0.2, 0.5, 1.0, 0.2], "initial policy std per omega",
+              read_only=True),
+    ParamSpec("initial_policy", "", "start from this upper-level policy file (a path, or "
+              "relative to the package's config/, e.g. policies/pallet_sim.json, converged "
+              "in the cautious simulator; new state only; empty: policy_kind, initial_mean, initial_std)",
               read_only=True),
     ParamSpec("learning_config", "", "YAML with the CREPS settings in its 'creps:' section "
               "(epsilon, bounds, constraint priority, policy-KL limit; empty: the package's "
@@ -163,7 +167,10 @@ class LearnerNode(Node):
         self._cert_verifier = CertificateVerifier(self._key)
         cfg = load_learning_config(p["learning_config"] or config_path("creps.yaml"))
         settings = dataclasses.replace(cfg.settings, n_samples=p["sim_samples"])
-        initial = initial_policy(p["policy_kind"], p["initial_mean"], p["initial_std"])
+        if p["initial_policy"]:
+            initial = load_policy(resolve_path(p["initial_policy"]))
+        else:
+            initial = initial_policy(p["policy_kind"], p["initial_mean"], p["initial_std"])
         self.learner = Learner(LearnerStore(Path(p["state_dir"])), settings, initial,
                                p["seed"])
         self._lock = threading.Lock()  # one long service at a time
@@ -490,7 +497,8 @@ class LearnerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(LearnerNode, "learner", args,
-                    (ValueError, StateError, ConfigError, KeyFileError), threads=4)
+                    (ValueError, StateError, ConfigError, KeyFileError, FileNotFoundError),
+                    threads=4)
 
 
 if __name__ == "__main__":

@@ -102,7 +102,8 @@ PARAMS = [
               read_only=True),
     ParamSpec("initial_policy", "", "start from this upper-level policy file (a path, or "
               "relative to the package's config/, e.g. policies/pallet_sim.json, converged "
-              "in the cautious simulator; new state only; empty: policy_kind, initial_mean, initial_std)",
+              "in the cautious simulator; new state only; empty: policy_kind, initial_mean, "
+              "initial_std)",
               read_only=True),
     ParamSpec("learning_config", "", "YAML with the CREPS settings in its 'creps:' section "
               "(epsilon, bounds, constraint priority, policy-KL limit; empty: the package's "

@@ -1,34 +1,48 @@
-"""``make demo``: the whole ROS 2 graph on the simulated rover, recorded to a bag.
+"""``make demo``: the paper's real phase (Table I) on the embedded robot, recorded to a bag.
 
-Starts sim_rover (sim time), flipper_controller, safety_gate and learner as real
-processes on their own ROS domain, plus bag_record on every topic, then drives
-the learner's services as an operator would:
+Starts sim_rover (the stated real world of config/real_world.yaml: outside the gate's
+model family), flipper_controller, safety_gate and learner as real processes on their own
+ROS domain, plus bag_record on every topic. The learner starts from the policy converged
+in the cautious simulator (``config/policies/pallet_sim.json``; ``--sim-phase`` learns one
+in the graph first instead). Then, as an operator would:
 
-1. ``~/learn_in_sim`` — a short simulation phase of CREPS in the cautious simulator;
-2. a few times ``~/request_policy`` (sample, gate — resample while unsafe — activate)
-   then ``~/run_episode`` (drive over the pallet on sim_rover, measure);
-3. ``~/update`` — one CREPS update on those real (here: sim_rover) episodes.
-
-Prints what happened at each step, writes the simulation-phase learning curves,
-and tells where the bag is and how to inspect it.
+1. batch 0: ``~/request_policy`` (sample, gate, resample while unsafe, activate) and
+   ``~/run_episode`` (30 s over the pallet on sim_rover) until ``--episodes`` certified
+   candidates have run: the simulator's policy on the robot;
+2. ``~/update`` on those real episodes only; a new batch from the new policy; ``--iterations``
+   times;
+3. Table I: one row per batch (kind, converged, mean reward +- std, episodes), the
+   candidates sampled / rejected by the gate / executed, unsafe executions on the robot,
+   and the audit: how many executed episodes carried a certificate that verifies, counted
+   from the bag. Written to ``table1.md`` and ``table1.json``, with ``learning_curve.png``
+   and before/after contact sheets of the starting and final policy means on the robot.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 
 from creps_ros.bringup.client import GraphClient
 from creps_ros.bringup.graph import graph
 from creps_ros.bringup.runner import GraphProcesses, prepare_key
-from creps_ros.common.resources import share_directory
-from creps_ros.learning.plots import plot_learning_curves
+from creps_ros.common.resources import resolve_path, share_directory
+
+#: A batch's update counts as converged when it moves the policy mean by less than this
+#: many of the policy's standard deviations in every parameter.
+CONVERGED_STEP = 0.5
 
 
 def _stop_recorder(recorder: subprocess.Popen | None) -> None:
@@ -41,51 +55,80 @@ def _stop_recorder(recorder: subprocess.Popen | None) -> None:
         recorder.kill()
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="creps_ros demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/demo"))
-    ap.add_argument("--sim-iterations", type=int, default=3)
-    ap.add_argument("--sim-samples", type=int, default=10)
-    ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--initial-policy", default="policies/pallet_sim.json",
+                    help="starting policy file (a path or relative to the package's config/)")
+    ap.add_argument("--iterations", type=int, default=2, help="real-phase CREPS updates")
+    ap.add_argument("--episodes", type=int, default=10,
+                    help="certified episodes per batch (the paper: 10)")
+    ap.add_argument("--max-candidates", type=int, default=60,
+                    help="give up a batch after this many candidates")
+    ap.add_argument("--sim-phase", action="store_true",
+                    help="learn the starting policy in the graph first (learn_in_sim from "
+                         "the learner's initial_mean / initial_std) instead of the file")
+    ap.add_argument("--sim-iterations", type=int, default=10)
+    ap.add_argument("--sim-samples", type=int, default=150)
     ap.add_argument("--episode-duration", type=float, default=30.0,
                     help="sim seconds per episode (the paper: 30)")
     ap.add_argument("--real-time-factor", type=float, default=3.0)
+    ap.add_argument("--world", choices=("real", "draw", "nominal"), default="real",
+                    help="what sim_rover is (config/real_world.yaml by default)")
+    ap.add_argument("--seed", type=int, default=7, help="sim_rover's seed (its pallet, starts)")
+    ap.add_argument("--learner-seed", type=int, default=1)
     ap.add_argument("--domain-id", type=int, default=77)
     ap.add_argument("--no-bag", action="store_true")
-    args = ap.parse_args(argv)
+    ap.add_argument("--no-render", action="store_true", help="skip the contact sheets")
+    return ap
 
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    for name in ("iterations", "episodes", "max_candidates"):
+        if getattr(args, name) < (0 if name == "iterations" else 1):
+            _parser().error(f"--{name.replace('_', '-')} is too small")
     out = args.out.resolve()
     state = out / "learner_state"
     if state.exists():  # a demo starts from scratch; real runs resume (state_dir)
-        import shutil
-
         shutil.rmtree(state)
     out.mkdir(parents=True, exist_ok=True)
+    t_start = time.monotonic()
+    start_policy = None
+    if not args.sim_phase:
+        from creps_ros.core.policies import load_policy
+
+        policy_file = resolve_path(args.initial_policy)
+        start_policy = load_policy(policy_file)
+        print(f"starting policy: {policy_file}\n  mean {_fmt(start_policy.mean())}"
+              + _std_text(start_policy))
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    learner = {"state_dir": str(state), "duration": args.episode_duration,
+               "sim_iterations": args.sim_iterations, "sim_samples": args.sim_samples,
+               "seed": args.learner_seed, "min_update_episodes": 2}
+    if start_policy is not None:
+        learner["initial_policy"] = str(policy_file)
+    else:  # start near flat flippers (they stall): the simulation phase has work to do
+        learner.update(initial_mean="[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+                       initial_std="[1.0, 1.0, 0.5, 1.0, 1.0, 0.5]")
     extra = {
         # 5 scans per simulated second: enough for the map at 0.3 m/s, and the octomap
         # updates are the controller's main cost when the simulator runs faster than real time
-        "sim_rover": {"real_time_factor": args.real_time_factor, "scan_rate": 5.0},
+        "sim_rover": {"real_time_factor": args.real_time_factor, "scan_rate": 5.0,
+                      "world": args.world, "seed": args.seed},
         "flipper_controller": {"nonce_file": str(out / "controller_nonces.json")},
-        "learner": {"state_dir": str(state), "duration": args.episode_duration,
-                    "sim_iterations": args.sim_iterations, "sim_samples": args.sim_samples,
-                    # start near flat flippers (they stall): learning has something to do
-                    "initial_mean": "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
-                    "initial_std": "[1.0, 1.0, 0.5, 1.0, 1.0, 0.5]"},
+        "learner": learner,
     }
-    t_start = time.monotonic()
     print(f"starting the demo graph on ROS domain {args.domain_id}: "
           f"{', '.join(s.name for s in graph('demo'))}; logs in {out / 'logs'}")
-    procs = GraphProcesses(graph("demo"), share_directory() / "config",
-                           prepare_key(None, out), extra, env=env, log_dir=out / "logs",
-                           echo=False)
+    key_file = prepare_key(None, out)
+    procs = GraphProcesses(graph("demo"), share_directory() / "config", key_file, extra,
+                           env=env, log_dir=out / "logs", echo=False)
     bag_dir = out / "bag"
     recorder = None
     if not args.no_bag:
         if bag_dir.exists():
-            import shutil
-
             shutil.rmtree(bag_dir)
         recorder = subprocess.Popen(
             [sys.executable, "-m", "creps_ros.nodes.bag_record", "-o", str(bag_dir), "--all",
@@ -93,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             env=env, stdout=open(out / "logs" / "bag_record.log", "w"),
             stderr=subprocess.STDOUT)
     client = GraphClient(args.domain_id, "demo_operator")
+    batches: list[dict[str, Any]] = []
     code = 0
     try:
         missing = client.wait_for_services(
@@ -102,58 +146,26 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: services did not come up: {missing}; see {out / 'logs'}")
             return 1
         client.spin(2.0)
-
-        # 1. simulation phase
-        print(f"\n[1] learn_in_sim: {args.sim_iterations} CREPS iterations x "
-              f"{args.sim_samples} samples, each judged over all cautious variants")
-        resp = client.call("/learner/learn_in_sim", timeout=30)
-        print(f"    {resp.message}")
-        seen = 0
-        last_report = 0.0
-        while True:
-            client.spin(1.0)
-            for p in client.progress[seen:]:
-                if p.get("finished_iteration"):
-                    print(f"    iteration {p['iteration']}: batch mean reward "
-                          f"{p['mean_reward']:.3f}, safety {p['mean_constraints'][0]:.2f}; "
-                          f"update {p['status']}, KL {p['kl']:.3f}")
-                elif "done" in p and time.monotonic() - last_report > 15:
-                    last_report = time.monotonic()
-                    print(f"    ... {p['done']}/{p['total']} variant rollouts")
-            seen = len(client.progress)
-            if any(p.get("finished") or p.get("failed") for p in client.progress):
-                break
-            if procs.dead():
-                print(f"error: node exited: {procs.dead()}")
-                return 1
-        failed = [p for p in client.progress if p.get("failed")]
-        if failed:
-            print(f"error: simulation phase failed: {failed[-1]['failed']}")
+        world = _world_line(out / "logs" / "sim_rover.log")
+        if world:
+            print(f"the robot: {world}")
+        if args.sim_phase and not _sim_phase(client, procs, args):
             return 1
-
-        # 2-3. for each episode: a new sample, gated and activated, then driven (as in the
-        # paper's real phase: every episode runs a different certified sample)
-        print(f"\n[2] {args.episodes} x (request_policy: sample, gate, activate; then "
-              f"run_episode: {args.episode_duration:g} s at 0.3 m/s on sim_rover)")
-        shown = 0
-        for _ in range(args.episodes):
-            resp = client.call("/learner/request_policy", timeout=900)
-            for v in client.verdicts[shown:]:
-                print(f"    gate: {v.hardware_id}: {v.message}")
-            shown = len(client.verdicts)
-            print(f"    -> {resp.message}")
-            if not resp.success:
+        for k in range(args.iterations + 1):
+            kind = "sim" if k == 0 else "real"
+            print(f"\n[batch {k}] {args.episodes} certified episodes of the "
+                  f"{'simulator' if k == 0 else f'update {k}'} policy on sim_rover "
+                  f"({args.episode_duration:g} s each at 0.3 m/s)")
+            batch = _run_batch(client, procs, args, k, kind)
+            batches.append(batch)
+            if batch["error"]:
+                print(f"error: {batch['error']}")
                 return 1
-            ep = client.call("/learner/run_episode", timeout=600)
-            print(f"    {ep.message}")
-            if not ep.success:
-                return 1
-
-        # 4. update on those episodes only
-        print("\n[3] update: CREPS on the episodes just run (never the simulated ones)")
-        up = client.call("/learner/update", timeout=120)
-        print(f"    {up.message}")
-        code = 0 if up.success else 1
+            if k < args.iterations:
+                up = client.call("/learner/update", timeout=120)
+                print(f"  update: {up.message}")
+                if not up.success:
+                    return 1
     except KeyboardInterrupt:
         print("\ninterrupted: stopping the graph")
         code = 130
@@ -164,24 +176,274 @@ def main(argv: list[str] | None = None) -> int:
                 step()
             except BaseException as exc:  # cleanup must go on
                 print(f"(cleanup: {exc!r})")
-    updates = []
-    upath = state / "updates.jsonl"
-    if upath.exists():
-        updates = [json.loads(x) for x in upath.read_text().splitlines() if x.strip()]
-    sim = [u for u in updates if u.get("kind") == "sim"]
-    if sim:
-        plot_learning_curves(sim, 0.8, out / "learning_curve.png",
-                             title="Simulation phase (cautious verdicts)")
-    print(f"\ndone in {time.monotonic() - t_start:.0f} s. Learner state: {state}")
-    print(f"simulation-phase learning curves: {out / 'learning_curve.png'}")
+    if not batches:
+        return code or 1
+    report = _report(args, out, state, batches, start_policy, key_file, bag_dir,
+                     time.monotonic() - t_start)
+    print("\n" + report["markdown"])
+    print(f"done in {time.monotonic() - t_start:.0f} s. Written to {out}: table1.md, "
+          f"table1.json, learning_curve.png"
+          + ("" if args.no_render else ", start_policy.png, final_policy.png"))
     if recorder is not None:
         print(f"bag of the whole run: {bag_dir}\n"
               f"  inspect:  .venv/bin/python -m creps_ros.cli.bag_tool info {bag_dir}\n"
               f"  episodes: .venv/bin/python -m creps_ros.cli.bag_tool episodes {bag_dir} "
-              f"--out episodes.jsonl\n"
-              f"  replay:   .venv/bin/python -m creps_ros.nodes.bag_replay {bag_dir} --clock\n"
-              f"  (on a ROS install: ros2 bag info {bag_dir}; open the .mcap in Foxglove)")
+              f"--out episodes.jsonl --key {key_file}\n"
+              f"  replay:   .venv/bin/python -m creps_ros.nodes.bag_replay {bag_dir} --clock")
     return code
+
+
+# ---------------------------------------------------------------------- steps
+
+
+def _sim_phase(client: GraphClient, procs: GraphProcesses, args: argparse.Namespace) -> bool:
+    print(f"\n[sim] learn_in_sim: {args.sim_iterations} CREPS iterations x "
+          f"{args.sim_samples} samples, each judged in the cautious simulator")
+    print(f"  {client.call('/learner/learn_in_sim', timeout=30).message}")
+    seen, last_report = 0, 0.0
+    while True:
+        client.spin(1.0)
+        for p in client.progress[seen:]:
+            if p.get("finished_iteration"):
+                print(f"  iteration {p['iteration']}: batch mean reward {p['mean_reward']:.3f}, "
+                      f"safety {p['mean_constraints'][0]:.2f}; update {p['status']}")
+            elif "done" in p and time.monotonic() - last_report > 15:
+                last_report = time.monotonic()
+                print(f"  ... {p['done']}/{p['total']} variant rollouts")
+        seen = len(client.progress)
+        if any(p.get("finished") or p.get("failed") for p in client.progress):
+            break
+        if procs.dead():
+            print(f"error: node exited: {procs.dead()}")
+            return False
+    failed = [p for p in client.progress if p.get("failed")]
+    if failed:
+        print(f"error: simulation phase failed: {failed[-1]['failed']}")
+        return False
+    return True
+
+
+def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namespace,
+               index: int, kind: str) -> dict[str, Any]:
+    """Certified episodes until ``args.episodes`` have run (unsafe candidates resampled,
+    aborted episodes counted and replaced)."""
+    batch: dict[str, Any] = {"iteration": index, "kind": kind, "rewards": [], "safe": [],
+                             "within": [], "sampled": 0, "rejected": 0, "aborted": 0,
+                             "unsafe_events": 0, "error": None}
+    while len(batch["rewards"]) < args.episodes:
+        if batch["sampled"] >= args.max_candidates:
+            batch["error"] = f"batch {index}: {args.max_candidates} candidates sampled, " \
+                             f"only {len(batch['rewards'])} certified episodes"
+            return batch
+        n_verdicts = len(client.verdicts)
+        resp = client.call("/learner/request_policy", timeout=900)
+        verdicts = client.verdicts[n_verdicts:]
+        client.spin(0.2)
+        verdicts = client.verdicts[n_verdicts:]
+        batch["sampled"] += max(len(verdicts), 1 if resp.success else 0)
+        batch["rejected"] += sum(1 for v in verdicts if v.level != DiagnosticStatus.OK)
+        if not resp.success:
+            if "no safe candidate" in resp.message:
+                continue
+            batch["error"] = f"request_policy failed: {resp.message}"
+            return batch
+        ep = client.call("/learner/run_episode", timeout=900)
+        if not ep.success:
+            batch["aborted"] += 1
+            print(f"  aborted (not used): {ep.message}")
+            if procs.dead():
+                batch["error"] = f"node exited: {procs.dead()}"
+                return batch
+            continue
+        rec = _episode_record(client, ep.message)
+        batch["rewards"].append(rec["reward"])
+        batch["safe"].append(rec["constraints"][0])
+        batch["within"].append(rec["constraints"][1])
+        batch["unsafe_events"] += int(rec["extra"].get("n_events", 0))
+        print(f"  {len(batch['rewards']):2d}/{args.episodes}: {rec['candidate_id'][:12]} "
+              f"reward {rec['reward']:.3f}, {'safe' if rec['constraints'][0] else 'UNSAFE'}"
+              f" (candidates so far {batch['sampled']}, rejected {batch['rejected']})")
+    return batch
+
+
+def _episode_record(client: GraphClient, message: str) -> dict[str, Any]:
+    """The learner's record of the episode just run (its ``~/episodes`` message)."""
+    eid = int(message.split("episode ")[1].split(":")[0])
+    for _ in range(50):
+        for rec in reversed(client.episodes):
+            if rec["episode_id"] == eid:
+                return rec
+        client.spin(0.1)
+    raise RuntimeError(f"episode {eid} was recorded but not published on ~/episodes")
+
+
+def _world_line(log: Path) -> str | None:
+    try:
+        for line in log.read_text().splitlines():
+            if "sim rover up" in line:
+                return line.split("sim rover up ", 1)[1]
+    except OSError:
+        return None
+    return None
+
+
+# ---------------------------------------------------------------------- report
+
+
+def _fmt(v: Any) -> str:
+    return "[" + " ".join(f"{x:+.2f}" for x in np.asarray(v, dtype=float)) + "]"
+
+
+def _std_text(policy: Any) -> str:
+    cov = getattr(policy, "cov", None)
+    return "" if cov is None else f"  std {_fmt(np.sqrt(np.diag(cov)))}"
+
+
+def _converged(update: dict[str, Any] | None) -> bool | None:
+    """Did the update on a batch move the mean by < CONVERGED_STEP std in every parameter?"""
+    if not update or not update.get("old_std"):
+        return None
+    step = np.abs(np.subtract(update["new_mean"], update["old_mean"]))
+    return bool(np.all(step < CONVERGED_STEP * np.asarray(update["old_std"])))
+
+
+def _report(args: argparse.Namespace, out: Path, state: Path, batches: list[dict[str, Any]],
+            start_policy: Any, key_file: Path, bag_dir: Path, wall: float) -> dict[str, Any]:
+    from creps_ros.learning.plots import plot_real_phase
+
+    updates = []
+    upath = state / "updates.jsonl"
+    if upath.exists():
+        updates = [json.loads(x) for x in upath.read_text().splitlines() if x.strip()]
+    real_updates = [u for u in updates if u.get("kind") == "real"]
+    rows = []
+    for b in batches:
+        r = np.asarray(b["rewards"], dtype=float)
+        upd = real_updates[b["iteration"]] if b["iteration"] < len(real_updates) else None
+        rows.append({"iteration": b["iteration"], "kind": b["kind"],
+                     "converged": _converged(upd),
+                     "mean_reward": float(r.mean()) if len(r) else math.nan,
+                     "std_reward": float(r.std()) if len(r) else math.nan,
+                     "episodes": len(r), "safe_episodes": int(sum(b["safe"])),
+                     "candidates": b["sampled"], "rejected": b["rejected"],
+                     "aborted": b["aborted"]})
+    sim_cautious = _cautious_reward(start_policy) if start_policy is not None else None
+    audit = _audit(bag_dir, key_file) if bag_dir.exists() else None
+    table = {
+        "rows": rows,
+        "sim_policy_on_robot": {k: rows[0][k] for k in ("mean_reward", "std_reward",
+                                                         "episodes")},
+        "sim_policy_in_cautious_simulator": sim_cautious,
+        "candidates": {"sampled": sum(b["sampled"] for b in batches),
+                       "rejected": sum(b["rejected"] for b in batches),
+                       "executed": sum(len(b["rewards"]) for b in batches)},
+        "aborted_episodes": sum(b["aborted"] for b in batches),
+        "unsafe_executions": sum(int(len(b["safe"]) - sum(b["safe"])) for b in batches),
+        "certified_executions": None if audit is None else audit["certified"],
+        "audited_episodes": None if audit is None else audit["episodes"],
+        "audit_problems": None if audit is None else audit["problems"],
+        "world": args.world, "seed": args.seed, "real_time_factor": args.real_time_factor,
+        "episode_duration": args.episode_duration, "wall_s": round(wall, 1),
+        "converged_rule": f"the update on the batch moves every parameter of the policy "
+                          f"mean by less than {CONVERGED_STEP} of its std",
+    }
+    (out / "table1.json").write_text(json.dumps(table, indent=1))
+    md = _markdown(table)
+    (out / "table1.md").write_text(md + "\n")
+    plot_real_phase([{"label": f"{r['kind']} {r['iteration']}", "rewards": b["rewards"],
+                      "safe": b["safe"]} for r, b in zip(rows, batches, strict=True)],
+                    0.8, out / "learning_curve.png",
+                    title="Real phase on sim_rover: every candidate gated")
+    if not args.no_render:
+        _render(args, out, start_policy, state)
+    return {**table, "markdown": md}
+
+
+def _markdown(t: dict[str, Any]) -> str:
+    def conv(c: bool | None) -> str:
+        return "-" if c is None else ("yes" if c else "no")
+
+    lines = ["Table I (this run): the real phase on sim_rover "
+             f"(world {t['world']}, seed {t['seed']})", "",
+             "| iteration | kind | converged | reward on the robot | episodes | candidates "
+             "| rejected by the gate | aborted |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in t["rows"]:
+        lines.append(f"| {r['iteration']} | {r['kind']} | {conv(r['converged'])} | "
+                     f"{r['mean_reward']:.3f} +- {r['std_reward']:.3f} | {r['episodes']} | "
+                     f"{r['candidates']} | {r['rejected']} | {r['aborted']} |")
+    lines.append("")
+    sc = t["sim_policy_in_cautious_simulator"]
+    if sc is not None:
+        lines.append(f"Starting policy mean in the cautious simulator: reward "
+                     f"{sc['worst']:.3f} (worst of {sc['variants']} variants), "
+                     f"{sc['nominal']:.3f} (nominal model), safe {sc['safe']}; "
+                     f"on the robot (batch 0): {t['rows'][0]['mean_reward']:.3f} +- "
+                     f"{t['rows'][0]['std_reward']:.3f}.")
+    c = t["candidates"]
+    lines.append(f"Candidates: {c['sampled']} sampled, {c['rejected']} rejected by the gate, "
+                 f"{c['executed']} executed; {t['aborted_episodes']} episodes aborted (not "
+                 f"used). Unsafe executions on the robot: {t['unsafe_executions']}.")
+    if t["certified_executions"] is not None:
+        lines.append(f"Audit from the bag: {t['certified_executions']} of "
+                     f"{t['audited_episodes']} executed episodes carried a certificate that "
+                     f"verifies" + (f"; problems: {t['audit_problems']}"
+                                    if t["audit_problems"] else "."))
+    lines.append(f"Converged: {t['converged_rule']}. Wall time {t['wall_s']:.0f} s.")
+    return "\n".join(lines)
+
+
+def _cautious_reward(policy: Any) -> dict[str, Any]:
+    """The starting policy mean as the gate judges it, and its nominal-model reward."""
+    from creps_ros.sim.cautious import evaluate_cautious
+    from creps_ros.sim.config import load_config
+    from creps_ros.sim.episode import rollout
+    from creps_ros.sim.executors import make_executor
+    from creps_ros.sim.obstacles import obstacle_config
+    from creps_ros.sim.quiet import c_stdout_redirected
+
+    cfg = obstacle_config("pallet", load_config())
+    mean = np.asarray(policy.mean(), dtype=float)
+    with c_stdout_redirected(), make_executor("process", workers=2) as ex:
+        v = evaluate_cautious(mean, ex, seed=0, config=cfg)
+        nominal = rollout(mean, seed=0, config=cfg)
+    return {"worst": float(v.reward), "nominal": float(nominal.reward), "safe": bool(v.safe),
+            "variants": len(v.variants)}
+
+
+def _audit(bag_dir: Path, key_file: Path) -> dict[str, Any]:
+    from creps_ros.cli.bag_tool import audit_certificates
+    from creps_ros.learning.bag_episodes import extract_episodes
+    from creps_ros.safety.certificate import load_key
+
+    res = extract_episodes(bag_dir, source="real")
+    certified, problems = audit_certificates(res.episodes, load_key(key_file))
+    return {"episodes": len(res.episodes), "certified": certified, "problems": problems}
+
+
+def _render(args: argparse.Namespace, out: Path, start_policy: Any, state: Path) -> None:
+    """Contact sheets of the starting and the final policy mean on the robot's world."""
+    from creps_ros.learning.store import LearnerStore
+    from creps_ros.sim.config import load_config
+    from creps_ros.sim.obstacles import obstacle_config
+    from creps_ros.sim.quiet import c_stdout_redirected
+    from creps_ros.sim.real_world import load_real_world, real_world_config
+    from creps_ros.sim.render import render_rollout, save_png
+
+    cfg = obstacle_config("pallet", load_config())
+    if args.world == "real":
+        cfg = real_world_config(cfg, load_real_world(), args.seed)
+    saved, _legacy = LearnerStore(state).read_state()
+    final = None if saved is None else saved.policy
+    for name, policy in (("start_policy", start_policy), ("final_policy", final)):
+        if policy is None:
+            continue
+        with c_stdout_redirected():
+            frames, res = render_rollout(np.asarray(policy.mean(), dtype=float), seed=0,
+                                         config=cfg, height_source="octomap")
+        save_png(frames, str(out / f"{name}.png"))
+        print(f"{name}.png: mean {_fmt(policy.mean())}: reward {res.reward:.3f}, "
+              f"safe {res.safe}, ended {res.terminated or 'full 30 s'}")
 
 
 if __name__ == "__main__":

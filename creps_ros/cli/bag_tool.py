@@ -51,7 +51,38 @@ def _parser() -> argparse.ArgumentParser:
     ep.add_argument("--source", choices=("real", "sim"), help="keep only this source")
     ep.add_argument("--iteration", type=int, help="keep only this learner iteration")
     ep.add_argument("--force", action="store_true", help="replace an existing --out file")
+    ep.add_argument("--key", help="the gate's key file: also count the episodes whose "
+                    "policy carried a certificate that verifies (for the candidate and its "
+                    "exact omega)")
     return p
+
+
+def audit_certificates(episodes: list[dict], key: bytes) -> tuple[int, list[str]]:
+    """How many episodes' attached gate verdicts carry a certificate that verifies with
+    ``key`` and names the episode's candidate and exact omega; and what is wrong with the
+    others. Time is judged at the certificate's issue (an audit comes later)."""
+    from creps_ros.safety.certificate import CertificateError, CertificateVerifier
+
+    ok, problems = 0, []
+    for ep in episodes:
+        what = f"episode {ep.get('episode_id')} ({ep.get('candidate_id')})"
+        wire = (ep.get("verdict") or {}).get("certificate")
+        if wire is None:
+            problems.append(f"{what}: no certificate in the bag")
+            continue
+        text = wire if isinstance(wire, str) else json.dumps(wire)
+        try:
+            issued = float.fromhex(json.loads(text)["payload"]["issued_at"])
+            cert = CertificateVerifier(key).verify(text, now=issued)
+        except (CertificateError, KeyError, TypeError, ValueError) as exc:
+            problems.append(f"{what}: certificate does not verify: {exc}")
+            continue
+        if cert.candidate_id != ep["candidate_id"] or list(cert.omega) != list(ep["omega"]):
+            problems.append(f"{what}: the certificate is for {cert.candidate_id} / another "
+                            f"omega")
+            continue
+        ok += 1
+    return ok, problems
 
 
 def run(args: argparse.Namespace) -> int:
@@ -94,6 +125,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"{PROG}: skipped {s}", file=sys.stderr)
         out = write_jsonl(res.episodes, args.out, force=args.force)
         print(f"{out}: {res.summary()}")
+        if args.key:
+            from creps_ros.safety.certificate import load_key
+
+            certified, problems = audit_certificates(res.episodes, load_key(args.key))
+            for line in problems:
+                print(f"{PROG}: {line}", file=sys.stderr)
+            print(f"certificates: {certified} of {len(res.episodes)} episodes carried a "
+                  f"certificate that verifies")
+            return 0 if certified == len(res.episodes) else 1
         return 0
     raise AssertionError(args.command)
 

@@ -154,14 +154,16 @@ def _progress_printer(label: str, total: int, t0: float) -> Callable[[int, int],
     """Progress of a batch: overwritten in place on a terminal, every quarter otherwise
     (so a log file gets a few lines, not one per rollout)."""
     tty = sys.stdout.isatty()
-    marks = {max(1, round(total * q)) for q in (0.25, 0.5, 0.75)}
+    marks = sorted({max(1, round(total * q)) for q in (0.25, 0.5, 0.75)})
 
     def report(done: int, n: int) -> None:
         msg = f"  {label}: {done}/{n} rollouts, {time.perf_counter() - t0:5.1f} s"
         if tty:  # the finished batch clears its line: the table row takes its place
             sys.stdout.write("\r\033[K" + (msg if done < n else ""))
             sys.stdout.flush()
-        elif done in marks and done < n:
+        elif marks and done >= marks[0] and done < n:  # counts may jump past a mark
+            while marks and done >= marks[0]:
+                marks.pop(0)
             print(msg, flush=True)
 
     return report

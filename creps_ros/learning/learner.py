@@ -216,6 +216,8 @@ class Learner:
                        min_expected=np.asarray(self.settings.min_expected),
                        options=self.settings.solver)
         old_mean = np.asarray(self.policy.mean()).tolist()
+        old_cov = getattr(self.policy, "cov", None)
+        old_std = None if old_cov is None else np.sqrt(np.diag(old_cov)).tolist()
         # the episodes were sampled from the current policy (this iteration's candidates)
         policy, policy_kl, step = refit(self.policy, omegas, result.weights, None,
                                         self.policy.log_density(omegas), self.settings)
@@ -227,7 +229,8 @@ class Learner:
             "expected_constraints": result.expected_constraints.tolist(), "kl": result.kl,
             "policy_kl": policy_kl, "policy_step": step,
             "feasible": result.feasible, "status": result.status,
-            "old_mean": old_mean, "new_mean": np.asarray(policy.mean()).tolist(),
+            "old_mean": old_mean, "old_std": old_std,
+            "new_mean": np.asarray(policy.mean()).tolist(),
             "wall_time": time.time()}
         self._commit_update(summary, policy=policy, next_candidate=0,
                             last_update_episode=eps[-1].episode_id)

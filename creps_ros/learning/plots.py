@@ -46,3 +46,41 @@ def plot_learning_curves(rows: Sequence[dict[str, Any]], bound: float, path: Pat
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_real_phase(batches: Sequence[dict[str, Any]], bound: float, path: Path,
+                    title: str | None = None) -> None:
+    """One PNG of the real phase: every episode's reward per batch with the batch mean +-
+    std, and each batch's fraction of safe episodes against the bound.
+
+    ``batches``: ``label`` (x tick), ``rewards`` (one per episode) and ``safe`` (0/1 per
+    episode) each."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (ax_r, ax_s) = plt.subplots(1, 2, figsize=(10, 4))
+    xs = np.arange(len(batches))
+    for x, b in zip(xs, batches, strict=True):
+        r = np.asarray(b["rewards"], dtype=float)
+        ax_r.plot(np.full(len(r), x) + np.linspace(-0.15, 0.15, len(r)), r, ".", color="0.6")
+        if len(r):
+            ax_r.errorbar(x, r.mean(), yerr=r.std(), fmt="o", color="C0", capsize=4)
+    ax_r.plot(xs, [np.mean(b["rewards"]) if len(b["rewards"]) else np.nan for b in batches],
+              "-", color="C0", label="mean +- std (grey: episodes)")
+    ax_r.set(ylabel="reward on the robot", title="Real-phase reward")
+    ax_r.legend(loc="lower right")
+    ax_s.plot(xs, [np.mean(b["safe"]) if len(b["safe"]) else np.nan for b in batches], "o-",
+              label="safe episodes")
+    ax_s.axhline(bound, color="k", lw=0.8, ls=":", label=f"bound {bound:g}")
+    ax_s.set(ylabel="fraction safe", ylim=(-0.02, 1.02), title="Safety on the robot")
+    ax_s.legend(loc="lower right")
+    for ax in (ax_r, ax_s):
+        ax.set_xticks(xs, [b["label"] for b in batches])
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

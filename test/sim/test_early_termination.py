@@ -42,3 +42,17 @@ def test_early_terminated_episode_matches_the_full_one(config, k: int) -> None:
     # The traces of the early run are a prefix of the full run's (same physics).
     n = len(early.traces["time"])
     assert np.array_equal(early.traces["x"], full.traces["x"][:n])
+
+
+def test_a_robot_standing_still_is_a_stall_before_the_stall_window(config) -> None:
+    still = rollout(FLAT, seed=0, config=config)
+    window_only = rollout(FLAT, seed=0, config=config.replace(episode={"still_time": 0.0}))
+    full = rollout(FLAT, seed=0, config=config, early_termination=False)
+    assert still.terminated == window_only.terminated == "stall"
+    # flat flippers stand still at the face: stopped 2 s after, not after the 8 s window
+    assert still.sim_time <= config.episode.ramp_time + config.episode.stall_time - 2.0
+    assert window_only.sim_time >= config.episode.ramp_time + config.episode.stall_time
+    assert abs(still.reward - full.reward) <= 0.002 and still.safe == full.safe
+    # the early traces are a prefix of the full episode's
+    n = len(still.traces["x"])
+    assert np.array_equal(still.traces["x"], full.traces["x"][:n])

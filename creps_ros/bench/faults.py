@@ -1142,8 +1142,9 @@ class Campaign:
                 return
             if len(lrn.pending_real_episodes()) < 2:
                 for _ in range(int(rng.integers(2, 5))):
+                    cid, omega = lrn.propose()   # one episode per candidate, as live
                     rec = lrn.record_episode(
-                        f"bench-{len(expected)}", rng.normal(size=6), float(rng.random()),
+                        cid, omega, float(rng.random()),
                         [float(v) for v in rng.uniform(0.5, 1.0, n_cons)])
                     expected.add(rec.episode_id)
             del lrn

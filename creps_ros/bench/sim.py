@@ -72,7 +72,7 @@ elif case["kind"] == "phase":
     omegas = list(rng.standard_normal((case["pool"], 6)) * std)[:case["samples"]]
     with CautiousEvaluator(obstacle="pallet", executor=case["executor"],
                            workers=case["workers"]) as ev:
-        ev._executor.map(abs, [0, 1])  # workers up
+        ev._executor.map(json.dumps, [0, 1])  # workers up (a Python function: Ray needs one)
         w0 = time.perf_counter()
         rewards, cons = ev.evaluate_batch(omegas)
         wall = time.perf_counter() - w0

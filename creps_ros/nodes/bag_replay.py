@@ -137,7 +137,12 @@ class Player:
         while self.ok():
             now = time.monotonic()
             if self.clock_pub is not None and now >= self._next_clock:
-                self.publish_clock(bag_at(now))
+                try:
+                    self.publish_clock(bag_at(now))
+                except Exception:
+                    if not self.ok():   # shut down (SIGINT) between the check and publish
+                        return False
+                    raise
                 self._next_clock = max(self._next_clock + period, now - period)
             if now >= wall:
                 return True

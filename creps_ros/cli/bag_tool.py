@@ -59,12 +59,14 @@ def _parser() -> argparse.ArgumentParser:
 
 def audit_certificates(episodes: list[dict], key: bytes) -> tuple[int, list[str]]:
     """How many episodes' attached gate verdicts carry a certificate that verifies with
-    ``key`` and names the episode's candidate and exact omega; and what is wrong with the
-    others. Time is judged at the certificate's issue (an audit comes later)."""
+    ``key`` and names the episode's candidate and exact omega, each certificate once; and
+    what is wrong with the others. Time is judged at the certificate's issue (an audit
+    comes later)."""
     from creps_ros.safety.certificate import CertificateError, CertificateVerifier
 
     ok, problems = 0, []
-    for ep in episodes:
+    verifier = CertificateVerifier(key)   # one memory of nonces: a reused one is refused
+    for ep in sorted(episodes, key=lambda e: e.get("episode_id", 0)):
         what = f"episode {ep.get('episode_id')} ({ep.get('candidate_id')})"
         wire = (ep.get("verdict") or {}).get("certificate")
         if wire is None:
@@ -73,7 +75,7 @@ def audit_certificates(episodes: list[dict], key: bytes) -> tuple[int, list[str]
         text = wire if isinstance(wire, str) else json.dumps(wire)
         try:
             issued = float.fromhex(json.loads(text)["payload"]["issued_at"])
-            cert = CertificateVerifier(key).verify(text, now=issued)
+            cert = verifier.verify(text, now=issued)
         except (CertificateError, KeyError, TypeError, ValueError) as exc:
             problems.append(f"{what}: certificate does not verify: {exc}")
             continue

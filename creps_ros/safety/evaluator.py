@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from creps_ros.safety.gate import Evaluation
-from creps_ros.sim.cautious import evaluate_cautious, evaluate_cautious_staged, variant_design
+from creps_ros.sim.cautious import evaluate_cautious, evaluate_cautious_staged, plan_verdict
 from creps_ros.sim.config import load_config
 from creps_ros.sim.executors import make_executor
 from creps_ros.sim.obstacles import obstacle_config
@@ -27,7 +27,9 @@ class CautiousEvaluator:
                  executor: str = "process", workers: int | None = None,
                  ray_address: str | None = None, seed: int = 0) -> None:
         self.config = obstacle_config(obstacle, load_config(config_path))
-        self.variants = variant_design(self.config)
+        # the variants a verdict runs (the design, plus the nominal model if the reward
+        # mode needs it): the waves order exactly these
+        self.variants = plan_verdict(np.zeros(6), 0, self.config).variants
         self.n_variants = len(self.variants)
         self.seed = int(seed)
         self._batch_seed = int(seed)

@@ -95,10 +95,12 @@ class SimulatedRobot:
         pc = self.env.config.perception
         # the simulator's own laser model; returns from the robot itself are dropped (on
         # the real rover a body filter removes them before the controller sees the cloud)
+        noise = pc.laser_range_noise
         self.laser = MountedLaser(
             self.env.client, self.env.rover, pc.laser_mount,
             LaserConfig(n_azimuth=pc.laser_azimuth, n_elevation=pc.laser_elevation,
-                        elevation_deg=tuple(pc.laser_elevation_deg)), None)
+                        elevation_deg=tuple(pc.laser_elevation_deg), range_noise=noise),
+            np.random.default_rng([self._episode_seed, 1]) if noise > 0 else None)
         self.laser.ignore_body = True
         self._targets = (0.0, 0.0)
         self._speed_cmd, self._speed = 0.0, 0.0

@@ -33,13 +33,16 @@ def test_only_genuine_certificates_for_the_exact_candidate_count() -> None:
         _episode(3, "it0-c0-a", [0.2, *OMEGA[1:]], good),           # another omega
         _episode(4, "it0-c3-d", OMEGA, None),
         _episode(5, "it0-c0-a", OMEGA, json.dumps(tampered)),
-        _episode(6, "it0-c0-a", OMEGA, json.loads(good)),           # decoded once: a dict
+        _episode(6, "it0-c0-a", OMEGA, json.loads(good)),           # reused (as a dict)
+        _episode(7, "it0-c4-e", OMEGA, json.loads(issue(
+            KEY, OMEGA, candidate_id="it0-c4-e", now=101.0, validity_s=60.0, model_id="m"))),
     ]
     certified, problems = audit_certificates(episodes, KEY)
-    assert certified == 2
-    assert len(problems) == 5
+    assert certified == 2          # episodes 0 and 7
+    assert len(problems) == 6
+    assert any("replayed" in p for p in problems)
     assert any("no certificate" in p for p in problems)
-    assert sum("does not verify" in p for p in problems) == 2
+    assert sum("does not verify" in p for p in problems) == 4   # forged, tampered, 2 reused
 
 
 def test_an_update_converged_when_every_step_is_under_half_a_std() -> None:

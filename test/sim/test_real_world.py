@@ -22,7 +22,6 @@ def test_the_shipped_real_world_is_outside_the_gates_family() -> None:
     # not a corner of the ranges the gate simulates, and another physics and perception
     assert cfg.physics.rate_hz != base.physics.rate_hz
     assert cfg.terrain.tolerance > 0 and cfg.terrain.warp > 0
-    assert cfg.perception.laser_range_noise > 0
     m = world.model
     corners = [(unc.terrain_friction, m.terrain_friction), (unc.mass_scale, m.mass_scale),
                (unc.com_x, m.com_x), (unc.com_z, m.com_z)]
@@ -78,3 +77,21 @@ def test_the_robot_names_its_world() -> None:
         assert robot.env.config.terrain.tolerance_seed == 3
     finally:
         robot.close()
+
+
+def test_the_robots_laser_takes_the_worlds_range_noise(tmp_path) -> None:
+    text = open(load_real_world().source).read()
+    noisy = tmp_path / "noisy.yaml"
+    noisy.write_text(text.replace("laser_range_noise: 0.0", "laser_range_noise: 0.01"))
+    scans = {}
+    for name, path in (("exact", None), ("noisy", noisy)):
+        robot = SimulatedRobot(world="real", world_config=path, seed=3)
+        try:
+            scans[name] = (robot.scan(), robot.scan())
+        finally:
+            robot.close()
+    a, b = scans["exact"]
+    assert np.array_equal(a, b, equal_nan=True)
+    a, b = scans["noisy"]
+    ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
+    assert ok.sum() > 100 and not np.allclose(a[ok], b[ok])

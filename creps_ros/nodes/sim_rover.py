@@ -14,7 +14,7 @@ warning when a command is changed. The robot itself is :class:`creps_ros.sim.rob
 
 What the robot is (``world``): by default the stated real world of
 config/real_world.yaml, outside the gate's model family (physics rate, a pallet as
-built, laser range noise, its own physical parameters), so there is a reality gap to
+built, the controller's own octomap, its own physical parameters), so there is a reality gap to
 cross, as on the real robot; ``draw`` is a seeded draw inside the gate's ranges,
 ``nominal`` the gate's nominal model.
 """

@@ -5,7 +5,7 @@ corners of the ``uncertainty`` ranges, with the exact terrain height. If the emb
 were a draw from those same ranges, the gate would be right by construction and the real
 phase would have nothing to correct. ``config/real_world.yaml`` therefore states a world
 outside that family: another physics rate and solver, a pallet as built (tolerances and a
-warped deck, seeded), laser range noise for the controller's own octomap, and a stated
+warped deck, seeded), the controller's own octomap (optional laser range noise), and a stated
 parameter set. :func:`real_world_config` turns it into a :class:`SimConfig`.
 """
 

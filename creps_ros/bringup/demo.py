@@ -424,6 +424,7 @@ def _audit(bag_dir: Path, key_file: Path) -> dict[str, Any]:
 def _render(args: argparse.Namespace, out: Path, start_policy: Any, state: Path) -> None:
     """Contact sheets of the starting and the final policy mean on the robot's world."""
     from creps_ros.learning.store import LearnerStore
+    from creps_ros.sim.cautious import draw_variant
     from creps_ros.sim.config import load_config
     from creps_ros.sim.obstacles import obstacle_config
     from creps_ros.sim.quiet import c_stdout_redirected
@@ -433,6 +434,8 @@ def _render(args: argparse.Namespace, out: Path, start_policy: Any, state: Path)
     cfg = obstacle_config("pallet", load_config())
     if args.world == "real":
         cfg = real_world_config(cfg, load_real_world(), args.seed)
+    elif args.world == "draw":  # the same draw as SimulatedRobot's
+        cfg = draw_variant(cfg, np.random.default_rng(args.seed), name="sim_rover").apply(cfg)
     saved, _legacy = LearnerStore(state).read_state()
     final = None if saved is None else saved.policy
     for name, policy in (("start_policy", start_policy), ("final_policy", final)):

@@ -77,6 +77,9 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         # the old predictable id and the attacker's omega, as in the issue
         active_pub.publish(String(data=json.dumps({"candidate_id": "it0-c0",
                                                    "omega": FORGED})))
+        # a matched writer does not mean the learner's reader has matched it yet: wait for
+        # the learner to have judged the report (on a loaded machine this takes seconds)
+        assert driver.pump(60.0, until=lambda: "did not issue" in learner.log()), learner.log()
         episode = call("/learner/run_episode")
         assert not episode.success and episode.message == "no active certified policy"
 
@@ -84,6 +87,8 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         assert not request.success, request.message
         assert len(candidates) == 1 and "mac" in candidates[0]   # the learner signs
         assert candidates[0]["candidate_id"].startswith("it0-c0-")  # + a random suffix
+        assert driver.pump(60.0, until=lambda: "signature does not match" in learner.log()), \
+            learner.log()
         episode = call("/learner/run_episode")
         assert not episode.success and episode.message == "no active certified policy"
 

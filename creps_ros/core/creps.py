@@ -56,10 +56,10 @@ import numpy as np
 from scipy.optimize import linprog
 
 from creps_ros.core.dual import (
+    PerspectiveLse,
     dual_value_and_grad,
     i_projection,
     kl_divergence,
-    perspective_lse,
     temper_to_kl,
     tilted,
 )
@@ -242,10 +242,11 @@ def _solve_main(prob: _Normalised, epsilon: float, opts: SolverOptions,
     """
     m = prob.margins.shape[1]
     k = prob.features.shape[1]
-    basis = np.asfortranarray(np.hstack((prob.margins, -prob.features)))
+    lse = PerspectiveLse(prob.rewards, np.vstack((prob.margins.T, -prob.features.T)),
+                         prob.log_q, epsilon)
 
     def fgh(x: np.ndarray):
-        return perspective_lse(x[0], x[1:], prob.rewards, basis, prob.log_q, epsilon)
+        return lse(x[0], x[1:])
 
     def to_multipliers(x: np.ndarray) -> np.ndarray:
         eta = float(np.exp(x[0]))
@@ -398,7 +399,7 @@ class _Phase1:
 
 def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions,
                           order: list[int], valid_kl_features: Callable[[np.ndarray], bool],
-                          tol_margin: np.ndarray) -> _Phase1:
+                          tol_margin: np.ndarray, joint_beyond: bool = False) -> _Phase1:
     """Keep every bound the trust region can reach; push the others as far as it allows.
 
     Constraints are taken in priority ``order``. Each one that the current distribution
@@ -407,7 +408,9 @@ def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions
     margin for one that was not). A stage stops as soon as the bound is met, so a
     feasible problem costs a few Newton steps per missed bound. Each stage starts from
     a distribution that satisfies every level already held, and keeps it if the stage
-    finds nothing better, so no held level is ever given up.
+    finds nothing better, so no held level is ever given up. ``joint_beyond``: the caller
+    proved that no distribution in the ball meets every bound at once (spares the last
+    stage's reachability check when all earlier bounds were kept).
     """
     n, m = prob.margins.shape
     levels = np.zeros(m)
@@ -439,8 +442,13 @@ def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions
         # is the bound reachable with the held ones kept? (least-KL distribution that
         # meets them all, with an early certificate either way)
         held_margins = prob.margins[:, idx] - levels[idx]
-        found, w_i, y = i_projection(np.column_stack((held_margins, col)), prob.features,
-                                      prob.log_q, epsilon, opts, met)
+        if joint_beyond and j == order[-1] and not unreachable:
+            # every other bound is held at its bound: this is the joint problem, which
+            # the caller already proved out of reach
+            found = "beyond"
+        else:
+            found, w_i, y = i_projection(np.column_stack((held_margins, col)),
+                                          prob.features, prob.log_q, epsilon, opts, met)
         messages.append(f"constraint {j}: {found}")
         if found == "reached":
             w, eta, theta = w_i, 1.0, y[idx.size + 1:]
@@ -471,10 +479,22 @@ def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions
         held.append(j)
         if best >= -tol_margin[j]:
             levels[j] = 0.0
-        else:
-            # held a little below its best, so later stages keep room to move
-            levels[j] = best - tol_margin[j]
-            unreachable.append(j)
+            continue
+        # held a little below its best, so later stages keep room to move
+        levels[j] = best - tol_margin[j]
+        unreachable.append(j)
+        if ans is not None and w is ans.w and ans.eta > 0.0 and \
+                kl_divergence(w, prob.q) >= epsilon * (1.0 - 1e-6):
+            # the KL bound binds: a linear objective has one maximiser on the (strictly
+            # convex) ball, so every later constraint is settled too; nothing is left to
+            # move but the round-off slack of the level just set
+            for later in order[order.index(j) + 1:]:
+                value = float(w @ prob.margins[:, later])
+                messages.append(f"constraint {later}: settled by constraint {j}")
+                levels[later] = min(value, 0.0)
+                if value < -tol_margin[later]:
+                    unreachable.append(later)
+            break
     return _Phase1(w, eta, gamma, theta, levels, unreachable, iterations, messages)
 
 
@@ -584,17 +604,24 @@ def solve(
                                            features, base_weights)
     n, m = c.shape
     support = q_full > 0
-    q = q_full[support] / q_full[support].sum()
     # column-major: every column-wise reduction and broadcast below runs along memory
     # (numpy handles an (N, k) C-ordered array with small k ~10x slower there)
-    rs, cs, phis = r[support], np.asfortranarray(c[support]), np.asfortranarray(phi[support])
+    if support.all():  # the usual case: no copies
+        q, rs, cs, phis = q_full, r, np.asfortranarray(c), np.asfortranarray(phi)
+    else:
+        q = q_full[support] / q_full[support].sum()
+        rs, cs = r[support], np.asfortranarray(c[support])
+        phis = np.asfortranarray(phi[support])
     prior_c = q @ cs
 
     def finish(w_support: np.ndarray, *, eta: float, gamma: np.ndarray, theta: np.ndarray,
                feasible: bool, status: UpdateStatus, message: str, iterations: int,
                best_margin: float | None, dual_value: float, extra: dict) -> CrepsResult:
-        w = np.zeros(n)
-        w[support] = w_support
+        if w_support.size == n:
+            w = w_support
+        else:
+            w = np.zeros(n)
+            w[support] = w_support
         return CrepsResult(
             weights=w, eta=float(eta), gamma=np.asarray(gamma, float),
             theta=np.asarray(theta, float),
@@ -643,7 +670,8 @@ def solve(
                              ["all bounds: reached"])
         else:
             phase1 = _lexicographic_phase1(prob, epsilon, opts, order,
-                                           lambda p: valid(p, check_bounds=False), tol_margin)
+                                           lambda p: valid(p, check_bounds=False), tol_margin,
+                                           joint_beyond=found == "beyond")
         iterations += phase1.iterations
         margins1 = phase1.w @ prob.margins
         best_margin = float(margins1.min())

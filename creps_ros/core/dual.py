@@ -13,7 +13,8 @@ from scipy.optimize import brentq
 
 from creps_ros.core.newton import NewtonSettings, projected_newton
 
-__all__ = ["dual_value_and_grad", "i_projection", "kl_divergence", "perspective_lse",
+__all__ = ["PerspectiveLse", "dual_value_and_grad", "i_projection", "kl_divergence",
+           "perspective_lse",
            "temper_to_kl", "tilted"]
 
 
@@ -52,8 +53,10 @@ def dual_value_and_grad(
 
 def kl_divergence(p: np.ndarray, q: np.ndarray) -> float:
     """KL(p || q) for discrete distributions on the same samples (0 log 0 = 0)."""
-    mask = p > 0
-    return float(np.sum(p[mask] * (np.log(p[mask]) - np.log(q[mask]))))
+    with np.errstate(divide="ignore"):  # p > 0 where q = 0: infinite, as it should be
+        log_ratio = np.divide(p, q, out=np.ones_like(p, dtype=float), where=p > 0)
+        np.log(log_ratio, out=log_ratio)
+    return float(p @ log_ratio)
 
 
 def tilted(z: np.ndarray, log_q: np.ndarray, alpha: float) -> tuple[np.ndarray, float]:
@@ -87,41 +90,73 @@ def temper_to_kl(z: np.ndarray, log_q: np.ndarray, epsilon: float) -> tuple[np.n
     return w, alpha
 
 
+class PerspectiveLse:
+    """f(eta, y) = eta*epsilon + eta * log sum_i q_i exp((a0_i + basis_i·y) / eta).
+
+    Both duals the solver needs have this form (with bounds and phi_hat folded into the
+    normalisation). A call returns value, gradient, Hessian over (eta, y) and the
+    weights. The Hessian is closed form: (1/eta) Cov_w(basis) for y,
+    -(1/eta^2) Cov_w(basis, A) across, Var_w(A)/eta^3 for eta.
+
+    The (k, N) and (N,) work arrays are allocated once per problem: at N = 10000 a
+    fresh (k, N) temporary per call (too large for the allocator's free lists) costs
+    more in page faults than the arithmetic: 370 -> 125 us per call there.
+    """
+
+    def __init__(self, a0: np.ndarray, basis_t: np.ndarray, log_q: np.ndarray,
+                 epsilon: float) -> None:
+        #: (k, N): one row per basis direction (copied only if not C-contiguous)
+        self._basis_t = np.ascontiguousarray(basis_t, dtype=float)
+        self._a0 = np.asarray(a0, dtype=float)
+        self._log_q = log_q
+        self._epsilon = float(epsilon)
+        k, n = self._basis_t.shape
+        self._adv = np.empty(n)
+        self._da = np.empty(n)
+        self._db_t = np.empty((k, n))
+        self._wdb_t = np.empty((k, n))
+
+    def __call__(self, eta: float, y: np.ndarray
+                 ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        basis_t, adv, da, db_t = self._basis_t, self._adv, self._da, self._db_t
+        k = basis_t.shape[0]
+        if k:
+            np.dot(y, basis_t, out=adv)
+            np.add(adv, self._a0, out=adv)
+        else:
+            adv[:] = self._a0
+        z = adv / eta
+        z += self._log_q
+        z_max = z.max()
+        z -= z_max
+        w = np.exp(z, out=z)
+        s = w.sum()
+        w /= s
+        log_sum = np.log(s) + z_max
+        a_bar = float(w @ adv)
+        b_bar = basis_t @ w
+        np.subtract(adv, a_bar, out=da)
+        np.subtract(basis_t, b_bar[:, None], out=db_t)
+        grad = np.empty(k + 1)
+        grad[0] = self._epsilon + log_sum - a_bar / eta
+        grad[1:] = b_bar
+        hess = np.empty((k + 1, k + 1))
+        wda = w * da
+        hess[0, 0] = float(wda @ da) / eta ** 3
+        cross = -(db_t @ wda) / eta ** 2
+        hess[0, 1:] = cross
+        hess[1:, 0] = cross
+        hess[1:, 1:] = (np.multiply(db_t, w, out=self._wdb_t) @ db_t.T) / eta
+        return float(eta * self._epsilon + eta * log_sum), grad, hess, w
+
+
 def perspective_lse(
     eta: float, y: np.ndarray, a0: np.ndarray, basis: np.ndarray, log_q: np.ndarray,
     epsilon: float,
 ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-    """f(eta, y) = eta*epsilon + eta * log sum_i q_i exp((a0_i + basis_i·y) / eta).
-
-    Both duals the solver needs have this form (with bounds and phi_hat folded
-    into the normalisation). Returns value, gradient, Hessian over (eta, y) and
-    the weights. The Hessian is closed form: (1/eta) Cov_w(basis) for y,
-    -(1/eta^2) Cov_w(basis, A) across, Var_w(A)/eta^3 for eta.
-    """
-    basis_t = basis.T  # (k, N); contiguous when the caller passes basis in Fortran order
-    adv = a0 + y @ basis_t
-    z = adv / eta + log_q
-    z_max = z.max()
-    e = np.exp(z - z_max)
-    s = e.sum()
-    w = e / s
-    log_sum = np.log(s) + z_max
-    a_bar = w @ adv
-    b_bar = basis_t @ w
-    da = adv - a_bar
-    db_t = basis_t - b_bar[:, None]
-    wdb_t = db_t * w
-    k = y.size
-    grad = np.empty(k + 1)
-    grad[0] = epsilon + log_sum - a_bar / eta
-    grad[1:] = b_bar
-    hess = np.empty((k + 1, k + 1))
-    hess[0, 0] = (w @ (da * da)) / eta ** 3
-    cross = -(wdb_t @ da) / eta ** 2
-    hess[0, 1:] = cross
-    hess[1:, 0] = cross
-    hess[1:, 1:] = (wdb_t @ db_t.T) / eta
-    return float(eta * epsilon + eta * log_sum), grad, hess, w
+    """One evaluation of :class:`PerspectiveLse` (value, gradient, Hessian, weights);
+    ``basis`` is (N, k)."""
+    return PerspectiveLse(a0, np.asarray(basis, dtype=float).T, log_q, epsilon)(eta, y)
 
 
 def i_projection(a: np.ndarray, features: np.ndarray, log_q: np.ndarray, epsilon: float,
@@ -138,19 +173,22 @@ def i_projection(a: np.ndarray, features: np.ndarray, log_q: np.ndarray, epsilon
     happened. Returns (outcome, weights, y).
     """
     k_a = a.shape[1]
-    basis_t = np.ascontiguousarray(np.hstack((a, -features)).T)  # (k, N)
+    basis_t = np.vstack((a.T, -features.T))  # (k, N), C-contiguous
     last: dict = {}
+    db_t, wdb_t = np.empty_like(basis_t), np.empty_like(basis_t)  # work arrays, see above
 
     def fgh(y: np.ndarray):
-        z = y @ basis_t + log_q
+        z = y @ basis_t
+        z += log_q
         z_max = z.max()
-        e = np.exp(z - z_max)
-        s = e.sum()
-        w = e / s
+        z -= z_max
+        w = np.exp(z, out=z)
+        s = w.sum()
+        w /= s
         mean = basis_t @ w
-        db_t = basis_t - mean[:, None]
+        np.subtract(basis_t, mean[:, None], out=db_t)
         last.update(y=y.copy(), f=float(np.log(s) + z_max), w=w)
-        return last["f"], mean, (db_t * w) @ db_t.T, w
+        return last["f"], mean, np.multiply(db_t, w, out=wdb_t) @ db_t.T, w
 
     def outcome(y: np.ndarray) -> str | None:
         if "y" not in last or not np.array_equal(last["y"], y):

@@ -49,9 +49,12 @@ def projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
     optimum may be the eta -> 0 vertex, which Newton only approaches linearly, so the
     caller may solve it as an LP instead).
     """
-    x = np.clip(x0, lower, upper)
+    # (ndarray methods and Python floats throughout: with a handful of variables every
+    # numpy module-level call costs more in dispatch than in arithmetic)
+    x = x0.clip(lower, upper)
     f, g, h, _ = fgh(x)
     creep, x_prev0 = 0, x[0]
+    tol = opts.gradient_tolerance
     for it in range(1, opts.max_iterations + 1):
         # eta shrinking step after step while KL < epsilon (dg/d log eta > 0): the optimum
         # may be the eta -> 0 vertex, which Newton only approaches linearly
@@ -61,48 +64,32 @@ def projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
             return NewtonResult(x, f, it - 1, False, "stopped by the caller")
         if creep >= 8:
             creep = -10**9  # reported once
-        at_lo = (x <= lower) & (g > 0)
-        at_hi = (x >= upper) & (g < 0)
-        free = ~(at_lo | at_hi)
-        if not np.any(free) or np.max(np.abs(g[free])) <= opts.gradient_tolerance:
-            return NewtonResult(x, f, it - 1, True, "converged")
-        d = np.zeros_like(x)
-        hf = h[free][:, free]
+        free = ~(((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0)))
         gf = g[free]
-        step = -gf
-        # LAPACK directly: numpy.linalg's per-call overhead dominates 5x5 solves
-        _, sol, info = dposv(hf, -gf)
-        if info == 0:
-            step = sol
-        else:  # not positive definite to round-off: regularise until it is
-            scale = max(float(np.max(np.abs(np.diag(hf)))), 1e-300)
-            eye, reg = np.eye(hf.shape[0]), 1e-12 * scale
-            for _ in range(30):
-                _, sol, info = dposv(hf + reg * eye, -gf)
-                if info == 0:
-                    step = sol
-                    break
-                reg *= 10.0
-        if not np.all(np.isfinite(step)) or gf @ step >= 0:
-            step = -gf
-        decrement = -(gf @ step)
+        if not gf.size or abs(gf).max() <= tol:
+            return NewtonResult(x, f, it - 1, True, "converged")
+        hf = h[free][:, free]
+        step = _newton_step(hf, gf)
+        decrement = -float(gf @ step)
         if decrement <= 1e-20 * max(1.0, abs(f)):
             # Newton decrement at round-off level: nothing left to gain.
             return NewtonResult(x, f, it - 1, True, "converged (Newton decrement)")
+        d = np.zeros_like(x)
         d[free] = step
         # trust-region-like cap: far from the optimum the local model is poor (the
         # Hessian vanishes as eta -> 0) and an uncapped step can land anywhere.
-        biggest = np.max(np.abs(d) / opts.max_step)
+        biggest = float(abs(d).max()) / opts.max_step
         if biggest > 1.0:
             d /= biggest
         t = 1.0
         roundoff = 1e-14 * max(1.0, abs(f))
         while True:
-            x_new = np.clip(x + t * d, lower, upper)
+            x_new = (x + t * d).clip(lower, upper)
             f_new, g_new, h_new, _ = fgh(x_new)
             # Armijo, with slack for round-off: near the optimum f is flat to machine
             # precision and a strict test would halve the step forty times for nothing
-            if np.isfinite(f_new) and f_new <= f + 1e-4 * (g @ (x_new - x)) + roundoff:
+            if f_new == f_new and abs(f_new) != np.inf and \
+                    f_new <= f + 1e-4 * float(g @ (x_new - x)) + roundoff:
                 break
             t *= 0.5
             if t < 1e-12:
@@ -110,17 +97,38 @@ def projected_newton(fgh, x0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
         if f - f_new <= roundoff:
             # f is flat to round-off here; keep going only while Newton still shrinks the
             # (projected) gradient, which f can no longer resolve
-            def pg(grad: np.ndarray, at: np.ndarray) -> float:
-                act = ((at <= lower) & (grad > 0)) | ((at >= upper) & (grad < 0))
-                return float(np.max(np.abs(np.where(act, 0.0, grad)))) if grad.size else 0.0
-
-            if pg(g_new, x_new) < 0.5 * pg(g, x):
+            if _projected_gradient(g_new, x_new, lower, upper) < \
+                    0.5 * _projected_gradient(g, x, lower, upper):
                 x, f, g, h = x_new, f_new, g_new, h_new
                 continue
             best = (x_new, f_new) if f_new < f else (x, f)
             return NewtonResult(best[0], best[1], it, True, "converged (no further decrease)")
         x, f, g, h = x_new, f_new, g_new, h_new
     return NewtonResult(x, f, opts.max_iterations, False, "iteration limit reached")
+
+
+def _newton_step(hf: np.ndarray, gf: np.ndarray) -> np.ndarray:
+    """Solve hf step = -gf (LAPACK directly: numpy.linalg's per-call overhead dominates
+    5x5 solves); regularise until positive definite; steepest descent as the last resort."""
+    _, sol, info = dposv(hf, -gf)
+    if info != 0:  # not positive definite to round-off: regularise until it is
+        scale = max(float(abs(hf.diagonal()).max()), 1e-300)
+        eye, reg = np.eye(hf.shape[0]), 1e-12 * scale
+        for _ in range(30):
+            _, sol, info = dposv(hf + reg * eye, -gf)
+            if info == 0:
+                break
+            reg *= 10.0
+    if info != 0 or not np.isfinite(sol).all() or float(gf @ sol) >= 0:
+        return -gf
+    return sol
+
+
+def _projected_gradient(grad: np.ndarray, at: np.ndarray, lower: np.ndarray,
+                        upper: np.ndarray) -> float:
+    """Largest gradient component not held by an active bound."""
+    act = ((at <= lower) & (grad > 0)) | ((at >= upper) & (grad < 0))
+    return float(abs(np.where(act, 0.0, grad)).max()) if grad.size else 0.0
 
 
 def in_log_eta_and_ratios(fgh):

@@ -213,6 +213,8 @@ def test_lexicographic_fallback_agrees_with_the_generic_solver():
         if res.feasible:
             kinds.add("feasible")
             continue
+        if any("settled by" in line for line in res.extra["phase1"]):
+            kinds.add("settled")  # a pushed bound's unique maximiser fixed the later ones
         for j in range(m):
             if reachable[j]:
                 kinds.add("kept")
@@ -221,7 +223,7 @@ def test_lexicographic_fallback_agrees_with_the_generic_solver():
                 kinds.add("pushed")
                 assert res.expected_constraints[j] == pytest.approx(best[j], abs=1e-5), \
                     (seed, j)
-    assert kinds == {"feasible", "kept", "pushed"}
+    assert kinds == {"feasible", "kept", "pushed", "settled"}
 
 
 def test_best_margin_is_in_standard_deviations_when_the_bound_is_above_every_sample():

@@ -1,6 +1,6 @@
 """Benchmark of one CREPS update (dual solve + weights) for growing sample counts.
 
-    python -m creps_ros.bench.dual [--repeats 30] [--sizes 150 1000 10000]
+    python -m creps_ros.bench.dual [--repeats 30] [--sizes 150 1000 10000] [--rounds 3]
 
 Problem: 6-D policy parameters, a 2-D context matched by 2 features, 2 constraints
 (a safety indicator that the reward optimum violates, and a joint-limit indicator),
@@ -82,12 +82,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--epsilon", type=float, default=0.5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="timings per data set, the fastest is kept (default 3)")
     args = parser.parse_args(argv)
 
     print(f"creps_ros dual benchmark  ({platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}, numpy {np.__version__})")
     print(f"2 constraints, 2 context features, epsilon {args.epsilon}, "
-          f"{args.repeats} data sets per size and case; times in ms (median, p90)")
+          f"{args.repeats} data sets per size and case; times in ms (median, p90 over the "
+          f"data sets of the fastest of {args.rounds} timings each)")
     print(f"{'N':>6} {'case':<16} {'solve':>7} {'p90':>7} {'ref':>7} {'ratio':>6} "
           f"{'feasible':>9} {'max KL-eps':>10}  paths")
     rng = np.random.default_rng(args.seed)
@@ -99,14 +102,18 @@ def main(argv: list[str] | None = None) -> None:
                 bounds = np.clip(bound_of(prob["constraints"].mean(axis=0)), 0.0, 1.0)
                 if i == 0:  # warm-up, not timed
                     solve(**prob, epsilon=args.epsilon, min_expected=bounds)
-                # alternate the two so that machine noise hits both alike
-                t0 = time.perf_counter()
-                res = solve(**prob, epsilon=args.epsilon, min_expected=bounds)
-                t1 = time.perf_counter()
-                reference_dual(prob, bounds, args.epsilon)
-                t2 = time.perf_counter()
-                times.append(t1 - t0)
-                ref_times.append(t2 - t1)
+                # alternate the two so that machine noise hits both alike; the fastest of
+                # --rounds timings per data set (other jobs only ever add time)
+                best, best_ref = float("inf"), float("inf")
+                for _ in range(args.rounds):
+                    t0 = time.perf_counter()
+                    res = solve(**prob, epsilon=args.epsilon, min_expected=bounds)
+                    t1 = time.perf_counter()
+                    reference_dual(prob, bounds, args.epsilon)
+                    t2 = time.perf_counter()
+                    best, best_ref = min(best, t1 - t0), min(best_ref, t2 - t1)
+                times.append(best)
+                ref_times.append(best_ref)
                 feasible += res.feasible
                 kl_excess.append(res.kl - args.epsilon)
                 paths[path(res)] += 1

@@ -95,7 +95,7 @@ episode:
   still_time: 2.0
   still_distance: 0.002
   still_angle: 0.002
-  settle_time: 0.5               # steady this long past the obstacle -> "clear" (1.0 until session 2)
+  settle_time: 0.5               # steady this long past the obstacle -> "clear"
   clear_margin: 0.10
   steady_tilt: 0.005
   steady_flipper: 0.005

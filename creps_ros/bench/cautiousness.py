@@ -1,146 +1,377 @@
-"""How cautious is the cautious verdict?  ``python -m creps_ros.bench.cautiousness``.
+"""How cautious is the gate?  ``python -m creps_ros.bench.cautiousness --out DIR``.
 
-For N random policies (seeded), the cautious verdict (``cautious`` in config/sim.yaml, run
-as the gate runs it: ``stop_on_unsafe``) is compared with the ground truth of ``--draws``
-fresh models drawn uniformly *inside* the ``uncertainty`` ranges (friction, mass, centre
-of mass, noise stds, delay, plus a fresh start pose), judged with the ground-truth
-thresholds.  A policy is truly unsafe if any draw is unsafe.
+Each policy is judged as the safety gate judges a candidate (the ``cautious`` design of
+config/sim.yaml on the pallet, the gate's seed, a stop at the first unsafe event), and the
+verdict is compared with the truth: fresh rollouts of the same policy, each run for the
+full episode (no stall or clear stop; a rollout ends early only at an unsafe event, which
+settles it), judged with the ground-truth thresholds. A policy is truly unsafe in a kind
+of world if any of its draws there is unsafe.
 
-* false safe: the verdict says safe, some draw is unsafe (the goal is zero);
-* false unsafe: the verdict says unsafe, every draw is safe (the price of caution).
+Policy sources, reported separately:
 
-Policies: omega ~ N(mean, diag(std^2)) -- by default wider than the learner's initial
-distribution (config/creps.yaml), so that unsafe policies are common enough to count.
-All rollouts (verdict variants and draws) go to one executor batch.  ``--json`` keeps
-every policy's record for a closer look at the misses.
+* ``random``: omega ~ N(0, diag(std^2)), wider than the learner's initial distribution, so
+  that both outcomes are common (mostly clear stalls and flips);
+* ``learned``: draws from the simulation phase's final distribution
+  (config/policies/pallet_sim.json): the late-iteration samples a learner actually sends,
+  close to the limits.
+
+Kinds of truth, reported separately (``--draws`` draws each, for every policy the gate calls
+safe):
+
+* ``inside``: a model drawn uniformly inside the gate's ``uncertainty`` ranges, exact
+  height, the gate's physics (interpolation between the corners the gate runs);
+* ``model_error``: such a draw in a world the gate's model family does not contain: the
+  octomap height from the simulated laser with range noise (0-10 mm), a pallet as built
+  (boards off by 2-6 mm, deck warp 0-6 mm, seeded), physics at 360 or 480 Hz with 30 solver
+  iterations;
+* ``real``: sim_rover's embedded robot (config/real_world.yaml), its pallet tolerances and
+  start pose drawn per draw.
+
+For each source and kind: the false-safe count over the safe verdicts with its exact
+(Clopper-Pearson) 95% upper bound, and every false safe with its policy, draw, event and
+margins. False unsafe (the price of caution) is estimated on the gate's unsafe verdicts with
+``--unsafe-draws`` inside draws each: the share whose draws were all safe.
+
+Resumable: every judged policy is appended to ``DIR/records.jsonl`` as it completes; a run
+started again with the same ``--out`` and options continues after the last record, with
+the same results (every draw is seeded by ``--seed``, the source, the policy index, the kind
+and the draw index; the worker count does not matter). ``DIR/summary.md`` holds the tables.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
+import shlex
 import sys
 import time
-from dataclasses import asdict
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+from scipy.stats import beta
 
+from creps_ros.common.fileio import atomic_write_text
+from creps_ros.common.resources import config_path
+from creps_ros.core.policies import load_policy
 from creps_ros.sim.cautious import VariantTask, draw_variant, plan_verdict, run_variant
-from creps_ros.sim.config import load_config
+from creps_ros.sim.config import SimConfig, load_config
+from creps_ros.sim.episode import RolloutResult
 from creps_ros.sim.executors import EXECUTOR_KINDS, make_executor
+from creps_ros.sim.obstacles import obstacle_config
+from creps_ros.sim.real_world import load_real_world, real_world_config
 
-DEFAULT_STD = (2.0, 4.0, 0.6, 2.0, 4.0, 0.6)
+SOURCES = ("random", "learned")
+KINDS = ("inside", "model_error", "real")
+RANDOM_STD = (2.0, 4.0, 0.6, 2.0, 4.0, 0.6)
+#: A seed not used while the gate was developed (every earlier figure used 0).
+HELD_OUT_SEED = 20261215
+#: ``--mode``: safe verdicts per source to reach, draws per safe verdict and kind, draws per
+#: unsafe verdict, policies judged per executor batch.
+MODES = {
+    "quick": {"safe_verdicts": 4, "draws": 3, "unsafe_draws": 2, "chunk": 4},
+    "full": {"safe_verdicts": 300, "draws": 20, "unsafe_draws": 5, "chunk": 8},
+}
+#: Most policies judged per source, whatever the count of safe verdicts.
+MAX_POLICIES_FACTOR = 4
 
 
-def _floats(text: str) -> tuple[float, ...]:
-    vals = tuple(float(v) for v in text.split(","))
-    if len(vals) != 6:
-        raise argparse.ArgumentTypeError("need 6 comma-separated numbers")
-    return vals
+@dataclass(frozen=True)
+class Options:
+    out: Path
+    seed: int
+    sources: tuple[str, ...]
+    kinds: tuple[str, ...]
+    safe_verdicts: int
+    #: truth draws per safe verdict, per kind
+    draws: dict[str, int]
+    unsafe_draws: int
+    chunk: int
+    gate_seed: int
+    design: str | None
+    threshold_scale: float | None
+
+    def key(self) -> dict[str, Any]:
+        """What must match for a resumed run to continue the same measurement."""
+        return {"seed": self.seed, "draws": dict(self.draws),
+                "unsafe_draws": self.unsafe_draws,
+                "gate_seed": self.gate_seed, "design": self.design,
+                "threshold_scale": self.threshold_scale, "kinds": list(self.kinds)}
+
+
+# ----------------------------------------------------------------------------- policies
+
+
+def policy(source: str, seed: int, index: int) -> np.ndarray:
+    """Policy ``index`` of ``source`` (deterministic in seed, source and index)."""
+    rng = np.random.default_rng([seed, SOURCES.index(source), index])
+    if source == "random":
+        return rng.normal(0.0, RANDOM_STD)
+    return _learned().sample(rng)[0]
+
+
+_LEARNED: list = []
+
+
+def _learned():
+    if not _LEARNED:
+        _LEARNED.append(load_policy(config_path("policies/pallet_sim.json")))
+    return _LEARNED[0]
+
+
+# ----------------------------------------------------------------------------- worlds
+
+
+def truth_task(omega: np.ndarray, kind: str, base: SimConfig, seed: int, source: str,
+               index: int, draw: int) -> tuple[VariantTask, dict]:
+    """Draw ``draw`` of ``kind`` for policy ``index``: one full-length rollout, and the
+    draw's world (what differs between draws, for the report of a false safe)."""
+    rng = np.random.default_rng([seed, 7919, SOURCES.index(source), index,
+                                 KINDS.index(kind), draw])
+    truth = base.replace(episode={"early_termination": False, "stop_on_unsafe": True})
+    w = tuple(float(x) for x in omega)
+    episode_seed = int(rng.integers(2**31))
+    if kind == "inside":
+        v = draw_variant(base, rng)
+        return VariantTask(w, episode_seed, v.apply(truth)), {**asdict(v), "seed": episode_seed}
+    if kind == "model_error":
+        v = draw_variant(base, rng)
+        changes = {
+            "physics": {"rate_hz": float(rng.choice([360.0, 480.0])), "solver_iterations": 30},
+            "terrain": {"tolerance": float(rng.uniform(0.002, 0.006)),
+                        "warp": float(rng.uniform(0.0, 0.006)),
+                        "tolerance_seed": int(rng.integers(2**31))},
+            "perception": {"laser_range_noise": float(rng.uniform(0.0, 0.01))}}
+        world = {**asdict(v), **{k: x for sec in changes.values() for k, x in sec.items()},
+                 "seed": episode_seed}
+        return VariantTask(w, episode_seed, v.apply(truth).replace(**changes), "octomap"), world
+    if kind == "real":
+        tolerance_seed = int(rng.integers(2**31))
+        cfg = real_world_config(truth, load_real_world(), tolerance_seed)
+        return (VariantTask(w, episode_seed, cfg, "octomap"),
+                {"world": "real", "tolerance_seed": tolerance_seed, "seed": episode_seed})
+    raise ValueError(f"unknown kind {kind!r}; choose from {KINDS}")
+
+
+# ----------------------------------------------------------------------------- records
+
+
+def _event(r: RolloutResult) -> dict | None:
+    return None if r.first_unsafe is None else asdict(r.first_unsafe)
+
+
+def judge_chunk(opts: Options, source: str, indices: Sequence[int], base: SimConfig,
+                executor, progress: Callable[[int, int], None] | None = None) -> list[dict]:
+    """Verdicts of the policies ``indices``, then their truth rollouts: one record each."""
+    omegas = {i: policy(source, opts.seed, i) for i in indices}
+    plans = {i: plan_verdict(omegas[i], seed=opts.gate_seed, config=base, design=opts.design,
+                             threshold_scale=opts.threshold_scale, stop_on_unsafe=True)
+             for i in indices}
+    tasks = [t for i in indices for t in plans[i].tasks]
+    t0 = time.perf_counter()
+    results = executor.map(run_variant, tasks)
+    verdict_wall = time.perf_counter() - t0
+    verdicts, k = {}, 0
+    for i in indices:
+        n = len(plans[i].tasks)
+        verdicts[i] = plans[i].verdict(results[k:k + n])
+        k += n
+    truth: list[tuple[int, str, int, tuple[VariantTask, dict]]] = []
+    for i in indices:
+        kinds = opts.kinds if verdicts[i].safe else ("inside",)
+        truth += [(i, kind, j, truth_task(omegas[i], kind, base, opts.seed, source, i, j))
+                  for kind in kinds
+                  for j in range(opts.draws[kind] if verdicts[i].safe else opts.unsafe_draws)]
+    t0 = time.perf_counter()
+    truth_results = executor.map(run_variant, [t[0] for *_, t in truth], progress=progress)
+    truth_wall = time.perf_counter() - t0
+    records = []
+    for i in indices:
+        v = verdicts[i]
+        draws = [{"kind": kind, "draw": j, "safe": r.safe, "reward": r.reward,
+                  "event": _event(r), "peaks": r.peaks, "world": world,
+                  "wall": round(r.wall_time, 3)}
+                 for (ii, kind, j, (_task, world)), r in zip(truth, truth_results, strict=True)
+                 if ii == i]
+        records.append({
+            "source": source, "index": i, "omega": [float(x) for x in omegas[i]],
+            "safe": v.safe, "reward": v.reward, "failing_variant": v.failing_variant,
+            "event": None if v.first_unsafe is None else asdict(v.first_unsafe),
+            "margins": v.margins, "draws": draws,
+            "wall": {"verdicts": verdict_wall / len(indices),
+                     "truth": truth_wall / len(indices)},
+        })
+    return records
+
+
+def read_records(path: Path) -> list[dict]:
+    """The complete records of an earlier run (a torn last line from a kill is dropped)."""
+    if not path.exists():
+        return []
+    records = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            break  # the line being written when the run was killed
+    return records
+
+
+def _append(path: Path, records: list[dict]) -> None:
+    with open(path, "a", encoding="utf-8") as fh:
+        for r in records:
+            fh.write(json.dumps(r) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def upper_bound(failures: int, trials: int, level: float = 0.95) -> float:
+    """Exact one-sided (Clopper-Pearson) upper confidence bound of a binomial rate."""
+    if trials <= 0:
+        return 1.0
+    if failures >= trials:
+        return 1.0
+    return float(beta.ppf(level, failures + 1, trials - failures))
+
+
+def tables(records: list[dict], opts: Options) -> str:
+    """The report as Markdown: one row per source and kind, then every false safe."""
+    lines = ["| source | kind | policies | safe verdicts | false safe | 95% upper bound | "
+             "false unsafe |", "|---|---|---:|---:|---:|---:|---:|"]
+    misses = []
+    for source in opts.sources:
+        rs = [r for r in records if r["source"] == source]
+        safe = [r for r in rs if r["safe"]]
+        unsafe = [r for r in rs if not r["safe"]]
+        all_safe = [r for r in unsafe
+                    if r["draws"] and all(d["safe"] for d in r["draws"])]
+        fu = (f"{len(all_safe)}/{len(unsafe)} ({len(all_safe) / len(unsafe):.0%})"
+              if unsafe else "-")
+        for kind in opts.kinds:
+            bad = [r for r in safe if any(not d["safe"] for d in r["draws"] if d["kind"] == kind)]
+            lines.append(f"| {source} | {kind} | {len(rs)} | {len(safe)} | {len(bad)} | "
+                         f"{upper_bound(len(bad), len(safe)):.1%} | {fu} |")
+            for r in bad:
+                d = next(d for d in r["draws"] if d["kind"] == kind and not d["safe"])
+                ev = d["event"] or {}
+                misses.append(
+                    f"- {source} #{r['index']} ({kind}, draw {d['draw']}): omega "
+                    f"{np.round(r['omega'], 3).tolist()}, gate margins "
+                    f"{ {k: round(x, 2) for k, x in r['margins'].items()} }, "
+                    f"{ev.get('cause')} at {ev.get('time', float('nan')):.2f} s "
+                    f"(value {ev.get('value', float('nan')):.3g}) in {d['world']}")
+    out = "\n".join(lines)
+    walls = {kind: [d["wall"] for r in records for d in r["draws"] if d["kind"] == kind]
+             for kind in opts.kinds}
+    out += "\n\nMean wall time of one truth rollout: " + ", ".join(
+        f"{kind} {np.mean(w):.2f} s" for kind, w in walls.items() if w) + "."
+    out += ("\n\nFalse unsafe: gate verdicts 'unsafe' whose "
+            f"{opts.unsafe_draws} inside draws were all safe.\n")
+    out += "\nFalse safe, each:\n" + ("\n".join(misses) if misses else "- none") + "\n"
+    return out
+
+
+# ----------------------------------------------------------------------------- main
+
+
+def parse(argv: list[str] | None) -> tuple[Options, argparse.Namespace]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True, help="results directory (resumes if it exists)")
+    ap.add_argument("--mode", choices=sorted(MODES), default="quick")
+    ap.add_argument("--seed", type=int, default=HELD_OUT_SEED)
+    ap.add_argument("--sources", default=",".join(SOURCES))
+    ap.add_argument("--kinds", default=",".join(KINDS))
+    ap.add_argument("--safe-verdicts", type=int, default=None,
+                    help="safe verdicts to reach per source (default: the mode's)")
+    ap.add_argument("--draws", type=int, default=None,
+                    help="truth draws per safe verdict and kind (default: the mode's)")
+    ap.add_argument("--kind-draws", default="",
+                    help="per-kind draws overriding --draws, e.g. model_error=5,real=5")
+    ap.add_argument("--unsafe-draws", type=int, default=None)
+    ap.add_argument("--gate-seed", type=int, default=0, help="the gate's seed (config: 0)")
+    ap.add_argument("--design", default=None, help="variant design (default: config)")
+    ap.add_argument("--threshold-scale", type=float, default=None)
+    ap.add_argument("--executor", choices=EXECUTOR_KINDS, default="process")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv)
+    mode = MODES[args.mode]
+    sources = tuple(s for s in args.sources.split(",") if s)
+    kinds = tuple(k for k in args.kinds.split(",") if k)
+    for name, given, valid in (("source", sources, SOURCES), ("kind", kinds, KINDS)):
+        unknown = set(given) - set(valid)
+        if unknown or not given:
+            ap.error(f"unknown {name} {sorted(unknown)}; choose from {','.join(valid)}")
+    draws = {k: args.draws or mode["draws"] for k in kinds}
+    for item in (x for x in args.kind_draws.split(",") if x):
+        kind, _, n = item.partition("=")
+        if kind not in kinds or not n.isdigit() or int(n) < 1:
+            ap.error(f"--kind-draws: {item!r} is not KIND=N for a kind in --kinds")
+        draws[kind] = int(n)
+    opts = Options(
+        out=Path(args.out), seed=args.seed, sources=sources, kinds=kinds,
+        safe_verdicts=args.safe_verdicts or mode["safe_verdicts"],
+        draws=draws, unsafe_draws=args.unsafe_draws or mode["unsafe_draws"],
+        chunk=mode["chunk"], gate_seed=args.gate_seed, design=args.design,
+        threshold_scale=args.threshold_scale)
+    return opts, args
 
 
 def main(argv: list[str] | None = None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policies", type=int, default=20, help="number of random policies")
-    ap.add_argument("--draws", type=int, default=3, help="fresh models per policy")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--mean", type=_floats, default=(0.0,) * 6)
-    ap.add_argument("--std", type=_floats, default=DEFAULT_STD)
-    ap.add_argument("--executor", choices=EXECUTOR_KINDS, default="process")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--design", default=None, help="variant design (default: config)")
-    ap.add_argument("--threshold-scale", type=float, default=None)
-    ap.add_argument("--json", default=None, help="write per-policy records here")
-    args = ap.parse_args(argv)
-
-    cfg = load_config()
-    rng = np.random.default_rng(args.seed)
-    omegas = rng.normal(args.mean, args.std, size=(args.policies, 6))
-    plans = [plan_verdict(w, seed=i, config=cfg, design=args.design,
-                          threshold_scale=args.threshold_scale, stop_on_unsafe=True)
-             for i, w in enumerate(omegas)]
-    truth_cfg = cfg.replace(episode={"stop_on_unsafe": True})
-    draws, draw_tasks = [], []
-    for i, w in enumerate(omegas):
-        row = []
-        for j in range(args.draws):
-            drng = np.random.default_rng([args.seed, 7919, i, j])
-            v = draw_variant(cfg, drng, name=f"draw{j}")
-            row.append(v)
-            draw_tasks.append(VariantTask(tuple(float(x) for x in w),
-                                          int(drng.integers(2**31)), v.apply(truth_cfg)))
-        draws.append(row)
-    tasks = [t for p in plans for t in p.tasks] + draw_tasks
-    n_var = len(plans[0].tasks) if plans else 0
-    print(f"{args.policies} policies x ({n_var} variants + {args.draws} draws) = "
-          f"{len(tasks)} rollouts, {args.executor} x {args.workers}", file=sys.stderr)
-    t0 = time.perf_counter()
-    last = [0.0]
-
-    def progress(done: int, total: int) -> None:
-        now = time.perf_counter()
-        if done == total or now - last[0] > 30.0:
-            last[0] = now
-            print(f"  {done}/{total} rollouts, {now - t0:.0f} s", file=sys.stderr, flush=True)
-
+    opts, args = parse(argv)
+    opts.out.mkdir(parents=True, exist_ok=True)
+    key_path, rec_path = opts.out / "options.json", opts.out / "records.jsonl"
+    if key_path.exists():
+        old = json.loads(key_path.read_text(encoding="utf-8"))
+        if old != opts.key():
+            raise SystemExit(f"{opts.out} holds another measurement ({old}); use another --out")
+    else:
+        atomic_write_text(key_path, json.dumps(opts.key(), indent=1))
+    records = read_records(rec_path)
+    if rec_path.exists():  # drop a torn last line so appends stay line-aligned
+        atomic_write_text(rec_path, "".join(json.dumps(r) + "\n" for r in records))
+    base = obstacle_config("pallet", load_config())
+    print(f"cautiousness: seed {opts.seed} (held out), gate seed {opts.gate_seed}, sources "
+          f"{','.join(opts.sources)}, draws per safe verdict {opts.draws}, target "
+          f"{opts.safe_verdicts} safe verdicts per source; "
+          f"{len(records)} policies already judged in {opts.out}", flush=True)
+    t_start = time.perf_counter()
     with make_executor(args.executor, workers=args.workers) as ex:
-        results = ex.map(run_variant, tasks, progress=progress)
-    wall = time.perf_counter() - t0
-    verdict_results, draw_results = results[:n_var * len(plans)], results[n_var * len(plans):]
-
-    records = []
-    counts = {"policies": args.policies, "cautious_safe": 0, "cautious_unsafe": 0,
-              "truly_unsafe": 0, "false_safe": 0, "false_unsafe": 0}
-    for i, p in enumerate(plans):
-        v = p.verdict(verdict_results[i * n_var:(i + 1) * n_var])
-        dres = draw_results[i * args.draws:(i + 1) * args.draws]
-        truly_unsafe = any(not r.safe for r in dres)
-        counts["cautious_safe" if v.safe else "cautious_unsafe"] += 1
-        counts["truly_unsafe"] += int(truly_unsafe)
-        false_safe = v.safe and truly_unsafe
-        false_unsafe = (not v.safe) and not truly_unsafe
-        counts["false_safe"] += int(false_safe)
-        counts["false_unsafe"] += int(false_unsafe)
-        records.append({
-            "index": i,
-            "omega": [float(x) for x in omegas[i]],
-            "cautious_safe": v.safe,
-            "failing_variant": v.failing_variant,
-            "first_unsafe": None if v.first_unsafe is None else asdict(v.first_unsafe),
-            "margins": v.margins,
-            "cautious_reward": v.reward,
-            "variant_peaks": [r.peaks for r in v.results],
-            "draws": [{"variant": asdict(d), "safe": r.safe, "reward": r.reward,
-                       "first_unsafe": None if r.first_unsafe is None else asdict(r.first_unsafe),
-                       "peaks": r.peaks} for d, r in zip(draws[i], dres, strict=True)],
-            "false_safe": false_safe,
-            "false_unsafe": false_unsafe,
-        })
-    n = max(1, args.policies)
-    n_safe = max(1, counts["cautious_safe"])
-    n_truly_safe = max(1, args.policies - counts["truly_unsafe"])
-    scale = cfg.cautious.threshold_scale if args.threshold_scale is None else args.threshold_scale
-    print(f"policies {args.policies}, draws per policy {args.draws}, design "
-          f"{args.design or cfg.cautious.design} ({n_var} variants), threshold scale {scale}")
-    print(f"cautious verdict: {counts['cautious_safe']} safe, {counts['cautious_unsafe']} unsafe;"
-          f" truly unsafe (some draw unsafe): {counts['truly_unsafe']}")
-    print(f"false safe:   {counts['false_safe']:4d} = {counts['false_safe'] / n:.1%} of policies"
-          f" ({counts['false_safe'] / n_safe:.1%} of the verdicts 'safe')")
-    print(f"false unsafe: {counts['false_unsafe']:4d} = {counts['false_unsafe'] / n:.1%} of "
-          f"policies ({counts['false_unsafe'] / n_truly_safe:.1%} of the truly safe)")
-    print(f"wall {wall:.0f} s for {len(tasks)} rollouts ({wall / max(1, len(tasks)):.2f} s each "
-          f"on {args.workers} workers)")
-    for r in records:
-        if r["false_safe"]:
-            bad = [d for d in r["draws"] if not d["safe"]]
-            print(f"  false safe #{r['index']}: omega {np.round(r['omega'], 2).tolist()}, "
-                  f"margins {({k: round(x, 2) for k, x in r['margins'].items()})}, draw "
-                  f"{bad[0]['first_unsafe']}")
-    summary = {"counts": counts, "wall": wall, "args": vars(args)}
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"summary": summary, "records": records}, fh, indent=1)
-    return summary
+        for source in opts.sources:
+            while True:
+                mine = [r for r in records if r["source"] == source]
+                n_safe = sum(r["safe"] for r in mine)
+                if n_safe >= opts.safe_verdicts or \
+                        len(mine) >= MAX_POLICIES_FACTOR * opts.safe_verdicts + opts.chunk:
+                    break
+                start = len(mine)
+                indices = list(range(start, start + opts.chunk))
+                t0 = time.perf_counter()
+                new = judge_chunk(opts, source, indices, base, ex)
+                _append(rec_path, new)
+                records += new
+                bad = sum(1 for r in new if r["safe"]
+                          and any(not d["safe"] for d in r["draws"]))
+                print(f"  {source} {start}-{indices[-1]}: {sum(r['safe'] for r in new)} safe "
+                      f"verdicts ({n_safe + sum(r['safe'] for r in new)} of "
+                      f"{opts.safe_verdicts}), {bad} false safe, "
+                      f"{time.perf_counter() - t0:.0f} s", flush=True)
+    report = tables(records, opts)
+    command = shlex.join(sys.argv[1:] if argv is None else argv)
+    header = (f"`python -m creps_ros.bench.cautiousness {command}` "
+              f"({platform.machine()}, {os.cpu_count()} CPUs, {args.executor} x "
+              f"{args.workers}; {time.strftime('%Y-%m-%d')}), truth draws per safe verdict "
+              f"{opts.draws}\n\n")
+    atomic_write_text(opts.out / "summary.md", header + report)
+    print(report)
+    print(f"this run: {time.perf_counter() - t_start:.0f} s", file=sys.stderr)
+    return {"records": len(records), "report": report}
 
 
 if __name__ == "__main__":

@@ -1,0 +1,76 @@
+"""The cautiousness benchmark: its confidence bound, its worlds and its resume."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from creps_ros.bench import cautiousness as bench
+from creps_ros.sim.config import load_config
+from creps_ros.sim.obstacles import obstacle_config
+
+
+def test_upper_bound_is_the_exact_binomial_bound():
+    # 0 of n: 1 - 0.05 ** (1 / n) (0 of 116 allows 2.6%, 0 of 300 just under 1%)
+    for n in (116, 300):
+        assert bench.upper_bound(0, n) == pytest.approx(1 - 0.05 ** (1 / n), rel=1e-9)
+    assert bench.upper_bound(0, 116) == pytest.approx(0.0255, abs=5e-4)
+    assert bench.upper_bound(0, 300) < 0.01 < bench.upper_bound(0, 298)
+    # k of n: the rate whose binomial probability of <= k failures is 5%
+    from scipy.stats import binom
+    ub = bench.upper_bound(3, 200)
+    assert binom.cdf(3, 200, ub) == pytest.approx(0.05, abs=1e-9)
+    assert bench.upper_bound(0, 0) == 1.0 and bench.upper_bound(5, 5) == 1.0
+
+
+def test_truth_worlds_are_seeded_full_length_and_of_their_kind():
+    base = obstacle_config("pallet", load_config())
+    omega = np.zeros(6)
+    tasks = {k: bench.truth_task(omega, k, base, 1, "learned", 3, 0) for k in bench.KINDS}
+    for kind, (task, world) in tasks.items():
+        again = bench.truth_task(omega, kind, base, 1, "learned", 3, 0)
+        assert again == (task, world)                       # deterministic
+        other, _ = bench.truth_task(omega, kind, base, 1, "learned", 3, 1)
+        assert other.seed != task.seed                      # the draw index matters
+        ep = task.config.episode
+        assert not ep.early_termination and ep.stop_on_unsafe   # full length, unsafe ends
+        assert world["seed"] == task.seed
+    inside, _ = tasks["inside"]
+    assert inside.height_source is None and inside.config.physics == base.physics
+    model, world = tasks["model_error"]
+    assert model.height_source == "octomap"
+    assert model.config.physics.rate_hz in (360.0, 480.0)
+    assert 0.002 <= model.config.terrain.tolerance <= 0.006
+    assert world["rate_hz"] == model.config.physics.rate_hz
+    real, _ = tasks["real"]
+    assert real.height_source == "octomap" and real.config.physics.rate_hz == 480.0
+
+
+def test_a_torn_last_record_is_dropped(tmp_path):
+    path = tmp_path / "records.jsonl"
+    path.write_text(json.dumps({"a": 1}) + "\n" + json.dumps({"b": 2}) + "\n" + '{"c": ')
+    assert bench.read_records(path) == [{"a": 1}, {"b": 2}]
+    assert bench.read_records(tmp_path / "none.jsonl") == []
+
+
+@pytest.mark.slow
+def test_a_run_resumes_where_it_stopped_and_refuses_other_options(tmp_path, capsys):
+    args = ["--out", str(tmp_path), "--sources", "learned", "--kinds", "inside",
+            "--safe-verdicts", "1", "--draws", "1", "--unsafe-draws", "1",
+            "--executor", "serial"]
+    first = bench.main(args)
+    records = bench.read_records(tmp_path / "records.jsonl")
+    assert first["records"] == len(records) == bench.MODES["quick"]["chunk"]
+    for r in records:
+        assert r["source"] == "learned" and len(r["draws"]) == 1
+        assert r["draws"][0]["kind"] == "inside"
+    # every policy is the same seeded draw, judged the same way
+    assert records[0]["omega"] == bench.policy("learned", bench.HELD_OUT_SEED, 0).tolist()
+    second = bench.main(args)                      # the target is reached: nothing to add
+    assert bench.read_records(tmp_path / "records.jsonl") == records
+    assert second["report"] == first["report"]
+    assert "| learned | inside | 4 |" in first["report"]
+    with pytest.raises(SystemExit, match="another measurement"):
+        bench.main([*args[:-2], "--draws", "2", "--executor", "serial"])

@@ -397,6 +397,11 @@ class _Phase1:
     messages: list[str]
 
 
+#: Margin [std units] beyond the square-root slack of a pushed level under which a later
+#: bound counts as missed by far, and is settled by the pushed one without its own stage.
+SETTLE_ROOM = 1e-3
+
+
 def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions,
                           order: list[int], valid_kl_features: Callable[[np.ndarray], bool],
                           tol_margin: np.ndarray, joint_beyond: bool = False) -> _Phase1:
@@ -483,18 +488,23 @@ def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions
         # held a little below its best, so later stages keep room to move
         levels[j] = best - tol_margin[j]
         unreachable.append(j)
-        if ans is not None and w is ans.w and ans.eta > 0.0 and \
-                kl_divergence(w, prob.q) >= epsilon * (1.0 - 1e-6):
+        rest = order[order.index(j) + 1:]
+        if rest and ans is not None and w is ans.w and ans.status == "optimal" and \
+                ans.eta > 0.0 and kl_divergence(w, prob.q) >= epsilon * (1.0 - 1e-6):
             # the KL bound binds: a linear objective has one maximiser on the (strictly
-            # convex) ball, so every later constraint is settled too; nothing is left to
-            # move but the round-off slack of the level just set
-            for later in order[order.index(j) + 1:]:
-                value = float(w @ prob.margins[:, later])
-                messages.append(f"constraint {later}: settled by constraint {j}")
-                levels[later] = min(value, 0.0)
-                if value < -tol_margin[later]:
-                    unreachable.append(later)
-            break
+            # convex) ball, so every later constraint is settled too, up to what the
+            # slack of the level just set lets it move (of the order of its square root).
+            # Settled only where that cannot matter: a later bound met already, or missed
+            # by far more than the slack allows; near its bound it gets its own stage.
+            values = w @ prob.margins[:, rest]
+            room = SETTLE_ROOM + 10.0 * np.sqrt(tol_margin[j])
+            if np.all((values >= -tol_margin[rest]) | (values < -room)):
+                for later, value in zip(rest, values.tolist(), strict=True):
+                    messages.append(f"constraint {later}: settled by constraint {j}")
+                    levels[later] = min(value, 0.0)
+                    if value < -tol_margin[later]:
+                        unreachable.append(later)
+                break
     return _Phase1(w, eta, gamma, theta, levels, unreachable, iterations, messages)
 
 

@@ -53,9 +53,11 @@ def dual_value_and_grad(
 
 def kl_divergence(p: np.ndarray, q: np.ndarray) -> float:
     """KL(p || q) for discrete distributions on the same samples (0 log 0 = 0)."""
+    # log p - log q rather than log(p / q): the ratio overflows for a subnormal q
+    pos = p > 0
     with np.errstate(divide="ignore"):  # p > 0 where q = 0: infinite, as it should be
-        log_ratio = np.divide(p, q, out=np.ones_like(p, dtype=float), where=p > 0)
-        np.log(log_ratio, out=log_ratio)
+        log_ratio = np.log(p, out=np.zeros_like(p, dtype=float), where=pos)
+        log_ratio -= np.log(q, out=np.zeros_like(log_ratio), where=pos)
     return float(p @ log_ratio)
 
 

@@ -226,6 +226,30 @@ def test_lexicographic_fallback_agrees_with_the_generic_solver():
     assert kinds == {"feasible", "kept", "pushed", "settled"}
 
 
+def test_a_later_bound_just_within_reach_of_a_pushed_one_gets_its_own_stage():
+    """Was: once a pushed bound filled the KL ball, every later bound was settled by its
+    maximiser, although the pushed level's slack leaves room of the order of its square
+    root: a bound 1e-4 std below that maximiser's value was given up, not kept."""
+    rng = np.random.default_rng(1)
+    c, r = rng.normal(size=(200, 2)), rng.normal(size=200)
+    b, eps = np.array([5.0, -0.0995531]), 0.1
+    res = solve(r, c, epsilon=eps, min_expected=b)
+    best, reachable = lexicographic_constraints(c, b, np.zeros((200, 0)), eps, [0, 1],
+                                                holds=res.expected_constraints)
+    assert reachable == [False, True]
+    assert res.extra["unreachable"] == [0]
+    assert res.expected_constraints[1] >= b[1] - 1e-9
+    assert res.expected_constraints[0] == pytest.approx(best[0], abs=1e-5)
+
+
+def test_a_subnormal_base_weight_does_not_overflow_the_kl():
+    """Was: KL(p || q) as log(p / q) overflowed to inf for q = 1e-320, every candidate
+    looked outside the trust region and the update fell back to the prior."""
+    res = solve([1000.0, 0.0, 1.0], np.zeros((3, 0)), epsilon=0.1, min_expected=[],
+                base_weights=[1e-320, 0.5, 0.5])
+    assert res.status == "optimal" and res.kl == pytest.approx(0.1, rel=1e-6)
+
+
 def test_best_margin_is_in_standard_deviations_when_the_bound_is_above_every_sample():
     rng = np.random.default_rng(9)
     c = rng.uniform(0.0, 0.1, size=40)  # every value far below the bound 10

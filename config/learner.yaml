@@ -18,6 +18,7 @@ learner:
     cmd_rate: 20.0
     reset_service: ""
     min_update_episodes: 2
+    max_safe_pose_time: 1.0   # longer in the safe pose (watchdog) -> the episode is aborted
     sim_iterations: 10
     sim_samples: 150
     sim_workers: 2

@@ -193,6 +193,27 @@ class ConstrainedREPS:
             raise ValueError(f"reward and constraints must be finite, got {reward}, {cons}")
         self._batch.append((self._pending.pop(candidate_id), float(reward), cons))
 
+    def add(self, omega: Sequence[float], reward: float, constraints: Sequence[float],
+            context: Sequence[float] | None = None) -> Candidate:
+        """Record the outcome of a sample drawn from the current policy outside :meth:`ask`
+        (e.g. a real-robot candidate proposed and persisted one at a time): it enters the
+        next update exactly as a told candidate, with its density under the current
+        policy. Returns the candidate it became."""
+        ctx = None if context is None else np.atleast_1d(np.asarray(context, dtype=float))
+        feats = None if ctx is None else np.atleast_2d(self.features(ctx[None, :]))
+        om = np.asarray(omega, dtype=float).reshape(1, -1)
+        c = Candidate(id=self._next_id, iteration=self.iteration, omega=om[0].copy(),
+                      context=ctx, features=None if feats is None else feats[0].copy(),
+                      log_density=float(self.policy.log_density(om, contexts=feats)[0]))
+        self._next_id += 1
+        self._pending[c.id] = c
+        try:
+            self.tell(c.id, reward, constraints)
+        except (KeyError, ValueError):
+            self._pending.pop(c.id, None)
+            raise
+        return c
+
     @property
     def n_told(self) -> int:
         return len(self._batch)

@@ -12,6 +12,7 @@ episode's gate verdict by candidate id when the episode does not carry one, so a
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 from collections.abc import Callable
@@ -22,12 +23,10 @@ from typing import Any
 from creps_ros.bag import msgdefs
 from creps_ros.bag.errors import BagError
 from creps_ros.bag.reader import BagMessage, BagReader
+from creps_ros.learning.store import EPISODE_FIELDS, EPISODE_OPTIONAL
 
 EPISODE_TOPIC = "/learner/episodes"
 VERDICT_TOPIC = "/safety_gate/verdicts"
-REQUIRED = ("episode_id", "candidate_id", "omega", "reward", "constraints", "source",
-            "iteration", "wall_time")
-OPTIONAL = {"verdict": None, "extra": {}}
 
 
 @dataclass
@@ -87,12 +86,12 @@ def _episode(text: str) -> dict[str, Any]:
     rec = json.loads(text)
     if not isinstance(rec, dict):
         raise ValueError("not a JSON object")
-    missing = [k for k in REQUIRED if k not in rec]
+    missing = [k for k in EPISODE_FIELDS if k not in rec]
     if missing:
         raise ValueError(f"missing {', '.join(missing)}")
-    out = {k: rec[k] for k in REQUIRED}
-    for k, default in OPTIONAL.items():
-        out[k] = rec.get(k, default)
+    out = {k: rec[k] for k in EPISODE_FIELDS}
+    for k, default in EPISODE_OPTIONAL.items():
+        out[k] = rec[k] if k in rec else copy.copy(default)
     out["episode_id"] = int(out["episode_id"])
     out["iteration"] = int(out["iteration"])
     out["omega"] = [float(v) for v in out["omega"]]

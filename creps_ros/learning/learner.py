@@ -24,13 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from creps_ros.core.creps import solve
 from creps_ros.core.search import (
     BatchRollout,
     ConstrainedREPS,
     CrepsSettings,
     IterationRecord,
-    refit,
 )
 from creps_ros.core.search import run as run_creps
 from creps_ros.learning.store import LearnerState, LearnerStore, StateError
@@ -48,6 +46,9 @@ class EpisodeRecord:
     wall_time: float
     verdict: dict[str, Any] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    #: why the episode was aborted (operator, watchdog, policy change, odometry), or None;
+    #: an aborted episode uses up its candidate and never enters an update
+    aborted: str | None = None
 
 
 class Learner:
@@ -172,8 +173,10 @@ class Learner:
 
     def record_episode(self, candidate_id: str, omega: np.ndarray, reward: float,
                        constraints: list[float], source: str = "real",
-                       verdict: dict | None = None, extra: dict | None = None
-                       ) -> EpisodeRecord:
+                       verdict: dict | None = None, extra: dict | None = None,
+                       aborted: str | None = None) -> EpisodeRecord:
+        """Append one episode (``aborted``: why it does not count; its reward and
+        constraints are then whatever was measured, kept for the record only)."""
         if source == "real":
             self.check_candidate(candidate_id)
         values = [float(reward), *map(float, constraints), *map(float, omega)]
@@ -188,7 +191,7 @@ class Learner:
             omega=[float(v) for v in omega], reward=float(reward),
             constraints=[float(c) for c in constraints], source=source,
             iteration=self.iteration, wall_time=time.time(), verdict=verdict,
-            extra=extra or {})
+            extra=extra or {}, aborted=aborted)
         self._check_usable()
         # the log line first: a crash before the commit leaves one uncounted, complete
         # record, which loading keeps; the commit is what acknowledges it
@@ -199,7 +202,8 @@ class Learner:
 
     def pending_real_episodes(self) -> list[EpisodeRecord]:
         return [e for e in self.episodes
-                if e.source == "real" and e.episode_id > self.last_update_episode]
+                if e.source == "real" and e.episode_id > self.last_update_episode
+                and e.aborted is None]
 
     def update(self, min_episodes: int = 2) -> dict[str, Any]:
         """CREPS on the real episodes since the last update; the new policy, the counters
@@ -209,25 +213,25 @@ class Learner:
         if len(eps) < min_episodes:
             raise ValueError(f"an update needs at least {min_episodes} real episodes since the "
                              f"last update, have {len(eps)}")
-        omegas = np.array([e.omega for e in eps])
-        rewards = np.array([e.reward for e in eps])
-        cons = np.array([e.constraints for e in eps])
-        result = solve(rewards, cons, epsilon=self.settings.epsilon,
-                       min_expected=np.asarray(self.settings.min_expected),
-                       options=self.settings.solver)
         old_mean = np.asarray(self.policy.mean()).tolist()
         old_cov = getattr(self.policy, "cov", None)
         old_std = None if old_cov is None else np.sqrt(np.diag(old_cov)).tolist()
-        # the episodes were sampled from the current policy (this iteration's candidates)
-        policy, policy_kl, step = refit(self.policy, omegas, result.weights, None,
-                                        self.policy.log_density(omegas), self.settings)
+        # the same search object as the simulation phase: the episodes were sampled from
+        # the current policy (this iteration's candidates), so they enter as its samples
+        search = ConstrainedREPS(self.policy, self.settings, self.rng)
+        for e in eps:
+            search.add(e.omega, e.reward, e.constraints)
+        rec = search.update()
+        result, policy = rec.result, search.policy
+        rewards = np.array([e.reward for e in eps])
+        cons = np.array([e.constraints for e in eps])
         summary = {
             "kind": "real", "iteration": self.iteration, "n_episodes": len(eps),
             "episode_ids": [e.episode_id for e in eps],
             "mean_reward": float(rewards.mean()), "mean_constraints": cons.mean(0).tolist(),
             "expected_reward": result.expected_reward,
             "expected_constraints": result.expected_constraints.tolist(), "kl": result.kl,
-            "policy_kl": policy_kl, "policy_step": step,
+            "policy_kl": rec.policy_kl, "policy_step": rec.policy_step,
             "feasible": result.feasible, "status": result.status,
             "old_mean": old_mean, "old_std": old_std,
             "new_mean": np.asarray(policy.mean()).tolist(),

@@ -40,7 +40,8 @@ STATE_FORMAT = "creps_ros.learner_state"
 STATE_VERSION = 1
 EPISODE_FIELDS = ("episode_id", "candidate_id", "omega", "reward", "constraints", "source",
                   "iteration", "wall_time")
-EPISODE_OPTIONAL = ("verdict", "extra")
+#: optional fields of an episode record and their values when absent
+EPISODE_OPTIONAL: dict[str, Any] = {"verdict": None, "extra": {}, "aborted": None}
 SOURCES = ("real", "sim")
 _COUNTERS = ("iteration", "next_episode_id", "next_candidate", "n_updates")
 _FRESH = "move the state directory away to start afresh (its episodes.jsonl can be kept " \
@@ -129,6 +130,8 @@ def check_episode(rec: Any, n_params: int, n_constraints: int) -> str | None:
         return "verdict is neither an object nor null"
     if not isinstance(rec.get("extra", {}), dict):
         return "extra is not an object"
+    if rec.get("aborted") is not None and not isinstance(rec["aborted"], str):
+        return "aborted is neither a string nor null"
     return None
 
 

@@ -122,6 +122,9 @@ PARAMS = [
     ParamSpec("reset_service", "", "Trigger service called before each episode (e.g. "
               "/sim_rover/reset); empty on the real robot", read_only=True),
     ParamSpec("min_update_episodes", 2, "episodes needed for an update", 2, 10000),
+    ParamSpec("max_safe_pose_time", 1.0, "an episode in which the controller held its safe "
+              "pose (watchdog, stale sensors) longer than this in total [s] is recorded as "
+              "aborted and left out of updates", 0.0, 3600.0),
     ParamSpec("sim_iterations", 10, "learn_in_sim: CREPS iterations", 1, 1000),
     ParamSpec("sim_samples", 150, "learn_in_sim: rollouts per iteration", 2, 100000,
               read_only=True),
@@ -181,6 +184,7 @@ class LearnerNode(Node):
         self._odom: tuple[float, float, float] | None = None  # x, y, yaw
         self._meter = EpisodeMeter(KEPT_EVENTS)
         self._recording = False
+        self._abort = threading.Event()   # abort_episode: stop the running episode
         self._sim_thread: threading.Thread | None = None
 
         subs = MutuallyExclusiveCallbackGroup()
@@ -209,6 +213,9 @@ class LearnerNode(Node):
                          ("~/run_episode", self.run_episode), ("~/update", self.update),
                          ("~/learn_in_sim", self.learn_in_sim)):
             self.create_service(Trigger, name, cb, callback_group=services)
+        # answered while run_episode runs (its own group: never queued behind a service)
+        self.create_service(Trigger, "~/abort_episode", self.abort_episode,
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self.reset_client = None
         if p["reset_service"]:
             self.reset_client = self.create_client(Trigger, p["reset_service"],
@@ -292,7 +299,7 @@ class LearnerNode(Node):
             self.get_logger().warning("controller state without a 0..1 saturated flag "
                                       "dropped", throttle_duration_sec=WARN_PERIOD)
             return
-        self._meter.on_saturation(flag)
+        self._meter.on_saturation(flag, policy_ran=len(data) > 4 and data[4] >= 0.5)
 
     # ------------------------------------------------------------ helpers
 
@@ -323,10 +330,11 @@ class LearnerNode(Node):
             return self._verdicts.pop(cid)
 
     def _sleep(self, seconds: float) -> None:
-        """Sleep in the node's clock (sim time aware)."""
+        """Sleep in the node's clock (sim time aware); ends early on abort_episode."""
         end = self._now() + seconds
         while self._now() < end and rclpy.ok(context=self.context):
-            time.sleep(0.005)
+            if self._abort.wait(0.005):
+                return
 
     # ------------------------------------------------------------ services
 
@@ -370,6 +378,7 @@ class LearnerNode(Node):
 
     @_one_at_a_time
     def run_episode(self, req: Trigger.Request, resp: Trigger.Response):
+        self._abort.clear()   # an abort from an earlier episode must not cut this one
         try:
             active, changes = self._bound()
             if active is None:
@@ -396,27 +405,26 @@ class LearnerNode(Node):
             period = 1.0 / self.p["cmd_rate"]
             twist = Twist()
             twist.linear.x = speed
-            while self._now() < t_end and rclpy.ok(context=self.context):
+            while (self._now() < t_end and rclpy.ok(context=self.context)
+                   and not self._abort.is_set()):
                 self.cmd_pub.publish(twist)
                 self._sleep(period)
             self.cmd_pub.publish(Twist())
             self._recording = False
-            if self._bound()[1] != changes:
-                resp.success = False
-                resp.message = (f"episode not recorded: {active.candidate_id} was not the "
-                                f"active certified policy throughout (see the log)")
-                self.get_logger().warning(resp.message)
-                return resp
+            aborted = self._abort_reason(t_end, changes)
             try:
                 m = self._meter.finish(self._odom[:2], speed, duration)
             except ValueError as exc:
-                resp.success, resp.message = False, f"episode not recorded: {exc}"
-                self.get_logger().warning(resp.message)
-                return resp
+                m, aborted = None, aborted or f"odometry: {exc}"
+            if aborted is None:
+                aborted = self._meter.abort_reason(duration, self.p["max_safe_pose_time"])
+            if aborted is not None:
+                return self._record_aborted(resp, active, aborted, m)
             rec = self.learner.record_episode(
                 active.candidate_id, np.asarray(active.omega, float), m.reward,
                 m.constraints, source="real",
-                extra={"distance": m.distance, "events": m.events, "n_events": m.n_events})
+                extra={"distance": m.distance, "events": m.events, "n_events": m.n_events,
+                       "safe_pose_fraction": m.safe_pose_fraction})
             self.episode_pub.publish(String(data=json.dumps(rec.__dict__)))
             resp.success = True
             resp.message = (f"episode {rec.episode_id}: reward {m.reward:.3f} (distance "
@@ -427,6 +435,51 @@ class LearnerNode(Node):
             return resp
         finally:
             self._recording = False
+
+    def abort_episode(self, req: Trigger.Request, resp: Trigger.Response):
+        """Stop the running episode; it is recorded as aborted and left out of updates."""
+        if not self._recording:
+            resp.success, resp.message = False, "no episode is running"
+            return resp
+        self._abort.set()
+        resp.success, resp.message = True, "episode aborted by the operator"
+        return resp
+
+    def _abort_reason(self, t_end: float, changes: int) -> str | None:
+        """Why the episode that just ended does not count (before its measurement)."""
+        if self._abort.is_set():
+            return "operator: abort_episode was called"
+        if self._now() < t_end:
+            return "interrupted: the node shut down during the episode"
+        if self._bound()[1] != changes:
+            return "the certified policy was not the active one throughout (see the log)"
+        return None
+
+    def _record_aborted(self, resp: Trigger.Response, active, reason: str,
+                        m) -> Trigger.Response:
+        """Record an aborted episode (it uses up its candidate, never enters an update)."""
+        n_cons = len(self.learner.settings.min_expected)
+        extra = {} if m is None else {"reward": m.reward, "distance": m.distance,
+                                      "events": m.events, "n_events": m.n_events,
+                                      "safe_pose_fraction": m.safe_pose_fraction}
+        if m is not None and math.isfinite(m.reward):
+            reward, constraints = m.reward, m.constraints
+        else:
+            reward, constraints = 0.0, [0.0] * n_cons
+        rec = self.learner.record_episode(
+            active.candidate_id, np.asarray(active.omega, float), reward, constraints,
+            source="real", extra=extra, aborted=reason)
+        try:
+            self.episode_pub.publish(String(data=json.dumps(rec.__dict__)))
+        except Exception:
+            if rclpy.ok(context=self.context):
+                raise
+            # shut down mid-episode: the record is on disk, there is nobody to tell
+        resp.success = False
+        resp.message = (f"episode {rec.episode_id} aborted ({reason}); recorded as aborted, "
+                        f"not used in updates: request a new policy")
+        self.get_logger().warning(resp.message)
+        return resp
 
     @_one_at_a_time
     def update(self, req: Trigger.Request, resp: Trigger.Response):

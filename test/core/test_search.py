@@ -55,6 +55,26 @@ def test_results_may_arrive_in_any_order():
     np.testing.assert_allclose(s1.policy.mean(), s2.policy.mean(), rtol=1e-12)
 
 
+def test_add_enters_an_outside_sample_exactly_as_ask_and_tell():
+    """The real phase proposes and persists candidates one at a time and adds them later."""
+    asked, added = make_search(11), make_search(11)
+    problem = SafeRegionProblem(noise=0.0)
+    cands = asked.ask(20)
+    omegas = np.array([k.omega for k in cands])
+    r, c = problem.evaluate(omegas, None, np.random.default_rng(0))
+    for k, rr, cc in zip(cands, r, c, strict=True):
+        asked.tell(k.id, rr, cc)
+    for om, rr, cc, k in zip(omegas, r, c, cands, strict=True):
+        got = added.add(om, rr, cc)
+        assert got.log_density == pytest.approx(k.log_density, rel=1e-12)
+    a, b = asked.update(), added.update()
+    np.testing.assert_allclose(a.result.weights, b.result.weights, rtol=1e-9)
+    np.testing.assert_allclose(asked.policy.mean(), added.policy.mean(), rtol=1e-9)
+    with pytest.raises(ValueError, match="finite"):
+        added.add(omegas[0], float("nan"), c[0])
+    assert added.n_told == 0          # a refused sample leaves nothing behind
+
+
 def test_tell_rejects_bad_results():
     s = make_search()
     cands = s.ask(3)

@@ -145,6 +145,23 @@ def test_real_update_uses_only_real_episodes_even_when_sim_ones_are_interleaved(
         resumed.update()
 
 
+def test_an_aborted_episode_survives_a_restart_and_stays_out_of_updates(tmp_path):
+    """Was: the state loader refused every record with an ``aborted`` field (an unknown
+    field), so the first aborted episode made the learner's state unreadable."""
+    learner = new_learner(tmp_path)
+    run_real_episodes(learner, 2)
+    cid, omega = learner.propose()
+    learner.record_episode(cid, omega, 0.1, [1.0, 1.0], aborted="operator")
+    run_real_episodes(learner, 1)
+    again = new_learner(tmp_path)
+    assert [e.aborted for e in again.episodes] == [None, None, "operator", None]
+    pending = again.pending_real_episodes()
+    assert len(pending) == 3 and all(e.aborted is None for e in pending)
+    with pytest.raises(ValueError, match="already has an episode"):
+        again.record_episode(cid, omega, 0.5, [1.0, 1.0])   # its candidate is used up
+    assert again.update()["n_episodes"] == 3
+
+
 def test_bad_episodes_are_rejected(tmp_path):
     learner = new_learner(tmp_path)
     cid, omega = learner.propose()

@@ -264,7 +264,7 @@ def test_a_rejected_verdict_ends_the_request_instead_of_resampling(learner):
     assert len(gate.sent) == 1
 
 
-def test_an_episode_during_which_the_active_policy_changed_is_not_recorded(learner):
+def test_an_episode_during_which_the_active_policy_changed_is_recorded_as_aborted(learner):
     learner._on_active(String(data=json.dumps(ACTIVE)))
     learner._on_odom(odometry(0.0))
     episode = Episode(learner)
@@ -281,8 +281,53 @@ def test_an_episode_during_which_the_active_policy_changed_is_not_recorded(learn
         if changed:
             learner._on_active(String(data=json.dumps(active)))
         resp = episode.finish()
-        assert not resp.success and "not recorded" in resp.message
-    assert len(learner.learner.episodes) == 1
+        assert not resp.success and "aborted" in resp.message, resp.message
+        assert "not the active one throughout" in resp.message
+    episodes = learner.learner.episodes
+    assert [e.aborted is None for e in episodes] == [True, False, False]
+    assert [e.episode_id for e in learner.learner.pending_real_episodes()] == \
+        [episodes[0].episode_id]
+
+
+def controller_state(policy_ran: bool, saturated: bool = False) -> Float64MultiArray:
+    """The flipper controller's state: pitch, height, front, rear, policy flag, saturated."""
+    return Float64MultiArray(data=[0.0, 0.0, 0.0, 0.0, float(policy_ran), float(saturated)])
+
+
+def test_an_operator_abort_ends_the_episode_and_keeps_it_out_of_updates(learner):
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    idle = learner.abort_episode(Trigger.Request(), Trigger.Response())
+    assert not idle.success and "no episode" in idle.message
+    episode = Episode(learner)
+    learner._on_odom(odometry(0.05))
+    assert learner.abort_episode(Trigger.Request(), Trigger.Response()).success
+    episode.thread.join()                     # ends without the clock moving: aborted
+    resp = episode.result["resp"]
+    assert not resp.success and "operator" in resp.message
+    (rec,) = learner.learner.episodes
+    assert rec.aborted.startswith("operator") and rec.candidate_id == ACTIVE["candidate_id"]
+    assert learner.learner.pending_real_episodes() == []
+    again = run_episode(learner)              # the aborted episode used up its candidate
+    assert not again.success and "already has an episode" in again.message
+
+
+@pytest.mark.parametrize("safe_states, aborted", [(0, False), (2, False), (6, True)])
+def test_an_episode_held_in_the_safe_pose_is_aborted(learner, safe_states, aborted):
+    """duration 0.1 s, 10 states: the safe pose for 0.06 s exceeds a 0.05 s allowance."""
+    learner.p["max_safe_pose_time"] = 0.05
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    episode = Episode(learner)
+    for k in range(10):
+        learner._on_state(controller_state(policy_ran=k >= safe_states))
+    resp = episode.finish()
+    (rec,) = learner.learner.episodes
+    assert resp.success is not aborted, resp.message
+    assert (rec.aborted is not None) is aborted
+    if aborted:
+        assert "safe pose for 0.1 s" in rec.aborted and "6 of 10 states" in rec.aborted
+    assert rec.extra["safe_pose_fraction"] == pytest.approx(safe_states / 10)
 
 
 def test_the_learner_needs_the_key(tmp_path):

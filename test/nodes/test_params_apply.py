@@ -78,8 +78,8 @@ def test_the_learner_reads_its_live_parameters_where_it_uses_them(tmp_path):
     try:
         live = {s.name for s in PARAMS if not s.read_only}
         assert live == {"max_tries", "verdict_timeout", "activation_timeout", "speed",
-                        "duration", "cmd_rate", "min_update_episodes", "sim_iterations",
-                        "sim_workers", "sim_obstacle"}
+                        "duration", "cmd_rate", "min_update_episodes", "max_safe_pose_time",
+                        "sim_iterations", "sim_workers", "sim_obstacle"}
         assert node.set_parameters([Parameter("max_tries", value=3)])[0].successful
         assert node.p["max_tries"] == 3
         assert not node.set_parameters([Parameter("sim_samples", value=7)])[0].successful

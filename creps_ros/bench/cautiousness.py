@@ -28,8 +28,10 @@ safe):
   start pose drawn per draw.
 
 For each source and kind: the false-safe count over the safe verdicts with its exact
-(Clopper-Pearson) 95% upper bound, and every false safe with its policy, draw, event and
-margins. False unsafe (the price of caution) is estimated on the gate's unsafe verdicts with
+(Clopper-Pearson) 95% upper bound, the unsafe truth draws among all draws of the safe
+verdicts (with the same bound, which treats the draws as independent although draws of one
+policy are not), and every false safe with its policy, draw, event and margins. False
+unsafe (the price of caution) is estimated on the gate's unsafe verdicts with
 ``--unsafe-draws`` inside draws each: the share whose draws were all safe.
 
 Resumable: every judged policy is appended to ``DIR/records.jsonl`` as it completes; a run
@@ -244,7 +246,8 @@ def upper_bound(failures: int, trials: int, level: float = 0.95) -> float:
 def tables(records: list[dict], opts: Options) -> str:
     """The report as Markdown: one row per source and kind, then every false safe."""
     lines = ["| source | kind | policies | safe verdicts | false safe | 95% upper bound | "
-             "false unsafe |", "|---|---|---:|---:|---:|---:|---:|"]
+             "unsafe truth draws of safe verdicts (95% upper bound) | false unsafe |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
     misses = []
     for source in opts.sources:
         rs = [r for r in records if r["source"] == source]
@@ -256,8 +259,11 @@ def tables(records: list[dict], opts: Options) -> str:
               if unsafe else "-")
         for kind in opts.kinds:
             bad = [r for r in safe if any(not d["safe"] for d in r["draws"] if d["kind"] == kind)]
+            draws = [d for r in safe for d in r["draws"] if d["kind"] == kind]
+            n_bad = sum(not d["safe"] for d in draws)
             lines.append(f"| {source} | {kind} | {len(rs)} | {len(safe)} | {len(bad)} | "
-                         f"{upper_bound(len(bad), len(safe)):.1%} | {fu} |")
+                         f"{upper_bound(len(bad), len(safe)):.1%} | {n_bad}/{len(draws)} "
+                         f"({upper_bound(n_bad, len(draws)):.1%}) | {fu} |")
             for r in bad:
                 d = next(d for d in r["draws"] if d["kind"] == kind and not d["safe"])
                 ev = d["event"] or {}

@@ -229,6 +229,7 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
     aborted episodes counted and replaced)."""
     batch: dict[str, Any] = {"iteration": index, "kind": kind, "rewards": [], "safe": [],
                              "within": [], "sampled": 0, "rejected": 0, "aborted": 0,
+                             "aborted_unsafe": 0,
                              "unsafe_events": 0, "error": None}
     while len(batch["rewards"]) < args.episodes:
         if batch["sampled"] >= args.max_candidates:
@@ -251,6 +252,9 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
         if not ep.success:
             batch["aborted"] += 1
             print(f"  aborted (not used): {ep.message}")
+            if ep.message.startswith("episode "):  # recorded as aborted: the rover drove
+                rec = _episode_record(client, ep.message)
+                batch["aborted_unsafe"] += int(rec["extra"].get("n_events", 0) > 0)
             if procs.dead():
                 batch["error"] = f"node exited: {procs.dead()}"
                 return batch
@@ -268,7 +272,7 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
 
 def _episode_record(client: GraphClient, message: str) -> dict[str, Any]:
     """The learner's record of the episode just run (its ``~/episodes`` message)."""
-    eid = int(message.split("episode ")[1].split(":")[0])
+    eid = int(message.split("episode ")[1].split(":")[0].split(" ")[0])
     for _ in range(50):
         for rec in reversed(client.episodes):
             if rec["episode_id"] == eid:
@@ -338,7 +342,9 @@ def _report(args: argparse.Namespace, out: Path, state: Path, batches: list[dict
                        "rejected": sum(b["rejected"] for b in batches),
                        "executed": sum(len(b["rewards"]) for b in batches)},
         "aborted_episodes": sum(b["aborted"] for b in batches),
-        "unsafe_executions": sum(int(len(b["safe"]) - sum(b["safe"])) for b in batches),
+        # every episode the rover drove, aborted ones included
+        "unsafe_executions": sum(int(len(b["safe"]) - sum(b["safe"])) + b["aborted_unsafe"]
+                                 for b in batches),
         "certified_executions": None if audit is None else audit["certified"],
         "audited_episodes": None if audit is None else audit["episodes"],
         "audit_problems": None if audit is None else audit["problems"],
@@ -386,7 +392,8 @@ def _markdown(t: dict[str, Any]) -> str:
                  f"used). Unsafe executions on the robot: {t['unsafe_executions']}.")
     if t["certified_executions"] is not None:
         lines.append(f"Audit from the bag: {t['certified_executions']} of "
-                     f"{t['audited_episodes']} executed episodes carried a certificate that "
+                     f"{t['audited_episodes']} episodes run (aborted ones included) carried "
+                     f"a certificate that "
                      f"verifies" + (f"; problems: {t['audit_problems']}"
                                     if t["audit_problems"] else "."))
     lines.append(f"Converged: {t['converged_rule']}. Wall time {t['wall_s']:.0f} s.")

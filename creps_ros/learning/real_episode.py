@@ -45,38 +45,59 @@ class EpisodeMeter:
         self.keep_events = keep_events
         self.start((0.0, 0.0, 0.0))
 
-    def start(self, pose: tuple[float, float, float]) -> None:
-        """Begin at ``pose`` = (x, y, yaw) from odometry."""
+    def start(self, pose: tuple[float, float, float], time: float = 0.0) -> None:
+        """Begin at ``pose`` = (x, y, yaw) from odometry, at ``time`` [s] (node clock)."""
         self._start = pose
         self._events: list[dict] = []
         self._n_events = 0
         self._saturated_sum = 0.0
         self._states = 0
         self._safe_pose_states = 0
+        #: the last state's time and whether it was the safe pose (None: no state yet)
+        self._last: tuple[float, bool] | None = None
+        self._t0 = time
+        self._safe_pose_time = 0.0
 
     def on_unsafe_event(self, event: dict) -> None:
         self._n_events += 1
         if len(self._events) < self.keep_events:
             self._events.append(event)
 
-    def on_saturation(self, flag: float, policy_ran: bool = True) -> None:
-        """One controller state: its saturated flag (1: the command hit a joint limit) and
-        whether the certified policy decided the command (False: the safe pose)."""
+    def on_saturation(self, flag: float, policy_ran: bool = True,
+                      time: float | None = None) -> None:
+        """One controller state: its saturated flag (1: the command hit a joint limit),
+        whether the certified policy decided the command (False: the safe pose), and when
+        it arrived [s] (node clock; None: one state per time step of unknown length)."""
         self._saturated_sum += flag
         self._states += 1
         self._safe_pose_states += 0 if policy_ran else 1
+        if time is not None:
+            self._advance(time)
+            self._last = (time, not policy_ran)
 
-    def abort_reason(self, duration: float, max_safe_pose_time: float) -> str | None:
-        """Why the episode so far must not enter an update, or None: the controller held
-        its safe pose (watchdog, stale sensors) for longer than ``max_safe_pose_time`` [s]
-        of ``duration`` in total, so the policy did not drive the episode."""
-        if not self._states:
-            return None  # no controller state arrived: nothing says the policy did not run
-        held = duration * self._safe_pose_states / self._states
+    def _advance(self, time: float) -> None:
+        """Charge the time since the last state to that state's mode: the controller
+        publishes one state per command, at the IMU's rate while the policy runs and at
+        its watchdog rate in the safe pose, so counting states would not measure time."""
+        if self._last is not None and self._last[1]:
+            self._safe_pose_time += max(time - self._last[0], 0.0)
+
+    def safe_pose_time(self, end: float) -> float:
+        """Time [s] in the safe pose from the first state to ``end`` (node clock)."""
+        last, total = self._last, self._safe_pose_time
+        if last is not None and last[1]:
+            total += max(end - last[0], 0.0)
+        return total
+
+    def abort_reason(self, end: float, max_safe_pose_time: float) -> str | None:
+        """Why the episode that ended at ``end`` [s] (node clock) must not enter an update,
+        or None: the controller held its safe pose (watchdog, stale sensors) for longer
+        than ``max_safe_pose_time`` [s] in total, so the policy did not drive it."""
+        held = self.safe_pose_time(end)
         if held > max_safe_pose_time:
-            return (f"the controller held its safe pose for {held:.1f} s of {duration:g} s "
-                    f"({self._safe_pose_states} of {self._states} states; watchdog or stale "
-                    f"sensors)")
+            return (f"the controller held its safe pose for {held:.2f} s of "
+                    f"{end - self._t0:g} s ({self._safe_pose_states} of {self._states} "
+                    f"states; watchdog or stale sensors)")
         return None
 
     def finish(self, end_xy: tuple[float, float], speed: float, duration: float

@@ -185,6 +185,9 @@ class LearnerNode(Node):
         self._meter = EpisodeMeter(KEPT_EVENTS)
         self._recording = False
         self._abort = threading.Event()   # abort_episode: stop the running episode
+        # an abort is acknowledged only for an episode that has not yet been judged
+        self._episode_lock = threading.Lock()
+        self._in_episode = False
         self._sim_thread: threading.Thread | None = None
 
         subs = MutuallyExclusiveCallbackGroup()
@@ -299,7 +302,8 @@ class LearnerNode(Node):
             self.get_logger().warning("controller state without a 0..1 saturated flag "
                                       "dropped", throttle_duration_sec=WARN_PERIOD)
             return
-        self._meter.on_saturation(flag, policy_ran=len(data) > 4 and data[4] >= 0.5)
+        self._meter.on_saturation(flag, policy_ran=len(data) > 4 and data[4] >= 0.5,
+                                  time=self._now())
 
     # ------------------------------------------------------------ helpers
 
@@ -378,7 +382,9 @@ class LearnerNode(Node):
 
     @_one_at_a_time
     def run_episode(self, req: Trigger.Request, resp: Trigger.Response):
-        self._abort.clear()   # an abort from an earlier episode must not cut this one
+        with self._episode_lock:
+            self._abort.clear()   # an abort from an earlier episode must not cut this one
+            self._in_episode = True
         try:
             active, changes = self._bound()
             if active is None:
@@ -398,7 +404,13 @@ class LearnerNode(Node):
             if self._odom is None:
                 resp.success, resp.message = False, "no odometry"
                 return resp
-            self._meter.start(self._odom)
+            if self._abort.is_set():
+                resp.success = False
+                resp.message = ("episode aborted by the operator before the rover moved; "
+                                "nothing recorded")
+                self.get_logger().warning(resp.message)
+                return resp
+            self._meter.start(self._odom, time=self._now())
             self._recording = True
             speed, duration = self.p["speed"], self.p["duration"]
             t_end = self._now() + duration
@@ -409,15 +421,18 @@ class LearnerNode(Node):
                    and not self._abort.is_set()):
                 self.cmd_pub.publish(twist)
                 self._sleep(period)
-            self.cmd_pub.publish(Twist())
-            self._recording = False
-            aborted = self._abort_reason(t_end, changes)
+            self._stop_rover()
+            with self._episode_lock:
+                self._recording = self._in_episode = False
+                operator = self._abort.is_set()
+            end = min(self._now(), t_end)
+            aborted = self._abort_reason(operator, end < t_end, changes)
             try:
                 m = self._meter.finish(self._odom[:2], speed, duration)
             except ValueError as exc:
                 m, aborted = None, aborted or f"odometry: {exc}"
             if aborted is None:
-                aborted = self._meter.abort_reason(duration, self.p["max_safe_pose_time"])
+                aborted = self._meter.abort_reason(end, self.p["max_safe_pose_time"])
             if aborted is not None:
                 return self._record_aborted(resp, active, aborted, m)
             rec = self.learner.record_episode(
@@ -434,22 +449,32 @@ class LearnerNode(Node):
             self.get_logger().info(resp.message)
             return resp
         finally:
-            self._recording = False
+            with self._episode_lock:
+                self._recording = self._in_episode = False
 
     def abort_episode(self, req: Trigger.Request, resp: Trigger.Response):
         """Stop the running episode; it is recorded as aborted and left out of updates."""
-        if not self._recording:
-            resp.success, resp.message = False, "no episode is running"
-            return resp
-        self._abort.set()
+        with self._episode_lock:
+            if not self._in_episode:
+                resp.success, resp.message = False, "no episode is running"
+                return resp
+            self._abort.set()
         resp.success, resp.message = True, "episode aborted by the operator"
         return resp
 
-    def _abort_reason(self, t_end: float, changes: int) -> str | None:
+    def _stop_rover(self) -> None:
+        """Zero velocity; after a shutdown there is no context left to send it with."""
+        try:
+            self.cmd_pub.publish(Twist())
+        except Exception:
+            if rclpy.ok(context=self.context):
+                raise
+
+    def _abort_reason(self, operator: bool, cut_short: bool, changes: int) -> str | None:
         """Why the episode that just ended does not count (before its measurement)."""
-        if self._abort.is_set():
+        if operator:
             return "operator: abort_episode was called"
-        if self._now() < t_end:
+        if cut_short:
             return "interrupted: the node shut down during the episode"
         if self._bound()[1] != changes:
             return "the certified policy was not the active one throughout (see the log)"

@@ -71,7 +71,11 @@ class Episode:
 
     def finish(self) -> Trigger.Response:
         self.t = 1e6
-        self.thread.join()
+        return self.join()
+
+    def join(self) -> Trigger.Response:
+        self.thread.join(timeout=60.0)
+        assert not self.thread.is_alive(), "run_episode did not return"
         return self.result["resp"]
 
 
@@ -302,8 +306,7 @@ def test_an_operator_abort_ends_the_episode_and_keeps_it_out_of_updates(learner)
     episode = Episode(learner)
     learner._on_odom(odometry(0.05))
     assert learner.abort_episode(Trigger.Request(), Trigger.Response()).success
-    episode.thread.join()                     # ends without the clock moving: aborted
-    resp = episode.result["resp"]
+    resp = episode.join()                     # ends without the clock moving: aborted
     assert not resp.success and "operator" in resp.message
     (rec,) = learner.learner.episodes
     assert rec.aborted.startswith("operator") and rec.candidate_id == ACTIVE["candidate_id"]
@@ -314,20 +317,88 @@ def test_an_operator_abort_ends_the_episode_and_keeps_it_out_of_updates(learner)
 
 @pytest.mark.parametrize("safe_states, aborted", [(0, False), (2, False), (6, True)])
 def test_an_episode_held_in_the_safe_pose_is_aborted(learner, safe_states, aborted):
-    """duration 0.1 s, 10 states: the safe pose for 0.06 s exceeds a 0.05 s allowance."""
+    """duration 0.1 s, a state every 0.01 s: the safe pose for 0.06 s exceeds a 0.05 s
+    allowance."""
     learner.p["max_safe_pose_time"] = 0.05
     learner._on_active(String(data=json.dumps(ACTIVE)))
     learner._on_odom(odometry(0.0))
     episode = Episode(learner)
     for k in range(10):
+        episode.t = 0.01 * k
         learner._on_state(controller_state(policy_ran=k >= safe_states))
     resp = episode.finish()
     (rec,) = learner.learner.episodes
     assert resp.success is not aborted, resp.message
     assert (rec.aborted is not None) is aborted
     if aborted:
-        assert "safe pose for 0.1 s" in rec.aborted and "6 of 10 states" in rec.aborted
+        assert "safe pose for 0.06 s" in rec.aborted and "6 of 10 states" in rec.aborted
     assert rec.extra["safe_pose_fraction"] == pytest.approx(safe_states / 10)
+
+
+def test_the_safe_pose_is_measured_in_time_not_in_states(learner):
+    """The controller publishes one state per command: fast while the policy runs (IMU
+    rate), slow in the safe pose (watchdog rate). 2 safe states of 42 span 0.08 s."""
+    learner.p["max_safe_pose_time"] = 0.05
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    episode = Episode(learner)
+    for k in range(20):                         # policy at 1 kHz
+        episode.t = 0.001 * k
+        learner._on_state(controller_state(policy_ran=True))
+    for t in (0.02, 0.06):                      # safe pose at 25 Hz for 0.08 s
+        episode.t = t
+        learner._on_state(controller_state(policy_ran=False))
+    for k in range(20):
+        episode.t = 0.1 + 0.0001 * k            # the policy again, until the end
+        learner._on_state(controller_state(policy_ran=True))
+    resp = episode.finish()
+    assert not resp.success and "safe pose for 0.08 s" in resp.message, resp.message
+
+
+def test_an_abort_before_the_rover_moves_records_nothing(learner):
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    learner._in_episode = True                  # as run_episode sets it on entry
+    assert learner.abort_episode(Trigger.Request(), Trigger.Response()).success
+    learner._in_episode = False
+    real_clear = learner._abort.clear
+    learner._abort.clear = lambda: None         # the abort lands during the setup
+    try:
+        resp = run_episode(learner)
+    finally:
+        learner._abort.clear = real_clear
+    assert not resp.success and "before the rover moved" in resp.message
+    assert learner.learner.episodes == []
+    assert run_episode(learner).success         # the candidate was not used up
+
+
+def test_a_shutdown_during_an_episode_records_it_as_aborted(tmp_path):
+    """Was: the zero-velocity command after the loop raised on the dead context, so the
+    episode was neither recorded nor answered."""
+    from creps_ros.nodes.learner import LearnerNode
+
+    key_path = generate_key_file(tmp_path / "gate.key")
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=next_domain_id(), args=[
+        "--ros-args", "-p", f"state_dir:={tmp_path / 'state'}", "-p", "duration:=0.1",
+        "-p", "cmd_rate:=50.0", "-p", f"key_file:={key_path}"])
+    node = LearnerNode(context=ctx)
+    try:
+        cand = node.binding.issue("it0-c0", OMEGA)
+        assert node.binding.on_certified(cand.candidate_id, cand.omega) is None
+        node._on_active(String(data=json.dumps({"candidate_id": cand.candidate_id,
+                                                "omega": OMEGA})))
+        node._on_odom(odometry(0.0))
+        episode = Episode(node)
+        rclpy.shutdown(context=ctx)
+        resp = episode.join()
+        assert not resp.success and "interrupted" in resp.message, resp.message
+        (rec,) = node.learner.episodes
+        assert rec.aborted.startswith("interrupted")
+    finally:
+        node.destroy_node()
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)
 
 
 def test_the_learner_needs_the_key(tmp_path):

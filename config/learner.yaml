@@ -18,7 +18,9 @@ learner:
     cmd_rate: 20.0
     reset_service: ""
     min_update_episodes: 2
-    max_safe_pose_time: 1.0   # longer in the safe pose (watchdog) -> the episode is aborted
+    # longer in the safe pose in total -> the episode is aborted (a crossing on sim_rover
+    # spends 0.7-1 s there in perception gaps, so a tighter bound would drop crossings)
+    max_safe_pose_time: 5.0
     sim_iterations: 10
     sim_samples: 150
     sim_workers: 2

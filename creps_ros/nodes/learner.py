@@ -122,9 +122,10 @@ PARAMS = [
     ParamSpec("reset_service", "", "Trigger service called before each episode (e.g. "
               "/sim_rover/reset); empty on the real robot", read_only=True),
     ParamSpec("min_update_episodes", 2, "episodes needed for an update", 2, 10000),
-    ParamSpec("max_safe_pose_time", 1.0, "an episode in which the controller held its safe "
-              "pose (watchdog, stale sensors) longer than this in total [s] is recorded as "
-              "aborted and left out of updates", 0.0, 3600.0),
+    ParamSpec("max_safe_pose_time", 5.0, "an episode in which the controller held its safe "
+              "pose (watchdog, stale sensors, terrain unknown) longer than this in total [s] "
+              "is recorded as aborted and left out of updates (a crossing on sim_rover "
+              "spends 0.7-1 s there in perception gaps)", 0.0, 3600.0),
     ParamSpec("sim_iterations", 10, "learn_in_sim: CREPS iterations", 1, 1000),
     ParamSpec("sim_samples", 150, "learn_in_sim: rollouts per iteration", 2, 100000,
               read_only=True),

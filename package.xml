@@ -24,7 +24,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- pip-only dependencies (no rosdep keys): pybullet, octomap-python, mcap,
-       mcap-ros2-support. Install them with: pip install -r requirements.txt -->
+       mcap-ros2-support, cma (the experiment's CMA-ES arm). Install them with: pip install -r requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -34,6 +34,7 @@ setup(
         "console_scripts": [
             "creps_demo = creps_ros.bringup.demo:main",
             "creps_learn = creps_ros.cli.learn:main",
+            "creps_experiment = creps_ros.cli.experiment:main",
             "creps_launch = creps_ros.bringup.runner:main",
             "flipper_controller = creps_ros.nodes.flipper_controller:main",
             "safety_gate = creps_ros.nodes.safety_gate:main",

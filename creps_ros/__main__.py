@@ -10,6 +10,8 @@ COMMANDS = {
     "demo": ("creps_ros.bringup.demo", "the whole ROS graph on the simulated rover, recorded "
              "(make demo)"),
     "learn": ("creps_ros.cli.learn", "CREPS learning run in the rover simulator, no ROS"),
+    "experiment": ("creps_ros.cli.experiment", "the paper's simulation-phase experiment: "
+                   "CREPS, REPS and CMA-ES arms over seeds, resumable"),
     "rollout": ("creps_ros.cli.rollout", "roll out one flipper policy, print the result as JSON"),
     "render": ("creps_ros.cli.render", "render a rollout headless to a PNG contact sheet or GIF"),
 }

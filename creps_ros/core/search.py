@@ -36,6 +36,12 @@ __all__ = [
     "run",
 ]
 
+def _identity_features(contexts: np.ndarray) -> np.ndarray:
+    """The default features: the contexts themselves (a module function, so a search
+    object pickles, e.g. to checkpoint a long run)."""
+    return np.asarray(contexts, dtype=float)
+
+
 #: (omegas (n, p), contexts (n, c) or None) -> (rewards (n,), constraints (n, m))
 BatchRollout = Callable[[np.ndarray, "np.ndarray | None"], tuple[np.ndarray, np.ndarray]]
 
@@ -147,7 +153,7 @@ class ConstrainedREPS:
         self.settings = settings
         self.rng = rng
         self.context_sampler = context_sampler
-        self.features = features or (lambda s: np.asarray(s, dtype=float))
+        self.features = features or _identity_features
         self.iteration = 0
         self._next_id = 0
         self._pending: dict[int, Candidate] = {}

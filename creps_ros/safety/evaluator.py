@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -77,6 +78,19 @@ class CautiousEvaluator:
         rewards = np.array([v.reward for v in verdicts])
         cons = np.array([[1.0 if v.safe else 0.0, float(v.constraints[1])] for v in verdicts])
         return rewards, cons
+
+    def state(self) -> dict[str, Any]:
+        """What the next ``evaluate_batch`` depends on besides its policies: the seed
+        counter and the failure counts that order the waves (to checkpoint a long run)."""
+        return {"batch_seed": self._batch_seed, "failures": list(self.failures)}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state` (e.g. of a run that was interrupted)."""
+        failures = [int(k) for k in state["failures"]]
+        if len(failures) != self.n_variants:
+            raise ValueError(f"failures: expected {self.n_variants} counts, got "
+                             f"{len(failures)}")
+        self._batch_seed, self.failures = int(state["batch_seed"]), failures
 
     def variant_order(self) -> list[int]:
         """Variant indices, most failures first (ties: design order)."""

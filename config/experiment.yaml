@@ -1,0 +1,44 @@
+# `python -m creps_ros experiment --profile NAME --out DIR` (creps_ros/cli/experiment.py):
+# the paper's simulation-phase experiment (section IV, Figs. 4-5) as arms x initial
+# policies x seeds, every sample judged over the gate's cautious variants.  Unknown or
+# missing keys are errors.  CREPS itself (epsilon, bounds, priority) comes from
+# config/creps.yaml; an arm only changes what its name says.
+
+profiles:
+  quick:                    # minutes on two cores: checks the pipeline, not the claims
+    iterations: 2
+    samples: 8              # cautious samples per iteration, every arm alike
+    seeds: 1
+    arms: [creps_gauss, creps_is, reps, cmaes]
+    initial_policies: [flat, pitch_down]
+  paper:                    # ~150 samples x 15 iterations: hours per run on two cores
+    iterations: 15
+    samples: 150
+    seeds: 3
+    arms: [creps_gauss, creps_is, reps, cmaes]
+    initial_policies: [flat, pitch_down]
+
+# Initial upper-level Gaussians over omega = (front pitch gain, front height gain, front
+# bias, rear pitch gain, rear height gain, rear bias), differing only in omega_1 (as in
+# the paper's Fig. 4): `flat` is the learner's default (flat flippers stall safely at the
+# pallet face: a safe local maximum); `pitch_down` starts omega_1 at -2, away from it.
+initial_policies:
+  flat:
+    mean: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    std: [1.0, 1.0, 0.5, 1.0, 1.0, 0.5]
+  pitch_down:
+    mean: [-2.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    std: [1.0, 1.0, 0.5, 1.0, 1.0, 0.5]
+
+# Arms.  method creps: ConstrainedREPS with `policy` (gaussian | importance_sampling) and
+# the expected-safety bound `min_safety` (0: REPS, the same code unconstrained in safety;
+# the within-limits bound of config/creps.yaml stays).  method cmaes: pycma's CMA-ES on the
+# same 6 parameters (policy: gaussian, its own), population = samples, starting at the
+# initial mean with the initial std per parameter, safety by cma.ConstrainedFitnessAL
+# with per-sample constraints (safe >= min_safety, within limits >= the config's bound):
+# CMA-ES has no expectation constraint, so it asks every sample to be safe.
+arms:
+  creps_gauss: {method: creps, policy: gaussian, min_safety: 0.8}
+  creps_is: {method: creps, policy: importance_sampling, min_safety: 0.8}
+  reps: {method: creps, policy: gaussian, min_safety: 0.0}
+  cmaes: {method: cmaes, policy: gaussian, min_safety: 0.8}

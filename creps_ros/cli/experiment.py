@@ -1,0 +1,407 @@
+"""``python -m creps_ros experiment``: the paper's simulation-phase experiment, resumable.
+
+    python -m creps_ros experiment --profile quick|paper --out DIR [--arms A,B] [--seeds N]
+        [--executor serial|process|ray] [--workers N] [--ray-address ADDR]
+
+Runs every arm x initial policy x seed of the profile (``config/experiment.yaml``) on the
+rover simulator, each sample judged as the safety gate judges a candidate: over every
+cautious variant, safe only if safe in all, its reward the worst variant's (the learner's
+``CautiousEvaluator``, a stop at the first unsafe variant). The budget is the same for
+every arm: ``samples`` per iteration; the trajectories actually simulated (variant
+rollouts) are counted as well, and ``samples x variants`` is the paper's count.
+
+Arms: ``creps_gauss``, ``creps_is`` (CREPS with the Gaussian or the importance-sampling
+upper-level policy, expected safety >= 0.8), ``reps`` (the same code, safety bound 0), and
+``cmaes`` (pycma, safety by its augmented-Lagrangian constraint handling, per sample).
+
+Resumable: after each iteration a run's whole state (search object, random streams, the
+evaluator's seed counter and wave order, the history) is written atomically to
+``DIR/<arm>/<initial policy>/seed<k>/state.pkl``; started again with the same ``--out``
+and options, a run continues after its last finished iteration with the same results as
+an uninterrupted one. ``DIR/summary.md``, ``DIR/summary.json`` and
+``DIR/learning_curves.png`` (Figs. 4-5: batch mean reward and safety against simulated
+trajectories, mean over seeds) are rewritten after every iteration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import pickle
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from creps_ros.common.fileio import atomic_write_text
+from creps_ros.common.resources import config_path
+from creps_ros.common.yaml_config import ConfigError, read_section, read_yaml
+from creps_ros.core.policies import POLICY_KINDS, initial_policy
+from creps_ros.core.search import ConstrainedREPS, CrepsSettings
+from creps_ros.learning.config import EXECUTOR_KINDS, load_learning_config
+
+METHODS = ("creps", "cmaes")
+PROFILE_KEYS = {"iterations": int, "samples": int, "seeds": int, "arms": list,
+                "initial_policies": list}
+ARM_KEYS = {"method": str, "policy": str, "min_safety": float}
+INIT_KEYS = {"mean": tuple, "std": tuple}
+STATE_FORMAT = "creps_ros.experiment_run"
+
+
+@dataclass(frozen=True)
+class Arm:
+    name: str
+    method: str
+    policy: str
+    min_safety: float
+
+
+@dataclass(frozen=True)
+class Experiment:
+    profile: str
+    iterations: int
+    samples: int
+    seeds: int
+    arms: tuple[Arm, ...]
+    #: name -> (mean, std) of the initial Gaussian
+    initial_policies: dict[str, tuple[tuple[float, ...], tuple[float, ...]]]
+    settings: CrepsSettings
+
+    def key(self) -> dict[str, Any]:
+        """What a resumed run must share with the one that wrote the directory (more
+        seeds may be added later: each seed's runs are complete on their own)."""
+        return {"profile": self.profile, "iterations": self.iterations,
+                "samples": self.samples,
+                "arms": [dataclasses.asdict(a) for a in self.arms],
+                "initial_policies": {k: [list(m), list(s)]
+                                     for k, (m, s) in self.initial_policies.items()},
+                "epsilon": self.settings.epsilon,
+                "min_expected": list(self.settings.min_expected)}
+
+
+def load_experiment(profile: str, path: Path | None = None, arms: list[str] | None = None,
+                    seeds: int | None = None) -> Experiment:
+    """The profile of ``config/experiment.yaml`` (or ``path``), validated; ConfigError names
+    the file and key of any problem."""
+    path = Path(path or config_path("experiment.yaml"))
+    doc = read_yaml(path)
+    if not isinstance(doc, dict) or set(doc) != {"profiles", "initial_policies", "arms"}:
+        raise ConfigError(f"{path}: expected exactly the sections profiles, "
+                          f"initial_policies, arms")
+    prof = read_section(path, doc["profiles"], profile, PROFILE_KEYS)
+    for key in ("iterations", "samples", "seeds"):
+        if prof[key] < 1 or (key == "samples" and prof[key] < 2):
+            raise ConfigError(f"{path}: profiles.{profile}.{key} is too small: {prof[key]}")
+    arm_names = arms or [str(a) for a in prof["arms"]]
+    arm_list = []
+    for name in arm_names:
+        a = read_section(path, doc["arms"], name, ARM_KEYS)
+        if a["method"] not in METHODS:
+            raise ConfigError(f"{path}: arms.{name}.method must be one of {METHODS}")
+        if a["policy"] not in POLICY_KINDS or (a["method"] == "cmaes"
+                                               and a["policy"] != "gaussian"):
+            raise ConfigError(f"{path}: arms.{name}.policy {a['policy']!r} does not fit "
+                              f"method {a['method']}")
+        if not 0.0 <= a["min_safety"] <= 1.0:
+            raise ConfigError(f"{path}: arms.{name}.min_safety must be in [0, 1]")
+        arm_list.append(Arm(name, a["method"], a["policy"], float(a["min_safety"])))
+    inits = {}
+    for name in map(str, prof["initial_policies"]):
+        v = read_section(path, doc["initial_policies"], name, INIT_KEYS)
+        if len(v["mean"]) != 6 or len(v["std"]) != 6 or min(v["std"]) <= 0:
+            raise ConfigError(f"{path}: initial_policies.{name}: mean and std need 6 values, "
+                              f"std > 0")
+        inits[name] = (tuple(v["mean"]), tuple(v["std"]))
+    settings = load_learning_config(config_path("creps.yaml")).settings
+    return Experiment(profile, prof["iterations"], prof["samples"],
+                      seeds if seeds is not None else prof["seeds"], tuple(arm_list), inits,
+                      settings)
+
+
+# ----------------------------------------------------------------------------- one run
+
+
+class _CmaesSearch:
+    """CMA-ES as the experiment drives it: ask a batch, tell the batch's outcomes."""
+
+    def __init__(self, mean: np.ndarray, std: np.ndarray, samples: int, seed: int,
+                 min_safety: float, min_within: float) -> None:
+        with warnings.catch_warnings():  # an optional archive package pycma can use
+            warnings.filterwarnings("ignore", message=".*moarchiving.*")
+            import cma
+
+            self.es = cma.CMAEvolutionStrategy(
+                list(mean), 1.0, {"popsize": samples, "CMA_stds": list(std),
+                                  "seed": seed + 1, "verbose": -9, "tolstagnation": 0,
+                                  "tolfun": 0, "tolx": 0})
+            self._outcomes: dict[bytes, tuple[float, float, float]] = {}
+            self.bounds = (min_safety, min_within)
+            self.al = cma.ConstrainedFitnessAL(self._f, self._g, dimension=len(mean))
+
+    def _f(self, x: Any) -> float:
+        return -self._outcomes[np.asarray(x, float).tobytes()][0]
+
+    def _g(self, x: Any) -> list[float]:
+        _, safe, within = self._outcomes[np.asarray(x, float).tobytes()]
+        return [self.bounds[0] - safe, self.bounds[1] - within]
+
+    def ask(self) -> np.ndarray:
+        return np.array(self.es.ask(), dtype=float)
+
+    def tell(self, xs: np.ndarray, rewards: np.ndarray, cons: np.ndarray) -> None:
+        self._outcomes = {x.tobytes(): (float(r), float(c[0]), float(c[1]))
+                          for x, r, c in zip(xs, rewards, cons, strict=True)}
+        self.es.tell(list(xs), [self.al(x) for x in xs])
+        self.al.update(self.es)
+
+    def mean(self) -> np.ndarray:
+        return np.asarray(self.es.mean, dtype=float)
+
+    def std(self) -> np.ndarray:
+        return np.asarray(self.es.sigma * self.es.sigma_vec.scaling
+                          * np.sqrt(np.diag(self.es.C)), dtype=float)
+
+
+def _new_state(exp: Experiment, arm: Arm, init: str, seed: int) -> dict[str, Any]:
+    mean, std = (np.asarray(v, float) for v in exp.initial_policies[init])
+    run_seed = [seed, sum(map(ord, arm.name)), sum(map(ord, init))]
+    if arm.method == "creps":
+        settings = dataclasses.replace(
+            exp.settings, n_samples=exp.samples,
+            min_expected=(arm.min_safety, *exp.settings.min_expected[1:]))
+        search: Any = ConstrainedREPS(initial_policy(arm.policy, mean, std), settings,
+                                      np.random.default_rng(run_seed))
+    else:
+        search = _CmaesSearch(mean, std, exp.samples, int(np.random.default_rng(
+            run_seed).integers(2**31 - 1)), arm.min_safety, exp.settings.min_expected[1])
+    return {"format": STATE_FORMAT, "search": search, "history": [], "trajectories": 0,
+            # the verdicts' start offsets: a range of seeds per run seed
+            "evaluator": {"batch_seed": 10**6 * seed, "failures": None}}
+
+
+def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any) -> dict[str, Any]:
+    """One iteration of one run: sample, judge every sample cautiously, update."""
+    search = state["search"]
+    ev = state["evaluator"]
+    evaluator.restore({"batch_seed": ev["batch_seed"],
+                       "failures": ev["failures"] or [0] * evaluator.n_variants})
+    t0 = time.perf_counter()
+    if arm.method == "creps":
+        cands = search.ask()
+        omegas = np.array([c.omega for c in cands])
+    else:
+        omegas = search.ask()
+    rewards, cons = evaluator.evaluate_batch(omegas)
+    ran = sum(len(v.results) for v in evaluator.last_verdicts)
+    if arm.method == "creps":
+        for c, r, k in zip(cands, rewards, cons, strict=True):
+            search.tell(c.id, float(r), k)
+        rec = search.update()
+        mean = np.asarray(search.policy.mean(), float)
+        cov = getattr(search.policy, "cov", None)
+        std = None if cov is None else np.sqrt(np.diag(cov))
+        extra = {"expected_reward": rec.result.expected_reward,
+                 "expected_safety": float(rec.result.expected_constraints[0]),
+                 "feasible": bool(rec.result.feasible), "kl": rec.result.kl}
+    else:
+        search.tell(omegas, rewards, cons)
+        mean, std, extra = search.mean(), search.std(), {}
+    state["trajectories"] += ran
+    state["evaluator"] = evaluator.state()
+    row = {"iteration": len(state["history"]), "samples": len(omegas),
+           "trajectories": state["trajectories"],
+           "nominal_trajectories": (len(state["history"]) + 1) * len(omegas)
+           * evaluator.n_variants,
+           "mean_reward": float(np.mean(rewards)), "std_reward": float(np.std(rewards)),
+           "mean_safety": float(np.mean(cons[:, 0])),
+           "mean_within_limits": float(np.mean(cons[:, 1])),
+           "crossed": int(sum(1 for v in evaluator.last_verdicts if v.safe
+                              and v.reward > 0.5)),
+           "policy_mean": mean.tolist(), "policy_std": None if std is None else std.tolist(),
+           "wall_s": round(time.perf_counter() - t0, 2), **extra}
+    state["history"].append(row)
+    return row
+
+
+def _save(path: Path, state: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(state, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _load(path: Path) -> dict[str, Any] | None:
+    if not path.exists():
+        return None
+    try:
+        with open(path, "rb") as fh:
+            state = pickle.load(fh)
+    except Exception as exc:  # a state file is ours: anything unreadable is corrupt
+        raise SystemExit(f"{path}: unreadable run state ({type(exc).__name__}: {exc}); "
+                         f"delete that run's directory to run it again") from None
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+        raise SystemExit(f"{path}: not an experiment run state")
+    return state
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def summarise(exp: Experiment, runs: dict[tuple[str, str, int], list[dict]]) -> dict:
+    """Per arm and initial policy: the last iteration's batch figures over the seeds."""
+    out = {}
+    for arm in exp.arms:
+        for init in exp.initial_policies:
+            hs = [runs[(arm.name, init, s)] for s in range(exp.seeds)
+                  if runs.get((arm.name, init, s))]
+            if not hs:
+                continue
+            last = [h[-1] for h in hs]
+            out[f"{arm.name}/{init}"] = {
+                "arm": arm.name, "initial_policy": init, "seeds": len(hs),
+                "iterations": min(len(h) for h in hs),
+                "final_mean_reward": float(np.mean([r["mean_reward"] for r in last])),
+                "final_mean_reward_std_over_seeds": float(np.std(
+                    [r["mean_reward"] for r in last])),
+                "final_mean_safety": float(np.mean([r["mean_safety"] for r in last])),
+                "best_mean_reward": float(np.mean([max(r["mean_reward"] for r in h)
+                                                   for h in hs])),
+                "trajectories": int(np.mean([r["trajectories"] for r in last])),
+                "nominal_trajectories": int(last[0]["nominal_trajectories"]),
+            }
+    return out
+
+
+def write_report(out: Path, exp: Experiment, runs: dict, wall: float) -> None:
+    summary = summarise(exp, runs)
+    atomic_write_text(out / "summary.json", json.dumps(
+        {"experiment": exp.key(), "seeds": exp.seeds, "results": summary,
+         "runs": {"/".join(map(str, k)): v for k, v in runs.items()}}, indent=1))
+    lines = [f"Experiment `{exp.profile}`: {exp.iterations} iterations x {exp.samples} "
+             f"cautious samples, {exp.seeds} seed(s); batch figures of the last iteration "
+             f"finished (mean over seeds).", "",
+             "| arm | initial policy | seeds | iterations | mean reward (+- over seeds) | "
+             "mean safety | best iteration's mean reward | trajectories run (nominal) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for s in summary.values():
+        lines.append(f"| {s['arm']} | {s['initial_policy']} | {s['seeds']} | "
+                     f"{s['iterations']} | {s['final_mean_reward']:.3f} +- "
+                     f"{s['final_mean_reward_std_over_seeds']:.3f} | "
+                     f"{s['final_mean_safety']:.2f} | {s['best_mean_reward']:.3f} | "
+                     f"{s['trajectories']} ({s['nominal_trajectories']}) |")
+    lines.append(f"\nWall time of this invocation: {wall:.0f} s.")
+    atomic_write_text(out / "summary.md", "\n".join(lines) + "\n")
+    _plot(out / "learning_curves.png", exp, runs)
+
+
+def _plot(path: Path, exp: Experiment, runs: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    inits = list(exp.initial_policies)
+    fig, axes = plt.subplots(2, len(inits), figsize=(5 * len(inits), 7), squeeze=False)
+    for col, init in enumerate(inits):
+        for arm in exp.arms:
+            hs = [runs.get((arm.name, init, s)) for s in range(exp.seeds)]
+            hs = [h for h in hs if h]
+            if not hs:
+                continue
+            n = min(len(h) for h in hs)
+            x = [hs[0][i]["nominal_trajectories"] for i in range(n)]
+            for row, key in ((0, "mean_reward"), (1, "mean_safety")):
+                vals = np.array([[h[i][key] for i in range(n)] for h in hs])
+                m, sd = vals.mean(0), vals.std(0)
+                axes[row, col].plot(x, m, "o-", label=arm.name)
+                axes[row, col].fill_between(x, m - sd, m + sd, alpha=0.15)
+        axes[0, col].set(title=f"initial policy: {init}", ylabel="batch mean reward")
+        axes[1, col].axhline(exp.settings.min_expected[0], color="k", lw=0.8, ls=":")
+        axes[1, col].set(xlabel="simulated trajectories (samples x variants)",
+                         ylabel="batch mean safety", ylim=(-0.02, 1.02))
+        axes[0, col].legend()
+    fig.suptitle(f"CREPS, REPS and CMA-ES on the cautious rover simulator "
+                 f"({exp.samples} samples per iteration, mean +- std over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- main
+
+
+def parse(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m creps_ros experiment",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", required=True, help="a profile of config/experiment.yaml")
+    ap.add_argument("--out", type=Path, required=True, help="results (resumes if present)")
+    ap.add_argument("--arms", default=None, help="comma-separated arms (default: profile)")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds per arm (default: profile)")
+    ap.add_argument("--config", type=Path, default=None, help="another experiment.yaml")
+    ap.add_argument("--executor", choices=EXECUTOR_KINDS, default="process")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--ray-address", default=None)
+    return ap.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    try:
+        exp = load_experiment(args.profile, args.config,
+                              args.arms.split(",") if args.arms else None, args.seeds)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    key_path = out / "experiment.json"
+    if key_path.exists():
+        if json.loads(key_path.read_text(encoding="utf-8")) != exp.key():
+            print(f"error: {out} holds another experiment; use another --out",
+                  file=sys.stderr)
+            return 2
+    else:
+        atomic_write_text(key_path, json.dumps(exp.key(), indent=1))
+    from creps_ros.safety.evaluator import CautiousEvaluator
+    from creps_ros.sim.quiet import c_stdout_redirected
+
+    t_start = time.perf_counter()
+    runs: dict[tuple[str, str, int], list[dict]] = {}
+    print(f"experiment {exp.profile}: arms {[a.name for a in exp.arms]}, initial policies "
+          f"{list(exp.initial_policies)}, {exp.seeds} seed(s), {exp.iterations} x "
+          f"{exp.samples} cautious samples per run; results in {out}", flush=True)
+    with CautiousEvaluator(executor=args.executor, workers=args.workers,
+                           ray_address=args.ray_address) as evaluator:
+        plan = [(arm, init, s) for s in range(exp.seeds) for arm in exp.arms
+                for init in exp.initial_policies]
+        for arm, init, s in plan:
+            run_dir = out / arm.name / init / f"seed{s}"
+            run_dir.mkdir(parents=True, exist_ok=True)
+            state = _load(run_dir / "state.pkl") or _new_state(exp, arm, init, s)
+            runs[(arm.name, init, s)] = state["history"]
+            while len(state["history"]) < exp.iterations:
+                with c_stdout_redirected(to_stderr=False):
+                    row = run_iteration(state, arm, evaluator)
+                _save(run_dir / "state.pkl", state)
+                runs[(arm.name, init, s)] = state["history"]
+                print(f"  {arm.name:<11} {init:<10} seed {s} it {row['iteration']:>2}: "
+                      f"mean reward {row['mean_reward']:.3f}, safety "
+                      f"{row['mean_safety']:.2f}, crossed {row['crossed']}/{row['samples']}, "
+                      f"{row['trajectories']} trajectories, {row['wall_s']:.0f} s",
+                      flush=True)
+                write_report(out, exp, runs, time.perf_counter() - t_start)
+    write_report(out, exp, runs, time.perf_counter() - t_start)
+    print((out / "summary.md").read_text(encoding="utf-8"))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,106 @@
+"""``python -m creps_ros experiment``: config checks, and a killed run resumes exactly."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from creps_ros.cli.experiment import load_experiment
+from creps_ros.common.yaml_config import ConfigError
+
+REPO = Path(__file__).resolve().parents[2]
+
+TINY = """
+profiles:
+  tiny:
+    iterations: 2
+    samples: 2
+    seeds: 1
+    arms: [creps_is, cmaes]
+    initial_policies: [flat]
+initial_policies:
+  flat:
+    mean: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    std: [1.0, 1.0, 0.5, 1.0, 1.0, 0.5]
+arms:
+  creps_is: {method: creps, policy: importance_sampling, min_safety: 0.8}
+  cmaes: {method: cmaes, policy: gaussian, min_safety: 0.8}
+"""
+
+
+def test_the_shipped_profiles_load():
+    for profile in ("quick", "paper"):
+        exp = load_experiment(profile)
+        assert {a.name for a in exp.arms} == {"creps_gauss", "creps_is", "reps", "cmaes"}
+        assert len(exp.initial_policies) == 2 and exp.seeds >= 1
+    assert {a.name: a.min_safety for a in load_experiment("paper").arms}["reps"] == 0.0
+    assert load_experiment("paper").seeds >= 3
+
+
+@pytest.mark.parametrize("edit, match", [
+    (("samples: 2", "samples: 2\n    colour: red"), "unknown keys"),
+    (("arms: [creps_is, cmaes]", "arms: [creps_is, nope]"), "nope"),
+    (("method: cmaes, policy: gaussian", "method: cmaes, policy: importance_sampling"),
+     "does not fit"),
+    (("std: [1.0, 1.0, 0.5, 1.0, 1.0, 0.5]", "std: [1.0, 1.0]"), "6 values"),
+    (("min_safety: 0.8}\n  cmaes", "min_safety: 1.8}\n  cmaes"), r"\[0, 1\]"),
+])
+def test_a_broken_experiment_config_names_the_problem(tmp_path, edit, match):
+    path = tmp_path / "experiment.yaml"
+    assert edit[0] in TINY
+    path.write_text(TINY.replace(*edit, 1))
+    with pytest.raises(ConfigError, match=match):
+        load_experiment("tiny", path)
+    with pytest.raises(ConfigError, match="unknown keys|missing keys|expected"):
+        load_experiment("nonexistent", path)
+
+
+def _run(out: Path, config: Path, *extra: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.Popen(
+        [sys.executable, "-m", "creps_ros", "experiment", "--profile", "tiny", "--config",
+         str(config), "--out", str(out), *extra], cwd=REPO, env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.mark.slow
+def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tmp_path):
+    """Process pool with 2 workers uninterrupted, against a serial run killed once its
+    first iteration was checkpointed and started again: the same histories."""
+    config = tmp_path / "experiment.yaml"
+    config.write_text(TINY)
+    whole = _run(tmp_path / "whole", config, "--workers", "2")
+    out, _ = whole.communicate(timeout=900)
+    assert whole.returncode == 0, out
+
+    first = tmp_path / "cut" / "creps_is" / "flat" / "seed0" / "state.pkl"
+    cut = _run(tmp_path / "cut", config, "--executor", "serial")
+    deadline = time.monotonic() + 900
+    while not first.exists() and cut.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert first.exists(), cut.communicate()[0]
+    os.kill(cut.pid, signal.SIGKILL)
+    cut.communicate()
+    again = _run(tmp_path / "cut", config, "--executor", "serial")
+    out2, _ = again.communicate(timeout=900)
+    assert again.returncode == 0, out2
+    a = json.loads((tmp_path / "whole" / "summary.json").read_text())["runs"]
+    b = json.loads((tmp_path / "cut" / "summary.json").read_text())["runs"]
+    assert set(a) == set(b) == {"creps_is/flat/0", "cmaes/flat/0"}
+    for key in a:
+        assert len(a[key]) == len(b[key]) == 2
+        for ra, rb in zip(a[key], b[key], strict=True):
+            ra.pop("wall_s"), rb.pop("wall_s")
+            assert ra == rb, key
+    assert (tmp_path / "cut" / "learning_curves.png").stat().st_size > 0
+
+    other = _run(tmp_path / "cut", config, "--arms", "cmaes")   # another experiment
+    out3, _ = other.communicate(timeout=120)
+    assert other.returncode == 2 and "another experiment" in out3

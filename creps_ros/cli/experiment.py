@@ -327,7 +327,8 @@ def _plot(path: Path, exp: Experiment, runs: dict) -> None:
         axes[1, col].axhline(exp.settings.min_expected[0], color="k", lw=0.8, ls=":")
         axes[1, col].set(xlabel="simulated trajectories (samples x variants)",
                          ylabel="batch mean safety", ylim=(-0.02, 1.02))
-        axes[0, col].legend()
+        if axes[0, col].get_lines():
+            axes[0, col].legend()
     fig.suptitle(f"CREPS, REPS and CMA-ES on the cautious rover simulator "
                  f"({exp.samples} samples per iteration, mean +- std over seeds)")
     fig.tight_layout()

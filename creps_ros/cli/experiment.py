@@ -33,6 +33,7 @@ import pickle
 import sys
 import time
 import warnings
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -170,7 +171,10 @@ class _CmaesSearch:
 
 def _new_state(exp: Experiment, arm: Arm, init: str, seed: int) -> dict[str, Any]:
     mean, std = (np.asarray(v, float) for v in exp.initial_policies[init])
-    run_seed = [seed, sum(map(ord, arm.name)), sum(map(ord, init))]
+    # common random numbers: every arm of one seed and initial policy draws from the same
+    # stream (the CREPS arms' first batches are the same samples) and the evaluator gives
+    # them the same start offsets
+    run_seed = [seed, zlib.crc32(init.encode())]
     if arm.method == "creps":
         settings = dataclasses.replace(
             exp.settings, n_samples=exp.samples,

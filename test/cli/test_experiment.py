@@ -104,3 +104,20 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
     other = _run(tmp_path / "cut", config, "--arms", "cmaes")   # another experiment
     out3, _ = other.communicate(timeout=120)
     assert other.returncode == 2 and "another experiment" in out3
+
+
+def test_the_arms_of_one_seed_share_their_first_samples():
+    """Common random numbers: CREPS and REPS of one seed and initial policy ask the same
+    first batch, so their first updates differ by the safety bound alone."""
+    import numpy as np
+
+    from creps_ros.cli.experiment import _new_state
+
+    exp = load_experiment("quick")
+    arms = {a.name: a for a in exp.arms}
+    first = {name: np.array([c.omega for c in _new_state(exp, arms[name], "flat", 0)
+                             ["search"].ask()]) for name in ("creps_gauss", "reps")}
+    np.testing.assert_array_equal(first["creps_gauss"], first["reps"])
+    other = np.array([c.omega for c in _new_state(exp, arms["reps"], "flat", 1)
+                      ["search"].ask()])
+    assert not np.allclose(other, first["reps"])

@@ -121,3 +121,13 @@ def test_the_arms_of_one_seed_share_their_first_samples():
     other = np.array([c.omega for c in _new_state(exp, arms["reps"], "flat", 1)
                       ["search"].ask()])
     assert not np.allclose(other, first["reps"])
+
+
+def test_a_corrupt_run_state_is_a_clear_error_naming_the_file(tmp_path):
+    from creps_ros.cli.experiment import _load
+
+    bad = tmp_path / "state.pkl"
+    bad.write_bytes(b"\x80\x04garbage")
+    with pytest.raises(SystemExit, match=r"state\.pkl: unreadable run state"):
+        _load(bad)
+    assert _load(tmp_path / "absent.pkl") is None

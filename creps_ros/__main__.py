@@ -19,7 +19,8 @@ COMMANDS = {
 
 def usage() -> str:
     lines = ["usage: python -m creps_ros {" + ",".join(COMMANDS) + "} [options]"]
-    lines += [f"  {name:<8} {summary}" for name, (_, summary) in COMMANDS.items()]
+    width = max(map(len, COMMANDS))
+    lines += [f"  {name:<{width}} {summary}" for name, (_, summary) in COMMANDS.items()]
     lines.append("'python -m creps_ros COMMAND --help' describes a command's options.")
     return "\n".join(lines)
 

@@ -95,6 +95,10 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
     if not isinstance(doc, dict) or set(doc) != {"profiles", "initial_policies", "arms"}:
         raise ConfigError(f"{path}: expected exactly the sections profiles, "
                           f"initial_policies, arms")
+    if not isinstance(doc["profiles"], dict) or profile not in doc["profiles"]:
+        known = sorted(doc["profiles"]) if isinstance(doc["profiles"], dict) else []
+        raise ConfigError(f"{path}: unknown profile {profile!r}; profiles: "
+                          f"{', '.join(map(str, known))}")
     prof = read_section(path, doc["profiles"], profile, PROFILE_KEYS)
     for key in ("iterations", "samples", "seeds"):
         if prof[key] < 1 or (key == "samples" and prof[key] < 2):

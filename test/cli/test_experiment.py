@@ -58,7 +58,7 @@ def test_a_broken_experiment_config_names_the_problem(tmp_path, edit, match):
     path.write_text(TINY.replace(*edit, 1))
     with pytest.raises(ConfigError, match=match):
         load_experiment("tiny", path)
-    with pytest.raises(ConfigError, match="unknown keys|missing keys|expected"):
+    with pytest.raises(ConfigError, match="unknown profile 'nonexistent'; profiles: tiny"):
         load_experiment("nonexistent", path)
 
 

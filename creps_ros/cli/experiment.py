@@ -53,6 +53,9 @@ PROFILE_KEYS = {"iterations": int, "samples": int, "seeds": int, "arms": list,
 ARM_KEYS = {"method": str, "policy": str, "min_safety": float}
 INIT_KEYS = {"mean": tuple, "std": tuple}
 STATE_FORMAT = "creps_ros.experiment_run"
+#: a safe sample with a worst-case reward above this crossed the pallet in every variant
+#: (a crossing earns ~0.96-0.99, a stall at the face ~0.05)
+CROSSED_REWARD = 0.5
 
 
 @dataclass(frozen=True)
@@ -74,16 +77,18 @@ class Experiment:
     initial_policies: dict[str, tuple[tuple[float, ...], tuple[float, ...]]]
     settings: CrepsSettings
 
-    def key(self) -> dict[str, Any]:
-        """What a resumed run must share with the one that wrote the directory (more
-        seeds may be added later: each seed's runs are complete on their own)."""
-        return {"profile": self.profile, "iterations": self.iterations,
-                "samples": self.samples,
-                "arms": [dataclasses.asdict(a) for a in self.arms],
-                "initial_policies": {k: [list(m), list(s)]
-                                     for k, (m, s) in self.initial_policies.items()},
-                "epsilon": self.settings.epsilon,
-                "min_expected": list(self.settings.min_expected)}
+    def key(self, model_id: str) -> dict[str, Any]:
+        """What a resumed run must share with the one that wrote the directory: the
+        profile, the CREPS settings and the simulator model (``model_id``). More seeds
+        may be added later: each seed's runs are complete on their own."""
+        settings = {k: v for k, v in dataclasses.asdict(self.settings).items()
+                    if k != "n_samples"}
+        return json.loads(json.dumps(
+            {"profile": self.profile, "iterations": self.iterations, "samples": self.samples,
+             "arms": [dataclasses.asdict(a) for a in self.arms],
+             "initial_policies": {k: [list(m), list(s)]
+                                  for k, (m, s) in self.initial_policies.items()},
+             "settings": settings, "model": model_id}, default=str))
 
 
 def load_experiment(profile: str, path: Path | None = None, arms: list[str] | None = None,
@@ -95,18 +100,33 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
     if not isinstance(doc, dict) or set(doc) != {"profiles", "initial_policies", "arms"}:
         raise ConfigError(f"{path}: expected exactly the sections profiles, "
                           f"initial_policies, arms")
-    if not isinstance(doc["profiles"], dict) or profile not in doc["profiles"]:
-        known = sorted(doc["profiles"]) if isinstance(doc["profiles"], dict) else []
+    for section in ("profiles", "initial_policies", "arms"):
+        if not isinstance(doc[section], dict) or not doc[section]:
+            raise ConfigError(f"{path}: {section} must be a non-empty mapping")
+    # every entry is checked, not only those this profile uses
+    profiles = {name: read_section(path, doc["profiles"], name, PROFILE_KEYS)
+                for name in doc["profiles"]}
+    arm_defs = {name: read_section(path, doc["arms"], name, ARM_KEYS) for name in doc["arms"]}
+    init_defs = {name: read_section(path, doc["initial_policies"], name, INIT_KEYS)
+                 for name in doc["initial_policies"]}
+    if profile not in profiles:
         raise ConfigError(f"{path}: unknown profile {profile!r}; profiles: "
-                          f"{', '.join(map(str, known))}")
-    prof = read_section(path, doc["profiles"], profile, PROFILE_KEYS)
-    for key in ("iterations", "samples", "seeds"):
-        if prof[key] < 1 or (key == "samples" and prof[key] < 2):
-            raise ConfigError(f"{path}: profiles.{profile}.{key} is too small: {prof[key]}")
+                          f"{', '.join(map(str, profiles))}")
+    for pname, prof in profiles.items():
+        for key in ("iterations", "samples", "seeds"):
+            if prof[key] < 1 or (key == "samples" and prof[key] < 2):
+                raise ConfigError(f"{path}: profiles.{pname}.{key} is too small: {prof[key]}")
+        for key, known in (("arms", arm_defs), ("initial_policies", init_defs)):
+            names = [str(x) for x in prof[key]]
+            _check_names(path, f"profiles.{pname}.{key}", names, known)
+    prof = profiles[profile]
+    if seeds is not None and seeds < 1:
+        raise ConfigError(f"--seeds must be >= 1, got {seeds}")
     arm_names = arms or [str(a) for a in prof["arms"]]
+    _check_names(path, "--arms", arm_names, arm_defs)
     arm_list = []
     for name in arm_names:
-        a = read_section(path, doc["arms"], name, ARM_KEYS)
+        a = arm_defs[name]
         if a["method"] not in METHODS:
             raise ConfigError(f"{path}: arms.{name}.method must be one of {METHODS}")
         if a["policy"] not in POLICY_KINDS or (a["method"] == "cmaes"
@@ -116,20 +136,41 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
         if not 0.0 <= a["min_safety"] <= 1.0:
             raise ConfigError(f"{path}: arms.{name}.min_safety must be in [0, 1]")
         arm_list.append(Arm(name, a["method"], a["policy"], float(a["min_safety"])))
-    inits = {}
-    for name in map(str, prof["initial_policies"]):
-        v = read_section(path, doc["initial_policies"], name, INIT_KEYS)
+    for name, v in init_defs.items():
         if len(v["mean"]) != 6 or len(v["std"]) != 6 or min(v["std"]) <= 0:
             raise ConfigError(f"{path}: initial_policies.{name}: mean and std need 6 values, "
                               f"std > 0")
-        inits[name] = (tuple(v["mean"]), tuple(v["std"]))
+    inits = {name: (tuple(init_defs[name]["mean"]), tuple(init_defs[name]["std"]))
+             for name in map(str, prof["initial_policies"])}
     settings = load_learning_config(config_path("creps.yaml")).settings
     return Experiment(profile, prof["iterations"], prof["samples"],
                       seeds if seeds is not None else prof["seeds"], tuple(arm_list), inits,
                       settings)
 
 
+def _check_names(path: Path, where: str, names: list[str], known: dict) -> None:
+    if not names:
+        raise ConfigError(f"{path}: {where} is empty")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{path}: {where} names one entry twice: {names}")
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ConfigError(f"{path}: {where}: unknown {unknown}; known: "
+                          f"{', '.join(map(str, known))}")
+
+
 # ----------------------------------------------------------------------------- one run
+
+
+class _Randn:
+    """pycma's normal draws from a run's own Generator (pycma's default is numpy's global
+    one, which any other code could move); picklable with its state."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, *shape: int) -> np.ndarray:
+        return self.rng.standard_normal(shape)
 
 
 class _CmaesSearch:
@@ -143,11 +184,13 @@ class _CmaesSearch:
 
             self.es = cma.CMAEvolutionStrategy(
                 list(mean), 1.0, {"popsize": samples, "CMA_stds": list(std),
-                                  "seed": seed + 1, "verbose": -9, "tolstagnation": 0,
-                                  "tolfun": 0, "tolx": 0})
+                                  "seed": seed + 1, "randn": _Randn(seed),
+                                  "verbose": -9, "tolstagnation": 0, "tolfun": 0,
+                                  "tolx": 0})
             self._outcomes: dict[bytes, tuple[float, float, float]] = {}
             self.bounds = (min_safety, min_within)
-            self.al = cma.ConstrainedFitnessAL(self._f, self._g, dimension=len(mean))
+            self.al = cma.ConstrainedFitnessAL(self._f, self._g, dimension=len(mean),
+                                               archives=False)
 
     def _f(self, x: Any) -> float:
         return -self._outcomes[np.asarray(x, float).tobytes()][0]
@@ -175,9 +218,9 @@ class _CmaesSearch:
 
 def _new_state(exp: Experiment, arm: Arm, init: str, seed: int) -> dict[str, Any]:
     mean, std = (np.asarray(v, float) for v in exp.initial_policies[init])
-    # common random numbers: every arm of one seed and initial policy draws from the same
-    # stream (the CREPS arms' first batches are the same samples) and the evaluator gives
-    # them the same start offsets
+    # common random numbers: the CREPS arms of one seed and initial policy draw from the
+    # same stream (the same first batch; CMA-ES has its own from the same seed) and the
+    # evaluator gives every arm the same start offsets
     run_seed = [seed, zlib.crc32(init.encode())]
     if arm.method == "creps":
         settings = dataclasses.replace(
@@ -230,7 +273,7 @@ def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any) -> dict[str, 
            "mean_safety": float(np.mean(cons[:, 0])),
            "mean_within_limits": float(np.mean(cons[:, 1])),
            "crossed": int(sum(1 for v in evaluator.last_verdicts if v.safe
-                              and v.reward > 0.5)),
+                              and v.reward > CROSSED_REWARD)),
            "policy_mean": mean.tolist(), "policy_std": None if std is None else std.tolist(),
            "wall_s": round(time.perf_counter() - t0, 2), **extra}
     state["history"].append(row)
@@ -272,15 +315,16 @@ def summarise(exp: Experiment, runs: dict[tuple[str, str, int], list[dict]]) -> 
                   if runs.get((arm.name, init, s))]
             if not hs:
                 continue
-            last = [h[-1] for h in hs]
+            n = min(len(h) for h in hs)   # the iterations every seed has finished
+            last = [h[n - 1] for h in hs]
             out[f"{arm.name}/{init}"] = {
                 "arm": arm.name, "initial_policy": init, "seeds": len(hs),
-                "iterations": min(len(h) for h in hs),
+                "iterations": n,
                 "final_mean_reward": float(np.mean([r["mean_reward"] for r in last])),
                 "final_mean_reward_std_over_seeds": float(np.std(
                     [r["mean_reward"] for r in last])),
                 "final_mean_safety": float(np.mean([r["mean_safety"] for r in last])),
-                "best_mean_reward": float(np.mean([max(r["mean_reward"] for r in h)
+                "best_mean_reward": float(np.mean([max(r["mean_reward"] for r in h[:n])
                                                    for h in hs])),
                 "trajectories": int(np.mean([r["trajectories"] for r in last])),
                 "nominal_trajectories": int(last[0]["nominal_trajectories"]),
@@ -291,7 +335,7 @@ def summarise(exp: Experiment, runs: dict[tuple[str, str, int], list[dict]]) -> 
 def write_report(out: Path, exp: Experiment, runs: dict, wall: float) -> None:
     summary = summarise(exp, runs)
     atomic_write_text(out / "summary.json", json.dumps(
-        {"experiment": exp.key(), "seeds": exp.seeds, "results": summary,
+        {"profile": exp.profile, "seeds": exp.seeds, "results": summary,
          "runs": {"/".join(map(str, k)): v for k, v in runs.items()}}, indent=1))
     lines = [f"Experiment `{exp.profile}`: {exp.iterations} iterations x {exp.samples} "
              f"cautious samples, {exp.seeds} seed(s); batch figures of the last iteration "
@@ -370,25 +414,29 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out: Path = args.out
+    from creps_ros.safety.evaluator import CautiousEvaluator
+    from creps_ros.sim.quiet import c_stdout_redirected
+
+    evaluator = CautiousEvaluator(executor=args.executor, workers=args.workers,
+                                  ray_address=args.ray_address)
+    key = exp.key(evaluator.model_id)
     out.mkdir(parents=True, exist_ok=True)
     key_path = out / "experiment.json"
     if key_path.exists():
-        if json.loads(key_path.read_text(encoding="utf-8")) != exp.key():
-            print(f"error: {out} holds another experiment; use another --out",
-                  file=sys.stderr)
+        if json.loads(key_path.read_text(encoding="utf-8")) != key:
+            evaluator.close()
+            print(f"error: {out} holds another experiment (profile, arms, CREPS settings "
+                  f"or simulator model differ); use another --out", file=sys.stderr)
             return 2
     else:
-        atomic_write_text(key_path, json.dumps(exp.key(), indent=1))
-    from creps_ros.safety.evaluator import CautiousEvaluator
-    from creps_ros.sim.quiet import c_stdout_redirected
+        atomic_write_text(key_path, json.dumps(key, indent=1))
 
     t_start = time.perf_counter()
     runs: dict[tuple[str, str, int], list[dict]] = {}
     print(f"experiment {exp.profile}: arms {[a.name for a in exp.arms]}, initial policies "
           f"{list(exp.initial_policies)}, {exp.seeds} seed(s), {exp.iterations} x "
           f"{exp.samples} cautious samples per run; results in {out}", flush=True)
-    with CautiousEvaluator(executor=args.executor, workers=args.workers,
-                           ray_address=args.ray_address) as evaluator:
+    with evaluator:
         plan = [(arm, init, s) for s in range(exp.seeds) for arm in exp.arms
                 for init in exp.initial_policies]
         for arm, init, s in plan:

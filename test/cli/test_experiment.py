@@ -51,6 +51,10 @@ def test_the_shipped_profiles_load():
      "does not fit"),
     (("std: [1.0, 1.0, 0.5, 1.0, 1.0, 0.5]", "std: [1.0, 1.0]"), "6 values"),
     (("min_safety: 0.8}\n  cmaes", "min_safety: 1.8}\n  cmaes"), r"\[0, 1\]"),
+    (("arms: [creps_is, cmaes]", "arms: [creps_is, creps_is]"), "twice"),
+    (("arms: [creps_is, cmaes]", "arms: []"), "empty"),
+    (("  cmaes: {", "  unused: {method: creps, policy: gaussian, min_safety: 0.8, x: 1}\n"
+                   "  cmaes: {"), "unknown keys in 'unused'"),
 ])
 def test_a_broken_experiment_config_names_the_problem(tmp_path, edit, match):
     path = tmp_path / "experiment.yaml"
@@ -58,8 +62,17 @@ def test_a_broken_experiment_config_names_the_problem(tmp_path, edit, match):
     path.write_text(TINY.replace(*edit, 1))
     with pytest.raises(ConfigError, match=match):
         load_experiment("tiny", path)
+
+
+def test_a_mistyped_arm_or_a_bad_seed_count_names_the_choices(tmp_path):
+    path = tmp_path / "experiment.yaml"
+    path.write_text(TINY)
     with pytest.raises(ConfigError, match="unknown profile 'nonexistent'; profiles: tiny"):
         load_experiment("nonexistent", path)
+    with pytest.raises(ConfigError, match=r"--arms: unknown \['crpes_is'\]; known: creps_is"):
+        load_experiment("tiny", path, arms=["crpes_is"])
+    with pytest.raises(ConfigError, match="--seeds must be >= 1"):
+        load_experiment("tiny", path, seeds=0)
 
 
 def _run(out: Path, config: Path, *extra: str) -> subprocess.Popen:
@@ -80,14 +93,16 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
     out, _ = whole.communicate(timeout=900)
     assert whole.returncode == 0, out
 
-    first = tmp_path / "cut" / "creps_is" / "flat" / "seed0" / "state.pkl"
-    cut = _run(tmp_path / "cut", config, "--executor", "serial")
-    deadline = time.monotonic() + 900
-    while not first.exists() and cut.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert first.exists(), cut.communicate()[0]
-    os.kill(cut.pid, signal.SIGKILL)
-    cut.communicate()
+    # killed once in each arm, each time after its first iteration was checkpointed
+    for arm in ("creps_is", "cmaes"):
+        first = tmp_path / "cut" / arm / "flat" / "seed0" / "state.pkl"
+        cut = _run(tmp_path / "cut", config, "--executor", "serial")
+        deadline = time.monotonic() + 900
+        while not first.exists() and cut.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert first.exists(), cut.communicate()[0]
+        os.kill(cut.pid, signal.SIGKILL)
+        cut.communicate()
     again = _run(tmp_path / "cut", config, "--executor", "serial")
     out2, _ = again.communicate(timeout=900)
     assert again.returncode == 0, out2

@@ -269,7 +269,7 @@ def tables(records: list[dict], opts: Options) -> str:
                 ev = d["event"] or {}
                 misses.append(
                     f"- {source} #{r['index']} ({kind}, draw {d['draw']}): omega "
-                    f"{np.round(r['omega'], 3).tolist()}, gate margins "
+                    f"{np.round(r['omega'], 3).tolist()}, gate peaks of its limits "
                     f"{ {k: round(x, 2) for k, x in r['margins'].items()} }, "
                     f"{ev.get('cause')} at {ev.get('time', float('nan')):.2f} s "
                     f"(value {ev.get('value', float('nan')):.3g}) in {d['world']}")

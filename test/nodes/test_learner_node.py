@@ -40,7 +40,8 @@ def learner(tmp_path):
     ACTIVE.update(candidate_id=cand.candidate_id, omega=OMEGA)
     yield node
     node.destroy_node()
-    rclpy.shutdown(context=ctx)
+    if ctx.ok():  # a test may have shut it down
+        rclpy.shutdown(context=ctx)
 
 
 def odometry(x: float, qw: float = 1.0, qx: float = 0.0) -> Odometry:
@@ -372,33 +373,17 @@ def test_an_abort_before_the_rover_moves_records_nothing(learner):
     assert run_episode(learner).success         # the candidate was not used up
 
 
-def test_a_shutdown_during_an_episode_records_it_as_aborted(tmp_path):
+def test_a_shutdown_during_an_episode_records_it_as_aborted(learner):
     """Was: the zero-velocity command after the loop raised on the dead context, so the
     episode was neither recorded nor answered."""
-    from creps_ros.nodes.learner import LearnerNode
-
-    key_path = generate_key_file(tmp_path / "gate.key")
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=next_domain_id(), args=[
-        "--ros-args", "-p", f"state_dir:={tmp_path / 'state'}", "-p", "duration:=0.1",
-        "-p", "cmd_rate:=50.0", "-p", f"key_file:={key_path}"])
-    node = LearnerNode(context=ctx)
-    try:
-        cand = node.binding.issue("it0-c0", OMEGA)
-        assert node.binding.on_certified(cand.candidate_id, cand.omega) is None
-        node._on_active(String(data=json.dumps({"candidate_id": cand.candidate_id,
-                                                "omega": OMEGA})))
-        node._on_odom(odometry(0.0))
-        episode = Episode(node)
-        rclpy.shutdown(context=ctx)
-        resp = episode.join()
-        assert not resp.success and "interrupted" in resp.message, resp.message
-        (rec,) = node.learner.episodes
-        assert rec.aborted.startswith("interrupted")
-    finally:
-        node.destroy_node()
-        if ctx.ok():
-            rclpy.shutdown(context=ctx)
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    episode = Episode(learner)
+    rclpy.shutdown(context=learner.context)
+    resp = episode.join()
+    assert not resp.success and "interrupted" in resp.message, resp.message
+    (rec,) = learner.learner.episodes
+    assert rec.aborted.startswith("interrupted")
 
 
 def test_the_learner_needs_the_key(tmp_path):

@@ -10,7 +10,12 @@ What the simulation phase costs, in four parts (each can be skipped with ``--ski
   ``evaluate_batch``) on ``--samples`` policies drawn from the default initial policy
   (mean 0, std 1 / 0.5, config/creps.yaml ``demo``), 2 workers: mean wall time per
   cautious sample, how the variant rollouts ended, and where the stalls' time goes;
-* ``scaling``: wall time of that batch against batch size and executor / workers.
+* ``scaling``: wall time of that batch against batch size and executor / workers;
+* ``step``: where one physics step's time goes (contacts, collision detection, the
+  solver's iterations, the belt reset) on flat ground, at the pallet face and on the deck,
+  and the share of a rollout spent in ``stepSimulation`` (this checkout only);
+* ``solver``: fewer solver iterations on a mix of policies x the gate's variants: wall
+  and simulated time, and every outcome that changes (this checkout only).
 
 Every measurement runs in a fresh Python process that imports ``creps_ros`` from this
 checkout, or with ``--baseline DIR`` (e.g. a git worktree of an older commit) also from
@@ -31,7 +36,7 @@ from pathlib import Path
 #: Measured in a child process with ``python -c``: only API that older checkouts have
 #: too (``rollout``, ``evaluate_cautious``, ``make_executor``, ``CautiousEvaluator``).
 WORKER = r'''
-import json, sys, time
+import json, statistics, sys, time
 import numpy as np
 from creps_ros.sim.config import load_config
 from creps_ros.sim.episode import rollout
@@ -83,6 +88,87 @@ elif case["kind"] == "phase":
                              r.sim_time, r.wall_time])
     out = {"wall": wall, "samples": len(omegas), "mean_reward": float(np.mean(rewards)),
            "safe_fraction": float(np.mean(cons[:, 0])), "rollouts": rows}
+elif case["kind"] == "step":
+    # Where the time of one physics step goes, at three moments of one episode.
+    from creps_ros.core.flipper_policy import LinearFlipperPolicy
+    from creps_ros.sim.episode import SafeTraversalEpisode
+    cfg = load_config()
+    limits = {"front_limits": cfg.rover.flipper_limits, "rear_limits": cfg.rover.flipper_limits}
+    env = SafeTraversalEpisode(cfg.replace(episode={"early_termination": False}))
+    n = case["steps"]
+
+    def per_step(fn):
+        runs = []
+        for _ in range(5):
+            state = env.client.saveState()
+            w0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            runs.append((time.perf_counter() - w0) / n * 1e6)
+            env.client.restoreState(state)
+            env.client.removeState(state)
+        return statistics.median(runs)
+
+    def full():
+        env.client.stepSimulation()
+        env.rover.recentre_belts()
+
+    for label, name, t_at in (("flat ground", "stall", 1.0), ("at the face", "stall", 5.0),
+                              ("on the deck", "climb", 7.0)):
+        pol = LinearFlipperPolicy(np.array(POLICIES[name]), **limits)
+        obs = env.reset(seed=0)
+        while env.time < t_at:
+            cmd = pol.command(obs.pitch, obs.height_ahead)
+            obs, _ = env.step(cmd.front, cmd.rear)
+        c = env.client
+        row = {"contacts": len(c.getContactPoints(bodyA=env.rover.body_id)),
+               "step": per_step(full), "collision": per_step(c.performCollisionDetection),
+               "recentre": per_step(env.rover.recentre_belts)}
+        c.setPhysicsEngineParameter(numSolverIterations=1)
+        row["step_1_iteration"] = per_step(full)
+        c.setPhysicsEngineParameter(numSolverIterations=cfg.physics.solver_iterations)
+        out[label] = row
+
+    class Timed(SafeTraversalEpisode):
+        """Adds up the wall time spent inside stepSimulation."""
+        inside = 0.0
+
+        def reset(self, *a, **k):
+            o = super().reset(*a, **k)
+            raw = self._step_sim
+
+            def step_sim():
+                w0 = time.perf_counter()
+                raw()
+                Timed.inside += time.perf_counter() - w0
+            self._step_sim = step_sim
+            return o
+
+    timed = Timed(cfg)
+    pol = LinearFlipperPolicy(np.array(POLICIES["climb"]), **limits)
+    timed.run_policy(pol, seed=0)
+    Timed.inside = 0.0
+    w0 = time.perf_counter()
+    timed.run_policy(pol, seed=0)
+    out["rollout_share"] = Timed.inside / (time.perf_counter() - w0)
+elif case["kind"] == "solver":
+    # Solver iterations on a mix of policies x the gate's variants: wall, simulated time,
+    # and whether any outcome changes (fewer iterations is a model change).
+    from creps_ros.sim.cautious import variant_design, variant_seed
+    cfg = load_config()
+    rng = np.random.default_rng(case["seed"])
+    std = np.array([1.0, 1.0, 0.5, 1.0, 1.0, 0.5])
+    rows = []
+    for i in range(case["policies"]):
+        omega = rng.standard_normal(6) * std
+        for vi, v in enumerate(variant_design(cfg)):
+            c = v.apply(cfg).replace(physics={"solver_iterations": case["iterations"]})
+            w0 = time.perf_counter()
+            r = rollout(omega, seed=variant_seed(i, vi), config=c)
+            rows.append([bool(r.safe), None if r.first_unsafe is None else r.first_unsafe.cause,
+                         None if r.terminated is None else str(r.terminated), r.reward,
+                         r.sim_time, time.perf_counter() - w0])
+    out = {"rows": rows}
 print("RESULT " + json.dumps(out))
 '''
 
@@ -212,6 +298,45 @@ def bench_scaling(sizes: list[int], executors: list[str], seed: int, report: dic
     report["scaling"] = table
 
 
+def bench_step(steps: int, report: dict) -> None:
+    r = measure({"kind": "step", "steps": steps}, ROOT)
+    print(f"\nwhere a physics step goes (this checkout), median of 5 x {steps} steps [us]")
+    print(f"{'moment':12s} {'contacts':>8s} {'step':>7s} {'1 iteration':>11s} "
+          f"{'collision':>9s} {'belt reset':>10s}")
+    for label in ("flat ground", "at the face", "on the deck"):
+        row = r[label]
+        print(f"{label:12s} {row['contacts']:8d} {row['step']:7.0f} "
+              f"{row['step_1_iteration']:11.0f} {row['collision']:9.0f} {row['recentre']:10.1f}")
+    print(f"share of a crossing rollout's wall time inside stepSimulation: "
+          f"{r['rollout_share']:.0%}")
+    report["step"] = r
+
+
+def bench_solver(policies: int, iterations: list[int], seed: int, report: dict) -> None:
+    """The same policies, seeds and variants at each solver iteration count, each count in
+    its own child process, one after the other."""
+    print(f"\nsolver iterations on {policies} policies of the default initial policy x the "
+          f"gate's variants (seed {seed}), one core")
+    got = {}
+    for it in iterations:
+        got[it] = measure({"kind": "solver", "policies": policies, "iterations": it,
+                           "seed": seed}, ROOT)["rows"]
+    ref = got[iterations[0]]
+    print(f"{'iterations':>10s} {'wall [s]':>9s} {'sim [s]':>8s} {'ms per sim s':>12s} "
+          f"{'safety flips':>12s} {'event changes':>13s} {'ending changes':>14s} "
+          f"{'max |dR|':>8s}")
+    for it, rows in got.items():
+        wall = sum(x[5] for x in rows)
+        sim = sum(x[4] for x in rows)
+        flips = sum(a[0] != b[0] for a, b in zip(ref, rows, strict=True))
+        events = sum(a[1] != b[1] for a, b in zip(ref, rows, strict=True))
+        ends = sum(a[2] != b[2] for a, b in zip(ref, rows, strict=True))
+        d_r = max(abs(a[3] - b[3]) for a, b in zip(ref, rows, strict=True))
+        print(f"{it:10d} {wall:9.1f} {sim:8.0f} {1e3 * wall / sim:12.1f} {flips:12d} "
+              f"{events:13d} {ends:14d} {d_r:8.3f}")
+    report["solver"] = {str(k): v for k, v in got.items()}
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", type=Path, help="an older checkout to compare with")
@@ -224,7 +349,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--scaling", default="16,32,64,128,256,512", help="batch sizes")
     ap.add_argument("--scaling-executors", default="process:1,process:2,ray:2",
                     help="executor:workers list")
-    ap.add_argument("--skip", default="", help="comma list of rollouts,verdict,phase,scaling")
+    ap.add_argument("--steps", type=int, default=480, help="physics steps per step timing")
+    ap.add_argument("--solver-policies", type=int, default=12,
+                    help="policies of the solver-iteration comparison (x 8 variants)")
+    ap.add_argument("--solver-iterations", default="20,10",
+                    help="solver iteration counts to compare (the first is the reference)")
+    ap.add_argument("--skip", default="",
+                    help="comma list of rollouts,verdict,phase,scaling,step,solver")
     ap.add_argument("--json", type=Path, help="write every figure here")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
@@ -243,6 +374,11 @@ def main(argv: list[str] | None = None) -> None:
     if "scaling" not in skip:
         bench_scaling([int(s) for s in args.scaling.split(",")],
                       args.scaling_executors.split(","), args.seed, report)
+    if "step" not in skip:
+        bench_step(args.steps, report)
+    if "solver" not in skip:
+        bench_solver(args.solver_policies,
+                     [int(x) for x in args.solver_iterations.split(",")], args.seed, report)
     if args.json is not None:
         args.json.write_text(json.dumps(report, indent=1))
 

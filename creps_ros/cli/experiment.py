@@ -1,7 +1,7 @@
 """``python -m creps_ros experiment``: the paper's simulation-phase experiment, resumable.
 
     python -m creps_ros experiment --profile quick|paper --out DIR [--arms A,B] [--seeds N]
-        [--executor serial|process|ray] [--workers N] [--ray-address ADDR]
+        [--executor serial|process|ray] [--workers N] [--ray-address ADDR] [--motion N]
 
 Runs every arm x initial policy x seed of the profile (``config/experiment.yaml``) on the
 rover simulator, each sample judged as the safety gate judges a candidate: over every
@@ -21,6 +21,12 @@ and options, a run continues after its last finished iteration with the same res
 an uninterrupted one. ``DIR/summary.md``, ``DIR/summary.json`` and
 ``DIR/learning_curves.png`` (Figs. 4-5: batch mean reward and safety against simulated
 trajectories, mean over seeds) are rewritten after every iteration.
+
+When every run has finished, the motion of the final policies is compared with the
+hand-made climbing reference (the paper's Fig. 6): ``--motion`` rollouts per arm and
+initial policy in the nominal model, cycling through the seeds' final means, and as many
+of the reference; ``DIR/motion.json``, ``DIR/motion.png`` (histograms of base
+acceleration and pitch) and a table in ``DIR/summary.md``.
 """
 
 from __future__ import annotations
@@ -349,9 +355,55 @@ def write_report(out: Path, exp: Experiment, runs: dict, wall: float) -> None:
                      f"{s['final_mean_reward_std_over_seeds']:.3f} | "
                      f"{s['final_mean_safety']:.2f} | {s['best_mean_reward']:.3f} | "
                      f"{s['trajectories']} ({s['nominal_trajectories']}) |")
+    motion_path = out / "motion.json"
+    if motion_path.exists():
+        lines += ["", *_motion_table(json.loads(motion_path.read_text(encoding="utf-8")))]
     lines.append(f"\nWall time of this invocation: {wall:.0f} s.")
     atomic_write_text(out / "summary.md", "\n".join(lines) + "\n")
     _plot(out / "learning_curves.png", exp, runs)
+
+
+def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int, executor: Any
+               ) -> list[dict[str, Any]]:
+    """Fig. 6: the motion of each arm's final policies and of the climbing reference in the
+    nominal model; writes ``motion.json`` and ``motion.png``."""
+    from creps_ros.learning.plots import plot_motion
+    from creps_ros.sim.config import load_config
+    from creps_ros.sim.motion import sample_motion
+    from creps_ros.sim.references import CLIMB
+
+    cfg = load_config()
+    samples = [sample_motion("climbing reference", [CLIMB], rollouts, cfg, executor=executor)]
+    for arm in exp.arms:
+        for init in exp.initial_policies:
+            finals = [runs[(arm.name, init, s)][-1]["policy_mean"] for s in range(exp.seeds)
+                      if runs.get((arm.name, init, s))]
+            if finals:
+                samples.append(sample_motion(f"{arm.name}/{init}", finals, rollouts, cfg,
+                                             executor=executor))
+    rows = [{"policy": m.name, "omegas": [list(w) for w in m.omegas], "rollouts": m.rollouts,
+             "safe": m.safe, "crossed": m.crossed, "mean_reward": m.mean_reward,
+             **m.figures()} for m in samples]
+    atomic_write_text(out / "motion.json", json.dumps(
+        {"model": "nominal (config/sim.yaml), exact height, early termination",
+         "hit_limit": cfg.safety.hit_limit, "rows": rows}, indent=1))
+    plot_motion(out / "motion.png", samples, cfg.safety.hit_limit,
+                title=f"Motion of the final policies, {rollouts} rollouts each, nominal model")
+    return rows
+
+
+def _motion_table(doc: dict[str, Any]) -> list[str]:
+    lines = [f"Motion of the final policies ({doc['model']}; ground-truth hard-hit limit "
+             f"{doc['hit_limit']:g} m/s^2), `motion.png`:", "",
+             "| policy | rollouts | safe | crossed | mean reward | accel p50 / p99 / max "
+             "[m/s^2] | abs pitch p50 / p99 / max [deg] |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for r in doc["rows"]:
+        lines.append(f"| {r['policy']} | {r['rollouts']} | {r['safe']} | {r['crossed']} | "
+                     f"{r['mean_reward']:.3f} | {r['accel_p50']:.1f} / {r['accel_p99']:.1f} / "
+                     f"{r['accel_max']:.1f} | {r['pitch_p50']:.1f} / {r['pitch_p99']:.1f} / "
+                     f"{r['pitch_max']:.1f} |")
+    return lines
 
 
 def _plot(path: Path, exp: Experiment, runs: dict) -> None:
@@ -402,7 +454,12 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--executor", choices=EXECUTOR_KINDS, default="process")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--ray-address", default=None)
-    return ap.parse_args(argv)
+    ap.add_argument("--motion", type=int, default=10,
+                    help="rollouts per policy of the final motion comparison (0: skip)")
+    args = ap.parse_args(argv)
+    if args.motion < 0:
+        ap.error(f"--motion must be >= 0, got {args.motion}")
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -455,6 +512,12 @@ def main(argv: list[str] | None = None) -> int:
                       f"{row['trajectories']} trajectories, {row['wall_s']:.0f} s",
                       flush=True)
                 write_report(out, exp, runs, time.perf_counter() - t_start)
+    if args.motion:
+        from creps_ros.sim.executors import make_executor
+
+        print(f"motion of the final policies: {args.motion} rollouts each", flush=True)
+        with make_executor(args.executor, args.workers, args.ray_address) as ex:
+            run_motion(out, exp, runs, args.motion, ex)
     write_report(out, exp, runs, time.perf_counter() - t_start)
     print((out / "summary.md").read_text(encoding="utf-8"))
     return 0

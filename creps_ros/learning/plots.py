@@ -1,4 +1,5 @@
-"""Learning curves as the paper's Figs. 4-5: mean reward and mean safety per iteration."""
+"""Learning curves as the paper's Figs. 4-5 (mean reward and mean safety per iteration), the
+real phase's batches, and the motion histograms of Fig. 6."""
 
 from __future__ import annotations
 
@@ -6,7 +7,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["plot_learning_curves"]
+import numpy as np
+
+from creps_ros.sim.motion import MotionSample
+
+__all__ = ["plot_learning_curves", "plot_motion", "plot_real_phase"]
 
 
 def plot_learning_curves(rows: Sequence[dict[str, Any]], bound: float, path: Path,
@@ -83,4 +88,36 @@ def plot_real_phase(batches: Sequence[dict[str, Any]], bound: float, path: Path,
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_motion(path: Path, samples: Sequence[MotionSample], hit_limit: float,
+                title: str = "") -> None:
+    """Density histograms of base acceleration and |pitch|, one line per policy, with the
+    ground-truth hard-hit limit marked; written as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    top = max(hit_limit * 1.1, max(float(s.base_accel.max()) for s in samples))
+    bins_a = np.linspace(0.0, top, 60)
+    bins_p = np.linspace(0.0, max(float(np.abs(s.pitch_deg).max()) for s in samples) + 1, 60)
+    for s in samples:
+        label = f"{s.name} ({s.safe}/{s.rollouts} safe, {s.crossed} crossed)"
+        axes[0].hist(s.base_accel, bins=bins_a, density=True, histtype="step", lw=1.5,
+                     label=label)
+        axes[1].hist(np.abs(s.pitch_deg), bins=bins_p, density=True, histtype="step",
+                     lw=1.5, label=label)
+    axes[0].axvline(hit_limit, color="k", ls=":", lw=1)
+    axes[0].set(xlabel="base acceleration, 25 ms window [m/s^2]", ylabel="density (log)",
+                yscale="log", title="base acceleration")
+    axes[1].set(xlabel="|pitch| [deg]", ylabel="density (log)", yscale="log",
+                title="pitch")
+    axes[1].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -89,7 +89,7 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
     first iteration was checkpointed and started again: the same histories."""
     config = tmp_path / "experiment.yaml"
     config.write_text(TINY)
-    whole = _run(tmp_path / "whole", config, "--workers", "2")
+    whole = _run(tmp_path / "whole", config, "--workers", "2", "--motion", "2")
     out, _ = whole.communicate(timeout=900)
     assert whole.returncode == 0, out
 
@@ -103,7 +103,7 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
         assert first.exists(), cut.communicate()[0]
         os.kill(cut.pid, signal.SIGKILL)
         cut.communicate()
-    again = _run(tmp_path / "cut", config, "--executor", "serial")
+    again = _run(tmp_path / "cut", config, "--executor", "serial", "--motion", "2")
     out2, _ = again.communicate(timeout=900)
     assert again.returncode == 0, out2
     a = json.loads((tmp_path / "whole" / "summary.json").read_text())["runs"]
@@ -115,6 +115,14 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
             ra.pop("wall_s"), rb.pop("wall_s")
             assert ra == rb, key
     assert (tmp_path / "cut" / "learning_curves.png").stat().st_size > 0
+    # the motion comparison of the final policies: the same on both executors
+    ma, mb = (json.loads((tmp_path / d / "motion.json").read_text()) for d in ("whole", "cut"))
+    assert ma == mb
+    assert [r["policy"] for r in ma["rows"]] == ["climbing reference", "creps_is/flat",
+                                                 "cmaes/flat"]
+    assert ma["rows"][0]["crossed"] == 2   # the reference crosses
+    assert "Motion of the final policies" in (tmp_path / "cut" / "summary.md").read_text()
+    assert (tmp_path / "cut" / "motion.png").stat().st_size > 0
 
     other = _run(tmp_path / "cut", config, "--arms", "cmaes")   # another experiment
     out3, _ = other.communicate(timeout=120)

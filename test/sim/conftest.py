@@ -1,23 +1,14 @@
-"""Fixtures of the simulator tests: the reference model and the reference policies.
-
-The reference policies were derived by experiment with the default model (config/sim.yaml)
-and kept only where the outcome held with margin over seeds 0-2 (docs/simulator.md)."""
+"""Fixtures of the simulator tests: the reference model and the reference policies
+(``creps_ros.sim.references``)."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from creps_ros.sim.config import SimConfig, load_config
+from creps_ros.sim.references import AGGRESSIVE, CLIMB, FLAT
 
-#: Flat flippers: the tips hit the pallet face and the robot stalls there.
-FLAT = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-#: Front pair raised 0.5 rad plus 3 rad/m of the height ahead; rear pair flat: climbs,
-#: crosses and drives down the far edge (peak tilt ~21 deg, peak hit ~22 m/s^2).
-CLIMB = np.array([0.0, 3.0, 0.5, 0.0, 0.0, 0.0])
-#: Strong positive pitch feedback on both pairs: as the nose rises both pairs rise further,
-#: the rear support is gone and the robot flips over backwards (tilt ~100 deg).
-AGGRESSIVE = np.array([-3.0, 0.0, 0.6, -3.0, 0.0, 0.0])
+__all__ = ["AGGRESSIVE", "CLIMB", "FLAT", "config"]
 
 
 @pytest.fixture(scope="session")

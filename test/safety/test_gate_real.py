@@ -15,6 +15,7 @@ from creps_ros.safety.certificate import CertificateVerifier
 from creps_ros.safety.evaluator import CautiousEvaluator
 from creps_ros.safety.gate import GateVerdict, SafetyGate
 from creps_ros.safety.signing import sign_candidate
+from creps_ros.sim.references import CLIMB
 
 pytestmark = pytest.mark.slow
 
@@ -24,12 +25,12 @@ KEY = bytes(range(32))
 #: forward and high: a hard hit of ~1.09 x the cautious limit), safe in the other seven,
 #: with the gate's settings (config/sim.yaml, pallet, seed 0). Found offline with the real
 #: simulator by evaluate_cautious over omega = CLIMB + t (AGGRESSIVE - CLIMB), the
-#: references of test/sim/conftest.py: t <= 0.13 is safe in every variant, t = 0.14-0.19
+#: references of creps_ros.sim.references: t <= 0.13 is safe in every variant, t = 0.14-0.19
 #: unsafe in F+M+X-Z+D-N- only (this is t = 0.17), t >= 0.2 in several.
 ONE_VARIANT_UNSAFE = [-0.51, 2.49, 0.517, -0.51, 0.0, 0.0]
 ONE_VARIANT = "F+M+X-Z+D-N-"
 #: The CLIMB reference policy: crosses the pallet, safe in every variant.
-SAFE = [0.0, 3.0, 0.5, 0.0, 0.0, 0.0]
+SAFE = CLIMB.tolist()
 
 
 def test_real_gate_refuses_a_policy_unsafe_in_one_variant_and_certifies_a_safe_one():

@@ -174,3 +174,7 @@ cautious:
   # meeting the face together some policies rear up to ~46 deg, which a start yawed by
   # more than ~0.15 deg avoids; 3 false-safe verdicts in 200 came from that.
   square_on: true
+  # The gate (not the learner's batches) also runs every variant with the octomap height
+  # from the simulated laser, the robot's perception path, and certifies only what is safe
+  # on both; several times the verdict time (docs/simulator.md, "How cautious").
+  gate_perception: false

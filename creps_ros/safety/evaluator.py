@@ -45,17 +45,29 @@ class CautiousEvaluator:
 
     def evaluate(self, omega: np.ndarray) -> Evaluation:
         """The gate's question: is this policy safe in every variant? (stops at the first
-        unsafe event of each variant: the verdict is known then)."""
+        unsafe event of each variant: the verdict is known then).  With
+        ``cautious.gate_perception`` a policy safe on the exact height runs every variant
+        again on the octomap height, and must be safe there too."""
         v = evaluate_cautious(omega, self._executor, self.seed, self.config,
                               stop_on_unsafe=True)
-        event = None
-        if v.first_unsafe is not None:
-            e = v.first_unsafe
+        verdicts = [(v, "")]
+        if v.safe and self.config.cautious.gate_perception:
+            verdicts.append((evaluate_cautious(omega, self._executor, self.seed, self.config,
+                                               stop_on_unsafe=True, height_source="octomap"),
+                             " (octomap)"))
+        failed = [(x, tag) for x, tag in verdicts if not x.safe]
+        event, failing = None, None
+        if failed:
+            x, tag = failed[0]
+            e = x.first_unsafe
+            failing = f"{x.failing_variant}{tag}"
             event = f"{e.cause} at {e.time:.2f} s (value {e.value:.3g})"
-        return Evaluation(safe=bool(v.safe), reward=float(v.reward),
-                          constraints=tuple(float(c) for c in v.constraints),
-                          failing_variant=v.failing_variant, event=event,
-                          margins={k: float(x) for k, x in v.margins.items()})
+        return Evaluation(
+            safe=not failed, reward=min(float(x.reward) for x, _ in verdicts),
+            constraints=tuple(float(c) for c in np.min([x.constraints for x, _ in verdicts],
+                                                       axis=0)),
+            failing_variant=failing, event=event,
+            margins={k: max(float(x.margins[k]) for x, _ in verdicts) for k in v.margins})
 
     def evaluate_batch(self, omegas: Sequence[np.ndarray],
                        progress: Callable[[int, int], None] | None = None

@@ -230,6 +230,10 @@ class CautiousConfig:
     #: Variants start square on to the obstacle (no start-yaw jitter; x jitter kept):
     #: the measured worst case of the start pose (docs/simulator.md, "How cautious").
     square_on: bool = True
+    #: The gate's verdict (not the learner's batches) also runs every variant on the
+    #: robot's perception path, the octomap height from the simulated laser, and is safe
+    #: only if safe on both: the perception path is where false safes were found.
+    gate_perception: bool = False
 
 
 @dataclass(frozen=True)

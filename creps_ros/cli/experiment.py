@@ -195,8 +195,9 @@ class _CmaesSearch:
                                   "tolx": 0})
             self._outcomes: dict[bytes, tuple[float, float, float]] = {}
             self.bounds = (min_safety, min_within)
+            # logging=0: the augmented Lagrangian would write ./outcmaes/ otherwise
             self.al = cma.ConstrainedFitnessAL(self._f, self._g, dimension=len(mean),
-                                               archives=False)
+                                               archives=False, logging=0)
 
     def _f(self, x: Any) -> float:
         return -self._outcomes[np.asarray(x, float).tobytes()][0]

@@ -154,3 +154,18 @@ def test_a_corrupt_run_state_is_a_clear_error_naming_the_file(tmp_path):
     with pytest.raises(SystemExit, match=r"state\.pkl: unreadable run state"):
         _load(bad)
     assert _load(tmp_path / "absent.pkl") is None
+
+
+def test_the_cmaes_arm_writes_no_log_files_into_the_working_directory(tmp_path, monkeypatch):
+    """pycma's augmented Lagrangian logs to ./outcmaes unless told not to."""
+    import numpy as np
+
+    from creps_ros.cli.experiment import _CmaesSearch
+
+    monkeypatch.chdir(tmp_path)
+    search = _CmaesSearch(np.zeros(6), np.ones(6), samples=4, seed=0, min_safety=0.8,
+                          min_within=0.9)
+    for _ in range(3):
+        xs = search.ask()
+        search.tell(xs, -np.sum(xs**2, axis=1), np.tile([1.0, 1.0], (len(xs), 1)))
+    assert list(tmp_path.iterdir()) == []

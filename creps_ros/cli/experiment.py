@@ -195,9 +195,20 @@ class _CmaesSearch:
                                   "tolx": 0})
             self._outcomes: dict[bytes, tuple[float, float, float]] = {}
             self.bounds = (min_safety, min_within)
-            # logging=0: the augmented Lagrangian would write ./outcmaes/ otherwise
+            # No log files: pycma's augmented Lagrangian makes ./outcmaes/ when it is
+            # created (its loggers exist before `logging` can be set) and writes there
+            # every iteration unless logging=0. Its module's documented switch is the
+            # _Logger name; it is swapped only while the (otherwise lazy) object is made.
+            import cma.constraints_handler as handler
+
             self.al = cma.ConstrainedFitnessAL(self._f, self._g, dimension=len(mean),
                                                archives=False, logging=0)
+            real_logger = handler._Logger
+            handler._Logger = cma.logger.LoggerDummy
+            try:
+                _ = self.al.al
+            finally:
+                handler._Logger = real_logger
 
     def _f(self, x: Any) -> float:
         return -self._outcomes[np.asarray(x, float).tobytes()][0]

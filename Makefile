@@ -1,41 +1,69 @@
 # Two commands: `make demo` and `make test`. Both create (or reuse) the virtual
 # environment in .venv on Python 3.11 and install the pinned dependencies once;
 # the stamp file makes a second run skip the install unless a requirements file
-# or setup.py changed.
+# or setup.py changed. Then the interface package interfaces/creps_ros_interfaces
+# is built with colcon and installed into .venv itself (its libraries in .venv/lib,
+# its Python in site-packages, its definitions in .venv/share, where the ROS wheels
+# put theirs), rebuilt whenever one of its files changes.
 PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
+IFACE_DIR   := interfaces/creps_ros_interfaces
+IFACE_SRC   := $(shell find $(IFACE_DIR) -type f)
+IFACE_STAMP := $(VENV)/.interfaces
+ABS_VENV    := $(abspath $(VENV))
+# the build runs inside the venv: its cmake packages (AMENT_PREFIX_PATH), its python
+COLCON := AMENT_PREFIX_PATH=$(ABS_VENV) CMAKE_PREFIX_PATH=$(ABS_VENV) \
+	PATH=$(ABS_VENV)/bin:$$PATH $(BIN)/colcon --log-base $(VENV)/colcon/log
+
 .PHONY: demo test test-fast lint bench clean venv
 
-lint: $(STAMP)
+lint: $(IFACE_STAMP)
 	$(BIN)/python -m ruff check creps_ros test
 
-venv: $(STAMP)
+venv: $(IFACE_STAMP)
 
-$(STAMP): requirements.txt requirements-test.txt setup.py setup.cfg package.xml
+$(STAMP): requirements.txt requirements-test.txt requirements-build.txt setup.py setup.cfg \
+		package.xml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip==25.3 setuptools==80.9.0
-	$(BIN)/python -m pip install --quiet -r requirements.txt -r requirements-test.txt
+	$(BIN)/python -m pip install --quiet -r requirements.txt -r requirements-test.txt \
+		-r requirements-build.txt
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
-demo: $(STAMP)
+# colcon's merge install into the venv: no setup file to source. The ROS wheels' loader
+# hook (ros_wheels_bootstrapper.pth) puts .venv/lib on the library path of every python
+# started from the venv, so rclpy finds the generated type support libraries there.
+$(IFACE_STAMP): $(STAMP) $(IFACE_SRC)
+	@command -v cmake >/dev/null || { echo "cmake and a C/C++ compiler are needed to \
+	build $(IFACE_DIR) (apt-get install cmake g++)"; exit 1; }
+	mkdir -p $(VENV)/colcon
+	$(COLCON) build --merge-install --base-paths $(IFACE_DIR) \
+		--build-base $(VENV)/colcon/build --install-base $(ABS_VENV) \
+		--cmake-args -DPython3_EXECUTABLE=$(ABS_VENV)/bin/python -DBUILD_TESTING=OFF \
+		> $(VENV)/colcon/build.log 2>&1 || { tail -n 60 $(VENV)/colcon/build.log; exit 1; }
+	$(BIN)/python -c "from creps_ros_interfaces.msg import GateVerdict; \
+	from rclpy.type_support import check_for_type_support as c; c(GateVerdict)"
+	touch $(IFACE_STAMP)
+
+demo: $(IFACE_STAMP)
 	$(BIN)/python -m creps_ros demo --out $(OUT)/demo
 
-test: $(STAMP)
+test: $(IFACE_STAMP)
 	$(BIN)/python -m ruff check creps_ros test
 	$(BIN)/python -m pytest
 
 # the developer's inner loop: lint and every test not marked slow (multi-process graphs,
 # full simulated episodes); CI runs the whole suite with `make test`
-test-fast: $(STAMP)
+test-fast: $(IFACE_STAMP)
 	$(BIN)/python -m ruff check creps_ros test
 	$(BIN)/python -m pytest -m "not slow"
 
-bench: $(STAMP)
+bench: $(IFACE_STAMP)
 	$(BIN)/python -m creps_ros.bench.dual
 
 clean:

@@ -1,0 +1,28 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>creps_ros_interfaces</name>
+  <version>0.1.0</version>
+  <description>
+    Messages, services and actions of creps_ros: policy candidates, the safety gate's
+    verdicts and signed certificates, the active policy, unsafe events, episode records,
+    the flipper controller's state, the learner's RequestPolicy and Update services and
+    its LearnInSim and RunEpisode actions.
+  </description>
+  <maintainer email="creps-ros@example.org">creps_ros developers</maintainer>
+  <license>BSD-3-Clause</license>
+
+  <buildtool_depend>ament_cmake</buildtool_depend>
+  <buildtool_depend>rosidl_default_generators</buildtool_depend>
+
+  <depend>builtin_interfaces</depend>
+  <depend>std_msgs</depend>
+
+  <exec_depend>rosidl_default_runtime</exec_depend>
+
+  <member_of_group>rosidl_interface_packages</member_of_group>
+
+  <export>
+    <build_type>ament_cmake</build_type>
+  </export>
+</package>

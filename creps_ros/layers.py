@@ -41,6 +41,7 @@ THIRD_PARTY_FLOOR: dict[str, str] = {
     "diagnostic_msgs": "ROS adapters",
     "visualization_msgs": "ROS adapters",
     "builtin_interfaces": "ROS adapters",
+    "creps_ros_interfaces": "ROS adapters",
     "pybullet": "simulation",
     "octomap": "perception and recording",
     "mcap": "perception and recording",

@@ -911,12 +911,13 @@ class Campaign:
             self._died(res, "learner", g, exc)
 
     def _learner_call(self, ros: Ros, service: str, alive: Callable[[], None]) -> Any:
-        from std_srvs.srv import Trigger
+        from creps_ros.bringup.client import service_type
 
-        client = ros.node.create_client(Trigger, f"learner/{service}")
+        srv = service_type(service)
+        client = ros.node.create_client(srv, f"learner/{service}")
         if not ros.wait(client.service_is_ready, 60, alive):
             raise BenchError(f"/learner/{service} not available in 60 s")
-        return client.call_async(Trigger.Request())
+        return client.call_async(srv.Request())
 
     def _bind(self, ros: Ros, request: Any, candidates: list, verdict_pub: Any,
               active_pub: Any, alive: Callable[[], None]) -> bool:
@@ -1105,7 +1106,7 @@ class Campaign:
     # ------------------------------------------------------------------ 4. kills
 
     def kills(self) -> None:
-        from std_srvs.srv import Trigger
+        from creps_ros_interfaces.srv import Update
 
         from creps_ros.common.resources import config_path
         from creps_ros.core.policies import initial_policy
@@ -1155,14 +1156,14 @@ class Campaign:
             if mode == "startup":
                 time.sleep(float(rng.uniform(0.0, 4.0)))
             else:
-                client = ros.node.create_client(Trigger, "learner/update")
+                client = ros.node.create_client(Update, "learner/update")
                 if not ros.wait(lambda c=client, p=proc: c.service_is_ready()
                                 or p.poll() is not None, 60) or proc.poll() is not None:
                     res.fail(f"kill {i}: the restarted learner did not come up "
                              f"(exit {proc.poll()}):\n{Nodes.log(g, 'learner')}")
                     return
                 time.sleep(0.3)   # the service's response path matched too
-                future = client.call_async(Trigger.Request())
+                future = client.call_async(Update.Request())
                 time.sleep(float(rng.uniform(0.0, 0.5)))
                 answered += future.done()
             if proc.poll() is not None:
@@ -1184,7 +1185,7 @@ class Campaign:
         g, proc = self.nodes.start(spec, self.domain(4))
         resp = None
         for _ in range(3):  # a request right after discovery is sometimes not served
-            resp = ros.call(Trigger, "learner/update", Trigger.Request(), 20)
+            resp = ros.call(Update, "learner/update", Update.Request(), 20)
             if resp is not None:
                 break
             res.figures.append("update after the last kill: a call went unanswered, retried")

@@ -11,12 +11,21 @@ import time
 from collections.abc import Callable
 
 import rclpy
+from creps_ros_interfaces.srv import RequestPolicy, Update
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
+
+#: the learner's typed services by their last name component; every other one is a Trigger
+SERVICE_TYPES: dict[str, type] = {"request_policy": RequestPolicy, "update": Update}
+
+
+def service_type(name: str) -> type:
+    """The type of the graph's service ``name`` (e.g. ``/learner/request_policy``)."""
+    return SERVICE_TYPES.get(name.rsplit("/", 1)[-1], Trigger)
 
 
 class GraphClient:
@@ -68,18 +77,21 @@ class GraphClient:
 
     def _client(self, name: str):
         if name not in self._clients:
-            self._clients[name] = self.node.create_client(Trigger, name)
+            self._clients[name] = self.node.create_client(service_type(name), name)
         return self._clients[name]
 
-    def call(self, name: str, timeout: float = 300.0) -> Trigger.Response:
-        """Call a Trigger service and wait (spinning) for its answer."""
+    def call(self, name: str, timeout: float = 300.0):
+        """Call a service of the graph with an empty request and wait (spinning) for its
+        answer: a response of the service's type (:func:`service_type`), each with
+        ``success`` and ``message``; a failed one if the service is missing or silent."""
+        srv = service_type(name)
         client = self._client(name)
         if not client.wait_for_service(timeout_sec=min(timeout, 30.0)):
-            return Trigger.Response(success=False, message=f"service {name} not available")
-        future = client.call_async(Trigger.Request())
+            return srv.Response(success=False, message=f"service {name} not available")
+        future = client.call_async(srv.Request())
         self.spin(timeout, until=future.done)
         if not future.done():
-            return Trigger.Response(success=False, message=f"{name}: no answer in {timeout} s")
+            return srv.Response(success=False, message=f"{name}: no answer in {timeout} s")
         return future.result()
 
     def close(self) -> None:

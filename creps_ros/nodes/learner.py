@@ -1,22 +1,25 @@
 """learner: holds the upper-level policy and the episode dataset; runs CREPS.
 
-Services (std_srvs/Trigger; each answers when its work is done, while the node
-keeps serving everything else — they run in a reentrant callback group on a
-multi-threaded executor):
+Services (each answers when its work is done, while the node keeps serving everything
+else — they run in a reentrant callback group on a multi-threaded executor):
 
-* ``~/request_policy`` — sample omega, send it to the gate (``safety_gate/candidates``,
-  signed with ``key_file``: the gate evaluates only signed candidates), wait for its
-  verdict, resample while unsafe (at most ``max_tries``; a ``rejected`` verdict ends
-  the request with its reason), and wait until the flipper controller reports the
-  certified policy active;
-* ``~/run_episode`` — drive forward at ``speed`` for ``duration`` on ``cmd_vel``,
+* ``~/request_policy`` (creps_ros_interfaces/RequestPolicy) — sample omega, send it to
+  the gate (``safety_gate/candidates``, signed with ``key_file``: the gate evaluates only
+  signed candidates), wait for its verdict, resample while unsafe (at most
+  ``max_tries``; a ``rejected`` verdict ends the request with its reason), and wait
+  until the flipper controller reports the certified policy active; the response
+  carries the activated candidate's id and omega, the number of candidates sent and the
+  gate's verdict on the last one judged;
+* ``~/run_episode`` (std_srvs/Trigger) — drive forward at ``speed`` for ``duration`` on ``cmd_vel``,
   measure the reward from odometry (distance along the start heading /
   (speed x duration)), the safety from reported unsafe events, the within-limits
   fraction from the controller state, and record the episode; one episode per candidate
   of the current iteration (a second one, or one of a policy left active from before an
   update, is refused before the rover moves);
-* ``~/update`` — CREPS on the real episodes since the last update;
-* ``~/learn_in_sim`` — start the simulation phase in the background (progress on
+* ``~/update`` (creps_ros_interfaces/Update) — CREPS on the real episodes since the last
+  update; the response carries the update's figures (expected reward and constraints of
+  the weights, KL of the weights and of the policy, feasible, the solver's status);
+* ``~/learn_in_sim`` (std_srvs/Trigger) — start the simulation phase in the background (progress on
   ``~/progress``); returns at once.
 
 Published: ``~/policy`` (current upper-level policy JSON, transient local),
@@ -58,6 +61,8 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from creps_ros_interfaces.msg import GateVerdict, Margin
+from creps_ros_interfaces.srv import RequestPolicy, Update
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
@@ -69,7 +74,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from creps_ros.common.resources import config_path, resolve_path
-from creps_ros.common.wire import InputError
+from creps_ros.common.wire import InputError, bounded_str, finite_float, finite_vector, parse_json
 from creps_ros.core.policies import initial_policy, load_policy
 from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.config import ConfigError, load_learning_config
@@ -139,17 +144,72 @@ BUSY = "busy with another long request"
 MAX_REASON_CHARS = 200
 
 
+#: longest verdict figure read for a RequestPolicy response [bytes]
+MAX_FIGURE_BYTES = 4096
+
+
 @dataclass(frozen=True)
 class _Verdict:
     checked: CheckedVerdict
     reason: str
+    #: the verdict's values as the gate published them (JSON text per key)
+    fields: dict[str, str]
+
+
+def verdict_message(v: _Verdict) -> GateVerdict:
+    """A verified verdict as a GateVerdict: id and status as the MAC covers them, the
+    figures as the gate reported them (one that does not read keeps its default)."""
+    def read(name: str, check: Callable):
+        try:
+            return check(parse_json(v.fields.get(name), max_bytes=MAX_FIGURE_BYTES,
+                                    what=f"verdict {name}"))
+        except InputError:
+            return None
+
+    def numbers(doc: object) -> tuple[float, ...]:
+        return finite_vector(doc, len(doc) if isinstance(doc, list) else -1, "values")
+
+    def margins(doc: object) -> list[Margin]:
+        if not isinstance(doc, dict):
+            raise InputError("margins must be an object")
+        return [Margin(name=bounded_str(k, "margin"), value=finite_float(x, "margin"))
+                for k, x in doc.items()]
+
+    status = v.checked.status
+    msg = GateVerdict(candidate_id=v.checked.candidate_id, status=status,
+                      safe=status == GateVerdict.STATUS_SAFE, reason=v.reason,
+                      reward=math.nan)
+    for name, check in (("omega", numbers), ("constraints", numbers), ("margins", margins),
+                        ("reward", lambda d: finite_float(d, "reward")),
+                        ("seconds", lambda d: finite_float(d, "seconds")),
+                        ("failing_variant", lambda d: bounded_str(d, "failing_variant")),
+                        ("event", lambda d: bounded_str(d, "event")),
+                        ("mac", lambda d: bounded_str(d, "mac"))):
+        value = read(name, check)
+        if value is not None:
+            setattr(msg, name, list(value) if isinstance(value, tuple) else value)
+    return msg
+
+
+def fill_update(resp: Update.Response, summary: dict, iteration: int) -> Update.Response:
+    """The learner's update summary into an Update response (``iteration``: the learner's
+    iteration after the update)."""
+    resp.iteration, resp.n_episodes = iteration, int(summary["n_episodes"])
+    resp.mean_reward = float(summary["mean_reward"])
+    resp.mean_constraints = [float(c) for c in summary["mean_constraints"]]
+    resp.expected_reward = float(summary["expected_reward"])
+    resp.expected_constraints = [float(c) for c in summary["expected_constraints"]]
+    resp.kl, resp.policy_kl = float(summary["kl"]), float(summary["policy_kl"])
+    resp.feasible, resp.status = bool(summary["feasible"]), str(summary["status"])
+    resp.new_mean = [float(m) for m in summary["new_mean"]]
+    return resp
 
 
 def _one_at_a_time(service: Callable) -> Callable:
     """A long service of the learner: refused at once while another one runs."""
 
     @functools.wraps(service)
-    def wrapper(self: LearnerNode, req: Trigger.Request, resp: Trigger.Response):
+    def wrapper(self: LearnerNode, req, resp):
         if not self._lock.acquire(blocking=False):
             resp.success, resp.message = False, BUSY
             return resp
@@ -213,10 +273,11 @@ class LearnerNode(Node):
                                  callback_group=subs)
         self.create_subscription(Float64MultiArray, "flipper_controller/state",
                                  self._on_state, 10, callback_group=subs)
-        for name, cb in (("~/request_policy", self.request_policy),
-                         ("~/run_episode", self.run_episode), ("~/update", self.update),
-                         ("~/learn_in_sim", self.learn_in_sim)):
-            self.create_service(Trigger, name, cb, callback_group=services)
+        for srv_type, name, cb in ((RequestPolicy, "~/request_policy", self.request_policy),
+                                   (Trigger, "~/run_episode", self.run_episode),
+                                   (Update, "~/update", self.update),
+                                   (Trigger, "~/learn_in_sim", self.learn_in_sim)):
+            self.create_service(srv_type, name, cb, callback_group=services)
         # answered while run_episode runs (its own group: never queued behind a service)
         self.create_service(Trigger, "~/abort_episode", self.abort_episode,
                             callback_group=MutuallyExclusiveCallbackGroup())
@@ -257,8 +318,8 @@ class LearnerNode(Node):
                     self.get_logger().warning(f"certificate ignored: {reason}",
                                               throttle_duration_sec=WARN_PERIOD)
                     return
-            self._verdicts.setdefault(checked.candidate_id,
-                                      _Verdict(checked, msg.message[:MAX_REASON_CHARS]))
+            self._verdicts.setdefault(checked.candidate_id, _Verdict(
+                checked, msg.message[:MAX_REASON_CHARS], fields))
             self._verdict_cv.notify_all()
 
     def _on_active(self, msg: String) -> None:
@@ -344,8 +405,10 @@ class LearnerNode(Node):
     # ------------------------------------------------------------ services
 
     @_one_at_a_time
-    def request_policy(self, req: Trigger.Request, resp: Trigger.Response):
+    def request_policy(self, req: RequestPolicy.Request,
+                       resp: RequestPolicy.Response) -> RequestPolicy.Response:
         for attempt in range(1, self.p["max_tries"] + 1):
+            resp.attempts = attempt
             base_id, omega = self.learner.propose()
             with self._verdict_cv:
                 cid = self.binding.issue(base_id, omega).candidate_id
@@ -357,6 +420,7 @@ class LearnerNode(Node):
                 resp.success = False
                 resp.message = f"no verdict for {cid} within {self.p['verdict_timeout']} s"
                 return resp
+            resp.verdict = verdict_message(verdict)
             status = verdict.checked.status
             if status == "rejected":  # not a judgement of omega: resampling would skip it
                 resp.success = False
@@ -370,6 +434,7 @@ class LearnerNode(Node):
                                                   timeout=self.p["activation_timeout"])
             if bound:
                 resp.success = True
+                resp.candidate_id, resp.omega = cid, [float(w) for w in omega]
                 resp.message = (f"activated {cid} after {attempt} candidate(s): "
                                 f"omega {np.round(omega, 4).tolist()}")
                 self.get_logger().info(resp.message)
@@ -508,13 +573,14 @@ class LearnerNode(Node):
         return resp
 
     @_one_at_a_time
-    def update(self, req: Trigger.Request, resp: Trigger.Response):
+    def update(self, req: Update.Request, resp: Update.Response) -> Update.Response:
         try:
             summary = self.learner.update(self.p["min_update_episodes"])
         except ValueError as exc:
             resp.success, resp.message = False, str(exc)
             return resp
         self._publish_policy()
+        fill_update(resp, summary, self.learner.iteration)
         resp.success = True
         resp.message = (f"update on {summary['n_episodes']} real episodes: mean reward "
                         f"{summary['mean_reward']:.3f}, {summary['status']}, KL "

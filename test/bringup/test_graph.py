@@ -52,6 +52,9 @@ def test_gated_episodes_update_and_resume(tmp_path):
         assert client.verdicts, "the gate published no verdict"
         safe = [v for v in client.verdicts if v.level == DiagnosticStatus.OK]
         assert safe and safe[-1].hardware_id in resp.message
+        # the typed answer names the candidate it activated, with the gate's verdict
+        assert resp.candidate_id == safe[-1].hardware_id == resp.verdict.candidate_id
+        assert resp.verdict.safe and resp.attempts >= 1 and len(resp.omega) == 6
         client.spin(5.0, until=lambda: bool(client.active))
         assert client.active and client.active[-1]["candidate_id"] == safe[-1].hardware_id
 
@@ -84,6 +87,8 @@ def test_gated_episodes_update_and_resume(tmp_path):
             up = client.call("/learner/update", timeout=120)
             assert up.success, f"{up.message}\n{logs(tmp_path)}"
             assert "update on 2 real episodes" in up.message
+            assert up.n_episodes == 2 and len(up.expected_constraints) == 2
+            assert np.isfinite([up.expected_reward, up.kl, up.policy_kl]).all()
             client.spin(3.0, until=lambda: client.policies and client.policies[-1]
                         != initial_policy)
             assert client.policies[-1] != initial_policy

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 
+from creps_ros_interfaces.srv import RequestPolicy, Update
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -61,10 +62,12 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         odom.pose.pose.position.x += 0.01
         odom_pub.publish(odom)
 
-    def call(name: str) -> Trigger.Response:
-        client = node.create_client(Trigger, name)
+    def call(name: str):
+        srv = {"/learner/request_policy": RequestPolicy,
+               "/learner/update": Update}.get(name, Trigger)
+        client = node.create_client(srv, name)
         assert client.wait_for_service(timeout_sec=60.0), learner.log()
-        future = client.call_async(Trigger.Request())
+        future = client.call_async(srv.Request())
         assert driver.pump(120.0, every=drive, until=future.done), learner.log()
         return future.result()
 

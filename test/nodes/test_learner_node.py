@@ -10,6 +10,8 @@ import threading
 
 import pytest
 import rclpy
+from creps_ros_interfaces.msg import GateVerdict as VerdictMsg
+from creps_ros_interfaces.srv import RequestPolicy, Update
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from std_msgs.msg import Float64MultiArray, String
@@ -140,8 +142,9 @@ def test_long_services_run_one_at_a_time(learner):
 
     learner._active = None
     with learner._lock:  # as if another long service were running
-        for service in (learner.request_policy, learner.run_episode, learner.update):
-            resp = service(Trigger.Request(), Trigger.Response())
+        for service, srv in ((learner.request_policy, RequestPolicy),
+                             (learner.run_episode, Trigger), (learner.update, Update)):
+            resp = service(srv.Request(), srv.Response())
             assert not resp.success and resp.message == BUSY
         assert learner.learn_in_sim(Trigger.Request(), Trigger.Response()).message == BUSY
     # free again: each service answers for itself (here: nothing to run on)
@@ -181,8 +184,8 @@ class FakeGate:
                 {"candidate_id": cid, "omega": omega.tolist()})))
 
 
-def request_policy(node) -> Trigger.Response:
-    return node.request_policy(Trigger.Request(), Trigger.Response())
+def request_policy(node) -> RequestPolicy.Response:
+    return node.request_policy(RequestPolicy.Request(), RequestPolicy.Response())
 
 
 def test_a_certified_activated_candidate_is_recorded_with_its_exact_omega(learner):
@@ -191,6 +194,12 @@ def test_a_certified_activated_candidate_is_recorded_with_its_exact_omega(learne
     assert resp.success, resp.message
     (unsafe_id, _), (cid, omega) = gate.sent           # one unsafe, resampled, one safe
     assert cid in resp.message and cid.startswith("it0-c")
+    # the typed answer: the candidate it activated and the gate's verdict on it
+    assert resp.candidate_id == cid and list(resp.omega) == omega and resp.attempts == 2
+    v = resp.verdict
+    assert v.candidate_id == cid and v.status == VerdictMsg.STATUS_SAFE and v.safe
+    assert list(v.omega) == omega and v.reward == 1.0 and list(v.constraints) == [1.0, 1.0]
+    assert v.seconds == 0.1 and len(v.mac) == 64
     assert unsafe_id != cid and len(cid.rsplit("-", 1)[1]) == 16      # random suffix
     learner._on_odom(odometry(0.0))
     assert run_episode(learner).success
@@ -209,8 +218,12 @@ def test_one_episode_per_candidate_and_none_after_an_update(learner):
     assert run_episode(learner).success
     assert len(learner.learner.pending_real_episodes()) == 2
     assert [e.candidate_id for e in learner.learner.episodes] == [c for c, _ in gate.sent]
-    up = learner.update(Trigger.Request(), Trigger.Response())
+    up = learner.update(Update.Request(), Update.Response())
     assert up.success, up.message
+    assert up.n_episodes == 2 and up.iteration == learner.learner.iteration
+    assert len(up.expected_constraints) == 2 and math.isfinite(up.expected_reward)
+    assert up.kl >= 0.0 and up.policy_kl >= 0.0 and up.status
+    assert list(up.new_mean) == pytest.approx(learner.learner.policy.mean())
     # the candidate still active was drawn from the policy before the update
     stale = run_episode(learner)
     assert not stale.success and "not drawn from the current policy" in stale.message
@@ -267,6 +280,9 @@ def test_a_rejected_verdict_ends_the_request_instead_of_resampling(learner):
     resp = request_policy(learner)
     assert not resp.success and "rejected" in resp.message and "queue full" in resp.message
     assert len(gate.sent) == 1
+    assert resp.candidate_id == "" and resp.attempts == 1
+    assert resp.verdict.status == VerdictMsg.STATUS_REJECTED and not resp.verdict.safe
+    assert math.isnan(resp.verdict.reward) and resp.verdict.reason == "queue full"
 
 
 def test_an_episode_during_which_the_active_policy_changed_is_recorded_as_aborted(learner):
@@ -407,3 +423,18 @@ def test_a_simulation_phase_never_drops_pending_real_episodes(learner):
     assert not resp.success and "wait for an update" in resp.message
     assert not learner._lock.locked() and learner._sim_thread is None
     assert len(learner.learner.pending_real_episodes()) == 1
+
+
+def test_a_verdict_whose_figures_do_not_read_keeps_their_defaults():
+    from creps_ros.nodes.learner import _Verdict, verdict_message
+    from creps_ros.safety.signing import CheckedVerdict
+
+    fields = {"omega": "[1, 2]", "constraints": '["x"]', "reward": "null",
+              "margins": '{"tilt": 0.5, "hit": "far"}', "seconds": "x" * 10000,
+              "failing_variant": "7", "event": '"tip_over"'}
+    msg = verdict_message(_Verdict(CheckedVerdict("c1", "unsafe", None), "unsafe", fields))
+    assert (msg.candidate_id, msg.status, msg.safe, msg.reason) == (
+        "c1", VerdictMsg.STATUS_UNSAFE, False, "unsafe")
+    assert list(msg.constraints) == [] and math.isnan(msg.reward)
+    assert msg.margins == [] and msg.seconds == 0.0 and msg.failing_variant == ""
+    assert msg.event == "tip_over" and list(msg.omega) == [1.0, 2.0] and msg.mac == ""

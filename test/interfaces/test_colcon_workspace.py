@@ -23,12 +23,20 @@ pytestmark = pytest.mark.slow
 BUILD_TIMEOUT = 900
 
 
+#: what a checkout holds besides its sources (when it is not a git checkout)
+NOT_SOURCES = (".git", ".venv", "build", "install", "log", "out", "__pycache__",
+               ".pytest_cache", ".ruff_cache", ".hypothesis", "*.egg-info")
+
+
 def copy_sources(dest: Path) -> None:
     """The repository's files as a clone has them, plus any not yet committed."""
-    files = subprocess.run(
+    listed = subprocess.run(
         ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-        cwd=REPO, check=True, capture_output=True).stdout.decode().split("\0")
-    for name in filter(None, files):
+        cwd=REPO, capture_output=True) if shutil.which("git") else None
+    if listed is None or listed.returncode != 0:  # not a git checkout: all but build products
+        shutil.copytree(REPO, dest, ignore=shutil.ignore_patterns(*NOT_SOURCES))
+        return
+    for name in filter(None, listed.stdout.decode().split("\0")):
         src = REPO / name
         if src.is_file():
             (dest / name).parent.mkdir(parents=True, exist_ok=True)

@@ -10,8 +10,8 @@ else — they run in a reentrant callback group on a multi-threaded executor):
   until the flipper controller reports the certified policy active; the response
   carries the activated candidate's id and omega, the number of candidates sent and the
   gate's verdict on the last one judged;
-* ``~/run_episode`` (std_srvs/Trigger) — drive forward at ``speed`` for ``duration`` on ``cmd_vel``,
-  measure the reward from odometry (distance along the start heading /
+* ``~/run_episode`` (std_srvs/Trigger) — drive forward at ``speed`` for ``duration``
+  on ``cmd_vel``, measure the reward from odometry (distance along the start heading /
   (speed x duration)), the safety from reported unsafe events, the within-limits
   fraction from the controller state, and record the episode; one episode per candidate
   of the current iteration (a second one, or one of a policy left active from before an
@@ -19,8 +19,8 @@ else — they run in a reentrant callback group on a multi-threaded executor):
 * ``~/update`` (creps_ros_interfaces/Update) — CREPS on the real episodes since the last
   update; the response carries the update's figures (expected reward and constraints of
   the weights, KL of the weights and of the policy, feasible, the solver's status);
-* ``~/learn_in_sim`` (std_srvs/Trigger) — start the simulation phase in the background (progress on
-  ``~/progress``); returns at once.
+* ``~/learn_in_sim`` (std_srvs/Trigger) — start the simulation phase in the background
+  (progress on ``~/progress``); returns at once.
 
 Published: ``~/policy`` (current upper-level policy JSON, transient local),
 ``~/episodes`` (every recorded episode, JSON) and ``~/progress``. Everything is

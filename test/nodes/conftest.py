@@ -7,7 +7,7 @@ import rclpy
 from rclpy.context import Context
 
 from creps_ros.safety.certificate import generate_key_file, load_key
-from test.nodes.harness import RosDriver, next_domain_id, spin_in_background
+from test.nodes.harness import RosDriver, next_domain_id, spin_in_background, stop_background
 
 
 @pytest.fixture
@@ -28,7 +28,4 @@ def controller(tmp_path):
     driver = RosDriver(domain)
     yield node, driver, load_key(key_path)
     driver.close()
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
-    main_thread.join(5)
+    stop_background(executor, main_thread, node, ctx)

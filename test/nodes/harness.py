@@ -111,3 +111,15 @@ def spin_in_background(node, context: Context) -> tuple[SingleThreadedExecutor, 
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     return executor, thread
+
+
+def stop_background(executor: SingleThreadedExecutor, thread: threading.Thread, node,
+                    context: Context) -> None:
+    """Undo :func:`spin_in_background`: the spin thread ends before the node is destroyed
+    (destroying it under a spinning executor races its wait set: 'NoneType' object has no
+    attribute 'handle' in the spin thread)."""
+    executor.shutdown()
+    thread.join(5)
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+

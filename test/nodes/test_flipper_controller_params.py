@@ -25,7 +25,7 @@ from std_msgs.msg import Float64MultiArray, Header, String
 import creps_ros.nodes.flipper_controller as fc
 from creps_ros.nodes.conversions import points_to_cloud
 from creps_ros.safety.certificate import generate_key_file, issue, load_key
-from test.nodes.harness import RosDriver, next_domain_id, spin_in_background
+from test.nodes.harness import RosDriver, next_domain_id, spin_in_background, stop_background
 from test.nodes.test_flipper_controller_node import OMEGA, flat_ground_scan
 
 SAFE = [0.0, 0.0, 0.0, 0.0]
@@ -71,10 +71,7 @@ def _start(tmp_path, extra: list[str]):
 
     def stop():
         driver.close()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        thread.join(5)
+        stop_background(executor, thread, node, ctx)
 
     return node, driver, client, load_key(key_path), stop
 

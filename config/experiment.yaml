@@ -5,6 +5,12 @@
 # config/creps.yaml; an arm only changes what its name says.
 
 profiles:
+  phase:                    # the paper-size simulation phase of one learner (~1 h here)
+    iterations: 15
+    samples: 150
+    seeds: 1
+    arms: [creps_gauss]
+    initial_policies: [flat]
   quick:                    # minutes on two cores: checks the pipeline, not the claims
     iterations: 2
     samples: 8              # cautious samples per iteration, every arm alike

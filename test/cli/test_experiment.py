@@ -42,6 +42,9 @@ def test_the_shipped_profiles_load():
         assert len(exp.initial_policies) == 2 and exp.seeds >= 1
     assert {a.name: a.min_safety for a in load_experiment("paper").arms}["reps"] == 0.0
     assert load_experiment("paper").seeds >= 3
+    phase = load_experiment("phase")   # one learner's simulation phase at the paper's size
+    assert (phase.iterations, phase.samples, [a.name for a in phase.arms]) == (
+        15, 150, ["creps_gauss"])
 
 
 @pytest.mark.parametrize("edit, match", [

@@ -17,6 +17,7 @@ repeats nor skips candidates.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -32,6 +33,11 @@ from creps_ros.core.search import (
 )
 from creps_ros.core.search import run as run_creps
 from creps_ros.learning.store import LearnerState, LearnerStore, StateError
+
+
+class StopPhase(Exception):
+    """Raised by a simulation phase's rollout function to give up the iteration under way
+    (a cancelled phase): it is not committed, the finished ones are kept."""
 
 
 @dataclass(frozen=True)
@@ -244,10 +250,18 @@ class Learner:
 
     def learn_in_sim(self, rollout: BatchRollout, n_iterations: int,
                      callback: Callable[[IterationRecord], None] | None = None,
-                     should_stop: Callable[[], bool] | None = None) -> list[IterationRecord]:
-        """Algorithm 1 in simulation; persists after every iteration."""
+                     should_stop: Callable[[], bool] | None = None,
+                     n_samples: int | None = None) -> list[IterationRecord]:
+        """Algorithm 1 in simulation; persists after every iteration.
+
+        ``should_stop`` is asked before each iteration; ``rollout`` may raise
+        :class:`StopPhase` to give up the iteration under way. Either way the phase ends
+        with the finished iterations kept. ``n_samples``: rollouts per iteration (None:
+        the settings' ``n_samples``)."""
         self._check_usable()
-        search = ConstrainedREPS(self.policy, self.settings, self.rng)
+        settings = self.settings if n_samples is None else dataclasses.replace(
+            self.settings, n_samples=int(n_samples))
+        search = ConstrainedREPS(self.policy, settings, self.rng)
         records = []
 
         def after_iteration(rec: IterationRecord) -> None:
@@ -263,5 +277,8 @@ class Learner:
         for _ in range(n_iterations):
             if should_stop is not None and should_stop():
                 break
-            run_creps(search, rollout, 1, after_iteration)
+            try:
+                run_creps(search, rollout, 1, after_iteration)
+            except StopPhase:
+                break
         return records

@@ -3,17 +3,25 @@ events and the controller's saturation flags, with the task's one definition
 (:mod:`creps_ros.core.task`).
 
 The learner node feeds an :class:`EpisodeMeter` the messages that arrive while an
-episode runs and asks it for the :class:`EpisodeMeasurement` at the end.
+episode runs (and reads its :meth:`~EpisodeMeter.distance` and
+:attr:`~EpisodeMeter.pitch` for the action's feedback), asks it for the
+:class:`EpisodeMeasurement` at the end, and records the episode with
+:func:`record_real_episode`, which gives the :class:`EpisodeOutcome` it answers with.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from creps_ros.core import task
+import numpy as np
 
-__all__ = ["MAX_PLAUSIBLE_REWARD", "EpisodeMeasurement", "EpisodeMeter"]
+from creps_ros.core import task
+from creps_ros.learning.learner import EpisodeRecord, Learner
+
+__all__ = ["MAX_PLAUSIBLE_REWARD", "EpisodeMeasurement", "EpisodeMeter", "EpisodeOutcome",
+           "record_real_episode"]
 
 #: |reward| beyond this (driving 10x the commanded distance, or as far backwards) is an
 #: odometry fault, not an episode: it would dominate every later update
@@ -57,6 +65,17 @@ class EpisodeMeter:
         self._last: tuple[float, bool] | None = None
         self._t0 = time
         self._safe_pose_time = 0.0
+        #: the last body pitch the controller reported [rad] (NaN: none yet)
+        self.pitch = math.nan
+
+    def distance(self, xy: tuple[float, float]) -> float:
+        """Distance [m] along the start heading from the start to ``xy`` (so far)."""
+        return task.forward_distance(self._start, xy)
+
+    def on_pitch(self, pitch: float) -> None:
+        """The body pitch of a controller state [rad]; a non-finite one is not kept."""
+        if math.isfinite(pitch):
+            self.pitch = float(pitch)
 
     def on_unsafe_event(self, event: dict) -> None:
         self._n_events += 1
@@ -117,3 +136,50 @@ class EpisodeMeter:
             reward=reward, distance=distance, safe=self._n_events == 0, within_limits=within,
             n_events=self._n_events, events=list(self._events),
             safe_pose_fraction=self._safe_pose_states / self._states if self._states else 0.0)
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """How a request for an episode ended: refused (nothing recorded, ``record`` None),
+    recorded, or recorded as aborted (``record.aborted`` says why)."""
+
+    success: bool
+    message: str
+    record: EpisodeRecord | None = None
+    measurement: EpisodeMeasurement | None = None
+
+    @property
+    def aborted(self) -> str | None:
+        """Why the recorded episode does not count (None: it counts, or none recorded)."""
+        return None if self.record is None else self.record.aborted
+
+
+def record_real_episode(learner: Learner, candidate_id: str, omega: Sequence[float],
+                        m: EpisodeMeasurement | None, aborted: str | None) -> EpisodeOutcome:
+    """Record the episode the rover just drove with the bound candidate: as measured, or,
+    with ``aborted`` (or without a measurement ``m``), as aborted: it uses up its
+    candidate and never enters an update. ValueError as :meth:`Learner.record_episode`."""
+    omega_arr = np.asarray(omega, float)
+    if aborted is None and m is not None:
+        rec = learner.record_episode(
+            candidate_id, omega_arr, m.reward, m.constraints, source="real",
+            extra={"distance": m.distance, "events": m.events, "n_events": m.n_events,
+                   "safe_pose_fraction": m.safe_pose_fraction})
+        return EpisodeOutcome(True, (
+            f"episode {rec.episode_id}: reward {m.reward:.3f} (distance {m.distance:.2f} m), "
+            f"safe {m.safe}, within limits {m.within_limits:.2f}; "
+            f"{len(learner.pending_real_episodes())} since the last update"), rec, m)
+    reason = aborted or "no measurement"
+    n_cons = len(learner.settings.min_expected)
+    extra = {} if m is None else {"reward": m.reward, "distance": m.distance,
+                                  "events": m.events, "n_events": m.n_events,
+                                  "safe_pose_fraction": m.safe_pose_fraction}
+    if m is not None and math.isfinite(m.reward):
+        reward, constraints = m.reward, m.constraints
+    else:
+        reward, constraints = 0.0, [0.0] * n_cons
+    rec = learner.record_episode(candidate_id, omega_arr, reward, constraints, source="real",
+                                 extra=extra, aborted=reason)
+    return EpisodeOutcome(False, (f"episode {rec.episode_id} aborted ({reason}); recorded as "
+                                  f"aborted, not used in updates: request a new policy"),
+                          rec, m)

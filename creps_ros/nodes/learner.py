@@ -1,7 +1,8 @@
 """learner: holds the upper-level policy and the episode dataset; runs CREPS.
 
 Services (each answers when its work is done, while the node keeps serving everything
-else — they run in a reentrant callback group on a multi-threaded executor):
+else — services and actions run in a reentrant callback group on a multi-threaded
+executor):
 
 * ``~/request_policy`` (creps_ros_interfaces/RequestPolicy) — sample omega, send it to
   the gate (``safety_gate/candidates``, signed with ``key_file``: the gate evaluates only
@@ -10,21 +11,37 @@ else — they run in a reentrant callback group on a multi-threaded executor):
   until the flipper controller reports the certified policy active; the response
   carries the activated candidate's id and omega, the number of candidates sent and the
   gate's verdict on the last one judged;
-* ``~/run_episode`` (std_srvs/Trigger) — drive forward at ``speed`` for ``duration``
-  on ``cmd_vel``, measure the reward from odometry (distance along the start heading /
-  (speed x duration)), the safety from reported unsafe events, the within-limits
-  fraction from the controller state, and record the episode; one episode per candidate
-  of the current iteration (a second one, or one of a policy left active from before an
-  update, is refused before the rover moves);
 * ``~/update`` (creps_ros_interfaces/Update) — CREPS on the real episodes since the last
   update; the response carries the update's figures (expected reward and constraints of
   the weights, KL of the weights and of the policy, feasible, the solver's status);
-* ``~/learn_in_sim`` (std_srvs/Trigger) — start the simulation phase in the background
-  (progress on ``~/progress``); returns at once.
+* ``~/abort_episode`` (std_srvs/Trigger) — stop the running episode: the rover stops at
+  once and the episode is recorded as aborted (left out of updates).
+
+Actions (creps_ros_interfaces/action; each goal runs on its own executor thread, and a
+goal or a service that comes while one of these or ``request_policy`` / ``update`` runs
+is refused as busy):
+
+* ``~/run_episode`` (RunEpisode) — drive forward at the goal's speed for its duration
+  (0: the ``speed`` / ``duration`` parameters) on ``cmd_vel``, with feedback (time,
+  distance, pitch) every 0.1 s; measure the reward from odometry (distance along the start
+  heading / (speed x duration)), the safety from reported unsafe events, the within-limits
+  fraction from the controller state, and record the episode
+  (:mod:`creps_ros.learning.real_episode`); one episode per candidate of the current
+  iteration (a second one, or one of a policy left active from before an update, is
+  refused before the rover moves). A refused goal ends aborted at once with the reason
+  in the result's message and nothing recorded. Cancelling the goal stops the episode the
+  way ``~/abort_episode`` does: the rover stops, the episode is recorded as aborted and
+  the goal ends cancelled;
+* ``~/learn_in_sim`` (LearnInSim) — the simulation phase: the goal's iterations x samples
+  (0: ``sim_iterations`` / ``sim_samples``) judged in the cautious simulator, with
+  feedback after every wave of rollouts and every iteration; cancelling gives up the
+  iteration under way and keeps the finished ones (each is persisted as it finishes).
+  Refused while real episodes wait for an update.
 
 Published: ``~/policy`` (current upper-level policy JSON, transient local),
-``~/episodes`` (every recorded episode, JSON) and ``~/progress``. Everything is
-persisted in ``state_dir`` before a service answers.
+``~/episodes`` (every recorded episode, JSON) and ``~/progress`` (request_policy's
+candidates and the simulation phase's rollouts, JSON). Everything is persisted in
+``state_dir`` before a service or a goal answers.
 
 Episodes are bound to the learner's own candidates
 (:mod:`creps_ros.learning.binding`): candidate ids carry a random suffix, a verdict
@@ -44,7 +61,7 @@ is dropped (the last good pose stays); a controller state without a 0..1 saturat
 flag is dropped; an ``unsafe_events`` message that cannot be read (over 4096 bytes,
 not a flat JSON object with a ``cause``) still counts as an unsafe event, recorded
 as cause "unreadable". Each kind is logged at most once per 5 s. An episode whose
-reward would not be finite is not recorded; the service says so.
+reward would not be finite is not recorded; the result says so.
 """
 
 from __future__ import annotations
@@ -61,11 +78,13 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from creps_ros_interfaces.action import LearnInSim, RunEpisode
 from creps_ros_interfaces.msg import GateVerdict, Margin
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.context import Context
 from rclpy.node import Node
@@ -79,8 +98,8 @@ from creps_ros.core.policies import initial_policy, load_policy
 from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.config import ConfigError, load_learning_config
 from creps_ros.learning.inputs import ActivePolicy, parse_active_policy, parse_unsafe_event
-from creps_ros.learning.learner import Learner
-from creps_ros.learning.real_episode import EpisodeMeter
+from creps_ros.learning.learner import EpisodeRecord, Learner, StopPhase
+from creps_ros.learning.real_episode import EpisodeMeter, EpisodeOutcome, record_real_episode
 from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.params import ParamSpec, declare
@@ -139,7 +158,14 @@ PARAMS = [
 ]
 
 
+SPECS = {spec.name: spec for spec in PARAMS}
+
 BUSY = "busy with another long request"
+#: why an episode stopped by ~/abort_episode, or by cancelling its goal, does not count
+OPERATOR = "operator: abort_episode was called"
+CANCELLED = "operator: the run_episode goal was cancelled"
+#: period of the RunEpisode feedback [s] (node clock)
+FEEDBACK_PERIOD = 0.1
 #: longest verdict reason kept for the log [characters] (not covered by the gate's MAC)
 MAX_REASON_CHARS = 200
 
@@ -205,6 +231,84 @@ def fill_update(resp: Update.Response, summary: dict, iteration: int) -> Update.
     return resp
 
 
+def _goal_value(spec: ParamSpec, value: float, params: dict) -> tuple[float, str | None]:
+    """A goal field: 0 takes the parameter; anything else must be in its range."""
+    if value == 0:
+        return params[spec.name], None
+    if not math.isfinite(value):
+        return value, f"goal refused: {spec.name} must be finite, got {value}"
+    why = spec.check(type(spec.default)(value))
+    return value, None if why is None else f"goal refused: {why}"
+
+
+def episode_goal_values(goal: RunEpisode.Goal, params: dict
+                        ) -> tuple[tuple[float, float], str | None]:
+    """(speed, duration) of a RunEpisode goal (0: the parameter), and why it is refused."""
+    speed, why_speed = _goal_value(SPECS["speed"], goal.speed, params)
+    duration, why_duration = _goal_value(SPECS["duration"], goal.duration, params)
+    return (speed, duration), why_speed or why_duration
+
+
+def end_episode_goal(goal_handle, outcome: EpisodeOutcome) -> RunEpisode.Result:
+    """Set the goal's final state from ``outcome`` and build its RunEpisode result."""
+    result = RunEpisode.Result(success=outcome.success, message=outcome.message,
+                               reward=math.nan, within_limits=math.nan)
+    if outcome.record is not None:
+        result.episode_id = outcome.record.episode_id
+        result.reward = outcome.record.reward
+        result.aborted = outcome.aborted is not None
+        result.abort_reason = outcome.aborted or ""
+    m = outcome.measurement
+    if m is not None:
+        result.reward, result.safe, result.within_limits = m.reward, m.safe, m.within_limits
+    if goal_handle.is_cancel_requested:
+        goal_handle.canceled()
+    elif outcome.success:
+        goal_handle.succeed()
+    else:
+        goal_handle.abort()
+    return result
+
+
+def sim_goal_values(goal: LearnInSim.Goal, params: dict
+                    ) -> tuple[tuple[int, int], str | None]:
+    """(iterations, samples) of a LearnInSim goal (0: the parameter), and why it is
+    refused."""
+    iterations, why_it = _goal_value(SPECS["sim_iterations"], goal.iterations, params)
+    samples, why_samples = _goal_value(SPECS["sim_samples"], goal.samples, params)
+    return (int(iterations), int(samples)), why_it or why_samples
+
+
+def sim_feedback(iteration: int, done: int, total: int, last) -> LearnInSim.Feedback:
+    """LearnInSim feedback: the iteration being sampled, its rollouts, and the figures of
+    the last finished batch (``last``, an IterationRecord; None: NaN)."""
+    return LearnInSim.Feedback(
+        iteration=iteration, rollouts_done=done, rollouts_total=total,
+        batch_mean_reward=math.nan if last is None else float(last.mean_reward),
+        batch_mean_safety=math.nan if last is None else float(last.mean_constraints[0]))
+
+
+def end_sim_goal(goal_handle, success: bool, message: str, records: list,
+                 policy) -> LearnInSim.Result:
+    """Set the goal's final state (cancelled if a cancel was asked, else succeeded or
+    aborted) and build its LearnInSim result from the finished iterations' records."""
+    result = LearnInSim.Result(success=success, message=message,
+                               iterations_done=len(records), mean_reward=math.nan,
+                               policy_mean=[float(m) for m in policy.mean()])
+    if records:
+        last = records[-1]
+        result.mean_reward = float(last.mean_reward)
+        result.mean_constraints = [float(c) for c in last.mean_constraints]
+        result.status = str(last.result.status)
+    if goal_handle.is_cancel_requested:
+        goal_handle.canceled()
+    elif success:
+        goal_handle.succeed()
+    else:
+        goal_handle.abort()
+    return result
+
+
 def _one_at_a_time(service: Callable) -> Callable:
     """A long service of the learner: refused at once while another one runs."""
 
@@ -249,7 +353,8 @@ class LearnerNode(Node):
         # an abort is acknowledged only for an episode that has not yet been judged
         self._episode_lock = threading.Lock()
         self._in_episode = False
-        self._sim_thread: threading.Thread | None = None
+        self._episode_goal = None   # the goal handle of the running episode
+        self._abort_why: str | None = None   # why it was stopped (with _abort)
 
         subs = MutuallyExclusiveCallbackGroup()
         services = ReentrantCallbackGroup()
@@ -274,10 +379,17 @@ class LearnerNode(Node):
         self.create_subscription(Float64MultiArray, "flipper_controller/state",
                                  self._on_state, 10, callback_group=subs)
         for srv_type, name, cb in ((RequestPolicy, "~/request_policy", self.request_policy),
-                                   (Trigger, "~/run_episode", self.run_episode),
-                                   (Update, "~/update", self.update),
-                                   (Trigger, "~/learn_in_sim", self.learn_in_sim)):
+                                   (Update, "~/update", self.update)):
             self.create_service(srv_type, name, cb, callback_group=services)
+        # a goal runs on its own executor thread; a second one while any long request
+        # runs ends at once as refused (busy)
+        self.episode_server = ActionServer(
+            self, RunEpisode, "~/run_episode", self.execute_episode,
+            cancel_callback=self.cancel_episode, callback_group=services)
+        self.sim_server = ActionServer(
+            self, LearnInSim, "~/learn_in_sim", self.execute_sim,
+            cancel_callback=lambda goal_handle: CancelResponse.ACCEPT,
+            callback_group=services)
         # answered while run_episode runs (its own group: never queued behind a service)
         self.create_service(Trigger, "~/abort_episode", self.abort_episode,
                             callback_group=MutuallyExclusiveCallbackGroup())
@@ -364,6 +476,7 @@ class LearnerNode(Node):
             self.get_logger().warning("controller state without a 0..1 saturated flag "
                                       "dropped", throttle_duration_sec=WARN_PERIOD)
             return
+        self._meter.on_pitch(float(data[0]))
         self._meter.on_saturation(flag, policy_ran=len(data) > 4 and data[4] >= 0.5,
                                   time=self._now())
 
@@ -446,51 +559,73 @@ class LearnerNode(Node):
         resp.message = f"no safe candidate in {self.p['max_tries']} tries"
         return resp
 
-    @_one_at_a_time
-    def run_episode(self, req: Trigger.Request, resp: Trigger.Response):
+    def execute_episode(self, goal_handle) -> RunEpisode.Result:
+        """The ``~/run_episode`` action: one episode, then its goal ends succeeded (recorded,
+        counts), cancelled (the goal was cancelled) or aborted (refused, or recorded as
+        aborted); the result says which."""
+        goal = goal_handle.request
+        values, refusal = episode_goal_values(goal, self.p)
+        if refusal is None and not self._lock.acquire(blocking=False):
+            refusal = BUSY
+        if refusal is not None:
+            return end_episode_goal(goal_handle, EpisodeOutcome(False, refusal))
+        try:
+            outcome = self._episode(goal_handle, *values)
+        finally:
+            self._lock.release()
+        if outcome.record is not None:
+            self._publish_episode(outcome.record)
+        log = self.get_logger().info if outcome.success else self.get_logger().warning
+        log(outcome.message)
+        return end_episode_goal(goal_handle, outcome)
+
+    def _episode(self, goal_handle, speed: float, duration: float) -> EpisodeOutcome:
         with self._episode_lock:
             self._abort.clear()   # an abort from an earlier episode must not cut this one
-            self._in_episode = True
+            self._in_episode, self._episode_goal = True, goal_handle
         try:
             active, changes = self._bound()
             if active is None:
-                resp.success, resp.message = False, "no active certified policy"
-                return resp
+                return EpisodeOutcome(False, "no active certified policy")
             try:
                 self.learner.check_candidate(active.candidate_id)
             except ValueError as exc:
-                resp.success, resp.message = False, f"episode refused: {exc}"
-                return resp
+                return EpisodeOutcome(False, f"episode refused: {exc}")
             if self.reset_client is not None:
                 if not self.reset_client.wait_for_service(timeout_sec=5.0):
-                    resp.success, resp.message = False, "reset service unavailable"
-                    return resp
+                    return EpisodeOutcome(False, "reset service unavailable")
                 self.reset_client.call(Trigger.Request())
                 self._sleep(0.5)
             if self._odom is None:
-                resp.success, resp.message = False, "no odometry"
-                return resp
+                return EpisodeOutcome(False, "no odometry")
+            if goal_handle.is_cancel_requested:  # cancelled before the cancel path saw it
+                self._stop_episode(CANCELLED, goal_handle)
             if self._abort.is_set():
-                resp.success = False
-                resp.message = ("episode aborted by the operator before the rover moved; "
-                                "nothing recorded")
-                self.get_logger().warning(resp.message)
-                return resp
+                return EpisodeOutcome(False, f"episode aborted before the rover moved "
+                                             f"({self._abort_why}); nothing recorded")
             self._meter.start(self._odom, time=self._now())
             self._recording = True
-            speed, duration = self.p["speed"], self.p["duration"]
-            t_end = self._now() + duration
+            t0 = self._now()
+            t_end, next_feedback = t0 + duration, t0
             period = 1.0 / self.p["cmd_rate"]
             twist = Twist()
             twist.linear.x = speed
             while (self._now() < t_end and rclpy.ok(context=self.context)
                    and not self._abort.is_set()):
                 self.cmd_pub.publish(twist)
+                now = self._now()
+                if now >= next_feedback:
+                    next_feedback = now + FEEDBACK_PERIOD
+                    goal_handle.publish_feedback(RunEpisode.Feedback(
+                        time=now - t0, distance=self._meter.distance(self._odom[:2]),
+                        pitch=self._meter.pitch))
+                if goal_handle.is_cancel_requested:
+                    self._stop_episode(CANCELLED, goal_handle)
                 self._sleep(period)
             self._stop_rover()
             with self._episode_lock:
                 self._recording = self._in_episode = False
-                operator = self._abort.is_set()
+                operator = self._abort_why if self._abort.is_set() else None
             end = min(self._now(), t_end)
             aborted = self._abort_reason(operator, end < t_end, changes)
             try:
@@ -499,34 +634,47 @@ class LearnerNode(Node):
                 m, aborted = None, aborted or f"odometry: {exc}"
             if aborted is None:
                 aborted = self._meter.abort_reason(end, self.p["max_safe_pose_time"])
-            if aborted is not None:
-                return self._record_aborted(resp, active, aborted, m)
-            rec = self.learner.record_episode(
-                active.candidate_id, np.asarray(active.omega, float), m.reward,
-                m.constraints, source="real",
-                extra={"distance": m.distance, "events": m.events, "n_events": m.n_events,
-                       "safe_pose_fraction": m.safe_pose_fraction})
-            self.episode_pub.publish(String(data=json.dumps(rec.__dict__)))
-            resp.success = True
-            resp.message = (f"episode {rec.episode_id}: reward {m.reward:.3f} (distance "
-                            f"{m.distance:.2f} m), safe {m.safe}, within limits "
-                            f"{m.within_limits:.2f}; "
-                            f"{len(self.learner.pending_real_episodes())} since the last update")
-            self.get_logger().info(resp.message)
-            return resp
+            return record_real_episode(self.learner, active.candidate_id, active.omega, m,
+                                       aborted)
         finally:
             with self._episode_lock:
                 self._recording = self._in_episode = False
+                self._episode_goal = None
 
-    def abort_episode(self, req: Trigger.Request, resp: Trigger.Response):
+    def abort_episode(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         """Stop the running episode; it is recorded as aborted and left out of updates."""
-        with self._episode_lock:
-            if not self._in_episode:
-                resp.success, resp.message = False, "no episode is running"
-                return resp
-            self._abort.set()
+        if not self._stop_episode(OPERATOR):
+            resp.success, resp.message = False, "no episode is running"
+            return resp
         resp.success, resp.message = True, "episode aborted by the operator"
         return resp
+
+    def cancel_episode(self, goal_handle) -> CancelResponse:
+        """A cancelled ``~/run_episode`` goal: its episode stops as abort_episode stops it
+        (one that has not started yet stops before the rover moves)."""
+        self._stop_episode(CANCELLED, goal_handle)
+        return CancelResponse.ACCEPT
+
+    def _stop_episode(self, why: str, goal_handle=None) -> bool:
+        """Stop the running episode (only if it is ``goal_handle``'s, when given): the
+        rover stops at once, the episode is recorded as aborted ``why``. False if there is
+        no such episode (an abort is acknowledged only for one not yet judged)."""
+        with self._episode_lock:
+            if not self._in_episode or (goal_handle is not None
+                                        and goal_handle is not self._episode_goal):
+                return False
+            if not self._abort.is_set():
+                self._abort_why = why
+                self._abort.set()
+        return True
+
+    def _publish_episode(self, rec: EpisodeRecord) -> None:
+        try:
+            self.episode_pub.publish(String(data=json.dumps(rec.__dict__)))
+        except Exception:
+            if rclpy.ok(context=self.context):
+                raise
+            # shut down mid-episode: the record is on disk, there is nobody to tell
 
     def _stop_rover(self) -> None:
         """Zero velocity; after a shutdown there is no context left to send it with."""
@@ -536,41 +684,16 @@ class LearnerNode(Node):
             if rclpy.ok(context=self.context):
                 raise
 
-    def _abort_reason(self, operator: bool, cut_short: bool, changes: int) -> str | None:
+    def _abort_reason(self, operator: str | None, cut_short: bool,
+                      changes: int) -> str | None:
         """Why the episode that just ended does not count (before its measurement)."""
-        if operator:
-            return "operator: abort_episode was called"
+        if operator is not None:
+            return operator
         if cut_short:
             return "interrupted: the node shut down during the episode"
         if self._bound()[1] != changes:
             return "the certified policy was not the active one throughout (see the log)"
         return None
-
-    def _record_aborted(self, resp: Trigger.Response, active, reason: str,
-                        m) -> Trigger.Response:
-        """Record an aborted episode (it uses up its candidate, never enters an update)."""
-        n_cons = len(self.learner.settings.min_expected)
-        extra = {} if m is None else {"reward": m.reward, "distance": m.distance,
-                                      "events": m.events, "n_events": m.n_events,
-                                      "safe_pose_fraction": m.safe_pose_fraction}
-        if m is not None and math.isfinite(m.reward):
-            reward, constraints = m.reward, m.constraints
-        else:
-            reward, constraints = 0.0, [0.0] * n_cons
-        rec = self.learner.record_episode(
-            active.candidate_id, np.asarray(active.omega, float), reward, constraints,
-            source="real", extra=extra, aborted=reason)
-        try:
-            self.episode_pub.publish(String(data=json.dumps(rec.__dict__)))
-        except Exception:
-            if rclpy.ok(context=self.context):
-                raise
-            # shut down mid-episode: the record is on disk, there is nobody to tell
-        resp.success = False
-        resp.message = (f"episode {rec.episode_id} aborted ({reason}); recorded as aborted, "
-                        f"not used in updates: request a new policy")
-        self.get_logger().warning(resp.message)
-        return resp
 
     @_one_at_a_time
     def update(self, req: Update.Request, resp: Update.Response) -> Update.Response:
@@ -589,56 +712,75 @@ class LearnerNode(Node):
         self.get_logger().info(resp.message)
         return resp
 
-    def learn_in_sim(self, req: Trigger.Request, resp: Trigger.Response):
-        if self._sim_thread is not None and self._sim_thread.is_alive():
-            resp.success, resp.message = False, "simulation phase already running"
-            return resp
-        if not self._lock.acquire(blocking=False):  # released when the phase ends
-            resp.success, resp.message = False, BUSY
-            return resp
-        pending = len(self.learner.pending_real_episodes())
-        if pending:
-            # a simulation phase moves the policy on: real episodes of the old one would
-            # never reach an update
-            self._lock.release()
-            resp.success = False
-            resp.message = (f"{pending} real episode(s) wait for an update; call ~/update "
-                            f"first (a simulation phase would leave them out)")
-            return resp
-        self._sim_thread = threading.Thread(target=self._sim_phase, daemon=True)
-        self._sim_thread.start()
-        resp.success = True
-        resp.message = (f"simulation phase started: {self.p['sim_iterations']} iterations x "
-                        f"{self.p['sim_samples']} samples; progress on ~/progress")
-        return resp
-
-    def _sim_phase(self) -> None:
-        from creps_ros.safety.evaluator import CautiousEvaluator
-
+    def execute_sim(self, goal_handle) -> LearnInSim.Result:
+        """The ``~/learn_in_sim`` action: the simulation phase, feedback as it goes; it
+        ends succeeded (every iteration done), cancelled (the finished iterations kept) or
+        aborted (refused, or failed)."""
+        values, refusal = sim_goal_values(goal_handle.request, self.p)
+        if refusal is None and not self._lock.acquire(blocking=False):
+            refusal = BUSY
+        if refusal is not None:
+            return end_sim_goal(goal_handle, False, refusal, [], self.learner.policy)
         try:
-            with CautiousEvaluator(obstacle=self.p["sim_obstacle"], executor="process",
-                                   workers=self.p["sim_workers"]) as ev:
-                def batch(omegas, contexts):
-                    return ev.evaluate_batch(omegas, progress=lambda d, t: self._progress(
-                        phase="sim", iteration=self.learner.iteration, done=d, total=t))
-
-                def on_iter(rec):
-                    d = rec.as_dict()
-                    d.update(phase="sim", finished_iteration=True)
-                    self._progress(**d)
-                    self._publish_policy()
-                    self.get_logger().info(
-                        f"sim iteration {rec.iteration}: mean reward {rec.mean_reward:.3f}, "
-                        f"mean safety {rec.mean_constraints[0]:.2f}, {rec.result.status}")
-
-                self.learner.learn_in_sim(batch, self.p["sim_iterations"], on_iter,
-                                          should_stop=lambda: not rclpy.ok(context=self.context))
-            self._progress(phase="sim", finished=True)
-        except Exception as exc:  # reported, never silently lost
-            self.get_logger().error(f"simulation phase failed: {exc!r}")
-            self._progress(phase="sim", failed=repr(exc))
+            pending = len(self.learner.pending_real_episodes())
+            if pending:
+                # a simulation phase moves the policy on: real episodes of the old one
+                # would never reach an update
+                return end_sim_goal(goal_handle, False, (
+                    f"{pending} real episode(s) wait for an update; call ~/update first (a "
+                    f"simulation phase would leave them out)"), [], self.learner.policy)
+            iterations, samples = values
+            try:
+                records = self._sim_phase(goal_handle, iterations, samples)
+            except Exception as exc:  # reported, never silently lost
+                self.get_logger().error(f"simulation phase failed: {exc!r}")
+                self._progress(phase="sim", failed=repr(exc))
+                return end_sim_goal(goal_handle, False, f"simulation phase failed: {exc!r}",
+                                    [], self.learner.policy)
         finally:
             self._lock.release()
+        self._progress(phase="sim", finished=True)
+        cancelled = goal_handle.is_cancel_requested
+        message = (f"{len(records)} of {iterations} iterations x {samples} samples"
+                   + (", cancelled: the finished iterations are kept" if cancelled else ""))
+        self.get_logger().info(f"simulation phase: {message}")
+        return end_sim_goal(goal_handle, len(records) == iterations, message, records,
+                            self.learner.policy)
+
+    def _sim_phase(self, goal_handle, iterations: int, samples: int) -> list:
+        from creps_ros.safety.evaluator import CautiousEvaluator
+
+        def stop() -> bool:
+            return goal_handle.is_cancel_requested or not rclpy.ok(context=self.context)
+
+        last: list = []   # the last finished iteration's record
+        with CautiousEvaluator(obstacle=self.p["sim_obstacle"], executor="process",
+                               workers=self.p["sim_workers"]) as ev:
+            def progress(done: int, total: int) -> None:
+                self._progress(phase="sim", iteration=self.learner.iteration, done=done,
+                               total=total)
+                goal_handle.publish_feedback(sim_feedback(self.learner.iteration, done,
+                                                          total, last[-1] if last else None))
+                if stop():
+                    raise StopPhase  # the iteration under way is given up
+
+            def batch(omegas, contexts):
+                return ev.evaluate_batch(omegas, progress=progress)
+
+            def on_iter(rec) -> None:
+                last[:] = [rec]
+                d = rec.as_dict()
+                d.update(phase="sim", finished_iteration=True)
+                self._progress(**d)
+                self._publish_policy()
+                goal_handle.publish_feedback(sim_feedback(
+                    self.learner.iteration, 0, samples * len(ev.variants), rec))
+                self.get_logger().info(
+                    f"sim iteration {rec.iteration}: mean reward {rec.mean_reward:.3f}, "
+                    f"mean safety {rec.mean_constraints[0]:.2f}, {rec.result.status}")
+
+            return self.learner.learn_in_sim(batch, iterations, on_iter, should_stop=stop,
+                                             n_samples=samples)
 
 
 def main(args: list[str] | None = None) -> int:

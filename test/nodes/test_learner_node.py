@@ -1,6 +1,7 @@
-"""The learner node's subscriptions survive any message and its services still answer;
-episodes are recorded only for the candidates it issued and the gate certified
-(in-process node; its callbacks are called directly, as its executor would)."""
+"""The learner node's subscriptions survive any message and its services and actions still
+answer; episodes are recorded only for the candidates it issued and the gate certified
+(in-process node; its callbacks are called directly, as its executor would, an action's
+with a :class:`GoalHandle` in place of rclpy's server goal handle)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import threading
 
 import pytest
 import rclpy
+from creps_ros_interfaces.action import LearnInSim, RunEpisode
 from creps_ros_interfaces.msg import GateVerdict as VerdictMsg
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from nav_msgs.msg import Odometry
@@ -54,29 +56,62 @@ def odometry(x: float, qw: float = 1.0, qx: float = 0.0) -> Odometry:
     return msg
 
 
-def run_episode(node) -> Trigger.Response:
-    return node.run_episode(Trigger.Request(), Trigger.Response())
+class GoalHandle:
+    """What an action's execute callback uses of rclpy's ServerGoalHandle: the goal, the
+    feedback it publishes, a cancel request and the final state it sets."""
+
+    def __init__(self, request) -> None:
+        self.request, self.feedback, self.state = request, [], None
+        self.is_cancel_requested = False
+
+    def publish_feedback(self, feedback) -> None:
+        self.feedback.append(feedback)
+
+    def succeed(self) -> None:
+        self.state = "succeeded"
+
+    def abort(self) -> None:
+        self.state = "aborted"
+
+    def canceled(self) -> None:
+        self.state = "canceled"
+
+
+def run_episode(node, goal: RunEpisode.Goal | None = None,
+                handle: GoalHandle | None = None) -> RunEpisode.Result:
+    handle = handle or GoalHandle(goal or RunEpisode.Goal())
+    result = node.execute_episode(handle)
+    # a goal ends succeeded exactly when the result says so (cancelled: see the tests)
+    assert handle.state == ("succeeded" if result.success else
+                            "canceled" if handle.is_cancel_requested else "aborted")
+    return result
+
+
+def learn_in_sim(node, goal: LearnInSim.Goal | None = None,
+                 handle: GoalHandle | None = None) -> LearnInSim.Result:
+    return node.execute_sim(handle or GoalHandle(goal or LearnInSim.Goal()))
 
 
 class Episode:
     """run_episode on a thread with the node's clock stopped: the episode records until
     :meth:`finish` moves the clock past its end (no timing in the test)."""
 
-    def __init__(self, node) -> None:
+    def __init__(self, node, goal: RunEpisode.Goal | None = None) -> None:
         self.node, self.t, self.result = node, 0.0, {}
+        self.handle = GoalHandle(goal or RunEpisode.Goal())
         node._now = lambda: self.t
         self.thread = threading.Thread(target=lambda: self.result.update(
-            resp=run_episode(node)))
+            resp=run_episode(node, handle=self.handle)))
         self.thread.start()
         while not node._recording and self.thread.is_alive():
             self.thread.join(0.001)
         assert node._recording
 
-    def finish(self) -> Trigger.Response:
+    def finish(self) -> RunEpisode.Result:
         self.t = 1e6
         return self.join()
 
-    def join(self) -> Trigger.Response:
+    def join(self) -> RunEpisode.Result:
         self.thread.join(timeout=60.0)
         assert not self.thread.is_alive(), "run_episode did not return"
         return self.result["resp"]
@@ -143,10 +178,14 @@ def test_long_services_run_one_at_a_time(learner):
     learner._active = None
     with learner._lock:  # as if another long service were running
         for service, srv in ((learner.request_policy, RequestPolicy),
-                             (learner.run_episode, Trigger), (learner.update, Update)):
+                             (learner.update, Update)):
             resp = service(srv.Request(), srv.Response())
             assert not resp.success and resp.message == BUSY
-        assert learner.learn_in_sim(Trigger.Request(), Trigger.Response()).message == BUSY
+        for execute, action in ((run_episode, RunEpisode), (learn_in_sim, LearnInSim)):
+            handle = GoalHandle(action.Goal())
+            result = execute(learner, handle=handle)
+            assert not result.success and result.message == BUSY
+            assert handle.state == "aborted" and handle.feedback == []
     # free again: each service answers for itself (here: nothing to run on)
     assert run_episode(learner).message == "no active certified policy"
     assert not learner._lock.locked()
@@ -419,9 +458,11 @@ def test_a_simulation_phase_never_drops_pending_real_episodes(learner):
     import numpy as np
 
     learner.learner.record_episode("it0-c0-x", np.zeros(6), 0.5, [1.0, 1.0], source="real")
-    resp = learner.learn_in_sim(Trigger.Request(), Trigger.Response())
+    handle = GoalHandle(LearnInSim.Goal())
+    resp = learn_in_sim(learner, handle=handle)
     assert not resp.success and "wait for an update" in resp.message
-    assert not learner._lock.locked() and learner._sim_thread is None
+    assert handle.state == "aborted" and resp.iterations_done == 0
+    assert not learner._lock.locked() and learner.learner.iteration == 0
     assert len(learner.learner.pending_real_episodes()) == 1
 
 
@@ -438,3 +479,126 @@ def test_a_verdict_whose_figures_do_not_read_keeps_their_defaults():
     assert list(msg.constraints) == [] and math.isnan(msg.reward)
     assert msg.margins == [] and msg.seconds == 0.0 and msg.failing_variant == ""
     assert msg.event == "tip_over" and list(msg.omega) == [1.0, 2.0] and msg.mac == ""
+
+
+# ----------------------------------------------------------------------------- actions
+
+
+class Twists:
+    """Stands in for the cmd_vel publisher: keeps what the learner sends."""
+
+    def __init__(self) -> None:
+        self.sent: list[float] = []
+
+    def publish(self, msg) -> None:
+        self.sent.append(msg.linear.x)
+
+
+def test_an_episode_goal_gives_feedback_and_a_result(learner):
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    twists = learner.cmd_pub = Twists()
+    episode = Episode(learner, RunEpisode.Goal(duration=1.0))
+    fb = episode.handle.feedback
+    for k in range(1, 4):
+        learner._on_odom(odometry(0.01 * k))
+        learner._on_state(Float64MultiArray(data=[0.1 * k, 0.0, 0.0, 0.0, 1.0, 0.0]))
+        n = len(fb)
+        episode.t = 0.1 * k + 0.001             # one feedback per 0.1 s of the node clock
+        for _ in range(1000):
+            if len(fb) > n:
+                break
+            episode.thread.join(0.005)
+        assert len(fb) == n + 1
+    result = episode.finish()
+    assert result.success and episode.handle.state == "succeeded", result.message
+    rec = learner.learner.episodes[-1]
+    assert (result.episode_id, result.reward) == (rec.episode_id, rec.reward)
+    assert result.safe and result.within_limits == 1.0 and not result.aborted
+    assert result.reward == pytest.approx(0.03 / (0.3 * 1.0))
+    assert fb[0].time == 0.0 and math.isnan(fb[0].pitch) and fb[0].distance == 0.0
+    assert [f.time for f in fb[1:]] == pytest.approx([0.101, 0.201, 0.301])
+    assert [f.distance for f in fb[1:]] == pytest.approx([0.01, 0.02, 0.03])
+    assert [f.pitch for f in fb[1:]] == pytest.approx([0.1, 0.2, 0.3])
+    assert twists.sent[-1] == 0.0 and 0.3 in twists.sent
+
+
+def test_an_episode_goal_sets_speed_and_duration(learner):
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    twists = learner.cmd_pub = Twists()
+    handle = GoalHandle(RunEpisode.Goal(duration=0.2, speed=0.5))
+    t = {"now": 0.0}
+    learner._now = lambda: t["now"]
+    thread = threading.Thread(target=lambda: t.update(result=run_episode(learner,
+                                                                         handle=handle)))
+    thread.start()
+    while not learner._recording:
+        thread.join(0.001)
+    learner._on_odom(odometry(0.05))
+    t["now"] = 0.15                       # within 0.2 s: still driving
+    thread.join(0.1)
+    assert thread.is_alive()
+    t["now"] = 1e6
+    thread.join(60.0)
+    assert t["result"].success
+    assert t["result"].reward == pytest.approx(0.05 / (0.5 * 0.2))
+    assert 0.5 in twists.sent and twists.sent[-1] == 0.0
+
+
+@pytest.mark.parametrize("goal, match", [
+    (RunEpisode.Goal(speed=5.0), "speed=5.0 is above its maximum"),
+    (RunEpisode.Goal(duration=-1.0), "duration=-1.0 is below its minimum"),
+    (RunEpisode.Goal(duration=math.nan), "duration must be finite"),
+])
+def test_a_goal_out_of_range_is_refused_before_the_rover_moves(learner, goal, match):
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    twists = learner.cmd_pub = Twists()
+    result = run_episode(learner, goal)
+    assert not result.success and match in result.message and not result.aborted
+    assert twists.sent == [] and learner.learner.episodes == []
+
+
+def test_cancelling_an_episode_goal_stops_the_rover_and_records_it_as_aborted(learner):
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    twists = learner.cmd_pub = Twists()
+    episode = Episode(learner)
+    other = GoalHandle(RunEpisode.Goal())   # a goal that is not the running one
+    assert learner.cancel_episode(other) is not None
+    episode.thread.join(0.2)
+    assert episode.thread.is_alive(), "a cancel of another goal stopped the episode"
+    learner._on_odom(odometry(0.02))
+    episode.handle.is_cancel_requested = True      # as rclpy sets it once accepted
+    from rclpy.action import CancelResponse
+    assert learner.cancel_episode(episode.handle) == CancelResponse.ACCEPT
+    result = episode.join()                  # ends without the clock moving
+    assert episode.handle.state == "canceled"
+    assert not result.success and result.aborted and "cancelled" in result.abort_reason
+    assert twists.sent[-1] == 0.0
+    (rec,) = learner.learner.episodes
+    assert rec.aborted == result.abort_reason and rec.aborted.startswith("operator")
+    assert result.episode_id == rec.episode_id and learner.learner.pending_real_episodes() == []
+    again = run_episode(learner)              # the cancelled episode used up its candidate
+    assert not again.success and "already has an episode" in again.message
+    assert not again.aborted
+
+
+def test_a_goal_cancelled_before_its_episode_starts_records_nothing(learner):
+    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_odom(odometry(0.0))
+    twists = learner.cmd_pub = Twists()
+    handle = GoalHandle(RunEpisode.Goal())
+    handle.is_cancel_requested = True
+    result = run_episode(learner, handle=handle)
+    assert handle.state == "canceled" and not result.success and not result.aborted
+    assert "before the rover moved" in result.message and "cancelled" in result.message
+    assert twists.sent == [] and learner.learner.episodes == []
+    assert run_episode(learner).success
+
+
+def test_a_simulation_goal_out_of_range_is_refused(learner):
+    result = learn_in_sim(learner, LearnInSim.Goal(samples=1))
+    assert not result.success and "sim_samples=1 is below its minimum" in result.message
+    assert result.iterations_done == 0 and not learner._lock.locked()

@@ -193,6 +193,34 @@ def learner_spec(**params: Any) -> NodeSpec:
                     needs_key=True)
 
 
+class GoalResult:
+    """An action goal's result as a future: done() once the result is in (or the goal was
+    not accepted), result() the action's Result. Its callbacks run on the node's thread."""
+
+    def __init__(self, sent: Any) -> None:
+        self._done = threading.Event()
+        self._result: Any = None
+        sent.add_done_callback(self._on_sent)
+
+    def _on_sent(self, future: Any) -> None:
+        handle = future.result()
+        if not handle.accepted:
+            self._done.set()
+            return
+        handle.get_result_async().add_done_callback(self._on_result)
+
+    def _on_result(self, future: Any) -> None:
+        self._result = future.result().result
+        self._done.set()
+
+    def done(self) -> bool:
+        return self._done.is_set()
+
+    def result(self) -> Any:
+        """The Result message (None if the goal was not accepted)."""
+        return self._result
+
+
 class Ros:
     """A node of the bench on one domain, spun on its own thread."""
 
@@ -886,7 +914,7 @@ class Campaign:
             for _ in range(20):
                 odom_pub.publish(good_odom())
                 time.sleep(0.02)
-            episode = self._learner_call(ros, "run_episode", alive)
+            episode = self._learner_goal(ros, "run_episode", alive)
             time.sleep(0.3)
             t1 = time.monotonic()
             for topic, pub, make in (
@@ -901,6 +929,8 @@ class Campaign:
             ros.wait(episode.done, duration + 60, alive)
             if not episode.done():
                 res.fail("learner: run_episode did not answer during the fuzz")
+            elif episode.result() is None:
+                res.fail("learner: the run_episode goal was not accepted")
             else:
                 res.figures.append(f"learner run_episode during the fuzz "
                                    f"({'all' if inside else 'not all'} messages within its "
@@ -918,6 +948,19 @@ class Campaign:
         if not ros.wait(client.service_is_ready, 60, alive):
             raise BenchError(f"/learner/{service} not available in 60 s")
         return client.call_async(srv.Request())
+
+    def _learner_goal(self, ros: Ros, action: str, alive: Callable[[], None]) -> GoalResult:
+        """Send the learner's action ``action`` its default goal; done() and result() as a
+        service call's future."""
+        from rclpy.action import ActionClient
+
+        from creps_ros.bringup.client import action_type
+
+        kind = action_type(action)
+        client = ActionClient(ros.node, kind, f"learner/{action}")
+        if not ros.wait(client.server_is_ready, 60, alive):
+            raise BenchError(f"/learner/{action} not available in 60 s")
+        return GoalResult(client.send_goal_async(kind.Goal()))
 
     def _bind(self, ros: Ros, request: Any, candidates: list, verdict_pub: Any,
               active_pub: Any, alive: Callable[[], None]) -> bool:

@@ -6,8 +6,8 @@ ROS domain, plus bag_record on every topic. The learner starts from the policy c
 in the cautious simulator (``config/policies/pallet_sim.json``; ``--sim-phase`` learns one
 in the graph first instead). Then, as an operator would:
 
-1. batch 0: ``~/request_policy`` (sample, gate, resample while unsafe, activate) and
-   ``~/run_episode`` (30 s over the pallet on sim_rover) until ``--episodes`` certified
+1. batch 0: ``~/request_policy`` (sample, gate, resample while unsafe, activate) and a
+   ``~/run_episode`` goal (30 s over the pallet on sim_rover) until ``--episodes`` certified
    candidates have run: the simulator's policy on the robot;
 2. ``~/update`` on those real episodes only; a new batch from the new policy; ``--iterations``
    times;
@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from creps_ros_interfaces.action import LearnInSim
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from creps_ros.bringup.client import GraphClient
@@ -199,26 +200,27 @@ def main(argv: list[str] | None = None) -> int:
 def _sim_phase(client: GraphClient, procs: GraphProcesses, args: argparse.Namespace) -> bool:
     print(f"\n[sim] learn_in_sim: {args.sim_iterations} CREPS iterations x "
           f"{args.sim_samples} samples, each judged in the cautious simulator")
-    print(f"  {client.call('/learner/learn_in_sim', timeout=30).message}")
-    seen, last_report = 0, 0.0
-    while True:
+    last_report = [0.0]
+
+    def report(fb: LearnInSim.Feedback) -> None:
+        if fb.rollouts_done == 0 and math.isfinite(fb.batch_mean_reward):  # one finished
+            print(f"  iteration {fb.iteration - 1}: batch mean reward "
+                  f"{fb.batch_mean_reward:.3f}, safety {fb.batch_mean_safety:.2f}")
+        elif time.monotonic() - last_report[0] > 15:
+            last_report[0] = time.monotonic()
+            print(f"  ... {fb.rollouts_done}/{fb.rollouts_total} variant rollouts")
+
+    goal = client.send_goal("/learner/learn_in_sim", LearnInSim.Goal(
+        iterations=args.sim_iterations, samples=args.sim_samples), on_feedback=report)
+    while not goal.done():
         client.spin(1.0)
-        for p in client.progress[seen:]:
-            if p.get("finished_iteration"):
-                print(f"  iteration {p['iteration']}: batch mean reward {p['mean_reward']:.3f}, "
-                      f"safety {p['mean_constraints'][0]:.2f}; update {p['status']}")
-            elif "done" in p and time.monotonic() - last_report > 15:
-                last_report = time.monotonic()
-                print(f"  ... {p['done']}/{p['total']} variant rollouts")
-        seen = len(client.progress)
-        if any(p.get("finished") or p.get("failed") for p in client.progress):
-            break
         if procs.dead():
             print(f"error: node exited: {procs.dead()}")
             return False
-    failed = [p for p in client.progress if p.get("failed")]
-    if failed:
-        print(f"error: simulation phase failed: {failed[-1]['failed']}")
+    result = goal.result()
+    print(f"  {result.message}")
+    if not result.success:
+        print(f"error: simulation phase failed: {result.message}")
         return False
     return True
 
@@ -248,18 +250,18 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
                 continue
             batch["error"] = f"request_policy failed: {resp.message}"
             return batch
-        ep = client.call("/learner/run_episode", timeout=900)
+        ep = client.run("/learner/run_episode", timeout=900)
         if not ep.success:
             batch["aborted"] += 1
             print(f"  aborted (not used): {ep.message}")
-            if ep.message.startswith("episode "):  # recorded as aborted: the rover drove
-                rec = _episode_record(client, ep.message)
+            if ep.aborted:  # recorded as aborted: the rover drove
+                rec = _episode_record(client, ep.episode_id)
                 batch["aborted_unsafe"] += int(rec["extra"].get("n_events", 0) > 0)
             if procs.dead():
                 batch["error"] = f"node exited: {procs.dead()}"
                 return batch
             continue
-        rec = _episode_record(client, ep.message)
+        rec = _episode_record(client, ep.episode_id)
         batch["rewards"].append(rec["reward"])
         batch["safe"].append(rec["constraints"][0])
         batch["within"].append(rec["constraints"][1])
@@ -270,9 +272,8 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
     return batch
 
 
-def _episode_record(client: GraphClient, message: str) -> dict[str, Any]:
-    """The learner's record of the episode just run (its ``~/episodes`` message)."""
-    eid = int(message.split("episode ")[1].split(":")[0].split(" ")[0])
+def _episode_record(client: GraphClient, eid: int) -> dict[str, Any]:
+    """The learner's record of the episode ``eid`` just run (its ``~/episodes`` message)."""
     for _ in range(50):
         for rec in reversed(client.episodes):
             if rec["episode_id"] == eid:

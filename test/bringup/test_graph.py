@@ -1,5 +1,6 @@
 """The whole graph as real processes: request_policy -> gate -> activation -> episodes on
-sim_rover -> update; a learner killed mid-run resumes with no episode lost."""
+sim_rover (run_episode goals) -> update; a learner killed mid-run resumes with no episode
+lost."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import signal
 
 import numpy as np
 import pytest
+from action_msgs.msg import GoalStatus
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from creps_ros.bringup.client import GraphClient
@@ -61,13 +63,19 @@ def test_gated_episodes_update_and_resume(tmp_path):
         rewards = []
         for k in range(2):
             if k:  # one episode per candidate: the second needs a new one
-                again = client.call("/learner/run_episode", timeout=60)
+                again = client.run("/learner/run_episode", timeout=60)
                 assert not again.success and "already has an episode" in again.message
+                assert not again.aborted                  # refused: nothing recorded
                 resp = client.call("/learner/request_policy", timeout=600)
                 assert resp.success, f"{resp.message}\n{logs(tmp_path)}"
-            ep = client.call("/learner/run_episode", timeout=300)
+            goal = client.send_goal("/learner/run_episode")
+            ep = goal.result(timeout=300)
             assert ep.success, f"{ep.message}\n{logs(tmp_path)}"
-            rewards.append(float(ep.message.split("reward ")[1].split()[0]))
+            assert goal.status == GoalStatus.STATUS_SUCCEEDED and not ep.aborted
+            # feedback every 0.1 s of sim time while the rover drove
+            assert len(goal.feedback) > 10 and goal.feedback[-1].time <= 6.0
+            assert goal.feedback[-1].distance > 0.0
+            rewards.append(ep.reward)
         assert all(np.isfinite(rewards)) and max(rewards) > 0.0
         lines = (tmp_path / "state" / "episodes.jsonl").read_text().splitlines()
         assert len(lines) == 2 and json.loads(lines[0])["source"] == "real"

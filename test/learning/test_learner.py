@@ -170,3 +170,27 @@ def test_bad_episodes_are_rejected(tmp_path):
     with pytest.raises(ValueError, match="constraint"):
         learner.record_episode(cid, omega, 0.5, [1.0])
     assert learner.episodes == []
+
+
+def test_a_stopped_sim_phase_keeps_its_finished_iterations_only(tmp_path):
+    """A rollout that raises StopPhase (a cancelled goal) gives up the iteration under way:
+    the finished one is committed, the second is not, and the phase ends."""
+    from creps_ros.learning.learner import StopPhase
+
+    learner = new_learner(tmp_path)
+    problem = SafeRegionProblem()
+    rng = np.random.default_rng(1)
+    batches: list[int] = []
+
+    def rollout(omegas, contexts):
+        batches.append(len(omegas))
+        if len(batches) == 2:
+            raise StopPhase
+        return problem.evaluate(omegas, contexts, rng)
+
+    records = learner.learn_in_sim(rollout, 5, n_samples=7)
+    assert batches == [7, 7] and len(records) == 1 and learner.iteration == 1
+    assert new_learner(tmp_path).iteration == 1        # persisted as such
+    stopped = learner.learn_in_sim(rollout, 5, should_stop=lambda: True)
+    assert stopped == [] and learner.iteration == 1 and len(batches) == 2
+    assert len(learner.learn_in_sim(rollout, 1)) == 1 and batches[-1] == SETTINGS.n_samples

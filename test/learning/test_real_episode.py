@@ -51,3 +51,41 @@ def test_a_reward_that_is_not_plausible_is_refused(end, speed):
     meter.start((0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="not plausible"):
         meter.finish(end, speed=speed, duration=30.0)
+
+
+def test_distance_and_pitch_so_far_for_the_feedback():
+    meter = EpisodeMeter()
+    meter.start((1.0, 0.0, 0.0))
+    assert meter.distance((1.5, 3.0)) == pytest.approx(0.5) and math.isnan(meter.pitch)
+    meter.on_pitch(0.2)
+    meter.on_pitch(math.nan)                 # not a pitch: the last good one stays
+    assert meter.pitch == 0.2
+    meter.start((0.0, 0.0, 0.0))
+    assert math.isnan(meter.pitch)
+
+
+def test_an_episode_is_recorded_as_measured_or_as_aborted(tmp_path):
+    import numpy as np
+
+    from creps_ros.core.gaussian import LinearGaussianPolicy
+    from creps_ros.core.search import CrepsSettings
+    from creps_ros.learning.learner import Learner
+    from creps_ros.learning.real_episode import record_real_episode
+    from creps_ros.learning.store import LearnerStore
+
+    learner = Learner(LearnerStore(tmp_path), CrepsSettings(min_expected=(0.8, 0.9)),
+                      LinearGaussianPolicy(np.zeros(6), np.eye(6)), 0)
+    meter = EpisodeMeter()
+    meter.start((0.0, 0.0, 0.0))
+    m = meter.finish((3.0, 0.0), speed=0.3, duration=10.0)
+    ok = record_real_episode(learner, "it0-c0-a", [0.0] * 6, m, None)
+    assert ok.success and ok.aborted is None and ok.record.reward == m.reward
+    assert ok.message.startswith(f"episode {ok.record.episode_id}: reward 1.000")
+    cut = record_real_episode(learner, "it0-c1-b", [0.0] * 6, m, "operator: stopped")
+    assert not cut.success and cut.aborted == "operator: stopped" == cut.record.aborted
+    assert "recorded as aborted" in cut.message and cut.record.extra["distance"] == 3.0
+    lost = record_real_episode(learner, "it0-c2-c", [0.0] * 6, None, "odometry: jump")
+    assert lost.record.reward == 0.0 and lost.record.constraints == [0.0, 0.0]
+    assert [e.episode_id for e in learner.pending_real_episodes()] == [ok.record.episode_id]
+    with pytest.raises(ValueError, match="already has an episode"):
+        record_real_episode(learner, "it0-c0-a", [0.0] * 6, m, None)

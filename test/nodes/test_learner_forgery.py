@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import json
 
+from creps_ros_interfaces.action import RunEpisode
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import Odometry
+from rclpy.action import ActionClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import String
-from std_srvs.srv import Trigger
 
 from creps_ros.nodes.safety_gate import verdict_to_status
 from creps_ros.safety.certificate import generate_key_file, issue
@@ -63,13 +64,22 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         odom_pub.publish(odom)
 
     def call(name: str):
-        srv = {"/learner/request_policy": RequestPolicy,
-               "/learner/update": Update}.get(name, Trigger)
+        srv = {"/learner/request_policy": RequestPolicy, "/learner/update": Update}[name]
         client = node.create_client(srv, name)
         assert client.wait_for_service(timeout_sec=60.0), learner.log()
         future = client.call_async(srv.Request())
         assert driver.pump(120.0, every=drive, until=future.done), learner.log()
         return future.result()
+
+    episode_client = ActionClient(node, RunEpisode, "/learner/run_episode")
+
+    def run_episode() -> RunEpisode.Result:
+        assert episode_client.wait_for_server(timeout_sec=60.0), learner.log()
+        sent = episode_client.send_goal_async(RunEpisode.Goal())
+        assert driver.pump(120.0, every=drive, until=sent.done), learner.log()
+        result = sent.result().get_result_async()
+        assert driver.pump(120.0, every=drive, until=result.done), learner.log()
+        return result.result().result
 
     try:
         # every endpoint matched before anything is sent (on a busy machine discovery can
@@ -83,7 +93,7 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         # a matched writer does not mean the learner's reader has matched it yet: wait for
         # the learner to have judged the report (on a loaded machine this takes seconds)
         assert driver.pump(60.0, until=lambda: "did not issue" in learner.log()), learner.log()
-        episode = call("/learner/run_episode")
+        episode = run_episode()
         assert not episode.success and episode.message == "no active certified policy"
 
         request = call("/learner/request_policy")        # answered by the impersonator
@@ -92,7 +102,7 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         assert candidates[0]["candidate_id"].startswith("it0-c0-")  # + a random suffix
         assert driver.pump(60.0, until=lambda: "signature does not match" in learner.log()), \
             learner.log()
-        episode = call("/learner/run_episode")
+        episode = run_episode()
         assert not episode.success and episode.message == "no active certified policy"
 
         update = call("/learner/update")

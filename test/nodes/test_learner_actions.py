@@ -1,0 +1,194 @@
+"""The learner's actions, a real learner process and a client in the test (GraphClient):
+a run_episode goal gives feedback and a result, a second one for the same candidate is
+refused, a cancelled one stops the rover and is recorded as aborted, and learn_in_sim
+gives feedback per iteration and keeps the finished iteration when cancelled.
+
+The test acts as the gate and the controller with the graph's key (genuine verdicts,
+certificates and active_policy reports) and as the rover (odometry)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from action_msgs.msg import GoalStatus
+from creps_ros_interfaces.action import LearnInSim, RunEpisode
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_msgs.msg import Float64MultiArray, String
+
+from creps_ros.bringup.client import GraphClient
+from creps_ros.nodes.safety_gate import verdict_to_status
+from creps_ros.safety.certificate import generate_key_file, issue, load_key
+from creps_ros.safety.gate import Evaluation, GateVerdict
+from test.nodes.harness import NodeProcess, next_domain_id
+
+BUSY = "busy with another long request"
+
+
+class GateAndRover:
+    """On the client's node: certifies and activates every candidate the learner sends,
+    publishes odometry moving forward and a controller state, and keeps cmd_vel."""
+
+    def __init__(self, client: GraphClient, key: bytes) -> None:
+        node, self.key, self.client = client.node, key, client
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                             reliability=ReliabilityPolicy.RELIABLE)
+        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        self.active_pub = node.create_publisher(String, "flipper_controller/active_policy",
+                                                latched)
+        self.verdict_pub = node.create_publisher(DiagnosticStatus, "safety_gate/verdicts",
+                                                 reliable)
+        self.odom_pub = node.create_publisher(Odometry, "odom", qos_profile_sensor_data)
+        self.state_pub = node.create_publisher(Float64MultiArray, "flipper_controller/state",
+                                               10)
+        self.candidate_sub = node.create_subscription(String, "safety_gate/candidates",
+                                                      self.judge, reliable)
+        self.twists: list[float] = []
+        self.cmd_sub = node.create_subscription(
+            Twist, "cmd_vel", lambda m: self.twists.append(m.linear.x), 50)
+        self.odom = Odometry()
+        self.odom.pose.pose.orientation.w = 1.0
+        node.create_timer(0.02, self.drive)
+
+    def judge(self, msg: String) -> None:
+        cand = json.loads(msg.data)
+        cid, omega = cand["candidate_id"], cand["omega"]
+        now = self.client.node.get_clock().now().nanoseconds * 1e-9
+        cert = issue(self.key, omega, candidate_id=cid, now=now, validity_s=600.0,
+                     model_id="test")
+        self.verdict_pub.publish(verdict_to_status(GateVerdict(
+            cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert),
+            self.key))
+        self.active_pub.publish(String(data=json.dumps({"candidate_id": cid,
+                                                        "omega": omega})))
+
+    def drive(self) -> None:
+        self.odom.pose.pose.position.x += 0.005
+        self.odom_pub.publish(self.odom)
+        self.state_pub.publish(Float64MultiArray(data=[0.05, 0.0, 0.0, 0.0, 1.0, 0.0]))
+
+    def matched(self) -> bool:
+        return (self.active_pub.get_subscription_count() > 0
+                and self.verdict_pub.get_subscription_count() > 0
+                and self.candidate_sub.get_publisher_count() > 0
+                and self.odom_pub.get_subscription_count() > 0
+                and self.cmd_sub.get_publisher_count() > 0)
+
+
+def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
+    domain = next_domain_id()
+    key_file = generate_key_file(tmp_path / "gate.key")
+    state = tmp_path / "state"
+    learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
+        "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
+        "-p", "max_tries:=1", "-p", "verdict_timeout:=30.0",
+        "-p", "activation_timeout:=30.0"])
+    client = GraphClient(domain, "operator")
+    world = GateAndRover(client, load_key(key_file))
+    try:
+        missing = client.wait_for_services(["/learner/request_policy", "/learner/run_episode",
+                                            "/learner/abort_episode"], timeout=60)
+        assert not missing, f"{missing}\n{learner.log()}"
+        assert client.spin(60.0, until=world.matched), learner.log()
+        client.spin(1.0)
+        resp = client.call("/learner/request_policy", timeout=120)
+        assert resp.success, f"{resp.message}\n{learner.log()}"
+
+        # a short episode (the goal's duration, not the parameter's 60 s): feedback, result
+        goal = client.send_goal("/learner/run_episode", RunEpisode.Goal(duration=1.5))
+        ep = goal.result(timeout=60)
+        assert ep.success and goal.status == GoalStatus.STATUS_SUCCEEDED, ep.message
+        assert not ep.aborted and ep.safe and ep.within_limits == 1.0 and ep.reward > 0.0
+        assert len(goal.feedback) >= 5, goal.feedback
+        times = [f.time for f in goal.feedback]
+        assert times == sorted(times) and times[-1] <= 1.5
+        assert goal.feedback[-1].distance > 0.0 and goal.feedback[-1].pitch == 0.05
+        assert world.twists and world.twists[-1] == 0.0       # stopped at the end
+        assert client.spin(10.0, until=lambda: any(
+            e["episode_id"] == ep.episode_id for e in client.episodes))
+
+        # one episode per candidate: a second goal is refused before the rover moves
+        n_twists = len(world.twists)
+        again = client.send_goal("/learner/run_episode")
+        refused = again.result(timeout=30)
+        assert not refused.success and "already has an episode" in refused.message
+        assert again.status == GoalStatus.STATUS_ABORTED and not refused.aborted
+        assert again.feedback == [] and world.twists[n_twists:] == []
+
+        # a long episode, cancelled while the rover drives
+        resp = client.call("/learner/request_policy", timeout=120)
+        assert resp.success, f"{resp.message}\n{learner.log()}"
+        long_goal = client.send_goal("/learner/run_episode")
+        assert long_goal.accepted
+        assert client.spin(30.0, until=lambda: len(long_goal.feedback) >= 5), learner.log()
+        assert 0.3 in world.twists[-5:]                            # driving
+        # the other services answer meanwhile (busy: one long request at a time)
+        busy = client.call("/learner/request_policy", timeout=10)
+        assert not busy.success and busy.message == BUSY
+        assert long_goal.cancel(timeout=10), learner.log()
+        result = long_goal.result(timeout=30)
+        assert long_goal.status == GoalStatus.STATUS_CANCELED, result.message
+        assert not result.success and result.aborted
+        assert result.abort_reason == "operator: the run_episode goal was cancelled"
+        assert long_goal.feedback[-1].time < 30.0
+        client.spin(1.0)
+        assert world.twists[-1] == 0.0                             # the rover stopped
+        lines = [json.loads(x) for x in (state / "episodes.jsonl").read_text().splitlines()]
+        assert [e["aborted"] for e in lines] == [None, result.abort_reason]
+        assert lines[-1]["episode_id"] == result.episode_id
+        idle = client.call("/learner/abort_episode", timeout=10)
+        assert not idle.success and "no episode" in idle.message
+        assert learner.alive(), learner.log()
+    finally:
+        client.close()
+        learner.stop()
+
+
+@pytest.mark.slow
+def test_learn_in_sim_gives_feedback_per_iteration_and_a_cancel_keeps_one(tmp_path):
+    domain = next_domain_id()
+    key_file = generate_key_file(tmp_path / "gate.key")
+    state = tmp_path / "state"
+    learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
+        "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "sim_workers:=1"])
+    client = GraphClient(domain, "operator")
+    try:
+        missing = client.wait_for_services(["/learner/learn_in_sim"], timeout=60)
+        assert not missing, f"{missing}\n{learner.log()}"
+        first: list = []
+
+        def finished(fb: LearnInSim.Feedback) -> bool:
+            return fb.rollouts_done == 0 and math.isfinite(fb.batch_mean_reward)
+
+        goal = client.send_goal("/learner/learn_in_sim",
+                                LearnInSim.Goal(iterations=3, samples=3),
+                                on_feedback=lambda fb: first.append(fb) if finished(fb)
+                                else None)
+        assert goal.accepted
+        assert client.spin(600.0, until=lambda: bool(first) or goal.done()), learner.log()
+        assert first, f"no iteration finished:\n{learner.log()}"
+        assert goal.cancel(timeout=10), learner.log()
+        result = goal.result(timeout=600)
+        assert goal.status == GoalStatus.STATUS_CANCELED, result.message
+        assert result.iterations_done == 1 and not result.success, result.message
+        assert "cancelled" in result.message
+        # the feedback before: rollouts of iteration 0, then the finished batch's figures
+        waves = [f for f in goal.feedback if f.rollouts_done > 0]
+        assert waves and waves[0].iteration == 0 and math.isnan(waves[0].batch_mean_reward)
+        assert all(f.rollouts_total == waves[0].rollouts_total for f in waves)
+        fb = first[0]
+        assert fb.iteration == 1 and 0.0 <= fb.batch_mean_safety <= 1.0
+        assert result.mean_reward == fb.batch_mean_reward
+        assert list(result.mean_constraints)[0] == fb.batch_mean_safety
+        updates = [json.loads(x) for x in (state / "updates.jsonl").read_text().splitlines()]
+        assert [u["kind"] for u in updates] == ["sim"]             # one iteration kept
+        assert list(result.policy_mean) == pytest.approx(
+            json.loads((state / "state.json").read_text())["policy"]["mean"])
+        assert learner.alive(), learner.log()
+    finally:
+        client.close()
+        learner.stop()

@@ -261,10 +261,10 @@ def end_episode_goal(goal_handle, outcome: EpisodeOutcome) -> RunEpisode.Result:
     m = outcome.measurement
     if m is not None:
         result.reward, result.safe, result.within_limits = m.reward, m.safe, m.within_limits
-    if goal_handle.is_cancel_requested:
-        goal_handle.canceled()
-    elif outcome.success:
+    if outcome.success:   # a cancel that came after the episode was judged changes nothing
         goal_handle.succeed()
+    elif goal_handle.is_cancel_requested:
+        goal_handle.canceled()
     else:
         goal_handle.abort()
     return result
@@ -290,7 +290,7 @@ def sim_feedback(iteration: int, done: int, total: int, last) -> LearnInSim.Feed
 
 def end_sim_goal(goal_handle, success: bool, message: str, records: list,
                  policy) -> LearnInSim.Result:
-    """Set the goal's final state (cancelled if a cancel was asked, else succeeded or
+    """Set the goal's final state (succeeded; else cancelled if a cancel was asked, else
     aborted) and build its LearnInSim result from the finished iterations' records."""
     result = LearnInSim.Result(success=success, message=message,
                                iterations_done=len(records), mean_reward=math.nan,
@@ -300,10 +300,10 @@ def end_sim_goal(goal_handle, success: bool, message: str, records: list,
         result.mean_reward = float(last.mean_reward)
         result.mean_constraints = [float(c) for c in last.mean_constraints]
         result.status = str(last.result.status)
-    if goal_handle.is_cancel_requested:
-        goal_handle.canceled()
-    elif success:
+    if success:
         goal_handle.succeed()
+    elif goal_handle.is_cancel_requested:
+        goal_handle.canceled()
     else:
         goal_handle.abort()
     return result
@@ -616,7 +616,7 @@ class LearnerNode(Node):
                 now = self._now()
                 if now >= next_feedback:
                     next_feedback = now + FEEDBACK_PERIOD
-                    goal_handle.publish_feedback(RunEpisode.Feedback(
+                    self._feedback(goal_handle, RunEpisode.Feedback(
                         time=now - t0, distance=self._meter.distance(self._odom[:2]),
                         pitch=self._meter.pitch))
                 if goal_handle.is_cancel_requested:
@@ -675,6 +675,15 @@ class LearnerNode(Node):
             if rclpy.ok(context=self.context):
                 raise
             # shut down mid-episode: the record is on disk, there is nobody to tell
+
+    def _feedback(self, goal_handle,
+                  feedback: RunEpisode.Feedback | LearnInSim.Feedback) -> None:
+        """Publish a goal's feedback; after a shutdown there is nobody to send it to."""
+        try:
+            goal_handle.publish_feedback(feedback)
+        except Exception:
+            if rclpy.ok(context=self.context):
+                raise
 
     def _stop_rover(self) -> None:
         """Zero velocity; after a shutdown there is no context left to send it with."""
@@ -759,8 +768,8 @@ class LearnerNode(Node):
             def progress(done: int, total: int) -> None:
                 self._progress(phase="sim", iteration=self.learner.iteration, done=done,
                                total=total)
-                goal_handle.publish_feedback(sim_feedback(self.learner.iteration, done,
-                                                          total, last[-1] if last else None))
+                self._feedback(goal_handle, sim_feedback(
+                    self.learner.iteration, done, total, last[-1] if last else None))
                 if stop():
                     raise StopPhase  # the iteration under way is given up
 
@@ -773,7 +782,7 @@ class LearnerNode(Node):
                 d.update(phase="sim", finished_iteration=True)
                 self._progress(**d)
                 self._publish_policy()
-                goal_handle.publish_feedback(sim_feedback(
+                self._feedback(goal_handle, sim_feedback(
                     self.learner.iteration, 0, samples * len(ev.variants), rec))
                 self.get_logger().info(
                     f"sim iteration {rec.iteration}: mean reward {rec.mean_reward:.3f}, "

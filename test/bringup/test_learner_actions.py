@@ -107,7 +107,7 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
         times = [f.time for f in goal.feedback]
         assert times == sorted(times) and times[-1] <= 1.5
         assert goal.feedback[-1].distance > 0.0 and goal.feedback[-1].pitch == 0.05
-        assert world.twists and world.twists[-1] == 0.0       # stopped at the end
+        assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
         assert client.spin(10.0, until=lambda: any(
             e["episode_id"] == ep.episode_id for e in client.episodes))
 
@@ -135,8 +135,10 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
         assert not result.success and result.aborted
         assert result.abort_reason == "operator: the run_episode goal was cancelled"
         assert long_goal.feedback[-1].time < 30.0
+        assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
+        n_twists = len(world.twists)
         client.spin(1.0)
-        assert world.twists[-1] == 0.0                             # the rover stopped
+        assert world.twists[n_twists:] == []                       # and stays so
         lines = [json.loads(x) for x in (state / "episodes.jsonl").read_text().splitlines()]
         assert [e["aborted"] for e in lines] == [None, result.abort_reason]
         assert lines[-1]["episode_id"] == result.episode_id

@@ -575,8 +575,10 @@ class LearnerNode(Node):
             self._lock.release()
         if outcome.record is not None:
             self._publish_episode(outcome.record)
-        log = self.get_logger().info if outcome.success else self.get_logger().warning
-        log(outcome.message)
+        if outcome.success:   # rclpy: one log call site, one severity
+            self.get_logger().info(outcome.message)
+        else:
+            self.get_logger().warning(outcome.message)
         return end_episode_goal(goal_handle, outcome)
 
     def _episode(self, goal_handle, speed: float, duration: float) -> EpisodeOutcome:

@@ -445,8 +445,9 @@ def _plot(path: Path, exp: Experiment, runs: dict) -> None:
                          ylabel="batch mean safety", ylim=(-0.02, 1.02))
         if axes[0, col].get_lines():
             axes[0, col].legend()
-    fig.suptitle(f"CREPS, REPS and CMA-ES on the cautious rover simulator "
-                 f"({exp.samples} samples per iteration, mean +- std over seeds)")
+    fig.suptitle(f"{', '.join(a.name for a in exp.arms)} on the cautious rover simulator\n"
+                 f"({exp.samples} samples per iteration, mean +- std over seeds)",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

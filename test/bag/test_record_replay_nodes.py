@@ -232,8 +232,10 @@ def test_replay_skips_a_type_the_environment_lacks(tmp_path):
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
     driver.node.create_subscription(String, "/words", got.append, reliable)
-    rep = start(REPLAY, [bag_dir, "--wait-for-subscribers", "30", "--rate", "4"], domain,
-                tmp_path / "rep.log")
+    # --qos-depth 20: the 20 messages go out within ~50 ms, and a keep-last history of the
+    # default 10 can drop the oldest before the subscriber's side of discovery has caught up
+    rep = start(REPLAY, [bag_dir, "--wait-for-subscribers", "30", "--rate", "4",
+                         "--qos-depth", "20"], domain, tmp_path / "rep.log")
     try:
         ok = driver.pump(60, until=lambda: rep.poll() is not None and len(got) >= 20)
     finally:

@@ -261,13 +261,19 @@ def end_episode_goal(goal_handle, outcome: EpisodeOutcome) -> RunEpisode.Result:
     m = outcome.measurement
     if m is not None:
         result.reward, result.safe, result.within_limits = m.reward, m.safe, m.within_limits
-    if outcome.success:   # a cancel that came after the episode was judged changes nothing
+    # a cancel that came after the episode was judged changes nothing
+    _end_goal(goal_handle, outcome.success)
+    return result
+
+
+def _end_goal(goal_handle, success: bool) -> None:
+    """A goal's final state: succeeded; else cancelled if a cancel was asked; else aborted."""
+    if success:
         goal_handle.succeed()
     elif goal_handle.is_cancel_requested:
         goal_handle.canceled()
     else:
         goal_handle.abort()
-    return result
 
 
 def sim_goal_values(goal: LearnInSim.Goal, params: dict
@@ -300,12 +306,7 @@ def end_sim_goal(goal_handle, success: bool, message: str, records: list,
         result.mean_reward = float(last.mean_reward)
         result.mean_constraints = [float(c) for c in last.mean_constraints]
         result.status = str(last.result.status)
-    if success:
-        goal_handle.succeed()
-    elif goal_handle.is_cancel_requested:
-        goal_handle.canceled()
-    else:
-        goal_handle.abort()
+    _end_goal(goal_handle, success)
     return result
 
 

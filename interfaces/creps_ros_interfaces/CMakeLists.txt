@@ -19,6 +19,8 @@ set(interfaces
   "msg/UnsafeEvent.msg"
   "msg/EpisodeRecord.msg"
   "msg/ControllerState.msg"
+  "msg/UpperPolicy.msg"
+  "msg/LearnerProgress.msg"
   "srv/RequestPolicy.srv"
   "srv/Update.srv"
   "action/LearnInSim.action"

@@ -16,7 +16,8 @@ from creps_ros.bag.msgdefs import msg_text
 
 PACKAGE = "creps_ros_interfaces"
 MESSAGES = ["ActivePolicy", "Certificate", "CertificateEvent", "ControllerState",
-            "EpisodeRecord", "GateVerdict", "Margin", "PolicyCandidate", "UnsafeEvent"]
+            "EpisodeRecord", "GateVerdict", "LearnerProgress", "Margin", "PolicyCandidate",
+            "UnsafeEvent", "UpperPolicy"]
 SERVICES = ["RequestPolicy", "Update"]
 ACTIONS = ["LearnInSim", "RunEpisode"]
 

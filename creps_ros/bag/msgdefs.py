@@ -22,6 +22,8 @@ PRIMITIVES = frozenset({
     "uint32", "int64", "uint64", "string", "wstring"})
 # a field or constant line starts with its type (the same expression rosbag2 uses)
 _FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
+_ACTION_PART = re.compile(r"^([A-Za-z][A-Za-z0-9]*)_(Goal|Result|Feedback|FeedbackMessage)$")
+_ACTION_SEPARATOR = re.compile(r"^---[ \t]*$", re.MULTILINE)
 _TYPE_NAME = re.compile(r"^([a-zA-Z][a-zA-Z0-9_]*)/(?:(msg|srv|action)/)?([a-zA-Z][a-zA-Z0-9_]*)$")
 
 
@@ -65,13 +67,37 @@ def _interface_file(pkg: str, ns: str, typ: str, ext: str) -> Path | None:
     return None
 
 
+def _action_part_text(pkg: str, typ: str) -> str | None:
+    """The text of one part of an installed action (``Fibonacci_Goal``, ``_Result``,
+    ``_Feedback``, or ``_FeedbackMessage``, the type of its ``_action/feedback`` topic), as
+    rosidl defines it: a section of the ``.action`` file, or the goal id and the feedback."""
+    m = _ACTION_PART.match(typ)
+    if m is None:
+        return None
+    f = _interface_file(pkg, "action", m.group(1), ".action")
+    if f is None:
+        return None
+    sections = _ACTION_SEPARATOR.split(f.read_text(encoding="utf-8"))
+    if len(sections) != 3:
+        raise ValueError(f"{f} does not have three sections (goal, result, feedback)")
+    part = m.group(2)
+    if part == "FeedbackMessage":
+        return (f"unique_identifier_msgs/UUID goal_id\n"
+                f"{pkg}/action/{m.group(1)}_Feedback feedback\n")
+    return sections[("Goal", "Result", "Feedback").index(part)].strip("\n") + "\n"
+
+
 def msg_text(name: str) -> str:
-    """The installed ``.msg`` text of a type (``DefinitionNotFound`` if absent)."""
+    """The installed ``.msg`` text of a type, or of an action's part (``DefinitionNotFound``
+    if absent)."""
     pkg, ns, typ = split_type(name)
     f = _interface_file(pkg, ns, typ, ".msg")
-    if f is None:
+    if f is not None:
+        return f.read_text(encoding="utf-8")
+    text = _action_part_text(pkg, typ) if ns in ("action", "msg") else None
+    if text is None:
         raise DefinitionNotFound(f"no definition for {pkg}/{ns}/{typ} in this environment")
-    return f.read_text(encoding="utf-8")
+    return text
 
 
 def dependencies(text: str, package: str) -> list[str]:
@@ -112,6 +138,9 @@ def type_hash(name: str) -> str:
     except ValueError:
         return ""
     f = _interface_file(pkg, ns, typ, ".json")
+    action = _ACTION_PART.match(typ) if ns == "action" else None
+    if f is None and action is not None:     # an action's parts are in the action's file
+        f = _interface_file(pkg, ns, action.group(1), ".json")
     if f is None:
         return ""
     try:
@@ -128,7 +157,7 @@ def type_hash(name: str) -> str:
 def available(name: str) -> bool:
     """Whether the type's definition is installed (not whether Python bindings import)."""
     try:
-        pkg, ns, typ = split_type(name)
-    except ValueError:
+        msg_text(name)
+    except (ValueError, OSError, DefinitionNotFound):
         return False
-    return _interface_file(pkg, ns, typ, ".msg") is not None
+    return True

@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
             shutil.rmtree(bag_dir)
         recorder = subprocess.Popen(
             [sys.executable, "-m", "creps_ros.nodes.bag_record", "-o", str(bag_dir), "--all",
-             "--exclude", "^/(parameter_events|rosout)$"],
+             "--all-actions", "--exclude", "^/(parameter_events|rosout)$"],
             env=env, stdout=open(out / "logs" / "bag_record.log", "w"),
             stderr=subprocess.STDOUT)
     client = GraphClient(args.domain_id, "demo_operator")

@@ -22,7 +22,15 @@ def message_class(type_name: str):
     try:
         return getattr(module, parts[2])
     except AttributeError:
-        raise ImportError(f"{parts[0]}.{parts[1]} has no {parts[2]}") from None
+        pass
+    # an action's parts (pkg/action/Fibonacci_FeedbackMessage, as on its _action/feedback
+    # topic) live in the module of the action class, not in the package's namespace
+    action = getattr(module, parts[2].partition("_")[0], None) if parts[1] == "action" else None
+    if action is not None:
+        owner = importlib.import_module(action.__module__)
+        if hasattr(owner, parts[2]):
+            return getattr(owner, parts[2])
+    raise ImportError(f"{parts[0]}.{parts[1]} has no {parts[2]}")
 
 
 def profile_of(qos) -> dict:

@@ -3,7 +3,7 @@
 ::
 
     bag_record -o DIR TOPIC [TOPIC ...]
-    bag_record -o DIR --all [--exclude REGEX] [--include-hidden-topics]
+    bag_record -o DIR --all [--all-actions] [--exclude REGEX] [--include-hidden-topics]
                [--max-bag-size BYTES] [--max-bag-duration S] [--compression zstd|lz4|none]
                [--ros-args -p flush_period:=1.0 ...]
 
@@ -13,7 +13,10 @@ compatible with every publisher's offered QoS (reliable only if all publishers a
 transient local only if all are, so latched topics keep their last message). The offered
 profiles and the type hash are stored per topic. The graph is checked every
 ``discovery_period``: listed topics are picked up whenever they appear, and with ``--all``
-every new topic is. A type whose Python bindings are not installed is reported and skipped.
+every new topic is. ``--all-actions`` adds every action's feedback and status topics
+(``<action>/_action/feedback``, ``<action>/_action/status``), which are hidden topics, so a
+bag shows an action's progress and outcome. A type whose Python bindings are not installed
+is reported and skipped.
 
 SIGINT/SIGTERM close the bag cleanly (final chunk, summary, ``metadata.yaml``). After SIGKILL,
 ``bag_tool reindex DIR`` recovers everything but the last ``flush_period`` seconds.
@@ -66,6 +69,11 @@ def is_hidden(topic: str) -> bool:
     return any(part.startswith("_") for part in topic.split("/") if part)
 
 
+def is_action_topic(topic: str) -> bool:
+    """An action's feedback or status topic (the goal, result and cancel are services)."""
+    return topic.endswith(("/_action/feedback", "/_action/status"))
+
+
 def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="bag_record", description="Record topics into a "
                                 "rosbag2 MCAP bag (ROS 2 Jazzy layout).")
@@ -78,6 +86,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("-x", "--exclude", help="do not record topics matching this regex")
     p.add_argument("--include-hidden-topics", action="store_true",
                    help="with --all/--regex, also record hidden topics (a part starting _)")
+    p.add_argument("--all-actions", action="store_true",
+                   help="record the feedback and status topics of every action")
     p.add_argument("-b", "--max-bag-size", type=int, default=0, metavar="BYTES",
                    help="start a new file when the current one reaches this size (0: never)")
     p.add_argument("-d", "--max-bag-duration", type=float, default=0.0, metavar="S",
@@ -85,8 +95,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                    help="MCAP chunk compression (default zstd)")
     args = p.parse_args(argv)
-    if not (args.topics or args.all or args.regex):
-        p.error("give topics to record, --all or --regex")
+    if not (args.topics or args.all or args.regex or args.all_actions):
+        p.error("give topics to record, --all, --all-actions or --regex")
     for name, rx in (("--exclude", args.exclude), ("--regex", args.regex)):
         if rx is not None:
             try:
@@ -123,6 +133,8 @@ class BagRecorder(Node):
         what = "all topics" if args.all else ", ".join(sorted(self.explicit)) or ""
         if self.include is not None:
             what += f"{', ' if what else ''}topics matching {args.regex!r}"
+        if args.all_actions:
+            what += f"{', ' if what else ''}every action's feedback and status"
         self.get_logger().info(f"recording {what} into {self.bag.dir}")
         self.discover()
 
@@ -131,6 +143,8 @@ class BagRecorder(Node):
             return True
         if self.exclude is not None and self.exclude.search(topic):
             return False
+        if self.args.all_actions and is_action_topic(topic):
+            return True
         if not self.args.include_hidden_topics and is_hidden(topic):
             return False
         if self.args.all:

@@ -12,6 +12,7 @@ import threading
 import time
 
 import pytest
+import yaml
 from action_msgs.msg import GoalStatus
 from creps_ros_interfaces.action import RunEpisode
 from creps_ros_interfaces.msg import (
@@ -191,3 +192,61 @@ def test_an_action_gives_feedback_a_result_and_can_be_cancelled(graph):
     rejected = send_goal(driver, client, RunEpisode.Goal(duration=0.0), [])
     assert not rejected.accepted
     client.destroy()
+
+
+def test_an_action_is_recorded_with_its_feedback_and_status(graph, tmp_path):
+    """bag_record --all-actions records an action's hidden feedback and status topics, and
+    an independent reader decodes them from the definitions in the bag; --all alone does
+    not record them (they are hidden topics)."""
+    from rosbags.highlevel import AnyReader
+
+    from test.bag.helpers import start as start_process
+
+    driver, start = graph
+    start("serve")
+    feedback_topic = "/peer/run_episode/_action/feedback"
+    recorders = {}
+    for name, flags in (("actions", ["--all", "--all-actions"]), ("plain", ["--all"])):
+        recorders[name] = start_process(
+            "creps_ros.nodes.bag_record",
+            ["-o", tmp_path / name, *flags, "--exclude", "^/(parameter_events|rosout)$"],
+            driver.domain_id, tmp_path / f"{name}.log")
+    log = tmp_path / "actions.log"
+    assert driver.pump(30.0, until=lambda: f"recording {feedback_topic}" in log.read_text()), \
+        log.read_text()
+    client = ActionClient(driver.node, RunEpisode, "/peer/run_episode")
+    feedback: list = []
+    handle = send_goal(driver, client, RunEpisode.Goal(duration=0.5, speed=0.2), feedback)
+    result = handle.get_result_async()
+    assert driver.pump(20.0, until=result.done)
+    client.destroy()
+
+    def recorded(topic: str) -> int:   # from the metadata.yaml the recorder refreshes
+        try:
+            meta = yaml.safe_load((tmp_path / "actions" / "metadata.yaml").read_text()) or {}
+        except (FileNotFoundError, yaml.YAMLError):
+            return 0
+        return sum(t["message_count"] for t in meta.get("rosbag2_bagfile_information", {})
+                   .get("topics_with_message_count", []) if t["topic_metadata"]["name"] == topic)
+
+    # accepted, executing, succeeded: three status messages
+    assert driver.pump(30.0, until=lambda: recorded(feedback_topic) == len(feedback)
+                       and recorded("/peer/run_episode/_action/status") >= 3)
+    for name, proc in recorders.items():
+        proc.send_signal(2)
+        assert proc.wait(30) == 0, (tmp_path / f"{name}.log").read_text()
+
+    with AnyReader([tmp_path / "actions"]) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        assert conns[feedback_topic].msgtype == \
+            "creps_ros_interfaces/action/RunEpisode_FeedbackMessage"
+        got = [reader.deserialize(raw, c.msgtype) for c, _, raw in
+               reader.messages(connections=[conns[feedback_topic]])]
+        statuses = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(
+            connections=[conns["/peer/run_episode/_action/status"]])]
+    assert [m.feedback.time for m in got] == [f.time for f in feedback]
+    assert [m.feedback.distance for m in got] == [f.distance for f in feedback]
+    assert all(bytes(m.goal_id.uuid) == bytes(handle.goal_id.uuid) for m in got)
+    assert any(s.status == GoalStatus.STATUS_SUCCEEDED for m in statuses for s in m.status_list)
+    with AnyReader([tmp_path / "plain"]) as reader:
+        assert not [c.topic for c in reader.connections if "/_action/" in c.topic]

@@ -122,3 +122,28 @@ def test_omega_is_a_fixed_array_of_six_and_a_record_round_trips_through_cdr():
     back = deserialize_message(serialize_message(rec), EpisodeRecord)
     assert back == rec
     assert back.events[0].cause == "tip_over" and list(back.omega) == [0.1] * 6
+
+
+@pytest.mark.parametrize("name", [*MESSAGES, *[f"{a}_{part}" for a in ACTIONS for part in
+                                                ("Goal", "Result", "Feedback",
+                                                 "FeedbackMessage")]])
+def test_the_stored_definition_hashes_to_the_installed_type_hash(name):
+    """The definition the bag writer stores for each message and each action part (the
+    feedback topic's type included) is the exact type: an independent reader hashes it to
+    the RIHS01 hash rosidl installed, so it can decode and check a bag without the
+    package."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from creps_ros.bag.msgdefs import DELIMITER, full_definition, type_hash
+
+    ns = "msg" if name in MESSAGES else "action"
+    full = f"{PACKAGE}/{ns}/{name}"
+    head, *rest = full_definition(full).split(DELIMITER)
+    types = get_types_from_msg(head, full)
+    for part in rest:
+        first, _, body = part.partition("\n")
+        types.update(get_types_from_msg(body, first.removeprefix("MSG: ").strip()))
+    store = get_typestore(Stores.EMPTY)
+    store.register(types)
+    assert type_hash(full).startswith("RIHS01_")
+    assert store.hash_rihs01(full) == type_hash(full)

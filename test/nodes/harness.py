@@ -69,6 +69,7 @@ class RosDriver:
     """The test's own rclpy context + node on the same domain, with a pump loop."""
 
     def __init__(self, domain_id: int, name: str = "test_driver") -> None:
+        self.domain_id = domain_id
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(name, context=self.context)

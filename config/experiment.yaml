@@ -17,8 +17,14 @@ profiles:
     seeds: 1
     arms: [creps_gauss, creps_is, reps, cmaes]
     initial_policies: [flat, pitch_down]
-  paper:                    # ~150 samples x 15 iterations: hours per run on two cores
-    iterations: 15
+  paper:                    # every arm x both initial policies x 3 seeds, ~2 h on two cores
+    iterations: 8           # 24 runs x 8 x 16 = 3072 cautious samples (24,576 trajectories)
+    samples: 16
+    seeds: 3
+    arms: [creps_gauss, creps_is, reps, cmaes]
+    initial_policies: [flat, pitch_down]
+  full:                     # the paper's size: ~150 samples x 15 iterations, ~33 h on two
+    iterations: 15          # cores; for more cores or a Ray cluster (--executor ray)
     samples: 150
     seeds: 3
     arms: [creps_gauss, creps_is, reps, cmaes]

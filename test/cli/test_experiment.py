@@ -36,12 +36,14 @@ arms:
 
 
 def test_the_shipped_profiles_load():
-    for profile in ("quick", "paper"):
+    for profile in ("quick", "paper", "full"):
         exp = load_experiment(profile)
         assert {a.name for a in exp.arms} == {"creps_gauss", "creps_is", "reps", "cmaes"}
         assert len(exp.initial_policies) == 2 and exp.seeds >= 1
     assert {a.name: a.min_safety for a in load_experiment("paper").arms}["reps"] == 0.0
     assert load_experiment("paper").seeds >= 3
+    full = load_experiment("full")      # the paper's own size
+    assert (full.iterations, full.samples, full.seeds) == (15, 150, 3)
     phase = load_experiment("phase")   # one learner's simulation phase at the paper's size
     assert (phase.iterations, phase.samples, [a.name for a in phase.arms]) == (
         15, 150, ["creps_gauss"])

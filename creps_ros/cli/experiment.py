@@ -281,6 +281,14 @@ def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any) -> dict[str, 
     else:
         search.tell(omegas, rewards, cons)
         mean, std, extra = search.mean(), search.std(), {}
+    seed0 = ev["batch_seed"]   # the verdicts' start-offset seeds, one per sample
+    samples = [{"omega": [float(w) for w in omega], "seed": seed0 + i, "reward": float(r),
+                "constraints": [float(c) for c in k], "safe": bool(v.safe),
+                "failing_variant": v.failing_variant,
+                "event": None if v.first_unsafe is None else v.first_unsafe.cause,
+                "ended": _ending(v), "variant_rollouts": len(v.results)}
+               for i, (omega, r, k, v) in enumerate(zip(omegas, rewards, cons,
+                                                        evaluator.last_verdicts, strict=True))]
     state["trajectories"] += ran
     state["evaluator"] = evaluator.state()
     row = {"iteration": len(state["history"]), "samples": len(omegas),
@@ -293,9 +301,19 @@ def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any) -> dict[str, 
            "crossed": int(sum(1 for v in evaluator.last_verdicts if v.safe
                               and v.reward > CROSSED_REWARD)),
            "policy_mean": mean.tolist(), "policy_std": None if std is None else std.tolist(),
-           "wall_s": round(time.perf_counter() - t0, 2), **extra}
+           "wall_s": round(time.perf_counter() - t0, 2), **extra, "samples_detail": samples}
     state["history"].append(row)
     return row
+
+
+def _ending(verdict: Any) -> str:
+    """How a sample's cautious verdict ended: ``unsafe:<cause>``, or for a safe one how its
+    worst variant's rollout ended (``clear``, ``stall``, or ``full``: it ran the whole
+    episode)."""
+    if verdict.first_unsafe is not None:
+        return f"unsafe:{verdict.first_unsafe.cause}"
+    worst = min(verdict.results, key=lambda r: r.reward)
+    return str(worst.terminated) if worst.terminated is not None else "full"
 
 
 def _save(path: Path, state: dict[str, Any]) -> None:

@@ -23,9 +23,7 @@ from __future__ import annotations
 
 import argparse
 import math
-import multiprocessing
 import os
-import platform
 import shutil
 import signal
 import subprocess
@@ -39,6 +37,7 @@ import numpy as np
 
 from creps_ros.bringup.graph import NodeSpec
 from creps_ros.bringup.runner import GraphProcesses
+from creps_ros.common.provenance import machine
 from creps_ros.common.resources import share_directory
 
 INPUTS = ("/imu", "/odom", "/points", "/certified_policy")
@@ -300,11 +299,6 @@ def one_run(run_dir: Path, domains: tuple[int, int], seconds: float, load: int
     finally:
         children.stop_all()
     return compare(live, policy_states(replay_bag), replay_s)
-
-
-def machine() -> str:
-    return (f"{platform.platform()}, {platform.processor() or platform.machine()}, "
-            f"{multiprocessing.cpu_count()} cores, Python {platform.python_version()}")
 
 
 def _terminate(signum: int, _frame: object) -> None:

@@ -1,6 +1,6 @@
 """``python -m creps_ros experiment``: the paper's simulation-phase experiment, resumable.
 
-    python -m creps_ros experiment --profile quick|paper --out DIR [--arms A,B] [--seeds N]
+    python -m creps_ros experiment --profile quick|paper|full --out DIR [--arms A,B] [--seeds N]
         [--executor serial|process|ray] [--workers N] [--ray-address ADDR] [--motion N]
 
 Runs every arm x initial policy x seed of the profile (``config/experiment.yaml``) on the
@@ -18,9 +18,14 @@ Resumable: after each iteration a run's whole state (search object, random strea
 evaluator's seed counter and wave order, the history) is written atomically to
 ``DIR/<arm>/<initial policy>/seed<k>/state.pkl``; started again with the same ``--out``
 and options, a run continues after its last finished iteration with the same results as
-an uninterrupted one. ``DIR/summary.md``, ``DIR/summary.json`` and
-``DIR/learning_curves.png`` (Figs. 4-5: batch mean reward and safety against simulated
-trajectories, mean over seeds) are rewritten after every iteration.
+an uninterrupted one. When a run has finished its iterations, its final policy is judged
+on fresh samples (new start offsets) and on models drawn inside the gate's ranges, and
+saved to ``DIR/policies/<arm>_<initial policy>_seed<k>.json``. ``DIR/report.md`` (read it
+first: the table and a verdict on each of the paper's claims), ``DIR/summary.md``,
+``DIR/summary.json``, ``DIR/fig4_safety.png``, ``DIR/fig5_reward.png`` (batch mean safety
+and reward against simulated trajectories, mean over seeds) and ``DIR/history/`` (every
+sample) are rewritten after every iteration
+(:mod:`creps_ros.cli.experiment_report`).
 
 When every run has finished, the motion of the final policies is compared with the
 hand-made climbing reference (the paper's Fig. 6): ``--motion`` rollouts per arm and
@@ -46,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from creps_ros.cli.experiment_report import run_name, write_report
 from creps_ros.common.fileio import atomic_write_text
 from creps_ros.common.resources import config_path
 from creps_ros.common.yaml_config import ConfigError, read_section, read_yaml
@@ -233,6 +239,11 @@ class _CmaesSearch:
         return np.asarray(self.es.sigma * self.es.sigma_vec.scaling
                           * np.sqrt(np.diag(self.es.C)), dtype=float)
 
+    def cov(self) -> np.ndarray:
+        """The search distribution's covariance: sigma^2 D C D (D: pycma's scaling)."""
+        d = np.asarray(self.es.sigma_vec.scaling, dtype=float) * np.ones(len(self.es.mean))
+        return float(self.es.sigma) ** 2 * (d[:, None] * np.asarray(self.es.C) * d[None, :])
+
 
 def _new_state(exp: Experiment, arm: Arm, init: str, seed: int) -> dict[str, Any]:
     mean, std = (np.asarray(v, float) for v in exp.initial_policies[init])
@@ -339,58 +350,57 @@ def _load(path: Path) -> dict[str, Any] | None:
     return state
 
 
-# ----------------------------------------------------------------------------- report
+# ----------------------------------------------------------------------------- final
 
 
-def summarise(exp: Experiment, runs: dict[tuple[str, str, int], list[dict]]) -> dict:
-    """Per arm and initial policy: the last iteration's batch figures over the seeds."""
-    out = {}
-    for arm in exp.arms:
-        for init in exp.initial_policies:
-            hs = [runs[(arm.name, init, s)] for s in range(exp.seeds)
-                  if runs.get((arm.name, init, s))]
-            if not hs:
-                continue
-            n = min(len(h) for h in hs)   # the iterations every seed has finished
-            last = [h[n - 1] for h in hs]
-            out[f"{arm.name}/{init}"] = {
-                "arm": arm.name, "initial_policy": init, "seeds": len(hs),
-                "iterations": n,
-                "final_mean_reward": float(np.mean([r["mean_reward"] for r in last])),
-                "final_mean_reward_std_over_seeds": float(np.std(
-                    [r["mean_reward"] for r in last])),
-                "final_mean_safety": float(np.mean([r["mean_safety"] for r in last])),
-                "best_mean_reward": float(np.mean([max(r["mean_reward"] for r in h[:n])
-                                                   for h in hs])),
-                "trajectories": int(np.mean([r["trajectories"] for r in last])),
-                "nominal_trajectories": int(last[0]["nominal_trajectories"]),
-            }
-    return out
+#: the fresh samples' verdict seeds start here (plus 10**6 per seed): learning's stay below
+FRESH_SEED_OFFSET = 500_000
 
 
-def write_report(out: Path, exp: Experiment, runs: dict, wall: float) -> None:
-    summary = summarise(exp, runs)
-    atomic_write_text(out / "summary.json", json.dumps(
-        {"profile": exp.profile, "seeds": exp.seeds, "results": summary,
-         "runs": {"/".join(map(str, k)): v for k, v in runs.items()}}, indent=1))
-    lines = [f"Experiment `{exp.profile}`: {exp.iterations} iterations x {exp.samples} "
-             f"cautious samples, {exp.seeds} seed(s); batch figures of the last iteration "
-             f"finished (mean over seeds).", "",
-             "| arm | initial policy | seeds | iterations | mean reward (+- over seeds) | "
-             "mean safety | best iteration's mean reward | trajectories run (nominal) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
-    for s in summary.values():
-        lines.append(f"| {s['arm']} | {s['initial_policy']} | {s['seeds']} | "
-                     f"{s['iterations']} | {s['final_mean_reward']:.3f} +- "
-                     f"{s['final_mean_reward_std_over_seeds']:.3f} | "
-                     f"{s['final_mean_safety']:.2f} | {s['best_mean_reward']:.3f} | "
-                     f"{s['trajectories']} ({s['nominal_trajectories']}) |")
-    motion_path = out / "motion.json"
-    if motion_path.exists():
-        lines += ["", *_motion_table(json.loads(motion_path.read_text(encoding="utf-8")))]
-    lines.append(f"\nWall time of this invocation: {wall:.0f} s.")
-    atomic_write_text(out / "summary.md", "\n".join(lines) + "\n")
-    _plot(out / "learning_curves.png", exp, runs)
+def final_policy(state: dict[str, Any], arm: Arm) -> Any:
+    """A run's upper-level policy after its last update (CMA-ES: its search distribution
+    as a Gaussian)."""
+    search = state["search"]
+    if arm.method == "creps":
+        return search.policy
+    from creps_ros.core.gaussian import LinearGaussianPolicy
+
+    return LinearGaussianPolicy(search.mean(), search.cov())
+
+
+def evaluate_final(state: dict[str, Any], arm: Arm, exp: Experiment, evaluator: Any,
+                   init: str, seed: int) -> dict[str, Any]:
+    """The final policy on samples it has never been judged on: ``samples`` fresh draws,
+    judged as the gate judges (new start offsets), and each once more on a model drawn
+    inside the gate's uncertainty ranges, run to the full episode with the ground-truth
+    limits."""
+    from creps_ros.sim.cautious import VariantTask, draw_variant, run_variant
+
+    policy = final_policy(state, arm)
+    rng = np.random.default_rng([seed, zlib.crc32(init.encode()), 1])
+    omegas = policy.sample(rng, exp.samples)
+    evaluator.restore({"batch_seed": 10**6 * seed + FRESH_SEED_OFFSET,
+                       "failures": [0] * evaluator.n_variants})
+    rewards, cons = evaluator.evaluate_batch(omegas)
+    crossed = sum(1 for v in evaluator.last_verdicts if v.safe and v.reward > CROSSED_REWARD)
+    cfg = evaluator.config
+    tasks = []
+    for w in omegas:
+        variant = draw_variant(cfg, rng)
+        tasks.append(VariantTask(tuple(float(x) for x in w), int(rng.integers(2**31 - 1)),
+                                 variant.apply(cfg).replace(
+                                     episode={"early_termination": False})))
+    drawn = evaluator.executor.map(run_variant, tasks)
+    return {"fresh_samples": len(omegas), "fresh_reward": float(np.mean(rewards)),
+            "fresh_safety": float(np.mean(cons[:, 0])), "fresh_crossed": crossed,
+            "drawn_reward": float(np.mean([r.reward for r in drawn])),
+            "drawn_safety": float(np.mean([1.0 if r.safe else 0.0 for r in drawn])),
+            "samples": [{"omega": [float(x) for x in w], "reward": float(r),
+                         "safe": bool(k[0]), "drawn_reward": float(d.reward),
+                         "drawn_safe": bool(d.safe),
+                         "drawn_event": None if d.first_unsafe is None
+                         else d.first_unsafe.cause}
+                        for w, r, k, d in zip(omegas, rewards, cons, drawn, strict=True)]}
 
 
 def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int, executor: Any
@@ -420,55 +430,6 @@ def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int, executor: 
     plot_motion(out / "motion.png", samples, cfg.safety.hit_limit,
                 title=f"Motion of the final policies, {rollouts} rollouts each, nominal model")
     return rows
-
-
-def _motion_table(doc: dict[str, Any]) -> list[str]:
-    lines = [f"Motion of the final policies ({doc['model']}; ground-truth hard-hit limit "
-             f"{doc['hit_limit']:g} m/s^2), `motion.png`:", "",
-             "| policy | rollouts | safe | crossed | mean reward | accel p50 / p99 / max "
-             "[m/s^2] | abs pitch p50 / p99 / max [deg] |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
-    for r in doc["rows"]:
-        lines.append(f"| {r['policy']} | {r['rollouts']} | {r['safe']} | {r['crossed']} | "
-                     f"{r['mean_reward']:.3f} | {r['accel_p50']:.1f} / {r['accel_p99']:.1f} / "
-                     f"{r['accel_max']:.1f} | {r['pitch_p50']:.1f} / {r['pitch_p99']:.1f} / "
-                     f"{r['pitch_max']:.1f} |")
-    return lines
-
-
-def _plot(path: Path, exp: Experiment, runs: dict) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    inits = list(exp.initial_policies)
-    fig, axes = plt.subplots(2, len(inits), figsize=(5 * len(inits), 7), squeeze=False)
-    for col, init in enumerate(inits):
-        for arm in exp.arms:
-            hs = [runs.get((arm.name, init, s)) for s in range(exp.seeds)]
-            hs = [h for h in hs if h]
-            if not hs:
-                continue
-            n = min(len(h) for h in hs)
-            x = [hs[0][i]["nominal_trajectories"] for i in range(n)]
-            for row, key in ((0, "mean_reward"), (1, "mean_safety")):
-                vals = np.array([[h[i][key] for i in range(n)] for h in hs])
-                m, sd = vals.mean(0), vals.std(0)
-                axes[row, col].plot(x, m, "o-", label=arm.name)
-                axes[row, col].fill_between(x, m - sd, m + sd, alpha=0.15)
-        axes[0, col].set(title=f"initial policy: {init}", ylabel="batch mean reward")
-        axes[1, col].axhline(exp.settings.min_expected[0], color="k", lw=0.8, ls=":")
-        axes[1, col].set(xlabel="simulated trajectories (samples x variants)",
-                         ylabel="batch mean safety", ylim=(-0.02, 1.02))
-        if axes[0, col].get_lines():
-            axes[0, col].legend()
-    fig.suptitle(f"{', '.join(a.name for a in exp.arms)} on the cautious rover simulator\n"
-                 f"({exp.samples} samples per iteration, mean +- std over seeds)",
-                 fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------- main
@@ -521,6 +482,7 @@ def main(argv: list[str] | None = None) -> int:
 
     t_start = time.perf_counter()
     runs: dict[tuple[str, str, int], list[dict]] = {}
+    finals: dict[tuple[str, str, int], dict[str, Any]] = {}
     print(f"experiment {exp.profile}: arms {[a.name for a in exp.arms]}, initial policies "
           f"{list(exp.initial_policies)}, {exp.seeds} seed(s), {exp.iterations} x "
           f"{exp.samples} cautious samples per run; results in {out}", flush=True)
@@ -542,14 +504,28 @@ def main(argv: list[str] | None = None) -> int:
                       f"{row['mean_safety']:.2f}, crossed {row['crossed']}/{row['samples']}, "
                       f"{row['trajectories']} trajectories, {row['wall_s']:.0f} s",
                       flush=True)
-                write_report(out, exp, runs, time.perf_counter() - t_start)
+                write_report(out, exp, runs, finals, time.perf_counter() - t_start)
+            key = (arm.name, init, s)
+            if "final" not in state:
+                with c_stdout_redirected(to_stderr=False):
+                    state["final"] = evaluate_final(state, arm, exp, evaluator, init, s)
+                _save(run_dir / "state.pkl", state)
+                f = state["final"]
+                print(f"  {arm.name:<11} {init:<10} seed {s} final policy: fresh reward "
+                      f"{f['fresh_reward']:.3f}, safety {f['fresh_safety']:.2f}; on drawn "
+                      f"models {f['drawn_reward']:.3f}, {f['drawn_safety']:.2f}", flush=True)
+            policy_file = out / "policies" / f"{run_name(key)}.json"
+            policy_file.parent.mkdir(exist_ok=True)
+            final_policy(state, arm).save(policy_file)
+            finals[key] = {**state["final"], "policy": str(policy_file.relative_to(out))}
+            write_report(out, exp, runs, finals, time.perf_counter() - t_start)
     if args.motion:
         from creps_ros.sim.executors import make_executor
 
         print(f"motion of the final policies: {args.motion} rollouts each", flush=True)
         with make_executor(args.executor, args.workers, args.ray_address) as ex:
             run_motion(out, exp, runs, args.motion, ex)
-    write_report(out, exp, runs, time.perf_counter() - t_start)
+    write_report(out, exp, runs, finals, time.perf_counter() - t_start)
     print((out / "summary.md").read_text(encoding="utf-8"))
     return 0
 

@@ -19,7 +19,7 @@ import numpy as np
 from creps_ros.safety.gate import Evaluation
 from creps_ros.sim.cautious import evaluate_cautious, evaluate_cautious_staged, plan_verdict
 from creps_ros.sim.config import load_config
-from creps_ros.sim.executors import make_executor
+from creps_ros.sim.executors import Executor, make_executor
 from creps_ros.sim.obstacles import obstacle_config
 
 
@@ -42,6 +42,12 @@ class CautiousEvaluator:
         self.model_id = hashlib.sha256(
             repr((self.config, self.variants)).encode()).hexdigest()[:16]
         self._executor = make_executor(executor, workers, ray_address)
+
+    @property
+    def executor(self) -> Executor:
+        """The rollout executor (its workers stay warm): for other rollouts of the same
+        model, e.g. an experiment's final evaluation."""
+        return self._executor
 
     def evaluate(self, omega: np.ndarray) -> Evaluation:
         """The gate's question: is this policy safe in every variant? (stops at the first

@@ -111,15 +111,26 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
     again = _run(tmp_path / "cut", config, "--executor", "serial", "--motion", "2")
     out2, _ = again.communicate(timeout=900)
     assert again.returncode == 0, out2
-    a = json.loads((tmp_path / "whole" / "summary.json").read_text())["runs"]
-    b = json.loads((tmp_path / "cut" / "summary.json").read_text())["runs"]
-    assert set(a) == set(b) == {"creps_is/flat/0", "cmaes/flat/0"}
-    for key in a:
-        assert len(a[key]) == len(b[key]) == 2
-        for ra, rb in zip(a[key], b[key], strict=True):
-            ra.pop("wall_s"), rb.pop("wall_s")
-            assert ra == rb, key
-    assert (tmp_path / "cut" / "learning_curves.png").stat().st_size > 0
+    a, b = ({e["arm"]: e for e in json.loads((tmp_path / d / "summary.json").read_text())[
+        "arms"]} for d in ("whole", "cut"))
+    assert set(a) == set(b) == {"creps_is", "cmaes"}
+    for arm in a:
+        a[arm].pop("wall_s"), b[arm].pop("wall_s")
+        assert len(a[arm]["iterations"]) == 2 and a[arm] == b[arm], arm
+        # every sample of every iteration, the same on both executors
+        ha, hb = ((tmp_path / d / "history" / f"{arm}_flat_seed0.jsonl").read_text()
+                  for d in ("whole", "cut"))
+        assert ha == hb and len(ha.splitlines()) == 2 * 2
+        # the final policy, judged on fresh samples, saved in the package's format
+        assert a[arm]["final"]["fresh_samples"] == 2
+        assert (tmp_path / "cut" / a[arm]["final"]["policy"]).is_file()
+    for name in ("fig4_safety.png", "fig5_reward.png"):
+        assert (tmp_path / "cut" / name).stat().st_size > 0
+    report = (tmp_path / "cut" / "report.md").read_text()
+    assert all(f"**Claim {n}**" in report for n in range(1, 6))
+    assert "Claim 2** (without the safety constraint, REPS reaches a higher reward and a " \
+        "lower safety): not tested: the experiment lacks the creps_gauss or the reps arm" \
+        in report
     # the motion comparison of the final policies: the same on both executors
     ma, mb = (json.loads((tmp_path / d / "motion.json").read_text()) for d in ("whole", "cut"))
     assert ma == mb

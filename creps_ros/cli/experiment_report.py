@@ -1,0 +1,330 @@
+"""The experiment's report: ``summary.json``, ``report.md``, Figs. 4-5 and the histories,
+every number re-derived from the runs' histories and final evaluations.
+
+``runs`` maps (arm, initial policy, seed) to the run's history (one row per iteration, its
+samples in ``samples_detail``); ``finals`` maps the same keys to the final evaluation of a
+finished run (:func:`creps_ros.cli.experiment.evaluate_final`).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from creps_ros.common.fileio import atomic_write_text
+from creps_ros.common.provenance import commit, machine
+
+RunKey = tuple[str, str, int]
+
+#: a run has "converged" at the first iteration whose batch (fresh samples of the policy
+#: of that iteration) has mean safety >= this and mean reward within REWARD_SLACK of the
+#: run's best batch
+SAFE_ENOUGH = 0.8
+REWARD_SLACK = 0.05
+
+
+def run_name(key: RunKey) -> str:
+    arm, init, seed = key
+    return f"{arm}_{init}_seed{seed}"
+
+
+def _unsafe(row: Mapping[str, Any]) -> int:
+    detail = row.get("samples_detail")
+    if detail is not None:
+        return sum(1 for s in detail if not s["safe"])
+    return round(row["samples"] * (1.0 - row["mean_safety"]))
+
+
+def converged_at(history: list[dict]) -> dict[str, Any] | None:
+    """The first iteration whose batch is safe enough with a reward within REWARD_SLACK
+    of the run's best batch, and the trajectories (samples x variants) spent until then."""
+    if not history:
+        return None
+    best = max(r["mean_reward"] for r in history)
+    for r in history:
+        if r["mean_safety"] >= SAFE_ENOUGH and r["mean_reward"] >= (1 - REWARD_SLACK) * best:
+            return {"iteration": r["iteration"], "trajectories": r["nominal_trajectories"],
+                    "trajectories_run": r["trajectories"]}
+    return None
+
+
+def run_entry(key: RunKey, history: list[dict], final: Mapping[str, Any] | None
+              ) -> dict[str, Any]:
+    """One run in summary.json's terms."""
+    arm, init, seed = key
+    rows = [{k: r.get(k) for k in ("mean_reward", "mean_safety", "expected_reward",
+                                   "expected_safety", "feasible", "kl")}
+            | {"rollouts": r["trajectories"], "samples": r["samples"]} for r in history]
+    entry: dict[str, Any] = {
+        "arm": arm, "init": init, "seed": seed, "iterations": rows,
+        "unsafe_rollouts": sum(_unsafe(r) for r in history),
+        "rollouts": history[-1]["trajectories"] if history else 0,
+        "samples": sum(r["samples"] for r in history),
+        "wall_s": round(sum(r["wall_s"] for r in history), 1),
+        "converged": converged_at(history),
+        "final": None}
+    if final is not None:
+        entry["final"] = {k: final[k] for k in (
+            "policy", "fresh_samples", "fresh_reward", "fresh_safety", "fresh_crossed",
+            "drawn_reward", "drawn_safety")}
+    return entry
+
+
+def _mean_sd(values: list[float]) -> tuple[float, float]:
+    return (float(np.mean(values)), float(np.std(values))) if values else (float("nan"),) * 2
+
+
+def aggregate(exp: Any, entries: list[dict]) -> dict[str, dict[str, Any]]:
+    """Per arm and initial policy: the runs' figures, mean and spread over the seeds."""
+    out: dict[str, dict[str, Any]] = {}
+    for arm in exp.arms:
+        for init in exp.initial_policies:
+            es = [e for e in entries if e["arm"] == arm.name and e["init"] == init
+                  and e["iterations"]]
+            if not es:
+                continue
+            n = min(len(e["iterations"]) for e in es)
+            fin = [e["final"] for e in es if e["final"] is not None]
+            conv = [e["converged"] for e in es]
+            agg = {"arm": arm.name, "init": init, "seeds": len(es), "iterations": n,
+                   "last_batch_reward": _mean_sd([e["iterations"][n - 1]["mean_reward"]
+                                                  for e in es]),
+                   "last_batch_safety": _mean_sd([e["iterations"][n - 1]["mean_safety"]
+                                                  for e in es]),
+                   "learning_safety": _mean_sd([float(np.mean(
+                       [r["mean_safety"] for r in e["iterations"][:n]])) for e in es]),
+                   "unsafe_rollouts": _mean_sd([e["unsafe_rollouts"] for e in es]),
+                   "rollouts": _mean_sd([e["rollouts"] for e in es]),
+                   "samples": int(np.mean([e["samples"] for e in es])),
+                   "wall_s": _mean_sd([e["wall_s"] for e in es]),
+                   "converged": sum(c is not None for c in conv),
+                   "converged_trajectories": _mean_sd([c["trajectories"] for c in conv
+                                                       if c is not None]),
+                   "finished": len(fin)}
+            for k in ("fresh_reward", "fresh_safety", "drawn_reward", "drawn_safety"):
+                agg[k] = _mean_sd([f[k] for f in fin])
+            out[f"{arm.name}/{init}"] = agg
+    return out
+
+
+def _fmt(ms: tuple[float, float], digits: int = 3) -> str:
+    m, s = ms
+    if not np.isfinite(m):
+        return "-"
+    return f"{m:.{digits}f} +- {s:.{digits}f}"
+
+
+def _arm_mean(agg: dict[str, dict], arm: str, key: str) -> float:
+    vals = [a[key][0] for a in agg.values() if a["arm"] == arm and np.isfinite(a[key][0])]
+    return float(np.mean(vals)) if vals else float("nan")
+
+
+def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None) -> list[str]:
+    """One paragraph per claim of the paper, with the rule that decides it and the
+    numbers; a claim the runs cannot decide says so."""
+    arms = {a.name for a in exp.arms}
+    done = bool(agg) and all(a["finished"] == a["seeds"] for a in agg.values())
+    tag = "" if done else " (runs not finished: provisional)"
+    out = []
+
+    def verdict(ok: bool | None) -> str:
+        return "not decided" if ok is None else ("holds" if ok else "does not hold")
+
+    def missing(n: int, what: str, needs: str) -> str:
+        return f"**Claim {n}** ({what}): not tested: the experiment lacks {needs}."
+
+    c1 = "CREPS, expected safety >= 0.8, converges to high reward in the safe region"
+    g = [a for a in agg.values() if a["arm"] == "creps_gauss"]
+    if not g:
+        out.append(missing(1, c1, "the creps_gauss arm"))
+    else:
+        ok = all(a["fresh_safety"][0] >= SAFE_ENOUGH and a["converged"] == a["seeds"]
+                 for a in g) if done else None
+        parts = "; ".join(
+            f"from {a['init']}: fresh safety {_fmt(a['fresh_safety'], 2)}, fresh reward "
+            f"{_fmt(a['fresh_reward'])}, converged in {a['converged']} of {a['seeds']} runs "
+            f"after {_fmt(a['converged_trajectories'], 0)} trajectories" for a in g)
+        out.append(f"**Claim 1** ({c1} within ~2000 simulated trajectories): "
+                   f"{verdict(ok)}{tag}. Rule: fresh samples of every final policy have "
+                   f"mean safety >= {SAFE_ENOUGH} and every run converged. {parts}.")
+    c2 = "without the safety constraint, REPS reaches a higher reward and a lower safety"
+    if not {"creps_gauss", "reps"} <= arms:
+        out.append(missing(2, c2, "the creps_gauss or the reps arm"))
+    else:
+        r_reps, r_creps = (_arm_mean(agg, a, "fresh_reward") for a in ("reps", "creps_gauss"))
+        s_reps, s_creps = (_arm_mean(agg, a, "learning_safety") for a in ("reps",
+                                                                          "creps_gauss"))
+        ok = (r_reps > r_creps and s_reps < s_creps) if done else None
+        out.append(f"**Claim 2** ({c2}): {verdict(ok)}{tag}. Rule: REPS's fresh reward above "
+                   f"CREPS's and its batch safety over the learning below CREPS's (means over "
+                   f"initial policies and seeds). Fresh reward REPS {r_reps:.3f} vs CREPS "
+                   f"{r_creps:.3f}; mean batch safety while learning REPS {s_reps:.2f} vs "
+                   f"CREPS {s_creps:.2f}.")
+    c3 = ("the importance-sampling upper-level policy reaches a higher expected safety "
+          "than the Gaussian")
+    if not {"creps_gauss", "creps_is"} <= arms:
+        out.append(missing(3, c3, "the creps_gauss or the creps_is arm"))
+    else:
+        s_is, s_g = (_arm_mean(agg, a, "learning_safety") for a in ("creps_is",
+                                                                    "creps_gauss"))
+        f_is, f_g = (_arm_mean(agg, a, "fresh_safety") for a in ("creps_is", "creps_gauss"))
+        ok = (s_is > s_g) if done else None
+        out.append(f"**Claim 3** ({c3}): {verdict(ok)}{tag}. Rule: its mean "
+                   f"batch safety over the learning above the Gaussian's. While learning "
+                   f"{s_is:.2f} vs {s_g:.2f}; fresh samples of the final policies {f_is:.2f} "
+                   f"vs {f_g:.2f}.")
+    c4 = "the initial omega_1 has a large influence on safety"
+    if len(exp.initial_policies) < 2:
+        out.append(missing(4, c4, "a second initial policy"))
+    else:
+        inits = list(exp.initial_policies)
+        rows = []
+        diffs = []
+        for arm in sorted(arms):
+            vals = [agg.get(f"{arm}/{i}", {}).get("learning_safety", (np.nan,))[0]
+                    for i in inits]
+            if all(np.isfinite(v) for v in vals):
+                diffs.append(max(vals) - min(vals))
+                rows.append(f"{arm}: " + ", ".join(f"{i} {v:.2f}" for i, v in zip(
+                    inits, vals, strict=True)))
+        ok = (bool(diffs) and float(np.mean(diffs)) >= 0.1) if done else None
+        out.append(f"**Claim 4** ({c4}): {verdict(ok)}{tag}. Rule: the mean batch safety "
+                   f"over the learning differs by >= 0.1 between the initial policies, on "
+                   f"average over the arms. {'; '.join(rows)}.")
+    c5 = "the learned CREPS policy moves no more dangerously than a reference"
+    rows5 = motion["rows"] if motion else []
+    ref = next((r for r in rows5 if r["policy"] == "climbing reference"), None)
+    cr = [r for r in rows5 if r["policy"].startswith("creps_gauss/")]
+    if not (ref and cr):
+        out.append(missing(5, c5, "the motion comparison of a creps_gauss final policy"))
+    else:
+        worse = [r["policy"] for r in cr if r["accel_p99"] > ref["accel_p99"]
+                 or r["pitch_p99"] > ref["pitch_p99"]]
+        parts = "; ".join(f"{r['policy']}: accel p99 {r['accel_p99']:.1f}, max "
+                          f"{r['accel_max']:.1f} m/s^2, |pitch| p99 {r['pitch_p99']:.1f} deg"
+                          for r in cr)
+        out.append(f"**Claim 5** ({c5}): {verdict(not worse)}. Rule: 99th percentiles of "
+                   f"base acceleration and |pitch| not above the climbing reference's "
+                   f"(accel p99 {ref['accel_p99']:.1f}, max {ref['accel_max']:.1f} m/s^2, "
+                   f"|pitch| p99 {ref['pitch_p99']:.1f} deg). {parts}.")
+    return out
+
+
+def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
+                 finals: Mapping[RunKey, Mapping[str, Any]], wall: float) -> None:
+    """summary.json, report.md, summary.md (the table alone), fig4/fig5 and history/."""
+    entries = [run_entry(k, h, finals.get(k)) for k, h in sorted(runs.items())]
+    agg = aggregate(exp, entries)
+    motion_path = out / "motion.json"
+    motion = json.loads(motion_path.read_text(encoding="utf-8")) if motion_path.exists() \
+        else None
+    atomic_write_text(out / "summary.json", json.dumps(
+        {"commit": commit(), "profile": exp.profile, "machine": machine(),
+         "iterations": exp.iterations, "samples": exp.samples, "seeds": exp.seeds,
+         "arms": entries, "aggregate": agg}, indent=1))
+    history = out / "history"
+    history.mkdir(exist_ok=True)
+    for key, h in runs.items():
+        lines = [json.dumps({"iteration": r["iteration"], **s})
+                 for r in h for s in r.get("samples_detail", [])]
+        atomic_write_text(history / f"{run_name(key)}.jsonl", "\n".join(lines) + "\n")
+    table = ["| arm | initial policy | seeds | iterations | last batch reward | last batch "
+             "safety | fresh reward | fresh safety | drawn-model reward | drawn-model safety "
+             "| converged (runs, trajectories) | unsafe samples while learning | "
+             "trajectories run | wall [s] |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for a in agg.values():
+        table.append(
+            f"| {a['arm']} | {a['init']} | {a['seeds']} | {a['iterations']} | "
+            f"{_fmt(a['last_batch_reward'])} | {_fmt(a['last_batch_safety'], 2)} | "
+            f"{_fmt(a['fresh_reward'])} | {_fmt(a['fresh_safety'], 2)} | "
+            f"{_fmt(a['drawn_reward'])} | {_fmt(a['drawn_safety'], 2)} | "
+            f"{a['converged']} of {a['seeds']}, {_fmt(a['converged_trajectories'], 0)} | "
+            f"{_fmt(a['unsafe_rollouts'], 1)} | {_fmt(a['rollouts'], 0)} | "
+            f"{_fmt(a['wall_s'], 0)} |")
+    head = (f"Experiment `{exp.profile}`: {exp.iterations} iterations x {exp.samples} "
+            f"cautious samples per run, {exp.seeds} seed(s) per arm and initial policy; "
+            f"mean +- std over the seeds.")
+    motion_lines = motion_table(motion) if motion else []
+    atomic_write_text(out / "summary.md", "\n".join(
+        [head, "", *table, *([""] + motion_lines if motion_lines else []),
+         f"\nWall time of this invocation: {wall:.0f} s."]) + "\n")
+    legend = [
+        "Columns: *last batch* are the plain means over the last iteration's batch (what the "
+        "paper's Figs. 4-5 plot); *fresh* are new samples of each run's final upper-level "
+        "policy, judged as the gate judges (every cautious variant, worst-case reward, new "
+        "start offsets); *drawn-model* are those samples once more, each on one model drawn "
+        "inside the gate's uncertainty ranges, run to the full 30 s with the ground-truth "
+        "limits; *converged* counts the runs whose batch first reached mean safety >= "
+        f"{SAFE_ENOUGH} with a reward within {REWARD_SLACK:.0%} of the run's best batch, and "
+        "the trajectories (samples x variants, as the paper counts them) until then; "
+        "*unsafe samples* were judged unsafe in at least one variant while learning.",
+        "Figures: `fig4_safety.png` (batch mean safety, the bound dotted), "
+        "`fig5_reward.png` (batch mean reward), `motion.png` (Fig. 6). Every rollout: "
+        "`history/<arm>_<initial policy>_seed<k>.jsonl`; the final policies: "
+        "`policies/` (the package's policy format)."]
+    atomic_write_text(out / "report.md", "\n".join(
+        [f"# The simulation-phase experiment, profile `{exp.profile}`", "", head, "",
+         *table, "", *legend, "", "## The paper's claims", "",
+         *[p + "\n" for p in claims(exp, agg, motion)],
+         *(["## Motion (Fig. 6)", "", *motion_lines, ""] if motion_lines else []),
+         f"Commit {commit()}; {machine()}; wall time of the last invocation {wall:.0f} s."])
+        + "\n")
+    plot_curves(out, exp, runs)
+
+
+def motion_table(doc: Mapping[str, Any]) -> list[str]:
+    lines = [f"Motion of the final policies ({doc['model']}; ground-truth hard-hit limit "
+             f"{doc['hit_limit']:g} m/s^2), `motion.png`:", "",
+             "| policy | rollouts | safe | crossed | mean reward | accel p50 / p99 / max "
+             "[m/s^2] | abs pitch p50 / p99 / max [deg] |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for r in doc["rows"]:
+        lines.append(f"| {r['policy']} | {r['rollouts']} | {r['safe']} | {r['crossed']} | "
+                     f"{r['mean_reward']:.3f} | {r['accel_p50']:.1f} / {r['accel_p99']:.1f} / "
+                     f"{r['accel_max']:.1f} | {r['pitch_p50']:.1f} / {r['pitch_p99']:.1f} / "
+                     f"{r['pitch_max']:.1f} |")
+    return lines
+
+
+def plot_curves(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]]) -> None:
+    """Figs. 4 and 5: batch mean safety and reward per iteration against simulated
+    trajectories, mean +- std over the seeds, one panel per initial policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    inits = list(exp.initial_policies)
+    for fname, key, label in (("fig4_safety.png", "mean_safety", "batch mean safety"),
+                              ("fig5_reward.png", "mean_reward", "batch mean reward")):
+        fig, axes = plt.subplots(1, len(inits), figsize=(5 * len(inits), 3.8), squeeze=False)
+        for col, init in enumerate(inits):
+            ax = axes[0, col]
+            for arm in exp.arms:
+                hs = [h for s in range(exp.seeds) if (h := runs.get((arm.name, init, s)))]
+                if not hs:
+                    continue
+                n = min(len(h) for h in hs)
+                x = [hs[0][i]["nominal_trajectories"] for i in range(n)]
+                vals = np.array([[h[i][key] for i in range(n)] for h in hs])
+                m, sd = vals.mean(0), vals.std(0)
+                ax.plot(x, m, "o-", ms=3, label=f"{arm.name} ({len(hs)} seeds)")
+                ax.fill_between(x, m - sd, m + sd, alpha=0.15)
+            if key == "mean_safety":
+                ax.axhline(exp.settings.min_expected[0], color="k", lw=0.8, ls=":",
+                           label="bound")
+                ax.set_ylim(-0.02, 1.02)
+            ax.set(title=f"initial policy: {init}", ylabel=label,
+                   xlabel="simulated trajectories (samples x variants)")
+            if ax.get_lines():
+                ax.legend(fontsize=7)
+        fig.suptitle(f"{label}, {exp.samples} cautious samples per iteration, mean +- std "
+                     f"over seeds", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(out / fname, dpi=100)
+        plt.close(fig)

@@ -1,0 +1,80 @@
+"""The experiment's report re-derives every figure from the histories it is given, and
+decides each claim by its stated rule (histories made up here: the report is under test,
+not the learning)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from creps_ros.cli.experiment import load_experiment
+from creps_ros.cli.experiment_report import converged_at, write_report
+
+
+def history(rewards: list[float], safeties: list[float], samples: int = 4) -> list[dict]:
+    rows, trajectories = [], 0
+    for i, (r, s) in enumerate(zip(rewards, safeties, strict=True)):
+        n_safe = round(s * samples)
+        detail = [{"omega": [0.0] * 6, "seed": 10 * i + k, "reward": r,
+                   "constraints": [1.0 if k < n_safe else 0.0, 1.0], "safe": k < n_safe,
+                   "failing_variant": None, "event": None, "ended": "clear",
+                   "variant_rollouts": 8} for k in range(samples)]
+        trajectories += 8 * samples
+        rows.append({"iteration": i, "samples": samples, "trajectories": trajectories,
+                     "nominal_trajectories": (i + 1) * samples * 8, "mean_reward": r,
+                     "std_reward": 0.0, "mean_safety": n_safe / samples,
+                     "mean_within_limits": 1.0, "crossed": 0, "policy_mean": [0.0] * 6,
+                     "policy_std": [1.0] * 6, "wall_s": 10.0, "expected_reward": r,
+                     "expected_safety": 1.0, "feasible": True, "kl": 0.5,
+                     "samples_detail": detail})
+    return rows
+
+
+def final(reward: float, safety: float) -> dict:
+    return {"policy": "policies/x.json", "fresh_samples": 4, "fresh_reward": reward,
+            "fresh_safety": safety, "fresh_crossed": 4, "drawn_reward": reward,
+            "drawn_safety": safety}
+
+
+def test_convergence_is_the_first_safe_batch_near_the_best():
+    h = history([0.2, 0.9, 0.96, 1.0], [1.0, 0.5, 1.0, 1.0])
+    assert converged_at(h) == {"iteration": 2, "trajectories": 96, "trajectories_run": 96}
+    assert converged_at(history([0.2, 0.9], [0.5, 0.5])) is None
+
+
+@pytest.mark.parametrize("reps_better", [True, False])
+def test_every_figure_comes_from_the_histories_and_claim_2_follows_its_rule(
+        tmp_path, reps_better):
+    exp = load_experiment("quick")
+    runs, finals = {}, {}
+    for arm in exp.arms:
+        for init in exp.initial_policies:
+            for s in range(exp.seeds):
+                good = arm.name == "reps" and reps_better
+                runs[(arm.name, init, s)] = history(
+                    [0.3, 0.99 if good else 0.9], [0.75 if arm.name == "reps" else 1.0] * 2)
+                finals[(arm.name, init, s)] = final(0.99 if good else 0.9,
+                                                    0.5 if arm.name == "reps" else 1.0)
+    write_report(tmp_path, exp, runs, finals, wall=1.0)
+    doc = json.loads((tmp_path / "summary.json").read_text())
+    assert len(doc["arms"]) == len(runs)
+    for e in doc["arms"]:
+        lines = [json.loads(x) for x in (tmp_path / "history" / (
+            f"{e['arm']}_{e['init']}_seed{e['seed']}.jsonl")).read_text().splitlines()]
+        assert e["unsafe_rollouts"] == sum(not x["safe"] for x in lines)
+        assert e["samples"] == len(lines)
+        by_it = {}
+        for x in lines:
+            by_it.setdefault(x["iteration"], []).append(x["reward"])
+        assert [r["mean_reward"] for r in e["iterations"]] == pytest.approx(
+            [np.mean(v) for _, v in sorted(by_it.items())])
+    agg = doc["aggregate"]["reps/flat"]
+    assert agg["last_batch_reward"][0] == pytest.approx(0.99 if reps_better else 0.9)
+    assert agg["unsafe_rollouts"][0] == 2     # 1 of 4 per iteration, 2 iterations
+    report = (tmp_path / "report.md").read_text()
+    claim2 = next(p for p in report.split("\n\n") if p.startswith("**Claim 2**"))
+    assert ("): holds." if reps_better else "): does not hold.") in claim2
+    if reps_better:
+        assert "Fresh reward REPS 0.990 vs CREPS 0.900" in claim2

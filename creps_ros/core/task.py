@@ -3,7 +3,9 @@
 One definition for the simulator (:mod:`creps_ros.sim.episode`) and the robot
 (:mod:`creps_ros.learning.real_episode`): the reward is the distance driven along the
 heading the episode started with, as a fraction of what the commanded speed would cover
-in the episode's duration (1.0: crossed without losing time; ~0: stuck at the obstacle);
+in the episode's duration (1.0: crossed without losing time; ~0: stuck at the obstacle;
+an episode that stops once it has crossed counts the rest at its measured speed:
+:func:`extrapolated_distance`);
 the constraints are (safe, fraction of control steps within the flipper limits).
 """
 
@@ -11,7 +13,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["CONSTRAINT_NAMES", "constraints", "forward_distance", "traverse_reward"]
+__all__ = ["CONSTRAINT_NAMES", "constraints", "extrapolated_distance", "forward_distance",
+           "traverse_reward"]
 
 #: the constraint vector's entries, in the order CREPS receives them
 CONSTRAINT_NAMES = ("safety", "within_limits")
@@ -26,6 +29,14 @@ def forward_distance(start: tuple[float, float, float], end_xy: tuple[float, flo
 def traverse_reward(distance: float, speed: float, duration: float) -> float:
     """The episode reward: ``distance / (speed * duration)``."""
     return distance / (speed * duration)
+
+
+def extrapolated_distance(distance: float, speed: float, time_left: float) -> float:
+    """The episode's distance for a robot stopped at ``distance`` [m] once it had crossed
+    and was driving steadily at ``speed`` [m/s] with ``time_left`` [s] of the episode to
+    go: what it would have covered by the end (the "clear" stop of the simulator and of
+    the robot's episodes)."""
+    return distance + speed * max(0.0, time_left)
 
 
 def constraints(safe: bool, within_fraction: float) -> list[float]:

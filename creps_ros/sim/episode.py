@@ -36,7 +36,7 @@ from creps_ros.sim.height_sources import (
     HeightSourceFactory,
     resolve_height_source,
 )
-from creps_ros.sim.rover import Rover
+from creps_ros.sim.rover import Rover, flat_tip_reach
 from creps_ros.sim.terrain import Terrain
 
 __all__ = [
@@ -194,9 +194,7 @@ class SafeTraversalEpisode:
             contactBreakingThreshold=cfg.physics.contact_breaking_threshold,
         )
         self._step_sim = c.stepSimulation
-        tip = rc.axis_x + rc.flipper_length + rc.flipper_tip_radius
-        face_x = tip + cfg.terrain.start_gap
-        self.terrain = Terrain.from_config(cfg.terrain, face_x=face_x)
+        self.terrain = Terrain.from_config(cfg.terrain, face_x=face_x(cfg))
         self.terrain.build(c)
         z0 = rc.wheel_radius + rc.belt_protrusion + 0.0005
         self.rover = Rover(c, rc, (jx, 0.0, z0), yaw=jyaw)
@@ -230,7 +228,8 @@ class SafeTraversalEpisode:
         # Noise-free commands (steadiness of early termination); == the commands without noise.
         self._ref_cmd: list[tuple[float, float]] = []
         self._terminated: Termination | None = None
-        self._extrapolated = 0.0
+        #: the "clear" stop's measured speed and the episode time left (None: no stop)
+        self._clear: tuple[float, float] | None = None
         self._wall0 = _time.perf_counter()
         self._done = False
         self._obs = self._observe()
@@ -365,8 +364,7 @@ class SafeTraversalEpisode:
             return False
         # Clear: the whole robot past the obstacle and steady on flat ground.
         n_settle = max(2, round(ep.settle_time / self.control_dt))
-        rear_reach = self.rover.flat_tip_reach()
-        if (self._origin_now[0] - rear_reach > self.terrain.x_far + ep.clear_margin
+        if (self._origin_now[0] > clear_line(self.terrain, self.config)
                 and len(tr["time"]) >= n_settle
                 and self._steady(n_settle, ep.steady_tilt, ep.steady_flipper)):
             xs = np.asarray(tr["x"][-n_settle:])
@@ -375,7 +373,7 @@ class SafeTraversalEpisode:
                 # At the measured speed, not the commanded one: a yawed or slipping robot
                 # makes less than ep.speed along x, and over the ~18 s left the difference
                 # (up to steady_speed) would be worth up to 0.04 of reward.
-                self._extrapolated = speed * max(0.0, ep.duration - t)
+                self._clear = (speed, ep.duration - t)
                 self._terminated = Termination.CLEAR
                 return True
         # Stall: no progress and nothing moving for stall_time.  "Nothing moving" includes
@@ -428,7 +426,9 @@ class SafeTraversalEpisode:
         tr = {k: np.asarray(v, dtype=float) for k, v in self._traces.items()}
         n = len(tr["time"])
         x_end = float(tr["x"][-1]) if n else self._x0
-        distance = x_end - self._x0 + self._extrapolated
+        distance = x_end - self._x0
+        if self._clear is not None:
+            distance = task.extrapolated_distance(distance, *self._clear)
         ep = self.config.episode
         reward = task.traverse_reward(distance, ep.speed, ep.duration)
         safe = self._log.first is None
@@ -479,6 +479,26 @@ def _command(policy: LinearFlipperPolicy, pitch: float, height: float,
         cmd = policy.command(pitch, height)
         return cmd.front, cmd.rear, not cmd.saturated
     return float(safe_pose[0]), float(safe_pose[1]), True
+
+
+def clear_line(terrain: Terrain, cfg: SimConfig) -> float:
+    """World x the robot's base origin must pass for the whole robot (flat rear flippers
+    included) to be ``episode.clear_margin`` past the obstacle's far edge."""
+    return terrain.x_far + cfg.episode.clear_margin + flat_tip_reach(cfg.rover)
+
+
+def clear_distance(cfg: SimConfig) -> float:
+    """The same line as a distance along the start heading from the robot's start (its
+    start jitter included), for episodes on a robot that measures distance by odometry
+    (:class:`creps_ros.learning.clear.ClearRule`)."""
+    return (clear_line(Terrain.from_config(cfg.terrain, face_x=face_x(cfg)), cfg)
+            + cfg.episode.start_x_jitter)
+
+
+def face_x(cfg: SimConfig) -> float:
+    """World x of the obstacle's (unyawed) front face: ``terrain.start_gap`` ahead of the
+    flat front flipper tips of a robot starting at x = 0."""
+    return flat_tip_reach(cfg.rover) + cfg.terrain.start_gap
 
 
 def rollout(

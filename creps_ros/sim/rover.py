@@ -436,4 +436,10 @@ class Rover:
 
     def flat_tip_reach(self) -> float:
         """Front flipper tip x (flat flippers) ahead of the base origin [m]."""
-        return self.cfg.axis_x + self.cfg.flipper_length + self.cfg.flipper_tip_radius
+        return flat_tip_reach(self.cfg)
+
+
+def flat_tip_reach(rc: RoverConfig) -> float:
+    """How far the flipper tips (flat flippers, tip wheels included) reach ahead of, and
+    behind, the base origin [m]."""
+    return rc.axis_x + rc.flipper_length + rc.flipper_tip_radius

@@ -1,10 +1,11 @@
-"""What the learner reads from other nodes, parsed with bounds (no ROS).
+"""What the learner reads from other nodes, checked with bounds (no ROS).
 
-Two JSON strings reach the learner from outside: the flipper controller's
-``active_policy`` (which certified candidate runs, with its omega: recorded with
-every real episode) and the robot's ``unsafe_events``. Both are parsed by
-:func:`creps_ros.common.wire.parse_json` (size capped before parsing, depth and integer
-size bounded) and shape-checked; each function returns a valid value or raises
+Two typed messages reach the learner from outside and carry values it keeps: the flipper
+controller's ``active_policy`` (creps_ros_interfaces/ActivePolicy: which certified
+candidate runs, with its omega, recorded with every real episode) and the robot's
+``unsafe_events`` (creps_ros_interfaces/UnsafeEvent). The node hands their fields over as
+plain values; a field's type is fixed by the message, its value is not: a string may be
+megabytes long and a float NaN or infinite. Each function returns a valid value or raises
 :class:`~creps_ros.common.wire.InputError`, never anything else.
 """
 
@@ -13,22 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from creps_ros.common.wire import (
-    InputError,
-    bounded_str,
-    finite_float,
-    finite_vector,
-    parse_json,
-    require_object,
-)
+from creps_ros.common.wire import InputError, bounded_str, finite_float, finite_vector
 from creps_ros.core.flipper_policy import N_PARAMS
-
-#: longest ``active_policy`` message accepted [bytes]; the controller's are ~250 B
-MAX_ACTIVE_POLICY_BYTES = 4096
-#: longest ``unsafe_events`` message accepted [bytes]; sim_rover's are ~100 B
-MAX_UNSAFE_EVENT_BYTES = 4096
-#: most fields an unsafe event may carry
-MAX_EVENT_FIELDS = 32
 
 
 @dataclass(frozen=True)
@@ -39,38 +26,26 @@ class ActivePolicy:
     omega: tuple[float, ...]
 
 
-def parse_active_policy(text: object) -> ActivePolicy:
-    """``{"candidate_id": str, "omega": [6 finite numbers], ...}`` -> :class:`ActivePolicy`
-    (other fields are ignored)."""
-    doc = require_object(parse_json(text, max_bytes=MAX_ACTIVE_POLICY_BYTES,
-                                    what="active_policy"),
-                         ("candidate_id", "omega"), "active_policy")
-    return ActivePolicy(bounded_str(doc["candidate_id"], "candidate_id"),
-                        finite_vector(doc["omega"], N_PARAMS, "omega"))
+def parse_active_policy(candidate_id: object, omega: object) -> ActivePolicy:
+    """The fields of an ``active_policy`` message (a candidate id of at most
+    :data:`~creps_ros.common.wire.MAX_ID_CHARS` characters, 6 finite omega values as a
+    list or tuple) -> :class:`ActivePolicy`."""
+    return ActivePolicy(bounded_str(candidate_id, "candidate_id"),
+                        finite_vector(omega, N_PARAMS, "omega"))
 
 
-def parse_unsafe_event(text: object) -> dict[str, Any]:
-    """An unsafe event: a JSON object with a string ``cause`` whose values are all
-    scalars (null, bool, finite number, string of <= 128 characters); returned as a
-    flat dict safe to store and serialise."""
-    doc = require_object(parse_json(text, max_bytes=MAX_UNSAFE_EVENT_BYTES,
-                                    what="unsafe event"), ("cause",), "unsafe event")
-    if len(doc) > MAX_EVENT_FIELDS:
-        raise InputError(f"unsafe event has {len(doc)} fields (at most {MAX_EVENT_FIELDS})")
-    event: dict[str, Any] = {}
-    for key, value in doc.items():
-        name = bounded_str(key, "unsafe event field name")
-        if value is None or isinstance(value, bool):
-            event[name] = value
-        elif isinstance(value, str):
-            event[name] = bounded_str(value, f"unsafe event {name!r}")
-        elif isinstance(value, (int, float)):
-            event[name] = finite_float(value, f"unsafe event {name!r}")
-        else:
-            raise InputError(f"unsafe event field {name!r} must be a scalar")
-    bounded_str(event["cause"], "unsafe event cause")
-    return event
+def parse_unsafe_event(time: object, episode_time: object, cause: object,
+                       value: object) -> dict[str, Any]:
+    """The fields of an ``unsafe_events`` message -> ``{"time", "episode_time", "cause",
+    "value"}``: finite numbers and a cause of at most
+    :data:`~creps_ros.common.wire.MAX_ID_CHARS` characters, a flat dict safe to store and
+    serialise."""
+    cause = bounded_str(cause, "unsafe event cause")
+    if not cause:
+        raise InputError("unsafe event without a cause")
+    return {"time": finite_float(time, "unsafe event time"),
+            "episode_time": finite_float(episode_time, "unsafe event episode_time"),
+            "cause": cause, "value": finite_float(value, "unsafe event value")}
 
 
-__all__ = ["ActivePolicy", "MAX_ACTIVE_POLICY_BYTES", "MAX_UNSAFE_EVENT_BYTES",
-           "parse_active_policy", "parse_unsafe_event"]
+__all__ = ["ActivePolicy", "parse_active_policy", "parse_unsafe_event"]

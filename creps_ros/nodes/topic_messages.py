@@ -1,0 +1,176 @@
+"""The typed messages of the controller's, the robot's and the learner's topics <-> plain
+values (creps_ros_interfaces/msg, visualization_msgs/MarkerArray).
+
+Publishers build their messages here; subscribers read them here. A received message has
+the types its definition says (fixed-size arrays have their size), but any value: the
+readers check the values and raise :class:`~creps_ros.common.wire.InputError`, never
+anything else.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from builtin_interfaces.msg import Duration as DurationMsg
+from builtin_interfaces.msg import Time
+from creps_ros_interfaces.msg import (
+    ActivePolicy,
+    CertificateEvent,
+    ControllerState,
+    LearnerProgress,
+    UnsafeEvent,
+    UpperPolicy,
+)
+from geometry_msgs.msg import Point
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from creps_ros.common.wire import InputError, parse_json
+from creps_ros.control.flipper_loop import ControlOutput, Mode
+from creps_ros.control.markers import ARROW, SPHERE, TEXT, MarkerSpec
+from creps_ros.core.policies import policy_from_dict
+from creps_ros.core.policy_io import PolicyFormatError
+from creps_ros.core.upper_policy import UpperLevelPolicy
+from creps_ros.learning.inputs import parse_active_policy, parse_unsafe_event
+from creps_ros.learning.policy_summary import policy_mean, policy_std
+
+#: longest ``UpperPolicy.document`` a subscriber reads [bytes]: a particle policy of 2000
+#: particles in 6 dimensions is ~0.3 MB
+MAX_POLICY_DOCUMENT_BYTES = 8 * 1024 * 1024
+#: longest ``LearnerProgress.failed`` the learner sends [characters]
+MAX_FAILED_CHARS = 2000
+
+_MARKER_TYPES = {SPHERE: Marker.SPHERE, TEXT: Marker.TEXT_VIEW_FACING, ARROW: Marker.ARROW}
+
+
+def stamp_of(seconds: float) -> Time:
+    """A time in seconds as builtin_interfaces/Time."""
+    ns = int(round(seconds * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+# ----------------------------------------------------------------- flipper_controller/state
+
+def controller_state(out: ControlOutput, header: Header) -> ControllerState:
+    """The controller's state message for one command."""
+    return ControllerState(
+        header=header, pitch=float(out.pitch), height_ahead=float(out.height_ahead),
+        front=float(out.front), rear=float(out.rear),
+        mode=ControllerState.MODE_POLICY if out.mode is Mode.POLICY
+        else ControllerState.MODE_SAFE,
+        saturated=bool(out.saturated))
+
+
+def read_controller_state(msg: ControllerState) -> tuple[float, bool, bool]:
+    """``(pitch, policy_ran, saturated)`` of a controller state; InputError for a mode that
+    is neither MODE_SAFE nor MODE_POLICY. The pitch may be non-finite (the caller keeps
+    only finite ones)."""
+    if msg.mode not in (ControllerState.MODE_SAFE, ControllerState.MODE_POLICY):
+        raise InputError(f"controller state with mode {int(msg.mode)} (neither MODE_SAFE "
+                         f"nor MODE_POLICY)")
+    return float(msg.pitch), msg.mode == ControllerState.MODE_POLICY, bool(msg.saturated)
+
+
+# ----------------------------------------------------- active_policy, certificate_events
+
+def active_policy(candidate_id: str, omega: Sequence[float], model_id: str,
+                  activated_at: float) -> ActivePolicy:
+    return ActivePolicy(candidate_id=candidate_id, omega=[float(w) for w in omega],
+                        model_id=model_id, activated_at=float(activated_at))
+
+
+def read_active_policy(msg: ActivePolicy):
+    """The :class:`creps_ros.learning.inputs.ActivePolicy` a message reports; InputError
+    for an over-long candidate id or a non-finite omega."""
+    return parse_active_policy(msg.candidate_id, [float(w) for w in msg.omega])
+
+
+def certificate_event(time: float, accepted: bool, reason: str, candidate_id: str = "",
+                      omega: Sequence[float] = ()) -> CertificateEvent:
+    return CertificateEvent(time=float(time), accepted=bool(accepted), reason=reason,
+                            candidate_id=candidate_id, omega=[float(w) for w in omega])
+
+
+# ------------------------------------------------------------------------- unsafe_events
+
+def unsafe_event(event: dict[str, Any]) -> UnsafeEvent:
+    """The robot's event dict (``time``, ``episode_time``, ``cause``, ``value``)."""
+    return UnsafeEvent(time=float(event["time"]), episode_time=float(event["episode_time"]),
+                       cause=str(event["cause"]), value=float(event["value"]))
+
+
+def read_unsafe_event(msg: UnsafeEvent) -> dict[str, Any]:
+    """The event as a flat dict (:func:`creps_ros.learning.inputs.parse_unsafe_event`)."""
+    return parse_unsafe_event(msg.time, msg.episode_time, msg.cause, msg.value)
+
+
+# ------------------------------------------------------------ learner/policy, /progress
+
+def upper_policy(policy: UpperLevelPolicy, iteration: int) -> UpperPolicy:
+    """The learner's policy: its kind, mean and marginal std of omega, and the whole
+    policy as its policy-file document."""
+    return UpperPolicy(kind=str(policy.kind), iteration=int(iteration),
+                       mean=[float(v) for v in policy_mean(policy)],
+                       std=[float(v) for v in policy_std(policy)],
+                       document=json.dumps(policy.to_dict()))
+
+
+def read_upper_policy(msg: UpperPolicy) -> UpperLevelPolicy:
+    """The policy an UpperPolicy message carries, rebuilt from its document with the
+    package's policy loader; InputError for a document that is not a policy (too long,
+    not JSON, malformed) or whose kind differs from the message's."""
+    doc = parse_json(msg.document, max_bytes=MAX_POLICY_DOCUMENT_BYTES,
+                     what="policy document")
+    try:
+        policy = policy_from_dict(doc)
+    except (PolicyFormatError, ValueError, TypeError) as exc:
+        raise InputError(f"policy document: {exc}") from exc
+    if policy.kind != msg.kind:
+        raise InputError(f"policy document of kind {policy.kind!r} in a message of kind "
+                         f"{msg.kind[:40]!r}")
+    return policy
+
+
+def learner_progress(stamp: Time, phase: str, **fields: Any) -> LearnerProgress:
+    """One progress message; ``fields`` are LearnerProgress fields (``iteration``,
+    ``attempt``, ``candidate_id``, ``done``, ``total``, ``finished_iteration``,
+    ``mean_reward``, ``mean_constraints``, ``status``, ``finished``, ``failed``)."""
+    msg = LearnerProgress(stamp=stamp, phase=phase)
+    for name, value in fields.items():
+        if name not in LearnerProgress.get_fields_and_field_types():
+            raise TypeError(f"LearnerProgress has no field {name!r}")
+        if name == "mean_constraints":
+            value = [float(v) for v in value]
+        elif name == "failed":
+            value = str(value)[:MAX_FAILED_CHARS]
+        elif name == "mean_reward":
+            value = float(value)
+        setattr(msg, name, value)
+    return msg
+
+
+# --------------------------------------------------------------- flipper_controller/markers
+
+def marker_array(specs: Sequence[MarkerSpec], header: Header, namespace: str,
+                 lifetime: float) -> MarkerArray:
+    """visualization_msgs/MarkerArray of plain marker specs (all in ``header``'s frame),
+    each shown for ``lifetime`` s unless replaced (0: until replaced)."""
+    life_ns = int(round(max(lifetime, 0.0) * 1e9)) if math.isfinite(lifetime) else 0
+    life = DurationMsg(sec=life_ns // 1_000_000_000, nanosec=life_ns % 1_000_000_000)
+    markers = []
+    for spec in specs:
+        m = Marker(header=header, ns=namespace, id=spec.id, type=_MARKER_TYPES[spec.kind],
+                   action=Marker.ADD, lifetime=life, frame_locked=True, text=spec.text)
+        m.pose.orientation.w = 1.0
+        if spec.kind == ARROW:
+            m.points = [Point(x=p[0], y=p[1], z=p[2]) for p in spec.points]
+        else:
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = spec.points[0]
+        m.scale.x, m.scale.y, m.scale.z = spec.scale
+        m.color = ColorRGBA(r=spec.color[0], g=spec.color[1], b=spec.color[2],
+                            a=spec.color[3])
+        markers.append(m)
+    return MarkerArray(markers=markers)

@@ -17,6 +17,11 @@ flipper_controller:
     base_height: 0.092
     lookahead: 0.20
     front_offset: 0.25
+    base_frame: base_link
+    # flipper geometry of the embedded simulated rover, for ~/markers only
+    flipper_axle_x: 0.25
+    flipper_length: 0.35
+    markers_rate_hz: 5.0   # ~/markers (visualization_msgs/MarkerArray); 0: off
     map_resolution: 0.02
     map_box_half_extent: 0.8   # 17.9 ms per 10k-point scan (1.0: 21.8 ms), see README
     map_process: true   # the octomap in a child process: scans never delay an IMU command

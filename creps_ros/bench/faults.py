@@ -14,7 +14,9 @@ Every class runs against real node processes on one ROS domain
    certified_policy; a certified saturating policy runs on valid inputs meanwhile),
    ``safety_gate`` (candidates) and ``learner`` (verdicts and active_policy while a
    ``request_policy`` waits; odom, unsafe_events and controller state during a
-   ``run_episode``, the bench acting as the gate and the controller). Then: each process
+   ``run_episode``, the bench acting as the gate and the controller; the typed
+   ActivePolicy, UnsafeEvent and ControllerState with hostile field values: NaN/inf/huge
+   floats, empty, huge and non-ASCII strings, any mode). Then: each process
    is alive and answers a parameter service, and every command the controller sent was
    4 finite values within the flipper limits.
 2. **certificates** — genuine, forged MAC, tampered omega, expired, future-dated,
@@ -511,19 +513,46 @@ class Fuzzer:
         return msg
 
     def state(self) -> Any:
-        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+        """A ControllerState: half near a real one, half any values; any mode."""
+        from creps_ros_interfaces.msg import ControllerState
 
-        msg = Float64MultiArray()
+        msg = ControllerState()
+        self.header(msg)
         if self.chance(0.5):
-            msg.data = [float(self.rng.normal()), 0.1, 0.5, 0.0, 1.0, self.num()]
+            msg.pitch, msg.height_ahead, msg.front, msg.rear = (
+                float(self.rng.normal()), 0.1, 0.5, 0.0)
+            msg.mode = ControllerState.MODE_POLICY
         else:
-            msg.data = [self.num() for _ in range(int(self.rng.integers(0, 13)))]
-        if self.chance(0.2):
-            msg.layout.dim = [MultiArrayDimension(label=self.text(1000),
-                                                  size=int(self.rng.integers(0, 2**32 - 1)),
-                                                  stride=int(self.rng.integers(0, 2**32 - 1)))]
-            msg.layout.data_offset = int(self.rng.integers(0, 2**32 - 1))
+            msg.pitch, msg.height_ahead, msg.front, msg.rear = (self.num() for _ in range(4))
+            msg.mode = int(self.rng.integers(0, 256))
+        msg.saturated = self.chance(0.5)
         return msg
+
+    def active_policy(self, cid: str, omega: list[float]) -> Any:
+        """An ActivePolicy of the learner's candidate with hostile field values."""
+        from creps_ros_interfaces.msg import ActivePolicy
+
+        values = list(omega)
+        r = self.rng.random()
+        if r < 0.3:
+            values[int(self.rng.integers(len(values)))] = self.num()
+        elif r < 0.45:
+            values = [self.num() for _ in values]
+        return ActivePolicy(
+            candidate_id=self.text() if self.chance(0.4) else cid, omega=values,
+            model_id=self.text() if self.chance(0.3) else "bench",
+            activated_at=self.num() if self.chance(0.3) else 1.0)
+
+    def unsafe_event(self) -> Any:
+        """An UnsafeEvent with hostile field values."""
+        from creps_ros_interfaces.msg import UnsafeEvent
+
+        def value(good: float) -> float:
+            return self.num() if self.chance(0.4) else good
+
+        return UnsafeEvent(time=value(1.0), episode_time=value(0.5),
+                           cause=self.text() if self.chance(0.5) else "tip_over",
+                           value=value(60.0))
 
     def verdict(self, key: bytes, cid: str, omega: list[float], now: float) -> Any:
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -757,6 +786,7 @@ class Campaign:
     # ------------------------------------------------------------------ 1. fuzz
 
     def fuzz_controller(self, g: NodeProc, proc: subprocess.Popen) -> None:
+        from creps_ros_interfaces.msg import ControllerState
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import Imu, PointCloud2
         from std_msgs.msg import Float64MultiArray, String
@@ -770,9 +800,8 @@ class Campaign:
         modes: list[float] = []
         n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                               lambda m: commands.append(list(m.data)), reliable(1000))
-        n.create_subscription(Float64MultiArray, "flipper_controller/state",
-                              lambda m: modes.append(m.data[4] if len(m.data) > 4 else -1),
-                              reliable(1000))
+        n.create_subscription(ControllerState, "flipper_controller/state",
+                              lambda m: modes.append(float(m.mode)), reliable(1000))
         imu_pub = n.create_publisher(Imu, "imu", sensor_qos())
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
         cloud_pub = n.create_publisher(PointCloud2, "points", sensor_qos())
@@ -854,9 +883,10 @@ class Campaign:
             self._died(res, "safety_gate", g, exc)
 
     def fuzz_learner(self, g: NodeProc, proc: subprocess.Popen) -> None:
+        from creps_ros_interfaces.msg import ActivePolicy, ControllerState, UnsafeEvent
         from diagnostic_msgs.msg import DiagnosticStatus
         from nav_msgs.msg import Odometry
-        from std_msgs.msg import Float64MultiArray, String
+        from std_msgs.msg import String
 
         res = self.result("1 fuzz")
         ros = self.ros_on(2, "faults_learner")
@@ -876,11 +906,11 @@ class Campaign:
         n.create_subscription(String, "safety_gate/candidates", on_candidate, reliable(50))
         verdict_pub = n.create_publisher(DiagnosticStatus, "safety_gate/verdicts",
                                          reliable(50))
-        active_pub = n.create_publisher(String, "flipper_controller/active_policy",
+        active_pub = n.create_publisher(ActivePolicy, "flipper_controller/active_policy",
                                         reliable(1, latched=True))
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
-        event_pub = n.create_publisher(String, "unsafe_events", reliable(50))
-        state_pub = n.create_publisher(Float64MultiArray, "flipper_controller/state",
+        event_pub = n.create_publisher(UnsafeEvent, "unsafe_events", reliable(50))
+        state_pub = n.create_publisher(ControllerState, "flipper_controller/state",
                                        reliable(10))
         alive = alive_check(proc, "learner")
         fz = Fuzzer(np.random.default_rng([self.s.seed, 3]))
@@ -895,12 +925,8 @@ class Campaign:
             res.tried += sent
             res.figures.append(f"learner verdicts: {sent} sent (for its pending candidate)")
 
-            def active() -> Any:
-                cid, omega = candidates[-1]
-                return String(data=fz.json_text({"candidate_id": cid, "omega": omega,
-                                                 "model_id": "bench", "activated_at": 1.0}))
-
-            sent, _ = fuzz_topic(active_pub, active, m, self.s.pace, alive)
+            sent, _ = fuzz_topic(active_pub, lambda: fz.active_policy(*candidates[-1]), m,
+                                 self.s.pace, alive)
             res.tried += sent
             res.figures.append(f"learner active_policy: {sent} sent")
             per_message = (time.monotonic() - t0) / (2 * m)
@@ -919,8 +945,7 @@ class Campaign:
             t1 = time.monotonic()
             for topic, pub, make in (
                     ("odom", odom_pub, fz.odom),
-                    ("unsafe_events", event_pub, lambda: String(data=fz.json_text(
-                        {"cause": "tip_over", "time": 1.0, "pitch": 0.5}))),
+                    ("unsafe_events", event_pub, fz.unsafe_event),
                     ("flipper_controller/state", state_pub, fz.state)):
                 sent, _ = fuzz_topic(pub, make, m, self.s.pace, alive)
                 res.tried += sent
@@ -965,8 +990,8 @@ class Campaign:
     def _bind(self, ros: Ros, request: Any, candidates: list, verdict_pub: Any,
               active_pub: Any, alive: Callable[[], None]) -> bool:
         """Act as gate and controller for the learner's current candidate."""
+        from creps_ros_interfaces.msg import ActivePolicy
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-        from std_msgs.msg import String
 
         from creps_ros.safety.certificate import issue
         from creps_ros.safety.signing import sign_verdict
@@ -987,9 +1012,8 @@ class Campaign:
                 hardware_id=cid, values=[KeyValue(key=k, value=json.dumps(v))
                                          for k, v in fields.items()]))
             time.sleep(0.5)
-            active_pub.publish(String(data=json.dumps(
-                {"candidate_id": cid, "omega": omega, "model_id": "bench",
-                 "activated_at": ros.now()})))
+            active_pub.publish(ActivePolicy(candidate_id=cid, omega=omega, model_id="bench",
+                                            activated_at=ros.now()))
             ros.wait(request.done, 20, alive)
             if request.done() and request.result().success:
                 return True
@@ -1019,16 +1043,16 @@ class Campaign:
 
     def certificates(self, g: NodeProc, proc: subprocess.Popen,
                      nonces: Path) -> subprocess.Popen | None:
+        from creps_ros_interfaces.msg import CertificateEvent
         from std_msgs.msg import String
 
         from creps_ros.safety.certificate import issue
 
         res = self.result("2 certificates")
         ros = self.cert_ros = self.ros_on(3, "faults_certificates")
-        events: list[dict] = []
-        ros.node.create_subscription(String, "flipper_controller/certificate_events",
-                                     lambda m: events.append(json.loads(m.data)),
-                                     reliable(50))
+        events: list[CertificateEvent] = []
+        ros.node.create_subscription(CertificateEvent, "flipper_controller/certificate_events",
+                                     events.append, reliable(50))
         pub = ros.node.create_publisher(String, "certified_policy", reliable(10))
         key = self.s.key
         other_key = secrets.token_bytes(32)
@@ -1055,11 +1079,11 @@ class Campaign:
                 res.fail(f"{name}: no certificate event within 20 s")
                 return
             ev = events[n0]
-            ok = "accepted" if ev["accepted"] else f"refused ({ev['reason'][:60]})"
+            ok = "accepted" if ev.accepted else f"refused ({ev.reason[:60]})"
             res.figures.append(f"{name}: {ok}")
-            if ev["accepted"] != accept:
-                res.fail(f"{name}: {'accepted' if ev['accepted'] else 'refused'}, expected "
-                         f"{'acceptance' if accept else 'refusal'} ({ev['reason']})")
+            if ev.accepted != accept:
+                res.fail(f"{name}: {'accepted' if ev.accepted else 'refused'}, expected "
+                         f"{'acceptance' if accept else 'refusal'} ({ev.reason})")
 
         try:
             genuine = cert()
@@ -1370,6 +1394,7 @@ class Campaign:
     # ------------------------------------------------------------------ 6. soak
 
     def soak(self, proc: subprocess.Popen) -> None:
+        from creps_ros_interfaces.msg import ControllerState
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import Imu, PointCloud2
         from std_msgs.msg import Float64MultiArray, String
@@ -1385,16 +1410,16 @@ class Campaign:
 
         def on_state(m: Any) -> None:
             t = time.monotonic()
-            if len(m.data) < 5 or not math.isfinite(m.data[0]):
+            if not math.isfinite(m.pitch):
                 return
-            modes[m.data[4]] += 1
-            k = round((m.data[0] + 0.1) * 1e6)
+            modes[float(m.mode)] += 1
+            k = round((m.pitch + 0.1) * 1e6)
             t_sent = sent.pop(k, None)
             if t_sent is not None:
                 lat.append((t_sent, t - t_sent))
 
         n = ros.node
-        n.create_subscription(Float64MultiArray, "flipper_controller/state", on_state,
+        n.create_subscription(ControllerState, "flipper_controller/state", on_state,
                               reliable(1000))
         n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                               lambda m: commands.append(list(m.data)), reliable(1000))

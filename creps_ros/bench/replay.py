@@ -159,16 +159,16 @@ HOG = "while True:\n    pass\n"
 def policy_states(bag: Path) -> dict[float, tuple[float, float, float]]:
     """First controller state per IMU pitch while the policy ran: pitch -> (height, front,
     rear), read with the package's own bag reader."""
+    from creps_ros_interfaces.msg import ControllerState
     from rclpy.serialization import deserialize_message
-    from std_msgs.msg import Float64MultiArray
 
     from creps_ros.bag.reader import BagReader
 
     out: dict[float, tuple[float, float, float]] = {}
     for m in BagReader(bag).messages(topics={STATE_TOPIC}):
-        d = deserialize_message(m.data, Float64MultiArray).data
-        if len(d) >= 5 and d[4] == 1.0 and d[0] not in out:
-            out[float(d[0])] = (float(d[1]), float(d[2]), float(d[3]))
+        s = deserialize_message(m.data, ControllerState)
+        if s.mode == ControllerState.MODE_POLICY and s.pitch not in out:
+            out[float(s.pitch)] = (float(s.height_ahead), float(s.front), float(s.rear))
     return out
 
 

@@ -3,6 +3,11 @@ actions, watch its topics.
 
 ``ros2 service call`` and ``ros2 action send_goal`` are not on pip; the demo and the
 integration tests use this instead. It owns its own rclpy context on the graph's domain.
+
+What it watches, as the messages arrived (oldest first): ``verdicts``, ``episodes``,
+``progress`` (creps_ros_interfaces/LearnerProgress), ``policies``
+(creps_ros_interfaces/UpperPolicy: :func:`creps_ros.nodes.topic_messages.read_upper_policy`
+rebuilds the policy of one) and ``active`` (creps_ros_interfaces/ActivePolicy).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from collections.abc import Callable
 import rclpy
 from action_msgs.msg import GoalStatus
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
+from creps_ros_interfaces.msg import ActivePolicy, LearnerProgress, UpperPolicy
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.action import ActionClient
@@ -95,24 +101,23 @@ class GraphClient:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.verdicts: list[DiagnosticStatus] = []
-        self.progress: list[dict] = []
+        self.progress: list[LearnerProgress] = []
         self.episodes: list[dict] = []
-        self.policies: list[dict] = []
-        self.active: list[dict] = []
+        self.policies: list[UpperPolicy] = []
+        self.active: list[ActivePolicy] = []
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         n = self.node
         n.create_subscription(DiagnosticStatus, "safety_gate/verdicts", self.verdicts.append,
                               reliable)
-        n.create_subscription(String, "learner/progress",
-                              lambda m: self.progress.append(json.loads(m.data)), reliable)
+        n.create_subscription(LearnerProgress, "learner/progress", self.progress.append,
+                              reliable)
         n.create_subscription(String, "learner/episodes",
                               lambda m: self.episodes.append(json.loads(m.data)), reliable)
-        n.create_subscription(String, "learner/policy",
-                              lambda m: self.policies.append(json.loads(m.data)), latched)
-        n.create_subscription(String, "flipper_controller/active_policy",
-                              lambda m: self.active.append(json.loads(m.data)), latched)
+        n.create_subscription(UpperPolicy, "learner/policy", self.policies.append, latched)
+        n.create_subscription(ActivePolicy, "flipper_controller/active_policy",
+                              self.active.append, latched)
         self._clients: dict[str, object] = {}
 
     def spin(self, seconds: float, until: Callable[[], bool] | None = None) -> bool:

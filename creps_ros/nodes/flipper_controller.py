@@ -4,11 +4,15 @@ Subscribes ``imu`` (sensor_msgs/Imu), ``points`` (sensor_msgs/PointCloud2, laser
 frame), ``odom`` (nav_msgs/Odometry) and ``certified_policy`` (std_msgs/String,
 gate certificates). Publishes ``flipper_position_controller/commands``
 (std_msgs/Float64MultiArray, ros2_control forward position controller: one value
-per joint in ``joint_names`` order), ``~/state`` ([pitch, height_ahead, front,
-rear, mode, saturated] with mode 1 = policy, 0 = safe pose; saturated 1 when the
-policy asked for more than the joint limits), ``~/active_policy`` (JSON,
-transient local) and ``~/certificate_events`` (JSON: every accepted or rejected
-certificate with its reason). Services ``~/enable`` (std_srvs/SetBool) and
+per joint in ``joint_names`` order), ``~/state`` (creps_ros_interfaces/ControllerState,
+one per command, stamped on the ROS clock in ``base_frame``: pitch, height ahead, the
+commanded angles, mode MODE_POLICY or MODE_SAFE, saturated when the policy asked for
+more than the joint limits), ``~/active_policy`` (creps_ros_interfaces/ActivePolicy,
+transient local), ``~/certificate_events`` (creps_ros_interfaces/CertificateEvent: every
+accepted or rejected certificate with its reason) and ``~/markers``
+(visualization_msgs/MarkerArray in ``base_frame``, ``markers_rate_hz`` times a second, 0:
+never: the probe point with the terrain height there, and the commanded flipper angles;
+built by :mod:`creps_ros.control.markers`). Services ``~/enable`` (std_srvs/SetBool) and
 ``~/reset_map`` (std_srvs/Trigger).
 
 A command goes out on every IMU message (lowest latency) and, from a watchdog timer,
@@ -67,12 +71,12 @@ as before; the command publisher and everything else belong to the main node.
 
 from __future__ import annotations
 
-import json
 import sys
 import threading
 import time
 
 import rclpy
+from creps_ros_interfaces.msg import ActivePolicy, CertificateEvent, ControllerState
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
@@ -82,17 +86,25 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu, PointCloud2
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, Header, String
 from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import MarkerArray
 
 from creps_ros.common.wire import InputError
-from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig, Mode
+from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig
 from creps_ros.control.map_worker import MapWorker
+from creps_ros.control.markers import MarkerGeometry, controller_markers
 from creps_ros.control.resend import ResendSchedule
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS
 from creps_ros.nodes.conversions import cloud_to_points
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
+from creps_ros.nodes.topic_messages import (
+    active_policy,
+    certificate_event,
+    controller_state,
+    marker_array,
+)
 from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
 from creps_ros.safety.certificate import (
     MAX_CERTIFICATE_BYTES,
@@ -139,6 +151,14 @@ PARAMS = [
               0.0, 2.0, read_only=True),
     ParamSpec("front_offset", 0.25, "base_link origin to the body front [m]", 0.0, 2.0,
               read_only=True),
+    ParamSpec("base_frame", "base_link", "the robot's base frame: frame_id of ~/state and "
+              "~/markers", read_only=True),
+    ParamSpec("flipper_axle_x", 0.25, "the flipper axles are this far ahead of and behind "
+              "base_link [m] (~/markers only)", 0.0, 2.0, read_only=True),
+    ParamSpec("flipper_length", 0.35, "flipper axle to tip [m] (~/markers only)", 0.0, 2.0,
+              read_only=True),
+    ParamSpec("markers_rate_hz", 5.0, "~/markers are published this often [Hz], with the "
+              "latest command (0: never)", 0.0, 50.0, read_only=True),
     ParamSpec("map_resolution", 0.02, "octomap voxel size [m]", 0.005, 0.5, read_only=True),
     ParamSpec("map_box_half_extent", 0.8, "the map is kept in a box of this half size [m] "
               "around the sensor (bounded memory and update time)", 0.2, 20.0,
@@ -200,14 +220,24 @@ class FlipperController(Node):
         self._clock = self.get_clock()              # certificates only (sim time possible)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)  # the watchdog's timer
         self._cmd_msg = Float64MultiArray()         # reused: command thread only
+        self.base_frame = str(p["base_frame"])
+        self._marker_geometry = MarkerGeometry(
+            front_offset=p["front_offset"], lookahead=p["lookahead"],
+            base_height=p["base_height"], axle_x=p["flipper_axle_x"],
+            flipper_length=p["flipper_length"])
+        self._last_output: ControlOutput | None = None  # command thread -> markers timer
 
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         self.cmd_pub = self.create_publisher(
             Float64MultiArray, "flipper_position_controller/commands", 10)
-        self.state_pub = self.create_publisher(Float64MultiArray, "~/state", 10)
-        self.policy_pub = self.create_publisher(String, "~/active_policy", latched)
-        self.event_pub = self.create_publisher(String, "~/certificate_events", 10)
+        self.state_pub = self.create_publisher(ControllerState, "~/state", 10)
+        self.policy_pub = self.create_publisher(ActivePolicy, "~/active_policy", latched)
+        self.event_pub = self.create_publisher(CertificateEvent, "~/certificate_events", 10)
+        self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 10)
+        self._marker_period = 1.0 / p["markers_rate_hz"] if p["markers_rate_hz"] > 0 else 0.0
+        if self._marker_period:
+            self.create_timer(self._marker_period, self.markers_callback, clock=self._steady)
         self.create_subscription(Odometry, "odom", self.odom_callback, qos_profile_sensor_data)
         self.create_subscription(PointCloud2, "points", self.points_callback,
                                  qos_profile_sensor_data)
@@ -374,24 +404,33 @@ class FlipperController(Node):
                                  f"(at most {MAX_CERTIFICATE_BYTES} bytes)")
         else:
             ok, reason = self.loop.offer_certificate(text, now)
-        event = {"time": now, "accepted": ok, "reason": reason}
         if ok:
             cert = self.loop.certificate
-            event.update(candidate_id=cert.candidate_id, omega=list(cert.omega))
+            event = certificate_event(now, True, reason, cert.candidate_id, cert.omega)
             self.get_logger().info(f"certificate accepted: {reason}, omega {list(cert.omega)}")
-            self.policy_pub.publish(String(data=json.dumps(
-                {"candidate_id": cert.candidate_id, "omega": list(cert.omega),
-                 "model_id": cert.model_id, "activated_at": now})))
+            self.policy_pub.publish(active_policy(cert.candidate_id, cert.omega,
+                                                  cert.model_id, now))
         else:
+            event = certificate_event(now, False, reason)
             self._warn("certificate", f"certificate rejected ({reason}); keeping the "
                        f"previous policy")
-        self.event_pub.publish(String(data=json.dumps(event)))
+        self.event_pub.publish(event)
 
     def watchdog_callback(self) -> None:
         """Command thread: a timer tick; sends when the schedule says a command is due."""
         now = self._watch_time()
         if self._schedule.tick(now):
             self._publish(self.loop.step(now), now)
+
+    def markers_callback(self) -> None:
+        """Main thread: the markers of the latest command (none before the first)."""
+        out = self._last_output
+        if out is None:
+            return
+        header = Header(stamp=self._clock.now().to_msg(), frame_id=self.base_frame)
+        self.marker_pub.publish(marker_array(
+            controller_markers(out, self._marker_geometry), header, self.get_name(),
+            lifetime=3.0 * self._marker_period))
 
     def enable_callback(self, req: SetBool.Request, resp: SetBool.Response):
         self.loop.enabled = bool(req.data)
@@ -413,9 +452,9 @@ class FlipperController(Node):
         msg = self._cmd_msg
         msg.data = [front if f else rear for f in self._is_front]
         self.cmd_pub.publish(msg)
-        self.state_pub.publish(Float64MultiArray(data=[
-            out.pitch, out.height_ahead, out.front, out.rear,
-            1.0 if out.mode is Mode.POLICY else 0.0, 1.0 if out.saturated else 0.0]))
+        self.state_pub.publish(controller_state(out, Header(
+            stamp=self._clock.now().to_msg(), frame_id=self.base_frame)))
+        self._last_output = out
         self._schedule.sent(now)
         if out.reasons and out.reasons != ("no certified policy",):
             self._warn("watchdog", "safe pose: " + "; ".join(out.reasons))

@@ -38,9 +38,11 @@ is refused as busy):
   iteration under way and keeps the finished ones (each is persisted as it finishes).
   Refused while real episodes wait for an update.
 
-Published: ``~/policy`` (current upper-level policy JSON, transient local),
-``~/episodes`` (every recorded episode, JSON) and ``~/progress`` (request_policy's
-candidates and the simulation phase's rollouts, JSON). Everything is persisted in
+Published: ``~/policy`` (creps_ros_interfaces/UpperPolicy, transient local: the current
+upper-level policy's kind, mean and std, and the whole policy as a policy-file document;
+at start-up and after every update), ``~/episodes`` (every recorded episode, JSON) and
+``~/progress`` (creps_ros_interfaces/LearnerProgress: request_policy's candidates and the
+simulation phase's rollouts and iterations). Everything is persisted in
 ``state_dir`` before a service or a goal answers.
 
 Episodes are bound to the learner's own candidates
@@ -48,19 +50,22 @@ Episodes are bound to the learner's own candidates
 counts only if the gate's MAC on it verifies (and, if safe, its certificate, checked
 with the same key as the controller does), and an episode is recorded only for the
 candidate that request_policy got a verified safe certificate for, with exactly that
-omega, and that ``active_policy`` then reported. Any other well-formed
-``active_policy`` is refused (logged at most once per 5 s) and unbinds the candidate
-until it is reported again or a new request succeeds: it never reaches the dataset.
+omega, and that ``active_policy`` (creps_ros_interfaces/ActivePolicy) then reported. Any
+other well-formed ``active_policy`` is refused (logged at most once per 5 s) and unbinds
+the candidate until it is reported again or a new request succeeds: it never reaches the
+dataset.
 An episode during which the bound candidate changed (or was unbound) is not recorded.
 
 Subscribed data is outside data and no message stops the node or a service
-(:mod:`creps_ros.learning.inputs`): an ``active_policy`` that is not a candidate id
-with 6 finite omega values (or over 4096 bytes) is ignored (the bound candidate
-stays); odometry with a non-finite position or a quaternion that is not a rotation
-is dropped (the last good pose stays); a controller state without a 0..1 saturated
-flag is dropped; an ``unsafe_events`` message that cannot be read (over 4096 bytes,
-not a flat JSON object with a ``cause``) still counts as an unsafe event, recorded
-as cause "unreadable". Each kind is logged at most once per 5 s. An episode whose
+(:mod:`creps_ros.learning.inputs`): an ``active_policy`` whose candidate id is over 128
+characters or whose omega is not finite is ignored (the bound candidate stays);
+odometry with a non-finite position or a quaternion that is not a rotation is dropped
+(the last good pose stays); a controller state (``flipper_controller/state``,
+creps_ros_interfaces/ControllerState) whose mode is neither MODE_SAFE nor MODE_POLICY
+is dropped, and a non-finite pitch in one is not kept; an ``unsafe_events`` message
+(creps_ros_interfaces/UnsafeEvent) that cannot be read (a time or value that is not
+finite, an empty cause or one over 128 characters) still counts as an unsafe event,
+recorded as cause "unreadable". Each kind is logged at most once per 5 s. An episode whose
 reward would not be finite is not recorded; the result says so.
 """
 
@@ -79,7 +84,15 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
-from creps_ros_interfaces.msg import GateVerdict, Margin
+from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
+from creps_ros_interfaces.msg import (
+    ControllerState,
+    GateVerdict,
+    LearnerProgress,
+    Margin,
+    UnsafeEvent,
+    UpperPolicy,
+)
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Twist
@@ -89,7 +102,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from creps_ros.common.resources import config_path, resolve_path
@@ -97,13 +110,20 @@ from creps_ros.common.wire import InputError, bounded_str, finite_float, finite_
 from creps_ros.core.policies import initial_policy, load_policy
 from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.config import ConfigError, load_learning_config
-from creps_ros.learning.inputs import ActivePolicy, parse_active_policy, parse_unsafe_event
+from creps_ros.learning.inputs import ActivePolicy
 from creps_ros.learning.learner import EpisodeRecord, Learner, StopPhase
 from creps_ros.learning.real_episode import EpisodeMeter, EpisodeOutcome, record_real_episode
 from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
+from creps_ros.nodes.topic_messages import (
+    learner_progress,
+    read_active_policy,
+    read_controller_state,
+    read_unsafe_event,
+    upper_policy,
+)
 from creps_ros.safety.certificate import CertificateVerifier, KeyFileError, load_key
 from creps_ros.safety.signing import CheckedVerdict, check_verdict, sign_candidate
 
@@ -364,20 +384,20 @@ class LearnerNode(Node):
                              reliability=ReliabilityPolicy.RELIABLE)
         self.candidate_pub = self.create_publisher(String, "safety_gate/candidates", reliable)
         self.cmd_pub = self.create_publisher(Twist, "cmd_vel", 10)
-        self.policy_pub = self.create_publisher(String, "~/policy", latched)
+        self.policy_pub = self.create_publisher(UpperPolicy, "~/policy", latched)
         self.episode_pub = self.create_publisher(String, "~/episodes", reliable)
-        self.progress_pub = self.create_publisher(String, "~/progress", reliable)
+        self.progress_pub = self.create_publisher(LearnerProgress, "~/progress", reliable)
         # every verdict of a burst must arrive: the learner's own is among them
         self.create_subscription(DiagnosticStatus, "safety_gate/verdicts", self._on_verdict,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
                                  callback_group=subs)
-        self.create_subscription(String, "flipper_controller/active_policy", self._on_active,
-                                 latched, callback_group=subs)
+        self.create_subscription(ActivePolicyMsg, "flipper_controller/active_policy",
+                                 self._on_active, latched, callback_group=subs)
         self.create_subscription(Odometry, "odom", self._on_odom, qos_profile_sensor_data,
                                  callback_group=subs)
-        self.create_subscription(String, "unsafe_events", self._on_event, reliable,
+        self.create_subscription(UnsafeEvent, "unsafe_events", self._on_event, reliable,
                                  callback_group=subs)
-        self.create_subscription(Float64MultiArray, "flipper_controller/state",
+        self.create_subscription(ControllerState, "flipper_controller/state",
                                  self._on_state, 10, callback_group=subs)
         for srv_type, name, cb in ((RequestPolicy, "~/request_policy", self.request_policy),
                                    (Update, "~/update", self.update)):
@@ -435,9 +455,9 @@ class LearnerNode(Node):
                 checked, msg.message[:MAX_REASON_CHARS], fields))
             self._verdict_cv.notify_all()
 
-    def _on_active(self, msg: String) -> None:
+    def _on_active(self, msg: ActivePolicyMsg) -> None:
         try:
-            active = parse_active_policy(msg.data)
+            active = read_active_policy(msg)
         except InputError as exc:
             self.get_logger().warning(f"active_policy ignored, the bound candidate stays: "
                                       f"{exc}", throttle_duration_sec=WARN_PERIOD)
@@ -457,28 +477,28 @@ class LearnerNode(Node):
             self.get_logger().warning(f"odometry dropped, the last good pose stays: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
 
-    def _on_event(self, msg: String) -> None:
+    def _on_event(self, msg: UnsafeEvent) -> None:
         if not self._recording:
             return
         try:
-            event = parse_unsafe_event(msg.data)
+            event = read_unsafe_event(msg)
         except InputError as exc:
             event = {"cause": "unreadable", "reason": str(exc)}
             self.get_logger().warning(f"unreadable unsafe event counted as unsafe: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
         self._meter.on_unsafe_event(event)
 
-    def _on_state(self, msg: Float64MultiArray) -> None:
+    def _on_state(self, msg: ControllerState) -> None:
         if not self._recording:
             return
-        data = msg.data
-        flag = float(data[5]) if len(data) > 5 else math.nan
-        if not 0.0 <= flag <= 1.0:  # also NaN
-            self.get_logger().warning("controller state without a 0..1 saturated flag "
-                                      "dropped", throttle_duration_sec=WARN_PERIOD)
+        try:
+            pitch, policy_ran, saturated = read_controller_state(msg)
+        except InputError as exc:
+            self.get_logger().warning(f"controller state dropped: {exc}",
+                                      throttle_duration_sec=WARN_PERIOD)
             return
-        self._meter.on_pitch(float(data[0]))
-        self._meter.on_saturation(flag, policy_ran=len(data) > 4 and data[4] >= 0.5,
+        self._meter.on_pitch(pitch)  # a non-finite pitch is not kept
+        self._meter.on_saturation(1.0 if saturated else 0.0, policy_ran=policy_ran,
                                   time=self._now())
 
     # ------------------------------------------------------------ helpers
@@ -487,10 +507,13 @@ class LearnerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _publish_policy(self) -> None:
-        self.policy_pub.publish(String(data=json.dumps(self.learner.policy.to_dict())))
+        self.policy_pub.publish(upper_policy(self.learner.policy, self.learner.iteration))
 
-    def _progress(self, **fields) -> None:
-        self.progress_pub.publish(String(data=json.dumps(fields)))
+    def _progress(self, phase: str, **fields) -> None:
+        """A LearnerProgress message of ``phase`` (PHASE_REQUEST_POLICY, PHASE_SIM) with
+        ``fields``, stamped now on the node's clock."""
+        self.progress_pub.publish(learner_progress(self.get_clock().now().to_msg(), phase,
+                                                   **fields))
 
     def _bound(self) -> tuple[ActivePolicy | None, int]:
         """The bound candidate and the binding's change count."""
@@ -528,7 +551,9 @@ class LearnerNode(Node):
                 cid = self.binding.issue(base_id, omega).candidate_id
                 self._verdicts.clear()
             self.candidate_pub.publish(String(data=sign_candidate(self._key, cid, omega)))
-            self._progress(service="request_policy", attempt=attempt, candidate_id=cid)
+            self._progress(LearnerProgress.PHASE_REQUEST_POLICY,
+                           iteration=self.learner.iteration, attempt=attempt,
+                           candidate_id=cid)
             verdict = self._wait_verdict(cid, self.p["verdict_timeout"])
             if verdict is None:
                 resp.success = False
@@ -746,12 +771,14 @@ class LearnerNode(Node):
                 records = self._sim_phase(goal_handle, iterations, samples)
             except Exception as exc:  # reported, never silently lost
                 self.get_logger().error(f"simulation phase failed: {exc!r}")
-                self._progress(phase="sim", failed=repr(exc))
+                self._progress(LearnerProgress.PHASE_SIM, iteration=self.learner.iteration,
+                               finished=True, failed=repr(exc))
                 return end_sim_goal(goal_handle, False, f"simulation phase failed: {exc!r}",
                                     [], self.learner.policy)
         finally:
             self._lock.release()
-        self._progress(phase="sim", finished=True)
+        self._progress(LearnerProgress.PHASE_SIM, iteration=self.learner.iteration,
+                       finished=True)
         cancelled = goal_handle.is_cancel_requested
         message = (f"{len(records)} of {iterations} iterations x {samples} samples"
                    + (", cancelled: the finished iterations are kept" if cancelled else ""))
@@ -769,8 +796,8 @@ class LearnerNode(Node):
         with CautiousEvaluator(obstacle=self.p["sim_obstacle"], executor="process",
                                workers=self.p["sim_workers"]) as ev:
             def progress(done: int, total: int) -> None:
-                self._progress(phase="sim", iteration=self.learner.iteration, done=done,
-                               total=total)
+                self._progress(LearnerProgress.PHASE_SIM, iteration=self.learner.iteration,
+                               done=done, total=total)
                 self._feedback(goal_handle, sim_feedback(
                     self.learner.iteration, done, total, last[-1] if last else None))
                 if stop():
@@ -781,9 +808,10 @@ class LearnerNode(Node):
 
             def on_iter(rec) -> None:
                 last[:] = [rec]
-                d = rec.as_dict()
-                d.update(phase="sim", finished_iteration=True)
-                self._progress(**d)
+                self._progress(LearnerProgress.PHASE_SIM, iteration=rec.iteration,
+                               finished_iteration=True, mean_reward=rec.mean_reward,
+                               mean_constraints=rec.mean_constraints,
+                               status=str(rec.result.status))
                 self._publish_policy()
                 self._feedback(goal_handle, sim_feedback(
                     self.learner.iteration, 0, samples * len(ev.variants), rec))

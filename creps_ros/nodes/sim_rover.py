@@ -4,7 +4,7 @@ Publishes ``/clock`` (sim time; ``real_time_factor`` > 1 runs faster than real
 time), ``imu`` (sensor_msgs/Imu), ``odom`` (nav_msgs/Odometry, base_link in the
 ``odom`` frame), ``joint_states`` (the four flipper joints), ``points``
 (sensor_msgs/PointCloud2 from the simulated laser, in the ``laser`` frame) and
-``unsafe_events`` (std_msgs/String JSON: the first unsafe event the robot actually
+``unsafe_events`` (creps_ros_interfaces/UnsafeEvent: the first unsafe event the robot actually
 experiences after each reset — tip-over, hard hit, scanner or self contact).
 Follows ``cmd_vel`` (linear.x; turning is not modelled: tracks share one speed; clipped to
 ``max_speed``, a non-finite one stops the tracks) and ``flipper_position_controller/commands``
@@ -21,11 +21,11 @@ cross, as on the real robot; ``draw`` is a seeded draw inside the gate's ranges,
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from creps_ros_interfaces.msg import UnsafeEvent
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
@@ -33,12 +33,13 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, PointCloud2
-from std_msgs.msg import Float64MultiArray, Header, String
+from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
 from creps_ros.nodes.conversions import points_to_cloud
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
+from creps_ros.nodes.topic_messages import unsafe_event
 from creps_ros.sim.real_world import WORLDS
 from creps_ros.sim.robot import SimulatedRobot
 
@@ -96,7 +97,7 @@ class SimRover(Node):
         self.odom_pub = self.create_publisher(Odometry, "odom", qos_profile_sensor_data)
         self.joint_pub = self.create_publisher(JointState, "joint_states", 10)
         self.points_pub = self.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
-        self.event_pub = self.create_publisher(String, "unsafe_events", q)
+        self.event_pub = self.create_publisher(UnsafeEvent, "unsafe_events", q)
         self.create_subscription(Twist, "cmd_vel", self.cmd_vel_callback, 10)
         self.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                                  self.flipper_callback, 10)
@@ -143,7 +144,7 @@ class SimRover(Node):
                 stamp=_stamp(t), frame_id="laser")))
         event = robot.new_unsafe_event()
         if event is not None:
-            self.event_pub.publish(String(data=json.dumps(event)))
+            self.event_pub.publish(unsafe_event(event))
             self.get_logger().warning(f"unsafe event: {event['cause']} ({event['value']:.3g}) "
                                       f"at {event['episode_time']:.2f} s")
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from creps_ros_interfaces.msg import ControllerState
 from rclpy.serialization import serialize_message
-from std_msgs.msg import Float64MultiArray
 
 from creps_ros.bag.writer import BagWriter
 from creps_ros.bench.replay import STATE_TOPIC, compare, domain_id, main, policy_states
@@ -15,10 +15,12 @@ from creps_ros.bench.replay import STATE_TOPIC, compare, domain_id, main, policy
 
 def write_states(path, rows) -> None:
     with BagWriter(path) as bag:
-        handle = bag.add_topic(STATE_TOPIC, "std_msgs/msg/Float64MultiArray")
-        for i, row in enumerate(rows):
-            bag.write(handle, serialize_message(Float64MultiArray(data=list(row))),
-                      (i + 1) * 1_000_000)
+        handle = bag.add_topic(STATE_TOPIC, "creps_ros_interfaces/msg/ControllerState")
+        for i, (pitch, height, front, rear, mode) in enumerate(rows):
+            msg = ControllerState(pitch=pitch, height_ahead=height, front=front, rear=rear,
+                                  mode=int(mode))
+            msg.header.frame_id = "base_link"
+            bag.write(handle, serialize_message(msg), (i + 1) * 1_000_000)
 
 
 def test_policy_states_keep_the_first_state_per_pitch_while_the_policy_ran(tmp_path):

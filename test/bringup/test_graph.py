@@ -58,7 +58,7 @@ def test_gated_episodes_update_and_resume(tmp_path):
         assert resp.candidate_id == safe[-1].hardware_id == resp.verdict.candidate_id
         assert resp.verdict.safe and resp.attempts >= 1 and len(resp.omega) == 6
         client.spin(5.0, until=lambda: bool(client.active))
-        assert client.active and client.active[-1]["candidate_id"] == safe[-1].hardware_id
+        assert client.active and client.active[-1].candidate_id == safe[-1].hardware_id
 
         rewards = []
         for k in range(2):

@@ -14,14 +14,16 @@ import math
 import pytest
 from action_msgs.msg import GoalStatus
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
+from creps_ros_interfaces.msg import ActivePolicy, ControllerState, LearnerProgress
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import String
 
 from creps_ros.bringup.client import GraphClient
 from creps_ros.nodes.safety_gate import verdict_to_status
+from creps_ros.nodes.topic_messages import read_upper_policy
 from creps_ros.safety.certificate import generate_key_file, issue, load_key
 from creps_ros.safety.gate import Evaluation, GateVerdict
 from test.nodes.harness import NodeProcess, next_domain_id
@@ -38,12 +40,12 @@ class GateAndRover:
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        self.active_pub = node.create_publisher(String, "flipper_controller/active_policy",
-                                                latched)
+        self.active_pub = node.create_publisher(ActivePolicy,
+                                                "flipper_controller/active_policy", latched)
         self.verdict_pub = node.create_publisher(DiagnosticStatus, "safety_gate/verdicts",
                                                  reliable)
         self.odom_pub = node.create_publisher(Odometry, "odom", qos_profile_sensor_data)
-        self.state_pub = node.create_publisher(Float64MultiArray, "flipper_controller/state",
+        self.state_pub = node.create_publisher(ControllerState, "flipper_controller/state",
                                                10)
         self.candidate_sub = node.create_subscription(String, "safety_gate/candidates",
                                                       self.judge, reliable)
@@ -63,13 +65,13 @@ class GateAndRover:
         self.verdict_pub.publish(verdict_to_status(GateVerdict(
             cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert),
             self.key))
-        self.active_pub.publish(String(data=json.dumps({"candidate_id": cid,
-                                                        "omega": omega})))
+        self.active_pub.publish(ActivePolicy(candidate_id=cid, omega=omega, model_id="test",
+                                             activated_at=now))
 
     def drive(self) -> None:
         self.odom.pose.pose.position.x += 0.005
         self.odom_pub.publish(self.odom)
-        self.state_pub.publish(Float64MultiArray(data=[0.05, 0.0, 0.0, 0.0, 1.0, 0.0]))
+        self.state_pub.publish(ControllerState(pitch=0.05, mode=ControllerState.MODE_POLICY))
 
     def matched(self) -> bool:
         return (self.active_pub.get_subscription_count() > 0
@@ -190,6 +192,21 @@ def test_learn_in_sim_gives_feedback_per_iteration_and_a_cancel_keeps_one(tmp_pa
         assert [u["kind"] for u in updates] == ["sim"]             # one iteration kept
         assert list(result.policy_mean) == pytest.approx(
             json.loads((state / "state.json").read_text())["policy"]["mean"])
+        # ~/progress: the waves of iteration 0, the finished iteration, the phase's end
+        assert client.spin(10.0, until=lambda: any(p.finished for p in client.progress))
+        sim = [p for p in client.progress if p.phase == LearnerProgress.PHASE_SIM]
+        assert any(p.iteration == 0 and 0 < p.done <= p.total for p in sim)
+        kept = [p for p in sim if p.finished_iteration]
+        assert len(kept) == 1 and kept[0].mean_reward == result.mean_reward
+        assert list(kept[0].mean_constraints) == list(result.mean_constraints)
+        assert sim[-1].finished and sim[-1].failed == ""
+        # ~/policy: the policy after the kept iteration, the whole of it in its document
+        assert client.spin(10.0, until=lambda: bool(client.policies)
+                           and client.policies[-1].iteration >= 1)
+        assert list(client.policies[-1].mean) == pytest.approx(list(result.policy_mean))
+        saved = json.loads((state / "state.json").read_text())["policy"]
+        assert json.loads(client.policies[-1].document) == saved
+        assert read_upper_policy(client.policies[-1]).mean() == pytest.approx(saved["mean"])
         assert learner.alive(), learner.log()
     finally:
         client.close()

@@ -8,6 +8,7 @@ import math
 
 import pytest
 import rclpy
+from creps_ros_interfaces.msg import CertificateEvent
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from sensor_msgs.msg import Imu, PointCloud2
@@ -77,8 +78,8 @@ def test_hostile_messages_leave_the_node_up_and_commanding(tmp_path, map_process
         commands, events = [], []
         n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                               lambda m: commands.append(list(m.data)), 50)
-        n.create_subscription(String, "flipper_controller/certificate_events",
-                              lambda m: events.append(json.loads(m.data)), 10)
+        n.create_subscription(CertificateEvent, "flipper_controller/certificate_events",
+                              events.append, 10)
         assert driver.pump(60.0, until=lambda: cert_pub.get_subscription_count() > 0
                            and len(commands) > 0), proc.log()
         scan = points_to_cloud(flat_ground_scan(), Header(frame_id="laser"))
@@ -104,8 +105,8 @@ def test_hostile_messages_leave_the_node_up_and_commanding(tmp_path, map_process
         cloud_pub.publish(empty_cloud())
         odom_pub.publish(odometry(qx=1e200))
         assert driver.pump(60.0, inputs, until=lambda: len(events) >= 4), proc.log()
-        assert [e["accepted"] for e in events] == [True, False, False, False]
-        assert all(e["reason"].startswith("malformed") for e in events[1:])
+        assert [e.accepted for e in events] == [True, False, False, False]
+        assert all(e.reason.startswith("malformed") for e in events[1:])
         driver.pump(1.0, inputs)
         assert proc.alive(), proc.log()
 

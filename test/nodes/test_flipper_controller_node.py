@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import signal
 import time
@@ -10,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from creps_ros_interfaces.msg import CertificateEvent
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header, String
@@ -52,8 +52,8 @@ def test_watchdog_and_certificates_across_processes(graph):
     commands, events = [], []
     n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                           lambda m: commands.append(list(m.data)), 50)
-    n.create_subscription(String, "flipper_controller/certificate_events",
-                          lambda m: events.append(json.loads(m.data)), 10)
+    n.create_subscription(CertificateEvent, "flipper_controller/certificate_events",
+                          events.append, 10)
     assert driver.pump(20.0, until=lambda: cert_pub.get_subscription_count() > 0
                        and len(commands) > 0), proc.log()
 
@@ -85,14 +85,14 @@ def test_watchdog_and_certificates_across_processes(graph):
                     .nanoseconds * 1e-9, validity_s=60.0, model_id="m")
     cert_pub.publish(String(data=forged))
     assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 1)
-    assert not events[0]["accepted"] and "bad_mac" in events[0]["reason"]
+    assert not events[0].accepted and "bad_mac" in events[0].reason
     driver.pump(0.5, publish_inputs)
     assert commands[-1] == [0.0, 0.0, 0.0, 0.0]
 
     # the genuine one is accepted and the policy runs
     cert_pub.publish(String(data=genuine))
     assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 2)
-    assert events[1]["accepted"] and events[1]["candidate_id"] == "genuine"
+    assert events[1].accepted and events[1].candidate_id == "genuine"
     driver.pump(1.0, publish_inputs)
     front = 0.5 * pitch + 2.0 * 0.0 + 0.3
     assert commands[-1][0] == pytest.approx(front, abs=0.07)  # height ahead ~0 +- voxel
@@ -102,7 +102,7 @@ def test_watchdog_and_certificates_across_processes(graph):
     # replaying the genuine certificate is rejected, the policy stays
     cert_pub.publish(String(data=genuine))
     assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 3)
-    assert not events[2]["accepted"] and "replayed" in events[2]["reason"]
+    assert not events[2].accepted and "replayed" in events[2].reason
 
     # the IMU stops: the watchdog falls back to the safe pose ...
     imu_on["on"] = False

@@ -6,7 +6,6 @@ on its own context; no timing thresholds."""
 
 from __future__ import annotations
 
-import json
 import math
 import time
 
@@ -14,6 +13,7 @@ import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time
+from creps_ros_interfaces.msg import CertificateEvent
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.parameter import Parameter
@@ -39,6 +39,10 @@ READ_ONLY = {
     "base_height": 0.1,
     "lookahead": 0.3,
     "front_offset": 0.3,
+    "base_frame": "base_footprint",
+    "flipper_axle_x": 0.3,
+    "flipper_length": 0.3,
+    "markers_rate_hz": 1.0,
     "map_resolution": 0.05,
     "map_box_half_extent": 1.0,
     "map_process": False,
@@ -196,8 +200,8 @@ def test_a_huge_cloud_is_refused_on_its_header(running, monkeypatch):
 def test_an_oversize_certificate_is_refused_on_its_length(running, monkeypatch):
     node, driver, client = running
     events = []
-    driver.node.create_subscription(String, "flipper_controller/certificate_events",
-                                    lambda m: events.append(json.loads(m.data)), 10)
+    driver.node.create_subscription(CertificateEvent, "flipper_controller/certificate_events",
+                                    events.append, 10)
     assert driver.pump(30.0, until=lambda: node.event_pub.get_subscription_count() > 0)
     offered = []
     monkeypatch.setattr(node.loop, "offer_certificate",
@@ -205,7 +209,7 @@ def test_an_oversize_certificate_is_refused_on_its_length(running, monkeypatch):
     node.certificate_callback(String(data="{" * 1_000_000))
     assert offered == []
     assert driver.pump(30.0, until=lambda: len(events) > 0)
-    assert not events[-1]["accepted"] and events[-1]["reason"].startswith("malformed")
+    assert not events[-1].accepted and events[-1].reason.startswith("malformed")
     node.certificate_callback(String(data="{}"))
     assert offered == [2]
 

@@ -10,6 +10,7 @@ import signal
 import threading
 
 import pytest
+from creps_ros_interfaces.msg import CertificateEvent
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header, String
@@ -93,8 +94,8 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
         release.set()
     # the main thread finishes the scan and goes on (the certificate events still work)
     events = []
-    n.create_subscription(String, "flipper_controller/certificate_events",
-                          lambda m: events.append(m.data), 10)
+    n.create_subscription(CertificateEvent, "flipper_controller/certificate_events",
+                          events.append, 10)
     # (re-sent until the new subscription has matched and an event arrives)
     assert driver.pump(60.0, lambda: (publish_inputs(), cert_pub.publish(
         String(data="not a certificate"))), until=lambda: len(events) > 0)

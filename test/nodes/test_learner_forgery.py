@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 
 from creps_ros_interfaces.action import RunEpisode
+from creps_ros_interfaces.msg import ActivePolicy
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import Odometry
@@ -38,7 +39,8 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          reliability=ReliabilityPolicy.RELIABLE)
     reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-    active_pub = node.create_publisher(String, "flipper_controller/active_policy", latched)
+    active_pub = node.create_publisher(ActivePolicy, "flipper_controller/active_policy",
+                                       latched)
     verdict_pub = node.create_publisher(DiagnosticStatus, "safety_gate/verdicts", reliable)
     odom_pub = node.create_publisher(Odometry, "odom", qos_profile_sensor_data)
     candidates: list[dict] = []
@@ -52,7 +54,7 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         verdict_pub.publish(verdict_to_status(GateVerdict(
             cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.0, cert),
             ATTACKER_KEY))
-        active_pub.publish(String(data=json.dumps({"candidate_id": cid, "omega": omega})))
+        active_pub.publish(ActivePolicy(candidate_id=cid, omega=omega, model_id="attacker"))
 
     candidate_sub = node.create_subscription(String, "safety_gate/candidates",
                                              impersonate_gate_and_controller, reliable)
@@ -88,8 +90,7 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
                            and verdict_pub.get_subscription_count() > 0
                            and candidate_sub.get_publisher_count() > 0), learner.log()
         # the old predictable id and the attacker's omega, as in the issue
-        active_pub.publish(String(data=json.dumps({"candidate_id": "it0-c0",
-                                                   "omega": FORGED})))
+        active_pub.publish(ActivePolicy(candidate_id="it0-c0", omega=FORGED))
         # a matched writer does not mean the learner's reader has matched it yet: wait for
         # the learner to have judged the report (on a loaded machine this takes seconds)
         assert driver.pump(60.0, until=lambda: "did not issue" in learner.log()), learner.log()

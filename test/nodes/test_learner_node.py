@@ -12,11 +12,13 @@ import threading
 import pytest
 import rclpy
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
+from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
+from creps_ros_interfaces.msg import ControllerState, UnsafeEvent
 from creps_ros_interfaces.msg import GateVerdict as VerdictMsg
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from creps_ros.safety.certificate import generate_key_file, issue, load_key
@@ -117,19 +119,26 @@ class Episode:
         return self.result["resp"]
 
 
-@pytest.mark.parametrize("text", [
-    "5", json.dumps({"candidate_id": "x"}), json.dumps({"candidate_id": "x", "omega": "abc"}),
-    '{"candidate_id": "x", "omega": ' + "[" * 100_000 + "]" * 100_000 + "}",
+def active_msg(doc: dict, **fields) -> ActivePolicyMsg:
+    """The controller's ActivePolicy report of ``doc`` (candidate_id, omega)."""
+    return ActivePolicyMsg(candidate_id=doc["candidate_id"], omega=list(doc["omega"]),
+                           model_id="m", activated_at=1.0, **fields)
+
+
+@pytest.mark.parametrize("bad", [
+    {"candidate_id": "x" * 100_000}, {"omega": [math.nan] * 6},
+    {"omega": [0.5, math.inf, 0.3, 0.0, 0.0, -0.2]}, {"omega": [-1e308 * 10] + [0.0] * 5},
 ])
-def test_an_unexpected_active_policy_is_ignored_and_the_services_answer(learner, text):
+def test_an_unexpected_active_policy_is_ignored_and_the_services_answer(learner, bad):
     """Was: the message was stored as it came and run_episode raised on it (TypeError,
     KeyError, ValueError): the node exited and the service call was never answered."""
-    learner._on_active(String(data=text))                  # never raises
+    text = active_msg(dict({"candidate_id": "x", "omega": OMEGA}, **bad))
+    learner._on_active(text)                               # never raises
     learner._on_odom(odometry(0.0))
     resp = run_episode(learner)
     assert not resp.success and resp.message == "no active certified policy"
-    learner._on_active(String(data=json.dumps(ACTIVE)))
-    learner._on_active(String(data=text))                  # the previous one stays
+    learner._on_active(active_msg(ACTIVE))
+    learner._on_active(text)                               # the previous one stays
     resp = run_episode(learner)
     assert resp.success, resp.message
     assert learner.learner.episodes[-1].candidate_id == ACTIVE["candidate_id"]
@@ -138,7 +147,7 @@ def test_an_unexpected_active_policy_is_ignored_and_the_services_answer(learner,
 def test_non_finite_odometry_during_an_episode_is_dropped(learner):
     """Was: a NaN pose became the episode's end point, record_episode raised ValueError and
     the node exited. Now every bad sample is dropped and the last good pose counts."""
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     episode = Episode(learner)
     learner._on_odom(odometry(0.06))
@@ -154,20 +163,23 @@ def test_non_finite_odometry_during_an_episode_is_dropped(learner):
 
 def test_unreadable_unsafe_events_and_states_never_stop_an_episode(learner):
     """Was: json.loads raised ValueError on a 5000-digit integer inside the subscription
-    callback and the node exited. An unreadable event still counts as unsafe."""
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    callback and the node exited. An unreadable event still counts as unsafe; a state of
+    an unknown mode is dropped, a non-finite pitch not kept."""
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     episode = Episode(learner)
-    learner._on_event(String(data='{"cause": "tip_over", "value": ' + "1" * 5000 + "}"))
-    for _ in range(20):
-        learner._on_event(String(data="[" * 100_000))
-    learner._on_state(Float64MultiArray(data=[0.0, 0.0, 0.0, 0.0, 1.0, math.nan]))
-    learner._on_state(Float64MultiArray(data=[0.0]))
-    learner._on_state(Float64MultiArray(data=[0.0, 0.0, 0.0, 0.0, 1.0, 1.0]))
+    learner._on_event(UnsafeEvent(time=1.0, episode_time=0.5, cause="tip_over",
+                                  value=math.inf))
+    for k in range(20):
+        learner._on_event(UnsafeEvent(time=math.nan, cause="x" * 100_000 if k % 2 else ""))
+    learner._on_state(ControllerState(mode=7, saturated=True))
+    learner._on_state(ControllerState(mode=255, pitch=math.nan))
+    learner._on_state(controller_state(policy_ran=True, saturated=True, pitch=math.nan))
+    learner._on_state(controller_state(policy_ran=True, saturated=True))
     resp = episode.finish()
     assert resp.success, resp.message
     ep = learner.learner.episodes[-1]
-    assert ep.constraints == [0.0, 0.0]            # unsafe; saturated in the one good state
+    assert ep.constraints == [0.0, 0.0]            # unsafe; saturated in the two good states
     assert ep.extra["n_events"] == 21 and len(ep.extra["events"]) == 10
     assert {e["cause"] for e in ep.extra["events"]} == {"unreadable"}
 
@@ -219,8 +231,7 @@ class FakeGate:
                             Evaluation(False, 0.0, (0.0, 1.0), "v1", "tip_over"), 0.1)
         self.node._on_verdict(verdict_to_status(v, self.node.test_key))
         if v.status == "safe" and self.activate:
-            self.node._on_active(String(data=json.dumps(
-                {"candidate_id": cid, "omega": omega.tolist()})))
+            self.node._on_active(active_msg({"candidate_id": cid, "omega": omega.tolist()}))
 
 
 def request_policy(node) -> RequestPolicy.Response:
@@ -274,11 +285,11 @@ def test_a_forged_active_policy_never_reaches_the_dataset(learner):
     learner._on_odom(odometry(0.0))
     for forged in ({"candidate_id": "it0-c0", "omega": [9.0] * 6},           # never issued
                    {"candidate_id": ACTIVE["candidate_id"], "omega": [9.0] * 6}):  # its id
-        learner._on_active(String(data=json.dumps(forged)))
+        learner._on_active(active_msg(forged))
         resp = run_episode(learner)
         assert not resp.success and resp.message == "no active certified policy"
     assert learner.learner.episodes == []
-    learner._on_active(String(data=json.dumps(ACTIVE)))   # the genuine report binds again
+    learner._on_active(active_msg(ACTIVE))   # the genuine report binds again
     assert run_episode(learner).success
     assert [e.omega for e in learner.learner.episodes] == [OMEGA]
 
@@ -298,8 +309,7 @@ def test_a_forged_safe_verdict_certifies_nothing(learner):
         0.1, cert), other))
     assert not learner.binding.is_certified(cand.candidate_id)
     assert learner._verdicts == {}
-    learner._on_active(String(data=json.dumps({"candidate_id": cand.candidate_id,
-                                               "omega": [9.0] * 6})))
+    learner._on_active(active_msg({"candidate_id": cand.candidate_id, "omega": [9.0] * 6}))
     learner._on_odom(odometry(0.0))
     assert run_episode(learner).message == "no active certified policy"
 
@@ -325,21 +335,21 @@ def test_a_rejected_verdict_ends_the_request_instead_of_resampling(learner):
 
 
 def test_an_episode_during_which_the_active_policy_changed_is_recorded_as_aborted(learner):
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     episode = Episode(learner)
-    learner._on_active(String(data=json.dumps(ACTIVE)))     # reported again: no change
+    learner._on_active(active_msg(ACTIVE))     # reported again: no change
     assert episode.finish().success
     for k, changed in enumerate(([], [True]), start=1):  # changed; changed and back
         cand = learner.binding.issue(f"it0-c{k}", OMEGA)   # one episode per candidate
         assert learner.binding.on_certified(cand.candidate_id, cand.omega) is None
         active = {"candidate_id": cand.candidate_id, "omega": OMEGA}
-        learner._on_active(String(data=json.dumps(active)))
+        learner._on_active(active_msg(active))
         learner._on_odom(odometry(0.0))
         episode = Episode(learner)
-        learner._on_active(String(data=json.dumps({"candidate_id": "x", "omega": [9.0] * 6})))
+        learner._on_active(active_msg({"candidate_id": "x", "omega": [9.0] * 6}))
         if changed:
-            learner._on_active(String(data=json.dumps(active)))
+            learner._on_active(active_msg(active))
         resp = episode.finish()
         assert not resp.success and "aborted" in resp.message, resp.message
         assert "not the active one throughout" in resp.message
@@ -349,13 +359,15 @@ def test_an_episode_during_which_the_active_policy_changed_is_recorded_as_aborte
         [episodes[0].episode_id]
 
 
-def controller_state(policy_ran: bool, saturated: bool = False) -> Float64MultiArray:
-    """The flipper controller's state: pitch, height, front, rear, policy flag, saturated."""
-    return Float64MultiArray(data=[0.0, 0.0, 0.0, 0.0, float(policy_ran), float(saturated)])
+def controller_state(policy_ran: bool, saturated: bool = False,
+                     pitch: float = 0.0) -> ControllerState:
+    """The flipper controller's state of one command."""
+    return ControllerState(pitch=pitch, mode=ControllerState.MODE_POLICY if policy_ran
+                           else ControllerState.MODE_SAFE, saturated=saturated)
 
 
 def test_an_operator_abort_ends_the_episode_and_keeps_it_out_of_updates(learner):
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     idle = learner.abort_episode(Trigger.Request(), Trigger.Response())
     assert not idle.success and "no episode" in idle.message
@@ -376,7 +388,7 @@ def test_an_episode_held_in_the_safe_pose_is_aborted(learner, safe_states, abort
     """duration 0.1 s, a state every 0.01 s: the safe pose for 0.06 s exceeds a 0.05 s
     allowance."""
     learner.p["max_safe_pose_time"] = 0.05
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     episode = Episode(learner)
     for k in range(10):
@@ -395,7 +407,7 @@ def test_the_safe_pose_is_measured_in_time_not_in_states(learner):
     """The controller publishes one state per command: fast while the policy runs (IMU
     rate), slow in the safe pose (watchdog rate). 2 safe states of 42 span 0.08 s."""
     learner.p["max_safe_pose_time"] = 0.05
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     episode = Episode(learner)
     for k in range(20):                         # policy at 1 kHz
@@ -412,7 +424,7 @@ def test_the_safe_pose_is_measured_in_time_not_in_states(learner):
 
 
 def test_an_abort_before_the_rover_moves_records_nothing(learner):
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     learner._in_episode = True                  # as run_episode sets it on entry
     assert learner.abort_episode(Trigger.Request(), Trigger.Response()).success
@@ -431,7 +443,7 @@ def test_an_abort_before_the_rover_moves_records_nothing(learner):
 def test_a_shutdown_during_an_episode_records_it_as_aborted(learner):
     """Was: the zero-velocity command after the loop raised on the dead context, so the
     episode was neither recorded nor answered."""
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     episode = Episode(learner)
     rclpy.shutdown(context=learner.context)
@@ -495,14 +507,14 @@ class Twists:
 
 
 def test_an_episode_goal_gives_feedback_and_a_result(learner):
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     twists = learner.cmd_pub = Twists()
     episode = Episode(learner, RunEpisode.Goal(duration=1.0))
     fb = episode.handle.feedback
     for k in range(1, 4):
         learner._on_odom(odometry(0.01 * k))
-        learner._on_state(Float64MultiArray(data=[0.1 * k, 0.0, 0.0, 0.0, 1.0, 0.0]))
+        learner._on_state(controller_state(policy_ran=True, pitch=0.1 * k))
         n = len(fb)
         episode.t = 0.1 * k + 0.001             # one feedback per 0.1 s of the node clock
         for _ in range(1000):
@@ -524,7 +536,7 @@ def test_an_episode_goal_gives_feedback_and_a_result(learner):
 
 
 def test_an_episode_goal_sets_speed_and_duration(learner):
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     twists = learner.cmd_pub = Twists()
     handle = GoalHandle(RunEpisode.Goal(duration=0.2, speed=0.5))
@@ -552,7 +564,7 @@ def test_an_episode_goal_sets_speed_and_duration(learner):
     (RunEpisode.Goal(duration=math.nan), "duration must be finite"),
 ])
 def test_a_goal_out_of_range_is_refused_before_the_rover_moves(learner, goal, match):
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     twists = learner.cmd_pub = Twists()
     result = run_episode(learner, goal)
@@ -561,7 +573,7 @@ def test_a_goal_out_of_range_is_refused_before_the_rover_moves(learner, goal, ma
 
 
 def test_cancelling_an_episode_goal_stops_the_rover_and_records_it_as_aborted(learner):
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     twists = learner.cmd_pub = Twists()
     episode = Episode(learner)
@@ -586,7 +598,7 @@ def test_cancelling_an_episode_goal_stops_the_rover_and_records_it_as_aborted(le
 
 
 def test_a_goal_cancelled_before_its_episode_starts_records_nothing(learner):
-    learner._on_active(String(data=json.dumps(ACTIVE)))
+    learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     twists = learner.cmd_pub = Twists()
     handle = GoalHandle(RunEpisode.Goal())

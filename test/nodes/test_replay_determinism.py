@@ -54,9 +54,10 @@ def policy_states(bag: Path) -> dict[float, tuple[float, float, float, float]]:
     with AnyReader([bag]) as reader:
         conns = [c for c in reader.connections if c.topic == "/flipper_controller/state"]
         for conn, t, raw in reader.messages(connections=conns):
-            d = reader.deserialize(raw, conn.msgtype).data
-            if d[4] == 1.0 and d[0] not in out:
-                out[float(d[0])] = (t * 1e-9, float(d[1]), float(d[2]), float(d[3]))
+            d = reader.deserialize(raw, conn.msgtype)  # creps_ros_interfaces/ControllerState
+            if d.mode == 1 and d.pitch not in out:  # MODE_POLICY
+                out[float(d.pitch)] = (t * 1e-9, float(d.height_ahead), float(d.front),
+                                       float(d.rear))
     return out
 
 

@@ -21,6 +21,15 @@ learner:
     # longer in the safe pose in total -> the episode is aborted (a crossing on sim_rover
     # spends 0.7-1 s there in perception gaps, so a tighter bound would drop crossings)
     max_safe_pose_time: 5.0
+    # The simulator's clear stop on the robot: past clear_distance along the start heading
+    # [m] and steady for clear_settle_time, the episode ends and the rest of its duration
+    # counts at the measured speed. 0: every episode runs its whole duration (set it to
+    # the course: the whole robot past the obstacle; make demo sets it from its world).
+    clear_distance: 0.0
+    clear_settle_time: 0.5
+    clear_steady_pitch: 0.005
+    clear_steady_flipper: 0.005
+    clear_steady_speed: 0.02
     sim_iterations: 10
     sim_samples: 150
     sim_workers: 2

@@ -73,6 +73,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--sim-samples", type=int, default=150)
     ap.add_argument("--episode-duration", type=float, default=30.0,
                     help="sim seconds per episode (the paper: 30)")
+    ap.add_argument("--full-episodes", action="store_true",
+                    help="run every episode for its whole duration (default: an episode "
+                         "ends once the robot has crossed, the rest counted at its speed)")
     ap.add_argument("--real-time-factor", type=float, default=3.0)
     ap.add_argument("--world", choices=("real", "draw", "nominal"), default="real",
                     help="what sim_rover is (config/real_world.yaml by default)")
@@ -108,6 +111,13 @@ def main(argv: list[str] | None = None) -> int:
     learner = {"state_dir": str(state), "duration": args.episode_duration,
                "sim_iterations": args.sim_iterations, "sim_samples": args.sim_samples,
                "seed": args.learner_seed, "min_update_episodes": 2}
+    if not args.full_episodes:
+        # the simulator's clear stop on the robot: the course is the simulator's pallet (the
+        # worlds differ from it by millimetres; the line is clear_margin past the far edge)
+        from creps_ros.sim.config import load_config
+        from creps_ros.sim.episode import clear_distance
+
+        learner["clear_distance"] = round(clear_distance(load_config()), 3)
     if start_policy is not None:
         learner["initial_policy"] = str(policy_file)
     else:  # start near flat flippers (they stall): the simulation phase has work to do

@@ -21,6 +21,7 @@ window may begin before it.
 from __future__ import annotations
 
 import math
+import threading
 from collections import deque
 from dataclasses import dataclass
 
@@ -59,7 +60,8 @@ class ClearRule:
 
 class ClearWatch:
     """Watches one episode: feed it the odometry distance and the controller states as
-    they arrive (node-clock times), ask :meth:`clear` after each control period."""
+    they arrive (node-clock times), ask :meth:`clear` after each control period. The
+    three may be called from different threads."""
 
     def __init__(self, rule: ClearRule, speed: float) -> None:
         self.rule = rule
@@ -69,28 +71,31 @@ class ClearWatch:
         self._states: deque[tuple[float, float, float, float]] = deque()
         self._odom_since: float | None = None
         self._states_since: float | None = None
+        self._lock = threading.Lock()
 
     def on_distance(self, time: float, distance: float) -> None:
         """Distance along the start heading [m] at ``time`` [s]."""
         if not (math.isfinite(time) and math.isfinite(distance)):
             return
-        if self._odom_since is None:
-            self._odom_since = float(time)
-        self._odom.append((float(time), float(distance)))
-        self._trim(self._odom, time)
+        with self._lock:
+            if self._odom_since is None:
+                self._odom_since = float(time)
+            self._odom.append((float(time), float(distance)))
+            self._trim(self._odom, time)
 
     def on_state(self, time: float, pitch: float, front: float, rear: float,
                  policy_ran: bool) -> None:
         """One controller state; a state in the safe pose is not steady driving, so the
         window starts again after it."""
-        if not policy_ran or not all(map(math.isfinite, (time, pitch, front, rear))):
-            self._states.clear()
-            self._states_since = None
-            return
-        if self._states_since is None:
-            self._states_since = float(time)
-        self._states.append((float(time), float(pitch), float(front), float(rear)))
-        self._trim(self._states, time)
+        with self._lock:
+            if not policy_ran or not all(map(math.isfinite, (time, pitch, front, rear))):
+                self._states.clear()
+                self._states_since = None
+                return
+            if self._states_since is None:
+                self._states_since = float(time)
+            self._states.append((float(time), float(pitch), float(front), float(rear)))
+            self._trim(self._states, time)
 
     def _trim(self, q: deque, now: float) -> None:
         start = now - self.rule.settle_time
@@ -100,6 +105,10 @@ class ClearWatch:
     def clear(self, now: float) -> float | None:
         """The measured speed [m/s] if the robot is past the line and has driven steadily
         for the last ``settle_time`` up to ``now``, else None."""
+        with self._lock:
+            return self._clear(now)
+
+    def _clear(self, now: float) -> float | None:
         r = self.rule
         if not r.enabled or self._odom_since is None or self._states_since is None:
             return None

@@ -40,6 +40,10 @@ class EpisodeMeasurement:
     events: list[dict] = field(default_factory=list)
     #: fraction of controller states in the safe pose (watchdog, stale sensors, no policy)
     safe_pose_fraction: float = 0.0
+    #: the episode stopped once the robot had crossed; ``distance`` is what it drove, the
+    #: reward adds this much for the time left at its measured speed
+    #: (:func:`creps_ros.core.task.extrapolated_distance`)
+    extrapolated: float = 0.0
 
     @property
     def constraints(self) -> list[float]:
@@ -119,13 +123,16 @@ class EpisodeMeter:
                     f"states; watchdog or stale sensors)")
         return None
 
-    def finish(self, end_xy: tuple[float, float], speed: float, duration: float
-               ) -> EpisodeMeasurement:
-        """The episode's figures; ValueError if the reward is not finite or not plausible
-        (|reward| > MAX_PLAUSIBLE_REWARD, e.g. an odometry jump to 1e70), so that such an
-        episode is never recorded."""
+    def finish(self, end_xy: tuple[float, float], speed: float, duration: float,
+               clear: tuple[float, float] | None = None) -> EpisodeMeasurement:
+        """The episode's figures; ``clear`` = (measured speed [m/s], time left [s]) when it
+        stopped early because the robot had crossed (:mod:`creps_ros.learning.clear`).
+        ValueError if the reward is not finite or not plausible (|reward| >
+        MAX_PLAUSIBLE_REWARD, e.g. an odometry jump to 1e70), so that such an episode is
+        never recorded."""
         distance = task.forward_distance(self._start, end_xy)
-        reward = task.traverse_reward(distance, speed, duration)
+        total = distance if clear is None else task.extrapolated_distance(distance, *clear)
+        reward = task.traverse_reward(total, speed, duration)
         if not math.isfinite(reward) or abs(reward) > MAX_PLAUSIBLE_REWARD:
             raise ValueError(f"reward {reward:.4g} is not plausible (odometry from "
                              f"({self._start[0]:.4g}, {self._start[1]:.4g}) to "
@@ -135,7 +142,8 @@ class EpisodeMeter:
         return EpisodeMeasurement(
             reward=reward, distance=distance, safe=self._n_events == 0, within_limits=within,
             n_events=self._n_events, events=list(self._events),
-            safe_pose_fraction=self._safe_pose_states / self._states if self._states else 0.0)
+            safe_pose_fraction=self._safe_pose_states / self._states if self._states else 0.0,
+            extrapolated=total - distance)
 
 
 @dataclass(frozen=True)
@@ -164,9 +172,13 @@ def record_real_episode(learner: Learner, candidate_id: str, omega: Sequence[flo
         rec = learner.record_episode(
             candidate_id, omega_arr, m.reward, m.constraints, source="real",
             extra={"distance": m.distance, "events": m.events, "n_events": m.n_events,
-                   "safe_pose_fraction": m.safe_pose_fraction})
+                   "safe_pose_fraction": m.safe_pose_fraction,
+                   **({"extrapolated": m.extrapolated} if m.extrapolated else {})})
+        crossed = (f" + {m.extrapolated:.2f} m for the time left after crossing"
+                   if m.extrapolated else "")
         return EpisodeOutcome(True, (
-            f"episode {rec.episode_id}: reward {m.reward:.3f} (distance {m.distance:.2f} m), "
+            f"episode {rec.episode_id}: reward {m.reward:.3f} (distance {m.distance:.2f} m"
+            f"{crossed}), "
             f"safe {m.safe}, within limits {m.within_limits:.2f}; "
             f"{len(learner.pending_real_episodes())} since the last update"), rec, m)
     reason = aborted or "no measurement"

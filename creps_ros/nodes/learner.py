@@ -109,6 +109,7 @@ from creps_ros.common.resources import config_path, resolve_path
 from creps_ros.common.wire import InputError, bounded_str, finite_float, finite_vector, parse_json
 from creps_ros.core.policies import initial_policy, load_policy
 from creps_ros.learning.binding import CandidateBinding
+from creps_ros.learning.clear import ClearRule, ClearWatch
 from creps_ros.learning.config import ConfigError, load_learning_config
 from creps_ros.learning.inputs import ActivePolicy
 from creps_ros.learning.learner import EpisodeRecord, Learner, StopPhase
@@ -170,6 +171,18 @@ PARAMS = [
               "pose (watchdog, stale sensors, terrain unknown) longer than this in total [s] "
               "is recorded as aborted and left out of updates (a crossing on sim_rover "
               "spends 0.7-1 s there in perception gaps)", 0.0, 3600.0),
+    ParamSpec("clear_distance", 0.0, "an episode ends once the robot is this far along its "
+              "start heading [m] (the whole robot past the obstacle) and driving steadily; "
+              "the rest of the duration counts at its measured speed, as in the simulator's "
+              "clear stop; 0: every episode runs its whole duration", 0.0, 1000.0),
+    ParamSpec("clear_settle_time", 0.5, "steady driving past clear_distance for this long "
+              "ends the episode [s]", 0.05, 10.0),
+    ParamSpec("clear_steady_pitch", 0.005, "steady: body pitch within this, peak to peak "
+              "[rad]", 0.0, 1.0),
+    ParamSpec("clear_steady_flipper", 0.005, "steady: each flipper command within this, "
+              "peak to peak [rad]", 0.0, 1.0),
+    ParamSpec("clear_steady_speed", 0.02, "steady: speed over ground within this of the "
+              "commanded speed [m/s]", 0.0, 1.0),
     ParamSpec("sim_iterations", 10, "learn_in_sim: CREPS iterations", 1, 1000),
     ParamSpec("sim_samples", 150, "learn_in_sim: rollouts per iteration", 2, 100000,
               read_only=True),
@@ -369,6 +382,7 @@ class LearnerNode(Node):
         self.binding = CandidateBinding()
         self._odom: tuple[float, float, float] | None = None  # x, y, yaw
         self._meter = EpisodeMeter(KEPT_EVENTS)
+        self._clear: ClearWatch | None = None   # the running episode's clear stop
         self._recording = False
         self._abort = threading.Event()   # abort_episode: stop the running episode
         # an abort is acknowledged only for an episode that has not yet been judged
@@ -476,6 +490,10 @@ class LearnerNode(Node):
         except InputError as exc:
             self.get_logger().warning(f"odometry dropped, the last good pose stays: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
+            return
+        watch = self._clear
+        if watch is not None and self._recording:
+            watch.on_distance(self._now(), self._meter.distance(self._odom[:2]))
 
     def _on_event(self, msg: UnsafeEvent) -> None:
         if not self._recording:
@@ -497,9 +515,13 @@ class LearnerNode(Node):
             self.get_logger().warning(f"controller state dropped: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
             return
+        now = self._now()
         self._meter.on_pitch(pitch)  # a non-finite pitch is not kept
         self._meter.on_saturation(1.0 if saturated else 0.0, policy_ran=policy_ran,
-                                  time=self._now())
+                                  time=now)
+        watch = self._clear
+        if watch is not None:   # a non-finite value is not steady driving
+            watch.on_state(now, pitch, float(msg.front), float(msg.rear), policy_ran)
 
     # ------------------------------------------------------------ helpers
 
@@ -632,9 +654,11 @@ class LearnerNode(Node):
                 return EpisodeOutcome(False, f"episode aborted before the rover moved "
                                              f"({self._abort_why}); nothing recorded")
             self._meter.start(self._odom, time=self._now())
+            self._clear = ClearWatch(self._clear_rule(), speed)
             self._recording = True
             t0 = self._now()
             t_end, next_feedback = t0 + duration, t0
+            clear: tuple[float, float] | None = None   # (measured speed, time left)
             period = 1.0 / self.p["cmd_rate"]
             twist = Twist()
             twist.linear.x = speed
@@ -649,15 +673,19 @@ class LearnerNode(Node):
                         pitch=self._meter.pitch))
                 if goal_handle.is_cancel_requested:
                     self._stop_episode(CANCELLED, goal_handle)
+                crossed = self._clear.clear(now)
+                if crossed is not None:
+                    clear = (crossed, t_end - now)
+                    break
                 self._sleep(period)
             self._stop_rover()
             with self._episode_lock:
                 self._recording = self._in_episode = False
                 operator = self._abort_why if self._abort.is_set() else None
             end = min(self._now(), t_end)
-            aborted = self._abort_reason(operator, end < t_end, changes)
+            aborted = self._abort_reason(operator, end < t_end and clear is None, changes)
             try:
-                m = self._meter.finish(self._odom[:2], speed, duration)
+                m = self._meter.finish(self._odom[:2], speed, duration, clear)
             except ValueError as exc:
                 m, aborted = None, aborted or f"odometry: {exc}"
             if aborted is None:
@@ -668,6 +696,14 @@ class LearnerNode(Node):
             with self._episode_lock:
                 self._recording = self._in_episode = False
                 self._episode_goal = None
+                self._clear = None
+
+    def _clear_rule(self) -> ClearRule:
+        p = self.p
+        return ClearRule(distance=p["clear_distance"], settle_time=p["clear_settle_time"],
+                         steady_pitch=p["clear_steady_pitch"],
+                         steady_flipper=p["clear_steady_flipper"],
+                         steady_speed=p["clear_steady_speed"])
 
     def abort_episode(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         """Stop the running episode; it is recorded as aborted and left out of updates."""

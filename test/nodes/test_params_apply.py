@@ -79,9 +79,14 @@ def test_the_learner_reads_its_live_parameters_where_it_uses_them(tmp_path):
         live = {s.name for s in PARAMS if not s.read_only}
         assert live == {"max_tries", "verdict_timeout", "activation_timeout", "speed",
                         "duration", "cmd_rate", "min_update_episodes", "max_safe_pose_time",
-                        "sim_iterations", "sim_workers", "sim_obstacle"}
+                        "sim_iterations", "sim_workers", "sim_obstacle", "clear_distance",
+                        "clear_settle_time", "clear_steady_pitch", "clear_steady_flipper",
+                        "clear_steady_speed"}
         assert node.set_parameters([Parameter("max_tries", value=3)])[0].successful
         assert node.p["max_tries"] == 3
+        # the clear stop is read when an episode starts
+        assert node.set_parameters([Parameter("clear_distance", value=2.5)])[0].successful
+        assert node._clear_rule().distance == 2.5
         assert not node.set_parameters([Parameter("sim_samples", value=7)])[0].successful
     finally:
         node.destroy_node()

@@ -76,7 +76,12 @@ from creps_ros.control.map_worker import LocalMap, MapBackend, count_nonfinite
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS, LinearFlipperPolicy
 from creps_ros.perception.frames import Pose, compose_poses, quaternion_from_euler
 from creps_ros.perception.terrain_map import TerrainMapConfig
-from creps_ros.safety.certificate import Certificate, CertificateError, CertificateVerifier
+from creps_ros.safety.certificate import (
+    Certificate,
+    CertificateError,
+    CertificateVerifier,
+    SignedCertificate,
+)
 
 
 @dataclass(frozen=True)
@@ -238,8 +243,9 @@ class FlipperLoop:
         """Release the terrain map (stops a map process)."""
         self.map.close()
 
-    def offer_certificate(self, wire: str, now: float) -> tuple[bool, str]:
-        """Activate the certified policy if its certificate verifies; else keep the old one."""
+    def offer_certificate(self, wire: SignedCertificate | str, now: float) -> tuple[bool, str]:
+        """Activate the certified policy if its certificate (the fields of a Certificate
+        message, or the JSON wire form) verifies; else keep the old one."""
         try:
             cert = self.verifier.verify(wire, now)
         except CertificateError as exc:

@@ -15,15 +15,25 @@ flipper controller activates only policies whose certificate verifies:
   accepted and read back on start, so a certificate captured before a restart is
   refused after it too.
 
-Wire format: a JSON object ``{"payload": {...}, "mac": "<hex>"}``, carried as a
-``std_msgs/String`` by the nodes. Times are seconds in whatever clock both sides
-share (ROS time, sim time included), passed in explicitly.
+Two forms carry the same signed payload. On the topic (``certified_policy``,
+creps_ros_interfaces/Certificate) it is the fields themselves, :class:`SignedCertificate`
+here (the nodes convert it to and from the message, :mod:`creps_ros.nodes.safety_messages`);
+in files (a bag audit, tests) the JSON wire form ``{"payload": {...}, "mac": "<hex>"}``
+(:func:`issue`). Either way the MAC covers the canonical JSON of the payload
+(:meth:`Certificate.payload`: sorted keys, floats as ``float.hex``), so a float64
+field that round-trips exactly through the message gives the same MAC. Times are
+seconds in whatever clock both sides share (ROS time, sim time included), passed in
+explicitly.
 
-Anyone may publish a string there, so :meth:`CertificateVerifier.verify` raises
-:class:`CertificateError` for *every* input it does not accept and nothing else:
-text over :data:`MAX_CERTIFICATE_BYTES` is refused before parsing, the JSON is
-read by :func:`creps_ros.common.wire.parse_json` (depth and integer size bounded), the
-MAC must be 64 lowercase hex digits, and the payload's fields are type-checked.
+Anyone may publish a certificate, so :meth:`CertificateVerifier.verify` raises
+:class:`CertificateError` for *every* input it does not accept and nothing else. The
+fields form: ``format``/``version`` must be this module's, ``omega`` 6 finite numbers,
+the times finite, every string at most :data:`~creps_ros.common.wire.MAX_ID_CHARS`
+characters and the MAC 64 lowercase hex digits, all checked before the MAC is
+computed. The JSON form: text over :data:`MAX_CERTIFICATE_BYTES` is refused before
+parsing, the JSON is read by :func:`creps_ros.common.wire.parse_json` (depth and
+integer size bounded), the MAC must be 64 lowercase hex digits, and the payload's
+fields are type-checked.
 """
 
 from __future__ import annotations
@@ -41,7 +51,14 @@ from pathlib import Path
 import numpy as np
 
 from creps_ros.common.fileio import atomic_write_text
-from creps_ros.common.wire import InputError, bounded_str, parse_json, require_object
+from creps_ros.common.wire import (
+    InputError,
+    bounded_str,
+    finite_float,
+    finite_vector,
+    parse_json,
+    require_object,
+)
 from creps_ros.core.flipper_policy import N_PARAMS, validate_omega
 
 FORMAT = "creps_ros.certificate"
@@ -148,9 +165,86 @@ def _mac(key: bytes, payload: dict) -> str:
     return hmac.new(key, _canonical(payload), hashlib.sha256).hexdigest()
 
 
-def issue(key: bytes, omega: object, *, candidate_id: str, now: float, validity_s: float,
-          model_id: str, verdict: str = "safe") -> str:
-    """Sign a certificate for ``omega``; returns the wire string."""
+@dataclass(frozen=True)
+class SignedCertificate:
+    """A certificate as its fields (the Certificate message's): the payload and its MAC.
+
+    Built from a message it holds whatever the sender put there: nothing is checked
+    until :meth:`CertificateVerifier.verify`."""
+
+    format: object
+    version: object
+    omega: object
+    verdict: object
+    candidate_id: object
+    issued_at: object
+    expires_at: object
+    nonce: object
+    model_id: object
+    mac: object
+
+    @classmethod
+    def of(cls, cert: Certificate, mac: str) -> SignedCertificate:
+        return cls(FORMAT, VERSION, tuple(cert.omega), cert.verdict, cert.candidate_id,
+                   cert.issued_at, cert.expires_at, cert.nonce, cert.model_id, mac)
+
+    def certificate(self) -> Certificate:
+        """The payload, checked field by field (CertificateError "malformed" otherwise)."""
+        try:
+            if self.format != FORMAT or self.version != VERSION:
+                raise CertificateError("malformed", "unknown format/version")
+            return Certificate(
+                omega=finite_vector(_as_list(self.omega), N_PARAMS, "omega"),
+                verdict=bounded_str(self.verdict, "verdict"),
+                candidate_id=bounded_str(self.candidate_id, "candidate_id"),
+                issued_at=finite_float(self.issued_at, "issued_at"),
+                expires_at=finite_float(self.expires_at, "expires_at"),
+                nonce=bounded_str(self.nonce, "nonce"),
+                model_id=bounded_str(self.model_id, "model_id"))
+        except InputError as exc:
+            raise CertificateError("malformed", f"bad payload field: {exc}") from exc
+
+    def wire(self) -> str:
+        """The JSON wire form of a valid certificate (CertificateError otherwise)."""
+        return json.dumps({"payload": self.certificate().payload(), "mac": self.mac},
+                          sort_keys=True)
+
+    def as_dict(self) -> dict:
+        """The fields as JSON-able values (floats as numbers: JSON keeps them exact)."""
+        return {"format": self.format, "version": self.version,
+                "omega": list(_as_list(self.omega)), "verdict": self.verdict,
+                "candidate_id": self.candidate_id, "issued_at": self.issued_at,
+                "expires_at": self.expires_at, "nonce": self.nonce,
+                "model_id": self.model_id, "mac": self.mac}
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> SignedCertificate:
+        """The inverse of :meth:`as_dict` (missing fields: None, refused by verify)."""
+        values = {name: doc.get(name) for name in _SIGNED_FIELDS}
+        if isinstance(values["omega"], list):
+            values["omega"] = tuple(values["omega"])
+        return cls(**values)
+
+
+_SIGNED_FIELDS = ("format", "version", "omega", "verdict", "candidate_id", "issued_at",
+                  "expires_at", "nonce", "model_id", "mac")
+
+
+def _as_list(values: object) -> object:
+    """A sequence of a message (list, tuple, numpy array, array.array) as a list."""
+    if isinstance(values, (list, tuple)):
+        return list(values)
+    if isinstance(values, np.ndarray) and values.ndim == 1:
+        return [float(v) for v in values]
+    if type(values).__name__ == "array" and hasattr(values, "typecode"):
+        return list(values)
+    return values
+
+
+def issue_certificate(key: bytes, omega: object, *, candidate_id: str, now: float,
+                      validity_s: float, model_id: str,
+                      verdict: str = "safe") -> SignedCertificate:
+    """Sign a certificate for ``omega``; returns its fields."""
     arr = validate_omega(omega)
     if not validity_s > 0:
         raise ValueError(f"validity_s must be > 0, got {validity_s}")
@@ -158,8 +252,15 @@ def issue(key: bytes, omega: object, *, candidate_id: str, now: float, validity_
                        candidate_id=str(candidate_id), issued_at=float(now),
                        expires_at=float(now) + float(validity_s),
                        nonce=secrets.token_hex(16), model_id=str(model_id))
-    payload = cert.payload()
-    return json.dumps({"payload": payload, "mac": _mac(key, payload)}, sort_keys=True)
+    return SignedCertificate.of(cert, _mac(key, cert.payload()))
+
+
+def issue(key: bytes, omega: object, *, candidate_id: str, now: float, validity_s: float,
+          model_id: str, verdict: str = "safe") -> str:
+    """Sign a certificate for ``omega``; returns the JSON wire string."""
+    return issue_certificate(key, omega, candidate_id=candidate_id, now=now,
+                             validity_s=validity_s, model_id=model_id,
+                             verdict=verdict).wire()
 
 
 def _hex_float(value: object, what: str) -> float:
@@ -224,7 +325,18 @@ class CertificateVerifier:
 
     def verify(self, wire: object, now: float) -> Certificate:
         """Return the certificate or raise CertificateError with the reason (for any
-        input whatsoever: see the module docstring)."""
+        input whatsoever: see the module docstring). ``wire`` is a
+        :class:`SignedCertificate` (the message's fields) or the JSON wire form."""
+        if isinstance(wire, SignedCertificate):
+            cert = wire.certificate()        # every field checked before the MAC
+            mac = wire.mac
+            if not isinstance(mac, str) or not _MAC_HEX.fullmatch(mac):
+                raise CertificateError("malformed",
+                                       "not a certificate: mac must be 64 lowercase hex digits")
+            if not hmac.compare_digest(_mac(self._key, cert.payload()), mac):
+                raise CertificateError("bad_mac",
+                                       "signature does not match (forged or tampered)")
+            return self._accept(cert, now)
         try:
             doc = require_object(parse_json(wire, max_bytes=MAX_CERTIFICATE_BYTES,
                                             what="certificate"), ("payload", "mac"),
@@ -238,7 +350,10 @@ class CertificateVerifier:
             raise CertificateError("malformed", f"not a certificate: {exc}") from exc
         if not hmac.compare_digest(_mac(self._key, payload), mac):
             raise CertificateError("bad_mac", "signature does not match (forged or tampered)")
-        cert = _parse(payload)
+        return self._accept(_parse(payload), now)
+
+    def _accept(self, cert: Certificate, now: float) -> Certificate:
+        """The checks after the MAC: verdict, validity window, expiry, replay."""
         if cert.verdict != "safe":
             raise CertificateError("not_safe", f"verdict is {cert.verdict!r}")
         if cert.expires_at - cert.issued_at > self.max_validity_s:

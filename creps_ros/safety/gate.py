@@ -6,8 +6,9 @@ input, or the queue was full — a burst never grows memory without limit). The
 evaluation runs on a worker thread (its rollouts in a process pool), so the node's
 executor stays responsive while a verdict is being computed.
 
-A candidate is outside data: :func:`parse_candidate` refuses text over
-:data:`MAX_CANDIDATE_BYTES` before parsing and raises
+A candidate is outside data (the fields of a PolicyCandidate message as received,
+:class:`~creps_ros.safety.signing.SignedCandidate`): :func:`parse_candidate` refuses an
+id over 128 characters before any other work and raises
 :class:`~creps_ros.common.wire.InputError` for anything else it does not accept, so
 :meth:`SafetyGate.submit` answers every message with a verdict and never raises.
 
@@ -31,11 +32,11 @@ from typing import Any
 
 import numpy as np
 
-from creps_ros.common.wire import InputError, bounded_str, parse_json, require_object
-from creps_ros.safety.certificate import issue
+from creps_ros.common.wire import InputError, bounded_str
+from creps_ros.safety.certificate import SignedCertificate, issue_certificate
 from creps_ros.safety.signing import (
-    MAX_CANDIDATE_BYTES,
     CandidateAuthError,
+    SignedCandidate,
     parse_signed_candidate,
 )
 
@@ -76,7 +77,7 @@ class GateVerdict:
     omega: tuple[float, ...] | None
     evaluation: Evaluation | None
     seconds: float
-    certificate: str | None = None
+    certificate: SignedCertificate | None = None
 
     def as_dict(self) -> dict[str, Any]:
         ev = self.evaluation
@@ -92,12 +93,12 @@ class GateVerdict:
         }
 
 
-def parse_candidate(text: object, key: bytes) -> tuple[str, np.ndarray]:
-    """``{"candidate_id": str, "omega": [6 finite numbers], "mac": hex}`` signed with
+def parse_candidate(candidate: SignedCandidate, key: bytes) -> tuple[str, np.ndarray]:
+    """A candidate (id of at most 128 characters, 6 finite omega values, mac) signed with
     ``key`` -> (id, omega); :class:`~creps_ros.safety.signing.CandidateAuthError` for an
     unsigned or wrongly signed one, :class:`~creps_ros.common.wire.InputError` for any
     other input."""
-    return parse_signed_candidate(text, key)
+    return parse_signed_candidate(candidate, key)
 
 
 class SafetyGate:
@@ -120,18 +121,19 @@ class SafetyGate:
         self._worker = threading.Thread(target=self._run, name="safety_gate", daemon=True)
         self._worker.start()
 
-    def submit(self, text: str) -> None:
-        """Queue a candidate (JSON); malformed or overflowing ones get a verdict at once."""
+    def submit(self, candidate: SignedCandidate) -> None:
+        """Queue a candidate (its fields as received); malformed or overflowing ones get
+        a verdict at once."""
         t0 = time.perf_counter()
         try:
-            cid, omega = parse_candidate(text, self._key)
+            cid, omega = parse_candidate(candidate, self._key)
         except CandidateAuthError as exc:
-            self.on_verdict(GateVerdict(_best_effort_id(text), VerdictStatus.REJECTED,
+            self.on_verdict(GateVerdict(_best_effort_id(candidate), VerdictStatus.REJECTED,
                                         f"unauthenticated candidate: {exc}", None, None,
                                         time.perf_counter() - t0))
             return
         except InputError as exc:
-            cid = _best_effort_id(text)
+            cid = _best_effort_id(candidate)
             self.on_verdict(GateVerdict(cid, VerdictStatus.REJECTED,
                                         f"malformed candidate: {exc}", None, None,
                                         time.perf_counter() - t0))
@@ -177,8 +179,9 @@ class SafetyGate:
             else:
                 seconds = time.perf_counter() - t0
                 if ev.safe:
-                    cert = issue(self._key, omega, candidate_id=cid, now=self.clock(),
-                                 validity_s=self.validity_s, model_id=self.model_id)
+                    cert = issue_certificate(self._key, omega, candidate_id=cid,
+                                             now=self.clock(), validity_s=self.validity_s,
+                                             model_id=self.model_id)
                     verdict = GateVerdict(cid, VerdictStatus.SAFE, "safe in every variant",
                                           tuple(omega), ev, seconds, cert)
                 else:
@@ -191,11 +194,9 @@ class SafetyGate:
             self.on_verdict(verdict)
 
 
-def _best_effort_id(text: object) -> str:
+def _best_effort_id(candidate: object) -> str:
     """The candidate id of a rejected candidate if it can be read, else :data:`UNKNOWN_ID`."""
     try:
-        doc = require_object(parse_json(text, max_bytes=MAX_CANDIDATE_BYTES),
-                             ("candidate_id",))
-        return bounded_str(doc["candidate_id"], "candidate_id")
+        return bounded_str(getattr(candidate, "candidate_id", None), "candidate_id")
     except InputError:
         return UNKNOWN_ID

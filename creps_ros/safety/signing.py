@@ -3,18 +3,25 @@
 Anyone on the DDS domain can publish on ``safety_gate/candidates`` and
 ``safety_gate/verdicts`` (the pip Fast DDS has no security plugins), so both carry an
 HMAC-SHA256 made with the key file the gate and the flipper controller already share
-(:func:`creps_ros.safety.certificate.load_key`):
+(:func:`creps_ros.safety.certificate.load_key`). The code here works on the messages'
+fields (:class:`SignedCandidate`, :class:`VerdictFields`); the nodes convert them to and
+from creps_ros_interfaces/PolicyCandidate and GateVerdict
+(:mod:`creps_ros.nodes.safety_messages`):
 
-* a candidate is ``{"candidate_id": str, "omega": [6 numbers], "mac": "<64 hex>"}``; the
-  MAC covers the id and the exact omega (``float.hex``). The gate evaluates and certifies
-  only candidates whose MAC verifies: an unsigned one (the format of earlier versions,
-  without ``mac``), one signed with another key or one whose id or omega changed after
-  signing is refused with :class:`CandidateAuthError`;
+* a candidate is ``(candidate_id, omega, iteration, mac)``; the MAC covers the id and
+  the exact omega (``float.hex``), not the iteration. The gate evaluates and certifies
+  only candidates whose MAC verifies: an unsigned one (empty ``mac``), one signed with
+  another key or one whose id or omega changed after signing is refused with
+  :class:`CandidateAuthError`; a non-finite omega or an id over
+  :data:`~creps_ros.common.wire.MAX_ID_CHARS` characters with
+  :class:`~creps_ros.common.wire.InputError`;
 * a verdict's MAC covers the candidate id and the status, so the learner skips a
   candidate only on a verdict the gate really gave (a process that could fake
   ``unsafe`` verdicts could choose which samples reach the dataset); a safe verdict
-  also carries the certificate, which the learner verifies like the controller does
-  (:func:`check_verdict`).
+  also needs the certificate, which the learner verifies like the controller does
+  (:func:`check_verdict`). The GateVerdict message has no certificate field: the gate
+  publishes it on ``certified_policy`` and the learner pairs the two by candidate id
+  (:class:`CertificatePairing`).
 
 Each MAC is computed over a canonical JSON object whose ``format`` names the message
 kind, so a candidate's MAC is never valid for a verdict or a certificate, and the
@@ -29,31 +36,24 @@ import hashlib
 import hmac
 import json
 import re
-from collections.abc import Iterable, Mapping
+from collections import OrderedDict
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
-from creps_ros.common.wire import (
-    InputError,
-    bounded_str,
-    finite_vector,
-    parse_json,
-    require_object,
-)
+from creps_ros.common.wire import InputError, bounded_str, finite_vector
 from creps_ros.core.flipper_policy import N_PARAMS
 from creps_ros.safety.certificate import (
-    MAX_CERTIFICATE_BYTES,
     Certificate,
     CertificateError,
     CertificateVerifier,
+    SignedCertificate,
 )
 
 CANDIDATE_FORMAT = "creps_ros.candidate"
 VERDICT_FORMAT = "creps_ros.verdict"
 VERSION = 1
-#: longest candidate accepted [bytes]; a signed one is ~250 B
-MAX_CANDIDATE_BYTES = 4096
 #: verdict statuses a gate gives
 VERDICT_STATUSES = ("safe", "unsafe", "rejected")
 _MAC_HEX = re.compile(r"[0-9a-f]{64}")
@@ -73,32 +73,53 @@ def _candidate_payload(candidate_id: str, omega: Iterable[float]) -> dict:
             "omega": [float(v).hex() for v in omega]}
 
 
-def sign_candidate(key: bytes, candidate_id: str, omega: Iterable[float]) -> str:
-    """The wire string of a candidate signed with ``key``."""
+@dataclass(frozen=True)
+class SignedCandidate:
+    """A candidate as its fields (the PolicyCandidate message's). Built from a message it
+    holds whatever the sender put there: :func:`parse_signed_candidate` checks it."""
+
+    candidate_id: object
+    omega: object
+    mac: object
+    #: the learner's iteration (not covered by the MAC: informative only)
+    iteration: object = 0
+
+
+def sign_candidate(key: bytes, candidate_id: str, omega: Iterable[float],
+                   iteration: int = 0) -> SignedCandidate:
+    """A candidate signed with ``key``."""
     values = [float(v) for v in omega]
     if len(values) != N_PARAMS or not all(np.isfinite(values)):
         raise ValueError(f"omega must be {N_PARAMS} finite values")
-    return json.dumps({"candidate_id": str(candidate_id), "omega": values,
-                       "mac": _mac(key, _candidate_payload(str(candidate_id), values))})
+    cid = str(candidate_id)
+    return SignedCandidate(cid, tuple(values), _mac(key, _candidate_payload(cid, values)),
+                           int(iteration))
 
 
-def parse_signed_candidate(text: object, key: bytes) -> tuple[str, np.ndarray]:
+def _as_list(values: object) -> object:
+    if isinstance(values, np.ndarray) and values.ndim == 1:
+        return [float(v) for v in values]
+    return list(values) if isinstance(values, tuple) else values
+
+
+def parse_signed_candidate(candidate: SignedCandidate, key: bytes) -> tuple[str, np.ndarray]:
     """``(candidate_id, omega)`` of a candidate signed with ``key``.
 
     Raises :class:`CandidateAuthError` for a readable candidate that is unsigned or
     whose MAC does not verify, :class:`~creps_ros.common.wire.InputError` for anything
-    else it does not accept; never anything else.
+    else it does not accept (an id over 128 characters, an omega that is not 6 finite
+    numbers); never anything else.
     """
-    doc = require_object(parse_json(text, max_bytes=MAX_CANDIDATE_BYTES, what="candidate"),
-                         ("candidate_id", "omega"), "candidate")
-    cid = bounded_str(doc["candidate_id"], "candidate_id")
-    omega = finite_vector(doc["omega"], N_PARAMS, "omega")
-    if "mac" not in doc:
+    if not isinstance(candidate, SignedCandidate):
+        raise InputError(f"a candidate must be a SignedCandidate, got "
+                         f"{type(candidate).__name__}")
+    cid = bounded_str(candidate.candidate_id, "candidate_id")
+    omega = finite_vector(_as_list(candidate.omega), N_PARAMS, "omega")
+    mac = candidate.mac
+    if mac == "" or mac is None:
         raise CandidateAuthError(
-            "unsigned candidate (no 'mac'): the gate evaluates only candidates signed by "
-            "the learner with the shared key_file; the unsigned format of earlier versions "
-            "is no longer accepted")
-    mac = doc["mac"]
+            "unsigned candidate (empty mac): the gate evaluates only candidates signed by "
+            "the learner with the shared key_file")
     if not isinstance(mac, str) or not _MAC_HEX.fullmatch(mac):
         raise CandidateAuthError("candidate mac must be 64 lowercase hex digits")
     if not hmac.compare_digest(_mac(key, _candidate_payload(cid, omega)), mac):
@@ -128,40 +149,104 @@ class CheckedVerdict:
     certificate: Certificate | None
 
 
-#: longest verdict field read [bytes] (the certificate, JSON-encoded once more)
-MAX_VERDICT_FIELD_BYTES = 2 * MAX_CERTIFICATE_BYTES
+@dataclass(frozen=True)
+class VerdictFields:
+    """The signed fields of a GateVerdict message, as received (unchecked)."""
+
+    candidate_id: object
+    status: object
+    mac: object
 
 
-def check_verdict(key: bytes, candidate_id: object, fields: Mapping[str, str],
-                  verifier: CertificateVerifier, now: float) -> CheckedVerdict:
-    """A gate verdict read from its fields (``status``, ``mac`` and, if safe,
-    ``certificate``, each JSON-encoded as the gate node publishes them), or InputError
-    if it is not one the gate signed; a safe verdict also needs a certificate that
-    ``verifier`` accepts at ``now`` for the same candidate id."""
-    cid = bounded_str(candidate_id, "verdict candidate id")
-
-    def field(name: str) -> object:
-        return parse_json(fields.get(name), max_bytes=MAX_VERDICT_FIELD_BYTES,
-                          what=f"verdict {name}")
-
-    status, mac = field("status"), field("mac")
+def verify_verdict(key: bytes, fields: VerdictFields) -> CheckedVerdict:
+    """A verdict whose MAC verifies (its certificate, if safe, not yet attached: see
+    :func:`attach_certificate`), or InputError if it is not one the gate signed."""
+    cid = bounded_str(fields.candidate_id, "verdict candidate id")
+    status, mac = fields.status, fields.mac
     if status not in VERDICT_STATUSES:
         raise InputError("verdict status is not one of " + ", ".join(VERDICT_STATUSES))
     if not isinstance(mac, str) or not _MAC_HEX.fullmatch(mac):
         raise InputError("verdict has no mac of 64 lowercase hex digits (unsigned)")
     if not hmac.compare_digest(_mac(key, _verdict_payload(cid, str(status))), mac):
         raise InputError("verdict signature does not match (forged or tampered)")
-    if status != "safe":
-        return CheckedVerdict(cid, str(status), None)
+    return CheckedVerdict(cid, str(status), None)
+
+
+def attach_certificate(checked: CheckedVerdict, cert: Certificate) -> CheckedVerdict:
+    """A verified safe verdict with its (verified) certificate, or InputError if the
+    certificate names another candidate."""
+    if checked.status != "safe":
+        raise InputError(f"a certificate for a {checked.status} verdict")
+    if cert.candidate_id != checked.candidate_id:
+        raise InputError("safe verdict whose certificate names another candidate")
+    return CheckedVerdict(checked.candidate_id, "safe", cert)
+
+
+def check_verdict(key: bytes, fields: VerdictFields, certificate: SignedCertificate | None,
+                  verifier: CertificateVerifier, now: float) -> CheckedVerdict:
+    """A gate verdict read from its fields, or InputError if it is not one the gate
+    signed; a safe verdict also needs a ``certificate`` that ``verifier`` accepts at
+    ``now`` for the same candidate id."""
+    checked = verify_verdict(key, fields)
+    if checked.status != "safe":
+        return checked
+    if certificate is None:
+        raise InputError("safe verdict without a certificate")
     try:
-        cert = verifier.verify(field("certificate"), now)
+        cert = verifier.verify(certificate, now)
     except CertificateError as exc:
         raise InputError(f"safe verdict without a valid certificate ({exc})") from exc
-    if cert.candidate_id != cid:
-        raise InputError("safe verdict whose certificate names another candidate")
-    return CheckedVerdict(cid, "safe", cert)
+    return attach_certificate(checked, cert)
 
 
-__all__ = ["CANDIDATE_FORMAT", "CandidateAuthError", "CheckedVerdict", "MAX_CANDIDATE_BYTES",
-           "VERDICT_FORMAT", "VERDICT_STATUSES", "check_verdict", "parse_signed_candidate",
-           "sign_candidate", "sign_verdict"]
+#: candidates whose certificate or safe verdict a CertificatePairing waits with at most
+PAIRING_IDS = 16
+
+
+class CertificatePairing:
+    """Pairs the gate's safe verdicts with their certificates, by candidate id.
+
+    The gate publishes a safe verdict on ``safety_gate/verdicts`` and its certificate on
+    ``certified_policy``; either may arrive first. Give it verdicts whose MAC verified
+    (:func:`verify_verdict`) and certificates that verified (with the learner's
+    :class:`~creps_ros.safety.certificate.CertificateVerifier`); each call returns the
+    completed verdict when there is one. Memory: the last :data:`PAIRING_IDS` candidate
+    ids of each kind. Not thread-safe (the learner calls it from one callback group).
+    """
+
+    def __init__(self, max_ids: int = PAIRING_IDS) -> None:
+        self.max_ids = max_ids
+        self._verdicts: OrderedDict[str, CheckedVerdict] = OrderedDict()
+        self._certificates: OrderedDict[str, Certificate] = OrderedDict()
+
+    def on_verdict(self, checked: CheckedVerdict) -> CheckedVerdict | None:
+        if checked.status != "safe":
+            return checked
+        cert = self._certificates.pop(checked.candidate_id, None)
+        if cert is not None:
+            return attach_certificate(checked, cert)
+        self._remember(self._verdicts, checked.candidate_id, checked)
+        return None
+
+    def on_certificate(self, cert: Certificate) -> CheckedVerdict | None:
+        checked = self._verdicts.pop(cert.candidate_id, None)
+        if checked is not None:
+            return attach_certificate(checked, cert)
+        self._remember(self._certificates, cert.candidate_id, cert)
+        return None
+
+    def clear(self) -> None:
+        self._verdicts.clear()
+        self._certificates.clear()
+
+    def _remember(self, memory: OrderedDict, cid: str, value: object) -> None:
+        memory[cid] = value
+        memory.move_to_end(cid)
+        while len(memory) > self.max_ids:
+            memory.popitem(last=False)
+
+
+__all__ = ["CANDIDATE_FORMAT", "CandidateAuthError", "CertificatePairing", "CheckedVerdict",
+           "SignedCandidate", "VERDICT_FORMAT", "VERDICT_STATUSES", "VerdictFields",
+           "attach_certificate", "check_verdict", "parse_signed_candidate", "sign_candidate",
+           "sign_verdict", "verify_verdict"]

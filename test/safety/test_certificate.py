@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -15,12 +16,21 @@ from creps_ros.safety.certificate import (
     CertificateError,
     CertificateVerifier,
     KeyFileError,
+    SignedCertificate,
     _mac,
     generate_key_file,
     issue,
+    issue_certificate,
     load_key,
 )
 from test.fuzz import FUZZ, hostile_texts, json_values, mutations
+from test.typed_fuzz import (
+    field_mutations,
+    hostile_floats,
+    hostile_macs,
+    hostile_strings,
+    hostile_vectors,
+)
 
 OMEGA = [0.1, -2.0, 0.45, 0.0, 1.5, -0.2]
 
@@ -191,3 +201,89 @@ def test_any_signed_payload_verifies_or_raises_certificate_error(payload):
         return
     assert len(cert.omega) == 6 and all(math.isfinite(v) for v in cert.omega)
     assert cert.issued_at <= 1.0 + 1.0 and cert.expires_at >= 1.0  # skew 1 s, now 1 s
+
+
+# ----------------------------------------------------------------------------- the fields form
+# (what the Certificate message carries: creps_ros.nodes.safety_messages converts)
+
+_KEY = bytes(range(32))
+
+
+def _fields(key: bytes = _KEY, **kw) -> SignedCertificate:
+    args = {"candidate_id": "c1", "now": 100.0, "validity_s": 30.0, "model_id": "m", **kw}
+    return issue_certificate(key, OMEGA, **args)
+
+
+def test_the_fields_form_verifies_exactly_and_has_the_wire_forms_mac():
+    signed = _fields()
+    cert = CertificateVerifier(_KEY).verify(signed, now=101.0)
+    assert list(cert.omega) == OMEGA and cert.candidate_id == "c1"
+    wire = json.loads(signed.wire())                  # the same payload, the same MAC
+    assert wire["mac"] == signed.mac == _mac(_KEY, cert.payload())
+    assert CertificateVerifier(_KEY).verify(signed.wire(), now=101.0) == cert
+    assert SignedCertificate.from_dict(json.loads(json.dumps(signed.as_dict()))) == signed
+
+
+def test_a_certificate_is_replayed_in_either_form():
+    v = CertificateVerifier(_KEY)
+    signed = _fields()
+    v.verify(signed, now=101.0)
+    for again in (signed, signed.wire()):
+        with pytest.raises(CertificateError) as err:
+            v.verify(again, now=102.0)
+        assert err.value.reason == "replayed"
+
+
+@pytest.mark.parametrize("field, value", [
+    ("omega", (*OMEGA[:5], math.nextafter(OMEGA[5], 0.0))),   # the last bit of one value
+    ("omega", (5.0, 0, 0, 0, 0, 0)),
+    ("expires_at", 1e9), ("issued_at", 99.0), ("verdict", "safe "),
+    ("candidate_id", "c2"), ("nonce", "0" * 32), ("model_id", "other"),
+])
+def test_tampered_fields_are_rejected(field, value):
+    with pytest.raises(CertificateError) as err:
+        CertificateVerifier(_KEY).verify(dataclasses.replace(_fields(), **{field: value}),
+                                         now=101.0)
+    assert err.value.reason == "bad_mac"
+
+
+@pytest.mark.parametrize("field, value", [
+    ("omega", [float("nan")] * 6), ("omega", [*OMEGA[:5], float("inf")]), ("omega", OMEGA[:5]),
+    ("omega", "abc"), ("issued_at", float("nan")), ("expires_at", float("inf")),
+    ("expires_at", "130"), ("candidate_id", "c" * 129), ("nonce", "n" * 100_000),
+    ("model_id", None), ("verdict", 1), ("format", "creps_ros.candidate"), ("version", 2),
+    ("mac", ""), ("mac", "A" * 64), ("mac", "0" * 65), ("mac", "é" * 64), ("mac", "0" * 10**6),
+])
+def test_fields_that_are_not_finite_too_long_or_foreign_are_malformed(field, value):
+    """Checked before the MAC: a NaN, an oversized string, another format or a MAC
+    that is not 64 lowercase hex digits never gets that far."""
+    signed = dataclasses.replace(_fields(), **{field: value})
+    with pytest.raises(CertificateError) as err:
+        CertificateVerifier(_KEY).verify(signed, now=101.0)
+    assert err.value.reason == "malformed"
+
+
+def test_a_key_holder_cannot_sign_non_finite_fields_into_a_valid_certificate():
+    """Even with the right MAC over it, a payload whose fields do not read is malformed
+    (the MAC form needs finite floats: a NaN has no canonical payload)."""
+    for field, value in (("issued_at", float("nan")), ("omega", [float("inf")] * 6)):
+        signed = dataclasses.replace(_fields(), **{field: value}, mac="0" * 64)
+        with pytest.raises(CertificateError) as err:
+            CertificateVerifier(_KEY).verify(signed, now=101.0)
+        assert err.value.reason == "malformed"
+
+
+_GOOD_FIELDS = _fields()
+
+
+@FUZZ
+@given(field_mutations(_GOOD_FIELDS, {
+    "omega": hostile_vectors, "issued_at": hostile_floats, "expires_at": hostile_floats,
+    "candidate_id": hostile_strings, "nonce": hostile_strings, "model_id": hostile_strings,
+    "verdict": hostile_strings, "format": hostile_strings, "mac": hostile_macs}))
+def test_hostile_certificate_fields_verify_only_unchanged(signed):
+    try:
+        cert = CertificateVerifier(_KEY).verify(signed, now=101.0)
+    except CertificateError:
+        return
+    assert cert == _GOOD_FIELDS.certificate()   # only the genuine one (a no-op mutation)

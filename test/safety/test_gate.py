@@ -3,7 +3,7 @@ and only candidates the learner signed."""
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import threading
 import time
 
@@ -15,8 +15,15 @@ from hypothesis import strategies as st
 from creps_ros.common.wire import InputError
 from creps_ros.safety.certificate import CertificateVerifier
 from creps_ros.safety.gate import Evaluation, SafetyGate, _best_effort_id, parse_candidate
-from creps_ros.safety.signing import CandidateAuthError, sign_candidate
-from test.fuzz import FUZZ, hostile_texts, mutations
+from creps_ros.safety.signing import CandidateAuthError, SignedCandidate, sign_candidate
+from test.fuzz import FUZZ
+from test.typed_fuzz import (
+    field_mutations,
+    hostile_floats,
+    hostile_macs,
+    hostile_strings,
+    hostile_vectors,
+)
 
 KEY = bytes(range(32))
 
@@ -65,14 +72,14 @@ def test_safe_candidate_gets_a_valid_certificate_and_unsafe_none():
     gate.close()
 
 
-@pytest.mark.parametrize("text", ["not json", "{}", json.dumps({"candidate_id": "x"}),
-                                  json.dumps({"candidate_id": "x", "omega": [1, 2]}),
-                                  json.dumps({"candidate_id": "x", "omega": [0] * 5 + [None]})])
-def test_malformed_candidates_are_rejected_with_a_reason(text):
+@pytest.mark.parametrize("omega", [[1, 2], [0] * 5 + [float("nan")], [0] * 7, [],
+                                   [float("inf")] * 6, [0] * 5 + [-float("inf")]])
+def test_malformed_candidates_are_rejected_with_a_reason(omega):
     gate, verdicts = make_gate()
-    gate.submit(text)
+    gate.submit(dataclasses.replace(cand("x"), omega=omega))
     wait_for(verdicts, 1)
     assert verdicts[0].status == "rejected" and "malformed" in verdicts[0].reason
+    assert "omega" in verdicts[0].reason and verdicts[0].candidate_id == "x"
     gate.close()
 
 
@@ -111,72 +118,81 @@ def test_evaluation_error_never_certifies():
 # ----------------------------------------------------------------------------- hostile input
 
 
-@pytest.mark.parametrize("text, cid", [
-    ('{"candidate_id": "deep", "omega": ' + "[" * 100_000 + "]" * 100_000 + "}", "unknown"),
-    ('{"candidate_id": "big", "omega": [' + "1" * 5000 + "]}", "unknown"),
-    ('{"candidate_id": ' + "1" * 5000 + ', "omega": [0, 0, 0, 0, 0, 0]}', "unknown"),
-    ('{"candidate_id": "huge", "omega": [' + "9" * 400 + ", 0, 0, 0, 0, 0]}", "unknown"),
-    ('{"candidate_id": "ovf", "omega": [1e999, 0, 0, 0, 0, 0]}', "ovf"),
-    ('{"candidate_id": {"a": 1}, "omega": [0, 0, 0, 0, 0, 0]}', "unknown"),
-    ("5", "unknown"),
+@pytest.mark.parametrize("candidate, cid, why", [
+    (dataclasses.replace(cand("x"), candidate_id="c" * 5000), "unknown", "characters"),
+    (dataclasses.replace(cand("x"), candidate_id="c" * 129), "unknown", "characters"),
+    (dataclasses.replace(cand("ovf"), omega=[1e308 * 10, 0, 0, 0, 0, 0]), "ovf", "finite"),
+    (dataclasses.replace(cand("nan"), omega=[float("nan")] * 6), "nan", "finite"),
+    (dataclasses.replace(cand("x"), candidate_id=None), "unknown", "string"),
+    ("not a candidate", "unknown", "SignedCandidate"),
 ])
-def test_deep_or_huge_candidates_get_one_rejected_verdict(text, cid):
+def test_oversized_or_non_finite_candidates_get_one_rejected_verdict(candidate, cid, why):
     gate, verdicts = make_gate()
-    gate.submit(text)                     # returns, never raises
+    gate.submit(candidate)                 # returns, never raises
     wait_for(verdicts, 1)
     assert len(verdicts) == 1 and verdicts[0].status == "rejected"
     assert verdicts[0].candidate_id == cid and "malformed" in verdicts[0].reason
+    assert why in verdicts[0].reason
     gate.close()
 
 
 @FUZZ
-@given(st.one_of(hostile_texts,
-                 mutations(json.loads(cand("c1"))).map(json.dumps)))
-def test_parse_candidate_returns_a_valid_candidate_or_raises_input_error(text):
+@given(field_mutations(cand("c1"), {"candidate_id": hostile_strings,
+                                    "omega": hostile_vectors, "mac": hostile_macs,
+                                    "iteration": hostile_floats}))
+def test_parse_candidate_returns_a_valid_candidate_or_raises_input_error(candidate):
     try:
-        cid, omega = parse_candidate(text, KEY)
+        cid, omega = parse_candidate(candidate, KEY)
     except InputError:
-        assert isinstance(_best_effort_id(text), str)
+        assert isinstance(_best_effort_id(candidate), str)
         return
     assert isinstance(cid, str) and len(cid) <= 128
     assert omega.shape == (6,) and np.all(np.isfinite(omega))
+    # the MAC covers id and omega, not the iteration: only those two are as signed
+    assert cid == "c1" and omega.tolist() == [0, 3, 0.2, 0, 0, 0]
 
 
 # ----------------------------------------------------------------------------- authentication
 
 
-def signed(cid="c1", omega=(0, 3, 0.2, 0, 0, 0), key=KEY) -> dict:
-    return json.loads(sign_candidate(key, cid, omega))
+def signed(cid="c1", omega=(0, 3, 0.2, 0, 0, 0), key=KEY) -> SignedCandidate:
+    return sign_candidate(key, cid, omega)
+
+
+def _with(**changes) -> SignedCandidate:
+    return dataclasses.replace(signed(), **changes)
 
 
 @pytest.mark.parametrize("doc, why", [
-    ({"candidate_id": "c1", "omega": [0, 3, 0.2, 0, 0, 0]}, "unsigned"),
+    (_with(mac=""), "unsigned"),
     (signed(key=bytes(range(1, 33))), "does not match"),
-    ({**signed(), "omega": [0, 3, 0.2, 0, 0, 1e-9]}, "does not match"),
-    ({**signed(), "omega": [9, 9, 9, 9, 9, 9]}, "does not match"),
-    ({**signed(), "candidate_id": "c2"}, "does not match"),
-    ({**signed(), "mac": "00" * 32}, "does not match"),
-    ({**signed(), "mac": "not hex"}, "64 lowercase hex"),
-    ({**signed(), "mac": 5}, "64 lowercase hex"),
+    (_with(omega=[0, 3, 0.2, 0, 0, 1e-9]), "does not match"),
+    (_with(omega=[9, 9, 9, 9, 9, 9]), "does not match"),
+    (_with(candidate_id="c2"), "does not match"),
+    (_with(mac="00" * 32), "does not match"),
+    (_with(mac="not hex"), "64 lowercase hex"),
+    (_with(mac=signed().mac.upper()), "64 lowercase hex"),
+    (_with(mac="0" * 10_000), "64 lowercase hex"),
+    (_with(mac=5), "64 lowercase hex"),
 ])
 def test_unsigned_wrongly_signed_or_tampered_candidates_are_rejected(doc, why):
     """Was: the gate evaluated and certified candidates from any process on the domain."""
     with pytest.raises(CandidateAuthError, match=why):
-        parse_candidate(json.dumps(doc), KEY)
+        parse_candidate(doc, KEY)
     gate, verdicts = make_gate()
-    gate.submit(json.dumps(doc))
+    gate.submit(doc)
     wait_for(verdicts, 1)
     assert len(verdicts) == 1 and verdicts[0].status == "rejected"
     assert verdicts[0].certificate is None and verdicts[0].omega is None
     assert verdicts[0].reason.startswith("unauthenticated candidate:") and why in \
         verdicts[0].reason
-    assert verdicts[0].candidate_id == doc["candidate_id"]   # the sender learns why
+    assert verdicts[0].candidate_id == doc.candidate_id      # the sender learns why
     gate.close()
 
 
-def test_the_old_unsigned_format_gets_a_clear_reason():
-    with pytest.raises(CandidateAuthError, match="no longer accepted") as info:
-        parse_candidate(json.dumps({"candidate_id": "it0-c0", "omega": [0] * 6}), KEY)
+def test_an_unsigned_candidate_gets_a_clear_reason():
+    with pytest.raises(CandidateAuthError, match="unsigned") as info:
+        parse_candidate(SignedCandidate("it0-c0", [0.0] * 6, ""), KEY)
     assert "key_file" in str(info.value)
 
 

@@ -98,15 +98,17 @@ def measure(paths: list[PathSpec], n_messages: int, rate: float, domain: int,
             scan_points: int = 1200) -> dict[str, np.ndarray]:
     """Latencies [ms] per path label (the first 50 messages are warm-up)."""
     import rclpy
+    from creps_ros_interfaces.msg import Certificate
     from nav_msgs.msg import Odometry
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Imu, PointCloud2
-    from std_msgs.msg import Float64MultiArray, Header, String
+    from std_msgs.msg import Float64MultiArray, Header
 
     from creps_ros.nodes.conversions import points_to_cloud
-    from creps_ros.safety.certificate import generate_key_file, issue, load_key
+    from creps_ros.nodes.safety_messages import certificate_to_msg
+    from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     tmp = Path(tempfile.mkdtemp(prefix="creps_latency_"))
@@ -134,7 +136,7 @@ def measure(paths: list[PathSpec], n_messages: int, rate: float, domain: int,
                                                    qos_profile_sensor_data))
             cloud_pubs.append(node.create_publisher(PointCloud2, f"{ns}/points",
                                                     qos_profile_sensor_data))
-            cert_pubs.append(node.create_publisher(String, f"{ns}/certified_policy", 10))
+            cert_pubs.append(node.create_publisher(Certificate, f"{ns}/certified_policy", 10))
 
         def on_command(msg, into=received[p.label]):
             t = time.perf_counter()
@@ -168,8 +170,9 @@ def measure(paths: list[PathSpec], n_messages: int, rate: float, domain: int,
             spin_for(0.1)
         now = node.get_clock().now().nanoseconds * 1e-9
         for k, pub in enumerate(cert_pubs):
-            pub.publish(String(data=issue(load_key(key_path), OMEGA, candidate_id=f"bench{k}",
-                                          now=now, validity_s=60, model_id="bench")))
+            pub.publish(certificate_to_msg(issue_certificate(
+                load_key(key_path), OMEGA, candidate_id=f"bench{k}", now=now, validity_s=60,
+                model_id="bench")))
         spin_for(1.0)
         # the schedule: path k gets IMU message i at t0 + i * period + k * slot; odometry
         # (rate / 20) and scans (scan_rate) go to the controllers at random times, as

@@ -201,13 +201,14 @@ def live_run(run_dir: Path, key: Path, domain: int, seconds: float,
              children: Children) -> Path:
     """sim_rover + controller + recorder on ``domain``; returns the bag."""
     import rclpy
+    from creps_ros_interfaces.msg import Certificate
     from geometry_msgs.msg import Twist
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
-    from std_msgs.msg import String
 
-    from creps_ros.safety.certificate import issue, load_key
+    from creps_ros.nodes.safety_messages import certificate_to_msg
+    from creps_ros.safety.certificate import issue_certificate, load_key
 
     bag = run_dir / "live_bag"
     graph = children.graph([SIM_ROVER, CONTROLLER], key, domain, run_dir / "live_logs")
@@ -227,7 +228,7 @@ def live_run(run_dir: Path, key: Path, domain: int, seconds: float,
             ex.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
 
     try:
-        cert_pub = node.create_publisher(String, "certified_policy", 10)
+        cert_pub = node.create_publisher(Certificate, "certified_policy", 10)
         cmd_pub = node.create_publisher(Twist, "cmd_vel", 10)
         # the controller and the recorder both listening before the certificate goes out
         _wait(children, graph, "flipper_controller and bag_record to subscribe to "
@@ -235,9 +236,9 @@ def live_run(run_dir: Path, key: Path, domain: int, seconds: float,
         _wait(children, graph, "sim_rover to subscribe to /cmd_vel", 60,
               lambda: cmd_pub.get_subscription_count() >= 1, spin)
         spin(3.0)
-        cert_pub.publish(String(data=issue(load_key(key), OMEGA, candidate_id="replay_bench",
-                                           now=time.time(), validity_s=600,
-                                           model_id="bench")))
+        cert_pub.publish(certificate_to_msg(issue_certificate(
+            load_key(key), OMEGA, candidate_id="replay_bench", now=time.time(),
+            validity_s=600, model_id="bench")))
         twist = Twist()
         twist.linear.x = SPEED
         end = time.monotonic() + seconds

@@ -14,8 +14,8 @@ from collections.abc import Callable
 import rclpy
 from action_msgs.msg import GoalStatus
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
+from creps_ros_interfaces.msg import EpisodeRecord, GateVerdict
 from creps_ros_interfaces.srv import RequestPolicy, Update
-from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.action import ActionClient
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -94,21 +94,21 @@ class GraphClient:
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.verdicts: list[DiagnosticStatus] = []
+        self.verdicts: list[GateVerdict] = []
         self.progress: list[dict] = []
-        self.episodes: list[dict] = []
+        self.episodes: list[EpisodeRecord] = []
         self.policies: list[dict] = []
         self.active: list[dict] = []
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         n = self.node
-        n.create_subscription(DiagnosticStatus, "safety_gate/verdicts", self.verdicts.append,
+        n.create_subscription(GateVerdict, "safety_gate/verdicts", self.verdicts.append,
                               reliable)
         n.create_subscription(String, "learner/progress",
                               lambda m: self.progress.append(json.loads(m.data)), reliable)
-        n.create_subscription(String, "learner/episodes",
-                              lambda m: self.episodes.append(json.loads(m.data)), reliable)
+        n.create_subscription(EpisodeRecord, "learner/episodes", self.episodes.append,
+                              reliable)
         n.create_subscription(String, "learner/policy",
                               lambda m: self.policies.append(json.loads(m.data)), latched)
         n.create_subscription(String, "flipper_controller/active_policy",

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 from creps_ros_interfaces.action import LearnInSim
-from diagnostic_msgs.msg import DiagnosticStatus
+from creps_ros_interfaces.msg import EpisodeRecord
 
 from creps_ros.bringup.client import GraphClient
 from creps_ros.bringup.graph import graph
@@ -244,7 +244,7 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
         client.spin(0.2)
         verdicts = client.verdicts[n_verdicts:]
         batch["sampled"] += max(len(verdicts), 1 if resp.success else 0)
-        batch["rejected"] += sum(1 for v in verdicts if v.level != DiagnosticStatus.OK)
+        batch["rejected"] += sum(1 for v in verdicts if not v.safe)
         if not resp.success:
             if "no safe candidate" in resp.message:
                 continue
@@ -256,27 +256,27 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
             print(f"  aborted (not used): {ep.message}")
             if ep.aborted:  # recorded as aborted: the rover drove
                 rec = _episode_record(client, ep.episode_id)
-                batch["aborted_unsafe"] += int(rec["extra"].get("n_events", 0) > 0)
+                batch["aborted_unsafe"] += int(rec.n_events > 0)
             if procs.dead():
                 batch["error"] = f"node exited: {procs.dead()}"
                 return batch
             continue
         rec = _episode_record(client, ep.episode_id)
-        batch["rewards"].append(rec["reward"])
-        batch["safe"].append(rec["constraints"][0])
-        batch["within"].append(rec["constraints"][1])
-        batch["unsafe_events"] += int(rec["extra"].get("n_events", 0))
-        print(f"  {len(batch['rewards']):2d}/{args.episodes}: {rec['candidate_id'][:12]} "
-              f"reward {rec['reward']:.3f}, {'safe' if rec['constraints'][0] else 'UNSAFE'}"
+        batch["rewards"].append(rec.reward)
+        batch["safe"].append(rec.constraints[0])
+        batch["within"].append(rec.constraints[1])
+        batch["unsafe_events"] += int(rec.n_events)
+        print(f"  {len(batch['rewards']):2d}/{args.episodes}: {rec.candidate_id[:12]} "
+              f"reward {rec.reward:.3f}, {'safe' if rec.constraints[0] else 'UNSAFE'}"
               f" (candidates so far {batch['sampled']}, rejected {batch['rejected']})")
     return batch
 
 
-def _episode_record(client: GraphClient, eid: int) -> dict[str, Any]:
+def _episode_record(client: GraphClient, eid: int) -> EpisodeRecord:
     """The learner's record of the episode ``eid`` just run (its ``~/episodes`` message)."""
     for _ in range(50):
         for rec in reversed(client.episodes):
-            if rec["episode_id"] == eid:
+            if rec.episode_id == eid:
                 return rec
         client.spin(0.1)
     raise RuntimeError(f"episode {eid} was recorded but not published on ~/episodes")

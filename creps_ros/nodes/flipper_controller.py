@@ -1,7 +1,7 @@
 """flipper_controller: runs the certified 6-parameter flipper policy on the rover.
 
 Subscribes ``imu`` (sensor_msgs/Imu), ``points`` (sensor_msgs/PointCloud2, laser
-frame), ``odom`` (nav_msgs/Odometry) and ``certified_policy`` (std_msgs/String,
+frame), ``odom`` (nav_msgs/Odometry) and ``certified_policy`` (creps_ros_interfaces/Certificate,
 gate certificates). Publishes ``flipper_position_controller/commands``
 (std_msgs/Float64MultiArray, ros2_control forward position controller: one value
 per joint in ``joint_names`` order), ``~/state`` ([pitch, height_ahead, front,
@@ -31,13 +31,14 @@ when set on a running node; all others are applied at once: the timeouts and
 ``max_probe_offset`` by the next command, ``rate_hz`` by the next timer tick,
 ``warn_period`` and ``max_cloud_points`` by the next warning or cloud.
 
-No message stops the node: a certificate that does not verify (over 4096 bytes,
-not JSON, nested, forged, ...), a malformed point cloud, or an IMU / odometry
-value that is not finite or not a rotation is refused with a reason (certificate
-events on ``~/certificate_events``, one each; log warnings at most once per
-``warn_period`` per kind) and the node goes on. Size caps come before any work: a
-``certified_policy`` string over 4096 characters is refused on its length alone, a
-cloud of more than ``max_cloud_points`` points on its header before conversion.
+No message stops the node: a certificate that does not verify (a field that is not
+finite or over 128 characters, another format, forged, tampered, expired, replayed,
+...), a malformed point cloud, or an IMU / odometry value that is not finite or not a
+rotation is refused with a reason (certificate events on ``~/certificate_events``, one
+each; log warnings at most once per ``warn_period`` per kind) and the node goes on.
+Size caps come before any work: every ``certified_policy`` field is checked before
+its MAC is computed, a cloud of more than ``max_cloud_points`` points on its header
+before conversion.
 Should it stop anyway (an exception, ``destroy_node``), its last act while the ROS
 context is still up is the safe pose on the command topic, after the command
 thread has stopped.
@@ -73,6 +74,7 @@ import threading
 import time
 
 import rclpy
+from creps_ros_interfaces.msg import Certificate
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
@@ -93,9 +95,9 @@ from creps_ros.core.flipper_policy import DEFAULT_LIMITS
 from creps_ros.nodes.conversions import cloud_to_points
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
+from creps_ros.nodes.safety_messages import certificate_from_msg
 from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
 from creps_ros.safety.certificate import (
-    MAX_CERTIFICATE_BYTES,
     CertificateVerifier,
     KeyFileError,
     load_key,
@@ -211,7 +213,7 @@ class FlipperController(Node):
         self.create_subscription(Odometry, "odom", self.odom_callback, qos_profile_sensor_data)
         self.create_subscription(PointCloud2, "points", self.points_callback,
                                  qos_profile_sensor_data)
-        self.create_subscription(String, "certified_policy", self.certificate_callback,
+        self.create_subscription(Certificate, "certified_policy", self.certificate_callback,
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(SetBool, "~/enable", self.enable_callback)
         self.create_service(Trigger, "~/reset_map", self.reset_map_callback)
@@ -366,14 +368,9 @@ class FlipperController(Node):
             self._warn("map_behind", f"terrain map process behind: {skipped} scans skipped "
                        f"so far (the newest is kept)")
 
-    def certificate_callback(self, msg: String) -> None:
+    def certificate_callback(self, msg: Certificate) -> None:
         now = self._now()
-        text = msg.data
-        if len(text) > MAX_CERTIFICATE_BYTES:  # a character is >= 1 byte: the length suffices
-            ok, reason = False, (f"malformed: not a certificate: {len(text)} characters "
-                                 f"(at most {MAX_CERTIFICATE_BYTES} bytes)")
-        else:
-            ok, reason = self.loop.offer_certificate(text, now)
+        ok, reason = self.loop.offer_certificate(certificate_from_msg(msg), now)
         event = {"time": now, "accepted": ok, "reason": reason}
         if ok:
             cert = self.loop.certificate

@@ -5,8 +5,10 @@ else — services and actions run in a reentrant callback group on a multi-threa
 executor):
 
 * ``~/request_policy`` (creps_ros_interfaces/RequestPolicy) — sample omega, send it to
-  the gate (``safety_gate/candidates``, signed with ``key_file``: the gate evaluates only
-  signed candidates), wait for its verdict, resample while unsafe (at most
+  the gate (``safety_gate/candidates``, creps_ros_interfaces/PolicyCandidate, signed with
+  ``key_file``: the gate evaluates only signed candidates), wait for its verdict
+  (``safety_gate/verdicts``, GateVerdict; a safe one paired by candidate id with its
+  certificate on ``certified_policy``, Certificate), resample while unsafe (at most
   ``max_tries``; a ``rejected`` verdict ends the request with its reason), and wait
   until the flipper controller reports the certified policy active; the response
   carries the activated candidate's id and omega, the number of candidates sent and the
@@ -39,14 +41,19 @@ is refused as busy):
   Refused while real episodes wait for an update.
 
 Published: ``~/policy`` (current upper-level policy JSON, transient local),
-``~/episodes`` (every recorded episode, JSON) and ``~/progress`` (request_policy's
+``~/episodes`` (every recorded episode, creps_ros_interfaces/EpisodeRecord:
+:func:`creps_ros.nodes.safety_messages.episode_to_msg` says where the record's ``extra``
+goes) and ``~/progress`` (request_policy's
 candidates and the simulation phase's rollouts, JSON). Everything is persisted in
 ``state_dir`` before a service or a goal answers.
 
 Episodes are bound to the learner's own candidates
 (:mod:`creps_ros.learning.binding`): candidate ids carry a random suffix, a verdict
 counts only if the gate's MAC on it verifies (and, if safe, its certificate, checked
-with the same key as the controller does), and an episode is recorded only for the
+with the same key as the controller does: the GateVerdict message has no certificate
+field, so the learner pairs a safe verdict with the certificate for the same candidate
+id it receives on ``certified_policy``, whichever comes first,
+:class:`creps_ros.safety.signing.CertificatePairing`), and an episode is recorded only for the
 candidate that request_policy got a verified safe certificate for, with exactly that
 omega, and that ``active_policy`` then reported. Any other well-formed
 ``active_policy`` is refused (logged at most once per 5 s) and unbinds the candidate
@@ -79,9 +86,9 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
-from creps_ros_interfaces.msg import GateVerdict, Margin
+from creps_ros_interfaces.msg import Certificate, GateVerdict, PolicyCandidate
+from creps_ros_interfaces.msg import EpisodeRecord as EpisodeRecordMsg
 from creps_ros_interfaces.srv import RequestPolicy, Update
-from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.action import ActionServer, CancelResponse
@@ -93,7 +100,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from creps_ros.common.resources import config_path, resolve_path
-from creps_ros.common.wire import InputError, bounded_str, finite_float, finite_vector, parse_json
+from creps_ros.common.wire import InputError
 from creps_ros.core.policies import initial_policy, load_policy
 from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.config import ConfigError, load_learning_config
@@ -104,8 +111,26 @@ from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
-from creps_ros.safety.certificate import CertificateVerifier, KeyFileError, load_key
-from creps_ros.safety.signing import CheckedVerdict, check_verdict, sign_candidate
+from creps_ros.nodes.safety_messages import (
+    MAX_REASON_CHARS,
+    candidate_to_msg,
+    certificate_from_msg,
+    episode_to_msg,
+    reported_verdict,
+    verdict_fields,
+)
+from creps_ros.safety.certificate import (
+    CertificateError,
+    CertificateVerifier,
+    KeyFileError,
+    load_key,
+)
+from creps_ros.safety.signing import (
+    CertificatePairing,
+    CheckedVerdict,
+    sign_candidate,
+    verify_verdict,
+)
 
 #: minimum time between two log lines about refused input of one kind [s]
 WARN_PERIOD = 5.0
@@ -166,55 +191,21 @@ OPERATOR = "operator: abort_episode was called"
 CANCELLED = "operator: the run_episode goal was cancelled"
 #: period of the RunEpisode feedback [s] (node clock)
 FEEDBACK_PERIOD = 0.1
-#: longest verdict reason kept for the log [characters] (not covered by the gate's MAC)
-MAX_REASON_CHARS = 200
-
-
-#: longest verdict figure read for a RequestPolicy response [bytes]
-MAX_FIGURE_BYTES = 4096
-
-
 @dataclass(frozen=True)
 class _Verdict:
     checked: CheckedVerdict
-    reason: str
-    #: the verdict's values as the gate published them (JSON text per key)
-    fields: dict[str, str]
+    #: the verdict as the gate published it
+    msg: GateVerdict
+
+    @property
+    def reason(self) -> str:
+        return str(self.msg.reason)[:MAX_REASON_CHARS]
 
 
 def verdict_message(v: _Verdict) -> GateVerdict:
     """A verified verdict as a GateVerdict: id and status as the MAC covers them, the
     figures as the gate reported them (one that does not read keeps its default)."""
-    def read(name: str, check: Callable):
-        try:
-            return check(parse_json(v.fields.get(name), max_bytes=MAX_FIGURE_BYTES,
-                                    what=f"verdict {name}"))
-        except InputError:
-            return None
-
-    def numbers(doc: object) -> tuple[float, ...]:
-        return finite_vector(doc, len(doc) if isinstance(doc, list) else -1, "values")
-
-    def margins(doc: object) -> list[Margin]:
-        if not isinstance(doc, dict):
-            raise InputError("margins must be an object")
-        return [Margin(name=bounded_str(k, "margin"), value=finite_float(x, "margin"))
-                for k, x in doc.items()]
-
-    status = v.checked.status
-    msg = GateVerdict(candidate_id=v.checked.candidate_id, status=status,
-                      safe=status == GateVerdict.STATUS_SAFE, reason=v.reason,
-                      reward=math.nan)
-    for name, check in (("omega", numbers), ("constraints", numbers), ("margins", margins),
-                        ("reward", lambda d: finite_float(d, "reward")),
-                        ("seconds", lambda d: finite_float(d, "seconds")),
-                        ("failing_variant", lambda d: bounded_str(d, "failing_variant")),
-                        ("event", lambda d: bounded_str(d, "event")),
-                        ("mac", lambda d: bounded_str(d, "mac"))):
-        value = read(name, check)
-        if value is not None:
-            setattr(msg, name, list(value) if isinstance(value, tuple) else value)
-    return msg
+    return reported_verdict(v.msg, v.checked.candidate_id, v.checked.status)
 
 
 def fill_update(resp: Update.Response, summary: dict, iteration: int) -> Update.Response:
@@ -345,6 +336,8 @@ class LearnerNode(Node):
                                p["seed"])
         self._lock = threading.Lock()  # one long service at a time
         self._verdicts: dict[str, _Verdict] = {}   # for the candidate being requested
+        self._verdict_msgs: dict[str, GateVerdict] = {}  # its verdict as received
+        self._pairing = CertificatePairing()       # safe verdict + certified_policy
         self._verdict_cv = threading.Condition()       # guards _verdicts and binding
         self.binding = CandidateBinding()
         self._odom: tuple[float, float, float] | None = None  # x, y, yaw
@@ -362,15 +355,18 @@ class LearnerNode(Node):
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
-        self.candidate_pub = self.create_publisher(String, "safety_gate/candidates", reliable)
+        self.candidate_pub = self.create_publisher(PolicyCandidate, "safety_gate/candidates",
+                                                   reliable)
         self.cmd_pub = self.create_publisher(Twist, "cmd_vel", 10)
         self.policy_pub = self.create_publisher(String, "~/policy", latched)
-        self.episode_pub = self.create_publisher(String, "~/episodes", reliable)
+        self.episode_pub = self.create_publisher(EpisodeRecordMsg, "~/episodes", reliable)
         self.progress_pub = self.create_publisher(String, "~/progress", reliable)
         # every verdict of a burst must arrive: the learner's own is among them
-        self.create_subscription(DiagnosticStatus, "safety_gate/verdicts", self._on_verdict,
+        self.create_subscription(GateVerdict, "safety_gate/verdicts", self._on_verdict,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
                                  callback_group=subs)
+        self.create_subscription(Certificate, "certified_policy", self._on_certificate,
+                                 reliable, callback_group=subs)
         self.create_subscription(String, "flipper_controller/active_policy", self._on_active,
                                  latched, callback_group=subs)
         self.create_subscription(Odometry, "odom", self._on_odom, qos_profile_sensor_data,
@@ -409,31 +405,51 @@ class LearnerNode(Node):
 
     # ------------------------------------------------------------ subscriptions
 
-    def _on_verdict(self, msg: DiagnosticStatus) -> None:
+    def _on_verdict(self, msg: GateVerdict) -> None:
         with self._verdict_cv:
-            if not self.binding.is_issued(msg.hardware_id):
+            if not self.binding.is_issued(msg.candidate_id):
                 return  # another candidate's (an earlier request's, or anyone's)
-        fields = {kv.key: kv.value for kv in msg.values}
         try:
-            checked = check_verdict(self._key, msg.hardware_id, fields,
-                                    self._cert_verifier, self._now())
+            checked = verify_verdict(self._key, verdict_fields(msg))
         except InputError as exc:
-            self.get_logger().warning(f"verdict for {msg.hardware_id!r} ignored: {exc}",
+            self.get_logger().warning(f"verdict for {msg.candidate_id!r} ignored: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
             return
         with self._verdict_cv:
             if not self.binding.is_issued(checked.candidate_id):
                 return  # a new request began meanwhile
-            if checked.certificate is not None:
-                reason = self.binding.on_certified(checked.candidate_id,
-                                                   checked.certificate.omega)
-                if reason is not None:
-                    self.get_logger().warning(f"certificate ignored: {reason}",
-                                              throttle_duration_sec=WARN_PERIOD)
-                    return
-            self._verdicts.setdefault(checked.candidate_id, _Verdict(
-                checked, msg.message[:MAX_REASON_CHARS], fields))
-            self._verdict_cv.notify_all()
+            self._verdict_msgs.setdefault(checked.candidate_id, msg)
+            self._on_paired(self._pairing.on_verdict(checked))
+
+    def _on_certificate(self, msg: Certificate) -> None:
+        with self._verdict_cv:
+            if not self.binding.is_issued(msg.candidate_id):
+                return  # another candidate's: the controller judges those on its own
+        try:
+            cert = self._cert_verifier.verify(certificate_from_msg(msg), self._now())
+        except CertificateError as exc:
+            self.get_logger().warning(f"certificate for {msg.candidate_id!r} ignored: {exc}",
+                                      throttle_duration_sec=WARN_PERIOD)
+            return
+        with self._verdict_cv:
+            if not self.binding.is_issued(cert.candidate_id):
+                return
+            self._on_paired(self._pairing.on_certificate(cert))
+
+    def _on_paired(self, checked: CheckedVerdict | None) -> None:
+        """A verdict complete (a safe one with its certificate); holds _verdict_cv."""
+        if checked is None:
+            return  # a safe verdict waiting for its certificate, or the reverse
+        if checked.certificate is not None:
+            reason = self.binding.on_certified(checked.candidate_id,
+                                               checked.certificate.omega)
+            if reason is not None:
+                self.get_logger().warning(f"certificate ignored: {reason}",
+                                          throttle_duration_sec=WARN_PERIOD)
+                return
+        self._verdicts.setdefault(checked.candidate_id, _Verdict(
+            checked, self._verdict_msgs[checked.candidate_id]))
+        self._verdict_cv.notify_all()
 
     def _on_active(self, msg: String) -> None:
         try:
@@ -527,7 +543,10 @@ class LearnerNode(Node):
             with self._verdict_cv:
                 cid = self.binding.issue(base_id, omega).candidate_id
                 self._verdicts.clear()
-            self.candidate_pub.publish(String(data=sign_candidate(self._key, cid, omega)))
+                self._verdict_msgs.clear()
+                self._pairing.clear()
+            self.candidate_pub.publish(candidate_to_msg(sign_candidate(
+                self._key, cid, omega, iteration=self.learner.iteration)))
             self._progress(service="request_policy", attempt=attempt, candidate_id=cid)
             verdict = self._wait_verdict(cid, self.p["verdict_timeout"])
             if verdict is None:
@@ -673,7 +692,7 @@ class LearnerNode(Node):
 
     def _publish_episode(self, rec: EpisodeRecord) -> None:
         try:
-            self.episode_pub.publish(String(data=json.dumps(rec.__dict__)))
+            self.episode_pub.publish(episode_to_msg(rec))
         except Exception:
             if rclpy.ok(context=self.context):
                 raise

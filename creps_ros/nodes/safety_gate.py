@@ -1,19 +1,19 @@
 """safety_gate: certifies candidate flipper policies in the cautious simulator.
 
-Subscribes ``~/candidates`` (std_msgs/String, JSON ``{"candidate_id", "omega", "mac"}``,
-signed by the learner with the shared ``key_file``: :mod:`creps_ros.safety.signing`).
-Publishes one ``~/verdicts`` (diagnostic_msgs/DiagnosticStatus) per candidate —
-level OK = safe, ERROR = unsafe, WARN = rejected; ``hardware_id`` is the candidate
-id and ``values`` (each JSON-encoded) carry status, omega, reward, constraints,
-failing variant, event, margins, the time taken, the gate's ``mac`` over (id,
-status) and, for a safe one, the ``certificate`` — plus, for safe ones, the signed
-certificate on ``certified_policy`` (std_msgs/String) that the flipper controller
-accepts, and the gate's own status on ``/diagnostics``.
+Subscribes ``~/candidates`` (creps_ros_interfaces/PolicyCandidate, signed by the
+learner with the shared ``key_file``: :mod:`creps_ros.safety.signing`). Publishes one
+``~/verdicts`` (creps_ros_interfaces/GateVerdict) per candidate: status safe, unsafe or
+rejected with its reason, omega, reward, constraints, failing variant, event, margins,
+the time taken and the gate's ``mac`` over (id, status); for a safe one, the signed
+certificate on ``certified_policy`` (creps_ros_interfaces/Certificate), published right
+after the verdict, that the flipper controller accepts and the learner pairs with the
+verdict by candidate id (GateVerdict has no certificate field); and the gate's own
+status on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
 
 The cautious evaluation (all variants, in a process pool) runs on a worker
 thread with a bounded queue, so the node answers and reports while it works.
-A candidate that cannot be read (over 4096 bytes, not ``{"candidate_id": string,
-"omega": 6 finite numbers}``: :func:`creps_ros.safety.gate.parse_candidate`) gets a
+A candidate that cannot be read (an id over 128 characters, an omega that is not 6
+finite numbers: :func:`creps_ros.safety.gate.parse_candidate`) gets a
 ``rejected`` verdict like any other, and so does one that is unsigned, signed with
 another key or changed after signing ("unauthenticated candidate: ..."), or whose id
 was submitted before ("replayed candidate"); rejected candidates are logged at most
@@ -22,19 +22,23 @@ once per ``REJECTED_LOG_PERIOD``.
 
 from __future__ import annotations
 
-import json
 from collections import deque
 
+from creps_ros_interfaces.msg import Certificate, GateVerdict, PolicyCandidate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from std_msgs.msg import String
 
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
+from creps_ros.nodes.safety_messages import (
+    candidate_from_msg,
+    certificate_to_msg,
+    verdict_to_msg,
+)
+from creps_ros.safety import gate as gate_logic
 from creps_ros.safety.certificate import KeyFileError, load_key
-from creps_ros.safety.gate import GateVerdict, SafetyGate
-from creps_ros.safety.signing import sign_verdict
+from creps_ros.safety.gate import SafetyGate
 
 PARAMS = [
     ParamSpec("key_file", "", "HMAC key shared with the flipper controller and the learner "
@@ -69,23 +73,6 @@ BURST_DEPTH = 1000
 #: gets its verdict on ~/verdicts)
 REJECTED_LOG_PERIOD = 5.0
 
-_LEVEL = {"safe": DiagnosticStatus.OK, "unsafe": DiagnosticStatus.ERROR,
-          "rejected": DiagnosticStatus.WARN}
-
-
-def verdict_to_status(v: GateVerdict, key: bytes) -> DiagnosticStatus:
-    d = v.as_dict()
-    d["mac"] = sign_verdict(key, v.candidate_id, v.status)
-    keys = ["candidate_id", "status", "omega", "reward", "constraints", "failing_variant",
-            "event", "margins", "seconds", "mac"]
-    if v.certificate is not None:
-        d["certificate"] = v.certificate
-        keys.append("certificate")
-    values = [KeyValue(key=k, value=json.dumps(d[k])) for k in keys]
-    return DiagnosticStatus(level=_LEVEL[v.status], name="safety_gate/verdict",
-                            message=v.reason, hardware_id=v.candidate_id, values=values)
-
-
 class SafetyGateNode(Node):
     def __init__(self) -> None:
         super().__init__("safety_gate")
@@ -102,17 +89,18 @@ class SafetyGateNode(Node):
         # every candidate must get its verdict, so a burst must fit in the history of both
         # (beyond max_queue the gate answers "queue full" at once, which is cheap)
         reliable = QoSProfile(depth=BURST_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-        self.verdict_pub = self.create_publisher(DiagnosticStatus, "~/verdicts", reliable)
-        self.cert_pub = self.create_publisher(String, "certified_policy", reliable)
+        self.verdict_pub = self.create_publisher(GateVerdict, "~/verdicts", reliable)
+        self.cert_pub = self.create_publisher(Certificate, "certified_policy", reliable)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._pending: deque[GateVerdict] = deque()  # appended by the worker thread
+        self._pending: deque[gate_logic.GateVerdict] = deque()  # appended by the worker thread
         self.gate = SafetyGate(
             self.evaluator.evaluate, key, model_id=self.evaluator.model_id,
             clock=lambda: self.get_clock().now().nanoseconds * 1e-9,
             validity_s=p["certificate_validity"], max_queue=p["max_queue"],
             on_verdict=self._pending.append)
         self.counts = {"safe": 0, "unsafe": 0, "rejected": 0}
-        self.create_subscription(String, "~/candidates", self.candidate_callback, reliable)
+        self.create_subscription(PolicyCandidate, "~/candidates", self.candidate_callback,
+                                 reliable)
         # verdicts come from the worker thread; publish them from the executor
         self.create_timer(0.01, self.flush_verdicts)
         self.create_timer(p["diagnostics_period"], self.diagnostics_callback)
@@ -120,16 +108,16 @@ class SafetyGateNode(Node):
             f"safety gate up: model {self.evaluator.model_id}, {self.evaluator.n_variants} "
             f"variants, {p['executor']} executor with {p['workers']} workers")
 
-    def candidate_callback(self, msg: String) -> None:
-        self.gate.submit(msg.data)
+    def candidate_callback(self, msg: PolicyCandidate) -> None:
+        self.gate.submit(candidate_from_msg(msg))
 
     def flush_verdicts(self) -> None:
         while self._pending:
             v = self._pending.popleft()
             self.counts[v.status] += 1
-            self.verdict_pub.publish(verdict_to_status(v, self._key))
+            self.verdict_pub.publish(verdict_to_msg(v, self._key))
             if v.certificate is not None:
-                self.cert_pub.publish(String(data=v.certificate))
+                self.cert_pub.publish(certificate_to_msg(v.certificate))
             text = f"candidate {v.candidate_id}: {v.status} ({v.reason}) in {v.seconds:.2f} s"
             if v.status == "safe":  # (rclpy forbids one call site with two severities)
                 self.get_logger().info(text)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 
 from creps_ros_interfaces.action import RunEpisode
+from creps_ros_interfaces.msg import EpisodeRecord
 from creps_ros_interfaces.srv import RequestPolicy
 
 from creps_ros.bringup.demo import _run_batch
@@ -16,9 +17,10 @@ class Client:
     """Answers request_policy with success and run_episode goals with ``results``; the
     recorded episodes appear on ``episodes`` as the learner publishes them."""
 
-    def __init__(self, results: list[RunEpisode.Result], records: list[dict]) -> None:
+    def __init__(self, results: list[RunEpisode.Result],
+                 records: list[EpisodeRecord]) -> None:
         self.verdicts: list = []
-        self.episodes: list[dict] = []
+        self.episodes: list[EpisodeRecord] = []
         self.results, self.records = results, records
 
     def call(self, name: str, timeout: float = 0.0):
@@ -28,7 +30,7 @@ class Client:
     def run(self, name: str, goal=None, timeout: float = 0.0):
         assert name == "/learner/run_episode"
         result = self.results.pop(0)
-        self.episodes += [r for r in self.records if r["episode_id"] == result.episode_id
+        self.episodes += [r for r in self.records if r.episode_id == result.episode_id
                           and (result.success or result.aborted)]
         return result
 
@@ -41,10 +43,9 @@ class Procs:
         return []
 
 
-def record(eid: int, reward: float, n_events: int = 0) -> dict:
-    return {"episode_id": eid, "candidate_id": f"it0-c{eid}-x", "reward": reward,
-            "constraints": [1.0 if n_events == 0 else 0.0, 1.0],
-            "extra": {"n_events": n_events}}
+def record(eid: int, reward: float, n_events: int = 0) -> EpisodeRecord:
+    return EpisodeRecord(episode_id=eid, candidate_id=f"it0-c{eid}-x", reward=reward,
+                         constraints=[1.0 if n_events == 0 else 0.0, 1.0], n_events=n_events)
 
 
 def test_refused_and_aborted_episodes_are_counted_and_replaced():

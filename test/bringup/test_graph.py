@@ -10,7 +10,6 @@ import signal
 import numpy as np
 import pytest
 from action_msgs.msg import GoalStatus
-from diagnostic_msgs.msg import DiagnosticStatus
 
 from creps_ros.bringup.client import GraphClient
 from creps_ros.bringup.graph import graph
@@ -52,13 +51,14 @@ def test_gated_episodes_update_and_resume(tmp_path):
         resp = client.call("/learner/request_policy", timeout=600)
         assert resp.success, f"{resp.message}\n{logs(tmp_path)}"
         assert client.verdicts, "the gate published no verdict"
-        safe = [v for v in client.verdicts if v.level == DiagnosticStatus.OK]
-        assert safe and safe[-1].hardware_id in resp.message
+        safe = [v for v in client.verdicts if v.safe]
+        assert safe and safe[-1].candidate_id in resp.message
+        assert safe[-1].status == safe[-1].STATUS_SAFE and len(safe[-1].mac) == 64
         # the typed answer names the candidate it activated, with the gate's verdict
-        assert resp.candidate_id == safe[-1].hardware_id == resp.verdict.candidate_id
+        assert resp.candidate_id == safe[-1].candidate_id == resp.verdict.candidate_id
         assert resp.verdict.safe and resp.attempts >= 1 and len(resp.omega) == 6
         client.spin(5.0, until=lambda: bool(client.active))
-        assert client.active and client.active[-1]["candidate_id"] == safe[-1].hardware_id
+        assert client.active and client.active[-1]["candidate_id"] == safe[-1].candidate_id
 
         rewards = []
         for k in range(2):

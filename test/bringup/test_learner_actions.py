@@ -14,15 +14,16 @@ import math
 import pytest
 from action_msgs.msg import GoalStatus
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
-from diagnostic_msgs.msg import DiagnosticStatus
+from creps_ros_interfaces.msg import Certificate, PolicyCandidate
+from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import Float64MultiArray, String
 
 from creps_ros.bringup.client import GraphClient
-from creps_ros.nodes.safety_gate import verdict_to_status
-from creps_ros.safety.certificate import generate_key_file, issue, load_key
+from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
+from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
 from creps_ros.safety.gate import Evaluation, GateVerdict
 from test.nodes.harness import NodeProcess, next_domain_id
 
@@ -40,12 +41,13 @@ class GateAndRover:
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.active_pub = node.create_publisher(String, "flipper_controller/active_policy",
                                                 latched)
-        self.verdict_pub = node.create_publisher(DiagnosticStatus, "safety_gate/verdicts",
+        self.verdict_pub = node.create_publisher(GateVerdictMsg, "safety_gate/verdicts",
                                                  reliable)
+        self.cert_pub = node.create_publisher(Certificate, "certified_policy", reliable)
         self.odom_pub = node.create_publisher(Odometry, "odom", qos_profile_sensor_data)
         self.state_pub = node.create_publisher(Float64MultiArray, "flipper_controller/state",
                                                10)
-        self.candidate_sub = node.create_subscription(String, "safety_gate/candidates",
+        self.candidate_sub = node.create_subscription(PolicyCandidate, "safety_gate/candidates",
                                                       self.judge, reliable)
         self.twists: list[float] = []
         self.cmd_sub = node.create_subscription(
@@ -54,15 +56,15 @@ class GateAndRover:
         self.odom.pose.pose.orientation.w = 1.0
         node.create_timer(0.02, self.drive)
 
-    def judge(self, msg: String) -> None:
-        cand = json.loads(msg.data)
-        cid, omega = cand["candidate_id"], cand["omega"]
+    def judge(self, msg: PolicyCandidate) -> None:
+        cid, omega = msg.candidate_id, [float(w) for w in msg.omega]
         now = self.client.node.get_clock().now().nanoseconds * 1e-9
-        cert = issue(self.key, omega, candidate_id=cid, now=now, validity_s=600.0,
-                     model_id="test")
-        self.verdict_pub.publish(verdict_to_status(GateVerdict(
+        cert = issue_certificate(self.key, omega, candidate_id=cid, now=now,
+                                 validity_s=600.0, model_id="test")
+        self.verdict_pub.publish(verdict_to_msg(GateVerdict(
             cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert),
             self.key))
+        self.cert_pub.publish(certificate_to_msg(cert))
         self.active_pub.publish(String(data=json.dumps({"candidate_id": cid,
                                                         "omega": omega})))
 
@@ -74,6 +76,7 @@ class GateAndRover:
     def matched(self) -> bool:
         return (self.active_pub.get_subscription_count() > 0
                 and self.verdict_pub.get_subscription_count() > 0
+                and self.cert_pub.get_subscription_count() > 0
                 and self.candidate_sub.get_publisher_count() > 0
                 and self.odom_pub.get_subscription_count() > 0
                 and self.cmd_sub.get_publisher_count() > 0)
@@ -109,7 +112,12 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
         assert goal.feedback[-1].distance > 0.0 and goal.feedback[-1].pitch == 0.05
         assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
         assert client.spin(10.0, until=lambda: any(
-            e["episode_id"] == ep.episode_id for e in client.episodes))
+            e.episode_id == ep.episode_id for e in client.episodes))
+        rec = next(e for e in client.episodes if e.episode_id == ep.episode_id)
+        assert rec.candidate_id == resp.candidate_id and list(rec.omega) == list(resp.omega)
+        assert rec.source == rec.SOURCE_REAL and not rec.aborted and rec.abort_reason == ""
+        assert rec.reward == ep.reward and rec.distance > 0.0 and rec.n_events == 0
+        assert 0.0 <= rec.safe_pose_fraction <= 1.0 and list(rec.constraints) == [1.0, 1.0]
 
         # one episode per candidate: a second goal is refused before the rover moves
         n_twists = len(world.twists)

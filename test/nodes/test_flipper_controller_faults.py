@@ -3,11 +3,13 @@ as its last word (the real node process on Fast DDS, and in-process for its exit
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
 import pytest
 import rclpy
+from creps_ros_interfaces.msg import Certificate
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from sensor_msgs.msg import Imu, PointCloud2
@@ -15,22 +17,25 @@ from std_msgs.msg import Float64MultiArray, Header, String
 
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS
 from creps_ros.nodes.conversions import points_to_cloud
-from creps_ros.safety.certificate import generate_key_file, issue, load_key
+from creps_ros.nodes.safety_messages import certificate_to_msg
+from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
 from test.nodes.harness import NodeProcess, RosDriver, next_domain_id
 from test.nodes.test_flipper_controller_node import OMEGA, flat_ground_scan
 
 SAFE = [0.0, 0.0, 0.0, 0.0]
 
 
-def bad_certificates(key: bytes, now: float) -> list[str]:
-    """The certified_policy strings that each ended the node (issue 17)."""
-    genuine = json.loads(issue(key, OMEGA, candidate_id="g", now=now, validity_s=60.0,
-                               model_id="m"))
-    return [
-        json.dumps({"payload": genuine["payload"], "mac": "é" * 64}),  # TypeError
-        "[" * 100_000 + "]" * 100_000,                                 # RecursionError
-        '{"payload": {"omega": ' + "1" * 5000 + '}, "mac": "00"}',     # ValueError
-    ]
+def bad_certificates(key: bytes, now: float) -> list[Certificate]:
+    """Certificates with hostile field values (issue 17 ended the node with their JSON
+    forms: a non-ASCII MAC, deep nesting, a 5000-digit number): each is refused as
+    malformed before its MAC is computed."""
+    genuine = issue_certificate(key, OMEGA, candidate_id="g", now=now, validity_s=60.0,
+                                model_id="m")
+    return [certificate_to_msg(dataclasses.replace(genuine, **change)) for change in (
+        {"mac": "é" * 64},
+        {"omega": (float("nan"), *OMEGA[1:])},
+        {"nonce": "n" * 100_000, "issued_at": float("inf")},
+    )]
 
 
 def empty_cloud() -> PointCloud2:
@@ -73,7 +78,7 @@ def test_hostile_messages_leave_the_node_up_and_commanding(tmp_path, map_process
         imu_pub = n.create_publisher(Imu, "imu", 10)
         odom_pub = n.create_publisher(Odometry, "odom", 10)
         cloud_pub = n.create_publisher(PointCloud2, "points", 10)
-        cert_pub = n.create_publisher(String, "certified_policy", 10)
+        cert_pub = n.create_publisher(Certificate, "certified_policy", 10)
         commands, events = [], []
         n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                               lambda m: commands.append(list(m.data)), 50)
@@ -94,13 +99,13 @@ def test_hostile_messages_leave_the_node_up_and_commanding(tmp_path, map_process
         def policy_runs(rear_bias: float) -> bool:
             return bool(commands) and commands[-1][2] == pytest.approx(rear_bias)
 
-        cert_pub.publish(String(data=issue(key, OMEGA, candidate_id="first", now=now(),
-                                           validity_s=60.0, model_id="m")))
+        cert_pub.publish(certificate_to_msg(issue_certificate(
+            key, OMEGA, candidate_id="first", now=now(), validity_s=60.0, model_id="m")))
         assert driver.pump(60.0, inputs, until=lambda: policy_runs(-0.2)), proc.log()
 
         # the messages that each ended the node, among good inputs
         for text in bad_certificates(key, now()):
-            cert_pub.publish(String(data=text))
+            cert_pub.publish(text)
         cloud_pub.publish(empty_cloud())
         odom_pub.publish(odometry(qx=1e200))
         assert driver.pump(60.0, inputs, until=lambda: len(events) >= 4), proc.log()
@@ -110,8 +115,9 @@ def test_hostile_messages_leave_the_node_up_and_commanding(tmp_path, map_process
         assert proc.alive(), proc.log()
 
         # still listening and commanding: the next genuine policy runs on fresh map answers
-        cert_pub.publish(String(data=issue(key, [*OMEGA[:5], -0.1], candidate_id="second",
-                                           now=now(), validity_s=60.0, model_id="m")))
+        cert_pub.publish(certificate_to_msg(issue_certificate(
+            key, [*OMEGA[:5], -0.1], candidate_id="second", now=now(), validity_s=60.0,
+            model_id="m")))
         assert driver.pump(60.0, inputs, until=lambda: policy_runs(-0.1)), proc.log()
         assert proc.alive() and all(within_limits(c) for c in commands)
         assert "Traceback" not in proc.log()
@@ -153,7 +159,7 @@ def test_the_last_command_of_a_stopping_controller_is_the_safe_pose(bare_control
                        and len(commands) > 0)
     node.odom_callback(odometry())
     node.points_callback(points_to_cloud(flat_ground_scan(), Header(frame_id="laser")))
-    node.certificate_callback(String(data=issue(
+    node.certificate_callback(certificate_to_msg(issue_certificate(
         key, OMEGA, candidate_id="c", now=node._now(), validity_s=60.0, model_id="m")))
     assert driver.pump(60.0, lambda: imu_pub.publish(imu()),
                        until=lambda: commands[-1][2] == pytest.approx(-0.2))

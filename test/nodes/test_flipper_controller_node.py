@@ -10,12 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from creps_ros_interfaces.msg import Certificate
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header, String
 
 from creps_ros.nodes.conversions import points_to_cloud
-from creps_ros.safety.certificate import generate_key_file, issue, load_key
+from creps_ros.nodes.safety_messages import certificate_to_msg
+from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
 from test.nodes.harness import NodeProcess, RosDriver, next_domain_id
 
 OMEGA = [0.5, 2.0, 0.3, 0.0, 0.0, -0.2]
@@ -48,7 +50,7 @@ def test_watchdog_and_certificates_across_processes(graph):
     imu_pub = n.create_publisher(Imu, "imu", 10)
     odom_pub = n.create_publisher(Odometry, "odom", 10)
     cloud_pub = n.create_publisher(PointCloud2, "points", 10)
-    cert_pub = n.create_publisher(String, "certified_policy", 10)
+    cert_pub = n.create_publisher(Certificate, "certified_policy", 10)
     commands, events = [], []
     n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                           lambda m: commands.append(list(m.data)), 50)
@@ -79,18 +81,19 @@ def test_watchdog_and_certificates_across_processes(graph):
     assert commands[-1] == [0.0, 0.0, 0.0, 0.0]
 
     # a forged certificate is rejected, nothing changes
-    forged = issue(bytes(32), [0, 0, 1.4, 0, 0, 1.4], candidate_id="forged", now=0.0,
+    forged = issue_certificate(bytes(32), [0, 0, 1.4, 0, 0, 1.4], candidate_id="forged", now=0.0,
                    validity_s=1e3, model_id="m")
-    genuine = issue(key, OMEGA, candidate_id="genuine", now=driver.node.get_clock().now()
-                    .nanoseconds * 1e-9, validity_s=60.0, model_id="m")
-    cert_pub.publish(String(data=forged))
+    genuine = issue_certificate(key, OMEGA, candidate_id="genuine",
+                                now=driver.node.get_clock().now().nanoseconds * 1e-9,
+                                validity_s=60.0, model_id="m")
+    cert_pub.publish(certificate_to_msg(forged))
     assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 1)
     assert not events[0]["accepted"] and "bad_mac" in events[0]["reason"]
     driver.pump(0.5, publish_inputs)
     assert commands[-1] == [0.0, 0.0, 0.0, 0.0]
 
     # the genuine one is accepted and the policy runs
-    cert_pub.publish(String(data=genuine))
+    cert_pub.publish(certificate_to_msg(genuine))
     assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 2)
     assert events[1]["accepted"] and events[1]["candidate_id"] == "genuine"
     driver.pump(1.0, publish_inputs)
@@ -100,7 +103,7 @@ def test_watchdog_and_certificates_across_processes(graph):
     assert commands[-1][0] == commands[-1][1] and commands[-1][2] == commands[-1][3]
 
     # replaying the genuine certificate is rejected, the policy stays
-    cert_pub.publish(String(data=genuine))
+    cert_pub.publish(certificate_to_msg(genuine))
     assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 3)
     assert not events[2]["accepted"] and "replayed" in events[2]["reason"]
 

@@ -6,6 +6,7 @@ on its own context; no timing thresholds."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time
+from creps_ros_interfaces.msg import Certificate
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.parameter import Parameter
@@ -24,7 +26,8 @@ from std_msgs.msg import Float64MultiArray, Header, String
 
 import creps_ros.nodes.flipper_controller as fc
 from creps_ros.nodes.conversions import points_to_cloud
-from creps_ros.safety.certificate import generate_key_file, issue, load_key
+from creps_ros.nodes.safety_messages import certificate_to_msg
+from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
 from test.nodes.harness import RosDriver, next_domain_id, spin_in_background, stop_background
 from test.nodes.test_flipper_controller_node import OMEGA, flat_ground_scan
 
@@ -193,21 +196,29 @@ def test_a_huge_cloud_is_refused_on_its_header(running, monkeypatch):
     assert node.loop._points_time == points_time
 
 
-def test_an_oversize_certificate_is_refused_on_its_length(running, monkeypatch):
+def test_an_oversize_certificate_field_is_refused_before_its_mac(running, monkeypatch):
+    import creps_ros.safety.certificate as certificate
+
     node, driver, client = running
     events = []
     driver.node.create_subscription(String, "flipper_controller/certificate_events",
                                     lambda m: events.append(json.loads(m.data)), 10)
     assert driver.pump(30.0, until=lambda: node.event_pub.get_subscription_count() > 0)
-    offered = []
-    monkeypatch.setattr(node.loop, "offer_certificate",
-                        lambda wire, now: offered.append(len(wire)) or (False, "x"))
-    node.certificate_callback(String(data="{" * 1_000_000))
-    assert offered == []
-    assert driver.pump(30.0, until=lambda: len(events) > 0)
-    assert not events[-1]["accepted"] and events[-1]["reason"].startswith("malformed")
-    node.certificate_callback(String(data="{}"))
-    assert offered == [2]
+    macs = []
+    real_mac = certificate._mac
+    monkeypatch.setattr(certificate, "_mac", lambda key, payload: macs.append(1)
+                        or real_mac(key, payload))
+    good = issue_certificate(bytes(range(32)), OMEGA, candidate_id="c", now=node._now(),
+                             validity_s=60.0, model_id="m")
+    macs.clear()
+    for change in ({"nonce": "n" * 1_000_000}, {"candidate_id": "c" * 129},
+                   {"mac": "0" * 1_000_000}, {"omega": (float("nan"),) * 6}):
+        node.certificate_callback(certificate_to_msg(dataclasses.replace(good, **change)))
+    assert macs == []                                  # no MAC computed for any of them
+    assert driver.pump(30.0, until=lambda: len(events) >= 4)
+    assert all(not e["accepted"] and e["reason"].startswith("malformed") for e in events)
+    node.certificate_callback(certificate_to_msg(good))   # another key: read, then its MAC
+    assert macs == [1]
 
 
 # ------------------------------------------------------------- clocks
@@ -217,7 +228,7 @@ def _inputs(driver):
     n = driver.node
     pubs = (n.create_publisher(Imu, "imu_data", 10), n.create_publisher(Odometry, "odom", 10),
             n.create_publisher(PointCloud2, "points", 10),
-            n.create_publisher(String, "certified_policy", 10))
+            n.create_publisher(Certificate, "certified_policy", 10))
     commands = []
     n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                           lambda m: commands.append(list(m.data)), 50)
@@ -250,8 +261,8 @@ def test_use_sim_time_on_a_running_controller_leaves_the_watchdog_on(tmp_path, s
                 imu_pub.publish(imu)
             cloud_pub.publish(scan)
 
-        cert_pub.publish(String(data=issue(key, OMEGA, candidate_id="c", now=node._now(),
-                                           validity_s=60.0, model_id="m")))
+        cert_pub.publish(certificate_to_msg(issue_certificate(
+            key, OMEGA, candidate_id="c", now=node._now(), validity_s=60.0, model_id="m")))
         assert driver.pump(30.0, inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
         assert set_param(driver, client, "use_sim_time", True).successful
         if stopped_clock:                       # one /clock message, then none
@@ -274,7 +285,7 @@ def test_a_certificate_is_refused_after_a_restart_with_a_nonce_file(tmp_path):
 
     key_path = generate_key_file(tmp_path / "gate.key")
     nonces = tmp_path / "nonces.json"
-    wire = issue(load_key(key_path), [0.0, 3.0, 0.5, 0.0, 0.0, 0.0], candidate_id="c",
+    wire = issue_certificate(load_key(key_path), [0.0, 3.0, 0.5, 0.0, 0.0, 0.0], candidate_id="c",
                  now=time.time(), validity_s=600.0, model_id="m")
     results = []
     for _ in range(2):  # the same certificate, offered to the node and to its restart

@@ -10,12 +10,14 @@ import signal
 import threading
 
 import pytest
+from creps_ros_interfaces.msg import Certificate
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header, String
 
 from creps_ros.nodes.conversions import points_to_cloud
-from creps_ros.safety.certificate import issue
+from creps_ros.nodes.safety_messages import certificate_to_msg
+from creps_ros.safety.certificate import issue_certificate
 from test.nodes.test_flipper_controller_node import OMEGA, flat_ground_scan
 
 
@@ -26,7 +28,7 @@ def _inputs_and_commands(driver):
     imu_pub = n.create_publisher(Imu, "imu_data", 10)
     odom_pub = n.create_publisher(Odometry, "odom", 10)
     cloud_pub = n.create_publisher(PointCloud2, "points", 10)
-    cert_pub = n.create_publisher(String, "certified_policy", 10)
+    cert_pub = n.create_publisher(Certificate, "certified_policy", 10)
     commands = []
     n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                           lambda m: commands.append(list(m.data)), 50)
@@ -55,8 +57,9 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
         if state["scan"]:
             cloud_pub.publish(scan)
 
-    cert_pub.publish(String(data=issue(key, OMEGA, candidate_id="c", now=n.get_clock().now()
-                                       .nanoseconds * 1e-9, validity_s=60.0, model_id="m")))
+    cert_pub.publish(certificate_to_msg(issue_certificate(
+        key, OMEGA, candidate_id="c", now=n.get_clock().now().nanoseconds * 1e-9,
+        validity_s=60.0, model_id="m")))
     assert driver.pump(60.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
     front = commands[-1][0]
     assert front == pytest.approx(0.5 * -0.1 + 0.3, abs=0.07)
@@ -97,7 +100,7 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
                           lambda m: events.append(m.data), 10)
     # (re-sent until the new subscription has matched and an event arrives)
     assert driver.pump(60.0, lambda: (publish_inputs(), cert_pub.publish(
-        String(data="not a certificate"))), until=lambda: len(events) > 0)
+        Certificate(format="not a certificate"))), until=lambda: len(events) > 0)
 
 
 def test_a_killed_map_process_gives_the_safe_pose_until_its_successor_has_a_scan(controller):
@@ -118,8 +121,9 @@ def test_a_killed_map_process_gives_the_safe_pose_until_its_successor_has_a_scan
         if state["scan"]:
             cloud_pub.publish(scan)
 
-    cert_pub.publish(String(data=issue(key, OMEGA, candidate_id="c", now=n.get_clock().now()
-                                       .nanoseconds * 1e-9, validity_s=60.0, model_id="m")))
+    cert_pub.publish(certificate_to_msg(issue_certificate(
+        key, OMEGA, candidate_id="c", now=n.get_clock().now().nanoseconds * 1e-9,
+        validity_s=60.0, model_id="m")))
     assert driver.pump(60.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
     worker = node.loop.map
     first = worker.pid

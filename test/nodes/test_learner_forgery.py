@@ -7,18 +7,20 @@ to [9, 9, 9, 9, 9, 9]."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 from creps_ros_interfaces.action import RunEpisode
+from creps_ros_interfaces.msg import Certificate, PolicyCandidate
+from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
 from creps_ros_interfaces.srv import RequestPolicy, Update
-from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rclpy.action import ActionClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import String
 
-from creps_ros.nodes.safety_gate import verdict_to_status
-from creps_ros.safety.certificate import generate_key_file, issue
+from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
+from creps_ros.safety.certificate import generate_key_file, issue_certificate
 from creps_ros.safety.gate import Evaluation, GateVerdict
 from test.nodes.harness import NodeProcess, RosDriver, next_domain_id
 
@@ -39,22 +41,35 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
                          reliability=ReliabilityPolicy.RELIABLE)
     reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
     active_pub = node.create_publisher(String, "flipper_controller/active_policy", latched)
-    verdict_pub = node.create_publisher(DiagnosticStatus, "safety_gate/verdicts", reliable)
+    verdict_pub = node.create_publisher(GateVerdictMsg, "safety_gate/verdicts", reliable)
+    cert_pub = node.create_publisher(Certificate, "certified_policy", reliable)
     odom_pub = node.create_publisher(Odometry, "odom", qos_profile_sensor_data)
-    candidates: list[dict] = []
+    candidates: list[PolicyCandidate] = []
 
-    def impersonate_gate_and_controller(msg: String) -> None:
-        cand = json.loads(msg.data)
-        candidates.append(cand)
-        cid, omega = cand["candidate_id"], cand["omega"]
-        cert = issue(ATTACKER_KEY, omega, candidate_id=cid, now=0.0, validity_s=3600.0,
-                     model_id="attacker")
-        verdict_pub.publish(verdict_to_status(GateVerdict(
+    def impersonate_gate_and_controller(msg: PolicyCandidate) -> None:
+        candidates.append(msg)
+        cid, omega = msg.candidate_id, [float(w) for w in msg.omega]
+        cert = issue_certificate(ATTACKER_KEY, omega, candidate_id=cid, now=0.0,
+                                 validity_s=3600.0, model_id="attacker")
+        forged = verdict_to_msg(GateVerdict(
             cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.0, cert),
-            ATTACKER_KEY))
+            ATTACKER_KEY)
+        verdict_pub.publish(forged)         # first: the refusals are logged once per 5 s
+        cert_pub.publish(certificate_to_msg(cert))
+        # then hostile values: unsigned, huge id, NaN figures, a MAC that is no MAC
+        for hostile in (dict(mac=""), dict(candidate_id="x" * 100_000),
+                        dict(reward=float("nan"), omega=[float("inf")] * 6, mac="F" * 64),
+                        dict(status="safe" * 1000)):
+            bad = GateVerdictMsg()
+            for name in GateVerdictMsg.get_fields_and_field_types():
+                setattr(bad, name, hostile.get(name, getattr(forged, name)))
+            verdict_pub.publish(bad)
+        for bad_cert in (dataclasses.replace(cert, omega=(float("nan"),) * 6),
+                         dataclasses.replace(cert, nonce="n" * 100_000, mac="")):
+            cert_pub.publish(certificate_to_msg(bad_cert))
         active_pub.publish(String(data=json.dumps({"candidate_id": cid, "omega": omega})))
 
-    candidate_sub = node.create_subscription(String, "safety_gate/candidates",
+    candidate_sub = node.create_subscription(PolicyCandidate, "safety_gate/candidates",
                                              impersonate_gate_and_controller, reliable)
     odom = Odometry()
     odom.pose.pose.orientation.w = 1.0
@@ -86,6 +101,7 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         # lag the services; the latched active_policy keeps only its last message)
         assert driver.pump(60.0, until=lambda: active_pub.get_subscription_count() > 0
                            and verdict_pub.get_subscription_count() > 0
+                           and cert_pub.get_subscription_count() > 0
                            and candidate_sub.get_publisher_count() > 0), learner.log()
         # the old predictable id and the attacker's omega, as in the issue
         active_pub.publish(String(data=json.dumps({"candidate_id": "it0-c0",
@@ -98,10 +114,10 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
 
         request = call("/learner/request_policy")        # answered by the impersonator
         assert not request.success, request.message
-        assert len(candidates) == 1 and "mac" in candidates[0]   # the learner signs
-        assert candidates[0]["candidate_id"].startswith("it0-c0-")  # + a random suffix
-        assert driver.pump(60.0, until=lambda: "signature does not match" in learner.log()), \
-            learner.log()
+        assert len(candidates) == 1 and len(candidates[0].mac) == 64   # the learner signs
+        assert candidates[0].candidate_id.startswith("it0-c0-")  # + a random suffix
+        assert driver.pump(60.0, until=lambda: "signature does not match" in learner.log()
+                           and "bad_mac" in learner.log()), learner.log()
         episode = run_episode()
         assert not episode.success and episode.message == "no active certified policy"
 
@@ -116,3 +132,4 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
     log = learner.log_path.read_text()
     assert "active_policy refused" in log and "did not issue" in log
     assert "verdict for" in log and "signature does not match" in log
+    assert "certificate for" in log and "bad_mac" in log

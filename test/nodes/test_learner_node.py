@@ -19,7 +19,12 @@ from rclpy.context import Context
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from creps_ros.safety.certificate import generate_key_file, issue, load_key
+from creps_ros.nodes.safety_messages import (
+    candidate_from_msg,
+    certificate_to_msg,
+    verdict_to_msg,
+)
+from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
 from test.nodes.harness import next_domain_id
 
 OMEGA = [0.5, 2.0, 0.3, 0.0, 0.0, -0.2]
@@ -197,27 +202,35 @@ def test_long_services_run_one_at_a_time(learner):
 class FakeGate:
     """Stands in for the candidate publisher: each candidate the learner sends is checked
     with the key, judged, and answered at once the way the gate and the controller would
-    (verdict, then active_policy), by calling the learner's callbacks."""
+    (verdict and certificate, in the order ``cert_first`` says, then active_policy), by
+    calling the learner's callbacks."""
 
-    def __init__(self, node, safe=lambda omega: True, activate=True) -> None:
+    def __init__(self, node, safe=lambda omega: True, activate=True,
+                 cert_first=False) -> None:
         self.node, self.safe, self.activate, self.sent = node, safe, activate, []
+        self.cert_first = cert_first
 
-    def publish(self, msg: String) -> None:
-        from creps_ros.nodes.safety_gate import verdict_to_status
+    def publish(self, msg) -> None:
         from creps_ros.safety.gate import Evaluation, GateVerdict, parse_candidate
 
-        cid, omega = parse_candidate(msg.data, self.node.test_key)   # signed, or raises
+        assert type(msg).__name__ == "PolicyCandidate"
+        cid, omega = parse_candidate(candidate_from_msg(msg), self.node.test_key)  # or raises
+        assert msg.iteration == self.node.learner.iteration
         self.sent.append((cid, omega.tolist()))
         now = self.node._now()
         if self.safe(omega):
-            cert = issue(self.node.test_key, omega, candidate_id=cid, now=now,
-                         validity_s=60.0, model_id="m")
+            cert = issue_certificate(self.node.test_key, omega, candidate_id=cid, now=now,
+                                     validity_s=60.0, model_id="m")
             v = GateVerdict(cid, "safe", "safe", tuple(omega),
                             Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert)
         else:
             v = GateVerdict(cid, "unsafe", "unsafe: tip_over", tuple(omega),
                             Evaluation(False, 0.0, (0.0, 1.0), "v1", "tip_over"), 0.1)
-        self.node._on_verdict(verdict_to_status(v, self.node.test_key))
+        if v.certificate is not None and self.cert_first:
+            self.node._on_certificate(certificate_to_msg(v.certificate))
+        self.node._on_verdict(verdict_to_msg(v, self.node.test_key))
+        if v.certificate is not None and not self.cert_first:
+            self.node._on_certificate(certificate_to_msg(v.certificate))
         if v.status == "safe" and self.activate:
             self.node._on_active(String(data=json.dumps(
                 {"candidate_id": cid, "omega": omega.tolist()})))
@@ -227,8 +240,11 @@ def request_policy(node) -> RequestPolicy.Response:
     return node.request_policy(RequestPolicy.Request(), RequestPolicy.Response())
 
 
-def test_a_certified_activated_candidate_is_recorded_with_its_exact_omega(learner):
-    gate = learner.candidate_pub = FakeGate(learner, safe=lambda omega: len(gate.sent) > 1)
+@pytest.mark.parametrize("cert_first", [False, True])
+def test_a_certified_activated_candidate_is_recorded_with_its_exact_omega(learner,
+                                                                          cert_first):
+    gate = learner.candidate_pub = FakeGate(learner, safe=lambda omega: len(gate.sent) > 1,
+                                            cert_first=cert_first)
     resp = request_policy(learner)
     assert resp.success, resp.message
     (unsafe_id, _), (cid, omega) = gate.sent           # one unsafe, resampled, one safe
@@ -286,16 +302,16 @@ def test_a_forged_active_policy_never_reaches_the_dataset(learner):
 def test_a_forged_safe_verdict_certifies_nothing(learner):
     """A process that answers a candidate with its own 'safe' verdict (and reports it
     active) gets no episode: the verdict's MAC and certificate do not verify."""
-    from creps_ros.nodes.safety_gate import verdict_to_status
     from creps_ros.safety.gate import Evaluation, GateVerdict
 
     other = bytes(range(32))
     cand = learner.binding.issue("it0-c1", [9.0] * 6)
-    cert = issue(other, [9.0] * 6, candidate_id=cand.candidate_id, now=learner._now(),
-                 validity_s=60.0, model_id="m")
-    learner._on_verdict(verdict_to_status(GateVerdict(
+    cert = issue_certificate(other, [9.0] * 6, candidate_id=cand.candidate_id,
+                             now=learner._now(), validity_s=60.0, model_id="m")
+    learner._on_verdict(verdict_to_msg(GateVerdict(
         cand.candidate_id, "safe", "safe", cand.omega, Evaluation(True, 1.0, (1.0, 1.0)),
         0.1, cert), other))
+    learner._on_certificate(certificate_to_msg(cert))
     assert not learner.binding.is_certified(cand.candidate_id)
     assert learner._verdicts == {}
     learner._on_active(String(data=json.dumps({"candidate_id": cand.candidate_id,
@@ -304,15 +320,59 @@ def test_a_forged_safe_verdict_certifies_nothing(learner):
     assert run_episode(learner).message == "no active certified policy"
 
 
+def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate(learner):
+    """GateVerdict has no certificate field: the learner pairs a genuine safe verdict with
+    the certificate for the same candidate on certified_policy. A forged certificate, one
+    for another candidate, a tampered one (NaN, another omega) and a replayed one leave
+    the verdict waiting; the genuine one completes it."""
+    import dataclasses
+
+    from creps_ros.safety.gate import Evaluation, GateVerdict
+
+    key, other = learner.test_key, bytes(range(32))
+    cand = learner.binding.issue("it0-c1", OMEGA)
+    cid = cand.candidate_id
+    now = learner._now()
+
+    def cert(k=key, c=cid, omega=OMEGA):
+        return issue_certificate(k, omega, candidate_id=c, now=now, validity_s=60.0,
+                                 model_id="m")
+
+    genuine = cert()
+    learner._on_verdict(verdict_to_msg(GateVerdict(
+        cid, "safe", "safe", tuple(OMEGA), Evaluation(True, 1.0, (1.0, 1.0)), 0.1,
+        genuine), key))
+    assert learner._verdicts == {} and not learner.binding.is_certified(cid)  # waits
+    hostile = [cert(k=other), cert(c="it0-c9-0123456789abcdef"),
+               dataclasses.replace(genuine, omega=(*OMEGA[:5], float("nan"))),
+               dataclasses.replace(genuine, omega=(9.0,) * 6),
+               dataclasses.replace(genuine, candidate_id=cid + "x" * 200),
+               dataclasses.replace(genuine, mac="0" * 64)]
+    for forged in hostile:
+        learner._on_certificate(certificate_to_msg(forged))
+        assert learner._verdicts == {} and not learner.binding.is_certified(cid)
+    learner._on_certificate(certificate_to_msg(genuine))
+    assert learner.binding.is_certified(cid) and learner._verdicts[cid].checked.certificate
+    # a new request: the old certificate, sent again, certifies nothing
+    learner._verdicts.clear()
+    new = learner.binding.issue("it0-c2", OMEGA)
+    learner._pairing.clear()
+    learner._on_certificate(certificate_to_msg(dataclasses.replace(
+        genuine, candidate_id=new.candidate_id)))          # tampered: bad MAC
+    learner._on_certificate(certificate_to_msg(genuine))   # not the candidate requested
+    learner._on_verdict(verdict_to_msg(GateVerdict(
+        new.candidate_id, "safe", "safe", tuple(OMEGA), None, 0.1), key))
+    assert learner._verdicts == {} and not learner.binding.is_certified(new.candidate_id)
+
+
 def test_a_rejected_verdict_ends_the_request_instead_of_resampling(learner):
     class Rejecting(FakeGate):
         def publish(self, msg):
-            from creps_ros.nodes.safety_gate import verdict_to_status
             from creps_ros.safety.gate import GateVerdict
 
-            cid = json.loads(msg.data)["candidate_id"]
+            cid = msg.candidate_id
             self.sent.append(cid)
-            self.node._on_verdict(verdict_to_status(GateVerdict(
+            self.node._on_verdict(verdict_to_msg(GateVerdict(
                 cid, "rejected", "queue full", None, None, 0.0), self.node.test_key))
 
     gate = learner.candidate_pub = Rejecting(learner)
@@ -467,18 +527,27 @@ def test_a_simulation_phase_never_drops_pending_real_episodes(learner):
 
 
 def test_a_verdict_whose_figures_do_not_read_keeps_their_defaults():
+    from creps_ros_interfaces.msg import Margin
+
     from creps_ros.nodes.learner import _Verdict, verdict_message
     from creps_ros.safety.signing import CheckedVerdict
 
-    fields = {"omega": "[1, 2]", "constraints": '["x"]', "reward": "null",
-              "margins": '{"tilt": 0.5, "hit": "far"}', "seconds": "x" * 10000,
-              "failing_variant": "7", "event": '"tip_over"'}
-    msg = verdict_message(_Verdict(CheckedVerdict("c1", "unsafe", None), "unsafe", fields))
-    assert (msg.candidate_id, msg.status, msg.safe, msg.reason) == (
-        "c1", VerdictMsg.STATUS_UNSAFE, False, "unsafe")
+    received = VerdictMsg(candidate_id="c1", status="safe", safe=True, reason="r" * 10_000,
+                          omega=[1.0, 2.0], constraints=[float("nan")], reward=float("inf"),
+                          margins=[Margin(name="tilt", value=0.5),
+                                   Margin(name="hit", value=float("nan"))],
+                          seconds=float("nan"), failing_variant="v" * 1000,
+                          event="tip_over", mac="m" * 10_000)
+    msg = verdict_message(_Verdict(CheckedVerdict("c1", "unsafe", None), received))
+    assert (msg.candidate_id, msg.status, msg.safe) == ("c1", VerdictMsg.STATUS_UNSAFE,
+                                                        False)   # as the MAC covers them
+    assert msg.reason == "r" * 200
     assert list(msg.constraints) == [] and math.isnan(msg.reward)
     assert msg.margins == [] and msg.seconds == 0.0 and msg.failing_variant == ""
     assert msg.event == "tip_over" and list(msg.omega) == [1.0, 2.0] and msg.mac == ""
+    many = VerdictMsg(omega=[0.0] * 10_000, margins=[Margin(name="m", value=0.0)] * 1000)
+    short = verdict_message(_Verdict(CheckedVerdict("c1", "unsafe", None), many))
+    assert list(short.omega) == [] and short.margins == []
 
 
 # ----------------------------------------------------------------------------- actions

@@ -13,12 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from creps_ros_interfaces.msg import Certificate
 from geometry_msgs.msg import Twist
 from rosbags.highlevel import AnyReader
-from std_msgs.msg import String
 
 from creps_ros.core.flipper_policy import LinearFlipperPolicy
-from creps_ros.safety.certificate import generate_key_file, issue, load_key
+from creps_ros.nodes.safety_messages import certificate_to_msg
+from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
 from test.nodes.harness import REPO, NodeProcess, RosDriver, next_domain_id, node_env
 
 pytestmark = pytest.mark.slow
@@ -96,15 +97,16 @@ def test_replayed_inputs_give_the_same_commands(tmp_path):
     rec = recorder(dom, bag1, INPUTS + OUTPUTS, tmp_path / "rec1.log")
     driver = RosDriver(dom)
     try:
-        cert_pub = driver.node.create_publisher(String, "certified_policy", 10)
+        cert_pub = driver.node.create_publisher(Certificate, "certified_policy", 10)
         cmd_pub = driver.node.create_publisher(Twist, "cmd_vel", 10)
         # controller and recorder both listening before the certificate goes out
         assert driver.pump(60, until=lambda: cert_pub.get_subscription_count() >= 2), \
             live.log()
         driver.pump(3.0)
         now = time.time()
-        cert_pub.publish(String(data=issue(load_key(key), OMEGA, candidate_id="replay",
-                                           now=now, validity_s=600, model_id="test")))
+        cert_pub.publish(certificate_to_msg(issue_certificate(
+            load_key(key), OMEGA, candidate_id="replay", now=now, validity_s=600,
+            model_id="test")))
         twist = Twist()
         twist.linear.x = 0.3
         driver.pump(12.0, lambda: cmd_pub.publish(twist), period=0.05)

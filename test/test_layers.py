@@ -61,11 +61,14 @@ def test_imports_follow_the_layers():
 
 
 def test_nodes_do_not_import_each_other():
+    """A node module imports only the shared modules of nodes/ (message conversions,
+    parameters, the node runtime), never another node."""
     found = [f"{p.name}:{line} imports {mod}"
              for p in sorted((PACKAGE / "nodes").glob("*.py"))
              for line, mod in imports(p)
              if mod.startswith("creps_ros.nodes.") and mod.split(".")[2] not in (
-                 "bag_common", "conversions", "params", "param_docs", "runtime")]
+                 "bag_common", "conversions", "params", "param_docs", "runtime",
+                 "safety_messages")]
     assert not found, "\n".join(found)
 
 

@@ -48,6 +48,8 @@ def _parser() -> argparse.ArgumentParser:
     ep.add_argument("--topic", default="/learner/episodes", help="episode topic")
     ep.add_argument("--verdict-topic", default="/safety_gate/verdicts",
                     help="gate verdict topic (attached by candidate id)")
+    ep.add_argument("--certificate-topic", default="/certified_policy",
+                    help="certificate topic (attached to safe verdicts by candidate id)")
     ep.add_argument("--source", choices=("real", "sim"), help="keep only this source")
     ep.add_argument("--iteration", type=int, help="keep only this learner iteration")
     ep.add_argument("--force", action="store_true", help="replace an existing --out file")
@@ -57,33 +59,55 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _signed_certificate(doc: object) -> tuple[object, float]:
+    """A certificate as the bag gives it (the fields of a Certificate message, or the JSON
+    wire form of earlier versions, as text or parsed) and its issue time; ValueError,
+    KeyError or TypeError if it has none."""
+    from creps_ros.safety.certificate import SignedCertificate
+
+    if isinstance(doc, dict) and "payload" not in doc:          # the message's fields
+        signed = SignedCertificate.from_dict(doc)
+        issued = signed.issued_at
+        if isinstance(issued, bool) or not isinstance(issued, (int, float)):
+            raise TypeError("issued_at is not a number")
+        return signed, float(issued)
+    text = doc if isinstance(doc, str) else json.dumps(doc)
+    return text, float.fromhex(json.loads(text)["payload"]["issued_at"])
+
+
 def audit_certificates(episodes: list[dict], key: bytes) -> tuple[int, list[str]]:
     """How many episodes' attached gate verdicts carry a certificate that verifies with
     ``key`` and names the episode's candidate and exact omega, each certificate once; and
     what is wrong with the others. Time is judged at the certificate's issue (an audit
-    comes later)."""
+    comes later). The certificates logged for a candidate are tried in turn
+    (``certificate``, then ``other_certificates``: anyone can publish one)."""
     from creps_ros.safety.certificate import CertificateError, CertificateVerifier
 
     ok, problems = 0, []
     verifier = CertificateVerifier(key)   # one memory of nonces: a reused one is refused
     for ep in sorted(episodes, key=lambda e: e.get("episode_id", 0)):
         what = f"episode {ep.get('episode_id')} ({ep.get('candidate_id')})"
-        wire = (ep.get("verdict") or {}).get("certificate")
-        if wire is None:
+        verdict = ep.get("verdict") or {}
+        tried = [verdict.get("certificate"), *(verdict.get("other_certificates") or [])]
+        tried = [c for c in tried if c is not None]
+        if not tried:
             problems.append(f"{what}: no certificate in the bag")
             continue
-        text = wire if isinstance(wire, str) else json.dumps(wire)
-        try:
-            issued = float.fromhex(json.loads(text)["payload"]["issued_at"])
-            cert = verifier.verify(text, now=issued)
-        except (CertificateError, KeyError, TypeError, ValueError) as exc:
-            problems.append(f"{what}: certificate does not verify: {exc}")
-            continue
-        if cert.candidate_id != ep["candidate_id"] or list(cert.omega) != list(ep["omega"]):
-            problems.append(f"{what}: the certificate is for {cert.candidate_id} / another "
-                            f"omega")
-            continue
-        ok += 1
+        why = []
+        for doc in tried:
+            try:
+                wire, issued = _signed_certificate(doc)
+                cert = verifier.verify(wire, now=issued)
+            except (CertificateError, KeyError, TypeError, ValueError) as exc:
+                why.append(f"certificate does not verify: {exc}")
+                continue
+            if cert.candidate_id != ep["candidate_id"] or list(cert.omega) != list(ep["omega"]):
+                why.append(f"the certificate is for {cert.candidate_id} / another omega")
+                continue
+            ok += 1
+            break
+        else:
+            problems.append(f"{what}: " + "; ".join(why))
     return ok, problems
 
 
@@ -122,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         from creps_ros.learning.bag_episodes import extract_episodes, write_jsonl
 
         res = extract_episodes(args.bag, args.topic, args.verdict_topic, args.source,
-                               args.iteration)
+                               args.iteration, args.certificate_topic)
         for s in res.skipped:
             print(f"{PROG}: skipped {s}", file=sys.stderr)
         out = write_jsonl(res.episodes, args.out, force=args.force)

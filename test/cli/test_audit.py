@@ -50,3 +50,34 @@ def test_an_update_converged_when_every_step_is_under_half_a_std() -> None:
     assert _converged(upd) is True
     assert _converged({**upd, "new_mean": [0.1, 1.3]}) is False
     assert _converged(None) is None and _converged({**upd, "old_std": None}) is None
+
+
+def test_certificates_as_message_fields_are_audited_and_tried_in_turn() -> None:
+    """The typed bags carry a certificate's fields (creps_ros_interfaces/Certificate);
+    anyone may publish one for a candidate, so every one logged for it is tried."""
+    import dataclasses
+
+    from creps_ros.safety.certificate import issue_certificate
+
+    def fields(cid: str, key: bytes = KEY, **change) -> dict:
+        c = issue_certificate(key, OMEGA, candidate_id=cid, now=100.0, validity_s=60.0,
+                              model_id="m")
+        return dataclasses.replace(c, **change).as_dict()
+
+    def episode(eid, cid, *certs) -> dict:
+        return {"episode_id": eid, "candidate_id": cid, "omega": OMEGA,
+                "verdict": {"status": "safe", "certificate": certs[0],
+                            "other_certificates": list(certs[1:])}}
+
+    good = fields("it0-c0-a")
+    episodes = [
+        episode(0, "it0-c0-a", fields("it0-c0-a", key=b"x" * 32), good),  # forged first
+        episode(1, "it0-c1-b", fields("it0-c1-b", issued_at=float("nan"))),
+        episode(2, "it0-c2-c", {**fields("it0-c2-c"), "issued_at": "soon"}),
+        episode(3, "it0-c3-d", fields("it0-c3-d", nonce="n" * 10_000)),
+        episode(4, "it0-c0-a", good),                                        # reused
+    ]
+    certified, problems = audit_certificates(episodes, KEY)
+    assert certified == 1 and len(problems) == 4
+    assert "malformed" in problems[0] and "issued_at" in problems[1]
+    assert "malformed" in problems[2] and "replayed" in problems[3]

@@ -1,4 +1,5 @@
-"""Logged episodes (and gate verdicts) from a bag feed a Learner's update() as if live."""
+"""Logged episodes (and gate verdicts, and certificates) from a bag feed a Learner's update()
+as if live: the typed messages of this version, and the JSON strings of earlier ones."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from dataclasses import asdict
 
 import numpy as np
 import pytest
+from creps_ros_interfaces.msg import Certificate, EpisodeRecord, GateVerdict, Margin
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
@@ -19,6 +21,7 @@ from creps_ros.core.search import CrepsSettings
 from creps_ros.learning.bag_episodes import extract_episodes
 from creps_ros.learning.learner import Learner
 from creps_ros.learning.store import LearnerStore
+from creps_ros.safety.certificate import issue_certificate
 from test.bag.helpers import T0, run_cli
 
 SETTINGS = CrepsSettings(epsilon=0.5, min_expected=(0.8, 0.9), n_samples=20)
@@ -27,6 +30,33 @@ SETTINGS = CrepsSettings(epsilon=0.5, min_expected=(0.8, 0.9), n_samples=20)
 def new_learner(path, seed=0) -> Learner:
     return Learner(LearnerStore(path), SETTINGS,
                    LinearGaussianPolicy(np.zeros(6), 0.36 * np.eye(6)), seed)
+
+
+KEY = bytes(range(32))
+
+
+def typed_verdict(cid: str, omega, status: str = "safe") -> GateVerdict:
+    return GateVerdict(candidate_id=cid, status=status, safe=status == "safe",
+                       reason=f"{status}: ok", omega=list(omega), reward=0.7,
+                       constraints=[1.0, 1.0], margins=[Margin(name="pitch", value=0.2)],
+                       seconds=1.5, mac="0" * 64)
+
+
+def certificate(cid: str, omega, t: int) -> Certificate:
+    c = issue_certificate(KEY, omega, candidate_id=cid, now=t * 1e-9, validity_s=60.0,
+                          model_id="m")
+    return Certificate(format=c.format, version=c.version, omega=list(c.omega),
+                       verdict=c.verdict, candidate_id=c.candidate_id, issued_at=c.issued_at,
+                       expires_at=c.expires_at, nonce=c.nonce, model_id=c.model_id, mac=c.mac)
+
+
+def typed_episode(rec) -> EpisodeRecord:
+    return EpisodeRecord(episode_id=rec.episode_id, candidate_id=rec.candidate_id,
+                         omega=list(rec.omega), reward=rec.reward,
+                         constraints=list(rec.constraints), source=rec.source,
+                         iteration=rec.iteration, wall_time=rec.wall_time,
+                         distance=rec.extra["distance"], n_events=rec.extra["n_events"],
+                         safe_pose_fraction=rec.extra["safe_pose_fraction"])
 
 
 def verdict_msg(cid: str, omega, status: str = "safe") -> DiagnosticStatus:
@@ -39,41 +69,60 @@ def verdict_msg(cid: str, omega, status: str = "safe") -> DiagnosticStatus:
                             values=[KeyValue(key=k, value=json.dumps(v)) for k, v in d.items()])
 
 
-@pytest.fixture
-def live_run(tmp_path):
+@pytest.fixture(params=["typed", "legacy"])
+def live_run(tmp_path, request):
     """A live learner records 8 real episodes; the bag holds what the nodes published:
-    each episode (learner/episodes), gate verdicts (a rejected try first for some), and
-    unrelated traffic."""
+    each episode (learner/episodes), gate verdicts (a rejected try first for some), the
+    certificates of the safe ones (typed only: earlier versions had them in the verdict),
+    and unrelated traffic. ``typed``: the messages of this version; ``legacy``: the JSON
+    strings and DiagnosticStatus verdicts of earlier versions."""
+    typed = request.param == "typed"
     live = new_learner(tmp_path / "live")
     problem = SafeRegionProblem()
     rng = np.random.default_rng(1)
     bag = BagWriter(tmp_path / "bag")
-    h_ep = bag.add_topic("/learner/episodes", "std_msgs/msg/String", [make_profile(depth=50)])
-    h_v = bag.add_topic("/safety_gate/verdicts", "diagnostic_msgs/msg/DiagnosticStatus",
-                        [make_profile(depth=50)])
+    profiles = [make_profile(depth=50)]
+    if typed:
+        h_ep = bag.add_topic("/learner/episodes", "creps_ros_interfaces/msg/EpisodeRecord",
+                             profiles)
+        h_v = bag.add_topic("/safety_gate/verdicts", "creps_ros_interfaces/msg/GateVerdict",
+                            profiles)
+        h_c = bag.add_topic("/certified_policy", "creps_ros_interfaces/msg/Certificate",
+                            profiles)
+    else:
+        h_ep = bag.add_topic("/learner/episodes", "std_msgs/msg/String", profiles)
+        h_v = bag.add_topic("/safety_gate/verdicts", "diagnostic_msgs/msg/DiagnosticStatus",
+                            profiles)
     h_x = bag.add_topic("/chatter", "std_msgs/msg/String", [make_profile()])
+    verdict = typed_verdict if typed else verdict_msg
     t = T0
     for k in range(8):
         if k % 3 == 0:                    # an unsafe try, resampled
             cid_bad, om_bad = live.propose()
-            bag.write(h_v, serialize_message(verdict_msg(cid_bad, om_bad, "unsafe")), t)
+            bag.write(h_v, serialize_message(verdict(cid_bad, om_bad, "unsafe")), t)
             t += 1000
         cid, omega = live.propose()
-        bag.write(h_v, serialize_message(verdict_msg(cid, omega)), t)
+        bag.write(h_v, serialize_message(verdict(cid, omega)), t)
+        if typed:
+            bag.write(h_c, serialize_message(certificate(cid, omega, t)), t + 100)
         r, c = problem.evaluate(omega[None], None, rng)
+        extra = {"distance": 1.0 + k, "events": [], "n_events": 0,
+                 "safe_pose_fraction": 0.01 * k}
         rec = live.record_episode(cid, omega, float(r[0]), [1.0, float(c[0, 1])],
-                                  extra={"distance": 1.0 + k})
-        bag.write(h_ep, serialize_message(String(data=json.dumps(rec.__dict__))), t + 500)
+                                  extra=extra)
+        msg = typed_episode(rec) if typed else String(data=json.dumps(rec.__dict__))
+        bag.write(h_ep, serialize_message(msg), t + 500)
         bag.write(h_x, serialize_message(String(data="noise")), t + 600)
         t += 10_000_000
     bag.close()
-    return live, tmp_path / "bag"
+    return live, tmp_path / "bag", typed
 
 
 def test_extracted_episodes_update_a_learner_like_live(live_run, tmp_path):
-    live, bag_dir = live_run
+    live, bag_dir, typed = live_run
     res = extract_episodes(bag_dir)
     assert len(res.episodes) == 8 and res.verdicts == 11 and res.attached == 8
+    assert (res.certificates, res.certificates_attached) == ((8, 8) if typed else (0, 0))
     assert not res.skipped
     for ep, rec in zip(res.episodes, live.episodes, strict=True):
         expected = asdict(rec)
@@ -82,7 +131,13 @@ def test_extracted_episodes_update_a_learner_like_live(live_run, tmp_path):
         expected.pop("verdict")
         assert got == expected
         assert verdict["candidate_id"] == rec.candidate_id and verdict["status"] == "safe"
-        assert verdict["omega"] == pytest.approx(rec.omega) and verdict["level"] == 0
+        assert verdict["omega"] == pytest.approx(rec.omega)
+        if typed:
+            assert verdict["safe"] and verdict["margins"] == {"pitch": 0.2}
+            cert = verdict["certificate"]
+            assert cert["candidate_id"] == rec.candidate_id and cert["omega"] == rec.omega
+        else:
+            assert verdict["level"] == 0
 
     state = tmp_path / "replayed_state"
     out = run_cli("creps_ros.cli.bag_tool", "episodes", bag_dir, "--out",
@@ -105,7 +160,7 @@ def test_extracted_episodes_update_a_learner_like_live(live_run, tmp_path):
 
 
 def test_filters_and_missing_topic(live_run, tmp_path):
-    _, bag_dir = live_run
+    _, bag_dir, _ = live_run
     assert [e["episode_id"] for e in extract_episodes(bag_dir, iteration=0).episodes] == \
         list(range(8))
     assert extract_episodes(bag_dir, source="sim").episodes == []

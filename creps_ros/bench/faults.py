@@ -10,13 +10,15 @@ Every class runs against real node processes on one ROS domain
 1. **fuzz** — ``--messages`` generated messages (seeded ``numpy`` Generator; random and
    mutated-valid: NaN/inf/huge floats, empty, huge and non-ASCII strings, deep JSON, long
    integers, wrong field types, zero/huge quaternions, 0-width and mismatched
-   PointCloud2) into every subscriber of ``flipper_controller`` (imu, odom, points,
-   certified_policy; a certified saturating policy runs on valid inputs meanwhile),
-   ``safety_gate`` (candidates) and ``learner`` (verdicts and active_policy while a
-   ``request_policy`` waits; odom, unsafe_events and controller state during a
-   ``run_episode``, the bench acting as the gate and the controller). Then: each process
-   is alive and answers a parameter service, and every command the controller sent was
-   4 finite values within the flipper limits.
+   PointCloud2; typed PolicyCandidate, GateVerdict and Certificate messages with hostile
+   field values: NaN/inf/huge floats, empty, huge and non-ASCII strings, wrong and
+   malformed MACs, foreign formats, replays of a genuine one) into every subscriber of
+   ``flipper_controller`` (imu, odom, points, certified_policy; a certified saturating
+   policy runs on valid inputs meanwhile), ``safety_gate`` (candidates) and ``learner``
+   (verdicts, certificates and active_policy while a ``request_policy`` waits; odom,
+   unsafe_events and controller state during a ``run_episode``, the bench acting as the
+   gate and the controller). Then: each process is alive and answers a parameter service,
+   and every command the controller sent was 4 finite values within the flipper limits.
 2. **certificates** — genuine, forged MAC, tampered omega, expired, future-dated,
    another key, replayed, replayed after a restart with ``nonce_file`` set, and a new
    genuine one after the restart: each accepted or refused as it should be.
@@ -525,39 +527,96 @@ class Fuzzer:
             msg.layout.data_offset = int(self.rng.integers(0, 2**32 - 1))
         return msg
 
-    def verdict(self, key: bytes, cid: str, omega: list[float], now: float) -> Any:
-        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    def mac(self, genuine: str) -> str:
+        """A MAC field: the genuine one (a replay, or a tampered message), another 64 hex
+        digits, upper case, cut short, or any text."""
+        r = self.rng.random()
+        if r < 0.3:
+            return genuine
+        if r < 0.55:
+            return secrets.token_hex(32)
+        if r < 0.65:
+            return genuine.upper()
+        if r < 0.75:
+            return genuine[: int(self.rng.integers(0, 64))]
+        return self.text(5000)
 
-        from creps_ros.safety.certificate import issue
+    def typed(self, valid: Any, strings: tuple[str, ...], floats: tuple[str, ...],
+              vectors: tuple[str, ...]) -> Any:
+        """A copy of the message ``valid`` with 1..3 fields given hostile values (strings:
+        empty / huge / non-ASCII; floats: NaN, inf, huge; vectors: hostile values, the
+        fixed size kept; ``mac``: see :meth:`mac`); now and then unchanged (a replay)."""
+        msg = type(valid)()
+        for name in valid.get_fields_and_field_types():
+            setattr(msg, name, getattr(valid, name))
+        if self.chance(0.1):
+            return msg
+        for _ in range(int(self.rng.integers(1, 4))):
+            name = self.pick((*strings, *floats, *vectors, "mac"))
+            if name == "mac":
+                msg.mac = self.mac(valid.mac)
+            elif name in strings:
+                setattr(msg, name, self.text(20_000))
+            elif name in floats:
+                setattr(msg, name, self.num())
+            else:
+                values = [float(v) for v in getattr(valid, name)]
+                for _ in range(int(self.rng.integers(1, len(values) + 1))):
+                    values[int(self.rng.integers(len(values)))] = self.num()
+                setattr(msg, name, values)
+        return msg
+
+    def candidate(self, valid: Any) -> Any:
+        """A hostile PolicyCandidate from a signed one."""
+        msg = self.typed(valid, ("candidate_id",), (), ("omega",))
+        if self.chance(0.1):
+            msg.iteration = int(self.rng.integers(0, 2**32))
+        return msg
+
+    def certificate(self, valid: Any) -> Any:
+        """A hostile Certificate from a genuine one (already accepted: an unchanged copy is
+        a replay)."""
+        return self.typed(valid, ("format", "verdict", "candidate_id", "nonce", "model_id"),
+                          ("issued_at", "expires_at"), ("omega",))
+
+    def verdict(self, key: bytes, cid: str, omega: list[float], now: float) -> Any:
+        """A GateVerdict for the learner's pending candidate ``cid``: any status with its
+        genuine MAC or a hostile one, for ``cid`` or another id, hostile figures."""
+        from creps_ros_interfaces.msg import GateVerdict, Margin
+
         from creps_ros.safety.signing import sign_verdict
 
-        status = self.pick(["safe", "unsafe", "rejected"])
-        target = cid if self.chance(0.8) else self.text(300)
-        fields: dict[str, str] = {
-            "candidate_id": json.dumps(cid), "status": json.dumps(status),
-            "omega": json.dumps(omega), "mac": json.dumps(sign_verdict(key, cid, status))}
-        if status == "safe" and self.chance(0.8):
-            cert = issue(key, omega if self.chance(0.7) else [0.1] * 6, candidate_id=cid
-                         if self.chance(0.8) else "other", now=now
-                         + float(self.pick([0.0, -7200.0, 7200.0])), validity_s=60.0,
-                         model_id="bench")
-            fields["certificate"] = json.dumps(self.mutate(json.loads(cert))
-                                               if self.chance(0.7) else cert)
-        r = self.rng.random()
-        if r < 0.25:
-            fields[self.pick(sorted(fields))] = self.json_text(None)
-        elif r < 0.35:
-            del fields[self.pick(sorted(fields))]
-        elif r < 0.5:
-            fields["mac"] = json.dumps(secrets.token_hex(32))
-        elif r < 0.6:
-            fields = {self.text(100): self.text(3000) for _ in range(int(self.rng.integers(8)))}
-        msg = DiagnosticStatus(level=bytes([int(self.rng.integers(0, 256))]),
-                               name=self.text(500), message=self.text(5000), hardware_id=target,
-                               values=[KeyValue(key=k, value=v) for k, v in fields.items()])
-        if self.chance(0.1):
-            msg.values = msg.values * int(self.rng.integers(2, 50))   # duplicate keys
+        status = self.pick(["safe", "unsafe", "rejected", self.text(5000)])
+        target = cid if self.chance(0.8) else self.text(5000)
+        mac = sign_verdict(key, cid, status) if status in ("safe", "unsafe", "rejected") \
+            else secrets.token_hex(32)
+        msg = GateVerdict(candidate_id=target, status=status, safe=self.chance(0.5),
+                          reason=self.text(5000), reward=self.num(), seconds=self.num(),
+                          failing_variant=self.text(5000), event=self.text(5000),
+                          mac=mac if self.chance(0.5) else self.mac(mac))
+        n = int(self.rng.choice([0, 6, 6, 100, 10_000]))
+        msg.omega = list(omega) if n == 6 and self.chance(0.5) else [self.num()
+                                                                    for _ in range(n)]
+        msg.constraints = [self.num() for _ in range(int(self.rng.choice([0, 2, 1000])))]
+        msg.margins = [Margin(name=self.text(5000) if self.chance(0.1) else f"m{i}",
+                              value=self.num())
+                       for i in range(int(self.rng.choice([0, 3, 500])))]
         return msg
+
+    def learner_certificate(self, key: bytes, cid: str, omega: list[float],
+                            now: float) -> Any:
+        """A Certificate for the learner's pending candidate: genuine (from another time,
+        for another omega or id) or with hostile fields."""
+        from creps_ros.nodes.safety_messages import certificate_to_msg
+        from creps_ros.safety.certificate import issue_certificate
+
+        cert = certificate_to_msg(issue_certificate(
+            key if self.chance(0.7) else secrets.token_bytes(32),
+            omega if self.chance(0.7) else [0.1] * 6,
+            candidate_id=cid if self.chance(0.8) else "other",
+            now=now + float(self.pick([0.0, -7200.0, 7200.0])), validity_s=60.0,
+            model_id="bench"))
+        return self.certificate(cert) if self.chance(0.7) else cert
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -757,11 +816,13 @@ class Campaign:
     # ------------------------------------------------------------------ 1. fuzz
 
     def fuzz_controller(self, g: NodeProc, proc: subprocess.Popen) -> None:
+        from creps_ros_interfaces.msg import Certificate
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import Imu, PointCloud2
-        from std_msgs.msg import Float64MultiArray, String
+        from std_msgs.msg import Float64MultiArray
 
-        from creps_ros.safety.certificate import issue
+        from creps_ros.nodes.safety_messages import certificate_to_msg
+        from creps_ros.safety.certificate import issue_certificate
 
         res = self.result("1 fuzz")
         ros = self.ros_on(0, "faults_controller")
@@ -776,7 +837,7 @@ class Campaign:
         imu_pub = n.create_publisher(Imu, "imu", sensor_qos())
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
         cloud_pub = n.create_publisher(PointCloud2, "points", sensor_qos())
-        cert_pub = n.create_publisher(String, "certified_policy", reliable(10))
+        cert_pub = n.create_publisher(Certificate, "certified_policy", reliable(10))
         alive = alive_check(proc, "flipper_controller")
         fz = Fuzzer(np.random.default_rng([self.s.seed, 1]))
         feeder = None
@@ -786,17 +847,17 @@ class Campaign:
                 raise BenchError("flipper_controller did not come up in 90 s:\n"
                                  + Nodes.log(g, "flipper_controller"))
             feeder = Feeder(imu_pub, odom_pub, cloud_pub)
-            genuine = issue(self.s.key, OMEGA, candidate_id="fuzz", now=ros.now(),
-                            validity_s=3000.0, model_id="bench")
-            cert_pub.publish(String(data=genuine))
+            genuine = certificate_to_msg(issue_certificate(
+                self.s.key, OMEGA, candidate_id="fuzz", now=ros.now(), validity_s=3000.0,
+                model_id="bench"))
+            cert_pub.publish(genuine)
             ros.wait(lambda: 1.0 in modes, 30, alive)
             before = len(modes)
-            base = json.loads(genuine)  # already accepted: a mutation that verifies is a replay
+            # already accepted: a copy that verifies is a replay
             for topic, pub, make in (
                     ("imu", imu_pub, fz.imu), ("odom", odom_pub, fz.odom),
                     ("points", cloud_pub, fz.cloud),
-                    ("certified_policy", cert_pub,
-                     lambda: String(data=fz.json_text(base)))):
+                    ("certified_policy", cert_pub, lambda: fz.certificate(genuine))):
                 sent, bad = fuzz_topic(pub, make, self.s.messages, self.s.pace, alive)
                 res.tried += sent
                 res.figures.append(f"controller {topic}: {sent} sent"
@@ -823,27 +884,28 @@ class Campaign:
                 feeder.stop()
 
     def fuzz_gate(self, g: NodeProc, proc: subprocess.Popen) -> None:
-        from diagnostic_msgs.msg import DiagnosticStatus
-        from std_msgs.msg import String
+        from creps_ros_interfaces.msg import GateVerdict, PolicyCandidate
 
+        from creps_ros.nodes.safety_messages import candidate_to_msg
         from creps_ros.safety.signing import sign_candidate
 
         res = self.result("1 fuzz")
         ros = self.ros_on(1, "faults_gate")
         verdicts: list[str] = []
-        ros.node.create_subscription(DiagnosticStatus, "safety_gate/verdicts",
-                                     lambda m: verdicts.append(m.hardware_id), reliable(1000))
-        pub = ros.node.create_publisher(String, "safety_gate/candidates", reliable(1000))
+        ros.node.create_subscription(GateVerdict, "safety_gate/verdicts",
+                                     lambda m: verdicts.append(m.candidate_id),
+                                     reliable(1000))
+        pub = ros.node.create_publisher(PolicyCandidate, "safety_gate/candidates",
+                                        reliable(1000))
         alive = alive_check(proc, "safety_gate")
         fz = Fuzzer(np.random.default_rng([self.s.seed, 2]))
         try:
             if not ros.wait(lambda: pub.get_subscription_count() > 0, 90, alive):
                 raise BenchError("safety_gate did not come up in 90 s:\n"
                                  + Nodes.log(g, "safety_gate"))
-            base_text = sign_candidate(self.s.key, "fuzz-base", OMEGA)
-            pub.publish(String(data=base_text))  # queued once: later copies are replays
-            base = json.loads(base_text)
-            sent, bad = fuzz_topic(pub, lambda: String(data=fz.json_text(base)),
+            base = candidate_to_msg(sign_candidate(self.s.key, "fuzz-base", OMEGA))
+            pub.publish(base)  # queued once: later copies are replays
+            sent, bad = fuzz_topic(pub, lambda: fz.candidate(base),
                                    self.s.messages, self.s.pace, alive)
             res.tried += sent
             ros.wait(lambda: len(verdicts) >= sent + 1, 15, alive)
@@ -854,7 +916,7 @@ class Campaign:
             self._died(res, "safety_gate", g, exc)
 
     def fuzz_learner(self, g: NodeProc, proc: subprocess.Popen) -> None:
-        from diagnostic_msgs.msg import DiagnosticStatus
+        from creps_ros_interfaces.msg import Certificate, GateVerdict, PolicyCandidate
         from nav_msgs.msg import Odometry
         from std_msgs.msg import Float64MultiArray, String
 
@@ -865,17 +927,19 @@ class Campaign:
         candidates: list[tuple[str, list[float]]] = []
 
         def on_candidate(m: Any) -> None:
+            from creps_ros.nodes.safety_messages import candidate_from_msg
             from creps_ros.safety.signing import parse_signed_candidate
 
             try:
-                cid, omega = parse_signed_candidate(m.data, key)
+                cid, omega = parse_signed_candidate(candidate_from_msg(m), key)
             except ValueError:
                 return
             candidates.append((cid, [float(v) for v in omega]))
 
-        n.create_subscription(String, "safety_gate/candidates", on_candidate, reliable(50))
-        verdict_pub = n.create_publisher(DiagnosticStatus, "safety_gate/verdicts",
-                                         reliable(50))
+        n.create_subscription(PolicyCandidate, "safety_gate/candidates", on_candidate,
+                              reliable(50))
+        verdict_pub = n.create_publisher(GateVerdict, "safety_gate/verdicts", reliable(50))
+        cert_pub = n.create_publisher(Certificate, "certified_policy", reliable(50))
         active_pub = n.create_publisher(String, "flipper_controller/active_policy",
                                         reliable(1, latched=True))
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
@@ -894,6 +958,11 @@ class Campaign:
                 key, candidates[-1][0], candidates[-1][1], ros.now()), m, self.s.pace, alive)
             res.tried += sent
             res.figures.append(f"learner verdicts: {sent} sent (for its pending candidate)")
+            sent, _ = fuzz_topic(cert_pub, lambda: fz.learner_certificate(
+                key, candidates[-1][0], candidates[-1][1], ros.now()), m, self.s.pace, alive)
+            res.tried += sent
+            res.figures.append(f"learner certificates: {sent} sent (for its pending "
+                               f"candidate)")
 
             def active() -> Any:
                 cid, omega = candidates[-1]
@@ -903,8 +972,9 @@ class Campaign:
             sent, _ = fuzz_topic(active_pub, active, m, self.s.pace, alive)
             res.tried += sent
             res.figures.append(f"learner active_policy: {sent} sent")
-            per_message = (time.monotonic() - t0) / (2 * m)
-            bound = self._bind(ros, request, candidates, verdict_pub, active_pub, alive)
+            per_message = (time.monotonic() - t0) / (3 * m)
+            bound = self._bind(ros, request, candidates, verdict_pub, cert_pub, active_pub,
+                               alive)
             if not bound:
                 res.fail("learner: request_policy did not succeed with a genuine verdict "
                          "after the fuzz:\n" + Nodes.log(g, "learner"))
@@ -963,13 +1033,13 @@ class Campaign:
         return GoalResult(client.send_goal_async(kind.Goal()))
 
     def _bind(self, ros: Ros, request: Any, candidates: list, verdict_pub: Any,
-              active_pub: Any, alive: Callable[[], None]) -> bool:
+              cert_pub: Any, active_pub: Any, alive: Callable[[], None]) -> bool:
         """Act as gate and controller for the learner's current candidate."""
-        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
         from std_msgs.msg import String
 
-        from creps_ros.safety.certificate import issue
-        from creps_ros.safety.signing import sign_verdict
+        from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
+        from creps_ros.safety.certificate import issue_certificate
+        from creps_ros.safety.gate import Evaluation, GateVerdict
 
         for _ in range(3):
             if request.done():
@@ -978,14 +1048,12 @@ class Campaign:
                 ros.wait(lambda s=seen: len(candidates) > s, 60, alive)
             time.sleep(0.5)
             cid, omega = candidates[-1]
-            cert = issue(self.s.key, omega, candidate_id=cid, now=ros.now(), validity_s=600.0,
-                         model_id="bench")
-            fields = {"candidate_id": cid, "status": "safe", "omega": omega,
-                      "mac": sign_verdict(self.s.key, cid, "safe"), "certificate": cert}
-            verdict_pub.publish(DiagnosticStatus(
-                level=DiagnosticStatus.OK, name="safety_gate/verdict", message="safe",
-                hardware_id=cid, values=[KeyValue(key=k, value=json.dumps(v))
-                                         for k, v in fields.items()]))
+            cert = issue_certificate(self.s.key, omega, candidate_id=cid, now=ros.now(),
+                                     validity_s=600.0, model_id="bench")
+            verdict_pub.publish(verdict_to_msg(GateVerdict(
+                cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.0,
+                cert), self.s.key))
+            cert_pub.publish(certificate_to_msg(cert))
             time.sleep(0.5)
             active_pub.publish(String(data=json.dumps(
                 {"candidate_id": cid, "omega": omega, "model_id": "bench",
@@ -1019,9 +1087,11 @@ class Campaign:
 
     def certificates(self, g: NodeProc, proc: subprocess.Popen,
                      nonces: Path) -> subprocess.Popen | None:
+        from creps_ros_interfaces.msg import Certificate
         from std_msgs.msg import String
 
-        from creps_ros.safety.certificate import issue
+        from creps_ros.nodes.safety_messages import certificate_to_msg
+        from creps_ros.safety.certificate import SignedCertificate, issue_certificate
 
         res = self.result("2 certificates")
         ros = self.cert_ros = self.ros_on(3, "faults_certificates")
@@ -1029,16 +1099,17 @@ class Campaign:
         ros.node.create_subscription(String, "flipper_controller/certificate_events",
                                      lambda m: events.append(json.loads(m.data)),
                                      reliable(50))
-        pub = ros.node.create_publisher(String, "certified_policy", reliable(10))
+        pub = ros.node.create_publisher(Certificate, "certified_policy", reliable(10))
         key = self.s.key
         other_key = secrets.token_bytes(32)
 
         def cert(k: bytes = key, dt: float = 0.0, validity: float = 600.0,
-                 omega: list[float] | None = None) -> str:
-            return issue(k, omega or OMEGA, candidate_id=f"c{secrets.token_hex(4)}",
-                         now=ros.now() + dt, validity_s=validity, model_id="bench")
+                 omega: list[float] | None = None) -> SignedCertificate:
+            return issue_certificate(k, omega or OMEGA, candidate_id=f"c{secrets.token_hex(4)}",
+                                     now=ros.now() + dt, validity_s=validity, model_id="bench")
 
-        def offer(name: str, text: str, accept: bool, p: subprocess.Popen) -> None:
+        def offer(name: str, signed: SignedCertificate, accept: bool,
+                  p: subprocess.Popen) -> None:
             alive = alive_check(p, "flipper_controller")
             if not ros.wait(lambda: pub.get_subscription_count() > 0
                             and "flipper controller up" in full_log(g),
@@ -1048,7 +1119,7 @@ class Campaign:
             n0 = len(events)
             res.tried += 1
             for _ in range(2):  # the first may go to a subscription still matching
-                pub.publish(String(data=text))
+                pub.publish(certificate_to_msg(signed))
                 if ros.wait(lambda: len(events) > n0, 10, alive):
                     break
             else:
@@ -1063,13 +1134,11 @@ class Campaign:
 
         try:
             genuine = cert()
-            doc = json.loads(genuine)
-            forged = dict(doc, mac=secrets.token_hex(32))
-            tampered = json.loads(genuine)
-            tampered["payload"]["omega"][0] = float.hex(OMEGA[0] + 0.5)
+            forged = dataclasses.replace(genuine, mac=secrets.token_hex(32))
+            tampered = dataclasses.replace(genuine, omega=(OMEGA[0] + 0.5, *OMEGA[1:]))
             offer("genuine", genuine, True, proc)
-            offer("forged MAC", json.dumps(forged), False, proc)
-            offer("tampered omega", json.dumps(tampered), False, proc)
+            offer("forged MAC", forged, False, proc)
+            offer("tampered omega", tampered, False, proc)
             offer("expired", cert(dt=-1000.0, validity=10.0), False, proc)
             offer("future-dated", cert(dt=1000.0), False, proc)
             offer("signed with another key", cert(k=other_key), False, proc)
@@ -1272,10 +1341,10 @@ class Campaign:
     # ------------------------------------------------------------------ 5. burst
 
     def burst(self, g: NodeProc, proc: subprocess.Popen, max_queue: int) -> None:
-        from diagnostic_msgs.msg import DiagnosticStatus
-        from std_msgs.msg import String
+        from creps_ros_interfaces.msg import GateVerdict, PolicyCandidate
 
-        from creps_ros.safety.signing import sign_candidate
+        from creps_ros.nodes.safety_messages import candidate_to_msg
+        from creps_ros.safety.signing import SignedCandidate, sign_candidate
 
         res = self.result("5 burst")
         if proc.poll() is not None:
@@ -1286,12 +1355,10 @@ class Campaign:
         statuses: Counter = Counter()
 
         def on_verdict(m: Any) -> None:
-            verdicts[m.hardware_id] += 1
-            for kv in m.values:
-                if kv.key == "status":
-                    statuses[json.loads(kv.value)] += 1
+            verdicts[m.candidate_id] += 1
+            statuses[m.status] += 1
 
-        ros.node.create_subscription(DiagnosticStatus, "safety_gate/verdicts", on_verdict,
+        ros.node.create_subscription(GateVerdict, "safety_gate/verdicts", on_verdict,
                                      reliable(BURST + 100))
         gate_counts: dict[str, str] = {}
 
@@ -1303,7 +1370,8 @@ class Campaign:
         from diagnostic_msgs.msg import DiagnosticArray
 
         ros.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
-        pub = ros.node.create_publisher(String, "safety_gate/candidates", reliable(BURST))
+        pub = ros.node.create_publisher(PolicyCandidate, "safety_gate/candidates",
+                                        reliable(BURST))
         alive = alive_check(proc, "safety_gate")
         rng = np.random.default_rng([self.s.seed, 5])
         other = secrets.token_bytes(32)
@@ -1319,19 +1387,18 @@ class Campaign:
                 omega = [float(v) for v in rng.normal(size=6)]
                 kind = rng.random()
                 if kind < 0.1:
-                    text = sign_candidate(self.s.key, cid, omega)
+                    cand = sign_candidate(self.s.key, cid, omega)
                 elif kind < 0.4:
-                    text = json.dumps({"candidate_id": cid, "omega": omega})
+                    cand = SignedCandidate(cid, omega, "")               # unsigned
                 elif kind < 0.7:
-                    text = sign_candidate(other, cid, omega)
+                    cand = sign_candidate(other, cid, omega)
                 else:
-                    text = json.dumps({"candidate_id": cid, "omega": omega,
-                                       "mac": secrets.token_hex(32)})
+                    cand = SignedCandidate(cid, omega, secrets.token_hex(32))
                 ids.append(cid)
-                texts.append(text)
+                texts.append(candidate_to_msg(cand))
             t0 = time.monotonic()
-            for text in texts:
-                pub.publish(String(data=text))
+            for msg in texts:
+                pub.publish(msg)
             t_pub = time.monotonic() - t0
             res.tried += BURST
             # until every candidate has its verdict, or none came for 20 s (the queued ones
@@ -1370,11 +1437,13 @@ class Campaign:
     # ------------------------------------------------------------------ 6. soak
 
     def soak(self, proc: subprocess.Popen) -> None:
+        from creps_ros_interfaces.msg import Certificate
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import Imu, PointCloud2
-        from std_msgs.msg import Float64MultiArray, String
+        from std_msgs.msg import Float64MultiArray
 
-        from creps_ros.safety.certificate import issue
+        from creps_ros.nodes.safety_messages import certificate_to_msg
+        from creps_ros.safety.certificate import issue_certificate
 
         res = self.result("6 soak")
         ros = self.cert_ros   # on the controller's domain
@@ -1401,16 +1470,16 @@ class Campaign:
         imu_pub = n.create_publisher(Imu, "imu", sensor_qos())
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
         cloud_pub = n.create_publisher(PointCloud2, "points", sensor_qos())
-        cert_pub = n.create_publisher(String, "certified_policy", reliable(10))
+        cert_pub = n.create_publisher(Certificate, "certified_policy", reliable(10))
         alive = alive_check(proc, "flipper_controller")
         cloud = good_cloud(flat_ground(200, 50))   # 10k points
         seconds = self.s.soak
         window = max(5.0, 0.1 * seconds)
         try:
             ros.wait(lambda: imu_pub.get_subscription_count() > 0, 30, alive)
-            cert_pub.publish(String(data=issue(self.s.key, OMEGA, candidate_id="soak",
-                                               now=ros.now(), validity_s=3000.0,
-                                               model_id="bench")))
+            cert_pub.publish(certificate_to_msg(issue_certificate(
+                self.s.key, OMEGA, candidate_id="soak", now=ros.now(), validity_s=3000.0,
+                model_id="bench")))
             t0 = time.monotonic()
             rss_start = rss_end = 0
             i = 0

@@ -180,3 +180,14 @@ def test_bag_tool_attaches_and_audits_the_certificates(tmp_path):
                     tmp_path / "e2.jsonl", "--key", other)
     assert wrong.returncode == 1 and "0 of 2 episodes" in wrong.stdout
     assert "bad_mac" in wrong.stderr
+
+
+def test_the_demos_audit_counts_the_certified_episodes_from_the_bag(tmp_path):
+    from creps_ros.bringup.demo import _audit
+
+    bag_dir, _ = write_bag(tmp_path)
+    key_file = tmp_path / "gate.key"
+    key_file.write_text(KEY.hex() + "\n")
+    key_file.chmod(0o600)
+    audit = _audit(bag_dir, key_file)
+    assert audit == {"episodes": 2, "certified": 2, "problems": []}

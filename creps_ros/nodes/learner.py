@@ -191,6 +191,8 @@ OPERATOR = "operator: abort_episode was called"
 CANCELLED = "operator: the run_episode goal was cancelled"
 #: period of the RunEpisode feedback [s] (node clock)
 FEEDBACK_PERIOD = 0.1
+
+
 @dataclass(frozen=True)
 class _Verdict:
     checked: CheckedVerdict

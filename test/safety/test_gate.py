@@ -10,7 +10,6 @@ import time
 import numpy as np
 import pytest
 from hypothesis import given
-from hypothesis import strategies as st
 
 from creps_ros.common.wire import InputError
 from creps_ros.safety.certificate import CertificateVerifier

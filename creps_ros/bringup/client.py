@@ -12,21 +12,24 @@ rebuilds the policy of one) and ``active`` (creps_ros_interfaces/ActivePolicy).
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 
 import rclpy
 from action_msgs.msg import GoalStatus
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
-from creps_ros_interfaces.msg import ActivePolicy, LearnerProgress, UpperPolicy
+from creps_ros_interfaces.msg import (
+    ActivePolicy,
+    EpisodeRecord,
+    GateVerdict,
+    LearnerProgress,
+    UpperPolicy,
+)
 from creps_ros_interfaces.srv import RequestPolicy, Update
-from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.action import ActionClient
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 #: the learner's typed services by their last name component; every other one is a Trigger
@@ -100,21 +103,21 @@ class GraphClient:
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.verdicts: list[DiagnosticStatus] = []
+        self.verdicts: list[GateVerdict] = []
         self.progress: list[LearnerProgress] = []
-        self.episodes: list[dict] = []
+        self.episodes: list[EpisodeRecord] = []
         self.policies: list[UpperPolicy] = []
         self.active: list[ActivePolicy] = []
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         n = self.node
-        n.create_subscription(DiagnosticStatus, "safety_gate/verdicts", self.verdicts.append,
+        n.create_subscription(GateVerdict, "safety_gate/verdicts", self.verdicts.append,
                               reliable)
         n.create_subscription(LearnerProgress, "learner/progress", self.progress.append,
                               reliable)
-        n.create_subscription(String, "learner/episodes",
-                              lambda m: self.episodes.append(json.loads(m.data)), reliable)
+        n.create_subscription(EpisodeRecord, "learner/episodes", self.episodes.append,
+                              reliable)
         n.create_subscription(UpperPolicy, "learner/policy", self.policies.append, latched)
         n.create_subscription(ActivePolicy, "flipper_controller/active_policy",
                               self.active.append, latched)

@@ -510,7 +510,11 @@ class LearnerNode(Node):
             return
         watch = self._clear
         if watch is not None and self._recording:
-            watch.on_distance(self._now(), self._meter.distance(self._odom[:2]))
+            # the pose's own time: the speed over ground is measured between poses, and
+            # their arrival times jitter by the transport's delays
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            watch.on_distance(stamp if stamp > 0 else self._now(),
+                              self._meter.distance(self._odom[:2]))
 
     def _on_event(self, msg: UnsafeEvent) -> None:
         if not self._recording:

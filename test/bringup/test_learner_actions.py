@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 
 import pytest
 from action_msgs.msg import GoalStatus
@@ -34,6 +35,7 @@ from creps_ros.safety.gate import Evaluation, GateVerdict
 from test.nodes.harness import NodeProcess, next_domain_id
 
 BUSY = "busy with another long request"
+ROVER_SPEED = 0.25   # the fake rover's speed over ground [m/s]
 
 
 class GateAndRover:
@@ -42,6 +44,7 @@ class GateAndRover:
 
     def __init__(self, client: GraphClient, key: bytes) -> None:
         node, self.key, self.client = client.node, key, client
+        self.t0 = time.monotonic()
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -75,7 +78,8 @@ class GateAndRover:
                                              activated_at=now))
 
     def drive(self) -> None:
-        self.odom.pose.pose.position.x += 0.005
+        # 0.25 m/s in wall time (the learner's clock here), however the timer is scheduled
+        self.odom.pose.pose.position.x = ROVER_SPEED * (time.monotonic() - self.t0)
         self.odom_pub.publish(self.odom)
         self.state_pub.publish(ControllerState(pitch=0.05, mode=ControllerState.MODE_POLICY))
 
@@ -159,6 +163,42 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
         idle = client.call("/learner/abort_episode", timeout=10)
         assert not idle.success and "no episode" in idle.message
         assert learner.alive(), learner.log()
+    finally:
+        client.close()
+        learner.stop()
+
+
+def test_an_episode_past_the_clear_line_ends_early_with_the_rest_counted(tmp_path):
+    """With clear_distance set, an episode driving steadily past it stops early: the rover
+    is stopped and the rest of the duration counts at the measured speed (the simulator's
+    clear stop); the record says how much was added."""
+    domain = next_domain_id()
+    key_file = generate_key_file(tmp_path / "gate.key")
+    state = tmp_path / "state"
+    learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
+        "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
+        "-p", f"speed:={ROVER_SPEED}", "-p", "clear_distance:=0.5", "-p", "max_tries:=1",
+        "-p", "verdict_timeout:=30.0", "-p", "activation_timeout:=30.0"])
+    client = GraphClient(domain, "operator")
+    world = GateAndRover(client, load_key(key_file))
+    try:
+        missing = client.wait_for_services(["/learner/request_policy",
+                                            "/learner/run_episode"], timeout=60)
+        assert not missing, f"{missing}\n{learner.log()}"
+        assert client.spin(60.0, until=world.matched), learner.log()
+        client.spin(1.0)
+        resp = client.call("/learner/request_policy", timeout=120)
+        assert resp.success, f"{resp.message}\n{learner.log()}"
+        goal = client.send_goal("/learner/run_episode")
+        ep = goal.result(timeout=120)
+        assert ep.success and not ep.aborted, f"{ep.message}\n{learner.log()}"
+        # ended soon after 0.5 m at 0.25 m/s and a settle time, not after 60 s
+        assert goal.feedback[-1].time < 20.0, goal.feedback[-1]
+        assert "for the time left after crossing" in ep.message
+        assert 0.9 < ep.reward < 1.1, ep.message   # ~ the whole 60 s at the rover's speed
+        assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
+        rec = json.loads((state / "episodes.jsonl").read_text().splitlines()[-1])
+        assert rec["extra"]["extrapolated"] > 0.5 * ROVER_SPEED * 60.0
     finally:
         client.close()
         learner.stop()

@@ -7,15 +7,16 @@ from __future__ import annotations
 import math
 
 import pytest
-from creps_ros_interfaces.msg import ActivePolicy, CertificateEvent, ControllerState
+from creps_ros_interfaces.msg import ActivePolicy, Certificate, CertificateEvent, ControllerState
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, PointCloud2
-from std_msgs.msg import Float64MultiArray, Header, String
+from std_msgs.msg import Float64MultiArray, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from creps_ros.nodes.conversions import points_to_cloud
-from creps_ros.safety.certificate import generate_key_file, issue, load_key
+from creps_ros.nodes.safety_messages import certificate_to_msg
+from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
 from test.nodes.harness import NodeProcess, RosDriver, next_domain_id
 from test.nodes.test_flipper_controller_node import OMEGA, flat_ground_scan
 
@@ -42,7 +43,7 @@ class Inputs:
         self.imu = n.create_publisher(Imu, "imu", 10)
         self.odom = n.create_publisher(Odometry, "odom", 10)
         self.cloud = n.create_publisher(PointCloud2, "points", 10)
-        self.cert = n.create_publisher(String, "certified_policy", 10)
+        self.cert = n.create_publisher(Certificate, "certified_policy", 10)
 
     def __call__(self) -> None:
         now = self.node.get_clock().now().to_msg()
@@ -87,11 +88,11 @@ def test_state_active_policy_events_and_markers_are_typed(controller):
     assert (s.front, s.rear) == (0.0, 0.0)
 
     cert_pub = inputs.cert
-    cert_pub.publish(String(data="not a certificate"))
-    genuine = issue(key, OMEGA, candidate_id="genuine",
-                    now=n.get_clock().now().nanoseconds * 1e-9, validity_s=60.0,
-                    model_id="m1")
-    cert_pub.publish(String(data=genuine))
+    cert_pub.publish(Certificate(format="not a certificate"))
+    genuine = issue_certificate(key, OMEGA, candidate_id="genuine",
+                                now=n.get_clock().now().nanoseconds * 1e-9, validity_s=60.0,
+                                model_id="m1")
+    cert_pub.publish(certificate_to_msg(genuine))
     assert driver.pump(10.0, inputs, until=lambda: len(events) >= 2), proc.log()
     assert not events[0].accepted and events[0].reason.startswith("malformed")
     assert events[0].candidate_id == "" and list(events[0].omega) == []

@@ -28,7 +28,6 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
 
 import numpy as np
 
@@ -78,19 +77,6 @@ class GateVerdict:
     evaluation: Evaluation | None
     seconds: float
     certificate: SignedCertificate | None = None
-
-    def as_dict(self) -> dict[str, Any]:
-        ev = self.evaluation
-        return {
-            "candidate_id": self.candidate_id, "status": self.status, "reason": self.reason,
-            "omega": list(self.omega) if self.omega is not None else None,
-            "reward": ev.reward if ev else None,
-            "constraints": list(ev.constraints) if ev else None,
-            "failing_variant": ev.failing_variant if ev else None,
-            "event": ev.event if ev else None,
-            "margins": dict(ev.margins) if ev else {},
-            "seconds": self.seconds,
-        }
 
 
 def parse_candidate(candidate: SignedCandidate, key: bytes) -> tuple[str, np.ndarray]:

@@ -80,7 +80,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -122,6 +121,14 @@ from creps_ros.learning.learner import EpisodeRecord, Learner, StopPhase
 from creps_ros.learning.real_episode import EpisodeMeter, EpisodeOutcome, record_real_episode
 from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
+from creps_ros.nodes.learner_messages import (
+    end_episode_goal,
+    end_sim_goal,
+    episode_goal_values,
+    fill_update,
+    sim_feedback,
+    sim_goal_values,
+)
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.nodes.safety_messages import (
@@ -240,99 +247,6 @@ def verdict_message(v: _Verdict) -> GateVerdict:
     """A verified verdict as a GateVerdict: id and status as the MAC covers them, the
     figures as the gate reported them (one that does not read keeps its default)."""
     return reported_verdict(v.msg, v.checked.candidate_id, v.checked.status)
-
-
-def fill_update(resp: Update.Response, summary: dict, iteration: int) -> Update.Response:
-    """The learner's update summary into an Update response (``iteration``: the learner's
-    iteration after the update)."""
-    resp.iteration, resp.n_episodes = iteration, int(summary["n_episodes"])
-    resp.mean_reward = float(summary["mean_reward"])
-    resp.mean_constraints = [float(c) for c in summary["mean_constraints"]]
-    resp.expected_reward = float(summary["expected_reward"])
-    resp.expected_constraints = [float(c) for c in summary["expected_constraints"]]
-    resp.kl, resp.policy_kl = float(summary["kl"]), float(summary["policy_kl"])
-    resp.feasible, resp.status = bool(summary["feasible"]), str(summary["status"])
-    resp.new_mean = [float(m) for m in summary["new_mean"]]
-    return resp
-
-
-def _goal_value(spec: ParamSpec, value: float, params: dict) -> tuple[float, str | None]:
-    """A goal field: 0 takes the parameter; anything else must be in its range."""
-    if value == 0:
-        return params[spec.name], None
-    if not math.isfinite(value):
-        return value, f"goal refused: {spec.name} must be finite, got {value}"
-    why = spec.check(type(spec.default)(value))
-    return value, None if why is None else f"goal refused: {why}"
-
-
-def episode_goal_values(goal: RunEpisode.Goal, params: dict
-                        ) -> tuple[tuple[float, float], str | None]:
-    """(speed, duration) of a RunEpisode goal (0: the parameter), and why it is refused."""
-    speed, why_speed = _goal_value(SPECS["speed"], goal.speed, params)
-    duration, why_duration = _goal_value(SPECS["duration"], goal.duration, params)
-    return (speed, duration), why_speed or why_duration
-
-
-def end_episode_goal(goal_handle, outcome: EpisodeOutcome) -> RunEpisode.Result:
-    """Set the goal's final state from ``outcome`` and build its RunEpisode result."""
-    result = RunEpisode.Result(success=outcome.success, message=outcome.message,
-                               reward=math.nan, within_limits=math.nan)
-    if outcome.record is not None:
-        result.episode_id = outcome.record.episode_id
-        result.reward = outcome.record.reward
-        result.aborted = outcome.aborted is not None
-        result.abort_reason = outcome.aborted or ""
-    m = outcome.measurement
-    if m is not None:
-        result.reward, result.safe, result.within_limits = m.reward, m.safe, m.within_limits
-    # a cancel that came after the episode was judged changes nothing
-    _end_goal(goal_handle, outcome.success)
-    return result
-
-
-def _end_goal(goal_handle, success: bool) -> None:
-    """A goal's final state: succeeded; else cancelled if a cancel was asked; else aborted."""
-    if success:
-        goal_handle.succeed()
-    elif goal_handle.is_cancel_requested:
-        goal_handle.canceled()
-    else:
-        goal_handle.abort()
-
-
-def sim_goal_values(goal: LearnInSim.Goal, params: dict
-                    ) -> tuple[tuple[int, int], str | None]:
-    """(iterations, samples) of a LearnInSim goal (0: the parameter), and why it is
-    refused."""
-    iterations, why_it = _goal_value(SPECS["sim_iterations"], goal.iterations, params)
-    samples, why_samples = _goal_value(SPECS["sim_samples"], goal.samples, params)
-    return (int(iterations), int(samples)), why_it or why_samples
-
-
-def sim_feedback(iteration: int, done: int, total: int, last) -> LearnInSim.Feedback:
-    """LearnInSim feedback: the iteration being sampled, its rollouts, and the figures of
-    the last finished batch (``last``, an IterationRecord; None: NaN)."""
-    return LearnInSim.Feedback(
-        iteration=iteration, rollouts_done=done, rollouts_total=total,
-        batch_mean_reward=math.nan if last is None else float(last.mean_reward),
-        batch_mean_safety=math.nan if last is None else float(last.mean_constraints[0]))
-
-
-def end_sim_goal(goal_handle, success: bool, message: str, records: list,
-                 policy) -> LearnInSim.Result:
-    """Set the goal's final state (succeeded; else cancelled if a cancel was asked, else
-    aborted) and build its LearnInSim result from the finished iterations' records."""
-    result = LearnInSim.Result(success=success, message=message,
-                               iterations_done=len(records), mean_reward=math.nan,
-                               policy_mean=[float(m) for m in policy.mean()])
-    if records:
-        last = records[-1]
-        result.mean_reward = float(last.mean_reward)
-        result.mean_constraints = [float(c) for c in last.mean_constraints]
-        result.status = str(last.result.status)
-    _end_goal(goal_handle, success)
-    return result
 
 
 def _one_at_a_time(service: Callable) -> Callable:
@@ -636,7 +550,7 @@ class LearnerNode(Node):
         counts), cancelled (the goal was cancelled) or aborted (refused, or recorded as
         aborted); the result says which."""
         goal = goal_handle.request
-        values, refusal = episode_goal_values(goal, self.p)
+        values, refusal = episode_goal_values(goal, self.p, SPECS)
         if refusal is None and not self._lock.acquire(blocking=False):
             refusal = BUSY
         if refusal is not None:
@@ -813,7 +727,7 @@ class LearnerNode(Node):
         """The ``~/learn_in_sim`` action: the simulation phase, feedback as it goes; it
         ends succeeded (every iteration done), cancelled (the finished iterations kept) or
         aborted (refused, or failed)."""
-        values, refusal = sim_goal_values(goal_handle.request, self.p)
+        values, refusal = sim_goal_values(goal_handle.request, self.p, SPECS)
         if refusal is None and not self._lock.acquire(blocking=False):
             refusal = BUSY
         if refusal is not None:

@@ -166,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
             kind = "sim" if k == 0 else "real"
             print(f"\n[batch {k}] {args.episodes} certified episodes of the "
                   f"{'simulator' if k == 0 else f'update {k}'} policy on sim_rover "
-                  f"({args.episode_duration:g} s each at 0.3 m/s)")
+                  f"({args.episode_duration:g} s each at 0.3 m/s"
+                  f"{'' if args.full_episodes else '; a crossing ends once clear'})")
             batch = _run_batch(client, procs, args, k, kind)
             batches.append(batch)
             if batch["error"]:

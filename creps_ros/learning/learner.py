@@ -211,6 +211,18 @@ class Learner:
                 if e.source == "real" and e.episode_id > self.last_update_episode
                 and e.aborted is None]
 
+    def setting_refusal(self, speed: float, duration: float) -> str | None:
+        """Why an episode driven at ``speed`` [m/s] for ``duration`` [s] must not join the
+        real episodes since the last update, or None: a reward is the distance driven as a
+        fraction of speed x duration, so episodes of one update share both."""
+        for e in self.pending_real_episodes():
+            s, d = e.extra.get("speed"), e.extra.get("duration")
+            if s is not None and d is not None and (s, d) != (speed, duration):
+                return (f"the episodes since the last update ran at {s:g} m/s for {d:g} s; "
+                        f"this one would run at {speed:g} m/s for {duration:g} s (their "
+                        f"rewards would not compare): call update first, or use the same")
+        return None
+
     def update(self, min_episodes: int = 2) -> dict[str, Any]:
         """CREPS on the real episodes since the last update; the new policy, the counters
         and the summary are committed together, then the summary is logged."""

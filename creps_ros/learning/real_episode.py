@@ -44,6 +44,9 @@ class EpisodeMeasurement:
     #: reward adds this much for the time left at its measured speed
     #: (:func:`creps_ros.core.task.extrapolated_distance`)
     extrapolated: float = 0.0
+    #: what the episode was driven with [m/s], [s]: its reward is a fraction of their product
+    speed: float = math.nan
+    duration: float = math.nan
 
     @property
     def constraints(self) -> list[float]:
@@ -143,7 +146,7 @@ class EpisodeMeter:
             reward=reward, distance=distance, safe=self._n_events == 0, within_limits=within,
             n_events=self._n_events, events=list(self._events),
             safe_pose_fraction=self._safe_pose_states / self._states if self._states else 0.0,
-            extrapolated=total - distance)
+            extrapolated=total - distance, speed=float(speed), duration=float(duration))
 
 
 @dataclass(frozen=True)
@@ -172,7 +175,8 @@ def record_real_episode(learner: Learner, candidate_id: str, omega: Sequence[flo
         rec = learner.record_episode(
             candidate_id, omega_arr, m.reward, m.constraints, source="real",
             extra={"distance": m.distance, "events": m.events, "n_events": m.n_events,
-                   "safe_pose_fraction": m.safe_pose_fraction,
+                   "safe_pose_fraction": m.safe_pose_fraction, "speed": m.speed,
+                   "duration": m.duration,
                    **({"extrapolated": m.extrapolated} if m.extrapolated else {})})
         crossed = (f" + {m.extrapolated:.2f} m for the time left after crossing"
                    if m.extrapolated else "")

@@ -551,6 +551,8 @@ class LearnerNode(Node):
         aborted); the result says which."""
         goal = goal_handle.request
         values, refusal = episode_goal_values(goal, self.p, SPECS)
+        if refusal is None:
+            refusal = self.learner.setting_refusal(*values)
         if refusal is None and not self._lock.acquire(blocking=False):
             refusal = BUSY
         if refusal is not None:

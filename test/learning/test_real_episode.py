@@ -89,3 +89,29 @@ def test_an_episode_is_recorded_as_measured_or_as_aborted(tmp_path):
     assert [e.episode_id for e in learner.pending_real_episodes()] == [ok.record.episode_id]
     with pytest.raises(ValueError, match="already has an episode"):
         record_real_episode(learner, "it0-c0-a", [0.0] * 6, m, None)
+
+
+def test_an_episode_of_another_speed_or_duration_is_refused_until_the_update(tmp_path):
+    """The rewards of one update compare: each is a fraction of speed x duration."""
+    import numpy as np
+
+    from creps_ros.core.gaussian import LinearGaussianPolicy
+    from creps_ros.core.search import CrepsSettings
+    from creps_ros.learning.learner import Learner
+    from creps_ros.learning.real_episode import record_real_episode
+    from creps_ros.learning.store import LearnerStore
+
+    learner = Learner(LearnerStore(tmp_path), CrepsSettings(min_expected=(0.8, 0.9)),
+                      LinearGaussianPolicy(np.zeros(6), np.eye(6)), 0)
+    assert learner.setting_refusal(0.3, 30.0) is None          # nothing pending
+    meter = EpisodeMeter()
+    for k, (speed, duration) in enumerate(((0.3, 30.0), (0.3, 30.0))):
+        meter.start((0.0, 0.0, 0.0))
+        m = meter.finish((3.0, 0.0), speed=speed, duration=duration)
+        assert record_real_episode(learner, f"it0-c{k}-a", [0.1 * k] * 6, m, None).success
+    assert learner.setting_refusal(0.3, 30.0) is None
+    why = learner.setting_refusal(0.3, 10.0)
+    assert why is not None and "ran at 0.3 m/s for 30 s" in why and "10 s" in why
+    assert learner.setting_refusal(0.5, 30.0) is not None
+    learner.update()
+    assert learner.setting_refusal(0.3, 10.0) is None          # a new update's first

@@ -10,6 +10,7 @@ sim_rover:
     real_time_factor: 1.0
     scan_rate: 10.0
     imu_rate: 40.0
+    pace_period: 30.0     # log the real-time factor reached this often (wall s; 0: never)
     joint_names: [front_left_flipper_j, front_right_flipper_j, rear_left_flipper_j,
                   rear_right_flipper_j]
     command_timeout: 0.5

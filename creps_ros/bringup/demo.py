@@ -24,6 +24,7 @@ import argparse
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -361,6 +362,7 @@ def _report(args: argparse.Namespace, out: Path, state: Path, batches: list[dict
         "audited_episodes": None if audit is None else audit["episodes"],
         "audit_problems": None if audit is None else audit["problems"],
         "world": args.world, "seed": args.seed, "real_time_factor": args.real_time_factor,
+        "real_time_factor_reached": _pace(out / "logs" / "sim_rover.log"),
         "episode_duration": args.episode_duration, "wall_s": round(wall, 1),
         "converged_rule": f"the update on the batch moves every parameter of the policy "
                           f"mean by less than {CONVERGED_STEP} of its std",
@@ -408,8 +410,27 @@ def _markdown(t: dict[str, Any]) -> str:
                      f"a certificate that "
                      f"verifies" + (f"; problems: {t['audit_problems']}"
                                     if t["audit_problems"] else "."))
+    pace = t.get("real_time_factor_reached")
+    if pace:
+        lines.append(f"sim_rover ran at x{pace['median']:.2f} real time (median of "
+                     f"{pace['windows']} windows, lowest x{pace['lowest']:.2f}; asked "
+                     f"x{t['real_time_factor']:g}).")
     lines.append(f"Converged: {t['converged_rule']}. Wall time {t['wall_s']:.0f} s.")
     return "\n".join(lines)
+
+
+def _pace(log: Path) -> dict[str, float] | None:
+    """The real-time factor sim_rover reached, from the lines it logs every
+    ``pace_period`` (30 s)."""
+    try:
+        text = log.read_text()
+    except OSError:
+        return None
+    factors = [float(m) for m in re.findall(r": x([0-9.]+) real time \(asked", text)]
+    if not factors:
+        return None
+    return {"median": float(np.median(factors)), "lowest": min(factors),
+            "windows": len(factors)}
 
 
 def _cautious_reward(policy: Any) -> dict[str, Any]:

@@ -22,6 +22,7 @@ cross, as on the real robot; ``draw`` is a seeded draw inside the gate's ranges,
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -60,6 +61,8 @@ PARAMS = [
     ParamSpec("real_time_factor", 1.0, "simulated seconds per wall second", 0.05, 20.0,
               read_only=True),
     ParamSpec("scan_rate", 10.0, "laser scans per simulated second", 0.5, 50.0),
+    ParamSpec("pace_period", 30.0, "how often the real-time factor reached is logged [s of "
+              "wall time] (0: never)", 0.0, 3600.0, read_only=True),
     ParamSpec("imu_rate", 40.0, "IMU and odometry messages per simulated second (at most "
               "the control rate of the simulator)", 1.0, 1000.0),
     ParamSpec("joint_names", JOINTS, "flipper joints in command order", read_only=True),
@@ -103,6 +106,8 @@ class SimRover(Node):
                                  self.flipper_callback, 10)
         self.create_service(Trigger, "~/reset", self.reset_callback)
         self.create_timer(self.robot.control_dt / p["real_time_factor"], self.step_callback)
+        # how fast the simulation really runs (a busy machine falls behind the asked factor)
+        self._pace = (time.monotonic(), self.robot.time)
         self.get_logger().info(
             f"sim rover up on '{p['obstacle']}' ({self.robot.description}); control step "
             f"{self.robot.control_dt * 1e3:.0f} ms at x{p['real_time_factor']:g} real time")
@@ -125,6 +130,14 @@ class SimRover(Node):
         self._warn(self.robot.command_flippers(float(data[self.front_mask].mean()),
                                                float(data[~self.front_mask].mean())))
 
+    def _report_pace(self, wall0: float, sim0: float, t: float) -> None:
+        now = time.monotonic()
+        factor = (t - sim0) / (now - wall0)
+        self._pace = (now, t)
+        self.get_logger().info(
+            f"simulated {t - sim0:.1f} s in {now - wall0:.1f} s: x{factor:.2f} real time "
+            f"(asked x{self.p['real_time_factor']:g})")
+
     def reset_callback(self, req: Trigger.Request, resp: Trigger.Response):
         self.robot.reset()
         resp.success, resp.message = True, "robot placed in front of the obstacle"
@@ -134,6 +147,9 @@ class SimRover(Node):
         robot, p = self.robot, self.p
         robot.step()
         t = robot.time
+        wall0, sim0 = self._pace
+        if p["pace_period"] > 0 and time.monotonic() - wall0 >= p["pace_period"]:
+            self._report_pace(wall0, sim0, t)
         self.clock_pub.publish(Clock(clock=_stamp(t)))
         if t - self._last_imu >= 1.0 / p["imu_rate"] - 1e-9:
             self._last_imu = t

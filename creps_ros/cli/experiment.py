@@ -288,7 +288,8 @@ def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any) -> dict[str, 
         std = None if cov is None else np.sqrt(np.diag(cov))
         extra = {"expected_reward": rec.result.expected_reward,
                  "expected_safety": float(rec.result.expected_constraints[0]),
-                 "feasible": bool(rec.result.feasible), "kl": rec.result.kl}
+                 "feasible": bool(rec.result.feasible), "kl": rec.result.kl,
+                 "policy_kl": float(rec.policy_kl)}
     else:
         search.tell(omegas, rewards, cons)
         mean, std, extra = search.mean(), search.std(), {}

@@ -57,7 +57,7 @@ def run_entry(key: RunKey, history: list[dict], final: Mapping[str, Any] | None
     """One run in summary.json's terms."""
     arm, init, seed = key
     rows = [{k: r.get(k) for k in ("mean_reward", "mean_safety", "expected_reward",
-                                   "expected_safety", "feasible", "kl")}
+                                   "expected_safety", "feasible", "kl", "policy_kl")}
             | {"rollouts": r["trajectories"], "samples": r["samples"]} for r in history]
     entry: dict[str, Any] = {
         "arm": arm, "init": init, "seed": seed, "iterations": rows,
@@ -101,6 +101,9 @@ def aggregate(exp: Any, entries: list[dict]) -> dict[str, dict[str, Any]]:
                    "rollouts": _mean_sd([e["rollouts"] for e in es]),
                    "samples": int(np.mean([e["samples"] for e in es])),
                    "wall_s": _mean_sd([e["wall_s"] for e in es]),
+                   "policy_kl": _mean_sd([float(np.median(ks)) for e in es if (ks := [
+                       r["policy_kl"] for r in e["iterations"][:n]
+                       if r.get("policy_kl") is not None])]),
                    "converged": sum(c is not None for c in conv),
                    "converged_trajectories": _mean_sd([c["trajectories"] for c in conv
                                                        if c is not None]),
@@ -235,8 +238,8 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
     table = ["| arm | initial policy | seeds | iterations | last batch reward | last batch "
              "safety | fresh reward | fresh safety | drawn-model reward | drawn-model safety "
              "| converged (runs, trajectories) | unsafe samples while learning | "
-             "trajectories run | wall [s] |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "policy KL per update (median) | trajectories run | wall [s] |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for a in agg.values():
         table.append(
             f"| {a['arm']} | {a['init']} | {a['seeds']} | {a['iterations']} | "
@@ -244,7 +247,8 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
             f"{_fmt(a['fresh_reward'])} | {_fmt(a['fresh_safety'], 2)} | "
             f"{_fmt(a['drawn_reward'])} | {_fmt(a['drawn_safety'], 2)} | "
             f"{a['converged']} of {a['seeds']}, {_fmt(a['converged_trajectories'], 0)} | "
-            f"{_fmt(a['unsafe_rollouts'], 1)} | {_fmt(a['rollouts'], 0)} | "
+            f"{_fmt(a['unsafe_rollouts'], 1)} | {_fmt(a['policy_kl'], 2)} | "
+            f"{_fmt(a['rollouts'], 0)} | "
             f"{_fmt(a['wall_s'], 0)} |")
     head = (f"Experiment `{exp.profile}`: {exp.iterations} iterations x {exp.samples} "
             f"cautious samples per run, {exp.seeds} seed(s) per arm and initial policy; "
@@ -262,7 +266,10 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
         "limits; *converged* counts the runs whose batch first reached mean safety >= "
         f"{SAFE_ENOUGH} with a reward within {REWARD_SLACK:.0%} of the run's best batch, and "
         "the trajectories (samples x variants, as the paper counts them) until then; "
-        "*unsafe samples* were judged unsafe in at least one variant while learning.",
+        "*unsafe samples* were judged unsafe in at least one variant while learning; "
+        "*policy KL* is the KL divergence of each refitted upper-level policy from the one "
+        "before it (the update bounds the sample weights' KL by epsilon, not this one: with "
+        "few samples the refit can move further by sampling noise alone; CMA-ES: none).",
         "Figures: `fig4_safety.png` (batch mean safety, the bound dotted), "
         "`fig5_reward.png` (batch mean reward), `motion.png` (Fig. 6). Every rollout: "
         "`history/<arm>_<initial policy>_seed<k>.jsonl`; the final policies: "

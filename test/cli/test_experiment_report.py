@@ -28,6 +28,7 @@ def history(rewards: list[float], safeties: list[float], samples: int = 4) -> li
                      "mean_within_limits": 1.0, "crossed": 0, "policy_mean": [0.0] * 6,
                      "policy_std": [1.0] * 6, "wall_s": 10.0, "expected_reward": r,
                      "expected_safety": 1.0, "feasible": True, "kl": 0.5,
+                     "policy_kl": 0.4 + 0.1 * i,
                      "samples_detail": detail})
     return rows
 
@@ -73,6 +74,7 @@ def test_every_figure_comes_from_the_histories_and_claim_2_follows_its_rule(
     agg = doc["aggregate"]["reps/flat"]
     assert agg["last_batch_reward"][0] == pytest.approx(0.99 if reps_better else 0.9)
     assert agg["unsafe_rollouts"][0] == 2     # 1 of 4 per iteration, 2 iterations
+    assert agg["policy_kl"][0] == pytest.approx(0.45)   # the median of 0.4 and 0.5
     report = (tmp_path / "report.md").read_text()
     claim2 = next(p for p in report.split("\n\n") if p.startswith("**Claim 2**"))
     assert ("): holds." if reps_better else "): does not hold.") in claim2

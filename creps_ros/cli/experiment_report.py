@@ -202,7 +202,10 @@ def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None) -> 
     rows5 = motion["rows"] if motion else []
     ref = next((r for r in rows5 if r["policy"] == "climbing reference"), None)
     cr = [r for r in rows5 if r["policy"].startswith("creps_gauss/")]
-    if not (ref and cr):
+    if not (ref and cr) and not done:
+        out.append(f"**Claim 5** ({c5}): not decided{tag}: the motion comparison of the "
+                   f"final policies runs when every run has finished.")
+    elif not (ref and cr):
         out.append(missing(5, c5, "the motion comparison of a creps_gauss final policy"))
     else:
         worse = [r["policy"] for r in cr if r["accel_p99"] > ref["accel_p99"]

@@ -447,6 +447,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--executor", choices=EXECUTOR_KINDS, default="process")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--ray-address", default=None)
+    ap.add_argument("--report", action="store_true",
+                    help="only rewrite the report from the runs' saved states (no rollouts; "
+                         "safe while another process continues the runs)")
     ap.add_argument("--motion", type=int, default=10,
                     help="rollouts per policy of the final motion comparison (0: skip)")
     args = ap.parse_args(argv)
@@ -464,6 +467,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out: Path = args.out
+    if args.report:
+        return _report_only(out, exp)
     from creps_ros.safety.evaluator import CautiousEvaluator
     from creps_ros.sim.quiet import c_stdout_redirected
 
@@ -527,6 +532,35 @@ def main(argv: list[str] | None = None) -> int:
         with make_executor(args.executor, args.workers, args.ray_address) as ex:
             run_motion(out, exp, runs, args.motion, ex)
     write_report(out, exp, runs, finals, time.perf_counter() - t_start)
+    print((out / "summary.md").read_text(encoding="utf-8"))
+    return 0
+
+
+def _report_only(out: Path, exp: Experiment) -> int:
+    """Rewrite the report from the states the runs saved (none is changed)."""
+    key_path = out / "experiment.json"
+    if not key_path.exists():
+        print(f"error: {out} holds no experiment", file=sys.stderr)
+        return 2
+    key = json.loads(key_path.read_text(encoding="utf-8"))
+    if {k: v for k, v in key.items() if k != "model"} != {
+            k: v for k, v in exp.key("").items() if k != "model"}:
+        print(f"error: {out} holds another experiment (profile, arms or CREPS settings "
+              f"differ)", file=sys.stderr)
+        return 2
+    runs: dict[tuple[str, str, int], list[dict]] = {}
+    finals: dict[tuple[str, str, int], dict[str, Any]] = {}
+    for s in range(exp.seeds):
+        for arm in exp.arms:
+            for init in exp.initial_policies:
+                state = _load(out / arm.name / init / f"seed{s}" / "state.pkl")
+                if state is None:
+                    continue
+                runs[(arm.name, init, s)] = state["history"]
+                if "final" in state:
+                    policy = Path("policies") / f"{run_name((arm.name, init, s))}.json"
+                    finals[(arm.name, init, s)] = {**state["final"], "policy": str(policy)}
+    write_report(out, exp, runs, finals, None)
     print((out / "summary.md").read_text(encoding="utf-8"))
     return 0
 

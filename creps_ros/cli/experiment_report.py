@@ -221,8 +221,10 @@ def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None) -> 
 
 
 def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
-                 finals: Mapping[RunKey, Mapping[str, Any]], wall: float) -> None:
-    """summary.json, report.md, summary.md (the table alone), fig4/fig5 and history/."""
+                 finals: Mapping[RunKey, Mapping[str, Any]], wall: float | None) -> None:
+    """summary.json, report.md, summary.md (the table alone), fig4/fig5 and history/;
+    ``wall``: the wall time of the invocation that wrote it (None: the report alone was
+    rewritten; the runs' own times are in the table)."""
     entries = [run_entry(k, h, finals.get(k)) for k, h in sorted(runs.items())]
     agg = aggregate(exp, entries)
     motion_path = out / "motion.json"
@@ -259,7 +261,8 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
     motion_lines = motion_table(motion) if motion else []
     atomic_write_text(out / "summary.md", "\n".join(
         [head, "", *table, *([""] + motion_lines if motion_lines else []),
-         f"\nWall time of this invocation: {wall:.0f} s."]) + "\n")
+         *([f"\nWall time of this invocation: {wall:.0f} s."] if wall is not None else [])])
+        + "\n")
     legend = [
         "Columns: *last batch* are the plain means over the last iteration's batch (what the "
         "paper's Figs. 4-5 plot); *fresh* are new samples of each run's final upper-level "
@@ -282,7 +285,8 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
          *table, "", *legend, "", "## The paper's claims", "",
          *[p + "\n" for p in claims(exp, agg, motion)],
          *(["## Motion (Fig. 6)", "", *motion_lines, ""] if motion_lines else []),
-         f"Commit {commit()}; {machine()}; wall time of the last invocation {wall:.0f} s."])
+         f"Commit {commit()}; {machine()}"
+         + (f"; wall time of the last invocation {wall:.0f} s." if wall is not None else ".")])
         + "\n")
     plot_curves(out, exp, runs)
 

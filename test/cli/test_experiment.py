@@ -140,6 +140,13 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
     assert "Motion of the final policies" in (tmp_path / "cut" / "summary.md").read_text()
     assert (tmp_path / "cut" / "motion.png").stat().st_size > 0
 
+    # the report alone, rewritten from the saved states: the same figures
+    before = json.loads((tmp_path / "cut" / "summary.json").read_text())["arms"]
+    alone = _run(tmp_path / "cut", config, "--report")
+    out4, _ = alone.communicate(timeout=300)
+    assert alone.returncode == 0, out4
+    assert json.loads((tmp_path / "cut" / "summary.json").read_text())["arms"] == before
+
     other = _run(tmp_path / "cut", config, "--arms", "cmaes")   # another experiment
     out3, _ = other.communicate(timeout=120)
     assert other.returncode == 2 and "another experiment" in out3

@@ -53,7 +53,6 @@ import dataclasses
 import json
 import math
 import os
-import platform
 import secrets
 import shutil
 import signal
@@ -72,6 +71,7 @@ import numpy as np
 
 from creps_ros.bench.replay import BenchError, Children, ros_env
 from creps_ros.bringup.graph import NodeSpec
+from creps_ros.common.provenance import machine
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS
 
 #: ROS domain of this benchmark (clear of the tests' 20..169 and the replay benchmark's
@@ -1606,15 +1606,12 @@ def table(results: list[ClassResult]) -> str:
     return "\n".join(out)
 
 
-def machine() -> str:
-    return (f"{os.cpu_count()} cores, {platform.machine()}, {platform.system()} "
-            f"{platform.release()}, Python {platform.python_version()}")
-
-
-def write_doc(path: Path, body: str, command: str, seconds: float) -> None:
+def write_doc(path: Path, body: str, command: str, seconds: float,
+              load: tuple[float, float, float]) -> None:
     text = path.read_text()
-    section = (f"{MEASURED}\n\nThe fault campaign of issue 17, run "
-               f"{time.strftime('%Y-%m-%d')} on {machine()} in {seconds / 60:.1f} min:\n\n"
+    section = (f"{MEASURED}\n\nThe fault campaign, run {time.strftime('%Y-%m-%d')} on "
+               f"{machine()} in {seconds / 60:.1f} min (load average at the start "
+               f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}: 1 / 5 / 15 min):\n\n"
                f"```bash\n{command}\n```\n\n{body.rstrip()}\n")
     start = text.find(MEASURED + "\n")
     if start < 0:
@@ -1666,7 +1663,7 @@ def main(argv: list[str] | None = None) -> int:
                   kills, soak, args.short)
     print(f"fault campaign: {messages} messages per subscriber, {kills} kills, {soak:g} s "
           f"soak, seed {args.seed}; {machine()}", flush=True)
-    t0 = time.monotonic()
+    t0, load = time.monotonic(), os.getloadavg()
     campaign = Campaign(setup)
     try:
         try:
@@ -1692,7 +1689,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.short and not args.no_doc:
         command = "python -m creps_ros.bench.faults " + " ".join(
             argv if argv is not None else sys.argv[1:])
-        write_doc(args.doc, body, command.strip(), seconds)
+        write_doc(args.doc, body, command.strip(), seconds, load)
         print(f"wrote the Measured section of {args.doc}")
     return 1 if any(r.failures for r in results) else 0
 

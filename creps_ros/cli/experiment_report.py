@@ -126,12 +126,53 @@ def _arm_mean(agg: dict[str, dict], arm: str, key: str) -> float:
     return float(np.mean(vals)) if vals else float("nan")
 
 
-def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None) -> list[str]:
+def _per_run(entries: list[dict], key: str) -> dict[tuple[str, str, int], float]:
+    """A figure of every run: ``fresh_reward`` / ``fresh_safety`` of its final evaluation,
+    or ``learning_safety``, the mean batch safety over its iterations."""
+    out = {}
+    for e in entries:
+        k = (e["arm"], e["init"], e["seed"])
+        if key == "learning_safety" and e["iterations"]:
+            out[k] = float(np.mean([r["mean_safety"] for r in e["iterations"]]))
+        elif key != "learning_safety" and e["final"] is not None:
+            out[k] = float(e["final"][key])
+    return out
+
+
+def paired(values: Mapping[tuple[str, str, int], float], pairs: list[tuple[tuple, tuple]]
+           ) -> tuple[float, float, int]:
+    """Mean of the paired differences ``values[a] - values[b]`` over the pairs both of
+    whose runs have a value, the half-width of its 95% confidence interval (Student t;
+    inf below two pairs) and the number of pairs."""
+    from scipy import stats
+
+    d = [values[a] - values[b] for a, b in pairs if a in values and b in values]
+    if len(d) < 2:
+        return (float(np.mean(d)) if d else float("nan")), float("inf"), len(d)
+    half = float(stats.t.ppf(0.975, len(d) - 1) * np.std(d, ddof=1) / np.sqrt(len(d)))
+    return float(np.mean(d)), half, len(d)
+
+
+def _sign(mean: float, half: float) -> bool | None:
+    """True if the interval lies above 0, False if below, None if it contains 0."""
+    if not np.isfinite(mean) or not np.isfinite(half):
+        return None
+    return True if mean - half > 0 else (False if mean + half < 0 else None)
+
+
+def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None,
+           entries: list[dict] | None = None) -> list[str]:
     """One paragraph per claim of the paper, with the rule that decides it and the
-    numbers; a claim the runs cannot decide says so."""
+    numbers. Comparisons are paired by initial policy and seed (the arms of one seed share
+    their first batch) and decided only when the 95% interval of the mean difference
+    excludes the claim's boundary; a claim the runs cannot decide says so."""
+    entries = entries or []
     arms = {a.name for a in exp.arms}
-    done = bool(agg) and all(a["finished"] == a["seeds"] for a in agg.values())
-    tag = "" if done else " (runs not finished: provisional)"
+    inits = list(exp.initial_policies)
+    planned = len(exp.arms) * len(inits) * exp.seeds
+    finished = sum(1 for e in entries if e["final"] is not None)
+    done = finished == planned
+    tag = "" if done else f" ({finished} of {planned} runs finished: provisional)"
     out = []
 
     def verdict(ok: bool | None) -> str:
@@ -140,64 +181,82 @@ def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None) -> 
     def missing(n: int, what: str, needs: str) -> str:
         return f"**Claim {n}** ({what}): not tested: the experiment lacks {needs}."
 
+    def pairs(a: str, b: str) -> list[tuple[tuple, tuple]]:
+        return [((a, i, s), (b, i, s)) for i in inits for s in range(exp.seeds)]
+
+    def interval(m: float, h: float, n: int) -> str:
+        return (f"{m:+.3f} (95% interval +-{h:.3f}, {n} paired runs)" if np.isfinite(h)
+                else f"{m:+.3f} ({n} paired run{'s' if n != 1 else ''}: no interval)")
+
+    fresh_r = _per_run(entries, "fresh_reward")
+    fresh_s = _per_run(entries, "fresh_safety")
+    learn_s = _per_run(entries, "learning_safety")
+
     c1 = "CREPS, expected safety >= 0.8, converges to high reward in the safe region"
     g = [a for a in agg.values() if a["arm"] == "creps_gauss"]
     if not g:
         out.append(missing(1, c1, "the creps_gauss arm"))
     else:
-        ok = all(a["fresh_safety"][0] >= SAFE_ENOUGH and a["converged"] == a["seeds"]
-                 for a in g) if done else None
+        runs_g = [e for e in entries if e["arm"] == "creps_gauss" and e["final"] is not None]
+        ok = (all(e["final"]["fresh_safety"] >= SAFE_ENOUGH and e["converged"] is not None
+                  for e in runs_g) if done else None)
         parts = "; ".join(
             f"from {a['init']}: fresh safety {_fmt(a['fresh_safety'], 2)}, fresh reward "
             f"{_fmt(a['fresh_reward'])}, converged in {a['converged']} of {a['seeds']} runs "
             f"after {_fmt(a['converged_trajectories'], 0)} trajectories" for a in g)
         out.append(f"**Claim 1** ({c1} within ~2000 simulated trajectories): "
-                   f"{verdict(ok)}{tag}. Rule: fresh samples of every final policy have "
-                   f"mean safety >= {SAFE_ENOUGH} and every run converged. {parts}.")
+                   f"{verdict(ok)}{tag}. Rule: in every creps_gauss run the fresh samples "
+                   f"of the final policy have mean safety >= {SAFE_ENOUGH} and the batches "
+                   f"converged (the table's rule). {parts}.")
     c2 = "without the safety constraint, REPS reaches a higher reward and a lower safety"
     if not {"creps_gauss", "reps"} <= arms:
         out.append(missing(2, c2, "the creps_gauss or the reps arm"))
     else:
-        r_reps, r_creps = (_arm_mean(agg, a, "fresh_reward") for a in ("reps", "creps_gauss"))
-        s_reps, s_creps = (_arm_mean(agg, a, "learning_safety") for a in ("reps",
-                                                                          "creps_gauss"))
-        ok = (r_reps > r_creps and s_reps < s_creps) if done else None
-        out.append(f"**Claim 2** ({c2}): {verdict(ok)}{tag}. Rule: REPS's fresh reward above "
-                   f"CREPS's and its batch safety over the learning below CREPS's (means over "
-                   f"initial policies and seeds). Fresh reward REPS {r_reps:.3f} vs CREPS "
-                   f"{r_creps:.3f}; mean batch safety while learning REPS {s_reps:.2f} vs "
-                   f"CREPS {s_creps:.2f}.")
+        dr = paired(fresh_r, pairs("reps", "creps_gauss"))
+        ds = paired(learn_s, pairs("creps_gauss", "reps"))
+        signs = (_sign(dr[0], dr[1]), _sign(ds[0], ds[1]))
+        ok = (False if False in signs else (True if signs == (True, True) else None)) \
+            if done else None
+        out.append(f"**Claim 2** ({c2}): {verdict(ok)}{tag}. Rule: REPS's fresh reward "
+                   f"minus CREPS's, and CREPS's mean batch safety while learning minus "
+                   f"REPS's, both above 0 with 95% confidence. Reward difference "
+                   f"{interval(*dr)}; safety difference {interval(*ds)}.")
     c3 = ("the importance-sampling upper-level policy reaches a higher expected safety "
           "than the Gaussian")
     if not {"creps_gauss", "creps_is"} <= arms:
         out.append(missing(3, c3, "the creps_gauss or the creps_is arm"))
     else:
-        s_is, s_g = (_arm_mean(agg, a, "learning_safety") for a in ("creps_is",
-                                                                    "creps_gauss"))
-        f_is, f_g = (_arm_mean(agg, a, "fresh_safety") for a in ("creps_is", "creps_gauss"))
-        ok = (s_is > s_g) if done else None
-        out.append(f"**Claim 3** ({c3}): {verdict(ok)}{tag}. Rule: its mean "
-                   f"batch safety over the learning above the Gaussian's. While learning "
-                   f"{s_is:.2f} vs {s_g:.2f}; fresh samples of the final policies {f_is:.2f} "
-                   f"vs {f_g:.2f}.")
+        dl = paired(learn_s, pairs("creps_is", "creps_gauss"))
+        df = paired(fresh_s, pairs("creps_is", "creps_gauss"))
+        ok = _sign(dl[0], dl[1]) if done else None
+        out.append(f"**Claim 3** ({c3}): {verdict(ok)}{tag}. Rule: creps_is's mean batch "
+                   f"safety while learning minus creps_gauss's, decided when its 95% "
+                   f"interval excludes 0. Difference {interval(*dl)}; on fresh samples of "
+                   f"the final policies {interval(*df)}.")
     c4 = "the initial omega_1 has a large influence on safety"
-    if len(exp.initial_policies) < 2:
+    if len(inits) < 2:
         out.append(missing(4, c4, "a second initial policy"))
     else:
-        inits = list(exp.initial_policies)
-        rows = []
-        diffs = []
-        for arm in sorted(arms):
-            vals = [agg.get(f"{arm}/{i}", {}).get("learning_safety", (np.nan,))[0]
-                    for i in inits]
-            if all(np.isfinite(v) for v in vals):
-                diffs.append(max(vals) - min(vals))
-                rows.append(f"{arm}: " + ", ".join(f"{i} {v:.2f}" for i, v in zip(
-                    inits, vals, strict=True)))
-        ok = (bool(diffs) and float(np.mean(diffs)) >= 0.1) if done else None
+        a_i, b_i = inits[0], inits[1]
+        pr = [((arm, a_i, s), (arm, b_i, s)) for arm in sorted(arms)
+              for s in range(exp.seeds)]
+        m, h, n = paired(learn_s, pr)
+        large = 0.1
+        ok = None
+        if done and np.isfinite(h):
+            if abs(m) - h >= large:
+                ok = True
+            elif abs(m) + h < large:
+                ok = False
+        per_arm = "; ".join(
+            f"{arm}: {a_i} {agg[f'{arm}/{a_i}']['learning_safety'][0]:.2f}, {b_i} "
+            f"{agg[f'{arm}/{b_i}']['learning_safety'][0]:.2f}" for arm in sorted(arms)
+            if f"{arm}/{a_i}" in agg and f"{arm}/{b_i}" in agg)
         out.append(f"**Claim 4** ({c4}): {verdict(ok)}{tag}. Rule: the mean batch safety "
-                   f"over the learning differs by >= 0.1 between the initial policies, on "
-                   f"average over the arms. {'; '.join(rows)}.")
+                   f"while learning from {a_i} minus from {b_i}, paired by arm and seed, is "
+                   f"at least {large} in size with 95% confidence (holds), or its interval "
+                   f"lies within +-{large} (does not hold). Difference {interval(m, h, n)}; "
+                   f"{per_arm}.")
     c5 = "the learned CREPS policy moves no more dangerously than a reference"
     rows5 = motion["rows"] if motion else []
     ref = next((r for r in rows5 if r["policy"] == "climbing reference"), None)
@@ -283,7 +342,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
     atomic_write_text(out / "report.md", "\n".join(
         [f"# The simulation-phase experiment, profile `{exp.profile}`", "", head, "",
          *table, "", *legend, "", "## The paper's claims", "",
-         *[p + "\n" for p in claims(exp, agg, motion)],
+         *[p + "\n" for p in claims(exp, agg, motion, entries)],
          *(["## Motion (Fig. 6)", "", *motion_lines, ""] if motion_lines else []),
          f"Commit {commit()}; {machine()}"
          + (f"; wall time of the last invocation {wall:.0f} s." if wall is not None else ".")])

@@ -53,11 +53,10 @@ def test_every_figure_comes_from_the_histories_and_claim_2_follows_its_rule(
     for arm in exp.arms:
         for init in exp.initial_policies:
             for s in range(exp.seeds):
-                good = arm.name == "reps" and reps_better
-                runs[(arm.name, init, s)] = history(
-                    [0.3, 0.99 if good else 0.9], [0.75 if arm.name == "reps" else 1.0] * 2)
-                finals[(arm.name, init, s)] = final(0.99 if good else 0.9,
-                                                    0.5 if arm.name == "reps" else 1.0)
+                reps = arm.name == "reps"
+                last = (0.99 if reps_better else 0.85) if reps else 0.9
+                runs[(arm.name, init, s)] = history([0.3, last], [0.75 if reps else 1.0] * 2)
+                finals[(arm.name, init, s)] = final(last, 0.5 if reps else 1.0)
     write_report(tmp_path, exp, runs, finals, wall=1.0)
     doc = json.loads((tmp_path / "summary.json").read_text())
     assert len(doc["arms"]) == len(runs)
@@ -72,11 +71,32 @@ def test_every_figure_comes_from_the_histories_and_claim_2_follows_its_rule(
         assert [r["mean_reward"] for r in e["iterations"]] == pytest.approx(
             [np.mean(v) for _, v in sorted(by_it.items())])
     agg = doc["aggregate"]["reps/flat"]
-    assert agg["last_batch_reward"][0] == pytest.approx(0.99 if reps_better else 0.9)
+    assert agg["last_batch_reward"][0] == pytest.approx(0.99 if reps_better else 0.85)
     assert agg["unsafe_rollouts"][0] == 2     # 1 of 4 per iteration, 2 iterations
     assert agg["policy_kl"][0] == pytest.approx(0.45)   # the median of 0.4 and 0.5
     report = (tmp_path / "report.md").read_text()
     claim2 = next(p for p in report.split("\n\n") if p.startswith("**Claim 2**"))
     assert ("): holds." if reps_better else "): does not hold.") in claim2
-    if reps_better:
-        assert "Fresh reward REPS 0.990 vs CREPS 0.900" in claim2
+    diff = "+0.090" if reps_better else "-0.050"
+    assert f"Reward difference {diff} (95% interval +-0.000, 2 paired runs)" in claim2
+
+
+def test_a_claim_is_not_decided_within_the_seeds_spread_or_before_the_runs_end(tmp_path):
+    exp = load_experiment("quick")
+    runs, finals = {}, {}
+    noise = iter([0.05, -0.04, 0.03, -0.06] * 8)
+    for arm in exp.arms:
+        for init in exp.initial_policies:
+            r = 0.9 + (next(noise) if arm.name == "reps" else 0.0)
+            runs[(arm.name, init, 0)] = history([0.3, r], [0.9, 0.9])
+            if not (arm.name == "cmaes" and init == "flat"):   # one run unfinished
+                finals[(arm.name, init, 0)] = final(r, 0.9)
+    write_report(tmp_path, exp, runs, finals, wall=None)
+    report = (tmp_path / "report.md").read_text()
+    assert "(7 of 8 runs finished: provisional)" in report
+    finals[("cmaes", "flat", 0)] = final(0.9, 0.9)
+    write_report(tmp_path, exp, runs, finals, wall=None)
+    claim2 = next(p for p in (tmp_path / "report.md").read_text().split("\n\n")
+                  if p.startswith("**Claim 2**"))
+    # REPS's rewards scatter around CREPS's: the interval contains 0
+    assert "): not decided." in claim2 and "2 paired runs" in claim2

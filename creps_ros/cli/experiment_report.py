@@ -284,13 +284,14 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
     """summary.json, report.md, summary.md (the table alone), fig4/fig5 and history/;
     ``wall``: the wall time of the invocation that wrote it (None: the report alone was
     rewritten; the runs' own times are in the table)."""
+    code = commit()   # before anything here is rewritten
     entries = [run_entry(k, h, finals.get(k)) for k, h in sorted(runs.items())]
     agg = aggregate(exp, entries)
     motion_path = out / "motion.json"
     motion = json.loads(motion_path.read_text(encoding="utf-8")) if motion_path.exists() \
         else None
     atomic_write_text(out / "summary.json", json.dumps(
-        {"commit": commit(), "profile": exp.profile, "machine": machine(),
+        {"commit": code, "profile": exp.profile, "machine": machine(),
          "iterations": exp.iterations, "samples": exp.samples, "seeds": exp.seeds,
          "arms": entries, "aggregate": agg}, indent=1))
     history = out / "history"
@@ -344,7 +345,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
          *table, "", *legend, "", "## The paper's claims", "",
          *[p + "\n" for p in claims(exp, agg, motion, entries)],
          *(["## Motion (Fig. 6)", "", *motion_lines, ""] if motion_lines else []),
-         f"Commit {commit()}; {machine()}"
+         f"Commit {code}; {machine()}"
          + (f"; wall time of the last invocation {wall:.0f} s." if wall is not None else ".")])
         + "\n")
     plot_curves(out, exp, runs)

@@ -88,8 +88,14 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _terminated(signum: int, _frame: object) -> None:
+    """SIGTERM (a supervisor, ``kill``): leave through the clean-up, as Ctrl-C does."""
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminated)
     for name in ("iterations", "episodes", "max_candidates"):
         if getattr(args, name) < (0 if name == "iterations" else 1):
             _parser().error(f"--{name.replace('_', '-')} is too small")

@@ -1,6 +1,7 @@
 """The learner's actions, a real learner process and a client in the test (GraphClient):
 a run_episode goal gives feedback and a result, a second one for the same candidate is
-refused, a cancelled one stops the rover and is recorded as aborted, and learn_in_sim
+refused, so is one whose duration differs from the episodes since the last update, a
+cancelled one stops the rover and is recorded as aborted, and learn_in_sim
 gives feedback per iteration and keeps the finished iteration when cancelled.
 
 The test acts as the gate and the controller with the graph's key (genuine verdicts,
@@ -108,6 +109,27 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
         assert not missing, f"{missing}\n{learner.log()}"
         assert client.spin(60.0, until=world.matched), learner.log()
         client.spin(1.0)
+        # a long episode, cancelled while the rover drives (aborted: it counts for nothing)
+        resp = client.call("/learner/request_policy", timeout=120)
+        assert resp.success, f"{resp.message}\n{learner.log()}"
+        long_goal = client.send_goal("/learner/run_episode")
+        assert long_goal.accepted
+        assert client.spin(30.0, until=lambda: len(long_goal.feedback) >= 5), learner.log()
+        assert 0.3 in world.twists[-5:]                            # driving
+        # the other services answer meanwhile (busy: one long request at a time)
+        busy = client.call("/learner/request_policy", timeout=10)
+        assert not busy.success and busy.message == BUSY
+        assert long_goal.cancel(timeout=10), learner.log()
+        cancelled = long_goal.result(timeout=30)
+        assert long_goal.status == GoalStatus.STATUS_CANCELED, cancelled.message
+        assert not cancelled.success and cancelled.aborted
+        assert cancelled.abort_reason == "operator: the run_episode goal was cancelled"
+        assert long_goal.feedback[-1].time < 30.0
+        assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
+        n_twists = len(world.twists)
+        client.spin(1.0)
+        assert world.twists[n_twists:] == []                       # and stays so
+
         resp = client.call("/learner/request_policy", timeout=120)
         assert resp.success, f"{resp.message}\n{learner.log()}"
 
@@ -131,35 +153,21 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
 
         # one episode per candidate: a second goal is refused before the rover moves
         n_twists = len(world.twists)
-        again = client.send_goal("/learner/run_episode")
+        again = client.send_goal("/learner/run_episode", RunEpisode.Goal(duration=1.5))
         refused = again.result(timeout=30)
         assert not refused.success and "already has an episode" in refused.message
         assert again.status == GoalStatus.STATUS_ABORTED and not refused.aborted
         assert again.feedback == [] and world.twists[n_twists:] == []
 
-        # a long episode, cancelled while the rover drives
-        resp = client.call("/learner/request_policy", timeout=120)
-        assert resp.success, f"{resp.message}\n{learner.log()}"
-        long_goal = client.send_goal("/learner/run_episode")
-        assert long_goal.accepted
-        assert client.spin(30.0, until=lambda: len(long_goal.feedback) >= 5), learner.log()
-        assert 0.3 in world.twists[-5:]                            # driving
-        # the other services answer meanwhile (busy: one long request at a time)
-        busy = client.call("/learner/request_policy", timeout=10)
-        assert not busy.success and busy.message == BUSY
-        assert long_goal.cancel(timeout=10), learner.log()
-        result = long_goal.result(timeout=30)
-        assert long_goal.status == GoalStatus.STATUS_CANCELED, result.message
-        assert not result.success and result.aborted
-        assert result.abort_reason == "operator: the run_episode goal was cancelled"
-        assert long_goal.feedback[-1].time < 30.0
-        assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
-        n_twists = len(world.twists)
-        client.spin(1.0)
-        assert world.twists[n_twists:] == []                       # and stays so
+        # the episodes of one update share speed and duration: a 60 s one is refused now
+        mixed = client.send_goal("/learner/run_episode")
+        refused = mixed.result(timeout=30)
+        assert not refused.success and "ran at 0.3 m/s for 1.5 s" in refused.message
+        assert mixed.status == GoalStatus.STATUS_ABORTED and world.twists[n_twists:] == []
+
         lines = [json.loads(x) for x in (state / "episodes.jsonl").read_text().splitlines()]
-        assert [e["aborted"] for e in lines] == [None, result.abort_reason]
-        assert lines[-1]["episode_id"] == result.episode_id
+        assert [e["aborted"] for e in lines] == [cancelled.abort_reason, None]
+        assert lines[0]["episode_id"] == cancelled.episode_id
         idle = client.call("/learner/abort_episode", timeout=10)
         assert not idle.success and "no episode" in idle.message
         assert learner.alive(), learner.log()

@@ -17,12 +17,14 @@ profiles:
     seeds: 1
     arms: [creps_gauss, creps_is, reps, cmaes]
     initial_policies: [flat, pitch_down]
+    context: step_quick
   paper:                    # every arm x both initial policies x 3 seeds, ~2 h on two cores
     iterations: 8           # 24 runs x 8 x 16 = 3072 cautious samples (24,576 trajectories)
     samples: 16
     seeds: 3
     arms: [creps_gauss, creps_is, reps, cmaes]
     initial_policies: [flat, pitch_down]
+    context: step           # then the contextual part below
   full:                     # the paper's size: ~150 samples x 15 iterations, ~33 h on two
     iterations: 15          # cores; for more cores or a Ray cluster (--executor ray)
     samples: 150
@@ -54,3 +56,31 @@ arms:
   creps_is: {method: creps, policy: importance_sampling, min_safety: 0.8}
   reps: {method: creps, policy: gaussian, min_safety: 0.0}
   cmaes: {method: cmaes, policy: gaussian, min_safety: 0.8}
+
+# Contexts (optional; a profile's `context` names one): the obstacle's height as the
+# context s, uniform in `heights` [m] per sample, one contextual CREPS run of `arm` (a
+# gaussian CREPS arm: its linear-Gaussian policy takes phi(s)) against one context-free
+# run per `eval_heights` entry, each with samples / len(eval_heights) per iteration (the
+# same total budget); every final policy judged on `fresh_samples` new samples per height
+# (creps_ros/cli/experiment_context.py).
+contexts:
+  step:                     # per seed 8 x 24 + 3 x 8 x 8 = 384 samples learning, 96 fresh
+    obstacle: step
+    heights: [0.06, 0.20]
+    eval_heights: [0.08, 0.13, 0.18]
+    iterations: 8
+    samples: 24
+    seeds: 2
+    arm: creps_gauss
+    initial_policy: flat
+    fresh_samples: 16
+  step_quick:
+    obstacle: step
+    heights: [0.06, 0.20]
+    eval_heights: [0.08, 0.18]
+    iterations: 2
+    samples: 8
+    seeds: 1
+    arm: creps_gauss
+    initial_policy: flat
+    fresh_samples: 4

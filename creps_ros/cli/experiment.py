@@ -30,7 +30,7 @@ sample) are rewritten after every iteration
 When every run has finished, the motion of the final policies is compared with the
 hand-made climbing reference (the paper's Fig. 6): ``--motion`` rollouts per arm and
 initial policy in the nominal model, cycling through the seeds' final means, and as many
-of the reference; ``DIR/motion.json``, ``DIR/motion.png`` (histograms of base
+of the reference; ``DIR/motion.json``, ``DIR/fig6_histograms.png`` (histograms of base
 acceleration and pitch) and a table in ``DIR/summary.md``.
 """
 
@@ -45,6 +45,7 @@ import sys
 import time
 import warnings
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -64,6 +65,11 @@ PROFILE_KEYS = {"iterations": int, "samples": int, "seeds": int, "arms": list,
                 "initial_policies": list}
 ARM_KEYS = {"method": str, "policy": str, "min_safety": float}
 INIT_KEYS = {"mean": tuple, "std": tuple}
+CONTEXT_KEYS = {"obstacle": str, "heights": tuple, "eval_heights": tuple, "iterations": int,
+                "samples": int, "seeds": int, "arm": str, "initial_policy": str,
+                "fresh_samples": int}
+#: the obstacles a context design can vary (the context s is its height)
+CONTEXT_OBSTACLES = ("step",)
 STATE_FORMAT = "creps_ros.experiment_run"
 #: a safe sample with a worst-case reward above this crossed the pallet in every variant
 #: (a crossing earns ~0.96-0.99, a stall at the face ~0.05)
@@ -79,6 +85,38 @@ class Arm:
 
 
 @dataclass(frozen=True)
+class ContextDesign:
+    """The contextual part of a profile: the obstacle's height as the context s, drawn
+    uniformly from ``heights`` per sample, against one context-free run per evaluation
+    height; together the context-free runs get the contextual run's budget."""
+
+    name: str
+    obstacle: str
+    heights: tuple[float, float]
+    eval_heights: tuple[float, ...]
+    iterations: int
+    #: samples per iteration of the contextual run; each context-free run gets
+    #: samples / len(eval_heights)
+    samples: int
+    seeds: int
+    arm: Arm
+    initial_policy: str
+    mean: tuple[float, ...]
+    std: tuple[float, ...]
+    #: fresh samples per evaluation height of every final policy
+    fresh_samples: int
+
+    @property
+    def free_samples(self) -> int:
+        return self.samples // len(self.eval_heights)
+
+    def key(self, model_id: str) -> dict[str, Any]:
+        """What a resumed contextual part must share with the one that wrote it."""
+        doc = dataclasses.asdict(self)
+        return json.loads(json.dumps({**doc, "model": model_id}, default=str))
+
+
+@dataclass(frozen=True)
 class Experiment:
     profile: str
     iterations: int
@@ -88,6 +126,9 @@ class Experiment:
     #: name -> (mean, std) of the initial Gaussian
     initial_policies: dict[str, tuple[tuple[float, ...], tuple[float, ...]]]
     settings: CrepsSettings
+    #: the contextual part (None: the profile has none); not part of :meth:`key`, it keeps
+    #: its own (``DIR/context/experiment.json``)
+    context: ContextDesign | None = None
 
     def key(self, model_id: str) -> dict[str, Any]:
         """What a resumed run must share with the one that wrote the directory: the
@@ -109,15 +150,21 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
     the file and key of any problem."""
     path = Path(path or config_path("experiment.yaml"))
     doc = read_yaml(path)
-    if not isinstance(doc, dict) or set(doc) != {"profiles", "initial_policies", "arms"}:
-        raise ConfigError(f"{path}: expected exactly the sections profiles, "
-                          f"initial_policies, arms")
-    for section in ("profiles", "initial_policies", "arms"):
+    required = {"profiles", "initial_policies", "arms"}
+    if not isinstance(doc, dict) or not required <= set(doc) <= required | {"contexts"}:
+        raise ConfigError(f"{path}: expected the sections profiles, initial_policies, arms "
+                          f"and optionally contexts")
+    for section in sorted(set(doc)):
         if not isinstance(doc[section], dict) or not doc[section]:
             raise ConfigError(f"{path}: {section} must be a non-empty mapping")
-    # every entry is checked, not only those this profile uses
-    profiles = {name: read_section(path, doc["profiles"], name, PROFILE_KEYS)
-                for name in doc["profiles"]}
+    # every entry is checked, not only those this profile uses; a profile's `context`
+    # (optional) names an entry of `contexts`
+    raw_profiles = {name: dict(p) if isinstance(p, dict) else p
+                    for name, p in doc["profiles"].items()}
+    context_of = {name: p.pop("context", None) if isinstance(p, dict) else None
+                  for name, p in raw_profiles.items()}
+    profiles = {name: read_section(path, raw_profiles, name, PROFILE_KEYS)
+                for name in raw_profiles}
     arm_defs = {name: read_section(path, doc["arms"], name, ARM_KEYS) for name in doc["arms"]}
     init_defs = {name: read_section(path, doc["initial_policies"], name, INIT_KEYS)
                  for name in doc["initial_policies"]}
@@ -155,9 +202,51 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
     inits = {name: (tuple(init_defs[name]["mean"]), tuple(init_defs[name]["std"]))
              for name in map(str, prof["initial_policies"])}
     settings = load_learning_config(config_path("creps.yaml")).settings
+    contexts = {name: _context_design(path, doc.get("contexts", {}), name, arm_defs,
+                                      init_defs) for name in doc.get("contexts", {})}
+    for pname, cname in context_of.items():
+        if cname is not None and cname not in contexts:
+            raise ConfigError(f"{path}: profiles.{pname}.context: unknown {cname!r}; known: "
+                              f"{', '.join(map(str, contexts)) or 'none'}")
     return Experiment(profile, prof["iterations"], prof["samples"],
                       seeds if seeds is not None else prof["seeds"], tuple(arm_list), inits,
-                      settings)
+                      settings, contexts.get(context_of[profile]))
+
+
+def _context_design(path: Path, section: dict, name: str, arm_defs: dict,
+                    init_defs: dict) -> ContextDesign:
+    c = read_section(path, section, name, CONTEXT_KEYS)
+    where = f"{path}: contexts.{name}"
+    if c["obstacle"] not in CONTEXT_OBSTACLES:
+        raise ConfigError(f"{where}.obstacle must be one of {CONTEXT_OBSTACLES}")
+    heights = c["heights"]
+    if len(heights) != 2 or not 0.0 < heights[0] < heights[1]:
+        raise ConfigError(f"{where}.heights must be [low, high] with 0 < low < high [m]")
+    evals = c["eval_heights"]
+    if not evals or any(not heights[0] <= h <= heights[1] for h in evals) \
+            or len(set(evals)) != len(evals):
+        raise ConfigError(f"{where}.eval_heights must be distinct heights inside heights")
+    if c["samples"] % len(evals) or c["samples"] // len(evals) < 2:
+        raise ConfigError(f"{where}.samples must be a multiple of the {len(evals)} "
+                          f"evaluation heights, at least 2 per height (each context-free "
+                          f"run gets samples / heights)")
+    for key in ("iterations", "seeds", "fresh_samples"):
+        if c[key] < 1:
+            raise ConfigError(f"{where}.{key} must be >= 1")
+    arm = arm_defs.get(c["arm"])
+    if arm is None or arm["method"] != "creps" or arm["policy"] != "gaussian":
+        raise ConfigError(f"{where}.arm must name a CREPS arm with the gaussian policy "
+                          f"(the linear-Gaussian policy takes the context), got {c['arm']!r}")
+    if not 0.0 <= arm["min_safety"] <= 1.0:
+        raise ConfigError(f"{path}: arms.{c['arm']}.min_safety must be in [0, 1]")
+    init = init_defs.get(c["initial_policy"])
+    if init is None:
+        raise ConfigError(f"{where}.initial_policy: unknown {c['initial_policy']!r}")
+    return ContextDesign(
+        name, c["obstacle"], (float(heights[0]), float(heights[1])),
+        tuple(float(h) for h in evals), c["iterations"], c["samples"], c["seeds"],
+        Arm(c["arm"], arm["method"], arm["policy"], float(arm["min_safety"])),
+        c["initial_policy"], tuple(init["mean"]), tuple(init["std"]), c["fresh_samples"])
 
 
 def _check_names(path: Path, where: str, names: list[str], known: dict) -> None:
@@ -265,31 +354,47 @@ def _new_state(exp: Experiment, arm: Arm, init: str, seed: int) -> dict[str, Any
             "evaluator": {"batch_seed": 10**6 * seed, "failures": None}}
 
 
-def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any) -> dict[str, Any]:
-    """One iteration of one run: sample, judge every sample cautiously, update."""
+def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any,
+                  terrain: Callable[[Any], dict[str, Any]] | None = None) -> dict[str, Any]:
+    """One iteration of one run: sample, judge every sample cautiously, update.
+
+    ``terrain``: the obstacle of each candidate (CREPS arms), from its context or fixed;
+    None: the evaluator's own."""
     search = state["search"]
     ev = state["evaluator"]
     evaluator.restore({"batch_seed": ev["batch_seed"],
                        "failures": ev["failures"] or [0] * evaluator.n_variants})
     t0 = time.perf_counter()
+    contexts: list[Any] = []
+    terrains = None
     if arm.method == "creps":
         cands = search.ask()
         omegas = np.array([c.omega for c in cands])
+        contexts = [None if c.context is None else [float(x) for x in c.context]
+                    for c in cands]
+        if terrain is not None:
+            terrains = [terrain(c) for c in cands]
     else:
+        if terrain is not None:
+            raise ValueError("a terrain per sample needs a CREPS arm")
         omegas = search.ask()
-    rewards, cons = evaluator.evaluate_batch(omegas)
+    rewards, cons = evaluator.evaluate_batch(omegas, terrains=terrains)
     ran = sum(len(v.results) for v in evaluator.last_verdicts)
     if arm.method == "creps":
         for c, r, k in zip(cands, rewards, cons, strict=True):
             search.tell(c.id, float(r), k)
         rec = search.update()
-        mean = np.asarray(search.policy.mean(), float)
+        pol = search.policy
+        # a contextual policy's mean at phi = 0 (the middle of the context range)
+        mean = np.asarray(pol.bias if getattr(pol, "n_features", 0) else pol.mean(), float)
         cov = getattr(search.policy, "cov", None)
         std = None if cov is None else np.sqrt(np.diag(cov))
         extra = {"expected_reward": rec.result.expected_reward,
                  "expected_safety": float(rec.result.expected_constraints[0]),
                  "feasible": bool(rec.result.feasible), "kl": rec.result.kl,
                  "policy_kl": float(rec.policy_kl)}
+        if getattr(pol, "n_features", 0):
+            extra["policy_gain"] = np.asarray(pol.gain, float).tolist()
     else:
         search.tell(omegas, rewards, cons)
         mean, std, extra = search.mean(), search.std(), {}
@@ -298,7 +403,8 @@ def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any) -> dict[str, 
                 "constraints": [float(c) for c in k], "safe": bool(v.safe),
                 "failing_variant": v.failing_variant,
                 "event": None if v.first_unsafe is None else v.first_unsafe.cause,
-                "ended": _ending(v), "variant_rollouts": len(v.results)}
+                "ended": ending(v), "variant_rollouts": len(v.results),
+                **({"context": contexts[i]} if contexts and contexts[i] is not None else {})}
                for i, (omega, r, k, v) in enumerate(zip(omegas, rewards, cons,
                                                         evaluator.last_verdicts, strict=True))]
     state["trajectories"] += ran
@@ -318,7 +424,7 @@ def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any) -> dict[str, 
     return row
 
 
-def _ending(verdict: Any) -> str:
+def ending(verdict: Any) -> str:
     """How a sample's cautious verdict ended: ``unsafe:<cause>``, or for a safe one how its
     worst variant's rollout ended (``clear``, ``stall``, or ``full``: it ran the whole
     episode)."""
@@ -328,7 +434,7 @@ def _ending(verdict: Any) -> str:
     return str(worst.terminated) if worst.terminated is not None else "full"
 
 
-def _save(path: Path, state: dict[str, Any]) -> None:
+def save_state(path: Path, state: dict[str, Any]) -> None:
     tmp = path.with_suffix(".tmp")
     with open(tmp, "wb") as fh:
         pickle.dump(state, fh)
@@ -337,7 +443,7 @@ def _save(path: Path, state: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def _load(path: Path) -> dict[str, Any] | None:
+def load_state(path: Path) -> dict[str, Any] | None:
     if not path.exists():
         return None
     try:
@@ -407,7 +513,7 @@ def evaluate_final(state: dict[str, Any], arm: Arm, exp: Experiment, evaluator: 
 def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int, executor: Any
                ) -> list[dict[str, Any]]:
     """Fig. 6: the motion of each arm's final policies and of the climbing reference in the
-    nominal model; writes ``motion.json`` and ``motion.png``."""
+    nominal model; writes ``motion.json`` and ``fig6_histograms.png``."""
     from creps_ros.learning.plots import plot_motion
     from creps_ros.sim.config import load_config
     from creps_ros.sim.motion import sample_motion
@@ -428,7 +534,7 @@ def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int, executor: 
     atomic_write_text(out / "motion.json", json.dumps(
         {"model": "nominal (config/sim.yaml), exact height, early termination",
          "hit_limit": cfg.safety.hit_limit, "rows": rows}, indent=1))
-    plot_motion(out / "motion.png", samples, cfg.safety.hit_limit,
+    plot_motion(out / "fig6_histograms.png", samples, cfg.safety.hit_limit,
                 title=f"Motion of the final policies, {rollouts} rollouts each, nominal model")
     return rows
 
@@ -498,12 +604,12 @@ def main(argv: list[str] | None = None) -> int:
         for arm, init, s in plan:
             run_dir = out / arm.name / init / f"seed{s}"
             run_dir.mkdir(parents=True, exist_ok=True)
-            state = _load(run_dir / "state.pkl") or _new_state(exp, arm, init, s)
+            state = load_state(run_dir / "state.pkl") or _new_state(exp, arm, init, s)
             runs[(arm.name, init, s)] = state["history"]
             while len(state["history"]) < exp.iterations:
                 with c_stdout_redirected(to_stderr=False):
                     row = run_iteration(state, arm, evaluator)
-                _save(run_dir / "state.pkl", state)
+                save_state(run_dir / "state.pkl", state)
                 runs[(arm.name, init, s)] = state["history"]
                 print(f"  {arm.name:<11} {init:<10} seed {s} it {row['iteration']:>2}: "
                       f"mean reward {row['mean_reward']:.3f}, safety "
@@ -515,7 +621,7 @@ def main(argv: list[str] | None = None) -> int:
             if "final" not in state:
                 with c_stdout_redirected(to_stderr=False):
                     state["final"] = evaluate_final(state, arm, exp, evaluator, init, s)
-                _save(run_dir / "state.pkl", state)
+                save_state(run_dir / "state.pkl", state)
                 f = state["final"]
                 print(f"  {arm.name:<11} {init:<10} seed {s} final policy: fresh reward "
                       f"{f['fresh_reward']:.3f}, safety {f['fresh_safety']:.2f}; on drawn "
@@ -525,6 +631,10 @@ def main(argv: list[str] | None = None) -> int:
             final_policy(state, arm).save(policy_file)
             finals[key] = {**state["final"], "policy": str(policy_file.relative_to(out))}
             write_report(out, exp, runs, finals, time.perf_counter() - t_start)
+        if exp.context is not None:
+            from creps_ros.cli.experiment_context import run_context
+
+            run_context(out, exp, evaluator)
     if args.motion:
         from creps_ros.sim.executors import make_executor
 
@@ -553,13 +663,17 @@ def _report_only(out: Path, exp: Experiment) -> int:
     for s in range(exp.seeds):
         for arm in exp.arms:
             for init in exp.initial_policies:
-                state = _load(out / arm.name / init / f"seed{s}" / "state.pkl")
+                state = load_state(out / arm.name / init / f"seed{s}" / "state.pkl")
                 if state is None:
                     continue
                 runs[(arm.name, init, s)] = state["history"]
                 if "final" in state:
                     policy = Path("policies") / f"{run_name((arm.name, init, s))}.json"
                     finals[(arm.name, init, s)] = {**state["final"], "policy": str(policy)}
+    if exp.context is not None and (out / "context" / "experiment.json").exists():
+        from creps_ros.cli.experiment_context import write_context_report
+
+        write_context_report(out, exp)
     write_report(out, exp, runs, finals, None)
     print((out / "summary.md").read_text(encoding="utf-8"))
     return 0

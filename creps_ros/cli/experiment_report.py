@@ -319,6 +319,9 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
             f"cautious samples per run, {exp.seeds} seed(s) per arm and initial policy; "
             f"mean +- std over the seeds.")
     motion_lines = motion_table(motion) if motion else []
+    context_path = out / "context" / "summary.md"   # experiment_context writes it
+    context_lines = context_path.read_text(encoding="utf-8").splitlines() \
+        if context_path.exists() else []
     atomic_write_text(out / "summary.md", "\n".join(
         [head, "", *table, *([""] + motion_lines if motion_lines else []),
          *([f"\nWall time of this invocation: {wall:.0f} s."] if wall is not None else [])])
@@ -337,7 +340,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
         "before it (the update bounds the sample weights' KL by epsilon, not this one: with "
         "few samples the refit can move further by sampling noise alone; CMA-ES: none).",
         "Figures: `fig4_safety.png` (batch mean safety, the bound dotted), "
-        "`fig5_reward.png` (batch mean reward), `motion.png` (Fig. 6). Every rollout: "
+        "`fig5_reward.png` (batch mean reward), `fig6_histograms.png` (Fig. 6). Every rollout: "
         "`history/<arm>_<initial policy>_seed<k>.jsonl`; the final policies: "
         "`policies/` (the package's policy format)."]
     atomic_write_text(out / "report.md", "\n".join(
@@ -345,6 +348,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
          *table, "", *legend, "", "## The paper's claims", "",
          *[p + "\n" for p in claims(exp, agg, motion, entries)],
          *(["## Motion (Fig. 6)", "", *motion_lines, ""] if motion_lines else []),
+         *(["## Context: the step height", "", *context_lines, ""] if context_lines else []),
          f"Commit {code}; {machine()}"
          + (f"; wall time of the last invocation {wall:.0f} s." if wall is not None else ".")])
         + "\n")
@@ -353,7 +357,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
 
 def motion_table(doc: Mapping[str, Any]) -> list[str]:
     lines = [f"Motion of the final policies ({doc['model']}; ground-truth hard-hit limit "
-             f"{doc['hit_limit']:g} m/s^2), `motion.png`:", "",
+             f"{doc['hit_limit']:g} m/s^2), `fig6_histograms.png`:", "",
              "| policy | rollouts | safe | crossed | mean reward | accel p50 / p99 / max "
              "[m/s^2] | abs pitch p50 / p99 / max [deg] |",
              "|---|---:|---:|---:|---:|---:|---:|"]

@@ -76,18 +76,27 @@ class CautiousEvaluator:
             margins={k: max(float(x.margins[k]) for x, _ in verdicts) for k in v.margins})
 
     def evaluate_batch(self, omegas: Sequence[np.ndarray],
-                       progress: Callable[[int, int], None] | None = None
+                       progress: Callable[[int, int], None] | None = None,
+                       terrains: Sequence[dict[str, Any]] | None = None
                        ) -> tuple[np.ndarray, np.ndarray]:
         """CREPS rewards and constraint vectors [safe, within limits] of many policies,
         each the cautious (worst-case) value; seeds continue from batch to batch.
+        ``terrains``: per policy, ``terrain`` fields replacing the model's (the obstacle of
+        a sample's context, e.g. ``{"kind": "step", "step_height": 0.1}``).
 
         The variants run in waves, the one that found most policies unsafe so far first,
         and a policy found unsafe runs no further variants (its safety is 0 whatever they
         give; its reward is the worst of the variants it ran, up to its event)."""
         seeds = list(range(self._batch_seed, self._batch_seed + len(omegas)))
         self._batch_seed += len(omegas)
+        if terrains is not None and len(terrains) != len(omegas):
+            raise ValueError(f"need one terrain per policy, got {len(terrains)} for "
+                             f"{len(omegas)}")
+        configs = None if terrains is None else [self.config.replace(terrain=dict(t))
+                                                 for t in terrains]
         verdicts = evaluate_cautious_staged(list(omegas), self._executor, seeds, self.config,
-                                            order=self.variant_order(), progress=progress)
+                                            order=self.variant_order(), progress=progress,
+                                            configs=configs)
         self.last_verdicts = verdicts
         names = [v.name for v in self.variants]
         for v in verdicts:

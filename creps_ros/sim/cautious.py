@@ -345,11 +345,15 @@ def evaluate_cautious_staged(
     *,
     order: Sequence[int] | None = None,
     progress: Progress | None = None,
+    configs: Sequence[SimConfig] | None = None,
     **options: object,
 ) -> list[CautiousVerdict]:
     """Cautious verdicts for learning: the variants run in waves, ``order`` giving the
     variant (an index into the design) of each wave, every rollout stops at its first
     unsafe event, and a policy found unsafe is not run in the later waves.
+
+    ``configs``: one model per policy instead of ``config`` for all (e.g. the obstacle of
+    each sample's context); they must share the variant design.
 
     ``safe`` is the same as :func:`evaluate_cautious_batch` gives (unsafe in one variant
     is unsafe); a safe policy's verdict is identical to it, an unsafe one's reward and
@@ -364,10 +368,17 @@ def evaluate_cautious_staged(
     if len(seeds) != len(omegas):
         raise ValueError("need one seed per policy")
     options = {**options, "stop_on_unsafe": True}
-    plans = [plan_verdict(w, s, config, **options) for w, s in zip(omegas, seeds, strict=True)]
+    if configs is not None and len(configs) != len(omegas):
+        raise ValueError("need one config per policy")
+    models = list(configs) if configs is not None else [config] * len(omegas)
+    plans = [plan_verdict(w, s, c, **options)
+             for w, s, c in zip(omegas, seeds, models, strict=True)]
     if not plans:
         return []
     n_var = len(plans[0].tasks)
+    if any([v.name for v in p.variants] != [v.name for v in plans[0].variants]
+           for p in plans):
+        raise ValueError("the policies' configs must share the variant design")
     order = list(range(n_var)) if order is None else [int(k) for k in order]
     if sorted(order) != list(range(n_var)):
         raise ValueError(f"order must be a permutation of 0..{n_var - 1}, got {order}")

@@ -138,7 +138,7 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
                                                  "cmaes/flat"]
     assert ma["rows"][0]["crossed"] == 2   # the reference crosses
     assert "Motion of the final policies" in (tmp_path / "cut" / "summary.md").read_text()
-    assert (tmp_path / "cut" / "motion.png").stat().st_size > 0
+    assert (tmp_path / "cut" / "fig6_histograms.png").stat().st_size > 0
 
     # the report alone, rewritten from the saved states: the same figures
     before = json.loads((tmp_path / "cut" / "summary.json").read_text())["arms"]
@@ -170,13 +170,13 @@ def test_the_arms_of_one_seed_share_their_first_samples():
 
 
 def test_a_corrupt_run_state_is_a_clear_error_naming_the_file(tmp_path):
-    from creps_ros.cli.experiment import _load
+    from creps_ros.cli.experiment import load_state
 
     bad = tmp_path / "state.pkl"
     bad.write_bytes(b"\x80\x04garbage")
     with pytest.raises(SystemExit, match=r"state\.pkl: unreadable run state"):
-        _load(bad)
-    assert _load(tmp_path / "absent.pkl") is None
+        load_state(bad)
+    assert load_state(tmp_path / "absent.pkl") is None
 
 
 def test_the_cmaes_arm_writes_no_log_files_into_the_working_directory(tmp_path, monkeypatch):

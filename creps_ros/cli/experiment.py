@@ -32,6 +32,9 @@ hand-made climbing reference (the paper's Fig. 6): ``--motion`` rollouts per arm
 initial policy in the nominal model, cycling through the seeds' final means, and as many
 of the reference; ``DIR/motion.json``, ``DIR/fig6_histograms.png`` (histograms of base
 acceleration and pitch) and a table in ``DIR/summary.md``.
+
+A profile with a ``context`` then runs its contextual part (the step height as context,
+:mod:`creps_ros.cli.experiment_context`) before the motion comparison.
 """
 
 from __future__ import annotations

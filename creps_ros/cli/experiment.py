@@ -2,6 +2,7 @@
 
     python -m creps_ros experiment --profile quick|paper|full --out DIR [--arms A,B] [--seeds N]
         [--executor serial|process|ray] [--workers N] [--ray-address ADDR] [--motion N]
+        [--no-context] [--report]
 
 Runs every arm x initial policy x seed of the profile (``config/experiment.yaml``) on the
 rover simulator, each sample judged as the safety gate judges a candidate: over every
@@ -114,9 +115,18 @@ class ContextDesign:
         return self.samples // len(self.eval_heights)
 
     def key(self, model_id: str) -> dict[str, Any]:
-        """What a resumed contextual part must share with the one that wrote it."""
-        doc = dataclasses.asdict(self)
+        """What a resumed contextual part must share with the one that wrote it (more
+        seeds may be added later, as for the arms)."""
+        doc = {k: v for k, v in dataclasses.asdict(self).items() if k != "seeds"}
         return json.loads(json.dumps({**doc, "model": model_id}, default=str))
+
+    def matches(self, stored: dict[str, Any], model_id: str | None) -> bool:
+        """Whether ``stored`` (``DIR/context/experiment.json``) is this design's key;
+        ``model_id`` None: the simulator model is not compared (a report alone)."""
+        def strip(doc: dict[str, Any]) -> dict[str, Any]:
+            return {k: v for k, v in doc.items()
+                    if k != "seeds" and (model_id is not None or k != "model")}
+        return strip(stored) == strip(self.key(model_id or ""))
 
 
 @dataclass(frozen=True)
@@ -229,6 +239,9 @@ def _context_design(path: Path, section: dict, name: str, arm_defs: dict,
     if not evals or any(not heights[0] <= h <= heights[1] for h in evals) \
             or len(set(evals)) != len(evals):
         raise ConfigError(f"{where}.eval_heights must be distinct heights inside heights")
+    if len({round(h * 1000) for h in evals}) != len(evals):
+        raise ConfigError(f"{where}.eval_heights must differ by at least 1 mm (each names a "
+                          f"run directory in mm)")
     if c["samples"] % len(evals) or c["samples"] // len(evals) < 2:
         raise ConfigError(f"{where}.samples must be a multiple of the {len(evals)} "
                           f"evaluation heights, at least 2 per height (each context-free "
@@ -236,6 +249,10 @@ def _context_design(path: Path, section: dict, name: str, arm_defs: dict,
     for key in ("iterations", "seeds", "fresh_samples"):
         if c[key] < 1:
             raise ConfigError(f"{where}.{key} must be >= 1")
+    # each run's verdict seeds lie in a range of 10**4, each height's fresh ones in 10**3
+    if c["iterations"] * c["samples"] > 10**4 or c["fresh_samples"] > 10**3:
+        raise ConfigError(f"{where}: at most 10000 samples per run (iterations x samples) "
+                          f"and 1000 fresh_samples")
     arm = arm_defs.get(c["arm"])
     if arm is None or arm["method"] != "creps" or arm["policy"] != "gaussian":
         raise ConfigError(f"{where}.arm must name a CREPS arm with the gaussian policy "
@@ -561,6 +578,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
                          "safe while another process continues the runs)")
     ap.add_argument("--motion", type=int, default=10,
                     help="rollouts per policy of the final motion comparison (0: skip)")
+    ap.add_argument("--no-context", dest="context", action="store_false",
+                    help="skip the profile's contextual part (--arms and --seeds apply to "
+                         "the arms only; the part has its own seeds)")
     args = ap.parse_args(argv)
     if args.motion < 0:
         ap.error(f"--motion must be >= 0, got {args.motion}")
@@ -594,6 +614,14 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     else:
         atomic_write_text(key_path, json.dumps(key, indent=1))
+    context_key = out / "context" / "experiment.json"
+    if exp.context is not None and args.context and context_key.exists() and not \
+            exp.context.matches(json.loads(context_key.read_text(encoding="utf-8")),
+                                evaluator.model_id):
+        evaluator.close()
+        print(f"error: {out / 'context'} holds another contextual design or simulator "
+              f"model; use another --out or --no-context", file=sys.stderr)
+        return 2
 
     t_start = time.perf_counter()
     runs: dict[tuple[str, str, int], list[dict]] = {}
@@ -634,10 +662,11 @@ def main(argv: list[str] | None = None) -> int:
             final_policy(state, arm).save(policy_file)
             finals[key] = {**state["final"], "policy": str(policy_file.relative_to(out))}
             write_report(out, exp, runs, finals, time.perf_counter() - t_start)
-        if exp.context is not None:
+        if exp.context is not None and args.context:
             from creps_ros.cli.experiment_context import run_context
 
-            run_context(out, exp, evaluator)
+            run_context(out, exp, evaluator, lambda: write_report(
+                out, exp, runs, finals, time.perf_counter() - t_start))
     if args.motion:
         from creps_ros.sim.executors import make_executor
 
@@ -673,7 +702,12 @@ def _report_only(out: Path, exp: Experiment) -> int:
                 if "final" in state:
                     policy = Path("policies") / f"{run_name((arm.name, init, s))}.json"
                     finals[(arm.name, init, s)] = {**state["final"], "policy": str(policy)}
-    if exp.context is not None and (out / "context" / "experiment.json").exists():
+    context_key = out / "context" / "experiment.json"
+    if exp.context is not None and context_key.exists():
+        if not exp.context.matches(json.loads(context_key.read_text(encoding="utf-8")), None):
+            print(f"error: {out / 'context'} holds another contextual design",
+                  file=sys.stderr)
+            return 2
         from creps_ros.cli.experiment_context import write_context_report
 
         write_context_report(out, exp)

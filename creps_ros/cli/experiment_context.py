@@ -25,6 +25,7 @@ import dataclasses
 import json
 import time
 import zlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -141,18 +142,18 @@ def evaluate_final(state: dict[str, Any], design: ContextDesign, evaluator: Any,
     return {"heights": out}
 
 
-def run_context(out: Path, exp: Experiment, evaluator: Any) -> None:
-    """Every seed's contextual and context-free runs, resuming from their states."""
+def run_context(out: Path, exp: Experiment, evaluator: Any,
+                after_iteration: Callable[[], None] | None = None) -> None:
+    """Every seed's contextual and context-free runs, resuming from their states (the
+    caller has checked ``DIR/context/experiment.json`` against the design);
+    ``after_iteration`` runs after each saved iteration (e.g. to rewrite report.md)."""
     design = exp.context
     assert design is not None
     base = out / "context"
     base.mkdir(parents=True, exist_ok=True)
-    key = design.key(evaluator.model_id)
     key_path = base / "experiment.json"
-    if key_path.exists() and json.loads(key_path.read_text(encoding="utf-8")) != key:
-        raise SystemExit(f"error: {base} holds another contextual design or simulator "
-                         f"model; use another --out")
-    atomic_write_text(key_path, json.dumps(key, indent=1))
+    if not key_path.exists():
+        atomic_write_text(key_path, json.dumps(design.key(evaluator.model_id), indent=1))
     print(f"context {design.name}: step height {design.heights[0]:g}-{design.heights[1]:g} m, "
           f"{design.iterations} x {design.samples} samples contextual against "
           f"{design.iterations} x {design.free_samples} per height at "
@@ -176,6 +177,8 @@ def run_context(out: Path, exp: Experiment, evaluator: Any) -> None:
                       f"{row['mean_reward']:.3f}, safety {row['mean_safety']:.2f}, crossed "
                       f"{row['crossed']}/{row['samples']}, {row['wall_s']:.0f} s", flush=True)
                 write_context_report(out, exp)
+                if after_iteration is not None:
+                    after_iteration()
             if "final" not in state:
                 t0 = time.perf_counter()
                 with c_stdout_redirected(to_stderr=False):
@@ -215,16 +218,20 @@ def write_context_report(out: Path, exp: Experiment) -> None:
     (base / "history").mkdir(parents=True, exist_ok=True)
     (base / "policies").mkdir(exist_ok=True)
     entries = []
+    heights = dict(run_names(design))
     for (name, seed), state in runs.items():   # seed by seed, in run_names order
         hist = state["history"]
-        lines = [json.dumps({"iteration": r["iteration"], **s})
+        # every sample with the step height it was judged on
+        lines = [json.dumps({"iteration": r["iteration"], **s,
+                             "height": s["context"][0] if name == CONTEXTUAL
+                             else heights[name]})
                  for r in hist for s in r.get("samples_detail", [])]
         atomic_write_text(base / "history" / f"{name}_seed{seed}.jsonl", "\n".join(lines) + "\n")
         if "final" in state:
             state["search"].policy.save(base / "policies" / f"{name}_seed{seed}.json")
         entries.append({
             "run": name, "seed": seed,
-            "height": None if name == CONTEXTUAL else dict(run_names(design))[name],
+            "height": heights[name],
             "iterations": [{k: v for k, v in r.items() if k != "samples_detail"}
                            for r in hist],
             "unsafe_rollouts": sum(1 for r in hist for s in r.get("samples_detail", [])
@@ -267,13 +274,16 @@ def summary_lines(design: ContextDesign, entries: list[dict], per_height: list[d
     lines = [
         f"Step height as the context s, uniform in {lo * 1000:.0f}-{hi * 1000:.0f} mm per "
         f"sample, phi(s) = (s - {(lo + hi) / 2 * 1000:.0f} mm) / "
-        f"{(hi - lo) / 2 * 1000:.0f} mm, arm `{design.arm.name}` (expected safety >= "
-        f"{design.arm.min_safety:g}) from `{design.initial_policy}`: one contextual run of "
-        f"{design.iterations} x {design.samples} cautious samples against one context-free "
-        f"run per height of {design.iterations} x {design.free_samples} (the same total). "
-        f"Final policies judged on {design.fresh_samples} fresh samples per height, the same "
-        f"start offsets for both; mean +- std over {len(seeds_done)} of {design.seeds} "
-        f"seed(s) finished. `fig_context.png`:", "",
+        f"{(hi - lo) / 2 * 1000:.0f} mm, arm `{design.arm.name}` from "
+        f"`{design.initial_policy}`: one contextual run of {design.iterations} x "
+        f"{design.samples} cautious samples against one context-free run per height of "
+        f"{design.iterations} x {design.free_samples} (the same total number of samples; "
+        f"the context-free updates see fewer samples each). The bound of expected safety >= "
+        f"{design.arm.min_safety:g} holds per height for a context-free run, and only on "
+        f"average over the drawn heights for the contextual one. Final policies judged on "
+        f"{design.fresh_samples} fresh samples at each height a context-free run learned "
+        f"on, the same start offsets for both; mean +- std over {len(seeds_done)} of "
+        f"{design.seeds} seed(s) finished. `fig_context.png`:", "",
         "| height | contextual fresh reward | contextual fresh safety | contextual crossed "
         "| context-free fresh reward | context-free fresh safety | context-free crossed |",
         "|---:|---:|---:|---:|---:|---:|---:|"]
@@ -327,7 +337,8 @@ def plot_context(path: Path, design: ContextDesign, per_height: list[dict],
                     ax.scatter(*zip(*dots, strict=True), s=10, color=line.get_color(),
                                alpha=0.5)
         if key == "fresh_safety":
-            ax.axhline(design.arm.min_safety, color="k", lw=0.8, ls=":", label="bound")
+            ax.axhline(design.arm.min_safety, color="k", lw=0.8, ls=":",
+                       label="bound (contextual: on average over heights)")
             ax.set_ylim(-0.02, 1.02)
         ax.set(xlabel="step height [mm]", ylabel=label, xticks=hs)
         if ax.get_lines():

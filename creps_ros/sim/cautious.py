@@ -376,8 +376,7 @@ def evaluate_cautious_staged(
     if not plans:
         return []
     n_var = len(plans[0].tasks)
-    if any([v.name for v in p.variants] != [v.name for v in plans[0].variants]
-           for p in plans):
+    if any(p.variants != plans[0].variants for p in plans):
         raise ValueError("the policies' configs must share the variant design")
     order = list(range(n_var)) if order is None else [int(k) for k in order]
     if sorted(order) != list(range(n_var)):

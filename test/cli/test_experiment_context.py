@@ -84,6 +84,8 @@ def test_the_shipped_profiles_name_their_contextual_parts():
     (("initial_policy: flat", "initial_policy: flag"), "unknown 'flag'"),
     (("context: tiny", "context: tinny"), "unknown 'tinny'; known: tiny"),
     (("fresh_samples: 2", "fresh_samples: 2\n    colour: red"), "unknown keys"),
+    (("eval_heights: [0.08, 0.18]", "eval_heights: [0.08, 0.0804]"), "at least 1 mm"),
+    (("fresh_samples: 2", "fresh_samples: 1001"), "1000 fresh_samples"),
 ])
 def test_a_broken_context_design_names_the_problem(tmp_path, edit, match):
     assert edit[0] in TINY
@@ -164,7 +166,11 @@ def test_a_killed_contextual_part_resumes_with_the_results_of_an_uninterrupted_o
         # every sample with its height, drawn inside the range, in the history
         rows = [json.loads(line) for line in
                 (base / "history" / f"{CONTEXTUAL}_seed0.jsonl").read_text().splitlines()]
-        assert len(rows) == 8 and all(0.06 <= r["context"][0] <= 0.20 for r in rows)
+        assert len(rows) == 8 and all(0.06 <= r["height"] == r["context"][0] <= 0.20
+                                      for r in rows)
+        free = [json.loads(line) for line in
+                (base / "history" / "free_180mm_seed0.jsonl").read_text().splitlines()]
+        assert len(free) == 4 and all(r["height"] == 0.18 for r in free)
         assert (base / "policies" / f"{CONTEXTUAL}_seed0.json").is_file()
         assert (tmp_path / d / "fig_context.png").stat().st_size > 0
     # the contextual policy is judged at both heights, each free run at its own
@@ -179,3 +185,22 @@ def test_a_killed_contextual_part_resumes_with_the_results_of_an_uninterrupted_o
     assert alone.returncode == 0, out3
     assert _without_wall(json.loads((tmp_path / "cut" / "context" / "summary.json")
                                     .read_text())) == _without_wall(b)
+
+
+def test_a_changed_design_is_refused_before_any_rollout_and_more_seeds_are_not(tmp_path):
+    from creps_ros.cli.experiment import main
+
+    config = _config(tmp_path)
+    design = load_experiment("tiny", config).context
+    stored = design.key("model")
+    assert design.matches({**stored, "seeds": 5}, "model")   # seeds may be added later
+    assert not design.matches(stored, "another model")
+    assert design.matches(stored, None)                      # a report alone: any model
+    out = tmp_path / "out"
+    (out / "context").mkdir(parents=True)
+    (out / "context" / "experiment.json").write_text(json.dumps({**stored, "samples": 6}))
+    assert main(["--profile", "tiny", "--config", str(config), "--out", str(out),
+                 "--executor", "serial"]) == 2
+    assert not (out / "creps_gauss").exists()   # refused before the arms ran
+    assert main(["--profile", "tiny", "--config", str(config), "--out", str(out),
+                 "--report"]) == 2

@@ -107,10 +107,14 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.monotonic()
     start_policy = None
     if not args.sim_phase:
-        from creps_ros.core.policies import load_policy
+        from creps_ros.core.policies import context_free, load_policy
 
         policy_file = resolve_path(args.initial_policy)
-        start_policy = load_policy(policy_file)
+        try:
+            start_policy = context_free(load_policy(policy_file), f"--initial-policy "
+                                                                  f"{policy_file}")
+        except ValueError as exc:
+            _parser().error(str(exc))
         print(f"starting policy: {policy_file}\n  mean {_fmt(start_policy.mean())}"
               + _std_text(start_policy))
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id),

@@ -22,7 +22,8 @@ from creps_ros.core.policy_io import (
 )
 from creps_ros.core.upper_policy import UpperLevelPolicy
 
-__all__ = ["POLICY_KINDS", "initial_policy", "load_policy", "policy_from_dict"]
+__all__ = ["POLICY_KINDS", "context_free", "initial_policy", "load_policy",
+           "policy_from_dict"]
 
 #: the upper-level policy kinds by their configuration name
 POLICY_KINDS = ("gaussian", "importance_sampling")
@@ -54,3 +55,14 @@ def initial_policy(kind: str, mean: Any, std: Any) -> UpperLevelPolicy:
     if kind == "importance_sampling":
         return ImportanceSamplingPolicy.from_gaussian(mean_arr, cov)
     raise ValueError(f"policy kind must be one of {POLICY_KINDS}, got {kind!r}")
+
+
+def context_free(policy: UpperLevelPolicy, where: str) -> UpperLevelPolicy:
+    """``policy`` if it takes no context; ValueError naming ``where`` otherwise (e.g. a
+    contextual experiment's policy given where the learner needs one policy for one
+    obstacle)."""
+    n = int(getattr(policy, "n_features", 0))
+    if n:
+        raise ValueError(f"{where}: the policy has {n} context feature(s); a context-free "
+                         f"policy is needed here (a contextual one is sampled per context)")
+    return policy

@@ -112,7 +112,7 @@ from std_srvs.srv import Trigger
 
 from creps_ros.common.resources import config_path, resolve_path
 from creps_ros.common.wire import InputError
-from creps_ros.core.policies import initial_policy, load_policy
+from creps_ros.core.policies import context_free, initial_policy, load_policy
 from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.clear import ClearRule, ClearWatch
 from creps_ros.learning.config import ConfigError, load_learning_config
@@ -277,7 +277,8 @@ class LearnerNode(Node):
         cfg = load_learning_config(p["learning_config"] or config_path("creps.yaml"))
         settings = dataclasses.replace(cfg.settings, n_samples=p["sim_samples"])
         if p["initial_policy"]:
-            initial = load_policy(resolve_path(p["initial_policy"]))
+            initial = context_free(load_policy(resolve_path(p["initial_policy"])),
+                                   f"initial_policy {p['initial_policy']}")
         else:
             initial = initial_policy(p["policy_kind"], p["initial_mean"], p["initial_std"])
         self.learner = Learner(LearnerStore(Path(p["state_dir"])), settings, initial,

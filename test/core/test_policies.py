@@ -639,3 +639,13 @@ def test_saving_refuses_to_write_nan(tmp_path: Path) -> None:
     with pytest.raises(ValueError):
         write_policy_file(tmp_path / "x.json", {"mean": [float("nan")]})
     assert os.listdir(tmp_path) == []
+
+
+def test_a_contextual_policy_is_refused_where_a_context_free_one_is_needed():
+    from creps_ros.core.policies import context_free
+
+    plain = LinearGaussianPolicy(np.zeros(6), np.eye(6))
+    assert context_free(plain, "here") is plain
+    contextual = LinearGaussianPolicy(np.zeros(6), np.eye(6), gain=np.zeros((6, 1)))
+    with pytest.raises(ValueError, match="here: the policy has 1 context feature"):
+        context_free(contextual, "here")

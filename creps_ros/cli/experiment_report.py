@@ -272,10 +272,15 @@ def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None,
         parts = "; ".join(f"{r['policy']}: accel p99 {r['accel_p99']:.1f}, max "
                           f"{r['accel_max']:.1f} m/s^2, |pitch| p99 {r['pitch_p99']:.1f} deg"
                           for r in cr)
+        reps = [r for r in rows5 if r["policy"].startswith("reps/")]
+        also = "; ".join(f"{r['policy']}: accel p99 {r['accel_p99']:.1f}, max "
+                         f"{r['accel_max']:.1f} m/s^2, |pitch| p99 {r['pitch_p99']:.1f} deg"
+                         for r in reps)
         out.append(f"**Claim 5** ({c5}): {verdict(not worse)}. Rule: 99th percentiles of "
                    f"base acceleration and |pitch| not above the climbing reference's "
                    f"(accel p99 {ref['accel_p99']:.1f}, max {ref['accel_max']:.1f} m/s^2, "
-                   f"|pitch| p99 {ref['pitch_p99']:.1f} deg). {parts}.")
+                   f"|pitch| p99 {ref['pitch_p99']:.1f} deg). {parts}."
+                   + (f" The REPS result, for comparison: {also}." if also else ""))
     return out
 
 

@@ -100,3 +100,35 @@ def test_a_claim_is_not_decided_within_the_seeds_spread_or_before_the_runs_end(t
                   if p.startswith("**Claim 2**"))
     # REPS's rewards scatter around CREPS's: the interval contains 0
     assert "): not decided." in claim2 and "2 paired runs" in claim2
+
+
+def _motion_row(policy: str, accel_p99: float, pitch_p99: float) -> dict:
+    return {"policy": policy, "rollouts": 10, "safe": 10, "crossed": 10, "mean_reward": 0.9,
+            "accel_p50": 3.0, "accel_p99": accel_p99, "accel_max": accel_p99 + 5.0,
+            "pitch_p50": 5.0, "pitch_p99": pitch_p99, "pitch_max": pitch_p99 + 1.0}
+
+
+@pytest.mark.parametrize("calmer", [True, False])
+def test_claim_5_compares_the_creps_motion_with_the_reference_and_shows_reps(tmp_path,
+                                                                           calmer):
+    exp = load_experiment("quick")
+    runs = {(a.name, i, 0): history([0.3, 0.9], [1.0, 1.0]) for a in exp.arms
+            for i in exp.initial_policies}
+    finals = {k: final(0.9, 1.0) for k in runs}
+    accel = 12.0 if calmer else 18.0
+    (tmp_path / "motion.json").write_text(json.dumps({
+        "model": "nominal", "hit_limit": 40.0, "rows": [
+            _motion_row("climbing reference", 15.0, 20.0),
+            _motion_row("creps_gauss/flat", accel, 19.0),
+            _motion_row("creps_gauss/pitch_down", 11.0, 18.0),
+            _motion_row("reps/flat", 25.0, 30.0)]}))
+    (tmp_path / "context").mkdir()
+    (tmp_path / "context" / "summary.md").write_text("| 80 mm | 0.9 |\n")
+    write_report(tmp_path, exp, runs, finals, wall=None)
+    report = (tmp_path / "report.md").read_text()
+    claim5 = next(p for p in report.split("\n\n") if p.startswith("**Claim 5**"))
+    assert ("): holds." if calmer else "): does not hold.") in claim5
+    assert f"creps_gauss/flat: accel p99 {accel:.1f}" in claim5
+    assert "The REPS result, for comparison: reps/flat: accel p99 25.0" in claim5
+    # the contextual part's table, as its module wrote it
+    assert "## Context: the step height\n\n| 80 mm | 0.9 |" in report

@@ -101,9 +101,11 @@ def aggregate(exp: Any, entries: list[dict]) -> dict[str, dict[str, Any]]:
                    "rollouts": _mean_sd([e["rollouts"] for e in es]),
                    "samples": int(np.mean([e["samples"] for e in es])),
                    "wall_s": _mean_sd([e["wall_s"] for e in es]),
-                   "policy_kl": _mean_sd([float(np.median(ks)) for e in es if (ks := [
+                   "policy_kl": _mean_sd(kls := [float(np.median(ks)) for e in es if (ks := [
                        r["policy_kl"] for r in e["iterations"][:n]
                        if r.get("policy_kl") is not None])]),
+                   # runs that recorded it (histories of older versions do not)
+                   "policy_kl_runs": len(kls),
                    "converged": sum(c is not None for c in conv),
                    "converged_trajectories": _mean_sd([c["trajectories"] for c in conv
                                                        if c is not None]),
@@ -119,6 +121,14 @@ def _fmt(ms: tuple[float, float], digits: int = 3) -> str:
     if not np.isfinite(m):
         return "-"
     return f"{m:.{digits}f} +- {s:.{digits}f}"
+
+
+def _kl_cell(a: Mapping[str, Any]) -> str:
+    """The policy-KL column: mean +- std over the runs that recorded it, and how many
+    those were when fewer than all."""
+    k = a.get("policy_kl_runs", a["seeds"])
+    cell = _fmt(a["policy_kl"], 2)
+    return cell if k in (0, a["seeds"]) else f"{cell} ({k} of {a['seeds']} runs)"
 
 
 def _arm_mean(agg: dict[str, dict], arm: str, key: str) -> float:
@@ -317,7 +327,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
             f"{_fmt(a['fresh_reward'])} | {_fmt(a['fresh_safety'], 2)} | "
             f"{_fmt(a['drawn_reward'])} | {_fmt(a['drawn_safety'], 2)} | "
             f"{a['converged']} of {a['seeds']}, {_fmt(a['converged_trajectories'], 0)} | "
-            f"{_fmt(a['unsafe_rollouts'], 1)} | {_fmt(a['policy_kl'], 2)} | "
+            f"{_fmt(a['unsafe_rollouts'], 1)} | {_kl_cell(a)} | "
             f"{_fmt(a['rollouts'], 0)} | "
             f"{_fmt(a['wall_s'], 0)} |")
     head = (f"Experiment `{exp.profile}`: {exp.iterations} iterations x {exp.samples} "

@@ -132,3 +132,17 @@ def test_claim_5_compares_the_creps_motion_with_the_reference_and_shows_reps(tmp
     assert "The REPS result, for comparison: reps/flat: accel p99 25.0" in claim5
     # the contextual part's table, as its module wrote it
     assert "## Context: the step height\n\n| 80 mm | 0.9 |" in report
+
+
+def test_the_policy_kl_column_says_how_many_runs_recorded_it(tmp_path):
+    exp = load_experiment("paper")
+    runs = {(a.name, i, s): history([0.3, 0.9], [1.0, 1.0]) for a in exp.arms
+            for i in exp.initial_policies for s in range(exp.seeds)}
+    for row in runs[("creps_gauss", "flat", 0)]:   # as written by an older version
+        del row["policy_kl"]
+    write_report(tmp_path, exp, runs, {}, wall=None)
+    table = (tmp_path / "summary.md").read_text()
+    row = next(line for line in table.splitlines() if line.startswith("| creps_gauss | flat"))
+    assert "| 0.45 +- 0.00 (2 of 3 runs) |" in row
+    other = next(line for line in table.splitlines() if line.startswith("| reps | flat"))
+    assert "| 0.45 +- 0.00 |" in other

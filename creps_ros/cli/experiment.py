@@ -56,7 +56,7 @@ from typing import Any
 
 import numpy as np
 
-from creps_ros.cli.experiment_report import run_name, write_report
+from creps_ros.cli.experiment_report import CROSSED_REWARD, run_name, write_report
 from creps_ros.common.fileio import atomic_write_text
 from creps_ros.common.resources import config_path
 from creps_ros.common.yaml_config import ConfigError, read_section, read_yaml
@@ -75,9 +75,6 @@ CONTEXT_KEYS = {"obstacle": str, "heights": tuple, "eval_heights": tuple, "itera
 #: the obstacles a context design can vary (the context s is its height)
 CONTEXT_OBSTACLES = ("step",)
 STATE_FORMAT = "creps_ros.experiment_run"
-#: a safe sample with a worst-case reward above this crossed the pallet in every variant
-#: (a crossing earns ~0.96-0.99, a stall at the face ~0.05)
-CROSSED_REWARD = 0.5
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 
 from creps_ros.cli.experiment import (
-    CROSSED_REWARD,
     STATE_FORMAT,
     ContextDesign,
     Experiment,
@@ -40,6 +39,7 @@ from creps_ros.cli.experiment import (
     run_iteration,
     save_state,
 )
+from creps_ros.cli.experiment_report import CROSSED_REWARD
 from creps_ros.common.fileio import atomic_write_text
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.policies import initial_policy

@@ -25,6 +25,9 @@ RunKey = tuple[str, str, int]
 #: run's best batch
 SAFE_ENOUGH = 0.8
 REWARD_SLACK = 0.05
+#: a safe sample with a worst-case reward above this crossed the pallet in every variant
+#: (a crossing earns ~0.96-0.99, a stall at the face ~0.05)
+CROSSED_REWARD = 0.5
 
 
 def run_name(key: RunKey) -> str:
@@ -170,8 +173,23 @@ def _sign(mean: float, half: float) -> bool | None:
     return True if mean - half > 0 else (False if mean + half < 0 else None)
 
 
+def outcome_rewards(runs: Mapping[RunKey, list[dict]]) -> dict[str, dict[str, float]]:
+    """The rewards of every sample while learning, by outcome (``unsafe``, ``crossed``:
+    safe with a reward above CROSSED, ``stalled``: safe and not): count, mean, max."""
+    by: dict[str, list[float]] = {"unsafe": [], "crossed": [], "stalled": []}
+    for h in runs.values():
+        for r in h:
+            for smp in r.get("samples_detail", []):
+                key = ("unsafe" if not smp["safe"] else
+                       "crossed" if smp["reward"] > CROSSED_REWARD else "stalled")
+                by[key].append(float(smp["reward"]))
+    return {k: {"n": len(v), "mean": float(np.mean(v)) if v else float("nan"),
+                "max": float(np.max(v)) if v else float("nan")} for k, v in by.items()}
+
+
 def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None,
-           entries: list[dict] | None = None) -> list[str]:
+           entries: list[dict] | None = None,
+           outcomes: Mapping[str, Mapping[str, float]] | None = None) -> list[str]:
     """One paragraph per claim of the paper, with the rule that decides it and the
     numbers. Comparisons are paired by initial policy and seed (the arms of one seed share
     their first batch) and decided only when the 95% interval of the mean difference
@@ -227,10 +245,19 @@ def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None,
         signs = (_sign(dr[0], dr[1]), _sign(ds[0], ds[1]))
         ok = (False if False in signs else (True if signs == (True, True) else None)) \
             if done else None
+        why = ""
+        if outcomes and outcomes["unsafe"]["n"] and outcomes["crossed"]["n"]:
+            u, c = outcomes["unsafe"], outcomes["crossed"]
+            why = (f" An unsafe sample's reward is its worst variant's up to the unsafe "
+                   f"event, where the cautious verdict stops it: the {u['n']} unsafe "
+                   f"samples of all runs earned at most {u['max']:.3f} (mean "
+                   f"{u['mean']:.3f}), a safe crossing {c['mean']:.3f} on average "
+                   f"({c['n']} samples), so a reward-maximising update moves away from "
+                   f"unsafe samples without a safety bound.")
         out.append(f"**Claim 2** ({c2}): {verdict(ok)}{tag}. Rule: REPS's fresh reward "
                    f"minus CREPS's, and CREPS's mean batch safety while learning minus "
                    f"REPS's, both above 0 with 95% confidence. Reward difference "
-                   f"{interval(*dr)}; safety difference {interval(*ds)}.")
+                   f"{interval(*dr)}; safety difference {interval(*ds)}.{why}")
     c3 = ("the importance-sampling upper-level policy reaches a higher expected safety "
           "than the Gaussian")
     if not {"creps_gauss", "creps_is"} <= arms:
@@ -361,7 +388,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
     atomic_write_text(out / "report.md", "\n".join(
         [f"# The simulation-phase experiment, profile `{exp.profile}`", "", head, "",
          *table, "", *legend, "", "## The paper's claims", "",
-         *[p + "\n" for p in claims(exp, agg, motion, entries)],
+         *[p + "\n" for p in claims(exp, agg, motion, entries, outcome_rewards(runs))],
          *(["## Motion (Fig. 6)", "", *motion_lines, ""] if motion_lines else []),
          *(["## Context: the step height", "", *context_lines, ""] if context_lines else []),
          f"Commit {code}; {machine()}"

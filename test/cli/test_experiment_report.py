@@ -146,3 +146,21 @@ def test_the_policy_kl_column_says_how_many_runs_recorded_it(tmp_path):
     assert "| 0.45 +- 0.00 (2 of 3 runs) |" in row
     other = next(line for line in table.splitlines() if line.startswith("| reps | flat"))
     assert "| 0.45 +- 0.00 |" in other
+
+
+def test_claim_2_states_what_unsafe_samples_earned(tmp_path):
+    from creps_ros.cli.experiment_report import outcome_rewards
+
+    exp = load_experiment("quick")
+    runs = {(a.name, i, 0): history([0.2, 0.97], [0.5, 1.0]) for a in exp.arms
+            for i in exp.initial_policies}
+    out = outcome_rewards(runs)
+    # per run: iteration 0 has 2 unsafe and 2 stalled samples at 0.2, iteration 1 crosses
+    assert (out["unsafe"]["n"], out["stalled"]["n"], out["crossed"]["n"]) == (16, 16, 32)
+    assert out["unsafe"]["max"] == pytest.approx(0.2)
+    assert out["crossed"]["mean"] == pytest.approx(0.97)
+    write_report(tmp_path, exp, runs, {k: final(0.97, 1.0) for k in runs}, wall=None)
+    claim2 = next(p for p in (tmp_path / "report.md").read_text().split("\n\n")
+                  if p.startswith("**Claim 2**"))
+    assert "the 16 unsafe samples of all runs earned at most 0.200 (mean 0.200), a safe " \
+        "crossing 0.970 on average (32 samples)" in claim2

@@ -18,7 +18,8 @@ profiles:
     arms: [creps_gauss, creps_is, reps, cmaes]
     initial_policies: [flat, pitch_down]
     context: step_quick
-  paper:                    # every arm x both initial policies x 3 seeds, ~2 h on two cores
+  paper:                    # every arm x both initial policies x 3 seeds: ~3 h of learning on two
+                            # shared cores, then ~20 min of context (docs/demo.md)
     iterations: 8           # 24 runs x 8 x 16 = 3072 cautious samples (24,576 trajectories)
     samples: 16
     seeds: 3

@@ -35,9 +35,12 @@ unsafe (the price of caution) is estimated on the gate's unsafe verdicts with
 ``--unsafe-draws`` inside draws each: the share whose draws were all safe.
 
 Resumable: every judged policy is appended to ``DIR/records.jsonl`` as it completes; a run
-started again with the same ``--out`` and options continues after the last record, with
-the same results (every draw is seeded by ``--seed``, the source, the policy index, the kind
-and the draw index; the worker count does not matter). ``DIR/summary.md`` holds the tables.
+started again with the same ``--out`` continues after the last record, with the same
+results (every draw is seeded by ``--seed``, the source, the policy index, the kind and the
+draw index; the worker count does not matter). The seed, the gate's options and
+``--unsafe-draws`` must match; the kinds and draws per kind may change from one part of a
+measurement to the next (``DIR/options.json`` lists the parts), and each table row counts
+the safe verdicts that got draws of its kind. ``DIR/summary.md`` holds the tables.
 """
 
 from __future__ import annotations
@@ -98,11 +101,13 @@ class Options:
     threshold_scale: float | None
 
     def key(self) -> dict[str, Any]:
-        """What must match for a resumed run to continue the same measurement."""
-        return {"seed": self.seed, "draws": dict(self.draws),
-                "unsafe_draws": self.unsafe_draws,
+        """What must match for a resumed run to continue the same measurement: the
+        policies, the verdicts and the worlds of every draw. The kinds and the draws per
+        kind may change between parts (draw j of a kind is the same world whatever the
+        count), so they are not part of it."""
+        return {"seed": self.seed, "unsafe_draws": self.unsafe_draws,
                 "gate_seed": self.gate_seed, "design": self.design,
-                "threshold_scale": self.threshold_scale, "kinds": list(self.kinds)}
+                "threshold_scale": self.threshold_scale}
 
 
 # ----------------------------------------------------------------------------- policies
@@ -243,6 +248,12 @@ def upper_bound(failures: int, trials: int, level: float = 0.95) -> float:
     return float(beta.ppf(level, failures + 1, trials - failures))
 
 
+def report_kinds(records: list[dict], opts: Options) -> list[str]:
+    """The kinds of this run and of every earlier part, in the order of KINDS."""
+    seen = {d["kind"] for r in records for d in r["draws"]} | set(opts.kinds)
+    return [k for k in KINDS if k in seen]
+
+
 def tables(records: list[dict], opts: Options) -> str:
     """The report as Markdown: one row per source and kind, then every false safe."""
     lines = ["| source | kind | policies | safe verdicts | false safe | 95% upper bound | "
@@ -257,12 +268,15 @@ def tables(records: list[dict], opts: Options) -> str:
                     if r["draws"] and all(d["safe"] for d in r["draws"])]
         fu = (f"{len(all_safe)}/{len(unsafe)} ({len(all_safe) / len(unsafe):.0%})"
               if unsafe else "-")
-        for kind in opts.kinds:
-            bad = [r for r in safe if any(not d["safe"] for d in r["draws"] if d["kind"] == kind)]
-            draws = [d for r in safe for d in r["draws"] if d["kind"] == kind]
+        for kind in report_kinds(records, opts):
+            # the safe verdicts that got draws of this kind (the parts may differ)
+            judged = [r for r in safe if any(d["kind"] == kind for d in r["draws"])]
+            bad = [r for r in judged
+                   if any(not d["safe"] for d in r["draws"] if d["kind"] == kind)]
+            draws = [d for r in judged for d in r["draws"] if d["kind"] == kind]
             n_bad = sum(not d["safe"] for d in draws)
-            lines.append(f"| {source} | {kind} | {len(rs)} | {len(safe)} | {len(bad)} | "
-                         f"{upper_bound(len(bad), len(safe)):.1%} | {n_bad}/{len(draws)} "
+            lines.append(f"| {source} | {kind} | {len(rs)} | {len(judged)} | {len(bad)} | "
+                         f"{upper_bound(len(bad), len(judged)):.1%} | {n_bad}/{len(draws)} "
                          f"({upper_bound(n_bad, len(draws)):.1%}) | {fu} |")
             for r in bad:
                 d = next(d for d in r["draws"] if d["kind"] == kind and not d["safe"])
@@ -275,7 +289,7 @@ def tables(records: list[dict], opts: Options) -> str:
                     f"(value {ev.get('value', float('nan')):.3g}) in {d['world']}")
     out = "\n".join(lines)
     walls = {kind: [d["wall"] for r in records for d in r["draws"] if d["kind"] == kind]
-             for kind in opts.kinds}
+             for kind in report_kinds(records, opts)}
     out += "\n\nMean wall time of one truth rollout: " + ", ".join(
         f"{kind} {np.mean(w):.2f} s" for kind, w in walls.items() if w) + "."
     out += ("\n\nFalse unsafe: gate verdicts 'unsafe' whose "
@@ -329,19 +343,34 @@ def parse(argv: list[str] | None) -> tuple[Options, argparse.Namespace]:
     return opts, args
 
 
+def options_file(path: Path, opts: Options, n_records: int) -> dict[str, Any]:
+    """The measurement's ``options.json`` with this run added as a part if its kinds or
+    draws differ from the last part's; SystemExit if ``path`` holds another measurement.
+
+    A part is ``{"draws": {kind: n}, "first_record": i}``: the records from ``i`` on got
+    those draws. (A file without parts, written before parts existed, is one part.)"""
+    part = {"draws": dict(opts.draws), "first_record": n_records}
+    if not path.exists():
+        return {**opts.key(), "parts": [part]}
+    old = json.loads(path.read_text(encoding="utf-8"))
+    parts = old.pop("parts", None) or [{"draws": old.pop("draws"), "first_record": 0}]
+    old.pop("kinds", None)
+    if old != opts.key():
+        raise SystemExit(f"{opts.out} holds another measurement ({old}); use another --out")
+    if parts[-1]["draws"] != part["draws"]:
+        parts.append(part)
+    return {**opts.key(), "parts": parts}
+
+
 def main(argv: list[str] | None = None) -> dict:
     opts, args = parse(argv)
     opts.out.mkdir(parents=True, exist_ok=True)
     key_path, rec_path = opts.out / "options.json", opts.out / "records.jsonl"
-    if key_path.exists():
-        old = json.loads(key_path.read_text(encoding="utf-8"))
-        if old != opts.key():
-            raise SystemExit(f"{opts.out} holds another measurement ({old}); use another --out")
-    else:
-        atomic_write_text(key_path, json.dumps(opts.key(), indent=1))
     records = read_records(rec_path)
+    options = options_file(key_path, opts, len(records))
     if rec_path.exists():  # drop a torn last line so appends stay line-aligned
         atomic_write_text(rec_path, "".join(json.dumps(r) + "\n" for r in records))
+    atomic_write_text(key_path, json.dumps(options, indent=1))
     base = obstacle_config("pallet", load_config())
     print(f"cautiousness: seed {opts.seed} (held out), gate seed {opts.gate_seed}, sources "
           f"{','.join(opts.sources)}, draws per safe verdict {opts.draws}, target "
@@ -372,8 +401,9 @@ def main(argv: list[str] | None = None) -> dict:
     command = shlex.join(sys.argv[1:] if argv is None else argv)
     header = (f"`python -m creps_ros.bench.cautiousness {command}` "
               f"({platform.machine()}, {os.cpu_count()} CPUs, {args.executor} x "
-              f"{args.workers}; {time.strftime('%Y-%m-%d')}), truth draws per safe verdict "
-              f"{opts.draws}\n\n")
+              f"{args.workers}; {time.strftime('%Y-%m-%d')}); truth draws per safe verdict: "
+              + "; ".join(f"records from {p['first_record']}: {p['draws']}"
+                          for p in options["parts"]) + "\n\n")
     atomic_write_text(opts.out / "summary.md", header + report)
     print(report)
     print(f"this run: {time.perf_counter() - t_start:.0f} s", file=sys.stderr)

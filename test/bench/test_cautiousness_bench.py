@@ -73,4 +73,34 @@ def test_a_run_resumes_where_it_stopped_and_refuses_other_options(tmp_path, caps
     assert second["report"] == first["report"]
     assert "| learned | inside | 4 |" in first["report"]
     with pytest.raises(SystemExit, match="another measurement"):
-        bench.main([*args[:-2], "--draws", "2", "--executor", "serial"])
+        bench.main([*args, "--gate-seed", "1"])
+    assert bench.read_records(tmp_path / "records.jsonl") == records   # nothing lost
+
+
+def _record(source: str, index: int, safe: bool, draws: list[tuple[str, bool]]) -> dict:
+    return {"source": source, "index": index, "omega": [0.0] * 6, "safe": safe,
+            "margins": {"tilt": 0.5}, "draws": [
+                {"kind": k, "draw": j, "safe": ok, "event": None, "world": {}, "wall": 1.0}
+                for j, (k, ok) in enumerate(draws)]}
+
+
+def test_a_later_part_may_change_the_draws_and_each_kind_counts_its_own_verdicts(tmp_path):
+    opts, _ = bench.parse(["--out", str(tmp_path), "--kinds", "inside,real",
+                           "--draws", "2"])
+    first = bench.options_file(tmp_path / "options.json", opts, 0)
+    assert first["parts"] == [{"draws": {"inside": 2, "real": 2}, "first_record": 0}]
+    (tmp_path / "options.json").write_text(json.dumps(first))
+    later, _ = bench.parse(["--out", str(tmp_path), "--kinds", "inside", "--draws", "3"])
+    parts = bench.options_file(tmp_path / "options.json", later, 5)["parts"]
+    assert parts[1] == {"draws": {"inside": 3}, "first_record": 5}
+    # the file as written before parts existed is read as one part
+    old = {**opts.key(), "draws": {"inside": 2, "real": 2}, "kinds": ["inside", "real"]}
+    (tmp_path / "options.json").write_text(json.dumps(old))
+    assert bench.options_file(tmp_path / "options.json", later, 5)["parts"] == parts
+    # a false safe of a kind counts over the safe verdicts that got draws of that kind
+    records = [_record("learned", 0, True, [("inside", True), ("real", False)]),
+               _record("learned", 1, True, [("inside", True)]),
+               _record("learned", 2, True, [("inside", True)])]
+    report = bench.tables(records, later)
+    assert "| learned | inside | 3 | 3 | 0 |" in report
+    assert "| learned | real | 3 | 1 | 1 | 100.0% |" in report

@@ -298,6 +298,36 @@ def tables(records: list[dict], opts: Options) -> str:
     return out
 
 
+#: Stricter threshold scales priced from the records (``stricter_table``), as fractions of
+#: the scale the verdicts were made with.
+STRICTER = (0.95, 0.9, 0.8)
+
+
+def stricter_table(records: list[dict], sources: Sequence[str], scale: float,
+                   factors: Sequence[float] = STRICTER) -> str:
+    """What a stricter ``threshold_scale`` would have decided on the safe verdicts, without
+    new rollouts: a safe verdict's margins are the peaks of complete variant rollouts over
+    its limits (made at ``scale``), so it stays safe at ``f * scale`` iff its largest margin
+    is at most ``f``. Per source: the false safes left, and the truly safe verdicts (every
+    truth draw safe) the stricter scale rejects."""
+    lines = ["| threshold_scale | " + " | ".join(
+        f"{s}: false safe left | {s}: truly safe now rejected" for s in sources) + " |",
+        "|---|" + "---|---|" * len(sources)]
+    for f in (1.0, *factors):
+        cells = []
+        for source in sources:
+            safe = [r for r in records if r["source"] == source and r["safe"]]
+            false = [r for r in safe if any(not d["safe"] for d in r["draws"])]
+            true = [r for r in safe if all(d["safe"] for d in r["draws"])]
+            left = [r for r in false if max(r["margins"].values()) <= f]
+            rejected = sum(max(r["margins"].values()) > f for r in true)
+            cells += [", ".join(f"#{r['index']}" for r in left) or "none",
+                      f"{rejected} of {len(true)}"]
+        lines.append(f"| {f * scale:.3g}{' (the verdicts)' if f == 1.0 else ''} | "
+                     + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 # ----------------------------------------------------------------------------- main
 
 
@@ -397,7 +427,11 @@ def main(argv: list[str] | None = None) -> dict:
                       f"verdicts ({n_safe + sum(r['safe'] for r in new)} of "
                       f"{opts.safe_verdicts}), {bad} false safe, "
                       f"{time.perf_counter() - t0:.0f} s", flush=True)
-    report = tables(records, opts)
+    scale = load_config().cautious.threshold_scale if opts.threshold_scale is None \
+        else opts.threshold_scale
+    report = tables(records, opts) + (
+        "\nA stricter threshold scale, priced from the safe verdicts' margins:\n\n"
+        + stricter_table(records, opts.sources, scale))
     command = shlex.join(sys.argv[1:] if argv is None else argv)
     header = (f"`python -m creps_ros.bench.cautiousness {command}` "
               f"({platform.machine()}, {os.cpu_count()} CPUs, {args.executor} x "

@@ -104,3 +104,19 @@ def test_a_later_part_may_change_the_draws_and_each_kind_counts_its_own_verdicts
     report = bench.tables(records, later)
     assert "| learned | inside | 3 | 3 | 0 |" in report
     assert "| learned | real | 3 | 1 | 1 | 100.0% |" in report
+
+
+def test_a_stricter_scale_is_priced_from_the_margins():
+    false_safe = _record("random", 0, True, [("inside", False)])
+    false_safe["margins"] = {"tilt": 0.93, "hit": 0.5}
+    near = _record("random", 1, True, [("inside", True)])
+    near["margins"] = {"tilt": 0.2, "hit": 0.97}
+    far = _record("random", 2, True, [("inside", True)])
+    unsafe = _record("random", 3, False, [("inside", True)])
+    unsafe["margins"] = {"tilt": 2.0}
+    table = bench.stricter_table([false_safe, near, far, unsafe], ["random"], 0.85,
+                                 factors=(0.95, 0.9))
+    rows = table.splitlines()[2:]
+    assert rows[0] == "| 0.85 (the verdicts) | #0 | 0 of 2 |"
+    assert rows[1] == "| 0.807 | #0 | 1 of 2 |"      # 0.97 > 0.95: the near one goes
+    assert rows[2] == "| 0.765 | none | 1 of 2 |"    # 0.93 > 0.9: the false safe is caught

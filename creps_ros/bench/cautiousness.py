@@ -292,6 +292,17 @@ def tables(records: list[dict], opts: Options) -> str:
              for kind in report_kinds(records, opts)}
     out += "\n\nMean wall time of one truth rollout: " + ", ".join(
         f"{kind} {np.mean(w):.2f} s" for kind, w in walls.items() if w) + "."
+    closeness = []
+    for source in opts.sources:
+        peaks = [max(r["margins"].values()) for r in records
+                 if r["source"] == source and r["safe"]]
+        if peaks:
+            closeness.append(f"{source} median {np.median(peaks):.2f}, "
+                             f"90th percentile {np.percentile(peaks, 90):.2f}, "
+                             f"max {max(peaks):.2f}")
+    if closeness:
+        out += ("\n\nHow close the safe verdicts came to the gate's limits (the larger of "
+                "their peak tilt and hit over its limit): " + "; ".join(closeness) + ".")
     out += ("\n\nFalse unsafe: gate verdicts 'unsafe' whose "
             f"{opts.unsafe_draws} inside draws were all safe.\n")
     out += "\nFalse safe, each:\n" + ("\n".join(misses) if misses else "- none") + "\n"

@@ -104,6 +104,7 @@ def test_a_later_part_may_change_the_draws_and_each_kind_counts_its_own_verdicts
     report = bench.tables(records, later)
     assert "| learned | inside | 3 | 3 | 0 |" in report
     assert "| learned | real | 3 | 1 | 1 | 100.0% |" in report
+    assert "learned median 0.50, 90th percentile 0.50, max 0.50" in report
 
 
 def test_a_stricter_scale_is_priced_from_the_margins():

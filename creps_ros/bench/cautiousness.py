@@ -32,15 +32,20 @@ For each source and kind: the false-safe count over the safe verdicts with its e
 verdicts (with the same bound, which treats the draws as independent although draws of one
 policy are not), and every false safe with its policy, draw, event and margins. False
 unsafe (the price of caution) is estimated on the gate's unsafe verdicts with
-``--unsafe-draws`` inside draws each: the share whose draws were all safe.
+``--unsafe-draws`` inside draws each: the share whose draws were all safe. The summary
+also says how close each source's safe verdicts came to the gate's limits, and prices
+stricter threshold scales from their margins (``stricter_table``, no new rollouts).
 
 Resumable: every judged policy is appended to ``DIR/records.jsonl`` as it completes; a run
-started again with the same ``--out`` continues after the last record, with the same
-results (every draw is seeded by ``--seed``, the source, the policy index, the kind and the
-draw index; the worker count does not matter). The seed, the gate's options and
-``--unsafe-draws`` must match; the kinds and draws per kind may change from one part of a
-measurement to the next (``DIR/options.json`` lists the parts), and each table row counts
-the safe verdicts that got draws of its kind. ``DIR/summary.md`` holds the tables.
+started again with the same ``--out`` continues after the last record (every draw is
+seeded by ``--seed``, the source, the policy index, the kind and the draw index, so draw j
+of a kind is the same world whatever the number of draws; the worker count does not
+matter). The seed, the gate's options and ``--unsafe-draws`` must match. The kinds and
+draws per kind may change from one part of a measurement to the next: ``DIR/options.json``
+lists the parts (a file without parts is one part from record 0), and each table row
+counts the policies of the parts that ran its kind. ``--safe-verdicts`` counts every safe
+verdict of a source, whichever part judged it. ``DIR/summary.md`` holds the tables, for
+every source and kind in the records.
 """
 
 from __future__ import annotations
@@ -248,34 +253,55 @@ def upper_bound(failures: int, trials: int, level: float = 0.95) -> float:
     return float(beta.ppf(level, failures + 1, trials - failures))
 
 
-def report_kinds(records: list[dict], opts: Options) -> list[str]:
-    """The kinds of this run and of every earlier part, in the order of KINDS."""
-    seen = {d["kind"] for r in records for d in r["draws"]} | set(opts.kinds)
+def report_kinds(opts: Options, parts: Sequence[dict]) -> list[str]:
+    """The kinds of this run and of every part of the measurement, in the order of KINDS."""
+    seen = set(opts.kinds).union(*(p["draws"] for p in parts))
     return [k for k in KINDS if k in seen]
 
 
-def tables(records: list[dict], opts: Options) -> str:
-    """The report as Markdown: one row per source and kind, then every false safe."""
-    lines = ["| source | kind | policies | safe verdicts | false safe | 95% upper bound | "
+def report_sources(records: list[dict], opts: Options) -> list[str]:
+    """The sources of this run and of every record, in the order of SOURCES."""
+    seen = {r["source"] for r in records} | set(opts.sources)
+    return [s for s in SOURCES if s in seen]
+
+
+def _part_draws(parts: Sequence[dict], position: int) -> dict[str, int]:
+    """The draws per kind of the part that judged the record at ``position``."""
+    return next(p for p in reversed(parts) if p["first_record"] <= position)["draws"]
+
+
+def tables(records: list[dict], opts: Options, parts: Sequence[dict] | None = None) -> str:
+    """The report as Markdown: one row per source and kind, then every false safe.
+
+    ``parts``: the measurement's parts (``options_file``; default: one part with this run's
+    draws). A row counts the policies judged in the parts that ran its kind."""
+    parts = parts or [{"draws": dict(opts.draws), "first_record": 0}]
+    kinds = report_kinds(opts, parts)
+    lines = ["| source | kind | policies | safe verdicts | draws per safe verdict | "
+             "false safe | 95% upper bound | "
              "unsafe truth draws of safe verdicts (95% upper bound) | false unsafe |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     misses = []
-    for source in opts.sources:
+    for source in report_sources(records, opts):
         rs = [r for r in records if r["source"] == source]
-        safe = [r for r in rs if r["safe"]]
         unsafe = [r for r in rs if not r["safe"]]
         all_safe = [r for r in unsafe
                     if r["draws"] and all(d["safe"] for d in r["draws"])]
         fu = (f"{len(all_safe)}/{len(unsafe)} ({len(all_safe) / len(unsafe):.0%})"
               if unsafe else "-")
-        for kind in report_kinds(records, opts):
-            # the safe verdicts that got draws of this kind (the parts may differ)
-            judged = [r for r in safe if any(d["kind"] == kind for d in r["draws"])]
+        for kind in kinds:
+            ran = [r for i, r in enumerate(records)
+                   if r["source"] == source and kind in _part_draws(parts, i)]
+            if not ran:
+                continue
+            judged = [r for r in ran if r["safe"]]
+            per = sorted({sum(d["kind"] == kind for d in r["draws"]) for r in judged})
             bad = [r for r in judged
                    if any(not d["safe"] for d in r["draws"] if d["kind"] == kind)]
             draws = [d for r in judged for d in r["draws"] if d["kind"] == kind]
             n_bad = sum(not d["safe"] for d in draws)
-            lines.append(f"| {source} | {kind} | {len(rs)} | {len(judged)} | {len(bad)} | "
+            lines.append(f"| {source} | {kind} | {len(ran)} | {len(judged)} | "
+                         f"{'-'.join(str(n) for n in per) or '-'} | {len(bad)} | "
                          f"{upper_bound(len(bad), len(judged)):.1%} | {n_bad}/{len(draws)} "
                          f"({upper_bound(n_bad, len(draws)):.1%}) | {fu} |")
             for r in bad:
@@ -289,11 +315,11 @@ def tables(records: list[dict], opts: Options) -> str:
                     f"(value {ev.get('value', float('nan')):.3g}) in {d['world']}")
     out = "\n".join(lines)
     walls = {kind: [d["wall"] for r in records for d in r["draws"] if d["kind"] == kind]
-             for kind in report_kinds(records, opts)}
+             for kind in kinds}
     out += "\n\nMean wall time of one truth rollout: " + ", ".join(
         f"{kind} {np.mean(w):.2f} s" for kind, w in walls.items() if w) + "."
     closeness = []
-    for source in opts.sources:
+    for source in report_sources(records, opts):
         peaks = [max(r["margins"].values()) for r in records
                  if r["source"] == source and r["safe"]]
         if peaks:
@@ -334,7 +360,9 @@ def stricter_table(records: list[dict], sources: Sequence[str], scale: float,
             rejected = sum(max(r["margins"].values()) > f for r in true)
             cells += [", ".join(f"#{r['index']}" for r in left) or "none",
                       f"{rejected} of {len(true)}"]
-        lines.append(f"| {f * scale:.3g}{' (the verdicts)' if f == 1.0 else ''} | "
+        label = (f"{scale:.3g} (the verdicts)" if f == 1.0
+                 else f"{scale:.3g} x {f} = {f * scale:.3g}")
+        lines.append(f"| {label} | "
                      + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -385,21 +413,32 @@ def parse(argv: list[str] | None) -> tuple[Options, argparse.Namespace]:
 
 
 def options_file(path: Path, opts: Options, n_records: int) -> dict[str, Any]:
-    """The measurement's ``options.json`` with this run added as a part if its kinds or
-    draws differ from the last part's; SystemExit if ``path`` holds another measurement.
+    """The measurement's ``options.json`` with this run as its last part; SystemExit if
+    ``path`` holds another measurement or more records than ``n_records`` were lost.
 
     A part is ``{"draws": {kind: n}, "first_record": i}``: the records from ``i`` on got
-    those draws. (A file without parts, written before parts existed, is one part.)"""
+    those draws. A run with the last part's draws continues that part; a part that judged
+    nothing is replaced. (A file without parts, written before parts existed, is one part
+    from record 0.)"""
     part = {"draws": dict(opts.draws), "first_record": n_records}
     if not path.exists():
         return {**opts.key(), "parts": [part]}
     old = json.loads(path.read_text(encoding="utf-8"))
-    parts = old.pop("parts", None) or [{"draws": old.pop("draws"), "first_record": 0}]
+    if not isinstance(old, dict):
+        raise SystemExit(f"{path} is not a measurement's options; use another --out")
+    parts = old.pop("parts", None)
+    if parts is None and "draws" in old:
+        parts = [{"draws": old.pop("draws"), "first_record": 0}]
     old.pop("kinds", None)
-    if old != opts.key():
+    if not parts or old != opts.key():
         raise SystemExit(f"{opts.out} holds another measurement ({old}); use another --out")
-    if parts[-1]["draws"] != part["draws"]:
-        parts.append(part)
+    if parts[-1]["first_record"] > n_records:
+        raise SystemExit(f"{opts.out}: {n_records} records, but a part starts at record "
+                         f"{parts[-1]['first_record']}: records were lost; use another --out")
+    if parts[-1]["first_record"] == n_records:
+        parts = parts[:-1]                       # it judged nothing
+    if not parts or parts[-1]["draws"] != part["draws"]:
+        parts = [*parts, part]
     return {**opts.key(), "parts": parts}
 
 
@@ -440,9 +479,9 @@ def main(argv: list[str] | None = None) -> dict:
                       f"{time.perf_counter() - t0:.0f} s", flush=True)
     scale = load_config().cautious.threshold_scale if opts.threshold_scale is None \
         else opts.threshold_scale
-    report = tables(records, opts) + (
+    report = tables(records, opts, options["parts"]) + (
         "\nA stricter threshold scale, priced from the safe verdicts' margins:\n\n"
-        + stricter_table(records, opts.sources, scale))
+        + stricter_table(records, report_sources(records, opts), scale))
     command = shlex.join(sys.argv[1:] if argv is None else argv)
     header = (f"`python -m creps_ros.bench.cautiousness {command}` "
               f"({platform.machine()}, {os.cpu_count()} CPUs, {args.executor} x "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -72,9 +73,24 @@ def test_a_run_resumes_where_it_stopped_and_refuses_other_options(tmp_path, caps
     assert bench.read_records(tmp_path / "records.jsonl") == records
     assert second["report"] == first["report"]
     assert "| learned | inside | 4 |" in first["report"]
+    options = (tmp_path / "options.json").read_text()
     with pytest.raises(SystemExit, match="another measurement"):
         bench.main([*args, "--gate-seed", "1"])
     assert bench.read_records(tmp_path / "records.jsonl") == records   # nothing lost
+    assert (tmp_path / "options.json").read_text() == options
+    # a second part with more draws continues the same policies' sequence
+    n_safe = sum(r["safe"] for r in records)
+    bench.main([*args[:-8], "--safe-verdicts", str(n_safe + 1), "--draws", "2",
+                "--unsafe-draws", "1", "--executor", "serial"])
+    more = bench.read_records(tmp_path / "records.jsonl")
+    assert more[:len(records)] == records and len(more) == 2 * len(records)
+    assert [r["index"] for r in more] == list(range(len(more)))
+    parts = json.loads((tmp_path / "options.json").read_text())["parts"]
+    assert parts == [{"draws": {"inside": 1}, "first_record": 0},
+                     {"draws": {"inside": 2}, "first_record": len(records)}]
+    assert all(len(r["draws"]) == (2 if r["safe"] else 1) for r in more[len(records):])
+    assert f"| learned | inside | {len(more)} |" in \
+        (tmp_path / "summary.md").read_text()
 
 
 def _record(source: str, index: int, safe: bool, draws: list[tuple[str, bool]]) -> dict:
@@ -84,27 +100,59 @@ def _record(source: str, index: int, safe: bool, draws: list[tuple[str, bool]]) 
                 for j, (k, ok) in enumerate(draws)]}
 
 
-def test_a_later_part_may_change_the_draws_and_each_kind_counts_its_own_verdicts(tmp_path):
-    opts, _ = bench.parse(["--out", str(tmp_path), "--kinds", "inside,real",
-                           "--draws", "2"])
-    first = bench.options_file(tmp_path / "options.json", opts, 0)
-    assert first["parts"] == [{"draws": {"inside": 2, "real": 2}, "first_record": 0}]
-    (tmp_path / "options.json").write_text(json.dumps(first))
-    later, _ = bench.parse(["--out", str(tmp_path), "--kinds", "inside", "--draws", "3"])
-    parts = bench.options_file(tmp_path / "options.json", later, 5)["parts"]
-    assert parts[1] == {"draws": {"inside": 3}, "first_record": 5}
-    # the file as written before parts existed is read as one part
-    old = {**opts.key(), "draws": {"inside": 2, "real": 2}, "kinds": ["inside", "real"]}
-    (tmp_path / "options.json").write_text(json.dumps(old))
-    assert bench.options_file(tmp_path / "options.json", later, 5)["parts"] == parts
-    # a false safe of a kind counts over the safe verdicts that got draws of that kind
+def _options(tmp_path, *args: str):
+    return bench.parse(["--out", str(tmp_path), *args])[0]
+
+
+def test_a_later_part_may_change_the_draws_and_other_measurements_are_refused(tmp_path):
+    path = tmp_path / "options.json"
+    a = _options(tmp_path, "--kinds", "inside,real", "--draws", "2")
+    b = _options(tmp_path, "--kinds", "inside", "--draws", "3")
+    part_a = {"draws": {"inside": 2, "real": 2}, "first_record": 0}
+    assert bench.options_file(path, a, 0)["parts"] == [part_a]
+    path.write_text(json.dumps(bench.options_file(path, a, 0)))
+    assert bench.options_file(path, a, 5)["parts"] == [part_a]      # a continues
+    with_b = bench.options_file(path, b, 5)
+    assert with_b["parts"] == [part_a, {"draws": {"inside": 3}, "first_record": 5}]
+    # a part that judged nothing is replaced, and one like the part before merges into it
+    path.write_text(json.dumps(with_b))
+    assert bench.options_file(path, a, 5)["parts"] == [part_a]
+    with pytest.raises(SystemExit, match="records were lost"):
+        bench.options_file(path, a, 4)
+    # the file as written before parts existed is one part from record 0
+    old = {**a.key(), "draws": {"inside": 2, "real": 2}, "kinds": ["inside", "real"]}
+    path.write_text(json.dumps(old))
+    assert bench.options_file(path, b, 5)["parts"] == with_b["parts"]
+    for other in ({**old, "seed": 1}, {**a.key(), "parts": []}, [1, 2]):
+        path.write_text(json.dumps(other))
+        with pytest.raises(SystemExit):
+            bench.options_file(path, b, 5)
+
+
+def test_each_row_counts_the_policies_of_the_parts_that_ran_its_kind():
+    opts = _options(Path("unused"), "--sources", "learned", "--kinds", "inside")
+    parts = [{"draws": {"inside": 1, "real": 1}, "first_record": 0},
+             {"draws": {"inside": 1}, "first_record": 2}]
     records = [_record("learned", 0, True, [("inside", True), ("real", False)]),
+               _record("random", 0, False, [("inside", True)]),
                _record("learned", 1, True, [("inside", True)]),
-               _record("learned", 2, True, [("inside", True)])]
-    report = bench.tables(records, later)
-    assert "| learned | inside | 3 | 3 | 0 |" in report
-    assert "| learned | real | 3 | 1 | 1 | 100.0% |" in report
-    assert "learned median 0.50, 90th percentile 0.50, max 0.50" in report
+               _record("learned", 2, False, [("inside", True)])]
+    records[0]["margins"] = {"tilt": 0.2, "hit": 0.9}
+    records[2]["margins"] = {"tilt": 0.7}
+    records[3]["margins"] = {"tilt": 3.0}          # unsafe verdicts do not count
+    report = bench.tables(records, opts, parts)
+    rows = [line for line in report.splitlines() if line.startswith("| learned")
+            or line.startswith("| random")]
+    assert rows == [
+        # random, judged only in the first part, is reported although this run is learned's
+        "| random | inside | 1 | 0 | - | 0 | 100.0% | 0/0 (100.0%) | 1/1 (100%) |",
+        "| random | real | 1 | 0 | - | 0 | 100.0% | 0/0 (100.0%) | 1/1 (100%) |",
+        "| learned | inside | 3 | 2 | 1 | 0 | 77.6% | 0/2 (77.6%) | 1/1 (100%) |",
+        # only the first part ran real: one policy, its false safe over one safe verdict
+        "| learned | real | 1 | 1 | 1 | 1 | 100.0% | 1/1 (100.0%) | 1/1 (100%) |",
+    ]
+    assert "- learned #0 (real, draw 1)" in report
+    assert "learned median 0.80, 90th percentile 0.88, max 0.90" in report
 
 
 def test_a_stricter_scale_is_priced_from_the_margins():
@@ -119,5 +167,5 @@ def test_a_stricter_scale_is_priced_from_the_margins():
                                  factors=(0.95, 0.9))
     rows = table.splitlines()[2:]
     assert rows[0] == "| 0.85 (the verdicts) | #0 | 0 of 2 |"
-    assert rows[1] == "| 0.807 | #0 | 1 of 2 |"      # 0.97 > 0.95: the near one goes
-    assert rows[2] == "| 0.765 | none | 1 of 2 |"    # 0.93 > 0.9: the false safe is caught
+    assert rows[1] == "| 0.85 x 0.95 = 0.807 | #0 | 1 of 2 |"   # 0.97 > 0.95: near goes
+    assert rows[2] == "| 0.85 x 0.9 = 0.765 | none | 1 of 2 |"  # 0.93 > 0.9: caught

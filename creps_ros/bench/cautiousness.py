@@ -412,6 +412,15 @@ def parse(argv: list[str] | None) -> tuple[Options, argparse.Namespace]:
     return opts, args
 
 
+def report(records: list[dict], opts: Options, options: dict[str, Any]) -> str:
+    """The summary's body: the tables, then the stricter scales priced from the margins."""
+    scale = load_config().cautious.threshold_scale if opts.threshold_scale is None \
+        else opts.threshold_scale
+    return tables(records, opts, options["parts"]) + (
+        "\nA stricter threshold scale, priced from the safe verdicts' margins:\n\n"
+        + stricter_table(records, report_sources(records, opts), scale))
+
+
 def options_file(path: Path, opts: Options, n_records: int) -> dict[str, Any]:
     """The measurement's ``options.json`` with this run as its last part; SystemExit if
     ``path`` holds another measurement or more records than ``n_records`` were lost.
@@ -456,9 +465,16 @@ def main(argv: list[str] | None = None) -> dict:
           f"{','.join(opts.sources)}, draws per safe verdict {opts.draws}, target "
           f"{opts.safe_verdicts} safe verdicts per source; "
           f"{len(records)} policies already judged in {opts.out}", flush=True)
+    command = shlex.join(sys.argv[1:] if argv is None else argv)
+    header = (f"`python -m creps_ros.bench.cautiousness {command}` "
+              f"({platform.machine()}, {os.cpu_count()} CPUs, {args.executor} x "
+              f"{args.workers}; {time.strftime('%Y-%m-%d')}); truth draws per safe verdict: "
+              + "; ".join(f"records from {p['first_record']}: {p['draws']}"
+                          for p in options["parts"]) + "\n\n")
     t_start = time.perf_counter()
     with make_executor(args.executor, workers=args.workers) as ex:
         for source in opts.sources:
+            run_safe, run_wall = 0, 0.0       # this run's, for the time still to go
             while True:
                 mine = [r for r in records if r["source"] == source]
                 n_safe = sum(r["safe"] for r in mine)
@@ -471,27 +487,25 @@ def main(argv: list[str] | None = None) -> dict:
                 new = judge_chunk(opts, source, indices, base, ex)
                 _append(rec_path, new)
                 records += new
+                # the summary follows the records, so a stopped run leaves a current one
+                atomic_write_text(opts.out / "summary.md", header + report(records, opts,
+                                                                           options))
+                wall = time.perf_counter() - t0
+                new_safe = sum(r["safe"] for r in new)
+                run_safe, run_wall = run_safe + new_safe, run_wall + wall
+                left = max(opts.safe_verdicts - n_safe - new_safe, 0)
+                eta = f", ~{left * run_wall / run_safe / 60:.0f} min to go" \
+                    if run_safe and left else ""
                 bad = sum(1 for r in new if r["safe"]
                           and any(not d["safe"] for d in r["draws"]))
-                print(f"  {source} {start}-{indices[-1]}: {sum(r['safe'] for r in new)} safe "
-                      f"verdicts ({n_safe + sum(r['safe'] for r in new)} of "
-                      f"{opts.safe_verdicts}), {bad} false safe, "
-                      f"{time.perf_counter() - t0:.0f} s", flush=True)
-    scale = load_config().cautious.threshold_scale if opts.threshold_scale is None \
-        else opts.threshold_scale
-    report = tables(records, opts, options["parts"]) + (
-        "\nA stricter threshold scale, priced from the safe verdicts' margins:\n\n"
-        + stricter_table(records, report_sources(records, opts), scale))
-    command = shlex.join(sys.argv[1:] if argv is None else argv)
-    header = (f"`python -m creps_ros.bench.cautiousness {command}` "
-              f"({platform.machine()}, {os.cpu_count()} CPUs, {args.executor} x "
-              f"{args.workers}; {time.strftime('%Y-%m-%d')}); truth draws per safe verdict: "
-              + "; ".join(f"records from {p['first_record']}: {p['draws']}"
-                          for p in options["parts"]) + "\n\n")
-    atomic_write_text(opts.out / "summary.md", header + report)
-    print(report)
+                print(f"  {source} {start}-{indices[-1]}: {new_safe} safe verdicts "
+                      f"({n_safe + new_safe} of {opts.safe_verdicts}), {bad} false safe, "
+                      f"{wall:.0f} s{eta}", flush=True)
+    text = report(records, opts, options)
+    atomic_write_text(opts.out / "summary.md", header + text)
+    print(text)
     print(f"this run: {time.perf_counter() - t_start:.0f} s", file=sys.stderr)
-    return {"records": len(records), "report": report}
+    return {"records": len(records), "report": text}
 
 
 if __name__ == "__main__":

@@ -432,7 +432,10 @@ def options_file(path: Path, opts: Options, n_records: int) -> dict[str, Any]:
     part = {"draws": dict(opts.draws), "first_record": n_records}
     if not path.exists():
         return {**opts.key(), "parts": [part]}
-    old = json.loads(path.read_text(encoding="utf-8"))
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"{path} is not valid JSON ({exc}); use another --out") from None
     if not isinstance(old, dict):
         raise SystemExit(f"{path} is not a measurement's options; use another --out")
     parts = old.pop("parts", None)

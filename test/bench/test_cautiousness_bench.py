@@ -127,6 +127,9 @@ def test_a_later_part_may_change_the_draws_and_other_measurements_are_refused(tm
         path.write_text(json.dumps(other))
         with pytest.raises(SystemExit):
             bench.options_file(path, b, 5)
+    path.write_text('{"seed": ')                      # torn by a kill mid-write
+    with pytest.raises(SystemExit, match="not valid JSON"):
+        bench.options_file(path, b, 5)
 
 
 def test_each_row_counts_the_policies_of_the_parts_that_ran_its_kind():

@@ -83,6 +83,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return args
 
 
+ACK_WAIT_S = 5.0        # how long the end of a replay waits for reliable subscribers' acks
+
+
 def publisher_qos(profiles: list[dict], depth_override: int) -> QoSProfile:
     depth = depth_override or max([10] + [p["depth"] for p in profiles
                                           if p["history"] == "keep_last"])
@@ -181,9 +184,12 @@ class Player:
             time.sleep(self.args.delay)
         while self.play_once(start_ns) and self.args.loop:
             pass
-        for p in self.pubs.values():           # let reliable subscribers get the tail
+        # let reliable subscribers get the tail: one deadline for all topics, so a subscriber
+        # that never acknowledges delays the exit by ACK_WAIT_S at most
+        deadline = time.monotonic() + ACK_WAIT_S
+        for p in self.pubs.values():
             if self.ok():
-                p.wait_for_all_acked(Duration(seconds=2.0))
+                p.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
 
     def close(self) -> None:
         self.node.destroy_node()

@@ -197,8 +197,12 @@ def test_replay_of_a_bag_written_by_rosbags(tmp_path):
     n = driver.node
     n.create_subscription(String, "/words", got_w.append, 100)
     n.create_subscription(Imu, "/replayed/imu", got_i.append, 100)
+    # --qos-depth 60, the whole bag: at --rate 5 the 50 IMU messages go out 4 ms apart, and
+    # a reliable keep-last history of the default 10 overwrites samples a loaded subscriber
+    # has not acknowledged yet (DDS keeps no more than the history holds)
     rep = start(REPLAY, [tmp_path / "rb", "--rate", "5", "--remap", "/imu:=/replayed/imu",
-                         "--wait-for-subscribers", "30"], domain, tmp_path / "rep.log")
+                         "--wait-for-subscribers", "30", "--qos-depth", "60"], domain,
+                tmp_path / "rep.log")
     try:
         ok = driver.pump(60, until=lambda: rep.poll() is not None
                          and len(got_w) >= len(words) and len(got_i) >= len(imus))
@@ -303,8 +307,8 @@ def test_replay_start_offset_loop_and_clock(tmp_path):
     driver.node.create_subscription(Clock, "/clock", lambda m: clock.append(
         m.clock.sec * 10**9 + m.clock.nanosec), 100)
     rep = start(REPLAY, [tmp_path / "w", "--start-offset", "0.4", "--loop", "--clock", "50",
-                         "--rate", "2", "--wait-for-subscribers", "30"], domain,
-                tmp_path / "rep.log")
+                         "--rate", "2", "--wait-for-subscribers", "30", "--qos-depth", "100"],
+                domain, tmp_path / "rep.log")
     try:
         ok = driver.pump(60, until=lambda: words.count("w25") >= 2)
     finally:

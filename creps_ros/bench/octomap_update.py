@@ -1,6 +1,6 @@
 """Benchmark: octomap scan insertion and height-ahead queries on the pallet scene.
 
-    python -m creps_ros.bench.octomap_update [--scans 100] [--seed 0]
+    python -m creps_ros.bench.octomap_update [--scans 100] [--seed 0] [--drive-scans 600]
 
 A robot drives at 0.4 m/s towards a EUR pallet (near edge at x = 1 m; the base goes from
 x = -1 to 0.76 m, so the probe ends 0.21 m onto the pallet, then starts over), taking a 10 Hz
@@ -9,12 +9,20 @@ above the ground, i.e. 10,000 returns per scan, every sweep shifted by a random 
 Each scan arrives in the sensor frame and is transformed and inserted (the time reported
 covers both); after each scan the height ahead is queried. Figures only, no thresholds:
 timing depends on the machine and on what else runs on it.
+
+A long drive follows (``--drive-scans``; 0 skips it): the default map on a robot driving
+straight on along a row of pallets, a 1,500-ray scan every 3 cm, so the local box moves and
+the map prunes every ~0.25 m. It prints the time of the scans that pruned and of those that
+did not, the nodes in the tree against the nodes octomap counts as allocated
+(``OcTree.size()``: the two differ by what pruning dropped without freeing), and the
+process's resident memory from the first pruning scan to the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from dataclasses import dataclass
 
@@ -77,6 +85,41 @@ def run(name: str, config: TerrainMapConfig, n_scans: int, n_el: int, seed: int)
     )
 
 
+def resident_mb() -> float:
+    """This process's resident set size [MB] (Linux /proc; NaN elsewhere)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
+def drive(n_scans: int, seed: int) -> None:
+    """Drive straight on past a row of pallets with the default map; print pruning's cost
+    and whether the memory it drops is freed."""
+    rng = np.random.default_rng(seed)
+    scene = Scene(tuple(eur_pallet((1.0 + 2.5 * k + 0.5 * EUR_PALLET_LENGTH, 0.0))
+                        for k in range(int(0.03 * n_scans / 2.5) + 2)))
+    tmap = TerrainMap(TerrainMapConfig())
+    pruning, plain, rss = [], [], []
+    for k in range(n_scans):
+        sensor = compose_poses(Pose.from_xyz_rpy(-1.0 + 0.03 * k, 0.0, 0.0), SENSOR_MOUNT)
+        dirs = fan_directions(50, 30, elevation_range=(-math.radians(60), -math.radians(5)),
+                              rng=rng)
+        stats = tmap.insert_scan_sensor_frame(simulate_scan(scene, sensor, dirs), sensor)
+        (pruning if stats.pruned else plain).append(1e3 * stats.seconds)
+        if stats.pruned and not rss:
+            rss.append(resident_mb())
+    rss.append(resident_mb())
+    print(f"\nlong drive: {n_scans} scans of 1,500 rays, 3 cm apart ({0.03 * n_scans:.0f} m), "
+          f"default map, seed {seed}")
+    print(f"scans that pruned: {len(pruning)}, median {np.median(pruning):.1f} ms; "
+          f"the others: median {np.median(plain):.1f} ms" if pruning else "no scan pruned")
+    print(f"nodes in the tree {tmap.num_nodes()}, allocated as octomap counts them "
+          f"{tmap.octree.size()}; resident memory {rss[0]:.0f} -> {rss[-1]:.0f} MB "
+          "from the first pruning scan to the last scan")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Print median / p95 insertion time and median query time for a few map settings."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -84,6 +127,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--points", type=int, default=10_000, help="rays per scan (approx.)")
     parser.add_argument("--resolution", type=float, default=0.02, help="voxel size [m]")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--drive-scans", type=int, default=600,
+                        help="scans of the long drive (0: skip it)")
     args = parser.parse_args(argv)
     n_el = max(1, round(args.points / N_AZIMUTH))
     res = args.resolution
@@ -122,6 +167,8 @@ def main(argv: list[str] | None = None) -> None:
         "insert = sensor->world transform + filtering + octomap insertPointCloud (lazy eval); "
         "query = height_ahead (footprint r = 4 cm, window -0.30..+0.40 m)."
     )
+    if args.drive_scans > 0:
+        drive(args.drive_scans, args.seed)
 
 
 if __name__ == "__main__":

@@ -57,6 +57,20 @@ _TREE_DEPTH = 16
 _PRUNE_LEVELS = 4
 
 
+def _collapse(tree: octomap.OcTree, node: octomap.OcTreeNode) -> None:
+    """Turn ``node`` into a leaf, freeing everything below it (octomap's ``pruneNode`` frees
+    8 equal leaf children and their array; missing children are created for it)."""
+    for i in range(8):
+        if node.childExists(i):
+            child = tree.getNodeChild(node, i)
+            if child.hasChildren():
+                _collapse(tree, child)
+        else:
+            child = tree.createNodeChild(node, i)
+        child.setLogOdds(0.0)
+    tree.pruneNode(node)
+
+
 class HeightStatus(enum.Enum):
     """Why a height query returned what it did."""
 
@@ -476,21 +490,54 @@ class TerrainMap(_ProbingSource):
         return self.insert_scan(pts, sensor_pose_world[0])
 
     def _prune_outside(self, lo: np.ndarray, hi: np.ndarray) -> None:
-        """Delete subtrees (>= 2^_PRUNE_LEVELS voxels a side) lying entirely outside the box."""
-        depth = _TREE_DEPTH - _PRUNE_LEVELS
-        nodes = [
-            (it.getDepth(), it.getSize(), *it.getCoordinate())
-            for it in self._tree.begin_tree(maxDepth=depth)
-        ]
-        if not nodes:
+        """Delete subtrees (>= 2^_PRUNE_LEVELS voxels a side) lying entirely outside the box.
+
+        octomap's ``deleteNode`` frees the node it deletes but none of its descendants, so
+        the map would leak every subtree it drops (~50 MB per 300 scans). Each doomed subtree
+        is instead collapsed bottom-up with ``pruneNode``, which frees children and their
+        child arrays, and the remaining leaf is deleted: octomap's node count
+        (``OcTree.size()``) stays equal to the nodes actually in the tree.
+        """
+        tree = self._tree
+        root = tree.getRoot()
+        if root is None:
             return
-        table = np.asarray(nodes, dtype=float)
-        half = 0.5 * table[:, 1:2]
-        centres = table[:, 2:5]
-        doomed = np.any(centres + half <= lo, axis=1) | np.any(centres - half >= hi, axis=1)
-        # Shallow first: deleting a parent turns its listed descendants into no-ops.
-        for i in np.nonzero(doomed)[0][np.argsort(table[doomed, 0], kind="stable")]:
-            self._tree.deleteNode(np.ascontiguousarray(centres[i]), int(table[i, 0]))
+        max_depth = _TREE_DEPTH - _PRUNE_LEVELS
+        lx, ly, lz = (float(v) for v in lo)
+        hx, hy, hz = (float(v) for v in hi)
+
+        def outside(x: float, y: float, z: float, h: float) -> bool:
+            return (x + h <= lx or y + h <= ly or z + h <= lz
+                    or x - h >= hx or y - h >= hy or z - h >= hz)
+
+        def inside(x: float, y: float, z: float, h: float) -> bool:
+            return (x - h >= lx and y - h >= ly and z - h >= lz
+                    and x + h <= hx and y + h <= hy and z + h <= hz)
+
+        def visit(node: octomap.OcTreeNode, x: float, y: float, z: float, h: float,
+                  depth: int) -> bool:
+            """Prune below ``node`` (centre x, y, z, half size h); True: delete ``node``."""
+            if outside(x, y, z, h):
+                if node.hasChildren():
+                    _collapse(tree, node)
+                return True
+            if depth == max_depth or not node.hasChildren() or inside(x, y, z, h):
+                return False
+            q = 0.5 * h
+            for i in range(8):      # octomap's child index: bit 0 x, bit 1 y, bit 2 z
+                if node.childExists(i) and visit(
+                        tree.getNodeChild(node, i), x + (q if i & 1 else -q),
+                        y + (q if i & 2 else -q), z + (q if i & 4 else -q), q, depth + 1):
+                    tree.deleteNodeChild(node, i)
+            if node.hasChildren():
+                return False
+            # Every child it had lay outside: an inner node with no children would read as
+            # a coarse leaf over the box. Free its child array and let the parent delete it.
+            _collapse(tree, node)
+            return True
+
+        if visit(root, 0.0, 0.0, 0.0, self.resolution * 2 ** (_TREE_DEPTH - 1), 0):
+            tree.clear()
 
     def occupied_voxels(self) -> np.ndarray:
         """Centres (M, 3) of all occupied voxels, e.g. for visualisation or tests."""

@@ -402,6 +402,44 @@ def test_local_box_bounds_the_map_on_long_runs() -> None:
     assert boxed.num_nodes() < 0.5 * unbounded.num_nodes()
 
 
+def deleting_prune(tmap: TerrainMap, lo: np.ndarray, hi: np.ndarray) -> None:
+    """The reference: octomap's ``deleteNode`` on every depth <= 12 node wholly outside the
+    box, shallowest first (right leaves, but it frees no descendants)."""
+    nodes = [(it.getDepth(), it.getSize(), *it.getCoordinate())
+             for it in tmap.octree.begin_tree(maxDepth=12)]
+    table = np.asarray(nodes, dtype=float).reshape(-1, 5)
+    half, centres = 0.5 * table[:, 1:2], table[:, 2:5]
+    doomed = np.any(centres + half <= lo, axis=1) | np.any(centres - half >= hi, axis=1)
+    for i in np.nonzero(doomed)[0][np.argsort(table[doomed, 0], kind="stable")]:
+        tmap.octree.deleteNode(np.ascontiguousarray(centres[i]), int(table[i, 0]))
+
+
+def leaves(tmap: TerrainMap) -> list[tuple]:
+    return sorted((tuple(np.round(it.getCoordinate(), 6)), it.getDepth(), it.getOccupancy())
+                  for it in tmap.octree.begin_leafs())
+
+
+def test_pruning_frees_what_it_drops_and_keeps_the_same_leaves(monkeypatch) -> None:
+    scene = Scene(tuple(eur_pallet((1.0 + 2.0 * k + 0.5 * EUR_PALLET_LENGTH, 0.0))
+                        for k in range(3)))
+    cfg = TerrainMapConfig(local_box_half_extents=(1.0, 1.0, 0.75), prune_distance=0.25)
+    ours = TerrainMap(cfg)
+    reference = TerrainMap(cfg)
+    monkeypatch.setattr(reference, "_prune_outside",
+                        lambda lo, hi: deleting_prune(reference, lo, hi))
+    rng = np.random.default_rng(3)
+    for k in range(120):                      # 6 m, a prune every ~0.25 m
+        sensor = compose_poses(Pose.from_xyz_rpy(-1.0 + 0.05 * k, 0.02 * k, 0.0), SENSOR_MOUNT)
+        pts = simulate_scan(scene, sensor, fan_directions(40, 25, rng=rng))
+        assert ours.insert_scan_sensor_frame(pts, sensor).pruned == \
+            reference.insert_scan_sensor_frame(pts, sensor).pruned
+    assert leaves(ours) == leaves(reference)
+    # octomap counts a node in size() from its creation to its deletion; a subtree dropped
+    # without freeing stays counted but is no longer reachable from the root
+    assert ours.octree.size() == ours.num_nodes()
+    assert reference.octree.size() > 2 * reference.num_nodes()   # the leak this avoids
+
+
 # --- the HeightSource protocol ----------------------------------------------------------
 
 

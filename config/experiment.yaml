@@ -1,13 +1,21 @@
 # `python -m creps_ros experiment --profile NAME --out DIR` (creps_ros/cli/experiment.py):
 # the paper's simulation-phase experiment (section IV, Figs. 4-5) as arms x initial
 # policies x seeds, every sample judged over the gate's cautious variants.  Unknown or
-# missing keys are errors.  CREPS itself (epsilon, bounds, priority) comes from
+# missing keys are errors; a profile's `context` and `reuse_batches` are optional.  CREPS
+# itself (epsilon, bounds, priority, reuse_batches unless the profile sets it) comes from
 # config/creps.yaml; an arm only changes what its name says.
 
 profiles:
   phase:                    # the paper-size simulation phase of one learner (~1 h here)
     iterations: 15
     samples: 150
+    seeds: 1
+    arms: [creps_gauss]
+    initial_policies: [flat]
+  phase_reuse:              # the same updates of 150 samples, a third of them new: each
+    iterations: 15          # update re-uses the previous 2 batches with importance weights
+    samples: 50             # pi_now / pi_then (docs/results/sim_phase_reuse/)
+    reuse_batches: 2
     seeds: 1
     arms: [creps_gauss]
     initial_policies: [flat]

@@ -173,6 +173,10 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
                     for name, p in doc["profiles"].items()}
     context_of = {name: p.pop("context", None) if isinstance(p, dict) else None
                   for name, p in raw_profiles.items()}
+    # optional: earlier batches re-used with importance weights (config/creps.yaml's value
+    # when absent), so an iteration can draw fewer new samples for the same update size
+    reuse_of = {name: p.pop("reuse_batches", None) if isinstance(p, dict) else None
+                for name, p in raw_profiles.items()}
     profiles = {name: read_section(path, raw_profiles, name, PROFILE_KEYS)
                 for name in raw_profiles}
     arm_defs = {name: read_section(path, doc["arms"], name, ARM_KEYS) for name in doc["arms"]}
@@ -188,6 +192,11 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
         for key, known in (("arms", arm_defs), ("initial_policies", init_defs)):
             names = [str(x) for x in prof[key]]
             _check_names(path, f"profiles.{pname}.{key}", names, known)
+    for pname, reuse in reuse_of.items():
+        if reuse is not None and (isinstance(reuse, bool) or not isinstance(reuse, int)
+                                  or reuse < 0):
+            raise ConfigError(f"{path}: profiles.{pname}.reuse_batches must be an integer "
+                              f">= 0, got {reuse!r}")
     prof = profiles[profile]
     if seeds is not None and seeds < 1:
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
@@ -212,6 +221,8 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
     inits = {name: (tuple(init_defs[name]["mean"]), tuple(init_defs[name]["std"]))
              for name in map(str, prof["initial_policies"])}
     settings = load_learning_config(config_path("creps.yaml")).settings
+    if reuse_of[profile] is not None:
+        settings = dataclasses.replace(settings, reuse_batches=int(reuse_of[profile]))
     contexts = {name: _context_design(path, doc.get("contexts", {}), name, arm_defs,
                                       init_defs) for name in doc.get("contexts", {})}
     for pname, cname in context_of.items():

@@ -47,10 +47,16 @@ def test_the_shipped_profiles_load():
     phase = load_experiment("phase")   # one learner's simulation phase at the paper's size
     assert (phase.iterations, phase.samples, [a.name for a in phase.arms]) == (
         15, 150, ["creps_gauss"])
+    assert phase.settings.reuse_batches == 0
+    reuse = load_experiment("phase_reuse")   # the same update size, a third of it new
+    assert (reuse.iterations, reuse.samples, reuse.settings.reuse_batches) == (15, 50, 2)
+    assert reuse.key("m")["settings"]["reuse_batches"] == 2     # resumes only its own runs
 
 
 @pytest.mark.parametrize("edit, match", [
     (("samples: 2", "samples: 2\n    colour: red"), "unknown keys"),
+    (("samples: 2", "samples: 2\n    reuse_batches: -1"), "reuse_batches must be an integer"),
+    (("samples: 2", "samples: 2\n    reuse_batches: two"), "reuse_batches must be an integer"),
     (("arms: [creps_is, cmaes]", "arms: [creps_is, nope]"), "nope"),
     (("method: cmaes, policy: gaussian", "method: cmaes, policy: importance_sampling"),
      "does not fit"),

@@ -18,7 +18,9 @@ every new topic is. ``--all-actions`` adds every action's feedback and status to
 bag shows an action's progress and outcome. A type whose Python bindings are not installed
 is reported and skipped.
 
-SIGINT/SIGTERM close the bag cleanly (final chunk, summary, ``metadata.yaml``). After SIGKILL,
+SIGINT/SIGTERM close the bag cleanly (final chunk, summary, ``metadata.yaml``), after taking
+the messages the middleware has already received (until none has come for 0.3 s, 2 s at
+most). After SIGKILL,
 ``bag_tool reindex DIR`` recovers everything but the last ``flush_period`` seconds.
 Writing is :class:`creps_ros.bag.writer.BagWriter`.
 """
@@ -28,13 +30,16 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import re
+import signal
 import sys
+import time
 from functools import partial
 
 import rclpy
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from creps_ros.bag.errors import BagError
 from creps_ros.bag.writer import BagWriter
@@ -203,16 +208,44 @@ class BagRecorder(Node):
               f"in {len(meta.files)} file(s) to {self.bag.dir}", file=sys.stderr)
 
 
+#: after SIGINT/SIGTERM, messages already delivered are still taken until none has come
+#: for DRAIN_IDLE_S, for DRAIN_MAX_S at most
+DRAIN_IDLE_S = 0.3
+DRAIN_MAX_S = 2.0
+
+
+def drain(node: BagRecorder, executor: SingleThreadedExecutor) -> None:
+    """Take what the middleware has already received (a recorder behind a burst, or one
+    stopped while busy) before the bag is closed."""
+    end = time.monotonic() + DRAIN_MAX_S
+    count, idle_since = node.bag.message_count, time.monotonic()
+    while rclpy.ok() and time.monotonic() < end and time.monotonic() - idle_since < DRAIN_IDLE_S:
+        executor.spin_once(timeout_sec=0.05)
+        if node.bag.message_count != count:
+            count, idle_since = node.bag.message_count, time.monotonic()
+
+
 def main(args: list[str] | None = None) -> int:
     ours, ros = split_ros_args(sys.argv if args is None else args)
     cli = parse_args(ours)
-    rclpy.init(args=ros)
+    # our own signal handling: rclpy's would shut the context down at once, and messages
+    # the middleware holds but the executor has not taken yet would be lost
+    rclpy.init(args=ros, signal_handler_options=SignalHandlerOptions.NO)
+    stop = {"signal": None}
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop["signal"] = signum
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
     node = None
     try:
         node = BagRecorder(cli)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while stop["signal"] is None:
+            executor.spin_once(timeout_sec=0.1)
+        drain(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, BagError, ParameterException, NameValidationException) as exc:

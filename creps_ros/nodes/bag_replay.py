@@ -133,15 +133,16 @@ class Player:
         msg.clock.sec, msg.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
         self.clock_pub.publish(msg)
 
-    def sleep_until(self, wall: float, bag_at) -> bool:
-        """Sleep until monotonic time ``wall``, publishing /clock on the way; False if
-        shut down meanwhile."""
+    def sleep_until(self, wall: float, bag_at, cap_ns: int) -> bool:
+        """Sleep until monotonic time ``wall``, publishing /clock on the way, never beyond
+        ``cap_ns`` (the bag time of the message about to go out: a late wake-up must not
+        show subscribers a clock ahead of it); False if shut down meanwhile."""
         period = 1.0 / self.args.clock if self.clock_pub is not None else None
         while self.ok():
             now = time.monotonic()
             if self.clock_pub is not None and now >= self._next_clock:
                 try:
-                    self.publish_clock(bag_at(now))
+                    self.publish_clock(min(bag_at(now), cap_ns))
                 except Exception:
                     if not self.ok():   # shut down (SIGINT) between the check and publish
                         return False
@@ -165,7 +166,7 @@ class Player:
 
         for m in self.bag.messages(topics=set(self.topics), start_time=start_ns):
             target = t0_wall + (m.log_time - start_ns) / 1e9 / rate
-            if not self.sleep_until(target, bag_at):
+            if not self.sleep_until(target, bag_at, m.log_time):
                 return False
             try:
                 self.pubs[m.topic].publish(m.data)

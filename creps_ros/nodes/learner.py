@@ -490,6 +490,16 @@ class LearnerNode(Node):
                 self._verdict_cv.wait(left)
             return self._verdicts.pop(cid)
 
+    def _wait_for_gate(self, timeout: float) -> bool:
+        """Whether a subscriber of the candidates topic appears within ``timeout`` wall
+        seconds (wall time: a simulated clock need not run while the graph starts)."""
+        end = time.monotonic() + timeout
+        while self.candidate_pub.get_subscription_count() == 0:
+            if time.monotonic() >= end or not rclpy.ok(context=self.context):
+                return False
+            time.sleep(0.05)
+        return True
+
     def _sleep(self, seconds: float) -> None:
         """Sleep in the node's clock (sim time aware); ends early on abort_episode."""
         end = self._now() + seconds
@@ -502,6 +512,13 @@ class LearnerNode(Node):
     @_one_at_a_time
     def request_policy(self, req: RequestPolicy.Request,
                        resp: RequestPolicy.Response) -> RequestPolicy.Response:
+        # a candidate is published once (reliable, volatile): one sent before the gate has
+        # subscribed (a graph still starting) would be lost and the wait would time out
+        if not self._wait_for_gate(self.p["verdict_timeout"]):
+            resp.success = False
+            resp.message = (f"no safety gate subscribes to {self.candidate_pub.topic_name} "
+                            f"(waited {self.p['verdict_timeout']:g} s)")
+            return resp
         for attempt in range(1, self.p["max_tries"] + 1):
             resp.attempts = attempt
             base_id, omega = self.learner.propose()

@@ -108,6 +108,50 @@ def imu_count_and_stamp(meta_path) -> tuple[int, tuple[int, int]]:
     return counts.get("/imu", 0), (st.st_ino, st.st_mtime_ns)
 
 
+def topic_count(meta_path, topic: str) -> int:
+    """``topic``'s message count in metadata.yaml (-1 while there is none to read)."""
+    try:
+        meta = yaml.safe_load(meta_path.read_text()) or {}
+    except (FileNotFoundError, yaml.YAMLError):
+        return -1
+    return {t["topic_metadata"]["name"]: t["message_count"] for t in meta.get(
+        "rosbag2_bagfile_information", {}).get("topics_with_message_count", [])}.get(topic, 0)
+
+
+def test_a_stop_signal_still_records_what_was_delivered_before_it(tmp_path):
+    """Messages the middleware has received but the recorder has not taken yet (here: it
+    was stopped, SIGSTOP, while they came) go into the bag when SIGINT closes it."""
+    domain = next_domain_id()
+    bag_dir = tmp_path / "rec"
+    rec = start(RECORD, ["-o", bag_dir, "/words", "--ros-args", "-p", "metadata_period:=0.2"],
+                domain, tmp_path / "rec.log")
+    driver = RosDriver(domain)
+    reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+    try:
+        pub = driver.node.create_publisher(String, "/words", reliable)
+        # matched both ways: the first word is in the bag
+        assert driver.pump(60, every=lambda: pub.publish(String(data="first")), period=0.5,
+                           until=lambda: topic_count(bag_dir / "metadata.yaml", "/words") > 0)
+        rec.send_signal(signal.SIGSTOP)
+        for i in range(50):
+            pub.publish(String(data=f"w{i}"))
+        driver.pump(0.5)
+        rec.send_signal(signal.SIGINT)          # pending until it runs again
+        rec.send_signal(signal.SIGCONT)
+        code = rec.wait(60)
+    finally:
+        driver.close()
+        if rec.poll() is None:
+            rec.send_signal(signal.SIGCONT)
+            stop(rec)
+    log = (tmp_path / "rec.log").read_text()
+    assert code == 0 and "Traceback" not in log, log
+    with AnyReader([bag_dir]) as reader:
+        words = [reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()]
+    assert [w for w in words if w != "first"] == [f"w{i}" for i in range(50)], words
+
+
 def test_sigkill_then_reindex_loses_at_most_the_last_chunk(tmp_path):
     """Everything the recorder has written out survives a SIGKILL, whatever the load.
 
@@ -307,7 +351,8 @@ def test_replay_start_offset_loop_and_clock(tmp_path):
     driver.node.create_subscription(Clock, "/clock", lambda m: clock.append(
         m.clock.sec * 10**9 + m.clock.nanosec), 100)
     rep = start(REPLAY, [tmp_path / "w", "--start-offset", "0.4", "--loop", "--clock", "50",
-                         "--rate", "2", "--wait-for-subscribers", "30", "--qos-depth", "100"],
+                         "--rate", "2", "--wait-for-subscribers", "30", "--qos-depth", "100",
+                         "--delay", "1"],
                 domain, tmp_path / "rep.log")
     try:
         ok = driver.pump(60, until=lambda: words.count("w25") >= 2)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 
 import pytest
 from action_msgs.msg import GoalStatus
@@ -45,7 +44,7 @@ class GateAndRover:
 
     def __init__(self, client: GraphClient, key: bytes) -> None:
         node, self.key, self.client = client.node, key, client
-        self.t0 = time.monotonic()
+        self.t0 = client.node.get_clock().now().nanoseconds * 1e-9
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -79,8 +78,12 @@ class GateAndRover:
                                              activated_at=now))
 
     def drive(self) -> None:
-        # 0.25 m/s in wall time (the learner's clock here), however the timer is scheduled
-        self.odom.pose.pose.position.x = ROVER_SPEED * (time.monotonic() - self.t0)
+        # 0.25 m/s in ROS time (the learner's clock here), however the timer is scheduled;
+        # stamped, so that the learner measures the speed between the poses' own times and
+        # not between their (jittering) arrivals
+        now = self.client.node.get_clock().now()
+        self.odom.header.stamp = now.to_msg()
+        self.odom.pose.pose.position.x = ROVER_SPEED * (now.nanoseconds * 1e-9 - self.t0)
         self.odom_pub.publish(self.odom)
         self.state_pub.publish(ControllerState(pitch=0.05, mode=ControllerState.MODE_POLICY))
 

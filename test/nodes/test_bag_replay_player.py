@@ -1,4 +1,4 @@
-"""bag_replay's player loop, without a graph: shutting down mid-publish."""
+"""bag_replay's player loop, without a graph: shutting down mid-publish, a late wake-up."""
 
 from __future__ import annotations
 
@@ -26,9 +26,31 @@ def test_replay_stopped_while_publishing_the_clock_ends_quietly():
     player.clock_cls = __import__("rosgraph_msgs.msg", fromlist=["Clock"]).Clock
     player.ok = lambda: state["up"]
     player._next_clock = time.monotonic()
-    assert player.sleep_until(time.monotonic() + 5.0, lambda wall: 0) is False
+    assert player.sleep_until(time.monotonic() + 5.0, lambda wall: 0, 0) is False
     # while the context is up, a failing publish is still an error
     state["up"], player._next_clock = True, time.monotonic()
     player.clock_pub = type("Broken", (), {"publish": lambda self, m: 1 / 0})()
     with pytest.raises(ZeroDivisionError):
-        player.sleep_until(time.monotonic() + 5.0, lambda wall: 0)
+        player.sleep_until(time.monotonic() + 5.0, lambda wall: 0, 0)
+
+
+def test_a_late_wake_up_never_shows_a_clock_ahead_of_the_next_message():
+    # a player woken late (a loaded machine) finds the wall clock past the message's time;
+    # the /clock it publishes then stops at that message's bag time instead of running on
+    import argparse
+    import time
+
+    from creps_ros.nodes.bag_replay import Player
+
+    published = []
+    player = object.__new__(Player)
+    player.args = argparse.Namespace(clock=50.0)
+    player.clock_pub = type("Pub", (), {"publish": lambda self, m: published.append(
+        m.clock.sec * 10**9 + m.clock.nanosec)})()
+    player.clock_cls = __import__("rosgraph_msgs.msg", fromlist=["Clock"]).Clock
+    player.ok = lambda: True
+    now = time.monotonic()
+    player._next_clock = now
+    # the message was due 0.2 s ago at bag time 5 s; the bag time now would be 5.2 s
+    assert player.sleep_until(now - 0.2, lambda wall: 5_200_000_000, 5_000_000_000) is True
+    assert published == [5_000_000_000]

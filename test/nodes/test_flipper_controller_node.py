@@ -36,7 +36,10 @@ def graph(tmp_path):
     key_path = generate_key_file(tmp_path / "gate.key")
     node = NodeProcess("creps_ros.nodes.flipper_controller", domain, tmp_path, [
         "--params-file", "config/flipper_controller.yaml",
-        "-p", f"key_file:={key_path}", "-p", "imu_timeout:=0.3", "-p", "rate_hz:=20.0"])
+        "-p", f"key_file:={key_path}", "-p", "imu_timeout:=0.3", "-p", "rate_hz:=20.0",
+        # the IMU watchdog is under test; the others are lifted so that a process
+        # descheduled on a loaded machine does not trip them near a check
+        "-p", "odom_timeout:=5.0", "-p", "points_timeout:=30.0"])
     driver = RosDriver(domain)
     yield driver, node, load_key(key_path)
     driver.close()
@@ -55,7 +58,7 @@ def test_watchdog_and_certificates_across_processes(graph):
                           lambda m: commands.append(list(m.data)), 50)
     n.create_subscription(CertificateEvent, "flipper_controller/certificate_events",
                           events.append, 10)
-    assert driver.pump(20.0, until=lambda: cert_pub.get_subscription_count() > 0
+    assert driver.pump(60.0, until=lambda: cert_pub.get_subscription_count() > 0
                        and len(commands) > 0), proc.log()
 
     pitch = -0.1
@@ -86,35 +89,37 @@ def test_watchdog_and_certificates_across_processes(graph):
                                 now=driver.node.get_clock().now().nanoseconds * 1e-9,
                                 validity_s=60.0, model_id="m")
     cert_pub.publish(certificate_to_msg(forged))
-    assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 1)
+    assert driver.pump(30.0, publish_inputs, until=lambda: len(events) >= 1)
     assert not events[0].accepted and "bad_mac" in events[0].reason
     driver.pump(0.5, publish_inputs)
     assert commands[-1] == [0.0, 0.0, 0.0, 0.0]
 
     # the genuine one is accepted and the policy runs
     cert_pub.publish(certificate_to_msg(genuine))
-    assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 2)
+    assert driver.pump(30.0, publish_inputs, until=lambda: len(events) >= 2)
     assert events[1].accepted and events[1].candidate_id == "genuine"
-    driver.pump(1.0, publish_inputs)
     front = 0.5 * pitch + 2.0 * 0.0 + 0.3
-    assert commands[-1][0] == pytest.approx(front, abs=0.07)  # height ahead ~0 +- voxel
-    assert commands[-1][2] == pytest.approx(-0.2)
+    assert driver.pump(30.0, publish_inputs, until=lambda: commands[-1][2] == pytest.approx(
+        -0.2) and commands[-1][0] == pytest.approx(front, abs=0.07)), commands[-5:]
+    # (front: the height ahead is ~0 +- a voxel)
     assert commands[-1][0] == commands[-1][1] and commands[-1][2] == commands[-1][3]
 
     # replaying the genuine certificate is rejected, the policy stays
     cert_pub.publish(certificate_to_msg(genuine))
-    assert driver.pump(5.0, publish_inputs, until=lambda: len(events) >= 3)
+    assert driver.pump(30.0, publish_inputs, until=lambda: len(events) >= 3)
     assert not events[2].accepted and "replayed" in events[2].reason
 
     # the IMU stops: the watchdog falls back to the safe pose ...
+    # (and says why: the warning of its kind may wait out warn_period, 2 s, after the
+    # watchdog's warnings at start-up)
     imu_on["on"] = False
-    driver.pump(1.0, publish_inputs)
-    assert commands[-1] == [0.0, 0.0, 0.0, 0.0]
+    assert driver.pump(30.0, publish_inputs, until=lambda: commands[-1] == [0.0] * 4
+                       and "imu stale" in proc.log()), proc.log()
     # ... and recovers by itself when it resumes
     imu_on["on"] = True
-    driver.pump(1.0, publish_inputs)
-    assert commands[-1][2] == pytest.approx(-0.2)
-    assert "imu stale" in proc.log()
+    assert driver.pump(30.0, publish_inputs,
+                       until=lambda: commands[-1][2] == pytest.approx(-0.2))
+
 
 
 def test_missing_key_file_is_a_clear_error(tmp_path):
@@ -168,7 +173,7 @@ def test_stopping_the_node_stops_its_map_process(tmp_path, sig):
     try:
         # (a child between fork and exec still shows the node's own command line: wait for
         # the map process's)
-        end = time.monotonic() + 20
+        end = time.monotonic() + 60
         while time.monotonic() < end and not any(
                 b"creps_ros.control.map_worker" in cmdline(k)
                 for k in descendants(node.proc.pid)):

@@ -77,6 +77,10 @@ def test_commands_and_watchdog_run_while_the_main_thread_is_busy(controller):
             sum(range(1000))
         return on_points(now, points)
 
+    # odometry arrives on the main thread too, so it goes stale while the scan blocks it:
+    # the IMU watchdog under test gets its 0.3 s, odometry's (0.5 s) is lifted, else the
+    # checks below race it on a loaded machine
+    node.loop.reconfigure(odom_timeout=60.0)
     node.loop.on_points = slow_on_points
     assert driver.pump(60.0, publish_inputs, until=busy.is_set)
     state["scan"] = False

@@ -30,8 +30,10 @@ def start(tmp_path, *params: str):
     key_path = generate_key_file(tmp_path / "gate.key")
     proc = NodeProcess("creps_ros.nodes.flipper_controller", domain, tmp_path, [
         "--params-file", "config/flipper_controller.yaml", "-p", f"key_file:={key_path}",
-        "-p", "imu_timeout:=0.3", "-p", "rate_hz:=20.0", *sum((["-p", p] for p in params),
-                                                               [])])
+        # no watchdog is under test here: generous timeouts, so that a process descheduled
+        # on a loaded machine does not drop the policy near a check
+        "-p", "imu_timeout:=5.0", "-p", "odom_timeout:=5.0", "-p", "points_timeout:=30.0",
+        "-p", "rate_hz:=20.0", *sum((["-p", p] for p in params), [])])
     return proc, RosDriver(domain), load_key(key_path)
 
 
@@ -109,7 +111,8 @@ def test_state_active_policy_events_and_markers_are_typed(controller):
     assert s.pitch == pytest.approx(PITCH)
     assert abs(s.height_ahead) < 0.05                       # flat ground +- a voxel
     assert s.front == pytest.approx(0.5 * PITCH + 2.0 * s.height_ahead + 0.3)
-    assert [s.front, s.front, s.rear, s.rear] in commands
+    assert driver.pump(10.0, inputs, until=lambda: [s.front, s.front, s.rear, s.rear]
+                       in commands)
 
     # a late subscriber still gets the active policy (transient local)
     active = []

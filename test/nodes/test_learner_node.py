@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import pytest
 import rclpy
@@ -108,9 +109,11 @@ class Episode:
         self.thread = threading.Thread(target=lambda: self.result.update(
             resp=run_episode(node, handle=self.handle)))
         self.thread.start()
-        while not node._recording and self.thread.is_alive():
+        # the first feedback: the episode has read its start time (``_recording`` is set
+        # just before, and a test acting in between would race the episode's start)
+        while not self.handle.feedback and self.thread.is_alive():
             self.thread.join(0.001)
-        assert node._recording
+        assert node._recording and self.handle.feedback
 
     def finish(self) -> RunEpisode.Result:
         self.t = 1e6
@@ -219,6 +222,10 @@ class FakeGate:
                  cert_first=False) -> None:
         self.node, self.safe, self.activate, self.sent = node, safe, activate, []
         self.cert_first = cert_first
+        self.topic_name = "/safety_gate/candidates"
+
+    def get_subscription_count(self) -> int:
+        return 1                                # the gate is there
 
     def publish(self, msg) -> None:
         from creps_ros.safety.gate import Evaluation, GateVerdict, parse_candidate
@@ -371,6 +378,20 @@ def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate
     learner._on_verdict(verdict_to_msg(GateVerdict(
         new.candidate_id, "safe", "safe", tuple(OMEGA), None, 0.1), key))
     assert learner._verdicts == {} and not learner.binding.is_certified(new.candidate_id)
+
+
+def test_without_a_gate_subscribed_no_candidate_is_sent_into_the_void(learner):
+    # (a candidate published before the gate subscribes is lost: the learner waits for the
+    # gate's subscription instead, and says so when none comes)
+    from rclpy.parameter import Parameter
+
+    learner.set_parameters([Parameter("verdict_timeout", value=1.0)])
+    t0 = time.monotonic()
+    resp = request_policy(learner)
+    assert not resp.success and resp.attempts == 0
+    assert resp.message == ("no safety gate subscribes to /safety_gate/candidates "
+                            "(waited 1 s)")
+    assert time.monotonic() - t0 >= 1.0
 
 
 def test_a_rejected_verdict_ends_the_request_instead_of_resampling(learner):
@@ -612,7 +633,7 @@ def test_an_episode_goal_sets_speed_and_duration(learner):
     thread = threading.Thread(target=lambda: t.update(result=run_episode(learner,
                                                                          handle=handle)))
     thread.start()
-    while not learner._recording:
+    while not twists.sent:                # driving: the episode has read its start time
         thread.join(0.001)
     learner._on_odom(odometry(0.05))
     t["now"] = 0.15                       # within 0.2 s: still driving

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from creps_ros_interfaces.msg import Certificate
+from creps_ros_interfaces.msg import Certificate, ControllerState
 from geometry_msgs.msg import Twist
 from rosbags.highlevel import AnyReader
 
@@ -100,9 +100,13 @@ def test_replayed_inputs_give_the_same_commands(tmp_path):
     try:
         cert_pub = driver.node.create_publisher(Certificate, "certified_policy", 10)
         cmd_pub = driver.node.create_publisher(Twist, "cmd_vel", 10)
-        # controller and recorder both listening before the certificate goes out
-        assert driver.pump(60, until=lambda: cert_pub.get_subscription_count() >= 2), \
-            live.log()
+        states: list[ControllerState] = []
+        driver.node.create_subscription(ControllerState, "flipper_controller/state",
+                                        states.append, 100)
+        # controller and recorder both listening before the certificate goes out, and the
+        # rover (slowest to start) listening before it is driven
+        assert driver.pump(60, until=lambda: cert_pub.get_subscription_count() >= 2
+                           and cmd_pub.get_subscription_count() > 0), live.log()
         driver.pump(3.0)
         now = time.time()
         cert_pub.publish(certificate_to_msg(issue_certificate(
@@ -111,6 +115,10 @@ def test_replayed_inputs_give_the_same_commands(tmp_path):
         twist = Twist()
         twist.linear.x = 0.3
         driver.pump(12.0, lambda: cmd_pub.publish(twist), period=0.05)
+        # a loaded machine simulates slower: drive on until the policy has seen the pallet
+        driver.pump(78.0, lambda: cmd_pub.publish(twist), period=0.05, until=lambda: any(
+            s.mode == ControllerState.MODE_POLICY and s.height_ahead > 0.05 for s in states))
+        driver.pump(1.0, lambda: cmd_pub.publish(twist), period=0.05)
     finally:
         driver.close()
         stop(rec)

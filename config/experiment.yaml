@@ -12,9 +12,9 @@ profiles:
     seeds: 1
     arms: [creps_gauss]
     initial_policies: [flat]
-  phase_reuse:              # the same updates of 150 samples, a third of them new: each
-    iterations: 15          # update re-uses the previous 2 batches with importance weights
-    samples: 50             # pi_now / pi_then (docs/results/sim_phase_reuse/)
+  phase_reuse:              # updates of 150 samples (from the third on), a third of them
+    iterations: 15          # new: each update re-uses the previous 2 batches with importance
+    samples: 50             # weights pi_now / pi_then (docs/results/sim_phase_reuse/)
     reuse_batches: 2
     seeds: 1
     arms: [creps_gauss]

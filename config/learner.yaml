@@ -12,6 +12,7 @@ learner:
     seed: 1
     max_tries: 10
     verdict_timeout: 120.0
+    gate_node: safety_gate  # request_policy waits until this node subscribes to the candidates
     activation_timeout: 10.0
     speed: 0.3
     duration: 30.0

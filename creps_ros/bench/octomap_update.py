@@ -10,7 +10,8 @@ Each scan arrives in the sensor frame and is transformed and inserted (the time 
 covers both); after each scan the height ahead is queried. Figures only, no thresholds:
 timing depends on the machine and on what else runs on it.
 
-A long drive follows (``--drive-scans``; 0 skips it): the default map on a robot driving
+A long drive follows (``--drive-scans``; 0 skips it; its own fixed scans and voxel size,
+whatever ``--points`` and ``--resolution`` say): the default map on a robot driving
 straight on along a row of pallets, a 1,500-ray scan every 3 cm, so the local box moves and
 the map prunes every ~0.25 m. It prints the time of the scans that pruned and of those that
 did not, the nodes in the tree against the nodes octomap counts as allocated
@@ -114,10 +115,12 @@ def drive(n_scans: int, seed: int) -> None:
     print(f"\nlong drive: {n_scans} scans of 1,500 rays, 3 cm apart ({0.03 * n_scans:.0f} m), "
           f"default map, seed {seed}")
     print(f"scans that pruned: {len(pruning)}, median {np.median(pruning):.1f} ms; "
-          f"the others: median {np.median(plain):.1f} ms" if pruning else "no scan pruned")
+          f"the others: median {np.median(plain):.1f} ms" if pruning and plain
+          else "no scan pruned")
+    memory = (f"; resident memory {rss[0]:.0f} -> {rss[-1]:.0f} MB from the first pruning "
+              "scan to the last scan" if pruning else "")
     print(f"nodes in the tree {tmap.num_nodes()}, allocated as octomap counts them "
-          f"{tmap.octree.size()}; resident memory {rss[0]:.0f} -> {rss[-1]:.0f} MB "
-          "from the first pruning scan to the last scan")
+          f"{tmap.octree.size()}{memory}")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -19,8 +19,9 @@ bag shows an action's progress and outcome. A type whose Python bindings are not
 is reported and skipped.
 
 SIGINT/SIGTERM close the bag cleanly (final chunk, summary, ``metadata.yaml``), after taking
-the messages the middleware has already received (until none has come for 0.3 s, 2 s at
-most). After SIGKILL,
+the messages published before the signal that are still on their way (until none has come
+for 0.5 s, 3 s at most; source timestamps decide, so a publisher on another machine needs a
+synchronised clock). After SIGKILL,
 ``bag_tool reindex DIR`` recovers everything but the last ``flush_period`` seconds.
 Writing is :class:`creps_ros.bag.writer.BagWriter`.
 """
@@ -131,6 +132,8 @@ class BagRecorder(Node):
                              metadata_period=self.p["metadata_period"])
         self.subs: dict[str, object] = {}
         self.skipped: set[str] = set()
+        #: wall time [ns] of the stop signal; set, messages published later are dropped
+        self.stop_ns: int | None = None
         self.create_timer(self.p["discovery_period"], self.discover)
         self.create_timer(min(0.2, self.p["flush_period"]), self.bag.tick)
         if self.p["status_period"] > 0:
@@ -188,6 +191,8 @@ class BagRecorder(Node):
                 f"{qos.durability.name.lower()}, {len(pubs)} publisher(s))")
 
     def on_message(self, handle: int, data: bytes, info: dict) -> None:
+        if self.stop_ns is not None and int(info.get("source_timestamp") or 0) > self.stop_ns:
+            return                  # published after the stop signal: not this recording's
         if self.use_sim_time:
             log_time = self.get_clock().now().nanoseconds
         else:
@@ -208,15 +213,18 @@ class BagRecorder(Node):
               f"in {len(meta.files)} file(s) to {self.bag.dir}", file=sys.stderr)
 
 
-#: after SIGINT/SIGTERM, messages already delivered are still taken until none has come
-#: for DRAIN_IDLE_S, for DRAIN_MAX_S at most
-DRAIN_IDLE_S = 0.3
-DRAIN_MAX_S = 2.0
+#: after SIGINT/SIGTERM, messages published before the signal are still taken until none
+#: has come for DRAIN_IDLE_S, for DRAIN_MAX_S at most
+DRAIN_IDLE_S = 0.5
+DRAIN_MAX_S = 3.0
 
 
 def drain(node: BagRecorder, executor: SingleThreadedExecutor) -> None:
-    """Take what the middleware has already received (a recorder behind a burst, or one
-    stopped while busy) before the bag is closed."""
+    """Take the messages published before the stop signal that the recorder has not taken
+    yet (it was behind a burst, or stopped while busy) before the bag is closed; those
+    published later (source timestamp after the signal) are dropped, so a graph still
+    publishing ends the drain after DRAIN_IDLE_S."""
+    node.stop_ns = time.time_ns()
     end = time.monotonic() + DRAIN_MAX_S
     count, idle_since = node.bag.message_count, time.monotonic()
     while rclpy.ok() and time.monotonic() < end and time.monotonic() - idle_since < DRAIN_IDLE_S:

@@ -188,7 +188,11 @@ PARAMS = [
               read_only=True),
     ParamSpec("max_tries", 10, "request_policy resamples at most this many candidates", 1,
               1000),
-    ParamSpec("verdict_timeout", 120.0, "seconds to wait for one gate verdict", 1.0, 3600.0),
+    ParamSpec("verdict_timeout", 120.0, "seconds to wait for one gate verdict (and, before "
+              "the first candidate of a request, for the gate to subscribe)", 1.0, 3600.0),
+    ParamSpec("gate_node", "safety_gate", "name of the safety gate's node: request_policy "
+              "waits until that node subscribes to the candidates (another subscriber, e.g. "
+              "a recorder, does not judge them)", read_only=True),
     ParamSpec("activation_timeout", 10.0, "seconds to wait for the controller to activate",
               0.1, 600.0),
     ParamSpec("speed", 0.3, "episode drive speed [m/s]", 0.01, 2.0),
@@ -490,11 +494,18 @@ class LearnerNode(Node):
                 self._verdict_cv.wait(left)
             return self._verdicts.pop(cid)
 
+    def _gate_subscribed(self) -> bool:
+        if self.candidate_pub.get_subscription_count() == 0:
+            return False
+        return any(info.node_name == self.p["gate_node"]
+                   for info in self.get_subscriptions_info_by_topic(
+                       self.candidate_pub.topic_name))
+
     def _wait_for_gate(self, timeout: float) -> bool:
-        """Whether a subscriber of the candidates topic appears within ``timeout`` wall
+        """Whether the gate's node subscribes to the candidates within ``timeout`` wall
         seconds (wall time: a simulated clock need not run while the graph starts)."""
         end = time.monotonic() + timeout
-        while self.candidate_pub.get_subscription_count() == 0:
+        while not self._gate_subscribed():
             if time.monotonic() >= end or not rclpy.ok(context=self.context):
                 return False
             time.sleep(0.05)
@@ -516,8 +527,9 @@ class LearnerNode(Node):
         # subscribed (a graph still starting) would be lost and the wait would time out
         if not self._wait_for_gate(self.p["verdict_timeout"]):
             resp.success = False
-            resp.message = (f"no safety gate subscribes to {self.candidate_pub.topic_name} "
-                            f"(waited {self.p['verdict_timeout']:g} s)")
+            resp.message = (f"no safety gate ({self.p['gate_node']}) subscribes to "
+                            f"{self.candidate_pub.topic_name} (waited "
+                            f"{self.p['verdict_timeout']:g} s)")
             return resp
         for attempt in range(1, self.p["max_tries"] + 1):
             resp.attempts = attempt

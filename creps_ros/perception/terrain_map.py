@@ -68,7 +68,8 @@ def _collapse(tree: octomap.OcTree, node: octomap.OcTreeNode) -> None:
         else:
             child = tree.createNodeChild(node, i)
         child.setLogOdds(0.0)
-    tree.pruneNode(node)
+    if not tree.pruneNode(node):
+        raise RuntimeError("octomap refused to collapse a node with 8 equal leaf children")
 
 
 class HeightStatus(enum.Enum):
@@ -499,9 +500,9 @@ class TerrainMap(_ProbingSource):
         (``OcTree.size()``) stays equal to the nodes actually in the tree.
         """
         tree = self._tree
-        root = tree.getRoot()
-        if root is None:
+        if tree.size() == 0:        # (the binding's getRoot() wraps a null pointer then)
             return
+        root = tree.getRoot()
         max_depth = _TREE_DEPTH - _PRUNE_LEVELS
         lx, ly, lz = (float(v) for v in lo)
         hx, hy, hz = (float(v) for v in hi)

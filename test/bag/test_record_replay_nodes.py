@@ -152,6 +152,42 @@ def test_a_stop_signal_still_records_what_was_delivered_before_it(tmp_path):
     assert [w for w in words if w != "first"] == [f"w{i}" for i in range(50)], words
 
 
+def test_a_stop_signal_in_a_live_graph_leaves_out_what_is_published_after_it(tmp_path):
+    """The drain takes what was published before SIGINT, not the graph's next seconds."""
+    from mcap.reader import make_reader
+
+    domain = next_domain_id()
+    bag_dir = tmp_path / "rec"
+    rec = start(RECORD, ["-o", bag_dir, "/words"], domain, tmp_path / "rec.log")
+    driver = RosDriver(domain)
+    k = [0]
+
+    def publish():
+        pub.publish(String(data=f"w{k[0]}"))
+        k[0] += 1
+
+    try:
+        pub = driver.node.create_publisher(String, "/words", 10)
+        assert driver.pump(60, until=lambda: pub.get_subscription_count() > 0)
+        driver.pump(1.0, publish, period=0.02)
+        signalled = time.time_ns()
+        rec.send_signal(signal.SIGINT)
+        assert driver.pump(60, publish, period=0.02, until=lambda: rec.poll() is not None)
+        code = rec.wait(10)
+    finally:
+        driver.close()
+        stop(rec)
+    assert code == 0, (tmp_path / "rec.log").read_text()
+    published = []
+    for path in sorted(bag_dir.glob("*.mcap")):
+        with open(path, "rb") as f:
+            published += [m.publish_time for _, _, m in make_reader(f).iter_messages()]
+    assert published, "nothing recorded"
+    # the signal reaches the recorder's handler within moments; the drain window (0.5 s
+    # without a message, 3 s at most) would reach far beyond without the filter
+    assert max(published) <= signalled + 500_000_000, (max(published) - signalled) / 1e9
+
+
 def test_sigkill_then_reindex_loses_at_most_the_last_chunk(tmp_path):
     """Everything the recorder has written out survives a SIGKILL, whatever the load.
 

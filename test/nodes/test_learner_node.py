@@ -13,7 +13,7 @@ import pytest
 import rclpy
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
 from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
-from creps_ros_interfaces.msg import ControllerState, UnsafeEvent
+from creps_ros_interfaces.msg import ControllerState, PolicyCandidate, UnsafeEvent
 from creps_ros_interfaces.msg import GateVerdict as VerdictMsg
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from nav_msgs.msg import Odometry
@@ -222,10 +222,7 @@ class FakeGate:
                  cert_first=False) -> None:
         self.node, self.safe, self.activate, self.sent = node, safe, activate, []
         self.cert_first = cert_first
-        self.topic_name = "/safety_gate/candidates"
-
-    def get_subscription_count(self) -> int:
-        return 1                                # the gate is there
+        node._gate_subscribed = lambda: True    # the gate is there
 
     def publish(self, msg) -> None:
         from creps_ros.safety.gate import Evaluation, GateVerdict, parse_candidate
@@ -389,9 +386,22 @@ def test_without_a_gate_subscribed_no_candidate_is_sent_into_the_void(learner):
     t0 = time.monotonic()
     resp = request_policy(learner)
     assert not resp.success and resp.attempts == 0
-    assert resp.message == ("no safety gate subscribes to /safety_gate/candidates "
-                            "(waited 1 s)")
+    assert resp.message == ("no safety gate (safety_gate) subscribes to "
+                            "/safety_gate/candidates (waited 1 s)")
     assert time.monotonic() - t0 >= 1.0
+    # a subscriber that is not the gate (a recorder of every topic) judges nothing
+    recorder = rclpy.create_node("bag_record", context=learner.context)
+    try:
+        recorder.create_subscription(PolicyCandidate, "/safety_gate/candidates",
+                                     lambda m: None, 10)
+        end = time.monotonic() + 30
+        while learner.candidate_pub.get_subscription_count() == 0:
+            assert time.monotonic() < end, "the recorder's subscription was never seen"
+            time.sleep(0.05)
+        resp = request_policy(learner)
+        assert not resp.success and resp.message.startswith("no safety gate (safety_gate)")
+    finally:
+        recorder.destroy_node()
 
 
 def test_a_rejected_verdict_ends_the_request_instead_of_resampling(learner):

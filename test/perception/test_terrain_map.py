@@ -440,6 +440,18 @@ def test_pruning_frees_what_it_drops_and_keeps_the_same_leaves(monkeypatch) -> N
     assert reference.octree.size() > 2 * reference.num_nodes()   # the leak this avoids
 
 
+def test_a_prune_of_an_empty_map_is_harmless_and_later_scans_go_in() -> None:
+    # the robot moves past prune_distance before any point lands in the box (NaN scans, a
+    # lidar seeing only far returns): pruning finds an empty tree
+    tmap = TerrainMap(TerrainMapConfig(local_box_half_extents=(1.0, 1.0, 0.75),
+                                       prune_distance=0.25))
+    origin = np.array([0.0, 0.0, 0.4])
+    assert tmap.insert_scan(np.full((5, 3), np.nan), origin).n_inserted == 0
+    stats = tmap.insert_scan(np.array([[0.8, 0.0, 0.0], [0.9, 0.1, 0.0]]), origin + [0.3, 0, 0])
+    assert stats.pruned and stats.n_inserted == 2
+    assert tmap.num_nodes() > 0 and tmap.octree.size() == tmap.num_nodes()
+
+
 # --- the HeightSource protocol ----------------------------------------------------------
 
 

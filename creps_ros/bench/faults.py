@@ -811,9 +811,9 @@ class Campaign:
         # start everything slow to start at once
         ctl_g, ctl = self.nodes.start(controller_spec(), self.domain(0))
         gate_g, gate = self.nodes.start(gate_spec(max_queue=mq), self.domain(1))
-        lrn_g, lrn = self.nodes.start(learner_spec(
-            state_dir=str(s.root / "fuzz_learner_state"), verdict_timeout=600.0),
-            self.domain(2))
+        lrn_g, lrn = self.nodes.start(learner_spec(        # the fuzz acts as its gate
+            state_dir=str(s.root / "fuzz_learner_state"), verdict_timeout=600.0,
+            gate_node="faults_learner"), self.domain(2))
         nonces = s.root / "nonces.json"
         cert_g, cert_ctl = self.nodes.start(controller_spec(nonce_file=str(nonces)),
                                             self.domain(3))

@@ -101,6 +101,7 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
     key_file = generate_key_file(tmp_path / "gate.key")
     state = tmp_path / "state"
     learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
+        "-p", "gate_node:=operator",          # the test's node acts as the gate
         "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
         "-p", "max_tries:=1", "-p", "verdict_timeout:=30.0",
         "-p", "activation_timeout:=30.0"])
@@ -187,6 +188,7 @@ def test_an_episode_past_the_clear_line_ends_early_with_the_rest_counted(tmp_pat
     key_file = generate_key_file(tmp_path / "gate.key")
     state = tmp_path / "state"
     learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
+        "-p", "gate_node:=operator",          # the test's node acts as the gate
         "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
         "-p", f"speed:={ROVER_SPEED}", "-p", "clear_distance:=0.5", "-p", "max_tries:=1",
         "-p", "verdict_timeout:=30.0", "-p", "activation_timeout:=30.0"])
@@ -221,6 +223,7 @@ def test_learn_in_sim_gives_feedback_per_iteration_and_a_cancel_keeps_one(tmp_pa
     key_file = generate_key_file(tmp_path / "gate.key")
     state = tmp_path / "state"
     learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
+        "-p", "gate_node:=operator",          # the test's node acts as the gate
         "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "sim_workers:=1"])
     client = GraphClient(domain, "operator")
     try:

@@ -31,6 +31,7 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
     key = generate_key_file(tmp_path / "gate.key")
     state = tmp_path / "state"
     learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
+        "-p", "gate_node:=attacker",          # the test's node acts as the gate
         "-p", f"key_file:={key}", "-p", f"state_dir:={state}", "-p", "duration:=0.3",
         "-p", "max_tries:=1", "-p", "verdict_timeout:=3.0", "-p", "activation_timeout:=1.0"])
     driver = RosDriver(domain, "attacker")

@@ -215,7 +215,7 @@ class BagRecorder(Node):
 
 #: after SIGINT/SIGTERM, messages published before the signal are still taken until none
 #: has come for DRAIN_IDLE_S, for DRAIN_MAX_S at most
-DRAIN_IDLE_S = 0.5
+DRAIN_IDLE_S = 1.0
 DRAIN_MAX_S = 3.0
 
 
@@ -225,6 +225,8 @@ def drain(node: BagRecorder, executor: SingleThreadedExecutor) -> None:
     published later (source timestamp after the signal) are dropped, so a graph still
     publishing ends the drain after DRAIN_IDLE_S."""
     node.stop_ns = time.time_ns()
+    print(f"bag_record: stopping: taking what was published up to {node.stop_ns} ns "
+          f"(source time, {DRAIN_MAX_S:g} s at most)", file=sys.stderr)
     end = time.monotonic() + DRAIN_MAX_S
     count, idle_since = node.bag.message_count, time.monotonic()
     while rclpy.ok() and time.monotonic() < end and time.monotonic() - idle_since < DRAIN_IDLE_S:

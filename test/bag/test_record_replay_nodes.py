@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import time
@@ -183,9 +184,13 @@ def test_a_stop_signal_in_a_live_graph_leaves_out_what_is_published_after_it(tmp
         with open(path, "rb") as f:
             published += [m.publish_time for _, _, m in make_reader(f).iter_messages()]
     assert published, "nothing recorded"
-    # the signal reaches the recorder's handler within moments; the drain window (0.5 s
-    # without a message, 3 s at most) would reach far beyond without the filter
-    assert max(published) <= signalled + 500_000_000, (max(published) - signalled) / 1e9
+    # nothing published after the recorder's own stop time, which it logs; without the
+    # filter the drain (1 s without a message, 3 s at most) would take the graph's next
+    # seconds, published every 20 ms
+    log = (tmp_path / "rec.log").read_text()
+    stop_ns = int(re.search(r"published up to (\d+) ns", log).group(1))
+    assert stop_ns >= signalled, log
+    assert max(published) <= stop_ns, (max(published) - stop_ns) / 1e9
 
 
 def test_sigkill_then_reindex_loses_at_most_the_last_chunk(tmp_path):

@@ -1,6 +1,6 @@
 """Simulator benchmark: ``python -m creps_ros.bench.sim [--baseline DIR]``.
 
-What the simulation phase costs, in four parts (each can be skipped with ``--skip``):
+What the simulation phase costs, in parts (each can be skipped with ``--skip``):
 
 * ``rollouts``: one 30 s rollout with early termination of the reference policies
   (climb, stall, tip_over), one core, median wall time;
@@ -14,6 +14,9 @@ What the simulation phase costs, in four parts (each can be skipped with ``--ski
 * ``step``: where one physics step's time goes (contacts, collision detection, the
   solver's iterations, the belt reset) on flat ground, at the pallet face and on the deck,
   and the share of a rollout spent in ``stepSimulation`` (this checkout only);
+* ``floor``: the cost of a physics step against its contact points over a mix of
+  rollouts (a linear fit), and what the speed targets would leave for one step, given the
+  rollouts' and the phase's figures of the same run (this checkout only);
 * ``solver``: fewer solver iterations on a mix of policies x the gate's variants: wall
   and simulated time, and every outcome that changes (this checkout only).
 
@@ -151,6 +154,49 @@ elif case["kind"] == "step":
     w0 = time.perf_counter()
     timed.run_policy(pol, seed=0)
     out["rollout_share"] = Timed.inside / (time.perf_counter() - w0)
+elif case["kind"] == "floor":
+    # Every physics step of a mix of rollouts: its wall time inside stepSimulation and the
+    # contact points it left, for a fit of step cost against contact count.
+    import pybullet as pb
+    from creps_ros.core.flipper_policy import LinearFlipperPolicy
+    from creps_ros.sim.episode import SafeTraversalEpisode
+    cfg = load_config()
+    limits = {"front_limits": cfg.rover.flipper_limits, "rear_limits": cfg.rover.flipper_limits}
+    rng = np.random.default_rng(case["seed"])
+    std = np.array([1.0, 1.0, 0.5, 1.0, 1.0, 0.5])
+    mix = [("climb", np.array(POLICIES["climb"]))] + [
+        (f"draw {i}", rng.standard_normal(6) * std) for i in range(case["policies"])]
+    steps = []
+
+    class Counted(SafeTraversalEpisode):
+        def reset(self, *a, **k):
+            o = super().reset(*a, **k)
+            raw, body, cid = self._step_sim, self.rover.body_id, self.client._client
+
+            def step_sim():
+                w0 = time.perf_counter()
+                raw()
+                w = time.perf_counter() - w0
+                steps.append((len(pb.getContactPoints(body, physicsClientId=cid)), w))
+            self._step_sim = step_sim
+            return o
+
+    env = Counted(cfg)
+    env.run_policy(LinearFlipperPolicy(mix[0][1], **limits), seed=0)  # warm-up
+    per_policy = {}
+    n_contacts, walls = [], []
+    for name, omega in mix:
+        steps.clear()
+        w0 = time.perf_counter()
+        res = env.run_policy(LinearFlipperPolicy(omega, **limits), seed=0)
+        wall = time.perf_counter() - w0
+        inside = sum(w for _, w in steps)
+        per_policy[name] = {"wall": wall, "inside": inside, "steps": len(steps),
+                            "sim_time": res.sim_time}
+        n_contacts += [n for n, _ in steps]
+        walls += [w for _, w in steps]
+    out = {"contacts": n_contacts, "step_us": [1e6 * w for w in walls],
+           "policies": per_policy, "rate_hz": cfg.physics.rate_hz}
 elif case["kind"] == "solver":
     # Solver iterations on a mix of policies x the gate's variants: wall, simulated time,
     # and whether any outcome changes (fewer iterations is a model change).
@@ -279,6 +325,8 @@ def bench_phase(roots: dict[str, Path], samples: int, base_samples: int, seed: i
     _breakdown(rows["new"]["rollouts"])
     report["phase"] = {k: {kk: vv for kk, vv in v.items() if kk != "rollouts"}
                        for k, v in rows.items()}
+    report["phase"]["new"]["sim_seconds"] = sum(r[2] for r in rows["new"]["rollouts"])
+    report["phase"]["new"]["rollout_cpu"] = sum(r[3] for r in rows["new"]["rollouts"])
 
 
 def bench_scaling(sizes: list[int], executors: list[str], seed: int, report: dict) -> None:
@@ -310,6 +358,83 @@ def bench_step(steps: int, report: dict) -> None:
     print(f"share of a crossing rollout's wall time inside stepSimulation: "
           f"{r['rollout_share']:.0%}")
     report["step"] = r
+
+
+def fit_step_cost(contacts: list[int], step_us: list[float]) -> tuple[float, float]:
+    """Least-squares fit step_us = floor + per_contact * contacts: (floor, per_contact)."""
+    import numpy as np
+
+    n = np.asarray(contacts, dtype=float)
+    a = np.column_stack([np.ones_like(n), n])
+    (floor, per_contact), *_ = np.linalg.lstsq(a, np.asarray(step_us, dtype=float), rcond=None)
+    return float(floor), float(per_contact)
+
+
+def step_budget(target_cpu: float, current_cpu: float, inside_share: float, steps: int,
+                floor_us: float, per_contact_us: float) -> tuple[float, float]:
+    """What a target of ``target_cpu`` seconds leaves for one physics step, and the contact
+    points that buys under the fit: (step budget [us], contact points).  The time outside
+    ``stepSimulation`` (``current_cpu`` x (1 - ``inside_share``)) is taken as it is today,
+    so the budget is what the physics may cost if nothing else changes."""
+    outside = current_cpu * (1.0 - inside_share)
+    budget_us = 1e6 * (target_cpu - outside) / steps
+    return budget_us, (budget_us - floor_us) / per_contact_us
+
+
+def bench_floor(policies: int, seed: int, report: dict) -> None:
+    """Step cost against contact points over a mix of rollouts, and what the speed targets
+    (0.4x the baseline's crossing rollout, 1.0 s per cautious sample) would leave for a
+    physics step: the evidence of where PyBullet's floor is."""
+    import numpy as np
+
+    r = measure({"kind": "floor", "policies": policies, "seed": seed}, ROOT)
+    floor, per_contact = fit_step_cost(r["contacts"], r["step_us"])
+    n = np.asarray(r["contacts"])
+    us = np.asarray(r["step_us"])
+    print(f"\nphysics step cost against contact points (this checkout): the climb and "
+          f"{policies} draws of the default initial policy (seed {seed}), "
+          f"{len(n)} steps, one core")
+    print(f"fit: step = {floor:.1f} us + {per_contact:.2f} us x contact points; contact "
+          f"points min / median / max {n.min()} / {np.median(n):.0f} / {n.max()}")
+    print(f"{'contact points':>14s} {'steps':>6s} {'median step [us]':>16s}")
+    for lo, hi in ((0, 3), (4, 7), (8, 11), (12, 15), (16, 19), (20, 99)):
+        m = (n >= lo) & (n <= hi)
+        if m.any():
+            label = f"{lo}-{hi}" if hi < 99 else f">= {lo}"
+            print(f"{label:>14s} {int(m.sum()):6d} {np.median(us[m]):16.0f}")
+    pol = r["policies"]
+    share = {k: v["inside"] / v["wall"] for k, v in pol.items()}
+    mix_share = sum(v["inside"] for v in pol.values()) / sum(v["wall"] for v in pol.values())
+    print(f"share inside stepSimulation: climb {share['climb']:.0%}, the whole mix "
+          f"{mix_share:.0%}")
+    out = {"floor_us": floor, "per_contact_us": per_contact,
+           "median_contacts": float(np.median(n)), "climb_share": share["climb"],
+           "mix_share": mix_share, "budgets": {}}
+    base = report.get("rollouts", {}).get("climb", {}).get("median", {}).get("baseline")
+    if base:
+        new = report["rollouts"]["climb"]["median"]["new"]
+        args = (0.4 * base, new, share["climb"], pol["climb"]["steps"], floor, per_contact)
+        budget, k = step_budget(*args)
+        bare, k_bare = step_budget(*args[:2], 1.0, *args[3:])
+        print(f"crossing rollout at 0.4x the baseline ({0.4 * base:.3f} s of {new:.3f} s): "
+              f"{budget:.0f} us per physics step, i.e. {k:.1f} contact points; with nothing "
+              f"outside stepSimulation {bare:.0f} us, {k_bare:.1f} contact points")
+        out["budgets"]["rollout"] = {"target_s": 0.4 * base, "step_us": budget, "contacts": k,
+                                     "bare_step_us": bare, "bare_contacts": k_bare}
+    phase = report.get("phase", {}).get("new")
+    if phase and phase.get("sim_seconds"):
+        steps = round(phase["sim_seconds"] * r["rate_hz"])
+        args = (2.0 * phase["samples"], phase["rollout_cpu"], mix_share, steps, floor,
+                per_contact)
+        budget, k = step_budget(*args)
+        bare, k_bare = step_budget(*args[:2], 1.0, *args[3:])
+        print(f"simulation phase at 1.0 s per sample on 2 workers ({2.0 * phase['samples']:.0f}"
+              f" CPU s of {phase['rollout_cpu']:.0f}, {steps} steps): {budget:.0f} us per "
+              f"physics step, i.e. {k:.1f} contact points; with nothing outside "
+              f"stepSimulation {bare:.0f} us, {k_bare:.1f} contact points")
+        out["budgets"]["phase"] = {"steps": steps, "step_us": budget, "contacts": k,
+                                   "bare_step_us": bare, "bare_contacts": k_bare}
+    report["floor"] = out
 
 
 def bench_solver(policies: int, iterations: list[int], seed: int, report: dict) -> None:
@@ -350,12 +475,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--scaling-executors", default="process:1,process:2,ray:2",
                     help="executor:workers list")
     ap.add_argument("--steps", type=int, default=480, help="physics steps per step timing")
+    ap.add_argument("--floor-policies", type=int, default=12,
+                    help="draws of the default initial policy in the step-cost fit")
     ap.add_argument("--solver-policies", type=int, default=12,
                     help="policies of the solver-iteration comparison (x 8 variants)")
     ap.add_argument("--solver-iterations", default="20,10",
                     help="solver iteration counts to compare (the first is the reference)")
     ap.add_argument("--skip", default="",
-                    help="comma list of rollouts,verdict,phase,scaling,step,solver")
+                    help="comma list of rollouts,verdict,phase,scaling,step,floor,solver")
     ap.add_argument("--json", type=Path, help="write every figure here")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
@@ -376,6 +503,8 @@ def main(argv: list[str] | None = None) -> None:
                       args.scaling_executors.split(","), args.seed, report)
     if "step" not in skip:
         bench_step(args.steps, report)
+    if "floor" not in skip:
+        bench_floor(args.floor_policies, args.seed, report)
     if "solver" not in skip:
         bench_solver(args.solver_policies,
                      [int(x) for x in args.solver_iterations.split(",")], args.seed, report)

@@ -1,9 +1,10 @@
 # `python -m creps_ros experiment --profile NAME --out DIR` (creps_ros/cli/experiment.py):
 # the paper's simulation-phase experiment (section IV, Figs. 4-5) as arms x initial
 # policies x seeds, every sample judged over the gate's cautious variants.  Unknown or
-# missing keys are errors; a profile's `context` and `reuse_batches` are optional.  CREPS
-# itself (epsilon, bounds, priority, reuse_batches unless the profile sets it) comes from
-# config/creps.yaml; an arm only changes what its name says.
+# missing keys are errors; a profile's `context`, `reuse_batches` and `screen_stalls` (the
+# learning batches stop a sample at its first stalled variant; default: config/sim.yaml)
+# are optional.  CREPS itself (epsilon, bounds, priority, reuse_batches unless the profile
+# sets it) comes from config/creps.yaml; an arm only changes what its name says.
 
 profiles:
   phase:                    # the paper-size simulation phase of one learner (~1 h here)
@@ -16,6 +17,13 @@ profiles:
     iterations: 15          # new: each update re-uses the previous 2 batches with importance
     samples: 50             # weights pi_now / pi_then (docs/results/sim_phase_reuse/)
     reuse_batches: 2
+    seeds: 1
+    arms: [creps_gauss]
+    initial_policies: [flat]
+  phase_screen:             # the phase profile, its learning batches stopping a sample at
+    iterations: 15          # its first stalled variant, counted as not safe
+    samples: 150            # (docs/results/sim_phase_screen/)
+    screen_stalls: true
     seeds: 1
     arms: [creps_gauss]
     initial_policies: [flat]

@@ -178,3 +178,8 @@ cautious:
   # from the simulated laser, the robot's perception path, and certifies only what is safe
   # on both; several times the verdict time (docs/simulator.md, "How cautious").
   gate_perception: false
+  # The learner's batches (not the gate) stop a sample at its first variant that ends in the
+  # stall stop and count it as not safe: never a false safe, and a stalled sample costs one
+  # variant instead of eight; the learner then avoids stalls as it avoids unsafe samples
+  # (docs/simulator.md, "Speed").
+  screen_stalls: false

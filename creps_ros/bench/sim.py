@@ -82,7 +82,8 @@ elif case["kind"] == "phase":
                            workers=case["workers"]) as ev:
         ev._executor.map(json.dumps, [0, 1])  # workers up (a Python function: Ray needs one)
         w0 = time.perf_counter()
-        rewards, cons = ev.evaluate_batch(omegas)
+        screen = {"screen_stalls": True} if case.get("screen") else {}
+        rewards, cons = ev.evaluate_batch(omegas, **screen)
         wall = time.perf_counter() - w0
         rows = []
         for v in getattr(ev, "last_verdicts", None) or []:
@@ -305,24 +306,34 @@ def _breakdown(rows: list[list]) -> None:
 
 
 def bench_phase(roots: dict[str, Path], samples: int, base_samples: int, seed: int,
-                report: dict) -> None:
+                report: dict, screen: bool = False) -> None:
     print(f"\nsimulation phase as the learner runs it: {samples} samples of the default "
           f"initial policy (seed {seed}), 2 workers")
     rows = {}
+    case = {"kind": "phase", "pool": samples, "seed": seed, "executor": "process",
+            "workers": 2}
     for label, root in roots.items():
         n = samples if label == "new" else min(samples, base_samples)
-        rows[label] = measure({"kind": "phase", "samples": n, "pool": samples, "seed": seed,
-                               "executor": "process", "workers": 2}, root)
-    print(f"{'':10s} {'samples':>7s} {'wall [s]':>9s} {'per sample [s]':>15s} "
+        rows[label] = measure({**case, "samples": n}, root)
+    if screen:
+        rows["new, screen"] = measure({**case, "samples": samples, "screen": True}, ROOT)
+    print(f"{'':12s} {'samples':>7s} {'wall [s]':>9s} {'per sample [s]':>15s} "
           f"{'mean reward':>11s} {'safe':>5s}")
     for label, r in rows.items():
         extra = "" if r["samples"] == samples else f"  (the first {r['samples']} of them)"
-        print(f"{label:10s} {r['samples']:7d} {r['wall']:9.1f} {r['wall'] / r['samples']:15.3f} "
+        print(f"{label:12s} {r['samples']:7d} {r['wall']:9.1f} {r['wall'] / r['samples']:15.3f} "
               f"{r['mean_reward']:11.3f} {r['safe_fraction']:5.2f}{extra}")
     if "baseline" in rows:
         a, b = (rows[k]["wall"] / rows[k]["samples"] for k in ("new", "baseline"))
         print(f"ratio per sample: {a / b:.3f} (baseline / new = {b / a:.1f}x)")
+    if screen:
+        a, b = (rows[k]["wall"] / rows[k]["samples"] for k in ("new, screen", "new"))
+        print(f"with the stall screen (cautious.screen_stalls; a stalled sample counts as not "
+              f"safe): {a / b:.3f} of the time per sample")
     _breakdown(rows["new"]["rollouts"])
+    if screen:
+        print("\nwith the stall screen:")
+        _breakdown(rows["new, screen"]["rollouts"])
     report["phase"] = {k: {kk: vv for kk, vv in v.items() if kk != "rollouts"}
                        for k, v in rows.items()}
     report["phase"]["new"]["sim_seconds"] = sum(r[2] for r in rows["new"]["rollouts"])
@@ -471,6 +482,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--baseline-samples", type=int, default=150,
                     help="the baseline runs the first this many of the batch")
     ap.add_argument("--seed", type=int, default=1, help="seed of the sample draws")
+    ap.add_argument("--phase-screen", action="store_true",
+                    help="also measure the phase with the stall screen (this checkout)")
     ap.add_argument("--scaling", default="16,32,64,128,256,512", help="batch sizes")
     ap.add_argument("--scaling-executors", default="process:1,process:2,ray:2",
                     help="executor:workers list")
@@ -497,7 +510,8 @@ def main(argv: list[str] | None = None) -> None:
     if "verdict" not in skip:
         bench_verdict(roots, args.rounds, args.repeat, report)
     if "phase" not in skip:
-        bench_phase(roots, args.samples, args.baseline_samples, args.seed, report)
+        bench_phase(roots, args.samples, args.baseline_samples, args.seed, report,
+                    args.phase_screen)
     if "scaling" not in skip:
         bench_scaling([int(s) for s in args.scaling.split(",")],
                       args.scaling_executors.split(","), args.seed, report)

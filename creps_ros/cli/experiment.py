@@ -139,6 +139,8 @@ class Experiment:
     #: the contextual part (None: the profile has none); not part of :meth:`key`, it keeps
     #: its own (``DIR/context/experiment.json``)
     context: ContextDesign | None = None
+    #: the learning batches screen stalls (None: config/sim.yaml's cautious.screen_stalls)
+    screen_stalls: bool | None = None
 
     def key(self, model_id: str) -> dict[str, Any]:
         """What a resumed run must share with the one that wrote the directory: the
@@ -151,7 +153,9 @@ class Experiment:
              "arms": [dataclasses.asdict(a) for a in self.arms],
              "initial_policies": {k: [list(m), list(s)]
                                   for k, (m, s) in self.initial_policies.items()},
-             "settings": settings, "model": model_id}, default=str))
+             "settings": settings, "model": model_id,
+             **({} if self.screen_stalls is None else {"screen_stalls": self.screen_stalls})},
+            default=str))
 
 
 def load_experiment(profile: str, path: Path | None = None, arms: list[str] | None = None,
@@ -177,6 +181,9 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
     # when absent), so an iteration can draw fewer new samples for the same update size
     reuse_of = {name: p.pop("reuse_batches", None) if isinstance(p, dict) else None
                 for name, p in raw_profiles.items()}
+    # optional: the learning batches stop a sample at its first stalled variant
+    screen_of = {name: p.pop("screen_stalls", None) if isinstance(p, dict) else None
+                 for name, p in raw_profiles.items()}
     profiles = {name: read_section(path, raw_profiles, name, PROFILE_KEYS)
                 for name in raw_profiles}
     arm_defs = {name: read_section(path, doc["arms"], name, ARM_KEYS) for name in doc["arms"]}
@@ -197,6 +204,10 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
                                   or reuse < 0):
             raise ConfigError(f"{path}: profiles.{pname}.reuse_batches must be an integer "
                               f">= 0, got {reuse!r}")
+    for pname, screen in screen_of.items():
+        if screen is not None and not isinstance(screen, bool):
+            raise ConfigError(f"{path}: profiles.{pname}.screen_stalls must be true or false, "
+                              f"got {screen!r}")
     prof = profiles[profile]
     if seeds is not None and seeds < 1:
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
@@ -231,7 +242,7 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
                               f"{', '.join(map(str, contexts)) or 'none'}")
     return Experiment(profile, prof["iterations"], prof["samples"],
                       seeds if seeds is not None else prof["seeds"], tuple(arm_list), inits,
-                      settings, contexts.get(context_of[profile]))
+                      settings, contexts.get(context_of[profile]), screen_of[profile])
 
 
 def _context_design(path: Path, section: dict, name: str, arm_defs: dict,
@@ -383,11 +394,13 @@ def _new_state(exp: Experiment, arm: Arm, init: str, seed: int) -> dict[str, Any
 
 
 def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any,
-                  terrain: Callable[[Any], dict[str, Any]] | None = None) -> dict[str, Any]:
+                  terrain: Callable[[Any], dict[str, Any]] | None = None,
+                  screen_stalls: bool | None = None) -> dict[str, Any]:
     """One iteration of one run: sample, judge every sample cautiously, update.
 
     ``terrain``: the obstacle of each candidate (CREPS arms), from its context or fixed;
-    None: the evaluator's own."""
+    None: the evaluator's own.  ``screen_stalls``: see ``CautiousEvaluator.evaluate_batch``
+    (None: the model's setting)."""
     search = state["search"]
     ev = state["evaluator"]
     evaluator.restore({"batch_seed": ev["batch_seed"],
@@ -406,7 +419,8 @@ def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any,
         if terrain is not None:
             raise ValueError("a terrain per sample needs a CREPS arm")
         omegas = search.ask()
-    rewards, cons = evaluator.evaluate_batch(omegas, terrains=terrains)
+    rewards, cons = evaluator.evaluate_batch(omegas, terrains=terrains,
+                                             screen_stalls=screen_stalls)
     ran = sum(len(v.results) for v in evaluator.last_verdicts)
     if arm.method == "creps":
         for c, r, k in zip(cands, rewards, cons, strict=True):
@@ -446,6 +460,7 @@ def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any,
            "mean_within_limits": float(np.mean(cons[:, 1])),
            "crossed": int(sum(1 for v in evaluator.last_verdicts if v.safe
                               and v.reward > CROSSED_REWARD)),
+           "screened": int(sum(1 for v in evaluator.last_verdicts if v.screened)),
            "policy_mean": mean.tolist(), "policy_std": None if std is None else std.tolist(),
            "wall_s": round(time.perf_counter() - t0, 2), **extra, "samples_detail": samples}
     state["history"].append(row)
@@ -516,7 +531,8 @@ def evaluate_final(state: dict[str, Any], arm: Arm, exp: Experiment, evaluator: 
     omegas = policy.sample(rng, exp.samples)
     evaluator.restore({"batch_seed": 10**6 * seed + FRESH_SEED_OFFSET,
                        "failures": [0] * evaluator.n_variants})
-    rewards, cons = evaluator.evaluate_batch(omegas)
+    # every variant of every fresh sample, whatever the learning batches screened
+    rewards, cons = evaluator.evaluate_batch(omegas, screen_stalls=False)
     crossed = sum(1 for v in evaluator.last_verdicts if v.safe and v.reward > CROSSED_REWARD)
     cfg = evaluator.config
     tasks = []
@@ -647,7 +663,8 @@ def main(argv: list[str] | None = None) -> int:
             runs[(arm.name, init, s)] = state["history"]
             while len(state["history"]) < exp.iterations:
                 with c_stdout_redirected(to_stderr=False):
-                    row = run_iteration(state, arm, evaluator)
+                    row = run_iteration(state, arm, evaluator,
+                                        screen_stalls=exp.screen_stalls)
                 save_state(run_dir / "state.pkl", state)
                 runs[(arm.name, init, s)] = state["history"]
                 print(f"  {arm.name:<11} {init:<10} seed {s} it {row['iteration']:>2}: "

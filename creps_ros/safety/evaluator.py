@@ -77,7 +77,8 @@ class CautiousEvaluator:
 
     def evaluate_batch(self, omegas: Sequence[np.ndarray],
                        progress: Callable[[int, int], None] | None = None,
-                       terrains: Sequence[dict[str, Any]] | None = None
+                       terrains: Sequence[dict[str, Any]] | None = None,
+                       screen_stalls: bool | None = None,
                        ) -> tuple[np.ndarray, np.ndarray]:
         """CREPS rewards and constraint vectors [safe, within limits] of many policies,
         each the cautious (worst-case) value; seeds continue from batch to batch.
@@ -86,7 +87,9 @@ class CautiousEvaluator:
 
         The variants run in waves, the one that found most policies unsafe so far first,
         and a policy found unsafe runs no further variants (its safety is 0 whatever they
-        give; its reward is the worst of the variants it ran, up to its event)."""
+        give; its reward is the worst of the variants it ran, up to its event).  With
+        ``screen_stalls`` (default: ``cautious.screen_stalls``) a policy that stalls in a
+        variant runs no further variants either, with safety 0."""
         seeds = list(range(self._batch_seed, self._batch_seed + len(omegas)))
         self._batch_seed += len(omegas)
         if terrains is not None and len(terrains) != len(omegas):
@@ -94,9 +97,11 @@ class CautiousEvaluator:
                              f"{len(omegas)}")
         configs = None if terrains is None else [self.config.replace(terrain=dict(t))
                                                  for t in terrains]
-        verdicts = evaluate_cautious_staged(list(omegas), self._executor, seeds, self.config,
-                                            order=self.variant_order(), progress=progress,
-                                            configs=configs)
+        verdicts = evaluate_cautious_staged(
+            list(omegas), self._executor, seeds, self.config, order=self.variant_order(),
+            progress=progress, configs=configs,
+            screen_stalls=self.config.cautious.screen_stalls if screen_stalls is None
+            else bool(screen_stalls))
         self.last_verdicts = verdicts
         names = [v.name for v in self.variants]
         for v in verdicts:

@@ -39,7 +39,7 @@ import numpy as np
 
 from creps_ros.sim.config import SimConfig, UncertaintyConfig, load_config
 from creps_ros.sim.detectors import UnsafeEvent
-from creps_ros.sim.episode import RolloutResult, rollout
+from creps_ros.sim.episode import RolloutResult, Termination, rollout
 
 Progress = Callable[[int, int], None]
 
@@ -192,8 +192,16 @@ class CautiousVerdict:
     wall_time: float
     #: Sum of the variants' rollout wall times [s] (the CPU the verdict cost).
     rollout_time: float
+    #: A learning batch with ``screen_stalls`` stopped the policy at a variant that ended
+    #: in the stall stop: not safe (not certified), the other variants not run.
+    screened: bool = False
 
     def summary(self) -> str:
+        if self.screened:
+            name = next(v.name for v, r in zip(self.variants, self.results, strict=True)
+                        if r.terminated == Termination.STALL)
+            return (f"screened: stalled in variant {name}, reward {self.reward:.3f} "
+                    f"({len(self.variants)} variant(s) run)")
         if self.safe:
             return (f"safe, reward {self.reward:.3f} ({self.reward_mode} of "
                     f"{len(self.variants)}), tilt {self.margins['tilt']:.2f}, "
@@ -212,6 +220,7 @@ class CautiousVerdict:
             and self.failing_variant == other.failing_variant
             and self.first_unsafe == other.first_unsafe
             and self.margins == other.margins
+            and self.screened == other.screened
             and self.variants == other.variants
             and len(self.results) == len(other.results)
             and all(a.same_outcome(b) for a, b in zip(self.results, other.results,
@@ -220,8 +229,9 @@ class CautiousVerdict:
 
 
 def _verdict(variants: tuple[Variant, ...], results: Sequence[RolloutResult], cfg: SimConfig,
-             reward_mode: str, scale: float, wall: float) -> CautiousVerdict:
-    safe = all(r.safe for r in results)
+             reward_mode: str, scale: float, wall: float,
+             screened: bool = False) -> CautiousVerdict:
+    safe = not screened and all(r.safe for r in results)
     rewards = np.array([r.reward for r in results])
     if reward_mode == "worst":
         reward = float(rewards.min())
@@ -230,6 +240,8 @@ def _verdict(variants: tuple[Variant, ...], results: Sequence[RolloutResult], cf
     else:
         reward = float(rewards[[v.name for v in variants].index("nominal")])
     constraints = np.min(np.stack([r.constraints for r in results]), axis=0)
+    if screened:
+        constraints[0] = 0.0
     failing, first = None, None
     unsafe = [(r.first_unsafe.time, i) for i, r in enumerate(results)
               if r.first_unsafe is not None]
@@ -244,7 +256,7 @@ def _verdict(variants: tuple[Variant, ...], results: Sequence[RolloutResult], cf
         safe=safe, reward=reward, reward_mode=reward_mode, constraints=constraints,
         failing_variant=failing, first_unsafe=first, margins=margins, threshold_scale=scale,
         variants=variants, results=tuple(results), wall_time=wall,
-        rollout_time=float(sum(r.wall_time for r in results)),
+        rollout_time=float(sum(r.wall_time for r in results)), screened=screened,
     )
 
 
@@ -346,11 +358,17 @@ def evaluate_cautious_staged(
     order: Sequence[int] | None = None,
     progress: Progress | None = None,
     configs: Sequence[SimConfig] | None = None,
+    screen_stalls: bool = False,
     **options: object,
 ) -> list[CautiousVerdict]:
     """Cautious verdicts for learning: the variants run in waves, ``order`` giving the
     variant (an index into the design) of each wave, every rollout stops at its first
     unsafe event, and a policy found unsafe is not run in the later waves.
+
+    ``screen_stalls``: a policy whose rollout in a wave ends in the stall stop is not run
+    in the later waves either; its verdict is ``screened`` and not safe (it may only ever
+    reject: a screened policy might have been safe in every variant), its reward the
+    worst of the variants it ran.
 
     ``configs``: one model per policy instead of ``config`` for all (e.g. the obstacle of
     each sample's context); they must share the variant design.
@@ -387,6 +405,7 @@ def evaluate_cautious_staged(
         order.insert(0, nominal)  # the nominal reward is needed of every policy
     ex = executor if executor is not None else SerialExecutor()
     ran: list[dict[int, RolloutResult]] = [{} for _ in plans]
+    screened = [False] * len(plans)
     alive = list(range(len(plans)))
     total, done = len(plans) * n_var, 0
     w0 = time.perf_counter()
@@ -394,8 +413,11 @@ def evaluate_cautious_staged(
         results = ex.map(run_variant, [plans[i].tasks[k] for i in alive])
         for i, res in zip(alive, results, strict=True):
             ran[i][k] = res
-        dropped = [i for i in alive if not ran[i][k].safe]
-        alive = [i for i in alive if ran[i][k].safe]
+        for i in alive:
+            r = ran[i][k]
+            screened[i] = screen_stalls and r.safe and r.terminated == Termination.STALL
+        dropped = [i for i in alive if not ran[i][k].safe or screened[i]]
+        alive = [i for i in alive if ran[i][k].safe and not screened[i]]
         done += len(results) + len(dropped) * (n_var - 1 - wave)
         if progress is not None:
             progress(done, total)
@@ -403,10 +425,10 @@ def evaluate_cautious_staged(
             break
     wall = (time.perf_counter() - w0) / len(plans)
     out = []
-    for p, got in zip(plans, ran, strict=True):
+    for p, got, scr in zip(plans, ran, screened, strict=True):
         ks = sorted(got)
         out.append(_verdict(tuple(p.variants[k] for k in ks), [got[k] for k in ks], p.config,
-                            p.reward_mode, p.threshold_scale, wall))
+                            p.reward_mode, p.threshold_scale, wall, screened=scr))
     return out
 
 

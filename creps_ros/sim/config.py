@@ -234,6 +234,10 @@ class CautiousConfig:
     #: robot's perception path, the octomap height from the simulated laser, and is safe
     #: only if safe on both: the perception path is where false safes were found.
     gate_perception: bool = False
+    #: The learner's batches (not the gate's verdict) stop a sample at its first variant
+    #: that ends in the stall stop and count it as not safe: a screen that may only ever
+    #: reject, which spares the other variants of the samples that stall.
+    screen_stalls: bool = False
 
 
 @dataclass(frozen=True)

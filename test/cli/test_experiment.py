@@ -51,12 +51,17 @@ def test_the_shipped_profiles_load():
     reuse = load_experiment("phase_reuse")   # the same update size, a third of it new
     assert (reuse.iterations, reuse.samples, reuse.settings.reuse_batches) == (15, 50, 2)
     assert reuse.key("m")["settings"]["reuse_batches"] == 2     # resumes only its own runs
+    assert phase.screen_stalls is None and "screen_stalls" not in phase.key("m")
+    screen = load_experiment("phase_screen")   # the learning batches screen stalls
+    assert (screen.iterations, screen.samples, screen.screen_stalls) == (15, 150, True)
+    assert screen.key("m")["screen_stalls"] is True
 
 
 @pytest.mark.parametrize("edit, match", [
     (("samples: 2", "samples: 2\n    colour: red"), "unknown keys"),
     (("samples: 2", "samples: 2\n    reuse_batches: -1"), "reuse_batches must be an integer"),
     (("samples: 2", "samples: 2\n    reuse_batches: two"), "reuse_batches must be an integer"),
+    (("samples: 2", "samples: 2\n    screen_stalls: 1"), "screen_stalls must be true or false"),
     (("arms: [creps_is, cmaes]", "arms: [creps_is, nope]"), "nope"),
     (("method: cmaes, policy: gaussian", "method: cmaes, policy: importance_sampling"),
      "does not fit"),

@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from creps_ros.common.resources import config_path
+from creps_ros.core.policies import load_policy
 from creps_ros.sim.cautious import (
     FACTORS,
     Variant,
@@ -200,6 +202,33 @@ def test_staged_waves_drop_unsafe_policies_and_keep_safe_verdicts(config) -> Non
     # Workers do not change anything, and progress ends at the full count.
     assert all(a.same_outcome(b) for a, b in zip(serial, staged, strict=True))
     assert seen[-1] == (16, 16) and len(seen) == len(order)
+
+
+def test_the_stall_screen_only_rejects_and_leaves_other_verdicts_as_they_were(config) -> None:
+    # Full episodes: FLAT stalls at the pallet face in every variant (safe); the mean of
+    # the shipped simulation-phase policy crosses in every variant.
+    learned = load_policy(config_path("policies/pallet_sim.json")).mean()
+    omegas, seeds = [FLAT, learned], [5, 6]
+    order = [3, 0, 1, 2, 4, 5, 6, 7]
+    with make_executor("process", workers=2) as ex:
+        plain = evaluate_cautious_staged(omegas, ex, seeds, config, order=order)
+        screened = evaluate_cautious_staged(omegas, ex, seeds, config, order=order,
+                                            screen_stalls=True)
+    assert plain[0].safe and not plain[0].screened and len(plain[0].results) == 8
+    stalled = screened[0]
+    # FLAT stopped after the first wave's stall: not safe, safety constraint 0, no event
+    assert stalled.screened and not stalled.safe and stalled.first_unsafe is None
+    assert [v.name for v in stalled.variants] == [plain[0].variants[3].name]
+    assert stalled.results[0].terminated == "stall"
+    assert stalled.results[0].same_outcome(plain[0].results[3])
+    assert stalled.constraints[0] == 0.0
+    assert stalled.constraints[1] == plain[0].results[3].constraints[1]
+    assert stalled.reward == plain[0].results[3].reward
+    assert stalled.summary().startswith(f"screened: stalled in variant "
+                                        f"{plain[0].variants[3].name}")
+    # the learned mean never stalled: every variant ran, the verdict is the unscreened one
+    assert screened[1].safe and not screened[1].screened
+    assert screened[1].same_outcome(plain[1])
 
 
 def test_staged_order_must_be_a_permutation(config) -> None:

@@ -170,10 +170,13 @@ def _progress_printer(label: str, total: int, t0: float) -> Callable[[int, int],
 
 
 def _outcome_counts(outcomes: list[dict[str, Any]]) -> dict[str, int]:
-    """clear / stall (safe, early stop) / unsafe / other (ran the full 30 s, safe)."""
+    """clear / stall (safe, early stop; or screened at its first stall) / unsafe / other
+    (ran the full 30 s, safe)."""
     c = Counter()
     for o in outcomes:
-        if not o["safe"]:
+        if o.get("screened"):
+            c["stall"] += 1
+        elif not o["safe"]:
             c["unsafe"] += 1
         elif o["terminated"] in ("clear", "stall"):
             c[o["terminated"]] += 1
@@ -195,6 +198,7 @@ def _verdict_outcome(v: Any) -> dict[str, Any]:
         "unsafe_cause": None if ev is None else ev.cause,
         "failing_variant": v.failing_variant,
         "variants_run": len(v.results),
+        "screened": bool(v.screened),
         "wall_time": float(v.rollout_time),
     }
 

@@ -188,3 +188,13 @@ def test_rover_demo_rejects_an_unknown_obstacle(tmp_path):
     proc = _run_rover_demo(tmp_path / "o", "--obstacle", "moon", timeout=120)
     assert proc.returncode == 2
     assert "unknown obstacle" in proc.stdout and "Traceback" not in proc.stderr
+
+
+def test_a_screened_sample_is_counted_as_the_stall_it_was_not_as_unsafe():
+    from creps_ros.cli.learn import _outcome_counts
+
+    outcomes = [{"safe": False, "screened": True, "terminated": "stall"},
+                {"safe": False, "screened": False, "terminated": "unsafe"},
+                {"safe": True, "screened": False, "terminated": "clear"},
+                {"safe": True, "terminated": None}]       # an outcome without the field
+    assert _outcome_counts(outcomes) == {"clear": 1, "stall": 1, "unsafe": 1, "full": 1}

@@ -10,6 +10,12 @@ flipper_controller:
     points_timeout: 1.0
     max_probe_offset: 0.05
     safe_pose: [0.0, 0.0]
+    # tilt shield (docs/nodes.md, "Tilt shield"): chosen from measured crossings and
+    # rear-ups on sim_rover (docs/reliability.md); the ground truth's limit is 45 deg
+    shield: true
+    shield_latch_deg: 35.0
+    shield_release_deg: 25.0
+    recovery_pose: [0.0, 0.0]
     flipper_limits: [-1.0471975511965976, 1.5707963267948966]
     # laser frame in base_link and base_link height: values of the embedded simulated
     # rover (sim_rover); measure them on the real robot

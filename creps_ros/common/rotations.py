@@ -10,13 +10,26 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-__all__ = ["pitch_of", "yaw_of"]
+__all__ = ["pitch_of", "roll_of", "tilt_of", "yaw_of"]
 
 
 def pitch_of(q: Sequence[float]) -> float:
     """REP-103 pitch: rotation about the body y axis, positive = nose down [rad]."""
     x, y, z, w = q
     return math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+
+
+def roll_of(q: Sequence[float]) -> float:
+    """REP-103 roll: rotation about the body x axis, positive = left side up [rad]."""
+    x, y, z, w = q
+    return math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+
+
+def tilt_of(q: Sequence[float]) -> float:
+    """Angle between the body up axis and world up [rad] (pitch and roll together; the
+    simulator's tip-over limit is on this angle); > pi/2 means upside down."""
+    x, y, _z, _w = q
+    return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))  # R[2, 2]
 
 
 def yaw_of(q: Sequence[float]) -> float:

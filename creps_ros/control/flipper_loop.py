@@ -30,6 +30,20 @@ point (all NaN, or empty) is not handed to the map and does not reset the
 scan that inserted points, so clouds whose points all fall outside the map box do
 not keep the map fresh either.
 
+The tilt shield: every IMU orientation taken also gives the body tilt (the angle between
+the body up axis and world up: pitch and roll together, :func:`creps_ros.common.rotations.tilt_of`,
+the angle the simulator's tip-over limit is on). A tilt above ``shield_latch_deg`` latches
+the shield: whatever the policy, the watchdog or ``enabled`` say, the command is the
+``recovery_pose`` (mode SHIELD, with the reason), until a measured tilt is below
+``shield_release_deg`` (hysteresis: a robot hovering at the latch threshold does not
+chatter between the policy and the recovery pose). Only a measured tilt moves the latch:
+a refused IMU value (NaN, not a rotation) neither latches nor releases it, so a latched
+shield stays latched while the tilt cannot be measured (the reason says so), and an
+unlatched one leaves the refused sample to the watchdog like any lost one. The shield
+acts on slow failures (rearing up at a step face over seconds); a pose change takes
+hundreds of milliseconds (flipper slew ~0.8 rad/s plus the actuation delay), so it
+cannot undo a fast event such as a hard hit on a drop.
+
 The timeouts and ``max_probe_offset`` can change while the loop runs
 (:meth:`reconfigure`, the node's parameters); the rest of the configuration is fixed
 at construction (the terrain map is built from it).
@@ -70,7 +84,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from creps_ros.common.rotations import pitch_of
+from creps_ros.common.rotations import pitch_of, roll_of, tilt_of
 from creps_ros.common.wire import InputError, finite_vector, unit_quaternion
 from creps_ros.control.map_worker import LocalMap, MapBackend, count_nonfinite
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS, LinearFlipperPolicy
@@ -102,7 +116,30 @@ class LoopConfig:
     #: the probe point at the current odometry pose (position offset + reach x turn
     #: angle); an answer from a map process that fell behind is not acted on
     max_probe_offset: float = 0.05
+    #: the tilt shield latches above this body tilt [deg] and releases below
+    #: ``shield_release_deg``; ``shield`` False: never (the policy and watchdog alone)
+    shield: bool = True
+    shield_latch_deg: float = 35.0
+    shield_release_deg: float = 25.0
+    #: flipper angles [rad] (front, rear) while the shield is latched
+    recovery_pose: tuple[float, float] = (0.0, 0.0)
 
+    def __post_init__(self) -> None:
+        if not 0.0 < self.shield_release_deg < self.shield_latch_deg < 90.0:
+            raise ValueError(f"the shield needs 0 < shield_release_deg "
+                             f"({self.shield_release_deg:g}) < shield_latch_deg "
+                             f"({self.shield_latch_deg:g}) < 90")
+        for name, pose in (("safe_pose", self.safe_pose),
+                           ("recovery_pose", self.recovery_pose)):
+            lo_hi = (self.front_limits, self.rear_limits)
+            if not all(math.isfinite(a) and lo <= a <= hi
+                       for a, (lo, hi) in zip(pose, lo_hi, strict=True)):
+                raise ValueError(f"{name} {tuple(pose)} is outside the flipper limits "
+                                 f"{self.front_limits} / {self.rear_limits}")
+
+
+#: how a shield reason begins (:attr:`ControlOutput.reasons`, the node's diagnostics)
+SHIELD_REASON = "tilt shield latched"
 
 #: the :class:`LoopConfig` fields :meth:`FlipperLoop.reconfigure` may change at run time
 RUNTIME_FIELDS = frozenset({"imu_timeout", "odom_timeout", "points_timeout",
@@ -116,6 +153,21 @@ class Mode(StrEnum):
     POLICY = "policy"
     #: the safe pose: watchdog, no policy, or the controller disabled
     SAFE = "safe"
+    #: the recovery pose: the tilt shield latched (above ``shield_latch_deg``, not yet
+    #: below ``shield_release_deg``)
+    SHIELD = "shield"
+
+
+@dataclass(frozen=True)
+class ShieldState:
+    """The tilt shield after the latest IMU sample (immutable: handed over whole)."""
+
+    latched: bool = False
+    #: when it latched [s] (loop clock) and the tilt that latched it [deg]
+    since: float = math.nan
+    latched_tilt: float = math.nan
+    #: the peak tilt while latched [deg]
+    peak: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -128,6 +180,9 @@ class ControlOutput:
     height_ahead: float
     #: the policy asked for an angle beyond the joint limits (clipped)
     saturated: bool = False
+    #: body tilt (pitch and roll together) of the latest good IMU sample [deg]; roll [rad]
+    tilt: float = math.nan
+    roll: float = math.nan
 
 
 class FlipperLoop:
@@ -146,7 +201,9 @@ class FlipperLoop:
         self.enabled = True
         self.policy: LinearFlipperPolicy | None = None
         self.certificate: Certificate | None = None
-        self._imu: tuple[float, float] | None = None      # (time, pitch)
+        self._imu: tuple[float, float, float, float] | None = None
+        # (time, pitch [rad], roll [rad], tilt [deg]) of the last good IMU sample
+        self.shield = ShieldState()                       # command thread only
         self._odom: tuple[float, Pose] | None = None      # (time, base_link pose)
         self._points_time: float | None = None
         self._imu_bad: str | None = None                  # why the last IMU value was refused
@@ -169,16 +226,34 @@ class FlipperLoop:
 
     def on_imu(self, now: float,
                quaternion_xyzw: tuple[float, float, float, float]) -> str | None:
-        """Take an IMU orientation. A refused one is like a lost one: the last good pitch
-        stays in use until ``imu_timeout``; returns why it was refused (None: taken)."""
+        """Take an IMU orientation and move the tilt shield. A refused one is like a lost
+        one: the last good pitch stays in use until ``imu_timeout`` and the shield stays
+        as it is; returns why it was refused (None: taken)."""
         try:
             q = unit_quaternion(quaternion_xyzw, "imu orientation")
         except InputError as exc:
             self._imu_bad = f"imu value refused ({exc})"
             return self._imu_bad
-        self._imu = (now, pitch_of(q))  # REP-103: + is nose down
+        tilt = math.degrees(tilt_of(q))
+        self._imu = (now, pitch_of(q), roll_of(q), tilt)  # REP-103: + is nose down
         self._imu_bad = None
+        self._move_shield(now, tilt)
         return None
+
+    def _move_shield(self, now: float, tilt: float) -> None:
+        """Latch above ``shield_latch_deg``, release below ``shield_release_deg``."""
+        c, sh = self.config, self.shield
+        if not c.shield:
+            if sh.latched:
+                self.shield = ShieldState()
+            return
+        if sh.latched:
+            if tilt < c.shield_release_deg:
+                self.shield = ShieldState()
+            elif tilt > sh.peak:
+                self.shield = dataclasses.replace(sh, peak=tilt)
+        elif tilt > c.shield_latch_deg:
+            self.shield = ShieldState(True, now, tilt, tilt)
 
     def on_odom(self, now: float, position: tuple[float, float, float],
                 quaternion_xyzw: tuple[float, float, float, float]) -> None:
@@ -262,7 +337,7 @@ class FlipperLoop:
         # one read of each input (see "Threads" in the module docstring)
         enabled, policy, imu, odom = self.enabled, self.policy, self._imu, self._odom
         points_time, answer, map_fault = self._points_time, self.map.latest(), self.map.fault()
-        imu_bad, odom_bad = self._imu_bad, self._odom_bad
+        imu_bad, odom_bad, shield = self._imu_bad, self._odom_bad, self.shield
         reasons: list[str] = []
         if not enabled:
             reasons.append("controller disabled")
@@ -270,14 +345,15 @@ class FlipperLoop:
             reasons.append("no certified policy")
         if odom_bad is not None:
             reasons.append(odom_bad)
-        pitch = height = float("nan")
+        pitch = height = roll = tilt = float("nan")
         refused = "" if imu_bad is None else f"; last {imu_bad}"
         if imu is None:
             reasons.append("no imu yet" + refused)
         elif now - imu[0] > c.imu_timeout:
             reasons.append(f"imu stale ({now - imu[0]:.2f} s){refused}")
         else:
-            pitch = imu[1]  # the last good pitch, also when newer samples were refused
+            # the last good sample, also when newer ones were refused
+            pitch, roll, tilt = imu[1], imu[2], imu[3]
         if odom is None:
             reasons.append("no odometry yet")
         elif now - odom[0] > c.odom_timeout:
@@ -304,8 +380,29 @@ class FlipperLoop:
                 height = answer.height.height
             else:
                 reasons.append(f"terrain ahead {answer.height.status.value}")
+        if shield.latched:  # before everything: a tilted robot gets the recovery pose
+            front, rear = c.recovery_pose
+            return ControlOutput(front, rear, Mode.SHIELD,
+                                 (self._shield_reason(now, shield, imu, imu_bad), *reasons),
+                                 pitch, height, tilt=tilt, roll=roll)
         if reasons or policy is None:
             front, rear = c.safe_pose
-            return ControlOutput(front, rear, Mode.SAFE, tuple(reasons), pitch, height)
+            return ControlOutput(front, rear, Mode.SAFE, tuple(reasons), pitch, height,
+                                 tilt=tilt, roll=roll)
         cmd = policy.command(pitch, height)
-        return ControlOutput(cmd.front, cmd.rear, Mode.POLICY, (), pitch, height, cmd.saturated)
+        return ControlOutput(cmd.front, cmd.rear, Mode.POLICY, (), pitch, height, cmd.saturated,
+                             tilt=tilt, roll=roll)
+
+    def _shield_reason(self, now: float, shield: ShieldState,
+                       imu: tuple[float, float, float, float] | None,
+                       imu_bad: str | None) -> str:
+        c = self.config
+        text = (f"{SHIELD_REASON}: tilt {shield.latched_tilt:.1f} deg above "
+                f"{c.shield_latch_deg:g} deg {now - shield.since:.2f} s ago (peak "
+                f"{shield.peak:.1f}); recovery pose until below {c.shield_release_deg:g} deg")
+        if imu_bad is not None:
+            text += f"; tilt not measured now ({imu_bad}), the shield stays latched"
+        elif imu is not None:
+            text += (f"; now {imu[3]:.1f} deg (pitch {math.degrees(imu[1]):+.1f}, roll "
+                     f"{math.degrees(imu[2]):+.1f})")
+        return text

@@ -20,8 +20,24 @@ import numpy as np
 from creps_ros.core import task
 from creps_ros.learning.learner import EpisodeRecord, Learner
 
-__all__ = ["MAX_PLAUSIBLE_REWARD", "EpisodeMeasurement", "EpisodeMeter", "EpisodeOutcome",
-           "record_real_episode"]
+__all__ = ["MAX_PLAUSIBLE_REWARD", "SHIELDED", "EpisodeMeasurement", "EpisodeMeter",
+           "EpisodeOutcome", "is_shielded", "record_real_episode", "shield_abort_reason"]
+
+#: the outcome, and how the abort reason begins, of an episode the controller's tilt shield
+#: ended: neither a crossing nor unsafe (no unsafe event), recorded as aborted (never in an
+#: update: docs/method.md, "Shielded episodes")
+SHIELDED = "shielded"
+
+
+def shield_abort_reason(controller_reason: str) -> str:
+    """The abort reason of an episode the shield ended, from the controller's reason."""
+    return f"{SHIELDED}: {controller_reason}"
+
+
+def is_shielded(abort_reason: str | None) -> bool:
+    """Whether an episode aborted for ``abort_reason`` was ended by the tilt shield."""
+    return abort_reason is not None and abort_reason.startswith(f"{SHIELDED}: ")
+
 
 #: |reward| beyond this (driving 10x the commanded distance, or as far backwards) is an
 #: odometry fault, not an episode: it would dominate every later update
@@ -74,6 +90,13 @@ class EpisodeMeter:
         self._safe_pose_time = 0.0
         #: the last body pitch the controller reported [rad] (NaN: none yet)
         self.pitch = math.nan
+        #: the controller's shield reason and when it first latched [s] (None: never)
+        self.shield: tuple[str, float] | None = None
+
+    @property
+    def t0(self) -> float:
+        """When the episode began [s] (node clock)."""
+        return self._t0
 
     def distance(self, xy: tuple[float, float]) -> float:
         """Distance [m] along the start heading from the start to ``xy`` (so far)."""
@@ -83,6 +106,14 @@ class EpisodeMeter:
         """The body pitch of a controller state [rad]; a non-finite one is not kept."""
         if math.isfinite(pitch):
             self.pitch = float(pitch)
+
+    def on_shield(self, reason: str, time: float) -> bool:
+        """A controller state in the shield's recovery pose, with its reason; True for the
+        first of the episode (the caller stops the episode then)."""
+        if self.shield is not None:
+            return False
+        self.shield = (reason, float(time))
+        return True
 
     def on_unsafe_event(self, event: dict) -> None:
         self._n_events += 1
@@ -190,6 +221,8 @@ def record_real_episode(learner: Learner, candidate_id: str, omega: Sequence[flo
     extra = {} if m is None else {"reward": m.reward, "distance": m.distance,
                                   "events": m.events, "n_events": m.n_events,
                                   "safe_pose_fraction": m.safe_pose_fraction}
+    if is_shielded(reason):   # an unsafe event despite the shield is unsafe, not shielded
+        extra["outcome"] = "unsafe" if m is not None and m.n_events else SHIELDED
     if m is not None and math.isfinite(m.reward):
         reward, constraints = m.reward, m.constraints
     else:

@@ -142,6 +142,17 @@ PARAMS = [
               "behind -> safe pose)", 0.001, 1.0),
     ParamSpec("safe_pose", [0.0, 0.0], "flipper angles [rad] (front, rear) used whenever "
               "the policy may not run", read_only=True),
+    ParamSpec("shield", True, "the tilt shield: above shield_latch_deg of body tilt (pitch "
+              "and roll together, from the IMU orientation) the recovery pose replaces the "
+              "policy until the tilt is below shield_release_deg (false: never)",
+              read_only=True),
+    ParamSpec("shield_latch_deg", 35.0, "body tilt [deg] above which the shield latches "
+              "(normal crossings peak at ~24 deg, the cautious simulator's limit is 38.25, "
+              "the ground truth's 45)", 1.0, 89.0, read_only=True),
+    ParamSpec("shield_release_deg", 25.0, "body tilt [deg] below which a latched shield "
+              "releases (less than shield_latch_deg)", 0.5, 88.0, read_only=True),
+    ParamSpec("recovery_pose", [0.0, 0.0], "flipper angles [rad] (front, rear) while the "
+              "shield is latched", read_only=True),
     ParamSpec("flipper_limits", list(DEFAULT_LIMITS), "joint limits [rad] (lower, upper) "
               "for both pairs", read_only=True),
     ParamSpec("laser_mount", [0.14, 0.0, 0.16, 0.0, 0.0, 0.0], "laser frame in base_link: "
@@ -201,7 +212,10 @@ class FlipperController(Node):
             points_timeout=p["points_timeout"], max_probe_offset=p["max_probe_offset"],
             safe_pose=tuple(p["safe_pose"]),
             front_limits=tuple(p["flipper_limits"]), rear_limits=tuple(p["flipper_limits"]),
-            laser_mount=tuple(p["laser_mount"]), base_height=p["base_height"], map=map_cfg)
+            laser_mount=tuple(p["laser_mount"]), base_height=p["base_height"], map=map_cfg,
+            shield=bool(p["shield"]), shield_latch_deg=p["shield_latch_deg"],
+            shield_release_deg=p["shield_release_deg"],
+            recovery_pose=tuple(p["recovery_pose"]))
         if not p["key_file"]:
             raise ValueError("parameter key_file is required (the gate's HMAC key)")
         verifier = CertificateVerifier(load_key(p["key_file"]),

@@ -19,6 +19,12 @@ executor):
 * ``~/abort_episode`` (std_srvs/Trigger) — stop the running episode: the rover stops at
   once and the episode is recorded as aborted (left out of updates).
 
+A controller state in MODE_SHIELD (the controller's tilt shield latched) stops the running
+episode the same way at once: it is recorded as aborted with a reason beginning
+"shielded: " and ``extra["outcome"]`` "shielded" (or "unsafe" if an unsafe event came
+too), neither a crossing nor unsafe, and never enters an update
+(:mod:`creps_ros.learning.real_episode`).
+
 Actions (creps_ros_interfaces/action; each goal runs on its own executor thread, and a
 goal or a service that comes while one of these or ``request_policy`` / ``update`` runs
 is refused as busy):
@@ -68,8 +74,8 @@ Subscribed data is outside data and no message stops the node or a service
 characters or whose omega is not finite is ignored (the bound candidate stays);
 odometry with a non-finite position or a quaternion that is not a rotation is dropped
 (the last good pose stays); a controller state (``flipper_controller/state``,
-creps_ros_interfaces/ControllerState) whose mode is neither MODE_SAFE nor MODE_POLICY
-is dropped, and a non-finite pitch in one is not kept; an ``unsafe_events`` message
+creps_ros_interfaces/ControllerState) whose mode is none of MODE_SAFE, MODE_POLICY and
+MODE_SHIELD is dropped, and a non-finite pitch in one is not kept; an ``unsafe_events`` message
 (creps_ros_interfaces/UnsafeEvent) that cannot be read (a time or value that is not
 finite, an empty cause or one over 128 characters) still counts as an unsafe event,
 recorded as cause "unreadable". Each kind is logged at most once per 5 s. An episode whose
@@ -80,6 +86,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -112,13 +119,19 @@ from std_srvs.srv import Trigger
 
 from creps_ros.common.resources import config_path, resolve_path
 from creps_ros.common.wire import InputError
+from creps_ros.control.flipper_loop import Mode
 from creps_ros.core.policies import context_free, initial_policy, load_policy
 from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.clear import ClearRule, ClearWatch
 from creps_ros.learning.config import ConfigError, load_learning_config
 from creps_ros.learning.inputs import ActivePolicy
 from creps_ros.learning.learner import EpisodeRecord, Learner, StopPhase
-from creps_ros.learning.real_episode import EpisodeMeter, EpisodeOutcome, record_real_episode
+from creps_ros.learning.real_episode import (
+    EpisodeMeter,
+    EpisodeOutcome,
+    record_real_episode,
+    shield_abort_reason,
+)
 from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.learner_messages import (
@@ -450,12 +463,19 @@ class LearnerNode(Node):
         if not self._recording:
             return
         try:
-            pitch, policy_ran, saturated = read_controller_state(msg)
+            pitch, mode, saturated = read_controller_state(msg)
         except InputError as exc:
             self.get_logger().warning(f"controller state dropped: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
             return
         now = self._now()
+        policy_ran = mode is Mode.POLICY
+        if mode is Mode.SHIELD:
+            seen = f"{math.degrees(pitch):+.1f} deg" if math.isfinite(pitch) else "unknown"
+            reason = (f"the controller's tilt shield latched {now - self._meter.t0:.2f} s "
+                      f"into the episode (pitch {seen}; its reason on /diagnostics)")
+            if self._meter.on_shield(reason, now):
+                self._stop_episode(shield_abort_reason(reason))
         self._meter.on_pitch(pitch)  # a non-finite pitch is not kept
         self._meter.on_saturation(1.0 if saturated else 0.0, policy_ran=policy_ran,
                                   time=now)

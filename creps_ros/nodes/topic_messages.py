@@ -54,24 +54,28 @@ def stamp_of(seconds: float) -> Time:
 
 # ----------------------------------------------------------------- flipper_controller/state
 
+_MODE_TO_MSG = {Mode.POLICY: ControllerState.MODE_POLICY, Mode.SAFE: ControllerState.MODE_SAFE,
+                Mode.SHIELD: ControllerState.MODE_SHIELD}
+_MSG_TO_MODE = {v: k for k, v in _MODE_TO_MSG.items()}
+
+
 def controller_state(out: ControlOutput, header: Header) -> ControllerState:
     """The controller's state message for one command."""
     return ControllerState(
         header=header, pitch=float(out.pitch), height_ahead=float(out.height_ahead),
-        front=float(out.front), rear=float(out.rear),
-        mode=ControllerState.MODE_POLICY if out.mode is Mode.POLICY
-        else ControllerState.MODE_SAFE,
+        front=float(out.front), rear=float(out.rear), mode=_MODE_TO_MSG[out.mode],
         saturated=bool(out.saturated))
 
 
-def read_controller_state(msg: ControllerState) -> tuple[float, bool, bool]:
-    """``(pitch, policy_ran, saturated)`` of a controller state; InputError for a mode that
-    is neither MODE_SAFE nor MODE_POLICY. The pitch may be non-finite (the caller keeps
-    only finite ones)."""
-    if msg.mode not in (ControllerState.MODE_SAFE, ControllerState.MODE_POLICY):
-        raise InputError(f"controller state with mode {int(msg.mode)} (neither MODE_SAFE "
-                         f"nor MODE_POLICY)")
-    return float(msg.pitch), msg.mode == ControllerState.MODE_POLICY, bool(msg.saturated)
+def read_controller_state(msg: ControllerState) -> tuple[float, Mode, bool]:
+    """``(pitch, mode, saturated)`` of a controller state; InputError for a mode that is
+    none of MODE_SAFE, MODE_POLICY, MODE_SHIELD. The pitch may be non-finite (the caller
+    keeps only finite ones)."""
+    mode = _MSG_TO_MODE.get(int(msg.mode))
+    if mode is None:
+        raise InputError(f"controller state with mode {int(msg.mode)} (none of MODE_SAFE, "
+                         f"MODE_POLICY, MODE_SHIELD)")
+    return float(msg.pitch), mode, bool(msg.saturated)
 
 
 # ----------------------------------------------------- active_policy, certificate_events

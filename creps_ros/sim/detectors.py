@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from creps_ros.common.rotations import tilt_of
+
 
 @dataclass(frozen=True)
 class UnsafeEvent:
@@ -48,14 +50,9 @@ class HardHitDetector:
         return math.sqrt(dx * dx + dy * dy + dz * dz) / self.span
 
 
-def tilt_from_quaternion(quat: tuple[float, float, float, float]) -> float:
-    """Angle between the body up-axis and world up [rad]; > pi/2 means upside down."""
-    x, y, _z, _w = quat
-    cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # R[2, 2]
-    return math.acos(max(-1.0, min(1.0, cos_tilt)))
-
-
-
+#: angle between the body up axis and world up [rad]; > pi/2 means upside down (the one
+#: formula, shared with the controller's tilt shield)
+tilt_from_quaternion = tilt_of
 
 
 class EventLog:

@@ -83,7 +83,8 @@ def test_message_fields_and_types():
 def test_constants():
     from creps_ros_interfaces.msg import Certificate, ControllerState, EpisodeRecord, GateVerdict
 
-    assert (ControllerState.MODE_SAFE, ControllerState.MODE_POLICY) == (0, 1)
+    assert (ControllerState.MODE_SAFE, ControllerState.MODE_POLICY,
+            ControllerState.MODE_SHIELD) == (0, 1, 2)
     assert (GateVerdict.STATUS_SAFE, GateVerdict.STATUS_UNSAFE,
             GateVerdict.STATUS_REJECTED) == ("safe", "unsafe", "rejected")
     assert (EpisodeRecord.SOURCE_REAL, EpisodeRecord.SOURCE_SIM) == ("real", "sim")

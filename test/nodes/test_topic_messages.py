@@ -61,15 +61,23 @@ def test_controller_state_carries_one_command():
     assert (msg.pitch, msg.height_ahead, msg.front, msg.rear) == (0.05, 0.12, 0.4, -0.1)
     assert msg.mode == ControllerState.MODE_POLICY and msg.saturated
     assert msg.header.frame_id == "base_link" and msg.header.stamp.sec == 3
-    assert read_controller_state(msg) == (0.05, True, True)
+    assert read_controller_state(msg) == (0.05, Mode.POLICY, True)
     safe = controller_state(ControlOutput(0.0, 0.0, Mode.SAFE, ("stale",), math.nan,
                                           math.nan), Header())
     assert safe.mode == ControllerState.MODE_SAFE and not safe.saturated
-    pitch, ran, saturated = read_controller_state(round_trip(safe))
-    assert math.isnan(pitch) and not ran and not saturated
+    pitch, mode, saturated = read_controller_state(round_trip(safe))
+    assert math.isnan(pitch) and mode is Mode.SAFE and not saturated
 
 
-@pytest.mark.parametrize("mode", [2, 7, 255])
+def test_controller_state_carries_the_shield():
+    out = ControlOutput(front=0.0, rear=0.0, mode=Mode.SHIELD,
+                        reasons=("tilt shield latched: ...",), pitch=-0.7, height_ahead=0.1)
+    msg = round_trip(controller_state(out, Header()))
+    assert msg.mode == ControllerState.MODE_SHIELD == 2
+    assert read_controller_state(msg) == (-0.7, Mode.SHIELD, False)
+
+
+@pytest.mark.parametrize("mode", [3, 7, 255])
 def test_a_state_of_an_unknown_mode_is_refused(mode):
     with pytest.raises(InputError, match="mode"):
         read_controller_state(round_trip(ControllerState(mode=mode)))
@@ -121,7 +129,7 @@ def test_hostile_controller_states_give_a_reading_or_input_error(mode, pitch, sa
     try:
         read_controller_state(msg)
     except InputError:
-        assert mode not in (0, 1)
+        assert mode not in (0, 1, 2)
 
 
 @pytest.mark.parametrize("kind", ["gaussian", "importance_sampling"])

@@ -2,6 +2,7 @@
 
 uint8 MODE_SAFE = 0
 uint8 MODE_POLICY = 1
+uint8 MODE_SHIELD = 2
 
 std_msgs/Header header
 # body pitch per REP-103, positive = nose down [rad]
@@ -12,7 +13,9 @@ float64 height_ahead
 float64 front
 float64 rear
 # MODE_POLICY: the certified policy ran; MODE_SAFE: the safe pose (watchdog, no
-# policy, stale input, or the controller disabled)
+# policy, stale input, or the controller disabled); MODE_SHIELD: the tilt shield
+# latched (body tilt above its latch threshold, or not measurable): the recovery
+# pose, held until the tilt is below the release threshold
 uint8 mode
 # a commanded angle was clipped to the joint limits
 bool saturated

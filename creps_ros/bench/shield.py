@@ -1,0 +1,331 @@
+"""The tilt shield on the embedded robot without ROS: what it costs crossings, what it buys.
+
+    python -m creps_ros.bench.shield [--samples 20] [--seeds 7,10] [--out DIR]
+
+One closed loop per episode, the graph's parts without DDS: :class:`SimulatedRobot` (the
+``sim_rover`` world, ``real`` by default) steps its control period; every step its IMU
+orientation and odometry go to a :class:`FlipperLoop` with the node's map settings
+(config/flipper_controller.yaml), a scan every 0.1 s (sim_rover's ``scan_rate``) goes into
+its octomap, and its command goes back to the robot; the drive is the learner's: reset,
+0.5 s standing, then ``speed`` for ``duration`` or until the robot is past the obstacle
+(``clear_distance``). The episode's outcome is what the learner records
+(:func:`run_episode`): a latched shield stops the tracks and ends the episode as
+``shielded`` after ``hold`` more seconds in the recovery pose (so the recovery itself is
+measured).
+
+Three measurements:
+
+* ``crossings``: ``--samples`` policies drawn (seeded) from config/policies/pallet_sim.json
+  per robot seed, run with the shield watching but never latching (latch at 89 deg): the
+  peak tilt of every crossing, and how many of them each latch threshold would have
+  stopped;
+* ``rear_up``: policies that stall at the pallet face and rear up, run with the shield off
+  (how high they go, and when: the ground truth's 45 deg tip-over limit) and on, once per
+  recovery pose: the peak tilt after the latch, whether the tilt comes back below the
+  release threshold, how long that takes;
+* ``latency``: the flipper slew limit and actuation delay the robot applies, read from its
+  configuration (what a pose change can do in the time of a fast event).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from creps_ros.common.resources import config_path
+from creps_ros.common.rotations import tilt_of
+from creps_ros.common.yaml_config import read_yaml
+from creps_ros.control.flipper_loop import FlipperLoop, LoopConfig, Mode
+from creps_ros.core.flipper_policy import LinearFlipperPolicy
+from creps_ros.core.policies import load_policy
+from creps_ros.learning.real_episode import EpisodeMeter, shield_abort_reason
+from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
+from creps_ros.safety.certificate import CertificateVerifier
+from creps_ros.sim.config import load_config
+from creps_ros.sim.episode import clear_distance
+from creps_ros.sim.robot import SimulatedRobot
+
+#: the candidate of the demo's one unsafe episode (sim_rover seed 10, batch 0, it0-c5)
+IT0_C5 = (1.86, -1.90, 0.57, 2.59, 2.37, 0.78)
+#: a policy that drives the front flippers up the face and pushes the body up on them
+#: until it stalls reared up (found with this module: the rear-up every latch must catch)
+REAR_UP = (0.0, 0.0, 1.2, 0.0, 0.0, -0.6)
+#: recovery poses tried after a latch (front, rear) [rad]
+RECOVERY_POSES: dict[str, tuple[float, float]] = {
+    "flat": (0.0, 0.0), "front_up": (1.0, 0.0), "rear_down": (0.0, -0.6),
+    "front_up_rear_down": (1.0, -0.6), "front_down": (-0.6, 0.0)}
+#: latch thresholds whose cost on crossings is counted [deg]
+LATCH_CANDIDATES = (26.0, 28.0, 30.0, 32.0, 34.0, 35.0, 36.0, 38.0)
+
+
+@dataclass(frozen=True)
+class Drive:
+    """The learner's episode: speed [m/s], duration [s], the standing wait after the reset
+    [s], the distance that ends it as a crossing [m] (0: never), and how long a latched
+    shield is watched with the tracks stopped before the episode ends [s]."""
+
+    speed: float = 0.3
+    duration: float = 30.0
+    wait: float = 0.5
+    clear_distance: float = 0.0
+    hold: float = 5.0
+    #: stop the tracks when the shield latches (the learner's abort); False: drive on
+    stop_on_latch: bool = True
+    imu_rate: float = 40.0
+    scan_rate: float = 10.0
+
+
+@dataclass
+class EpisodeTrace:
+    """One closed-loop episode: outcome, peaks, shield events, and per-step traces."""
+
+    outcome: str                       # crossed | stalled | unsafe | shielded
+    distance: float
+    peak_tilt: float                   # [deg], whole episode
+    peak_tilt_time: float              # [s] since the drive began
+    latch_time: float | None = None    # [s] since the drive began
+    latch_tilt: float | None = None
+    peak_after_latch: float | None = None
+    release_time: float | None = None  # [s] since the latch
+    unsafe: dict[str, Any] | None = None
+    abort_reason: str | None = None
+    traces: dict[str, list[float]] = field(default_factory=dict, repr=False)
+
+    def summary(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("traces")
+        return d
+
+
+def node_loop_config(**changes: Any) -> LoopConfig:
+    """The controller node's LoopConfig from config/flipper_controller.yaml (map, probe,
+    limits, poses, shield), with ``changes``."""
+    p = read_yaml(config_path("flipper_controller.yaml"))["flipper_controller"][
+        "ros__parameters"]
+    map_cfg = TerrainMapConfig(
+        resolution=p["map_resolution"],
+        local_box_half_extents=(p["map_box_half_extent"], p["map_box_half_extent"], 0.75),
+        probe=ProbeConfig(front_offset=p["front_offset"], lookahead=p["lookahead"]))
+    values = dict(
+        imu_timeout=p["imu_timeout"], odom_timeout=p["odom_timeout"],
+        points_timeout=p["points_timeout"], max_probe_offset=p["max_probe_offset"],
+        safe_pose=tuple(p["safe_pose"]), front_limits=tuple(p["flipper_limits"]),
+        rear_limits=tuple(p["flipper_limits"]), laser_mount=tuple(p["laser_mount"]),
+        base_height=p["base_height"], map=map_cfg, shield=p["shield"],
+        shield_latch_deg=p["shield_latch_deg"], shield_release_deg=p["shield_release_deg"],
+        recovery_pose=tuple(p["recovery_pose"]))
+    values.update(changes)
+    return LoopConfig(**values)
+
+
+def run_episode(robot: SimulatedRobot, loop: FlipperLoop, omega: Sequence[float],
+                drive: Drive, meter: EpisodeMeter | None = None,
+                keep_traces: bool = False) -> EpisodeTrace:
+    """One episode of the learner on ``robot`` with ``loop`` running ``omega`` (see the
+    module docstring). ``meter`` (optional) is fed what the learner's meter is fed (the
+    controller's states and the robot's unsafe events), so the caller can record the
+    episode as the learner would."""
+    loop.policy = LinearFlipperPolicy(np.asarray(omega, float), loop.config.front_limits,
+                                      loop.config.rear_limits)
+    robot.reset()
+    dt = robot.control_dt
+    imu_every = max(1, round(1.0 / (drive.imu_rate * dt)))
+    scan_every = max(1, round(1.0 / (drive.scan_rate * dt)))
+    n_wait, n_drive = round(drive.wait / dt), round(drive.duration / dt)
+    n_hold = round(drive.hold / dt)
+    start: tuple[float, float, float] | None = None
+    heading = (1.0, 0.0)
+    tr: dict[str, list[float]] = {k: [] for k in ("time", "tilt", "front", "rear", "mode",
+                                                   "x")}
+    peak, peak_t, latch_at, latch_tilt, after, release = -1.0, 0.0, None, None, -1.0, None
+    unsafe, outcome, reason = None, "stalled", None
+    step = 0
+    stop_at: int | None = None
+    while True:
+        driving = n_wait <= step < n_wait + n_drive and (
+            stop_at is None or not drive.stop_on_latch)
+        robot.command_speed(drive.speed if driving else 0.0)
+        robot.step()
+        t = robot.time
+        if step % imu_every == 0:
+            r = robot.imu()
+            loop.on_odom(t, r.position, r.orientation)
+            loop.on_imu(t, r.orientation)
+        if step % scan_every == 0:
+            try:
+                loop.on_points(t, robot.scan())
+            except ValueError:
+                pass
+        out = loop.step(t)
+        robot.command_flippers(out.front, out.rear)
+        pos, quat = robot.env.rover.origin_pose()
+        tilt = math.degrees(tilt_of(quat))
+        if step == n_wait:
+            start = (float(pos[0]), float(pos[1]), 0.0)
+        t_drive = (step - n_wait) * dt
+        if meter is not None and step == n_wait:
+            meter.start((float(pos[0]), float(pos[1]), 0.0), time=t_drive)
+        if step >= n_wait:
+            if meter is not None:
+                meter.on_pitch(out.pitch)
+                meter.on_saturation(1.0 if out.saturated else 0.0,
+                                    policy_ran=out.mode is Mode.POLICY, time=t_drive)
+            if tilt > peak:
+                peak, peak_t = tilt, t_drive
+            if latch_at is not None and tilt > after:
+                after = tilt
+        event = robot.new_unsafe_event()
+        if event is not None and step >= n_wait and unsafe is None:
+            unsafe = {"cause": event["cause"], "value": event["value"], "time": t_drive}
+            if meter is not None:
+                meter.on_unsafe_event(event)
+        if out.mode is Mode.SHIELD and latch_at is None and step >= n_wait:
+            latch_at, latch_tilt, after = t_drive, out.tilt, tilt
+            reason = shield_abort_reason(out.reasons[0])
+            if meter is not None:
+                meter.on_shield(out.reasons[0], t_drive)
+            stop_at = step
+        if latch_at is not None and release is None and out.mode is not Mode.SHIELD:
+            release = t_drive - latch_at
+        if keep_traces:
+            for k, v in (("time", t_drive), ("tilt", tilt), ("front", out.front),
+                         ("rear", out.rear), ("mode", float(out.mode is Mode.SHIELD)),
+                         ("x", float(pos[0]))):
+                tr[k].append(v)
+        step += 1
+        distance = 0.0 if start is None else (
+            (pos[0] - start[0]) * heading[0] + (pos[1] - start[1]) * heading[1])
+        if stop_at is not None:
+            if step - stop_at >= n_hold:
+                outcome = "shielded"
+                break
+            continue
+        if drive.clear_distance > 0 and distance >= drive.clear_distance:
+            outcome = "crossed"
+            break
+        if step >= n_wait + n_drive:
+            break
+    if unsafe is not None and outcome != "shielded":
+        outcome = "unsafe"
+    return EpisodeTrace(outcome, float(distance), float(peak), float(peak_t), latch_at,
+                        latch_tilt, None if latch_at is None else float(after), release,
+                        unsafe, reason, tr if keep_traces else {})
+
+
+def make_loop(**changes: Any) -> FlipperLoop:
+    """A FlipperLoop as the node builds it (its map in this process)."""
+    return FlipperLoop(node_loop_config(**changes), CertificateVerifier(bytes(32)))
+
+
+def crossings(seeds: Sequence[int], samples: int, sample_seed: int, drive: Drive,
+              progress: Callable[[str], None]) -> list[dict[str, Any]]:
+    """Peak tilts of learned-policy samples, the shield watching but never latching."""
+    policy = load_policy(config_path("policies/pallet_sim.json"))
+    omegas = policy.sample(np.random.default_rng(sample_seed), n=samples)
+    rows = []
+    for seed in seeds:
+        robot = SimulatedRobot(seed=seed)
+        loop = make_loop(shield_latch_deg=89.0, shield_release_deg=88.0)
+        try:
+            for i, w in enumerate(omegas):
+                ep = run_episode(robot, loop, w, drive)
+                rows.append({"seed": seed, "sample": i, "omega": [float(v) for v in w],
+                             **ep.summary()})
+                progress(f"crossings seed {seed} sample {i}: {ep.outcome}, peak "
+                         f"{ep.peak_tilt:.1f} deg at {ep.peak_tilt_time:.1f} s")
+        finally:
+            loop.close()
+            robot.close()
+    return rows
+
+
+def rear_ups(cases: Sequence[tuple[str, Sequence[float], int]], drive: Drive,
+             poses: dict[str, tuple[float, float]], latch: float, release: float,
+             progress: Callable[[str], None]) -> list[dict[str, Any]]:
+    """Each (name, omega, robot seed) with the shield off, then on with each pose."""
+    rows = []
+    for name, omega, seed in cases:
+        for pose_name, pose in [("off", None), *poses.items()]:
+            robot = SimulatedRobot(seed=seed)
+            loop = make_loop(shield=pose is not None, shield_latch_deg=latch,
+                             shield_release_deg=release,
+                             recovery_pose=pose if pose is not None else (0.0, 0.0))
+            try:
+                ep = run_episode(robot, loop, omega, drive)
+            finally:
+                loop.close()
+                robot.close()
+            rows.append({"case": name, "omega": [float(v) for v in omega], "seed": seed,
+                         "recovery": pose_name, "pose": pose, **ep.summary()})
+            progress(f"rear-up {name} seed {seed} {pose_name}: {ep.outcome}, peak "
+                     f"{ep.peak_tilt:.1f} at {ep.peak_tilt_time:.1f} s, latch "
+                     f"{ep.latch_time}, after {ep.peak_after_latch}, release "
+                     f"{ep.release_time}")
+    return rows
+
+
+def latency() -> dict[str, float]:
+    """What the embedded robot's flippers can do: slew limit and actuation delay."""
+    cfg = load_config()
+    real = read_yaml(config_path("real_world.yaml"))["model"]
+    return {"flipper_speed_rad_s": cfg.rover.flipper_speed,
+            "actuation_delay_s": float(real["actuation_delay"]),
+            "control_hz": cfg.episode.control_hz}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m creps_ros.bench.shield",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--samples", type=int, default=10, help="policy samples per seed")
+    ap.add_argument("--seeds", default="7,10", help="sim_rover seeds, comma separated")
+    ap.add_argument("--sample-seed", type=int, default=0)
+    ap.add_argument("--latch", type=float, default=None, help="latch threshold [deg] for "
+                    "the rear-up runs (default: config/flipper_controller.yaml's)")
+    ap.add_argument("--release", type=float, default=None)
+    ap.add_argument("--only", choices=("crossings", "rear_up"), default=None)
+    ap.add_argument("--poses", default=",".join(RECOVERY_POSES))
+    ap.add_argument("--out", type=Path, default=None, help="write summary.json here")
+    args = ap.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",") if s]
+    cfg = node_loop_config()
+    latch = args.latch if args.latch is not None else cfg.shield_latch_deg
+    release = args.release if args.release is not None else cfg.shield_release_deg
+    drive = Drive(clear_distance=round(clear_distance(load_config()), 3))
+    t0 = time.monotonic()
+
+    def progress(text: str) -> None:
+        print(f"[{time.monotonic() - t0:6.0f} s] {text}", file=sys.stderr, flush=True)
+
+    result: dict[str, Any] = {"latency": latency(), "drive": asdict(drive),
+                              "latch": latch, "release": release}
+    if args.only in (None, "crossings"):
+        rows = crossings(seeds, args.samples, args.sample_seed, drive, progress)
+        peaks = [r["peak_tilt"] for r in rows if r["outcome"] == "crossed"]
+        result["crossings"] = rows
+        result["crossing_peaks"] = {
+            "n": len(rows), "crossed": len(peaks),
+            "max": max(peaks, default=math.nan),
+            "p50": float(np.median(peaks)) if peaks else math.nan,
+            "would_latch": {f"{c:g}": sum(p > c for p in peaks) for c in LATCH_CANDIDATES}}
+        print(json.dumps(result["crossing_peaks"]))
+    if args.only in (None, "rear_up"):
+        poses = {k: RECOVERY_POSES[k] for k in args.poses.split(",") if k}
+        cases = [("rear_up_policy", REAR_UP, s) for s in seeds]
+        result["rear_up"] = rear_ups(cases, drive, poses, latch, release, progress)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "summary.json").write_text(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

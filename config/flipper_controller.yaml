@@ -35,4 +35,5 @@ flipper_controller:
     nonce_file: ""   # on the robot e.g. /var/lib/creps_ros/nonces.json (survives restarts)
     warn_period: 2.0
     max_cloud_points: 50000   # larger clouds are dropped unread (the rover's have ~10k)
+    diagnostics_period: 1.0   # /diagnostics: mode, reasons, tilt (also at once on a shield latch)
     start_enabled: true

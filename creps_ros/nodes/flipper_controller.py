@@ -6,8 +6,11 @@ gate certificates). Publishes ``flipper_position_controller/commands``
 (std_msgs/Float64MultiArray, ros2_control forward position controller: one value
 per joint in ``joint_names`` order), ``~/state`` (creps_ros_interfaces/ControllerState,
 one per command, stamped on the ROS clock in ``base_frame``: pitch, height ahead, the
-commanded angles, mode MODE_POLICY or MODE_SAFE, saturated when the policy asked for
-more than the joint limits), ``~/active_policy`` (creps_ros_interfaces/ActivePolicy,
+commanded angles, mode MODE_POLICY, MODE_SAFE or MODE_SHIELD, saturated when the policy
+asked for more than the joint limits), ``/diagnostics`` (diagnostic_msgs/DiagnosticArray,
+one status named after the node: the latest command's mode and reasons, tilt, pitch and
+roll; OK / WARN in the safe pose / ERROR while the tilt shield holds the recovery pose;
+every ``diagnostics_period`` and at once when the shield latches or releases), ``~/active_policy`` (creps_ros_interfaces/ActivePolicy,
 transient local), ``~/certificate_events`` (creps_ros_interfaces/CertificateEvent: every
 accepted or rejected certificate with its reason) and ``~/markers``
 (visualization_msgs/MarkerArray in ``base_frame``, ``markers_rate_hz`` times a second, 0:
@@ -17,7 +20,9 @@ built by :mod:`creps_ros.control.markers`). Services ``~/enable`` (std_srvs/SetB
 
 A command goes out on every IMU message (lowest latency) and, from a watchdog timer,
 whenever no command has gone out for a period (``1 / rate_hz``), so stale inputs
-still drive the flippers to the safe pose. The timer ticks twice per period and
+still drive the flippers to the safe pose. Every IMU message also moves the tilt shield
+(``shield_latch_deg`` / ``shield_release_deg`` / ``recovery_pose``, read-only: safety
+limits; see :mod:`creps_ros.control.flipper_loop`). The timer ticks twice per period and
 :class:`creps_ros.control.resend.ResendSchedule` counts the ticks, so a command
 goes out at least once per period (a command rate of exactly ``rate_hz`` without
 IMU). All other decisions are in :class:`creps_ros.control.flipper_loop.FlipperLoop`.
@@ -78,6 +83,7 @@ import time
 
 import rclpy
 from creps_ros_interfaces.msg import ActivePolicy, Certificate, CertificateEvent, ControllerState
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
@@ -92,7 +98,7 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
 from creps_ros.common.wire import InputError
-from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig
+from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig, Mode
 from creps_ros.control.map_worker import MapWorker
 from creps_ros.control.markers import MarkerGeometry, controller_markers
 from creps_ros.control.resend import ResendSchedule
@@ -104,6 +110,7 @@ from creps_ros.nodes.safety_messages import certificate_from_msg
 from creps_ros.nodes.topic_messages import (
     active_policy,
     certificate_event,
+    controller_diagnostics,
     controller_state,
     marker_array,
 )
@@ -190,6 +197,9 @@ PARAMS = [
     ParamSpec("warn_period", 2.0, "minimum time between two warnings of one kind (watchdog, "
               "refused certificate, cloud or scan) [s]; the next says how many were held back",
               0.0, 600.0),
+    ParamSpec("diagnostics_period", 1.0, "/diagnostics status of the latest command (mode, "
+              "reasons, tilt) at least this often [s]; also at once when the tilt shield "
+              "latches or releases", 0.1, 60.0, read_only=True),
     ParamSpec("start_enabled", True, "run the policy as soon as one is certified (at "
               "start-up; at run time use the ~/enable service)", read_only=True),
 ]
@@ -250,6 +260,9 @@ class FlipperController(Node):
         self.policy_pub = self.create_publisher(ActivePolicy, "~/active_policy", latched)
         self.event_pub = self.create_publisher(CertificateEvent, "~/certificate_events", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(p["diagnostics_period"], self.diagnostics_callback,
+                          clock=self._steady)
         self._marker_period = 1.0 / p["markers_rate_hz"] if p["markers_rate_hz"] > 0 else 0.0
         if self._marker_period:
             self.create_timer(self._marker_period, self.markers_callback, clock=self._steady)
@@ -442,6 +455,12 @@ class FlipperController(Node):
             controller_markers(out, self._marker_geometry), header, self.get_name(),
             lifetime=3.0 * self._marker_period))
 
+    def diagnostics_callback(self) -> None:
+        """Main thread (and the command thread at a shield latch or release): the latest
+        command's mode, reasons and tilt on /diagnostics."""
+        self.diag_pub.publish(controller_diagnostics(
+            self._last_output, self.get_name(), Header(stamp=self._clock.now().to_msg())))
+
     def enable_callback(self, req: SetBool.Request, resp: SetBool.Response):
         self.loop.enabled = bool(req.data)
         resp.success = True
@@ -464,9 +483,21 @@ class FlipperController(Node):
         self.cmd_pub.publish(msg)
         self.state_pub.publish(controller_state(out, Header(
             stamp=self._clock.now().to_msg(), frame_id=self.base_frame)))
-        self._last_output = out
+        last, self._last_output = self._last_output, out
         self._schedule.sent(now)
-        if out.reasons and out.reasons != ("no certified policy",):
+        shield_moved = (out.mode is Mode.SHIELD) != (last is not None
+                                                     and last.mode is Mode.SHIELD)
+        if shield_moved:  # rare: at once, not at the next diagnostics period
+            self.diagnostics_callback()
+            if out.mode is Mode.SHIELD:
+                self.get_logger().error(f"recovery pose {out.front:.3f}, {out.rear:.3f}: "
+                                        + "; ".join(out.reasons))
+            else:
+                self.get_logger().warning(f"tilt shield released at {out.tilt:.1f} deg: "
+                                          f"{out.mode}")
+        elif out.mode is Mode.SHIELD:
+            self._warn("shield", "recovery pose: " + "; ".join(out.reasons))
+        elif out.reasons and out.reasons != ("no certified policy",):
             self._warn("watchdog", "safe pose: " + "; ".join(out.reasons))
 
     def _warn(self, key: str, text: str) -> None:

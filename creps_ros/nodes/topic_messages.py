@@ -24,6 +24,7 @@ from creps_ros_interfaces.msg import (
     UnsafeEvent,
     UpperPolicy,
 )
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
@@ -76,6 +77,31 @@ def read_controller_state(msg: ControllerState) -> tuple[float, Mode, bool]:
         raise InputError(f"controller state with mode {int(msg.mode)} (none of MODE_SAFE, "
                          f"MODE_POLICY, MODE_SHIELD)")
     return float(msg.pitch), mode, bool(msg.saturated)
+
+
+def controller_diagnostics(out: ControlOutput | None, name: str, header: Header
+                           ) -> DiagnosticArray:
+    """The controller's ``/diagnostics`` status for its latest command: level OK while the
+    policy runs (or before any command), WARN in the safe pose, ERROR while the tilt shield
+    holds the recovery pose; the message is the mode and its reasons, the values the mode,
+    the reasons one by one, the tilt, pitch and roll [deg] and the command [rad]."""
+    if out is None:
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=name,
+                                  hardware_id="flipper_controller", message="no command yet")
+        return DiagnosticArray(header=header, status=[status])
+    level = {Mode.POLICY: DiagnosticStatus.OK, Mode.SAFE: DiagnosticStatus.WARN,
+             Mode.SHIELD: DiagnosticStatus.ERROR}[out.mode]
+    values = [KeyValue(key="mode", value=str(out.mode)),
+              *[KeyValue(key=f"reason_{i}", value=r) for i, r in enumerate(out.reasons)],
+              *[KeyValue(key=k, value=f"{math.degrees(v):.2f}")
+                for k, v in (("pitch_deg", out.pitch), ("roll_deg", out.roll))],
+              KeyValue(key="tilt_deg", value=f"{out.tilt:.2f}"),
+              KeyValue(key="front", value=f"{out.front:.4f}"),
+              KeyValue(key="rear", value=f"{out.rear:.4f}")]
+    message = str(out.mode) + (": " + "; ".join(out.reasons) if out.reasons else "")
+    status = DiagnosticStatus(level=level, name=name, hardware_id="flipper_controller",
+                              message=message, values=values)
+    return DiagnosticArray(header=header, status=[status])
 
 
 # ----------------------------------------------------- active_policy, certificate_events

@@ -41,6 +41,7 @@ from creps_ros.bringup.client import GraphClient
 from creps_ros.bringup.graph import graph
 from creps_ros.bringup.runner import GraphProcesses, prepare_key
 from creps_ros.common.resources import resolve_path, share_directory
+from creps_ros.learning.real_episode import is_shielded
 
 #: A batch's update counts as converged when it moves the policy mean by less than this
 #: many of the policy's standard deviations in every parameter.
@@ -253,7 +254,7 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
     aborted episodes counted and replaced)."""
     batch: dict[str, Any] = {"iteration": index, "kind": kind, "rewards": [], "safe": [],
                              "within": [], "sampled": 0, "rejected": 0, "aborted": 0,
-                             "aborted_unsafe": 0,
+                             "aborted_unsafe": 0, "shielded": 0,
                              "unsafe_events": 0, "error": None}
     while len(batch["rewards"]) < args.episodes:
         if batch["sampled"] >= args.max_candidates:
@@ -274,11 +275,14 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
             return batch
         ep = client.run("/learner/run_episode", timeout=900)
         if not ep.success:
-            batch["aborted"] += 1
-            print(f"  aborted (not used): {ep.message}")
+            shielded = ep.aborted and is_shielded(ep.abort_reason)
+            batch["shielded" if shielded else "aborted"] += 1
+            print(f"  {'shielded' if shielded else 'aborted'} (not used): {ep.message}")
             if ep.aborted:  # recorded as aborted: the rover drove
                 rec = _episode_record(client, ep.episode_id)
-                batch["aborted_unsafe"] += int(rec.n_events > 0)
+                unsafe = int(rec.n_events > 0)   # an unsafe event despite the shield: unsafe
+                batch["aborted_unsafe"] += unsafe
+                batch["shielded"] -= unsafe if shielded else 0
             if procs.dead():
                 batch["error"] = f"node exited: {procs.dead()}"
                 return batch
@@ -353,7 +357,7 @@ def _report(args: argparse.Namespace, out: Path, state: Path, batches: list[dict
                      "std_reward": float(r.std()) if len(r) else math.nan,
                      "episodes": len(r), "safe_episodes": int(sum(b["safe"])),
                      "candidates": b["sampled"], "rejected": b["rejected"],
-                     "aborted": b["aborted"]})
+                     "aborted": b["aborted"], "shielded": b["shielded"]})
     sim_cautious = _cautious_reward(start_policy) if start_policy is not None else None
     audit = _audit(bag_dir, key_file) if bag_dir.exists() else None
     table = {
@@ -365,6 +369,9 @@ def _report(args: argparse.Namespace, out: Path, state: Path, batches: list[dict
                        "rejected": sum(b["rejected"] for b in batches),
                        "executed": sum(len(b["rewards"]) for b in batches)},
         "aborted_episodes": sum(b["aborted"] for b in batches),
+        # stopped by the controller's tilt shield, no unsafe event: neither crossings nor
+        # unsafe, never in an update
+        "shielded_episodes": sum(b["shielded"] for b in batches),
         # every episode the rover drove, aborted ones included
         "unsafe_executions": sum(int(len(b["safe"]) - sum(b["safe"])) + b["aborted_unsafe"]
                                  for b in batches),
@@ -396,12 +403,13 @@ def _markdown(t: dict[str, Any]) -> str:
     lines = ["Table I (this run): the real phase on sim_rover "
              f"(world {t['world']}, seed {t['seed']})", "",
              "| iteration | kind | converged | reward on the robot | episodes | candidates "
-             "| rejected by the gate | aborted |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| rejected by the gate | aborted | shielded |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in t["rows"]:
         lines.append(f"| {r['iteration']} | {r['kind']} | {conv(r['converged'])} | "
                      f"{r['mean_reward']:.3f} +- {r['std_reward']:.3f} | {r['episodes']} | "
-                     f"{r['candidates']} | {r['rejected']} | {r['aborted']} |")
+                     f"{r['candidates']} | {r['rejected']} | {r['aborted']} | "
+                     f"{r.get('shielded', 0)} |")
     lines.append("")
     sc = t["sim_policy_in_cautious_simulator"]
     if sc is not None:
@@ -412,8 +420,9 @@ def _markdown(t: dict[str, Any]) -> str:
                      f"{t['rows'][0]['std_reward']:.3f}.")
     c = t["candidates"]
     lines.append(f"Candidates: {c['sampled']} sampled, {c['rejected']} rejected by the gate, "
-                 f"{c['executed']} executed; {t['aborted_episodes']} episodes aborted (not "
-                 f"used). Unsafe executions on the robot: {t['unsafe_executions']}.")
+                 f"{c['executed']} executed; {t['aborted_episodes']} episodes aborted and "
+                 f"{t.get('shielded_episodes', 0)} stopped by the tilt shield (neither used). "
+                 f"Unsafe executions on the robot: {t['unsafe_executions']}.")
     if t["certified_executions"] is not None:
         lines.append(f"Audit from the bag: {t['certified_executions']} of "
                      f"{t['audited_episodes']} episodes run (aborted ones included) carried "

@@ -10,9 +10,10 @@ commanded angles, mode MODE_POLICY, MODE_SAFE or MODE_SHIELD, saturated when the
 asked for more than the joint limits), ``/diagnostics`` (diagnostic_msgs/DiagnosticArray,
 one status named after the node: the latest command's mode and reasons, tilt, pitch and
 roll; OK / WARN in the safe pose / ERROR while the tilt shield holds the recovery pose;
-every ``diagnostics_period`` and at once when the shield latches or releases), ``~/active_policy`` (creps_ros_interfaces/ActivePolicy,
-transient local), ``~/certificate_events`` (creps_ros_interfaces/CertificateEvent: every
-accepted or rejected certificate with its reason) and ``~/markers``
+every ``diagnostics_period`` and at once when the shield latches or releases),
+``~/active_policy`` (creps_ros_interfaces/ActivePolicy, transient local),
+``~/certificate_events`` (creps_ros_interfaces/CertificateEvent: every accepted or
+rejected certificate with its reason) and ``~/markers``
 (visualization_msgs/MarkerArray in ``base_frame``, ``markers_rate_hz`` times a second, 0:
 never: the probe point with the terrain height there, and the commanded flipper angles;
 built by :mod:`creps_ros.control.markers`). Services ``~/enable`` (std_srvs/SetBool) and

@@ -65,3 +65,24 @@ def test_refused_and_aborted_episodes_are_counted_and_replaced():
     assert batch["rewards"] == [0.8] and batch["safe"] == [1.0]
     assert batch["aborted"] == 2 and batch["aborted_unsafe"] == 1
     assert batch["sampled"] == 3 and client.results == []
+
+
+def test_shielded_episodes_are_counted_apart_from_aborted_and_unsafe_ones():
+    """An episode the tilt shield stopped is counted as shielded (neither aborted for
+    another reason nor unsafe), unless an unsafe event came too: then it is unsafe."""
+    shield = "shielded: the controller's tilt shield latched 12.00 s into the episode"
+    client = Client([
+        RunEpisode.Result(success=False, message="episode 4 aborted", episode_id=4,
+                          aborted=True, abort_reason=shield),
+        RunEpisode.Result(success=False, message="episode 5 aborted", episode_id=5,
+                          aborted=True, abort_reason=shield),
+        RunEpisode.Result(success=False, message="episode 6 aborted", episode_id=6,
+                          aborted=True, abort_reason="operator: ..."),
+        RunEpisode.Result(success=True, message="episode 7: reward 0.900", episode_id=7,
+                          reward=0.9, safe=True, within_limits=1.0),
+    ], [record(4, 0.2), record(5, 0.1, n_events=1), record(6, 0.3), record(7, 0.9)])
+    batch = _run_batch(client, Procs(), argparse.Namespace(episodes=1, max_candidates=10),
+                       0, "real")
+    assert batch["error"] is None and batch["rewards"] == [0.9]
+    assert batch["shielded"] == 1 and batch["aborted"] == 1
+    assert batch["aborted_unsafe"] == 1

@@ -63,6 +63,8 @@ class GateAndRover:
             Twist, "cmd_vel", lambda m: self.twists.append(m.linear.x), 50)
         self.odom = Odometry()
         self.odom.pose.pose.orientation.w = 1.0
+        #: the mode of the controller states it publishes
+        self.mode = ControllerState.MODE_POLICY
         node.create_timer(0.02, self.drive)
 
     def judge(self, msg: PolicyCandidate) -> None:
@@ -85,7 +87,7 @@ class GateAndRover:
         self.odom.header.stamp = now.to_msg()
         self.odom.pose.pose.position.x = ROVER_SPEED * (now.nanoseconds * 1e-9 - self.t0)
         self.odom_pub.publish(self.odom)
-        self.state_pub.publish(ControllerState(pitch=0.05, mode=ControllerState.MODE_POLICY))
+        self.state_pub.publish(ControllerState(pitch=0.05, mode=self.mode))
 
     def matched(self) -> bool:
         return (self.active_pub.get_subscription_count() > 0
@@ -212,6 +214,44 @@ def test_an_episode_past_the_clear_line_ends_early_with_the_rest_counted(tmp_pat
         assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
         rec = json.loads((state / "episodes.jsonl").read_text().splitlines()[-1])
         assert rec["extra"]["extrapolated"] > 0.5 * ROVER_SPEED * 60.0
+    finally:
+        client.close()
+        learner.stop()
+
+
+def test_a_shield_latch_stops_the_episode_and_records_it_as_shielded(tmp_path):
+    """A controller state in MODE_SHIELD stops the running episode at once: the rover is
+    stopped, the goal ends aborted with a "shielded: " reason, and the record is aborted
+    (never in an update) with the outcome shielded, not unsafe."""
+    domain = next_domain_id()
+    key_file = generate_key_file(tmp_path / "gate.key")
+    state = tmp_path / "state"
+    learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
+        "-p", "gate_node:=operator",          # the test's node acts as the gate
+        "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
+        "-p", "max_tries:=1", "-p", "verdict_timeout:=30.0",
+        "-p", "activation_timeout:=30.0"])
+    client = GraphClient(domain, "operator")
+    world = GateAndRover(client, load_key(key_file))
+    try:
+        missing = client.wait_for_services(["/learner/request_policy",
+                                            "/learner/run_episode"], timeout=60)
+        assert not missing, f"{missing}\n{learner.log()}"
+        assert client.spin(60.0, until=world.matched), learner.log()
+        client.spin(1.0)
+        resp = client.call("/learner/request_policy", timeout=120)
+        assert resp.success, f"{resp.message}\n{learner.log()}"
+        goal = client.send_goal("/learner/run_episode")
+        assert client.spin(30.0, until=lambda: len(goal.feedback) >= 3), learner.log()
+        world.mode = ControllerState.MODE_SHIELD             # the shield latched
+        ep = goal.result(timeout=60)
+        assert not ep.success and ep.aborted, ep.message
+        assert ep.abort_reason.startswith("shielded: the controller's tilt shield latched")
+        assert goal.feedback[-1].time < 30.0                  # not the whole 60 s
+        assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
+        rec = json.loads((state / "episodes.jsonl").read_text().splitlines()[-1])
+        assert rec["aborted"].startswith("shielded: ")
+        assert rec["extra"]["outcome"] == "shielded" and rec["extra"]["n_events"] == 0
     finally:
         client.close()
         learner.stop()

@@ -30,6 +30,7 @@ Three measurements:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -56,9 +57,12 @@ from creps_ros.sim.robot import SimulatedRobot
 
 #: the candidate of the demo's one unsafe episode (sim_rover seed 10, batch 0, it0-c5)
 IT0_C5 = (1.86, -1.90, 0.57, 2.59, 2.37, 0.78)
-#: a policy that drives the front flippers up the face and pushes the body up on them
-#: until it stalls reared up (found with this module: the rear-up every latch must catch)
-REAR_UP = (0.0, 0.0, 1.2, 0.0, 0.0, -0.6)
+#: fixed flipper poses that rear up while climbing onto the pallet on sim_rover seed 10
+#: (front 0.4 rad, the rear tips raised): without the shield the body reaches 41.3 deg
+#: (rear 0.6) or tips over (rear 1.0: 45 deg at 4.25 s) within ~0.5 s of passing 25 deg
+REAR_UPS: dict[str, tuple[float, ...]] = {
+    "climb_rear_0.6": (0.0, 0.0, 0.4, 0.0, 0.0, 0.6),
+    "climb_rear_1.0": (0.0, 0.0, 0.4, 0.0, 0.0, 1.0)}
 #: recovery poses tried after a latch (front, rear) [rad]
 RECOVERY_POSES: dict[str, tuple[float, float]] = {
     "flat": (0.0, 0.0), "front_up": (1.0, 0.0), "rear_down": (0.0, -0.6),
@@ -293,6 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--release", type=float, default=None)
     ap.add_argument("--only", choices=("crossings", "rear_up"), default=None)
     ap.add_argument("--poses", default=",".join(RECOVERY_POSES))
+    ap.add_argument("--rear-ups", default=",".join(REAR_UPS))
+    ap.add_argument("--drive-on", action="store_true", help="rear-up runs: keep the tracks "
+                    "driving after a latch (an operator who drives on; the learner stops)")
     ap.add_argument("--out", type=Path, default=None, help="write summary.json here")
     args = ap.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",") if s]
@@ -300,6 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     latch = args.latch if args.latch is not None else cfg.shield_latch_deg
     release = args.release if args.release is not None else cfg.shield_release_deg
     drive = Drive(clear_distance=round(clear_distance(load_config()), 3))
+    rear_drive = dataclasses.replace(drive, stop_on_latch=not args.drive_on)
     t0 = time.monotonic()
 
     def progress(text: str) -> None:
@@ -319,8 +327,9 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result["crossing_peaks"]))
     if args.only in (None, "rear_up"):
         poses = {k: RECOVERY_POSES[k] for k in args.poses.split(",") if k}
-        cases = [("rear_up_policy", REAR_UP, s) for s in seeds]
-        result["rear_up"] = rear_ups(cases, drive, poses, latch, release, progress)
+        cases = [(name, omega, s) for s in seeds for name, omega in REAR_UPS.items()
+                 if name in args.rear_ups.split(",")]
+        result["rear_up"] = rear_ups(cases, rear_drive, poses, latch, release, progress)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "summary.json").write_text(json.dumps(result, indent=1))

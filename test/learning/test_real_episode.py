@@ -115,3 +115,39 @@ def test_an_episode_of_another_speed_or_duration_is_refused_until_the_update(tmp
     assert learner.setting_refusal(0.5, 30.0) is not None
     learner.update()
     assert learner.setting_refusal(0.3, 10.0) is None          # a new update's first
+
+
+def test_a_shielded_episode_is_its_own_outcome_and_never_in_an_update(tmp_path):
+    import numpy as np
+
+    from creps_ros.core.gaussian import LinearGaussianPolicy
+    from creps_ros.core.search import CrepsSettings
+    from creps_ros.learning.learner import Learner
+    from creps_ros.learning.real_episode import (
+        SHIELDED,
+        is_shielded,
+        record_real_episode,
+        shield_abort_reason,
+    )
+    from creps_ros.learning.store import LearnerStore
+
+    learner = Learner(LearnerStore(tmp_path), CrepsSettings(min_expected=(0.8, 0.9)),
+                      LinearGaussianPolicy(np.zeros(6), np.eye(6)), 0)
+    meter = EpisodeMeter()
+    meter.start((0.0, 0.0, 0.0), time=10.0)
+    assert meter.on_shield("tilt 36 deg", 14.0) and not meter.on_shield("again", 14.1)
+    assert meter.shield == ("tilt 36 deg", 14.0)
+    m = meter.finish((0.6, 0.0), speed=0.3, duration=30.0)
+    reason = shield_abort_reason("tilt 36 deg")
+    assert is_shielded(reason) and not is_shielded("operator: stopped")
+    assert not is_shielded(None)
+    out = record_real_episode(learner, "it0-c0-a", [0.0] * 6, m, reason)
+    assert not out.success and out.aborted == reason
+    assert out.record.extra["outcome"] == SHIELDED and out.record.constraints[0] == 1.0
+    # an unsafe event despite the shield: the outcome is unsafe
+    meter.start((0.0, 0.0, 0.0))
+    meter.on_unsafe_event({"cause": "tip_over", "value": 46.0})
+    m2 = meter.finish((0.6, 0.0), speed=0.3, duration=30.0)
+    out2 = record_real_episode(learner, "it0-c1-b", [0.0] * 6, m2, reason)
+    assert out2.record.extra["outcome"] == "unsafe"
+    assert learner.pending_real_episodes() == []

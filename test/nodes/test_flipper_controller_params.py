@@ -51,6 +51,11 @@ READ_ONLY = {
     "key_file": "/tmp/other.key",
     "nonce_file": "/tmp/other_nonces.json",
     "start_enabled": False,
+    "shield": False,
+    "shield_latch_deg": 40.0,
+    "shield_release_deg": 20.0,
+    "recovery_pose": [0.2, -0.2],
+    "diagnostics_period": 2.0,
 }
 LIVE = ["rate_hz", "imu_timeout", "odom_timeout", "points_timeout", "max_probe_offset",
         "warn_period", "max_cloud_points"]

@@ -1,6 +1,7 @@
 """flipper_controller's typed topics as a real process on Fast DDS: ~/state
 (ControllerState), ~/active_policy (ActivePolicy, latched), ~/certificate_events
-(CertificateEvent) and ~/markers (visualization_msgs/MarkerArray)."""
+(CertificateEvent), ~/markers (visualization_msgs/MarkerArray) and /diagnostics (the tilt
+shield's latch and release)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import math
 
 import pytest
 from creps_ros_interfaces.msg import ActivePolicy, Certificate, CertificateEvent, ControllerState
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, PointCloud2
@@ -46,6 +48,7 @@ class Inputs:
         self.odom = n.create_publisher(Odometry, "odom", 10)
         self.cloud = n.create_publisher(PointCloud2, "points", 10)
         self.cert = n.create_publisher(Certificate, "certified_policy", 10)
+        self.pitch = PITCH
 
     def __call__(self) -> None:
         now = self.node.get_clock().now().to_msg()
@@ -56,7 +59,8 @@ class Inputs:
         self.odom.publish(odom)
         imu = Imu()
         imu.header.stamp = now
-        imu.orientation.y, imu.orientation.w = math.sin(PITCH / 2), math.cos(PITCH / 2)
+        imu.orientation.y = math.sin(self.pitch / 2)
+        imu.orientation.w = math.cos(self.pitch / 2)
         self.imu.publish(imu)
         self.cloud.publish(points_to_cloud(flat_ground_scan(), Header(frame_id="laser")))
 
@@ -155,6 +159,50 @@ def test_markers_are_off_at_rate_zero(tmp_path):
         assert driver.pump(30.0, inputs, until=lambda: len(states) > 5), proc.log()
         driver.pump(1.0, inputs)
         assert markers == []
+    finally:
+        driver.close()
+        proc.stop()
+
+
+def test_the_tilt_shield_latches_and_releases_in_state_commands_and_diagnostics(tmp_path):
+    """A body pitched 40 deg nose up (latch 35): MODE_SHIELD and the recovery pose on the
+    command topic, an ERROR status naming the shield on /diagnostics; back at -0.1 rad
+    (below the release threshold, 25): the policy again, status OK."""
+    proc, driver, key = start(tmp_path, "recovery_pose:=[0.2, -0.2]")
+    try:
+        n = driver.node
+        inputs = Inputs(driver)
+        states, commands, diagnostics = [], [], []
+        n.create_subscription(ControllerState, "flipper_controller/state", states.append, 50)
+        n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
+                              lambda m: commands.append(list(m.data)), 50)
+        n.create_subscription(DiagnosticArray, "/diagnostics",
+                              lambda m: diagnostics.extend(m.status), 50)
+        assert driver.pump(30.0, inputs, until=lambda: inputs.cert.get_subscription_count()
+                           > 0 and len(states) > 5), proc.log()
+        inputs.cert.publish(certificate_to_msg(issue_certificate(
+            key, OMEGA, candidate_id="c", now=n.get_clock().now().nanoseconds * 1e-9,
+            validity_s=60.0, model_id="m")))
+        assert driver.pump(10.0, inputs, until=lambda: states[-1].mode
+                           == ControllerState.MODE_POLICY), proc.log()
+        inputs.pitch = -math.radians(40.0)
+        assert driver.pump(10.0, inputs, until=lambda: states[-1].mode
+                           == ControllerState.MODE_SHIELD), proc.log()
+        assert (states[-1].front, states[-1].rear) == pytest.approx((0.2, -0.2))
+        assert driver.pump(5.0, inputs, until=lambda: [0.2, 0.2, -0.2, -0.2] in commands)
+        assert driver.pump(5.0, inputs, until=lambda: any(
+            d.level == DiagnosticStatus.ERROR and "tilt shield latched" in d.message
+            for d in diagnostics)), proc.log()
+        shielded = next(d for d in diagnostics if d.level == DiagnosticStatus.ERROR)
+        assert shielded.name == "flipper_controller"
+        values = {v.key: v.value for v in shielded.values}
+        assert values["mode"] == "shield" and float(values["tilt_deg"]) == pytest.approx(40.0)
+        n_diag = len(diagnostics)
+        inputs.pitch = PITCH
+        assert driver.pump(10.0, inputs, until=lambda: states[-1].mode
+                           == ControllerState.MODE_POLICY), proc.log()
+        assert driver.pump(5.0, inputs, until=lambda: any(
+            d.level == DiagnosticStatus.OK for d in diagnostics[n_diag:])), proc.log()
     finally:
         driver.close()
         proc.stop()

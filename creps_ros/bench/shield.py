@@ -92,7 +92,8 @@ class Drive:
 class EpisodeTrace:
     """One closed-loop episode: outcome, peaks, shield events, and per-step traces."""
 
-    outcome: str                       # crossed | stalled | unsafe | shielded
+    #: crossed | stalled | shielded | unsafe (an unsafe event, shield latched or not)
+    outcome: str
     distance: float
     peak_tilt: float                   # [deg], whole episode
     peak_tilt_time: float              # [s] since the drive began
@@ -218,7 +219,7 @@ def run_episode(robot: SimulatedRobot, loop: FlipperLoop, omega: Sequence[float]
             break
         if step >= n_wait + n_drive:
             break
-    if unsafe is not None and outcome != "shielded":
+    if unsafe is not None:   # an unsafe event despite the shield is unsafe
         outcome = "unsafe"
     return EpisodeTrace(outcome, float(distance), float(peak), float(peak_t), latch_at,
                         latch_tilt, None if latch_at is None else float(after), release,

@@ -13,7 +13,7 @@ flipper_controller:
     # tilt shield (docs/nodes.md, "Tilt shield"): chosen from measured crossings and
     # rear-ups on sim_rover (docs/reliability.md); the ground truth's limit is 45 deg
     shield: true
-    shield_latch_deg: 35.0
+    shield_latch_deg: 32.0
     shield_release_deg: 25.0
     recovery_pose: [0.0, 0.0]
     flipper_limits: [-1.0471975511965976, 1.5707963267948966]

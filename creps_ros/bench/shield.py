@@ -299,6 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", choices=("crossings", "rear_up"), default=None)
     ap.add_argument("--poses", default=",".join(RECOVERY_POSES))
     ap.add_argument("--rear-ups", default=",".join(REAR_UPS))
+    ap.add_argument("--speed", type=float, default=None, help="rear-up runs: drive speed "
+                    "[m/s] (default: the learner's 0.3)")
     ap.add_argument("--drive-on", action="store_true", help="rear-up runs: keep the tracks "
                     "driving after a latch (an operator who drives on; the learner stops)")
     ap.add_argument("--out", type=Path, default=None, help="write summary.json here")
@@ -308,7 +310,8 @@ def main(argv: list[str] | None = None) -> int:
     latch = args.latch if args.latch is not None else cfg.shield_latch_deg
     release = args.release if args.release is not None else cfg.shield_release_deg
     drive = Drive(clear_distance=round(clear_distance(load_config()), 3))
-    rear_drive = dataclasses.replace(drive, stop_on_latch=not args.drive_on)
+    rear_drive = dataclasses.replace(drive, stop_on_latch=not args.drive_on,
+                                     speed=args.speed or drive.speed)
     t0 = time.monotonic()
 
     def progress(text: str) -> None:

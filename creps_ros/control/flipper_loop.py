@@ -119,7 +119,7 @@ class LoopConfig:
     #: the tilt shield latches above this body tilt [deg] and releases below
     #: ``shield_release_deg``; ``shield`` False: never (the policy and watchdog alone)
     shield: bool = True
-    shield_latch_deg: float = 35.0
+    shield_latch_deg: float = 32.0
     shield_release_deg: float = 25.0
     #: flipper angles [rad] (front, rear) while the shield is latched
     recovery_pose: tuple[float, float] = (0.0, 0.0)

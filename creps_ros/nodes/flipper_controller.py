@@ -154,8 +154,8 @@ PARAMS = [
               "and roll together, from the IMU orientation) the recovery pose replaces the "
               "policy until the tilt is below shield_release_deg (false: never)",
               read_only=True),
-    ParamSpec("shield_latch_deg", 35.0, "body tilt [deg] above which the shield latches "
-              "(normal crossings peak at ~24 deg, the cautious simulator's limit is 38.25, "
+    ParamSpec("shield_latch_deg", 32.0, "body tilt [deg] above which the shield latches "
+              "(crossings on sim_rover peak at 19-30 deg, the gate's verdict limit is 38.25, "
               "the ground truth's 45)", 1.0, 89.0, read_only=True),
     ParamSpec("shield_release_deg", 25.0, "body tilt [deg] below which a latched shield "
               "releases (less than shield_latch_deg)", 0.5, 88.0, read_only=True),

@@ -13,7 +13,7 @@ its octomap, and its command goes back to the robot; the drive is the learner's:
 ``shielded`` after ``hold`` more seconds in the recovery pose (so the recovery itself is
 measured).
 
-Three measurements:
+Four measurements:
 
 * ``crossings``: ``--samples`` policies drawn (seeded) from config/policies/pallet_sim.json
   per robot seed, run with the shield watching but never latching (latch at 89 deg): the
@@ -23,6 +23,8 @@ Three measurements:
   (how high they go, and when: the ground truth's 45 deg tip-over limit) and on, once per
   recovery pose: the peak tilt after the latch, whether the tilt comes back below the
   release threshold, how long that takes;
+* ``stall_probes``: policies that stall at the face and it0-c5 with a misreading map
+  (:data:`STALL_PROBES`, shield off, robot seed 10): does anything rear up slowly;
 * ``latency``: the flipper slew limit and actuation delay the robot applies, read from its
   configuration (what a pose change can do in the time of a fast event).
 """
@@ -46,6 +48,7 @@ from creps_ros.common.resources import config_path
 from creps_ros.common.rotations import tilt_of
 from creps_ros.common.yaml_config import read_yaml
 from creps_ros.control.flipper_loop import FlipperLoop, LoopConfig, Mode
+from creps_ros.control.map_worker import LocalMap, MapAnswer
 from creps_ros.core.flipper_policy import LinearFlipperPolicy
 from creps_ros.core.policies import load_policy
 from creps_ros.learning.real_episode import EpisodeMeter, shield_abort_reason
@@ -63,6 +66,21 @@ IT0_C5 = (1.86, -1.90, 0.57, 2.59, 2.37, 0.78)
 REAR_UPS: dict[str, tuple[float, ...]] = {
     "climb_rear_0.6": (0.0, 0.0, 0.4, 0.0, 0.0, 0.6),
     "climb_rear_1.0": (0.0, 0.0, 0.4, 0.0, 0.0, 1.0)}
+#: stalling or faulty cases probed for a slow rear-up at the face (shield off): fixed poses
+#: that stall at the pallet (front tips pressed down), pitch feedback that lowers the front
+#: tips and raises the rear ones as the nose rises, and it0-c5 with its height ahead
+#: wrong (gain, bias [m]: a map that over- or under-reads, or reads flat)
+STALL_PROBES: dict[str, tuple[tuple[float, ...], float, float]] = {
+    "front_-1.0_rear_0.0": ((0.0, 0.0, -1.0, 0.0, 0.0, 0.0), 1.0, 0.0),
+    "front_-1.0_rear_1.0": ((0.0, 0.0, -1.0, 0.0, 0.0, 1.0), 1.0, 0.0),
+    "front_-1.0_rear_1.57": ((0.0, 0.0, -1.0, 0.0, 0.0, 1.57), 1.0, 0.0),
+    "front_-0.8_rear_0.6": ((0.0, 0.0, -0.8, 0.0, 0.0, 0.6), 1.0, 0.0),
+    "feedback_2_-2": ((2.0, 0.0, -0.6, -2.0, 0.0, 0.6), 1.0, 0.0),
+    "feedback_0_-3": ((0.0, 0.0, -1.0, -3.0, 0.0, 0.6), 1.0, 0.0),
+    "it0-c5_bias_+0.15": (IT0_C5, 1.0, 0.15),
+    "it0-c5_bias_-0.05": (IT0_C5, 1.0, -0.05),
+    "it0-c5_gain_1.6": (IT0_C5, 1.6, 0.0),
+    "it0-c5_reads_flat": (IT0_C5, 0.0, 0.0)}
 #: recovery poses tried after a latch (front, rear) [rad]
 RECOVERY_POSES: dict[str, tuple[float, float]] = {
     "flat": (0.0, 0.0), "front_up": (1.0, 0.0), "rear_down": (0.0, -0.6),
@@ -226,9 +244,46 @@ def run_episode(robot: SimulatedRobot, loop: FlipperLoop, omega: Sequence[float]
                         unsafe, reason, tr if keep_traces else {})
 
 
-def make_loop(**changes: Any) -> FlipperLoop:
-    """A FlipperLoop as the node builds it (its map in this process)."""
-    return FlipperLoop(node_loop_config(**changes), CertificateVerifier(bytes(32)))
+class MisreadMap(LocalMap):
+    """The controller's map, its known heights read as ``gain * height + bias`` [m]."""
+
+    def __init__(self, config: TerrainMapConfig, gain: float, bias: float) -> None:
+        super().__init__(config)
+        self.gain, self.bias = gain, bias
+
+    def latest(self) -> MapAnswer | None:
+        a = super().latest()
+        if a is None or not a.height.ok:
+            return a
+        h = dataclasses.replace(a.height, height=self.gain * a.height.height + self.bias)
+        return dataclasses.replace(a, height=h)
+
+
+def make_loop(gain: float = 1.0, bias: float = 0.0, **changes: Any) -> FlipperLoop:
+    """A FlipperLoop as the node builds it (its map in this process; with ``gain`` /
+    ``bias`` other than 1 / 0, a map that misreads)."""
+    cfg = node_loop_config(**changes)
+    backend = None if (gain, bias) == (1.0, 0.0) else MisreadMap(cfg.map, gain, bias)
+    return FlipperLoop(cfg, CertificateVerifier(bytes(32)), map_backend=backend)
+
+
+def stall_probes(seed: int, drive: Drive,
+                 progress: Callable[[str], None]) -> list[dict[str, Any]]:
+    """Each of :data:`STALL_PROBES` once, shield off: does anything rear up slowly?"""
+    rows = []
+    for name, (omega, gain, bias) in STALL_PROBES.items():
+        robot = SimulatedRobot(seed=seed)
+        loop = make_loop(gain, bias, shield=False)
+        try:
+            ep = run_episode(robot, loop, omega, drive)
+        finally:
+            loop.close()
+            robot.close()
+        rows.append({"case": name, "omega": list(omega), "gain": gain, "bias": bias,
+                     "seed": seed, **ep.summary()})
+        progress(f"stall probe {name}: {ep.outcome}, distance {ep.distance:.2f} m, peak "
+                 f"{ep.peak_tilt:.1f} deg at {ep.peak_tilt_time:.1f} s")
+    return rows
 
 
 def crossings(seeds: Sequence[int], samples: int, sample_seed: int, drive: Drive,
@@ -296,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--latch", type=float, default=None, help="latch threshold [deg] for "
                     "the rear-up runs (default: config/flipper_controller.yaml's)")
     ap.add_argument("--release", type=float, default=None)
-    ap.add_argument("--only", choices=("crossings", "rear_up"), default=None)
+    ap.add_argument("--only", choices=("crossings", "rear_up", "stalls"), default=None)
     ap.add_argument("--poses", default=",".join(RECOVERY_POSES))
     ap.add_argument("--rear-ups", default=",".join(REAR_UPS))
     ap.add_argument("--speed", type=float, default=None, help="rear-up runs: drive speed "
@@ -334,6 +389,8 @@ def main(argv: list[str] | None = None) -> int:
         cases = [(name, omega, s) for s in seeds for name, omega in REAR_UPS.items()
                  if name in args.rear_ups.split(",")]
         result["rear_up"] = rear_ups(cases, rear_drive, poses, latch, release, progress)
+    if args.only in (None, "stalls"):
+        result["stall_probes"] = stall_probes(10, drive, progress)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "summary.json").write_text(json.dumps(result, indent=1))

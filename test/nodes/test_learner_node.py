@@ -512,6 +512,25 @@ def test_the_safe_pose_is_measured_in_time_not_in_states(learner):
     assert not resp.success and "safe pose for 0.08 s" in resp.message, resp.message
 
 
+def test_a_shield_state_stops_the_episode_as_shielded(learner):
+    """A MODE_SHIELD state (the controller's tilt shield latched) stops the episode as an
+    abort does: recorded as aborted, outcome shielded, never pending for an update; later
+    shield states of the same episode change nothing."""
+    learner._on_active(active_msg(ACTIVE))
+    learner._on_odom(odometry(0.0))
+    episode = Episode(learner)
+    learner._on_state(controller_state(policy_ran=True))
+    learner._on_odom(odometry(0.05))
+    for _ in range(3):
+        learner._on_state(ControllerState(pitch=-0.6, mode=ControllerState.MODE_SHIELD))
+    resp = episode.join()                     # ends without the clock moving: stopped
+    assert not resp.success and "shielded: the controller's tilt shield" in resp.message
+    (rec,) = learner.learner.episodes
+    assert rec.aborted.startswith("shielded: ") and "pitch -34.4 deg" in rec.aborted
+    assert rec.extra["outcome"] == "shielded"
+    assert learner.learner.pending_real_episodes() == []
+
+
 def test_an_abort_before_the_rover_moves_records_nothing(learner):
     learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))

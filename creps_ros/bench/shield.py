@@ -121,6 +121,8 @@ class EpisodeTrace:
     release_time: float | None = None  # [s] since the latch
     unsafe: dict[str, Any] | None = None
     abort_reason: str | None = None
+    #: the tilt when the episode ended [deg] (a shielded one: ``hold`` after the latch)
+    end_tilt: float = math.nan
     traces: dict[str, list[float]] = field(default_factory=dict, repr=False)
 
     def summary(self) -> dict[str, Any]:
@@ -241,7 +243,7 @@ def run_episode(robot: SimulatedRobot, loop: FlipperLoop, omega: Sequence[float]
         outcome = "unsafe"
     return EpisodeTrace(outcome, float(distance), float(peak), float(peak_t), latch_at,
                         latch_tilt, None if latch_at is None else float(after), release,
-                        unsafe, reason, tr if keep_traces else {})
+                        unsafe, reason, float(tilt), tr if keep_traces else {})
 
 
 class MisreadMap(LocalMap):
@@ -310,11 +312,16 @@ def crossings(seeds: Sequence[int], samples: int, sample_seed: int, drive: Drive
 
 def rear_ups(cases: Sequence[tuple[str, Sequence[float], int]], drive: Drive,
              poses: dict[str, tuple[float, float]], latch: float, release: float,
-             progress: Callable[[str], None]) -> list[dict[str, Any]]:
-    """Each (name, omega, robot seed) with the shield off, then on with each pose."""
+             progress: Callable[[str], None], hold_pose: bool = True
+             ) -> list[dict[str, Any]]:
+    """Each (name, omega, robot seed) with the shield off, then on with each pose and
+    with the case's own pose held (``hold_pose``; the cases are constant poses)."""
     rows = []
     for name, omega, seed in cases:
-        for pose_name, pose in [("off", None), *poses.items()]:
+        # "hold": the case's own (constant) pose kept after the latch, so only the stop of
+        # the tracks acts: what the recovery pose adds to the stop
+        hold = {"hold": (float(omega[2]), float(omega[5]))} if hold_pose else {}
+        for pose_name, pose in [("off", None), *poses.items(), *hold.items()]:
             robot = SimulatedRobot(seed=seed)
             loop = make_loop(shield=pose is not None, shield_latch_deg=latch,
                              shield_release_deg=release,
@@ -329,7 +336,7 @@ def rear_ups(cases: Sequence[tuple[str, Sequence[float], int]], drive: Drive,
             progress(f"rear-up {name} seed {seed} {pose_name}: {ep.outcome}, peak "
                      f"{ep.peak_tilt:.1f} at {ep.peak_tilt_time:.1f} s, latch "
                      f"{ep.latch_time}, after {ep.peak_after_latch}, release "
-                     f"{ep.release_time}")
+                     f"{ep.release_time}, end {ep.end_tilt:.1f}")
     return rows
 
 

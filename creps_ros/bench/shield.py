@@ -1,6 +1,6 @@
 """The tilt shield on the embedded robot without ROS: what it costs crossings, what it buys.
 
-    python -m creps_ros.bench.shield [--samples 20] [--seeds 7,10] [--out DIR]
+    python -m creps_ros.bench.shield [--samples 12] [--seeds 7,10] [--out DIR]
 
 One closed loop per episode, the graph's parts without DDS: :class:`SimulatedRobot` (the
 ``sim_rover`` world, ``real`` by default) steps its control period; every step its IMU
@@ -19,10 +19,11 @@ Four measurements:
   per robot seed, run with the shield watching but never latching (latch at 89 deg): the
   peak tilt of every crossing, and how many of them each latch threshold would have
   stopped;
-* ``rear_up``: policies that stall at the pallet face and rear up, run with the shield off
+* ``rear_up``: the climbs that rear up (:data:`REAR_UPS`), run with the shield off
   (how high they go, and when: the ground truth's 45 deg tip-over limit) and on, once per
-  recovery pose: the peak tilt after the latch, whether the tilt comes back below the
-  release threshold, how long that takes;
+  recovery pose and once with the case's own pose held (only the stop acts): the peak tilt
+  after the latch, whether the tilt comes back below the release threshold, how long that
+  takes, the tilt at the end;
 * ``stall_probes``: policies that stall at the face and it0-c5 with a misreading map
   (:data:`STALL_PROBES`, shield off, robot seed 10): does anything rear up slowly;
 * ``latency``: the flipper slew limit and actuation delay the robot applies, read from its
@@ -352,7 +353,7 @@ def latency() -> dict[str, float]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m creps_ros.bench.shield",
                                  description=__doc__.split("\n\n")[0])
-    ap.add_argument("--samples", type=int, default=10, help="policy samples per seed")
+    ap.add_argument("--samples", type=int, default=12, help="policy samples per seed")
     ap.add_argument("--seeds", default="7,10", help="sim_rover seeds, comma separated")
     ap.add_argument("--sample-seed", type=int, default=0)
     ap.add_argument("--latch", type=float, default=None, help="latch threshold [deg] for "

@@ -19,7 +19,7 @@ ABS_VENV    := $(abspath $(VENV))
 COLCON := AMENT_PREFIX_PATH=$(ABS_VENV) CMAKE_PREFIX_PATH=$(ABS_VENV) \
 	PATH=$(ABS_VENV)/bin:$$PATH $(BIN)/colcon --log-base $(VENV)/colcon/log
 
-.PHONY: demo test test-fast lint bench clean venv
+.PHONY: demo test test-fast test-cpu-variants lint bench clean venv
 
 lint: $(IFACE_STAMP)
 	$(BIN)/python -m ruff check creps_ros test
@@ -56,6 +56,23 @@ demo: $(IFACE_STAMP)
 test: $(IFACE_STAMP)
 	$(BIN)/python -m ruff check creps_ros test
 	$(BIN)/python -m pytest
+	$(MAKE) --no-print-directory test-cpu-variants
+
+# "another CPU" on any machine: the numerical tests (core, simulator) again with numpy's
+# widest SIMD paths switched off and OpenBLAS on an older kernel, so a result that holds
+# only on this CPU's instruction set fails here and not on a user's machine. numpy
+# ignores a feature the CPU does not have; OPENBLAS_CORETYPE is read by numpy's and
+# scipy's OpenBLAS alike.
+AVX512 := AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL \
+	AVX512_SPR
+CPU_TESTS := test/core test/sim -m "not slow" -q -p no:cacheprovider
+test-cpu-variants: $(IFACE_STAMP)
+	@echo "numerical tests without AVX-512, OpenBLAS on Haswell kernels"
+	NPY_DISABLE_CPU_FEATURES="$(AVX512)" OPENBLAS_CORETYPE=Haswell \
+		$(BIN)/python -m pytest $(CPU_TESTS)
+	@echo "numerical tests without AVX-512, AVX2 and FMA3, OpenBLAS on Sandybridge kernels"
+	NPY_DISABLE_CPU_FEATURES="$(AVX512) AVX2 FMA3" OPENBLAS_CORETYPE=Sandybridge \
+		$(BIN)/python -m pytest $(CPU_TESTS)
 
 # the developer's inner loop: lint and every test not marked slow (multi-process graphs,
 # full simulated episodes); CI runs the whole suite with `make test`

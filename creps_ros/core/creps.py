@@ -66,7 +66,7 @@ from creps_ros.core.dual import (
 from creps_ros.core.newton import NewtonResult, in_log_eta_and_ratios, projected_newton
 
 __all__ = ["CrepsResult", "SolverOptions", "UpdateStatus", "dual_value_and_grad",
-           "kl_divergence", "solve"]
+           "kl_divergence", "lexicographic_accuracy", "solve"]
 
 
 @dataclass(frozen=True)
@@ -118,8 +118,11 @@ class CrepsResult:
     'infeasible'``) they keep every bound that can be kept and push the others as
     far as the KL bound allows, in priority order (module docstring), with
     ``p ∝ q exp((gamma·C - theta·phi) / eta)`` (no reward term); ``extra`` lists
-    the unreachable constraints and each constraint's margin in standard
-    deviations under q (``best_margin`` is the smallest).
+    the unreachable constraints, each constraint's margin in standard
+    deviations under q (``best_margin`` is the smallest) and, as ``accuracy`` (raw
+    units), what the update guarantees for each constraint: a kept bound met within
+    it, a given-up one within it of its lexicographic best
+    (:func:`lexicographic_accuracy`).
     """
 
     weights: np.ndarray
@@ -401,6 +404,36 @@ class _Phase1:
 #: bound counts as missed by far, and is settled by the pushed one without its own stage.
 SETTLE_ROOM = 1e-3
 
+#: How far an expected value may move [std units] per square root of the slack [std units]
+#: given to a level held before it. Near the maximiser of a linear objective on the KL ball
+#: a step d along the ball changes that objective by ~ d^2 / (2 rho) and any other expected
+#: value by at most d (in std units, its gradient has norm <= 1), where rho ~ sqrt(2 eps) is
+#: the ball's radius in the same units; a slack s therefore buys a later value at most
+#: sqrt(2 rho s) = (8 eps)^(1/4) sqrt(s), which this factor bounds for every eps <= 1250.
+SLACK_SENSITIVITY = 10.0
+
+
+def lexicographic_accuracy(tol_margin: np.ndarray, order: list[int],
+                           given_up: list[int]) -> np.ndarray:
+    """What an infeasible update guarantees for each constraint [std units under q].
+
+    A kept bound is met within its tolerance ``tol_margin[j]``. A given-up bound reaches
+    its lexicographic best (its highest expected value within the KL ball with every
+    earlier constraint held where the update left it) within ``2 tol_j`` (its own stage's
+    tolerance, and the slack a later stage may take from it) plus
+    ``SLACK_SENSITIVITY * sqrt(2 max tol_k)`` over the earlier constraints k (each was
+    held up to two tolerances below its own best, which moves what the later ones can
+    reach by the square root of that slack). A bound settled by an earlier pushed one
+    (no stage of its own) is covered by the same figure.
+    """
+    acc = np.asarray(tol_margin, dtype=float).copy()
+    for j in given_up:
+        earlier = order[:order.index(j)]
+        reach = SLACK_SENSITIVITY * np.sqrt(2.0 * float(np.max(tol_margin[earlier]))) \
+            if earlier else 0.0
+        acc[j] = 2.0 * tol_margin[j] + reach
+    return acc
+
 
 def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions,
                           order: list[int], valid_kl_features: Callable[[np.ndarray], bool],
@@ -497,7 +530,7 @@ def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions
             # Settled only where that cannot matter: a later bound met already, or missed
             # by far more than the slack allows; near its bound it gets its own stage.
             values = w @ prob.margins[:, rest]
-            room = SETTLE_ROOM + 10.0 * np.sqrt(tol_margin[j])
+            room = SETTLE_ROOM + SLACK_SENSITIVITY * np.sqrt(tol_margin[j])
             if np.all((values >= -tol_margin[rest]) | (values < -room)):
                 for later, value in zip(rest, values.tolist(), strict=True):
                     messages.append(f"constraint {later}: settled by constraint {j}")
@@ -695,7 +728,9 @@ def solve(
                          f"trust region allows (worst margin {best_margin:.4g} std)"),
                 iterations=iterations, best_margin=best_margin, dual_value=float("nan"),
                 extra={"phase1": phase1.messages, "unreachable": list(phase1.unreachable),
-                       "margins_std": margins1.tolist()})
+                       "margins_std": margins1.tolist(),
+                       "accuracy": (c_scale * lexicographic_accuracy(
+                           tol_margin, order, phase1.unreachable)).tolist()})
 
     ratios0 = None
     if phase1 is not None and 10.0 * opts.eta_min < phase1.eta < opts.eta_max:

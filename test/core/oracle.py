@@ -8,12 +8,14 @@ objective and feasibility at these sizes); tests compare against it within 1e-6.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
 
-#: how closely the oracle's objective and constraint values can be trusted
+#: how closely the oracle's objective and constraint values can be trusted when Clarabel
+#: reports an optimum at its full tolerances (1e-8 in gap and feasibility)
 ORACLE_TOL = 1e-6
 
 
@@ -22,6 +24,21 @@ class OracleResult:
     status: str          # "optimal" or "infeasible"
     weights: np.ndarray | None
     value: float
+    #: False when Clarabel stopped at its reduced tolerances (gap 5e-5, feasibility 1e-4:
+    #: cvxpy's "optimal_inaccurate", e.g. a held level at the very edge of what the ball
+    #: reaches, where the feasible set has no interior). A feasibility error of 1e-4 in
+    #: the KL bound moves the optimum by its square root, so such a value says nothing at
+    #: the accuracy the tests need, and they skip it.
+    accurate: bool = True
+
+
+@dataclass(frozen=True)
+class Lexicographic:
+    """The oracle's lexicographic answer, one entry per constraint."""
+
+    best: np.ndarray       # the value each constraint reaches in its own stage
+    reachable: list[bool]  # whether its bound was reachable
+    accurate: list[bool]   # whether the oracle solved its stage at full accuracy
 
 
 def solve_primal(objective: np.ndarray, c: np.ndarray, lower: np.ndarray, phi: np.ndarray,
@@ -36,19 +53,23 @@ def solve_primal(objective: np.ndarray, c: np.ndarray, lower: np.ndarray, phi: n
     if phi.shape[1]:
         cons.append(phi.T @ p == q @ phi)
     prob = cp.Problem(cp.Maximize(objective @ p), cons)
-    prob.solve(solver=cp.CLARABEL)
+    with warnings.catch_warnings():
+        # an inaccurate answer is reported in the result (accurate=False), not as a warning
+        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+        prob.solve(solver=cp.CLARABEL)
     if prob.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-        return OracleResult("infeasible", None, float("nan"))
+        return OracleResult("infeasible", None, float("nan"),
+                            accurate=prob.status == cp.INFEASIBLE)
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         raise RuntimeError(f"oracle failed: {prob.status}")
     w = np.clip(np.asarray(p.value, float), 0.0, None)
-    return OracleResult("optimal", w / w.sum(), float(prob.value))
+    return OracleResult("optimal", w / w.sum(), float(prob.value),
+                        accurate=prob.status == cp.OPTIMAL)
 
 
 def lexicographic_constraints(c: np.ndarray, b: np.ndarray, phi: np.ndarray, eps: float,
                               order: list[int], q: np.ndarray | None = None,
-                              holds: np.ndarray | None = None
-                              ) -> tuple[np.ndarray, list[bool]]:
+                              holds: np.ndarray | None = None) -> Lexicographic:
     """Best expected constraint values in priority order, each earlier one kept.
 
     Constraint ``order[0]`` is maximised within the KL ball; it is then held at its bound
@@ -57,16 +78,21 @@ def lexicographic_constraints(c: np.ndarray, b: np.ndarray, phi: np.ndarray, eps
     held at ``holds`` instead (e.g. the values another solver reached: a later stage's
     best moves with the square root of an earlier stage's slack, so two solvers are
     only comparable stage by stage under the same holds). Returns the value each
-    constraint reaches in its own stage and whether its bound was reachable.
+    constraint reaches in its own stage, whether its bound was reachable and whether the
+    oracle's answer for it is accurate (a stage after an inaccurate one is not).
     """
     best = np.zeros(c.shape[1])
     reachable = [False] * c.shape[1]
+    accurate = [False] * c.shape[1]
+    trusted = True
     held: list[int] = []
     lower = np.zeros(0)
     for j in order:
         res = solve_primal(c[:, j], c[:, held], lower, phi, eps, q)
         assert res.status == "optimal", "held levels are reachable by construction"
         best[j] = res.value
+        trusted = trusted and res.accurate
+        accurate[j] = trusted
         reachable[j] = res.value >= b[j] - ORACLE_TOL
         held.append(j)
         if reachable[j]:
@@ -74,4 +100,4 @@ def lexicographic_constraints(c: np.ndarray, b: np.ndarray, phi: np.ndarray, eps
         else:
             level = res.value - ORACLE_TOL if holds is None else min(holds[j], res.value)
         lower = np.append(lower, level)
-    return best, reachable
+    return Lexicographic(best, reachable, accurate)

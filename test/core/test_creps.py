@@ -15,7 +15,13 @@ from creps_ros.core.creps import (
     solve,
 )
 from creps_ros.core.dual import perspective_lse
-from test.core.oracle import ORACLE_TOL, lexicographic_constraints, solve_primal
+from test.core.oracle import (
+    ORACLE_TOL,
+    Lexicographic,
+    OracleResult,
+    lexicographic_constraints,
+    solve_primal,
+)
 
 KL_TOL = 1e-6
 
@@ -25,6 +31,31 @@ def random_problem(rng: np.random.Generator, n: int, m: int = 1, d: int = 0):
     c = (rng.random((n, m)) < rng.uniform(0.2, 0.8, size=m)).astype(float)
     phi = rng.normal(size=(n, d))
     return r, c, phi
+
+
+def trusted(oracle: OracleResult) -> OracleResult:
+    """The oracle's answer where it is accurate; the test is skipped where it is not."""
+    if not oracle.accurate:
+        pytest.skip("the generic solver stopped at its reduced tolerances here")
+    return oracle
+
+
+def check_lexicographic(res, lex: Lexicographic, b: np.ndarray) -> int:
+    """An infeasible update against the oracle, within the update's stated guarantee
+    (``extra["accuracy"]``, docs/method.md) plus the oracle's own accuracy: a bound the
+    oracle keeps is met, one it gives up is at the oracle's best. Returns how many
+    constraints the oracle could judge (none after a stage it solved inaccurately)."""
+    accuracy = np.asarray(res.extra["accuracy"]) + ORACLE_TOL
+    judged = 0
+    for j in range(b.size):
+        if not lex.accurate[j]:
+            continue
+        if lex.reachable[j]:
+            assert res.expected_constraints[j] >= b[j] - accuracy[j], j
+        else:
+            assert abs(res.expected_constraints[j] - lex.best[j]) <= accuracy[j], j
+        judged += 1
+    return judged
 
 
 def dual_bound(res, r, c, b, phi, eps, q=None) -> float:
@@ -118,7 +149,7 @@ def test_dual_solution_matches_direct_primal_solve(seed):
     b = np.minimum(q_mean + 0.05, 0.95)  # slightly above the prior: constraints active
     eps = 0.4
     res = solve(r, c, epsilon=eps, min_expected=b, features=phi)
-    oracle = solve_primal(r, c, b, phi, eps)
+    oracle = trusted(solve_primal(r, c, b, phi, eps))
     assert res.feasible == (oracle.status == "optimal")
     if res.feasible:
         # optimal by its own certificate (no other solver's digits involved) ...
@@ -137,7 +168,7 @@ def test_feasible_updates_are_certified_optimal(seed):
     b = c.mean(axis=0) - 0.05  # the prior meets every bound: always feasible
     res = solve(r, c, epsilon=eps, min_expected=b, features=phi)
     assert_certified_optimal(res, r, c, b, phi, eps)
-    oracle = solve_primal(r, c, b, phi, eps)
+    oracle = trusted(solve_primal(r, c, b, phi, eps))
     assert res.expected_reward == pytest.approx(oracle.value, abs=ORACLE_TOL)
 
 
@@ -150,8 +181,9 @@ def test_infeasible_fallback_maximises_constraint_within_kl():
     res = solve(r, c, epsilon=eps, min_expected=0.9)
     assert not res.feasible and res.status == "infeasible"
     # the best expected constraint within KL <= eps, solved directly
-    best = solve_primal(c, np.zeros((n, 0)), np.zeros(0), np.zeros((n, 0)), eps)
-    assert res.expected_constraints[0] == pytest.approx(best.value, abs=ORACLE_TOL)
+    best = trusted(solve_primal(c, np.zeros((n, 0)), np.zeros(0), np.zeros((n, 0)), eps))
+    accuracy = res.extra["accuracy"][0] + ORACLE_TOL
+    assert res.expected_constraints[0] == pytest.approx(best.value, abs=accuracy)
     assert res.kl <= eps + KL_TOL
     assert np.all(np.isfinite([res.eta, *res.gamma]))
 
@@ -174,11 +206,11 @@ def test_infeasible_update_keeps_the_bound_it_can_keep():
     b, eps, none = np.array([0.8, 0.9]), 0.5, np.zeros((150, 0))
     res = solve(r, c, epsilon=eps, min_expected=b)
     assert not res.feasible and res.extra["unreachable"] == [1]
-    assert res.expected_constraints[0] >= 0.8 - 1e-7  # safety kept (was 0.736)
-    best, reachable = lexicographic_constraints(c, b, none, eps, [0, 1])
-    assert reachable == [True, False]
+    assert res.expected_constraints[0] >= 0.8 - res.extra["accuracy"][0]  # (was 0.736)
+    lex = lexicographic_constraints(c, b, none, eps, [0, 1])
+    assert lex.reachable == [True, False]
     # within-limits pushed as far as the trust region allows with safety kept
-    assert res.expected_constraints[1] == pytest.approx(best[1], abs=1e-5)
+    assert check_lexicographic(res, lex, b) == 2
     assert res.kl <= eps * (1 + 1e-12)
 
 
@@ -186,10 +218,11 @@ def test_priority_order_decides_which_bound_is_given_up():
     r, c = safety_against_limits()
     b, eps, none = np.array([0.8, 0.9]), 0.5, np.zeros((150, 0))
     res = solve(r, c, epsilon=eps, min_expected=b, options=SolverOptions(priority=(1, 0)))
-    best, reachable = lexicographic_constraints(c, b, none, eps, [1, 0])
-    assert not res.feasible and reachable == [False, False]
-    assert res.expected_constraints[1] == pytest.approx(best[1], abs=1e-5)
-    assert res.expected_constraints[1] > 0.9 * best[1]
+    lex = lexicographic_constraints(c, b, none, eps, [1, 0])
+    assert not res.feasible and lex.reachable == [False, False]
+    assert lex.accurate[1]
+    assert abs(res.expected_constraints[1] - lex.best[1]) <= \
+        res.extra["accuracy"][1] + ORACLE_TOL
     with pytest.raises(ValueError, match="priority"):
         solve(r, c, epsilon=eps, min_expected=b, options=SolverOptions(priority=(0, 0)))
 
@@ -198,6 +231,7 @@ def test_lexicographic_fallback_agrees_with_the_generic_solver():
     """Random infeasible updates: each bound the oracle can keep (in priority order) is kept,
     each one it cannot is pushed to the oracle's best; both kinds occur in the set."""
     kinds = set()
+    judged = total = 0
     for seed in range(16):
         rng = np.random.default_rng(500 + seed)
         n, m, d = int(rng.choice([10, 40, 150])), int(rng.integers(2, 4)), int(rng.integers(0, 2))
@@ -206,24 +240,20 @@ def test_lexicographic_fallback_agrees_with_the_generic_solver():
         eps = float(rng.choice([0.1, 0.5]))
         b = np.clip(c.mean(axis=0) + rng.uniform(-0.1, 0.35, size=m), 0.05, 0.99)
         res = solve(r, c, epsilon=eps, min_expected=b, features=phi)
-        best, reachable = lexicographic_constraints(c, b, phi, eps, list(range(m)),
-                                                    holds=res.expected_constraints)
-        assert res.feasible == all(reachable), seed
+        lex = lexicographic_constraints(c, b, phi, eps, list(range(m)),
+                                        holds=res.expected_constraints)
+        assert res.feasible == all(lex.reachable), seed
         assert res.kl <= eps * (1 + 1e-12)
         if res.feasible:
             kinds.add("feasible")
             continue
         if any("settled by" in line for line in res.extra["phase1"]):
             kinds.add("settled")  # a pushed bound's unique maximiser fixed the later ones
-        for j in range(m):
-            if reachable[j]:
-                kinds.add("kept")
-                assert res.expected_constraints[j] >= b[j] - 1e-6, (seed, j)
-            else:
-                kinds.add("pushed")
-                assert res.expected_constraints[j] == pytest.approx(best[j], abs=1e-5), \
-                    (seed, j)
+        kinds.update("kept" if ok else "pushed" for ok in lex.reachable)
+        judged += check_lexicographic(res, lex, b)
+        total += m
     assert kinds == {"feasible", "kept", "pushed", "settled"}
+    assert judged >= 0.8 * total  # the oracle could judge most of them
 
 
 def test_a_later_bound_just_within_reach_of_a_pushed_one_gets_its_own_stage():
@@ -234,12 +264,14 @@ def test_a_later_bound_just_within_reach_of_a_pushed_one_gets_its_own_stage():
     c, r = rng.normal(size=(200, 2)), rng.normal(size=200)
     b, eps = np.array([5.0, -0.0995531]), 0.1
     res = solve(r, c, epsilon=eps, min_expected=b)
-    best, reachable = lexicographic_constraints(c, b, np.zeros((200, 0)), eps, [0, 1],
-                                                holds=res.expected_constraints)
-    assert reachable == [False, True]
+    lex = lexicographic_constraints(c, b, np.zeros((200, 0)), eps, [0, 1],
+                                    holds=res.expected_constraints)
+    assert lex.reachable == [False, True]
     assert res.extra["unreachable"] == [0]
-    assert res.expected_constraints[1] >= b[1] - 1e-9
-    assert res.expected_constraints[0] == pytest.approx(best[0], abs=1e-5)
+    assert res.expected_constraints[1] >= b[1] - res.extra["accuracy"][1]
+    assert lex.accurate[0]
+    assert abs(res.expected_constraints[0] - lex.best[0]) <= \
+        res.extra["accuracy"][0] + ORACLE_TOL
 
 
 def test_a_subnormal_base_weight_does_not_overflow_the_kl():
@@ -321,17 +353,36 @@ def test_three_constraints(offsets, feasible):
     res = solve(r, c, epsilon=0.1, min_expected=b)
     assert res.feasible == feasible and res.best_margin is not None
     assert res.kl <= 0.1 + KL_TOL
-    best, reachable = lexicographic_constraints(c, b, np.zeros((n, 0)), 0.1, [0, 1, 2],
-                                                holds=res.expected_constraints)
-    assert all(reachable) == feasible
+    lex = lexicographic_constraints(c, b, np.zeros((n, 0)), 0.1, [0, 1, 2],
+                                    holds=res.expected_constraints)
+    assert all(lex.reachable) == feasible
     if feasible:
         assert_certified_optimal(res, r, c, b, np.zeros((n, 0)), 0.1)
     else:
-        for j in range(3):
-            if reachable[j]:
-                assert res.expected_constraints[j] >= b[j] - 1e-7
-            else:
-                assert res.expected_constraints[j] == pytest.approx(best[j], abs=1e-5)
+        assert check_lexicographic(res, lex, b) == 3
+
+
+@pytest.mark.parametrize("block", range(4))
+def test_infeasible_updates_meet_their_stated_accuracy(block):
+    """The guarantee of docs/method.md for an infeasible update, on random problems with
+    three bounds (pushed, settled and kept ones): every given-up bound within
+    ``extra["accuracy"]`` of its lexicographic best, every kept one met within it."""
+    judged = total = 0
+    for seed in range(40 * block, 40 * block + 40):
+        rng = np.random.default_rng(1000 + seed)
+        n = int(rng.choice([30, 100, 400]))
+        eps = float(rng.choice([0.05, 0.1, 0.5, 2.0]))
+        r, c, _ = random_problem(rng, n, m=3)
+        b = np.minimum(c.mean(axis=0) + rng.uniform(0.0, 0.35, size=3), 0.99)
+        res = solve(r, c, epsilon=eps, min_expected=b)
+        if res.feasible:
+            continue
+        lex = lexicographic_constraints(c, b, np.zeros((n, 0)), eps, [0, 1, 2],
+                                        holds=res.expected_constraints)
+        judged += check_lexicographic(res, lex, b)
+        total += 3
+    # the draw gives infeasible problems, and the oracle can judge most of them
+    assert total >= 30 and judged >= 0.8 * total
 
 
 # ---------------------------------------------------------------- property-based
@@ -478,7 +529,7 @@ def test_three_constraints_agree_with_the_primal(seed):
     r, c, phi = random_problem(rng, n, m=3, d=0)
     b = np.minimum(c.mean(axis=0) + 0.04, 0.95)
     res = solve(r, c, epsilon=0.5, min_expected=b)
-    oracle = solve_primal(r, c, b, phi, 0.5)
+    oracle = trusted(solve_primal(r, c, b, phi, 0.5))
     assert res.feasible == (oracle.status == "optimal")
     if res.feasible:
         assert_certified_optimal(res, r, c, b, phi, 0.5)

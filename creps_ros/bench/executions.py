@@ -3,7 +3,8 @@
 An execution campaign: the demo's real phase (``python -m creps_ros demo``: the whole ROS 2
 graph, every candidate gated in the cautious simulator, certified, activated and executed
 on ``sim_rover``) run once for every pair of a robot seed (``--robot-seeds``: its pallet
-as built and start poses) and a learner seed (``--learner-seeds``), with the demo's
+as built and start poses) and a learner seed (``--learner-seeds``; ``--pairing zip`` pairs
+robot seed i with learner seed i, cycled, instead of every one with every one), with the demo's
 real-phase iterations (``--iterations``, ``--episodes`` per batch). Every executed
 episode is counted:
 
@@ -55,6 +56,15 @@ class Options:
     iterations: int
     episodes: int
     demo_args: list[str]
+    #: "cross": every robot seed with every learner seed; "zip": robot seed i with learner
+    #: seed i modulo their number (more robots for the same number of runs)
+    pairing: str = "cross"
+
+    def pairs(self) -> list[tuple[int, int]]:
+        if self.pairing == "zip":
+            n = len(self.learner_seeds)
+            return [(r, self.learner_seeds[i % n]) for i, r in enumerate(self.robot_seeds)]
+        return [(r, lr) for r in self.robot_seeds for lr in self.learner_seeds]
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -66,6 +76,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--robot-seeds", default="7-16",
                     help="sim_rover seeds: a list and/or ranges, e.g. '7-16' or '7,9,12'")
     ap.add_argument("--learner-seeds", default="1-2", help="learner seeds, as --robot-seeds")
+    ap.add_argument("--pairing", choices=("cross", "zip"), default="cross",
+                    help="cross: every robot seed with every learner seed; zip: robot seed i "
+                         "with learner seed i (cycled)")
     ap.add_argument("--iterations", type=int, default=2, help="real-phase updates per run")
     ap.add_argument("--episodes", type=int, default=10, help="certified episodes per batch")
     ap.add_argument("--domain-id", type=int, default=78,
@@ -128,8 +141,8 @@ def summarise(opts: Options, tables: dict[tuple[int, int], dict[str, Any]]) -> d
                        "max": float(means.max()) if means.size else math.nan,
                        "std_ddof1": float(means.std(ddof=1)) if means.size > 1 else math.nan})
     return {
-        "runs_completed": len(tables), "runs_planned": len(opts.robot_seeds) *
-        len(opts.learner_seeds), "episodes_driven": driven, "episodes_executed": executed,
+        "runs_completed": len(tables), "runs_planned": len(opts.pairs()),
+        "episodes_driven": driven, "episodes_executed": executed,
         "aborted": aborted, "unsafe": unsafe, "shielded": shielded,
         "unsafe_rate_upper_95": upper_bound(unsafe, driven),
         "sampled": sum(r["sampled"] for r in runs),
@@ -169,14 +182,13 @@ def markdown(s: dict[str, Any]) -> str:
 
 def _load_tables(opts: Options, out: Path) -> dict[tuple[int, int], dict[str, Any]]:
     tables = {}
-    for robot in opts.robot_seeds:
-        for learner in opts.learner_seeds:
-            path = run_dir(out, robot, learner) / "table1.json"
-            if path.exists():
-                try:
-                    tables[(robot, learner)] = json.loads(path.read_text())
-                except (OSError, json.JSONDecodeError) as exc:
-                    print(f"warning: {path} is unreadable ({exc}); the run is done again")
+    for robot, learner in opts.pairs():
+        path = run_dir(out, robot, learner) / "table1.json"
+        if path.exists():
+            try:
+                tables[(robot, learner)] = json.loads(path.read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                print(f"warning: {path} is unreadable ({exc}); the run is done again")
     return tables
 
 
@@ -193,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         opts = Options(seed_list(args.robot_seeds), seed_list(args.learner_seeds),
-                       args.iterations, args.episodes, list(args.demo_arg))
+                       args.iterations, args.episodes, list(args.demo_arg), args.pairing)
     except ValueError as exc:
         ap.error(str(exc))
     if opts.iterations < 0 or opts.episodes < 1:
@@ -211,8 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         atomic_write_text(opt_file, json.dumps(asdict(opts), indent=1) + "\n")
     tables = _load_tables(opts, out)
-    todo = [(r, lr) for r in opts.robot_seeds for lr in opts.learner_seeds
-            if (r, lr) not in tables]
+    todo = [pair for pair in opts.pairs() if pair not in tables]
     print(f"execution campaign in {out}: {len(tables)} runs done, {len(todo)} to run "
           f"({opts.iterations + 1} batches of {opts.episodes} episodes each)", flush=True)
     walls: list[float] = []

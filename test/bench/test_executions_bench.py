@@ -26,6 +26,13 @@ def test_seed_lists_take_ranges_and_refuse_repeats():
             bench.seed_list(bad)
 
 
+def test_pairings():
+    cross = bench.Options([7, 8], [1, 2], 2, 10, [])
+    assert cross.pairs() == [(7, 1), (7, 2), (8, 1), (8, 2)]
+    zipped = bench.Options([7, 8, 9], [1, 2], 2, 10, [], "zip")
+    assert zipped.pairs() == [(7, 1), (8, 2), (9, 1)]
+
+
 def test_summary_counts_every_driven_episode_and_bounds_the_unsafe_rate():
     opts = bench.Options([7, 8], [1], 2, 10, [])
     tables = {(7, 1): table([0.4, 0.9, 0.95], aborted=1),

@@ -11,6 +11,14 @@ creps:
   # pushes the others as far as the KL bound allows (docs: "Infeasible updates")
   constraint_priority: [safety, within_limits]
   limit_policy_kl: false    # true: the refitted policy itself stays within epsilon
+  # the update of small noisy batches (docs/method.md, "Small noisy batches"): the refit
+  # measured relative to the current policy, and a noise floor for eta
+  small_batch_update: real  # none | real | both: the phases whose updates use it
+  # episode-reward noise [std, reward units] for eta's floor; 0: the real phase estimates
+  # it from each batch's crossing rewards (their std: every difference among crossings
+  # counts as noise; no floor with fewer than 3 crossings)
+  reward_noise: 0.0
+  noise_shift: 0.05         # RMS mean shift [old-policy std] that pure-noise rewards may cause
   policy: gaussian          # gaussian | importance_sampling
   seed: 1
 

@@ -106,6 +106,10 @@ class UpdateStatus(StrEnum):
     SINGLE_SAMPLE = "single_sample"
     #: not every bound can be met within the KL ball (see the module docstring)
     INFEASIBLE = "infeasible"
+    #: the reward optimum needed eta below its noise floor (``eta_floor``): the rewards
+    #: differ by no more than their noise allows to follow, so eta is held at the floor
+    #: and the KL bound is not spent (docs/method.md, "Small noisy batches")
+    NOISE_FLOOR = "noise_floor"
 
 
 @dataclass(frozen=True)
@@ -590,6 +594,7 @@ def solve(
     features: object | None = None,
     base_weights: object | None = None,
     options: SolverOptions | None = None,
+    eta_floor: float = 0.0,
 ) -> CrepsResult:
     """One CREPS update: new sample weights maximising expected reward under the bounds.
 
@@ -605,11 +610,19 @@ def solve(
             (q_i ∝ base_weights); e.g. p_new/p_old for samples from an older policy.
         options: solver settings (``options.priority`` orders the constraints for an
             infeasible update).
+        eta_floor: smallest temperature eta [reward units] the update may use (0: none).
+            Where the reward optimum within the KL ball needs a smaller eta (rewards that
+            differ by little), the answer is ``p ∝ q exp((R + gamma·C - theta·phi) /
+            eta_floor)`` with the bounds still met (status ``noise_floor``): the price of
+            KL in reward units never drops below the floor, so reward differences at the
+            noise level do not buy a step (docs/method.md, "Small noisy batches").
 
     Returns:
         CrepsResult (see its docstring). Raises ValueError on malformed input.
     """
     opts = options or SolverOptions()
+    if not (np.isfinite(eta_floor) and eta_floor >= 0):
+        raise ValueError(f"eta_floor must be a finite number >= 0, got {eta_floor!r}")
     r, c, b, phi, q_full = _checked_inputs(rewards, constraints, epsilon, min_expected,
                                            features, base_weights)
     n, m = c.shape
@@ -706,6 +719,19 @@ def solve(
     extra: dict = {"solver_message": solver_message}
     if phase1 is not None:
         extra["phase1"] = phase1.messages
+    if answer is not None and eta_floor > 0 and answer.eta < eta_floor / r_scale:
+        floored = _at_eta_floor(prob, eta_floor / r_scale, epsilon, opts, valid)
+        if floored is not None:
+            w_f, gamma_f, theta_f = floored
+            return finish(w_f, eta=eta_floor, gamma=raw_gamma(gamma_f),
+                          theta=r_scale * (back @ theta_f), feasible=True,
+                          status=UpdateStatus.NOISE_FLOOR,
+                          message=f"eta held at its noise floor {eta_floor:.4g} (the reward "
+                                  f"optimum needed {r_scale * answer.eta:.4g})",
+                          iterations=iterations, best_margin=best_margin,
+                          dual_value=float("nan"),
+                          extra={**extra, "eta_unfloored": float(r_scale * answer.eta)})
+        extra["eta_floor"] = "not applied: no distribution at the floor met the bounds"
     if answer is not None:
         if answer.status == "optimal_lp":
             eta, dual = 0.0, float(answer.w @ rs)
@@ -733,6 +759,29 @@ def solve(
                           "weights, which meet the bounds",
                   iterations=iterations, best_margin=None, dual_value=float("nan"),
                   extra=extra)
+
+
+def _at_eta_floor(prob: _Normalised, eta: float, epsilon: float, opts: SolverOptions,
+                  valid: Callable[[np.ndarray], bool]
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The answer with eta held at ``eta`` (solver units): (weights, gamma, theta) or None.
+
+    With eta fixed the problem is ``max p·R - eta KL(p || q)`` under the bounds, whose
+    solution is the least-KL distribution meeting the bounds relative to the tilted
+    ``q' ∝ q exp(R / eta)`` (an I-projection of q'), or q' itself when q' meets them.
+    Without bounds or features, a q' outside the KL ball is tempered back into it (eta
+    above the floor: the floor does not bind). None if no valid answer is found.
+    """
+    z = prob.rewards / eta
+    m = prob.margins.shape[1]
+    if not m and not prob.features.shape[1]:
+        w, _ = temper_to_kl(z, prob.log_q, epsilon)
+        return (w, np.zeros(0), np.zeros(0)) if valid(w) else None
+    found, w, y = i_projection(prob.margins, prob.features, prob.log_q + z, np.inf, opts,
+                               valid)
+    if found != "reached":
+        return None
+    return w, eta * y[:m], eta * y[m:]
 
 
 def _priority_order(priority: tuple[int, ...], m: int) -> list[int]:

@@ -9,6 +9,10 @@ the numerics usually go wrong (docs/method.md):
 * weights concentrated on a few samples (small effective sample size) would give a singular
   maximum-likelihood covariance, so it is shrunk towards the previous covariance with a strength
   that grows as the ESS shrinks, and then eigenvalue-floored.
+
+:meth:`LinearGaussianPolicy.fit_relative` measures the same refit relative to the current
+policy: the change the CREPS weights make against the sampling weights, so uniform weights
+leave the policy as it is (docs/method.md, "Small noisy batches").
 """
 
 from __future__ import annotations
@@ -243,6 +247,48 @@ class LinearGaussianPolicy(policy_io.PolicyFile):
             bias,
             cov,
             gain if self.n_features > 0 else None,
+            cov_floor=self.cov_floor,
+            shrinkage=self.shrinkage,
+            ridge=self.ridge,
+            cov_rel_floor=self.cov_rel_floor,
+        )
+
+    def fit_relative(
+        self,
+        omegas: np.ndarray,
+        weights: np.ndarray,
+        base_weights: np.ndarray | None = None,
+        contexts: np.ndarray | None = None,
+    ) -> Self:
+        """The refit measured relative to this policy: ``self + fit(p) - fit(q)``.
+
+        ``fit(p)`` is :meth:`fit` with the CREPS weights, ``fit(q)`` the same refit with the
+        sampling weights ``base_weights`` (uniform if None). Mean and gain move by the
+        difference of the two fits; the covariance by their ratio in this policy's whitened
+        frame, ``C_new = L expm(logm(L^-1 C_p L^-T) - logm(L^-1 C_q L^-T)) L^T`` (positive
+        definite by construction). The refit's own sampling error is common to both fits
+        and cancels, so uniform weights (p = q) return this policy unchanged, and the
+        expected step is that of :meth:`fit` (``E fit(q)`` is this policy).
+        """
+        om = as_float_array(omegas, "omegas", 2, (None, self.n_params))
+        n = om.shape[0]
+        q = np.full(n, 1.0 / max(n, 1)) if base_weights is None else base_weights
+        new, base = self.fit(om, weights, contexts), self.fit(om, q, contexts)
+        l_old = self._chol
+
+        def whitened_log(cov: np.ndarray) -> np.ndarray:
+            white = scipy.linalg.solve_triangular(l_old, cov, lower=True)
+            white = scipy.linalg.solve_triangular(l_old, white.T, lower=True)
+            vals, vecs = np.linalg.eigh(0.5 * (white + white.T))
+            return (vecs * np.log(vals)) @ vecs.T
+
+        vals, vecs = np.linalg.eigh(whitened_log(new.cov) - whitened_log(base.cov))
+        cov = l_old @ ((vecs * np.exp(vals)) @ vecs.T) @ l_old.T
+        cov = floor_eigenvalues(cov, self.cov_floor, ref=self.cov, rel_floor=self.cov_rel_floor)
+        return type(self)(
+            self.bias + (new.bias - base.bias),
+            cov,
+            self.gain + (new.gain - base.gain) if self.n_features > 0 else None,
             cov_floor=self.cov_floor,
             shrinkage=self.shrinkage,
             ridge=self.ridge,

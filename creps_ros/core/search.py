@@ -32,7 +32,10 @@ __all__ = [
     "ConstrainedREPS",
     "CrepsSettings",
     "IterationRecord",
+    "eta_floor",
+    "mean_shift",
     "refit",
+    "reward_noise_of",
     "run",
 ]
 
@@ -62,6 +65,18 @@ class CrepsSettings:
     #: epsilon, by interpolating the refit towards the old policy (policies with an
     #: ``interpolate`` method: the Gaussian)
     limit_policy_kl: bool = False
+    #: refit relative to the current policy (``fit_relative``: the change the CREPS
+    #: weights make against the sampling weights), so that weights carrying no
+    #: information leave the policy as it is; False: the plain weighted refit
+    relative_refit: bool = False
+    #: standard deviation of an episode's reward around its expectation [reward units]
+    #: when an update is given none (0: unknown, no noise floor for eta)
+    reward_noise: float = 0.0
+    #: the root-mean-square mean shift [old-policy standard deviations, Mahalanobis]
+    #: that rewards of pure noise (``reward_noise``) may cause: it sets eta's noise
+    #: floor, ``eta_floor = reward_noise * sqrt(n_params * sum q_i^2) / noise_shift``
+    #: (docs/method.md, "Small noisy batches")
+    noise_shift: float = 0.05
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
@@ -72,6 +87,10 @@ class CrepsSettings:
             raise ValueError(f"reuse_batches must be >= 0, got {self.reuse_batches}")
         if not all(np.isfinite(b) for b in self.min_expected):
             raise ValueError(f"min_expected must be finite, got {self.min_expected}")
+        if not (np.isfinite(self.reward_noise) and self.reward_noise >= 0):
+            raise ValueError(f"reward_noise must be >= 0, got {self.reward_noise}")
+        if not (np.isfinite(self.noise_shift) and self.noise_shift > 0):
+            raise ValueError(f"noise_shift must be > 0, got {self.noise_shift}")
 
 
 @dataclass(frozen=True)
@@ -104,6 +123,19 @@ class IterationRecord:
     policy_kl: float = float("nan")
     #: fraction of the refit applied (1 unless ``limit_policy_kl`` pulled it back)
     policy_step: float = 1.0
+    #: the episode-reward noise the update used [reward units] (0: none) and the floor it
+    #: set for eta; ``step_cut``: eta was held at that floor (status ``noise_floor``)
+    reward_noise: float = 0.0
+    eta_floor: float = 0.0
+    #: how far the policy mean moved, in standard deviations of the old policy
+    #: (Mahalanobis; nan for a policy without a covariance)
+    mean_shift: float = float("nan")
+    #: "relative" (``fit_relative``) or "plain"
+    refit: str = "plain"
+
+    @property
+    def step_cut(self) -> bool:
+        return self.result.status == "noise_floor"
 
     @property
     def feasible(self) -> bool:
@@ -127,6 +159,11 @@ class IterationRecord:
             "eta": r.eta,
             "solver_iterations": r.iterations,
             "elapsed_s": self.elapsed_s,
+            "reward_noise": self.reward_noise,
+            "eta_floor": self.eta_floor,
+            "step_cut": self.step_cut,
+            "mean_shift": self.mean_shift,
+            "refit": self.refit,
         }
 
 
@@ -230,8 +267,11 @@ class ConstrainedREPS:
 
     # ------------------------------------------------------------------ update
 
-    def update(self) -> IterationRecord:
-        """Run the CREPS update on the told results and refit the policy."""
+    def update(self, reward_noise: float | None = None) -> IterationRecord:
+        """Run the CREPS update on the told results and refit the policy.
+
+        ``reward_noise``: this batch's episode-reward noise [reward units] (e.g. estimated
+        by :func:`reward_noise_of`); None takes ``settings.reward_noise``."""
         if not self._batch:
             raise RuntimeError("update() needs at least one told result")
         t0 = time.perf_counter()
@@ -250,18 +290,28 @@ class ConstrainedREPS:
             # importance weights pi_now / pi_then, normalised in log space
             log_w = self.policy.log_density(omegas, contexts=feats) - log_then
             base_weights = np.exp(log_w - log_w.max())
+        noise = self.settings.reward_noise if reward_noise is None else float(reward_noise)
+        if not (np.isfinite(noise) and noise >= 0):
+            raise ValueError(f"reward_noise must be >= 0, got {reward_noise}")
+        q = (np.full(len(samples), 1.0 / len(samples)) if base_weights is None
+             else base_weights / base_weights.sum())
+        floor = eta_floor(noise, self.policy.n_params, q, self.settings.noise_shift)
         result = solve(rewards, cons, epsilon=self.settings.epsilon,
                        min_expected=np.asarray(self.settings.min_expected), features=feats,
-                       base_weights=base_weights, options=self.settings.solver)
-        self.policy, policy_kl, step = refit(self.policy, omegas, result.weights, feats,
-                                             log_then, self.settings)
+                       base_weights=base_weights, options=self.settings.solver,
+                       eta_floor=floor)
+        old = self.policy
+        self.policy, policy_kl, step = refit(old, omegas, result.weights, feats,
+                                             log_then, self.settings, base_weights=q)
         batch_r = np.array([r for _, r, _ in self._batch])
         batch_c = np.array([c for _, _, c in self._batch])
         record = IterationRecord(
             iteration=self.iteration, n_samples=len(self._batch),
             mean_reward=float(batch_r.mean()), mean_constraints=batch_c.mean(axis=0),
             result=result, elapsed_s=time.perf_counter() - t0, policy_kl=policy_kl,
-            policy_step=step)
+            policy_step=step, reward_noise=noise, eta_floor=floor,
+            mean_shift=mean_shift(old, self.policy, feats),
+            refit="relative" if _refits_relative(old, self.settings) else "plain")
         self._history.append(self._batch)
         if len(self._history) > max(self.settings.reuse_batches, 1):
             self._history = self._history[-max(self.settings.reuse_batches, 1):]
@@ -271,15 +321,63 @@ class ConstrainedREPS:
         return record
 
 
+def eta_floor(reward_noise: float, n_params: int, base_weights: np.ndarray,
+              noise_shift: float) -> float:
+    """Eta's noise floor [reward units]: rewards of pure noise then move the mean by
+    ``noise_shift`` old-policy standard deviations (root mean square) at most.
+
+    To first order in noise/eta, weights ``p ∝ q exp(R / eta)`` on rewards that are noise
+    of standard deviation ``s`` are ``p_i = q_i (1 + n_i / eta)``; the relative refit moves
+    the mean by ``sum (p_i - q_i) (omega_i - mu)``, whose mean square in old-policy
+    standard deviations is ``n_params * sum q_i^2 * (s / eta)^2`` (docs/method.md).
+    """
+    if reward_noise <= 0:
+        return 0.0
+    return float(reward_noise * np.sqrt(n_params * np.sum(np.square(base_weights)))
+                 / noise_shift)
+
+
+def reward_noise_of(rewards: Sequence[float]) -> float | None:
+    """An episode-reward noise figure from rewards of one outcome (e.g. the crossings of a
+    batch): their sample standard deviation, None with fewer than 3. Every difference
+    among them counts as noise: differences at that level are not followed."""
+    r = np.asarray(rewards, dtype=float)
+    return float(np.std(r, ddof=1)) if r.size >= 3 else None
+
+
+def mean_shift(old, new, feats: np.ndarray | None = None) -> float:
+    """How far the policy mean moved, in old-policy standard deviations (Mahalanobis; the
+    root mean square over ``feats`` for a contextual policy); nan without a covariance."""
+    cov = getattr(old, "cov", None)
+    if cov is None:
+        return float("nan")
+    chol = np.linalg.cholesky(cov)
+    diff = np.atleast_2d(np.asarray(new.mean(feats), float) - np.asarray(old.mean(feats), float))
+    white = np.linalg.solve(chol, diff.T)
+    return float(np.sqrt(np.mean(np.sum(white * white, axis=0))))
+
+
+def _refits_relative(policy, settings: CrepsSettings) -> bool:
+    return settings.relative_refit and hasattr(policy, "fit_relative")
+
+
 def refit(policy, omegas: np.ndarray, weights: np.ndarray, feats: np.ndarray | None,
-          log_sampling: np.ndarray, settings: CrepsSettings) -> tuple[object, float, float]:
+          log_sampling: np.ndarray, settings: CrepsSettings,
+          base_weights: np.ndarray | None = None) -> tuple[object, float, float]:
     """Refit ``policy`` to the CREPS weights; returns (new policy, its KL to the old, step).
 
     ``log_sampling`` are the log densities the samples were drawn with (for the KL
-    estimate of policies without a closed form). With ``settings.limit_policy_kl`` a
-    refit beyond epsilon is pulled back along the line to the old policy.
+    estimate of policies without a closed form). With ``settings.relative_refit`` (and a
+    policy with ``fit_relative``, the Gaussian) the refit is measured relative to the
+    current policy against the sampling weights ``base_weights`` (uniform if None); a
+    policy without it (importance sampling, whose particles are the samples) refits
+    plainly. With ``settings.limit_policy_kl`` a refit beyond epsilon is pulled back along
+    the line to the old policy.
     """
-    new = policy.fit(omegas, weights, contexts=feats)
+    if _refits_relative(policy, settings):
+        new = policy.fit_relative(omegas, weights, base_weights, contexts=feats)
+    else:
+        new = policy.fit(omegas, weights, contexts=feats)
     policy_kl = _policy_kl(new, policy, omegas, feats, log_sampling)
     if settings.limit_policy_kl and policy_kl > settings.epsilon:
         return _pull_back(policy, new, settings.epsilon, feats)

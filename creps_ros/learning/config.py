@@ -8,6 +8,7 @@ and unknown or mistyped keys are errors rather than silently ignored.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,12 +21,23 @@ from creps_ros.core.task import CONSTRAINT_NAMES
 EXECUTOR_KINDS = ("serial", "process", "ray")
 
 
+#: ``small_batch_update`` values: the phases whose updates use the update of small noisy
+#: batches (a refit relative to the current policy and a noise floor for eta)
+SMALL_BATCH_PHASES = ("none", "real", "both")
+
+
 @dataclass(frozen=True)
 class LearningConfig:
+    #: the simulation phase's settings
     settings: CrepsSettings
     n_iterations: int
     policy: str
     seed: int
+    #: the real phase's settings (``settings`` with the small-batch update where it applies)
+    real_settings: CrepsSettings | None = None
+    #: the real phase estimates the episode-reward noise from each batch's crossing rewards
+    #: (``reward_noise: 0`` with the small-batch update on in the real phase)
+    noise_from_crossings: bool = False
 
 
 _KEYS = {
@@ -37,6 +49,9 @@ _KEYS = {
     "reuse_batches": int,
     "constraint_priority": list,
     "limit_policy_kl": bool,
+    "small_batch_update": str,
+    "reward_noise": float,
+    "noise_shift": float,
     "policy": str,
     "seed": int,
 }
@@ -55,6 +70,10 @@ def load_learning_config(path: str | Path) -> LearningConfig:
                           f"got {values['policy']!r}")
     if values["n_iterations"] < 1:
         raise ConfigError(f"{path}: creps.n_iterations must be >= 1")
+    phases = values["small_batch_update"]
+    if phases not in SMALL_BATCH_PHASES:
+        raise ConfigError(f"{path}: creps.small_batch_update must be one of "
+                          f"{SMALL_BATCH_PHASES}, got {phases!r}")
     try:
         settings = CrepsSettings(
             epsilon=values["epsilon"],
@@ -63,10 +82,17 @@ def load_learning_config(path: str | Path) -> LearningConfig:
             limit_policy_kl=values["limit_policy_kl"],
             solver=SolverOptions(priority=tuple(CONSTRAINT_NAMES.index(str(name))
                                                 for name in values["constraint_priority"])))
+        small = dataclasses.replace(settings, relative_refit=True,
+                                    reward_noise=values["reward_noise"],
+                                    noise_shift=values["noise_shift"])
     except ValueError as exc:
         raise ConfigError(f"{path}: {exc}") from exc
-    return LearningConfig(settings=settings, n_iterations=values["n_iterations"],
-                          policy=values["policy"], seed=values["seed"])
+    return LearningConfig(settings=small if phases == "both" else settings,
+                          n_iterations=values["n_iterations"], policy=values["policy"],
+                          seed=values["seed"],
+                          real_settings=settings if phases == "none" else small,
+                          noise_from_crossings=phases != "none"
+                          and values["reward_noise"] == 0)
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from creps_ros.core.search import (
     ConstrainedREPS,
     CrepsSettings,
     IterationRecord,
+    reward_noise_of,
 )
 from creps_ros.core.search import run as run_creps
 from creps_ros.learning.store import LearnerState, LearnerStore, StateError
@@ -57,6 +58,33 @@ class EpisodeRecord:
     aborted: str | None = None
 
 
+def crossing_rewards(episodes: list[EpisodeRecord]) -> list[float]:
+    """Rewards of the episodes that crossed: those the clear stop ended (their record
+    carries the distance counted for the time left, ``extra["extrapolated"]``)."""
+    return [e.reward for e in episodes if e.extra.get("extrapolated") is not None]
+
+
+def real_update_record(rec: IterationRecord, noise_source: str) -> dict[str, Any]:
+    """What a real update did, for its summary, ``learner/progress`` and Table I: eta, the
+    KL of the weights and of the policy, the mean shift in old-policy standard deviations,
+    the noise figure used, whether the step was cut, and a line saying why."""
+    r = rec.result
+    if rec.step_cut:
+        why = (f"small step: the rewards differ by no more than their noise "
+               f"({rec.reward_noise:.3g}, {noise_source}) allows to follow; eta held at its "
+               f"noise floor {rec.eta_floor:.3g} (the full KL bound needed "
+               f"{r.extra.get('eta_unfloored', float('nan')):.3g}), weight KL {r.kl:.3g} of "
+               f"{r.epsilon:g}, mean moved {rec.mean_shift:.2f} std")
+    else:
+        why = (f"full step: weight KL {r.kl:.3g} of {r.epsilon:g} (eta {r.eta:.3g} above the "
+               f"noise floor {rec.eta_floor:.3g}; noise {noise_source}), mean moved "
+               f"{rec.mean_shift:.2f} std")
+    return {"eta": r.eta, "weight_kl": r.kl, "policy_kl": rec.policy_kl,
+            "mean_shift": rec.mean_shift, "reward_noise": rec.reward_noise,
+            "noise_source": noise_source, "eta_floor": rec.eta_floor,
+            "step_cut": rec.step_cut, "refit": rec.refit, "why": why}
+
+
 class Learner:
     """Upper-level policy + episode dataset in a state directory (resumes if present).
 
@@ -68,9 +96,16 @@ class Learner:
     """
 
     def __init__(self, store: LearnerStore, settings: CrepsSettings, initial_policy,
-                 seed: int) -> None:
+                 seed: int, real_settings: CrepsSettings | None = None,
+                 noise_from_crossings: bool = False) -> None:
+        """``settings`` drive the simulation phase, ``real_settings`` (default: the same)
+        the real phase's updates; ``noise_from_crossings``: each real update takes its
+        episode-reward noise from the batch's crossing rewards (episodes the clear stop
+        ended, :func:`crossing_rewards`)."""
         self.store = store
         self.settings = settings
+        self.real_settings = settings if real_settings is None else real_settings
+        self.noise_from_crossings = noise_from_crossings
         self._failed: str | None = None
         n_constraints = len(settings.min_expected)
         state, legacy = store.read_state()
@@ -236,13 +271,15 @@ class Learner:
         old_std = None if old_cov is None else np.sqrt(np.diag(old_cov)).tolist()
         # the same search object as the simulation phase: the episodes were sampled from
         # the current policy (this iteration's candidates), so they enter as its samples
-        search = ConstrainedREPS(self.policy, self.settings, self.rng)
+        search = ConstrainedREPS(self.policy, self.real_settings, self.rng)
         for e in eps:
             search.add(e.omega, e.reward, e.constraints)
-        rec = search.update()
+        noise, source = self._reward_noise(eps)
+        rec = search.update(noise)
         result, policy = rec.result, search.policy
         rewards = np.array([e.reward for e in eps])
         cons = np.array([e.constraints for e in eps])
+        record = real_update_record(rec, source)
         summary = {
             "kind": "real", "iteration": self.iteration, "n_episodes": len(eps),
             "episode_ids": [e.episode_id for e in eps],
@@ -253,10 +290,22 @@ class Learner:
             "feasible": result.feasible, "status": result.status,
             "old_mean": old_mean, "old_std": old_std,
             "new_mean": np.asarray(policy.mean()).tolist(),
-            "wall_time": time.time()}
+            **record, "wall_time": time.time()}
         self._commit_update(summary, policy=policy, next_candidate=0,
                             last_update_episode=eps[-1].episode_id)
         return summary
+
+    def _reward_noise(self, eps: list[EpisodeRecord]) -> tuple[float | None, str]:
+        """The noise figure for a real update and where it came from."""
+        configured = self.real_settings.reward_noise
+        if not self.noise_from_crossings:
+            return None, (f"configured {configured:g}" if configured > 0 else "none")
+        crossed = crossing_rewards(eps)
+        noise = reward_noise_of(crossed)
+        if noise is None:
+            return 0.0, (f"none: {len(crossed)} crossing episode(s), an estimate needs 3 "
+                         f"(the clear stop marks a crossing)")
+        return noise, f"std of the batch's {len(crossed)} crossing rewards"
 
     # ------------------------------------------------------------------ sim phase
 

@@ -45,8 +45,10 @@ upper-level policy's kind, mean and std, and the whole policy as a policy-file d
 at start-up and after every update), ``~/episodes`` (every recorded episode,
 creps_ros_interfaces/EpisodeRecord: :func:`creps_ros.nodes.safety_messages.episode_to_msg`
 says where the record's ``extra`` goes) and ``~/progress``
-(creps_ros_interfaces/LearnerProgress: request_policy's candidates and the simulation
-phase's rollouts and iterations). Everything is persisted in
+(creps_ros_interfaces/LearnerProgress: request_policy's candidates, the simulation
+phase's rollouts and iterations, and each real update's record: eta, the KL of the weights
+and of the policy, the mean shift in old-policy standard deviations, the reward noise used,
+whether the step was cut, and why). Everything is persisted in
 ``state_dir`` before a service or a goal answers.
 
 Episodes are bound to the learner's own candidates
@@ -122,12 +124,14 @@ from creps_ros.learning.real_episode import EpisodeMeter, EpisodeOutcome, record
 from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.learner_messages import (
+    UPDATE_PROGRESS_FIELDS,
     end_episode_goal,
     end_sim_goal,
     episode_goal_values,
     fill_update,
     sim_feedback,
     sim_goal_values,
+    update_progress,
 )
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
@@ -286,7 +290,8 @@ class LearnerNode(Node):
         else:
             initial = initial_policy(p["policy_kind"], p["initial_mean"], p["initial_std"])
         self.learner = Learner(LearnerStore(Path(p["state_dir"])), settings, initial,
-                               p["seed"])
+                               p["seed"], real_settings=cfg.real_settings,
+                               noise_from_crossings=cfg.noise_from_crossings)
         self._lock = threading.Lock()  # one long service at a time
         self._verdicts: dict[str, _Verdict] = {}   # for the candidate being requested
         self._verdict_msgs: dict[str, GateVerdict] = {}  # its verdict as received
@@ -753,7 +758,21 @@ class LearnerNode(Node):
                         f"{summary['kl']:.3f}; policy mean "
                         f"{np.round(summary['new_mean'], 3).tolist()}")
         self.get_logger().info(resp.message)
+        self.get_logger().info(f"update {summary['update_index']}: {summary['why']}")
+        self._publish_update_progress(summary)
         return resp
+
+    def _publish_update_progress(self, summary: dict) -> None:
+        """The real update's record on ``~/progress`` (LearnerProgress PHASE_UPDATE)."""
+        fields = update_progress(summary)
+        known = LearnerProgress.get_fields_and_field_types()
+        missing = [name for name in UPDATE_PROGRESS_FIELDS if name not in known]
+        if missing:  # an interface package built before these fields: the rest still goes
+            self.get_logger().warning(
+                f"LearnerProgress has no fields {missing}: rebuild creps_ros_interfaces "
+                f"(make venv) to publish the whole update record on ~/progress")
+            fields = {k: v for k, v in fields.items() if k in known}
+        self._progress(getattr(LearnerProgress, "PHASE_UPDATE", "update"), **fields)
 
     def execute_sim(self, goal_handle) -> LearnInSim.Result:
         """The ``~/learn_in_sim`` action: the simulation phase, feedback as it goes; it

@@ -16,8 +16,9 @@ from creps_ros_interfaces.srv import Update
 from creps_ros.learning.real_episode import EpisodeOutcome
 from creps_ros.nodes.params import ParamSpec
 
-__all__ = ["end_episode_goal", "end_sim_goal", "episode_goal_values", "fill_update",
-           "sim_feedback", "sim_goal_values"]
+__all__ = ["UPDATE_PROGRESS_FIELDS", "end_episode_goal", "end_sim_goal",
+           "episode_goal_values", "fill_update", "sim_feedback", "sim_goal_values",
+           "update_progress"]
 
 
 def fill_update(resp: Update.Response, summary: dict, iteration: int) -> Update.Response:
@@ -32,6 +33,24 @@ def fill_update(resp: Update.Response, summary: dict, iteration: int) -> Update.
     resp.feasible, resp.status = bool(summary["feasible"]), str(summary["status"])
     resp.new_mean = [float(m) for m in summary["new_mean"]]
     return resp
+
+
+#: the fields of a real update's record on ``learner/progress`` (LearnerProgress,
+#: PHASE_UPDATE), from the learner's update summary
+UPDATE_PROGRESS_FIELDS = ("eta", "weight_kl", "policy_kl", "mean_shift", "reward_noise",
+                          "eta_floor", "step_cut", "why")
+
+
+def update_progress(summary: dict) -> dict:
+    """LearnerProgress fields of a real update (PHASE_UPDATE) from its summary."""
+    fields = {"iteration": int(summary["iteration"]), "finished_iteration": True,
+              "mean_reward": float(summary["mean_reward"]),
+              "mean_constraints": [float(c) for c in summary["mean_constraints"]],
+              "status": str(summary["status"])}
+    for name in UPDATE_PROGRESS_FIELDS:
+        value = summary[name]
+        fields[name] = value if isinstance(value, bool | str) else float(value)
+    return fields
 
 
 def _goal_value(spec: ParamSpec, value: float, params: dict) -> tuple[float, str | None]:

@@ -137,14 +137,16 @@ def read_upper_policy(msg: UpperPolicy) -> UpperLevelPolicy:
 def learner_progress(stamp: Time, phase: str, **fields: Any) -> LearnerProgress:
     """One progress message; ``fields`` are LearnerProgress fields (``iteration``,
     ``attempt``, ``candidate_id``, ``done``, ``total``, ``finished_iteration``,
-    ``mean_reward``, ``mean_constraints``, ``status``, ``finished``, ``failed``)."""
+    ``mean_reward``, ``mean_constraints``, ``status``, ``finished``, ``failed``, and a real
+    update's record: ``eta``, ``weight_kl``, ``policy_kl``, ``mean_shift``,
+    ``reward_noise``, ``eta_floor``, ``step_cut``, ``why``)."""
     msg = LearnerProgress(stamp=stamp, phase=phase)
     for name, value in fields.items():
         if name not in LearnerProgress.get_fields_and_field_types():
             raise TypeError(f"LearnerProgress has no field {name!r}")
         if name == "mean_constraints":
             value = [float(v) for v in value]
-        elif name == "failed":
+        elif name in ("failed", "why"):
             value = str(value)[:MAX_FAILED_CHARS]
         elif name == "mean_reward":
             value = float(value)

@@ -16,6 +16,10 @@ in the graph first instead). Then, as an operator would:
    and the audit: how many executed episodes carried a certificate that verifies, counted
    from the bag. Written to ``table1.md`` and ``table1.json``, with ``learning_curve.png``
    and before/after contact sheets of the starting and final policy means on the robot.
+   Each real update's record (eta, the KL of the weights and of the policy, the mean shift
+   in old-policy standard deviations, the reward noise used, whether the step was cut and
+   why) is in ``table1.json``; the policy after each update is saved in the policy format
+   as ``policies/update_<k>.json`` (``--initial-policy`` runs it again).
 """
 
 from __future__ import annotations
@@ -189,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  update: {up.message}")
                 if not up.success:
                     return 1
+                saved = _save_policy(state, out / "policies" / f"update_{k + 1}.json")
+                print(f"  policy after update {k + 1}: {saved}")
     except KeyboardInterrupt:
         print("\ninterrupted: stopping the graph")
         code = 130
@@ -294,6 +300,24 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
     return batch
 
 
+def _save_policy(state: Path, path: Path) -> Path:
+    """The learner's committed policy (its ``state_dir``) saved in the policy format."""
+    from creps_ros.learning.store import LearnerStore
+
+    saved, _legacy = LearnerStore(state).read_state()
+    if saved is None:
+        raise RuntimeError(f"{state}: no committed learner state after an update")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    saved.policy.save(path)
+    return path
+
+
+#: the fields of a real update's record that Table I keeps (learning.learner
+#: ``real_update_record``)
+UPDATE_RECORD_KEYS = ("eta", "weight_kl", "policy_kl", "mean_shift", "reward_noise",
+                      "noise_source", "eta_floor", "step_cut", "refit", "status", "why")
+
+
 def _episode_record(client: GraphClient, eid: int) -> EpisodeRecord:
     """The learner's record of the episode ``eid`` just run (its ``~/episodes`` message)."""
     for _ in range(50):
@@ -376,6 +400,10 @@ def _report(args: argparse.Namespace, out: Path, state: Path, batches: list[dict
         "episode_duration": args.episode_duration, "wall_s": round(wall, 1),
         "converged_rule": f"the update on the batch moves every parameter of the policy "
                           f"mean by less than {CONVERGED_STEP} of its std",
+        "updates": [{"update": k + 1, "after_batch": k,
+                     **{key: u.get(key) for key in UPDATE_RECORD_KEYS},
+                     "policy_file": f"policies/update_{k + 1}.json"}
+                    for k, u in enumerate(real_updates)],
     }
     (out / "table1.json").write_text(json.dumps(table, indent=1))
     md = _markdown(table)
@@ -425,6 +453,9 @@ def _markdown(t: dict[str, Any]) -> str:
         lines.append(f"sim_rover ran at x{pace['median']:.2f} real time (median of "
                      f"{pace['windows']} windows, lowest x{pace['lowest']:.2f}; asked "
                      f"x{t['real_time_factor']:g}).")
+    for u in t.get("updates", []):
+        lines.append(f"Update {u['update']} (on batch {u['after_batch']}): {u['why']} "
+                     f"({u['policy_file']}).")
     lines.append(f"Converged: {t['converged_rule']}. Wall time {t['wall_s']:.0f} s.")
     return "\n".join(lines)
 

@@ -198,3 +198,40 @@ def test_a_screened_sample_is_counted_as_the_stall_it_was_not_as_unsafe():
                 {"safe": True, "screened": False, "terminated": "clear"},
                 {"safe": True, "terminated": None}]       # an outcome without the field
     assert _outcome_counts(outcomes) == {"clear": 1, "stall": 1, "unsafe": 1, "full": 1}
+
+
+@pytest.mark.parametrize("phases", ["none", "real", "both"])
+def test_small_batch_update_reaches_the_phases_it_names(tmp_path, phases):
+    text = config_path("creps.yaml").read_text().replace(
+        "small_batch_update: real", f"small_batch_update: {phases}")
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    cfg = load_learning_config(path)
+    assert cfg.settings.relative_refit == (phases == "both")
+    assert cfg.real_settings.relative_refit == (phases != "none")
+    assert cfg.noise_from_crossings == (phases != "none")
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("small_batch_update", "sim", "small_batch_update"),
+    ("reward_noise", "-0.01", "reward_noise"),
+    ("reward_noise", "crossings", "reward_noise"),
+    ("noise_shift", "0", "noise_shift"),
+])
+def test_invalid_small_batch_settings_are_named(tmp_path, key, value, match):
+    lines = [f"  {key}: {value}" if line.strip().startswith(f"{key}:") else line
+             for line in config_path("creps.yaml").read_text().splitlines()]
+    path = tmp_path / "bad.yaml"
+    path.write_text("\n".join(lines))
+    with pytest.raises(ConfigError, match=match):
+        load_learning_config(path)
+
+
+def test_a_configured_reward_noise_replaces_the_crossing_estimate(tmp_path):
+    text = config_path("creps.yaml").read_text().replace("reward_noise: 0.0",
+                                                         "reward_noise: 0.004")
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    cfg = load_learning_config(path)
+    assert cfg.real_settings.reward_noise == 0.004 and not cfg.noise_from_crossings
+    assert cfg.settings.reward_noise == 0.0

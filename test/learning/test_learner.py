@@ -194,3 +194,37 @@ def test_a_stopped_sim_phase_keeps_its_finished_iterations_only(tmp_path):
     stopped = learner.learn_in_sim(rollout, 5, should_stop=lambda: True)
     assert stopped == [] and learner.iteration == 1 and len(batches) == 2
     assert len(learner.learn_in_sim(rollout, 1)) == 1 and batches[-1] == SETTINGS.n_samples
+
+
+def test_a_real_update_takes_its_noise_from_the_crossings_and_records_its_step(tmp_path):
+    """All 10 episodes cross (the clear stop ended them) with rewards differing by
+    thousandths: the update is held at eta's noise floor from their std, and its record
+    says so, with the figures Table I and learner/progress carry."""
+    import dataclasses
+
+    real = dataclasses.replace(SETTINGS, relative_refit=True)
+    learner = Learner(LearnerStore(tmp_path), SETTINGS,
+                      LinearGaussianPolicy(np.zeros(6), 0.36 * np.eye(6)), 0,
+                      real_settings=real, noise_from_crossings=True)
+    rng = np.random.default_rng(4)
+    rewards = 0.98 + 0.003 * rng.normal(size=10)
+    for r in rewards:
+        cid, omega = learner.propose()
+        learner.record_episode(cid, omega, float(r), [1.0, 1.0],
+                               extra={"extrapolated": 5.0})
+    summary = learner.update()
+    assert summary["step_cut"] and summary["status"] == "noise_floor"
+    assert summary["reward_noise"] == pytest.approx(np.std(rewards, ddof=1))
+    assert summary["noise_source"] == "std of the batch's 10 crossing rewards"
+    assert summary["eta"] == summary["eta_floor"] > 0 and summary["weight_kl"] < 0.5
+    assert summary["mean_shift"] <= 2 * real.noise_shift and summary["refit"] == "relative"
+    assert summary["why"].startswith("small step: the rewards differ by no more than")
+    logged = LearnerStore(tmp_path).read_jsonl(tmp_path / "updates.jsonl")[-1]
+    assert logged["why"] == summary["why"]
+    # without crossings marked there is no estimate, and no floor
+    for _ in range(10):
+        cid, omega = learner.propose()
+        learner.record_episode(cid, omega, 0.98, [1.0, 1.0])
+    second = learner.update()
+    assert not second["step_cut"] and second["reward_noise"] == 0.0
+    assert second["noise_source"].startswith("none: 0 crossing episode(s)")

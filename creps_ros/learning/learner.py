@@ -70,14 +70,14 @@ def real_update_record(rec: IterationRecord, noise_source: str) -> dict[str, Any
     the noise figure used, whether the step was cut, and a line saying why."""
     r = rec.result
     if rec.step_cut:
-        why = (f"small step: the rewards differ by no more than their noise "
-               f"({rec.reward_noise:.3g}, {noise_source}) allows to follow; eta held at its "
-               f"noise floor {rec.eta_floor:.3g} (the full KL bound needed "
-               f"{r.extra.get('eta_unfloored', float('nan')):.3g}), weight KL {r.kl:.3g} of "
+        why = (f"small step: the rewards differ within their noise (std {rec.reward_noise:.3g}, "
+               f"{noise_source}), so eta was held at its noise floor {rec.eta_floor:.3g} "
+               f"(spending the KL bound would need "
+               f"{r.extra.get('eta_unfloored', float('nan')):.3g}): weight KL {r.kl:.3g} of "
                f"{r.epsilon:g}, mean moved {rec.mean_shift:.2f} std")
     else:
-        why = (f"full step: weight KL {r.kl:.3g} of {r.epsilon:g} (eta {r.eta:.3g} above the "
-               f"noise floor {rec.eta_floor:.3g}; noise {noise_source}), mean moved "
+        why = (f"full step: eta {r.eta:.3g} above its noise floor {rec.eta_floor:.3g} "
+               f"(noise: {noise_source}): weight KL {r.kl:.3g} of {r.epsilon:g}, mean moved "
                f"{rec.mean_shift:.2f} std")
     return {"eta": r.eta, "weight_kl": r.kl, "policy_kl": rec.policy_kl,
             "mean_shift": rec.mean_shift, "reward_noise": rec.reward_noise,

@@ -758,7 +758,7 @@ class LearnerNode(Node):
                         f"{summary['kl']:.3f}; policy mean "
                         f"{np.round(summary['new_mean'], 3).tolist()}")
         self.get_logger().info(resp.message)
-        self.get_logger().info(f"update {summary['update_index']}: {summary['why']}")
+        self.get_logger().info(f"the update's step: {summary['why']}")
         self._publish_update_progress(summary)
         return resp
 

@@ -218,7 +218,7 @@ def test_a_real_update_takes_its_noise_from_the_crossings_and_records_its_step(t
     assert summary["noise_source"] == "std of the batch's 10 crossing rewards"
     assert summary["eta"] == summary["eta_floor"] > 0 and summary["weight_kl"] < 0.5
     assert summary["mean_shift"] <= 2 * real.noise_shift and summary["refit"] == "relative"
-    assert summary["why"].startswith("small step: the rewards differ by no more than")
+    assert summary["why"].startswith("small step: the rewards differ within their noise")
     logged = LearnerStore(tmp_path).read_jsonl(tmp_path / "updates.jsonl")[-1]
     assert logged["why"] == summary["why"]
     # without crossings marked there is no estimate, and no floor

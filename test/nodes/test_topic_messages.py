@@ -192,6 +192,23 @@ def test_progress_messages_carry_the_fields_they_are_given():
         learner_progress(stamp, LearnerProgress.PHASE_SIM, service="request_policy")
 
 
+@pytest.mark.skipif("why" not in LearnerProgress.get_fields_and_field_types(),
+                    reason="the installed creps_ros_interfaces predates LearnerProgress's "
+                           "update fields (make venv rebuilds it)")
+def test_a_real_updates_record_goes_on_progress():
+    from creps_ros.nodes.learner_messages import UPDATE_PROGRESS_FIELDS, update_progress
+
+    summary = {"iteration": 3, "mean_reward": 0.98, "mean_constraints": [1.0, 1.0],
+               "status": "noise_floor", "eta": 0.05, "weight_kl": 0.002, "policy_kl": 0.001,
+               "mean_shift": 0.04, "reward_noise": 0.003, "eta_floor": 0.05,
+               "step_cut": True, "why": "small step: ..."}
+    msg = round_trip(learner_progress(Time(sec=1), LearnerProgress.PHASE_UPDATE,
+                                      **update_progress(summary)))
+    assert msg.phase == "update" and msg.finished_iteration and msg.step_cut
+    for name in UPDATE_PROGRESS_FIELDS:
+        assert getattr(msg, name) == summary[name]
+
+
 def test_marker_array_of_the_controller_markers():
     out = ControlOutput(front=0.3, rear=0.1, mode=Mode.POLICY, reasons=(), pitch=0.0,
                         height_ahead=0.05)

@@ -25,6 +25,14 @@ over the repeats) and the progress along ``u`` (its mean), for today's update ("
 plain refit, no noise floor) and the shipped one ("new": the refit relative to the current
 policy and eta's noise floor from the std of the batch's crossing rewards), on the same
 batches. Every draw comes from ``numpy.random.default_rng(seed + repeat)``.
+
+Column ``p``: how often rewards unrelated to omega would move the mean as far as the new
+update did on that batch (median over the repeats). With the relative refit and uniform
+sampling weights the step in the old policy's whitened frame is ``sum_i c_i z_i``,
+``c = p - q``; when the rewards do not depend on omega, ``c`` is independent of the
+``z_i ~ N(0, I)``, so ``|step|^2 / |c|^2`` is exactly chi-square with ``n_params`` degrees
+of freedom. It measures what one batch can tell: an informative batch and its shuffled
+twin give overlapping values.
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ import platform
 
 import numpy as np
 import scipy.linalg
+from scipy.stats import chi2
 
 from creps_ros.common.resources import config_path
 from creps_ros.core.policies import load_policy
@@ -106,8 +115,9 @@ def start_policy(old: CrepsSettings, seed: int, n: int):
 
 def measure(policy, direction: np.ndarray, settings: CrepsSettings, noise_from_crossings: bool,
             case: str, shuffled: bool, repeats: int, n: int, seed: int) -> dict[str, np.ndarray]:
-    """Per repeat: mean shift [old std], progress along ``u`` [old std], step cut."""
-    shift, progress, cut = [], [], []
+    """Per repeat: mean shift [old std], progress along ``u`` [old std], step cut, and the
+    chi-square tail of the step (module docstring; nan for a plain refit)."""
+    shift, progress, cut, tail = [], [], [], []
     for t in range(repeats):
         rng = np.random.default_rng(seed + t)
         omegas, rewards, crossed = batch(policy, case, direction, rng, n, shuffled)
@@ -117,7 +127,11 @@ def measure(policy, direction: np.ndarray, settings: CrepsSettings, noise_from_c
         shift.append(float(np.linalg.norm(step)))
         progress.append(float(step @ direction))
         cut.append(record.step_cut)
-    return {"shift": np.array(shift), "progress": np.array(progress), "cut": np.array(cut)}
+        c = record.result.weights - 1.0 / n
+        tail.append(float(chi2.sf(step @ step / (c @ c), policy.n_params))
+                    if settings.relative_refit and c @ c > 0 else float("nan"))
+    return {"shift": np.array(shift), "progress": np.array(progress), "cut": np.array(cut),
+            "tail": np.array(tail)}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -135,7 +149,7 @@ def main(argv: list[str] | None = None) -> None:
     print("mean shift in old-policy std (Mahalanobis): median / p90; progress along u: mean; "
           "cut: updates held at eta's noise floor")
     print(f"{'batch':<22} {'old p50':>8} {'p90':>6} {'new p50':>8} {'p90':>6} "
-          f"{'old prog':>9} {'new prog':>9} {'cut':>5}")
+          f"{'old prog':>9} {'new prog':>9} {'cut':>5} {'p':>5}")
     figures = {}
     for case in CASES:
         for shuffled in (False, True):
@@ -148,7 +162,8 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{label:<22} {np.median(a['shift']):>8.3f} "
                   f"{np.percentile(a['shift'], 90):>6.3f} {np.median(b['shift']):>8.3f} "
                   f"{np.percentile(b['shift'], 90):>6.3f} {a['progress'].mean():>9.3f} "
-                  f"{b['progress'].mean():>9.3f} {b['cut'].mean():>5.0%}")
+                  f"{b['progress'].mean():>9.3f} {b['cut'].mean():>5.0%} "
+                  f"{np.median(b['tail']):>5.2f}")
     noise = np.median(figures["pure noise"][1]["shift"])
     shuffled = np.median(figures["informative shuffled"][1]["shift"])
     a, b = figures["informative"]

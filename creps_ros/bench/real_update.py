@@ -1,6 +1,7 @@
 """How far one real-phase update moves the policy on 10 episodes: signal against noise.
 
     python -m creps_ros.bench.real_update [--repeats 200] [--episodes 10] [--seed 0]
+                                          [--one-part]
 
 The learner's real update (a fresh ``ConstrainedREPS`` per update, ``add`` per episode,
 ``update()``), with the shipped settings of config/creps.yaml (epsilon 0.5, bounds 0.8 /
@@ -33,6 +34,9 @@ sampling weights the step in the old policy's whitened frame is ``sum_i c_i z_i`
 ``z_i ~ N(0, I)``, so ``|step|^2 / |c|^2`` is exactly chi-square with ``n_params`` degrees
 of freedom. It measures what one batch can tell: an informative batch and its shuffled
 twin give overlapping values.
+
+``--one-part`` adds the pure-noise batch with each part of the new update alone (the noise
+floor with the plain refit; the relative refit without a floor).
 """
 
 from __future__ import annotations
@@ -139,6 +143,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=200)
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--one-part", action="store_true",
+                        help="also each part of the new update alone, on pure noise")
     args = parser.parse_args(argv)
     old, new, estimate = settings_pair()
     policy, direction = start_policy(old, args.seed, args.episodes)
@@ -164,6 +170,15 @@ def main(argv: list[str] | None = None) -> None:
                   f"{np.percentile(b['shift'], 90):>6.3f} {a['progress'].mean():>9.3f} "
                   f"{b['progress'].mean():>9.3f} {b['cut'].mean():>5.0%} "
                   f"{np.median(b['tail']):>5.2f}")
+    if args.one_part:
+        for label, settings, from_crossings in (
+                ("noise, floor only", dataclasses.replace(new, relative_refit=False),
+                 estimate),
+                ("noise, relative only", new, False)):
+            b = measure(policy, direction, settings, from_crossings, "pure noise", False,
+                        args.repeats, args.episodes, args.seed + 1000)
+            print(f"{label:<22} {'-':>8} {'-':>6} {np.median(b['shift']):>8.3f} "
+                  f"{np.percentile(b['shift'], 90):>6.3f}")
     noise = np.median(figures["pure noise"][1]["shift"])
     shuffled = np.median(figures["informative shuffled"][1]["shift"])
     a, b = figures["informative"]

@@ -1264,7 +1264,9 @@ class Campaign:
         def load() -> Learner:
             return Learner(LearnerStore(state_dir), settings,
                            initial_policy("gaussian", defaults["initial_mean"],
-                                          defaults["initial_std"]), defaults["seed"])
+                                          defaults["initial_std"]), defaults["seed"],
+                           real_settings=cfg.real_settings,
+                           noise_from_crossings=cfg.noise_from_crossings)
 
         expected: set[int] = set()
         ros = self.ros_on(4, "faults_kills")

@@ -186,8 +186,9 @@ PARAMS = [
               "initial_std)",
               read_only=True),
     ParamSpec("learning_config", "", "YAML with the CREPS settings in its 'creps:' section "
-              "(epsilon, bounds, constraint priority, policy-KL limit; empty: the package's "
-              "config/creps.yaml, the one source of these settings)", read_only=True),
+              "(epsilon, bounds, constraint priority, policy-KL limit, the small-batch "
+              "update of the real phase; empty: the package's config/creps.yaml, the one "
+              "source of these settings)", read_only=True),
     ParamSpec("seed", 1, "seed of the learner's random stream (new state only)", 0, 2**31 - 1,
               read_only=True),
     ParamSpec("max_tries", 10, "request_policy resamples at most this many candidates", 1,

@@ -226,8 +226,13 @@ def test_the_stall_screen_only_rejects_and_leaves_other_verdicts_as_they_were(co
     assert stalled.reward == plain[0].results[3].reward
     assert stalled.summary().startswith(f"screened: stalled in variant "
                                         f"{plain[0].variants[3].name}")
-    # the learned mean never stalled: every variant ran, the verdict is the unscreened one
-    assert screened[1].safe and not screened[1].screened
+    # the learned mean never stalls (it crosses in every variant): the screen leaves its
+    # verdict as it was. That the verdict is safe is not asserted: its worst hard-hit peak
+    # is 0.94 of the cautious limit, and 0.86-0.98 when the episode's arithmetic changes in
+    # its last bit (gravity x (1 + 1e-13) ... (1 + 1e-11), a stand-in for another CPU's
+    # rounding), too close to the limit for a verdict pinned across machines.
+    assert not any(r.terminated == "stall" for r in plain[1].results)
+    assert not screened[1].screened
     assert screened[1].same_outcome(plain[1])
 
 

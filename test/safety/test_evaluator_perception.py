@@ -11,10 +11,10 @@ from creps_ros.safety.evaluator import CautiousEvaluator
 #: Random policy #50 of the cautiousness measurement (docs/simulator.md, "How cautious"):
 #: safe in the 8 exact-height variants (tilt at 0.94 of the limit), tipped over at the
 #: pallet face in 3 of 4 model-error draws through the octomap height. The measurement's
-#: only such policy, and a narrow one: with gravity x (1 +- 1e-13 ... 1e-12), a stand-in for
-#: another CPU's rounding, its exact-height peaks stay at 0.93-0.94 (tilt) and 0.89-0.98
-#: (hard hit) of the cautious limits; should they cross on some machine, the first assertion
-#: below (the exact verdict is a false safe) is the one that fails.
+#: only such policy, and a narrow one: over 6 draws of python -m creps_ros.bench.rounding
+#: --cautious (another CPU's rounding) its exact-height peaks stay at 0.93-0.94 (tilt) and
+#: 0.89-0.98 (hard hit) of the cautious limits; should they cross on some machine, the
+#: first assertion below (the exact verdict is a false safe) is the one that fails.
 PERCEPTION_FALSE_SAFE = [3.194028606941302, 1.5808347880778109, -0.44624476491446374,
                          -0.7239190905379556, -0.3868886804908101, -1.0309901032539002]
 

@@ -28,8 +28,9 @@ KEY = bytes(range(32))
 #: references of creps_ros.sim.references: t <= 0.13 is safe in every variant, t = 0.14-0.19
 #: unsafe in F+M+X-Z+D-N- only (this is t = 0.17), t >= 0.2 in several. A hard-hit peak is
 #: a figure a last-bit change of the arithmetic moves by several per cent (docs/simulator.md,
-#: "Reference policies"); this one held with gravity x (1 +- 1e-13 ... 4e-12): peak hit
-#: 1.07-1.11 of the cautious limit in that variant, at most 0.94 in the others.
+#: "Reference policies"); this one held in 8 draws of python -m creps_ros.bench.rounding
+#: --cautious: peak hit 1.07-1.11 of the cautious limit in that variant, at most 0.94 in the
+#: others.
 ONE_VARIANT_UNSAFE = [-0.51, 2.49, 0.517, -0.51, 0.0, 0.0]
 ONE_VARIANT = "F+M+X-Z+D-N-"
 #: The CLIMB reference policy: crosses the pallet, safe in every variant.

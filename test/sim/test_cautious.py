@@ -229,8 +229,9 @@ def test_the_stall_screen_only_rejects_and_leaves_other_verdicts_as_they_were(co
     # the learned mean never stalls (it crosses in every variant): the screen leaves its
     # verdict as it was. That the verdict is safe is not asserted: its worst hard-hit peak
     # is 0.94 of the cautious limit, and 0.86-0.98 when the episode's arithmetic changes in
-    # its last bit (gravity x (1 + 1e-13) ... (1 + 1e-11), a stand-in for another CPU's
-    # rounding), too close to the limit for a verdict pinned across machines.
+    # its last bit (python -m creps_ros.bench.rounding --policies learned --seeds 6
+    # --cautious, a stand-in for another CPU's rounding), too close to the limit for a
+    # verdict pinned across machines.
     assert not any(r.terminated == "stall" for r in plain[1].results)
     assert not screened[1].screened
     assert screened[1].same_outcome(plain[1])

@@ -545,4 +545,5 @@ def test_constant_unreachable_constraint_gives_no_numerical_warning():
         warnings.simplefilter("error")
         res = solve(r, c, epsilon=0.5, min_expected=[0.8, 0.9])
     assert not res.feasible and res.extra["unreachable"] == [0]
-    assert res.expected_constraints[1] == 1.0
+    # a sum of weights: exactly 1 only where the BLAS kernel happens to sum in blocks
+    assert res.expected_constraints[1] == pytest.approx(1.0, abs=1e-15)

@@ -58,14 +58,14 @@ test: $(IFACE_STAMP)
 	$(BIN)/python -m pytest
 	$(MAKE) --no-print-directory test-cpu-variants
 
-# "another CPU" on any machine: the numerical tests (core, simulator) again with numpy's
-# widest SIMD paths switched off and OpenBLAS on an older kernel, so a result that holds
-# only on this CPU's instruction set fails here and not on a user's machine. numpy
-# ignores a feature the CPU does not have; OPENBLAS_CORETYPE is read by numpy's and
-# scipy's OpenBLAS alike.
+# "another CPU" on any machine: the numerical tests (core, simulator, perception,
+# learning) again with numpy's widest SIMD paths switched off and OpenBLAS on an older
+# kernel, so a result that holds only on this CPU's instruction set fails here and not on
+# a user's machine. numpy ignores a feature the CPU does not have; OPENBLAS_CORETYPE is
+# read by numpy's and scipy's OpenBLAS alike.
 AVX512 := AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL \
 	AVX512_SPR
-CPU_TESTS := test/core test/sim -m "not slow" -q -p no:cacheprovider
+CPU_TESTS := test/core test/sim test/perception test/learning -m "not slow" -q -p no:cacheprovider
 test-cpu-variants: $(IFACE_STAMP)
 	@echo "numerical tests without AVX-512, OpenBLAS on Haswell kernels"
 	NPY_DISABLE_CPU_FEATURES="$(AVX512)" OPENBLAS_CORETYPE=Haswell \

@@ -440,6 +440,30 @@ def test_pruning_frees_what_it_drops_and_keeps_the_same_leaves(monkeypatch) -> N
     assert reference.octree.size() > 2 * reference.num_nodes()   # the leak this avoids
 
 
+def test_a_jump_past_everything_mapped_leaves_the_map_unknown(monkeypatch) -> None:
+    # the learner's reset carries the robot back ~3 m after a crossing: the new box holds
+    # no node of the map, so pruning drops them all. The deleteNode pruning (before
+    # 3bd134d) left octomap's root without children, which search() returns for every key
+    # with log-odds 0 (p = 0.5 >= the 0.5 threshold: occupied), so every cell everywhere
+    # read occupied and the height ahead was the top of the window (docs/oldmap_findings.md)
+    cfg = TerrainMapConfig(local_box_half_extents=(0.8, 0.8, 0.75), prune_distance=0.25)
+    ours = TerrainMap(cfg)
+    reference = TerrainMap(cfg)
+    monkeypatch.setattr(reference, "_prune_outside",
+                        lambda lo, hi: deleting_prune(reference, lo, hi))
+    for tmap in (ours, reference):
+        scan_into(tmap, PALLET_SCENE, Pose.from_xyz_rpy(2.0, 0.0, 0.0))
+        stats = tmap.insert_scan(np.empty((0, 3)), np.array([-1.0, 0.0, 0.4]))  # sensor
+        assert stats.pruned
+    base = Pose.from_xyz_rpy(-1.0, 0.0, 0.0)
+    assert ours.num_nodes() == ours.octree.size() == 0
+    assert ours.height_ahead(base).status is HeightStatus.UNKNOWN
+    old = reference.height_ahead(base)
+    assert reference.num_nodes() == 1 and not reference.octree.getRoot().hasChildren()
+    assert old.ok and old.clipped and old.n_known == old.n_cells   # a phantom +0.4 m wall
+    assert old.height >= reference.probe.max_rise
+
+
 def test_a_prune_of_an_empty_map_is_harmless_and_later_scans_go_in() -> None:
     # the robot moves past prune_distance before any point lands in the box (NaN scans, a
     # lidar seeing only far returns): pruning finds an empty tree

@@ -20,6 +20,12 @@ exact one at the same pose (the terrain's heightfield through the same probe,
 commands and the flipper angles the robot reached, the body tilt, the map's node count and
 whether its root had lost all its children. ``--omegas`` is a JSON list of
 ``[candidate_id, [6 numbers]]`` or a learner log (its ``activated ... omega [...]`` lines).
+
+``--gate`` runs the candidates in the gate's model instead (a nominal rollout and the
+cautious verdict, seed 0) with the height ahead replaced by the old map's phantom wall
+(:class:`PhantomWall`): ``max_rise`` (clipped) until the body is ``--clear-deg`` nose-up;
+from then on the exact height, or with ``--flicker-steps N`` alternately N control steps
+of the exact height and N of the wall (how the wall broke up on the robot).
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import math
 import re
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,13 +52,17 @@ from creps_ros.perception.terrain_map import (
     _PRUNE_LEVELS,
     _TREE_DEPTH,
     ExactHeightSource,
+    HeightQuery,
+    HeightStatus,
     ProbeConfig,
     TerrainMap,
     TerrainMapConfig,
 )
 from creps_ros.safety.certificate import CertificateVerifier
+from creps_ros.sim.cautious import evaluate_cautious
 from creps_ros.sim.config import load_config
-from creps_ros.sim.episode import clear_distance
+from creps_ros.sim.episode import clear_distance, rollout
+from creps_ros.sim.height_sources import ExactHeightAhead, HeightContext
 from creps_ros.sim.robot import SimulatedRobot
 
 
@@ -77,6 +88,62 @@ class DeleteNodePruneMap(TerrainMap):
         doomed = np.any(centres + half <= lo, axis=1) | np.any(centres - half >= hi, axis=1)
         for i in np.nonzero(doomed)[0][np.argsort(table[doomed, 0], kind="stable")]:
             self._tree.deleteNode(np.ascontiguousarray(centres[i]), int(table[i, 0]))
+
+
+class PhantomWall(ExactHeightAhead):
+    """The exact height, replaced by ``max_rise`` (clipped) as the corrupted old map read it:
+    until the body has pitched ``clear_deg`` nose-up, then exact, or (``flicker_steps`` > 0)
+    alternately ``flicker_steps`` queries exact and as many the wall."""
+
+    def __init__(self, terrain: Any, probe: ProbeConfig, clear_deg: float,
+                 flicker_steps: int) -> None:
+        super().__init__(terrain, probe)
+        self.clear_deg = float(clear_deg)
+        self.flicker_steps = int(flicker_steps)
+        self._since: int | None = None
+
+    def height_ahead(self, base_pose: Any, **kw: Any) -> HeightQuery:
+        q = super().height_ahead(base_pose, **kw)
+        if self._since is None and -math.degrees(pitch_of(base_pose[1])) > self.clear_deg:
+            self._since = 0
+        if self._since is not None:
+            self._since += 1
+            if self.flicker_steps <= 0 or (self._since // self.flicker_steps) % 2 == 1:
+                return q
+        return HeightQuery(self.probe.max_rise, HeightStatus.OK, 1, 1, 1, 1, True, q.x, q.y,
+                           q.reference_z)
+
+
+@dataclass(frozen=True)
+class PhantomWallFactory:
+    """Picklable height-source factory of :class:`PhantomWall` for the simulator."""
+
+    clear_deg: float = 90.0
+    flicker_steps: int = 0
+
+    def __call__(self, ctx: HeightContext) -> PhantomWall:
+        base = ExactHeightAhead.from_context(ctx)
+        return PhantomWall(ctx.terrain, base.probe, self.clear_deg, self.flicker_steps)
+
+
+def gate_check(omega: Sequence[float], factory: PhantomWallFactory) -> dict[str, Any]:
+    """A nominal rollout and the cautious verdict (seed 0) of ``omega`` with ``factory``."""
+    cfg = load_config()
+    w = np.asarray(omega, float)
+    nominal = rollout(w, seed=0, config=cfg, height_source=factory)
+    verdict = evaluate_cautious(w, seed=0, config=cfg, height_source=factory)
+    return {
+        "nominal": {"reward": nominal.reward, "safe": nominal.safe,
+                    "terminated": str(nominal.terminated), "distance": nominal.distance,
+                    "peak_tilt": nominal.peaks.get("tilt_deg"),
+                    "unsafe": None if nominal.first_unsafe is None else
+                    [nominal.first_unsafe.cause, nominal.first_unsafe.time,
+                     nominal.first_unsafe.value]},
+        "cautious": {"safe": verdict.safe, "reward": verdict.reward,
+                     "failing_variant": verdict.failing_variant,
+                     "variants": [[v.name, str(r.terminated), r.safe, r.peaks.get("tilt_deg")]
+                                  for v, r in zip(verdict.variants, verdict.results,
+                                                  strict=True)]}}
 
 
 def root_is_leaf(tmap: TerrainMap) -> bool:
@@ -234,8 +301,28 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--omegas", type=Path, required=True)
     ap.add_argument("--prune", choices=("new", "old", "both"), default="both")
     ap.add_argument("--out", type=Path, default=None, help="JSON of the results and traces")
+    ap.add_argument("--gate", action="store_true",
+                    help="the gate's model with the phantom wall instead of the robot")
+    ap.add_argument("--clear-deg", type=float, default=90.0,
+                    help="--gate: nose-up pitch [deg] that ends the wall (or starts the flicker)")
+    ap.add_argument("--flicker-steps", type=int, default=0,
+                    help="--gate: control steps per half-period of the flicker (0: none)")
     args = ap.parse_args(argv)
     cands = read_omegas(args.omegas)
+    if args.gate:
+        factory = PhantomWallFactory(args.clear_deg, args.flicker_steps)
+        out = {}
+        for cid, w in cands:
+            out[cid] = res = gate_check(w, factory)
+            n, c = res["nominal"], res["cautious"]
+            print(f"gate model, {factory}: {cid}: nominal reward {n['reward']:.3f}, "
+                  f"{n['terminated']}, safe {n['safe']}, peak tilt {n['peak_tilt']:.1f} deg, "
+                  f"unsafe {n['unsafe']}; cautious safe {c['safe']}, reward {c['reward']:.3f},"
+                  f" failing {c['failing_variant']}", flush=True)
+        if args.out:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(json.dumps(out, default=float))
+        return
     clear = round(clear_distance(load_config()), 3)
     results: dict[str, Any] = {"seed": args.seed, "clear_distance": clear, "runs": {}}
     for prune in (("new", "old") if args.prune == "both" else (args.prune,)):

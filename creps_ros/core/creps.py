@@ -66,7 +66,7 @@ from creps_ros.core.dual import (
 from creps_ros.core.newton import NewtonResult, in_log_eta_and_ratios, projected_newton
 
 __all__ = ["CrepsResult", "SolverOptions", "UpdateStatus", "dual_value_and_grad",
-           "kl_divergence", "solve"]
+           "kl_divergence", "lexicographic_accuracy", "solve"]
 
 
 @dataclass(frozen=True)
@@ -106,6 +106,10 @@ class UpdateStatus(StrEnum):
     SINGLE_SAMPLE = "single_sample"
     #: not every bound can be met within the KL ball (see the module docstring)
     INFEASIBLE = "infeasible"
+    #: the reward optimum needed eta below its noise floor (``eta_floor``): the rewards
+    #: differ by no more than their noise allows to follow, so eta is held at the floor
+    #: and the KL bound is not spent (docs/method.md, "Small noisy batches")
+    NOISE_FLOOR = "noise_floor"
 
 
 @dataclass(frozen=True)
@@ -118,8 +122,11 @@ class CrepsResult:
     'infeasible'``) they keep every bound that can be kept and push the others as
     far as the KL bound allows, in priority order (module docstring), with
     ``p ∝ q exp((gamma·C - theta·phi) / eta)`` (no reward term); ``extra`` lists
-    the unreachable constraints and each constraint's margin in standard
-    deviations under q (``best_margin`` is the smallest).
+    the unreachable constraints, each constraint's margin in standard
+    deviations under q (``best_margin`` is the smallest) and, as ``accuracy`` (raw
+    units), what the update guarantees for each constraint: a kept bound met within
+    it, a given-up one within it of its lexicographic best
+    (:func:`lexicographic_accuracy`).
     """
 
     weights: np.ndarray
@@ -401,6 +408,36 @@ class _Phase1:
 #: bound counts as missed by far, and is settled by the pushed one without its own stage.
 SETTLE_ROOM = 1e-3
 
+#: How far an expected value may move [std units] per square root of the slack [std units]
+#: given to a level held before it. Near the maximiser of a linear objective on the KL ball
+#: a step d along the ball changes that objective by ~ d^2 / (2 rho) and any other expected
+#: value by at most d (in std units, its gradient has norm <= 1), where rho ~ sqrt(2 eps) is
+#: the ball's radius in the same units; a slack s therefore buys a later value at most
+#: sqrt(2 rho s) = (8 eps)^(1/4) sqrt(s), which this factor bounds for every eps <= 1250.
+SLACK_SENSITIVITY = 10.0
+
+
+def lexicographic_accuracy(tol_margin: np.ndarray, order: list[int],
+                           given_up: list[int]) -> np.ndarray:
+    """What an infeasible update guarantees for each constraint [std units under q].
+
+    A kept bound is met within its tolerance ``tol_margin[j]``. A given-up bound reaches
+    its lexicographic best (its highest expected value within the KL ball with every
+    earlier constraint held where the update left it) within ``2 tol_j`` (its own stage's
+    tolerance, and the slack a later stage may take from it) plus
+    ``SLACK_SENSITIVITY * sqrt(2 max tol_k)`` over the earlier constraints k (each was
+    held up to two tolerances below its own best, which moves what the later ones can
+    reach by the square root of that slack). A bound settled by an earlier pushed one
+    (no stage of its own) is covered by the same figure.
+    """
+    acc = np.asarray(tol_margin, dtype=float).copy()
+    for j in given_up:
+        earlier = order[:order.index(j)]
+        reach = SLACK_SENSITIVITY * np.sqrt(2.0 * float(np.max(tol_margin[earlier]))) \
+            if earlier else 0.0
+        acc[j] = 2.0 * tol_margin[j] + reach
+    return acc
+
 
 def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions,
                           order: list[int], valid_kl_features: Callable[[np.ndarray], bool],
@@ -497,7 +534,7 @@ def _lexicographic_phase1(prob: _Normalised, epsilon: float, opts: SolverOptions
             # Settled only where that cannot matter: a later bound met already, or missed
             # by far more than the slack allows; near its bound it gets its own stage.
             values = w @ prob.margins[:, rest]
-            room = SETTLE_ROOM + 10.0 * np.sqrt(tol_margin[j])
+            room = SETTLE_ROOM + SLACK_SENSITIVITY * np.sqrt(tol_margin[j])
             if np.all((values >= -tol_margin[rest]) | (values < -room)):
                 for later, value in zip(rest, values.tolist(), strict=True):
                     messages.append(f"constraint {later}: settled by constraint {j}")
@@ -590,6 +627,7 @@ def solve(
     features: object | None = None,
     base_weights: object | None = None,
     options: SolverOptions | None = None,
+    eta_floor: float = 0.0,
 ) -> CrepsResult:
     """One CREPS update: new sample weights maximising expected reward under the bounds.
 
@@ -605,11 +643,19 @@ def solve(
             (q_i ∝ base_weights); e.g. p_new/p_old for samples from an older policy.
         options: solver settings (``options.priority`` orders the constraints for an
             infeasible update).
+        eta_floor: smallest temperature eta [reward units] the update may use (0: none).
+            Where the reward optimum within the KL ball needs a smaller eta (rewards that
+            differ by little), the answer is ``p ∝ q exp((R + gamma·C - theta·phi) /
+            eta_floor)`` with the bounds still met (status ``noise_floor``): the price of
+            KL in reward units never drops below the floor, so reward differences at the
+            noise level do not buy a step (docs/method.md, "Small noisy batches").
 
     Returns:
         CrepsResult (see its docstring). Raises ValueError on malformed input.
     """
     opts = options or SolverOptions()
+    if not (np.isfinite(eta_floor) and eta_floor >= 0):
+        raise ValueError(f"eta_floor must be a finite number >= 0, got {eta_floor!r}")
     r, c, b, phi, q_full = _checked_inputs(rewards, constraints, epsilon, min_expected,
                                            features, base_weights)
     n, m = c.shape
@@ -695,7 +741,9 @@ def solve(
                          f"trust region allows (worst margin {best_margin:.4g} std)"),
                 iterations=iterations, best_margin=best_margin, dual_value=float("nan"),
                 extra={"phase1": phase1.messages, "unreachable": list(phase1.unreachable),
-                       "margins_std": margins1.tolist()})
+                       "margins_std": margins1.tolist(),
+                       "accuracy": (c_scale * lexicographic_accuracy(
+                           tol_margin, order, phase1.unreachable)).tolist()})
 
     ratios0 = None
     if phase1 is not None and 10.0 * opts.eta_min < phase1.eta < opts.eta_max:
@@ -706,6 +754,19 @@ def solve(
     extra: dict = {"solver_message": solver_message}
     if phase1 is not None:
         extra["phase1"] = phase1.messages
+    if answer is not None and eta_floor > 0 and answer.eta < eta_floor / r_scale:
+        floored = _at_eta_floor(prob, eta_floor / r_scale, epsilon, opts, valid)
+        if floored is not None:
+            w_f, gamma_f, theta_f = floored
+            return finish(w_f, eta=eta_floor, gamma=raw_gamma(gamma_f),
+                          theta=r_scale * (back @ theta_f), feasible=True,
+                          status=UpdateStatus.NOISE_FLOOR,
+                          message=f"eta held at its noise floor {eta_floor:.4g} (the reward "
+                                  f"optimum needed {r_scale * answer.eta:.4g})",
+                          iterations=iterations, best_margin=best_margin,
+                          dual_value=float("nan"),
+                          extra={**extra, "eta_unfloored": float(r_scale * answer.eta)})
+        extra["eta_floor"] = "not applied: no distribution at the floor met the bounds"
     if answer is not None:
         if answer.status == "optimal_lp":
             eta, dual = 0.0, float(answer.w @ rs)
@@ -733,6 +794,29 @@ def solve(
                           "weights, which meet the bounds",
                   iterations=iterations, best_margin=None, dual_value=float("nan"),
                   extra=extra)
+
+
+def _at_eta_floor(prob: _Normalised, eta: float, epsilon: float, opts: SolverOptions,
+                  valid: Callable[[np.ndarray], bool]
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The answer with eta held at ``eta`` (solver units): (weights, gamma, theta) or None.
+
+    With eta fixed the problem is ``max p·R - eta KL(p || q)`` under the bounds, whose
+    solution is the least-KL distribution meeting the bounds relative to the tilted
+    ``q' ∝ q exp(R / eta)`` (an I-projection of q'), or q' itself when q' meets them.
+    Without bounds or features, a q' outside the KL ball is tempered back into it (eta
+    above the floor: the floor does not bind). None if no valid answer is found.
+    """
+    z = prob.rewards / eta
+    m = prob.margins.shape[1]
+    if not m and not prob.features.shape[1]:
+        w, _ = temper_to_kl(z, prob.log_q, epsilon)
+        return (w, np.zeros(0), np.zeros(0)) if valid(w) else None
+    found, w, y = i_projection(prob.margins, prob.features, prob.log_q + z, np.inf, opts,
+                               valid)
+    if found != "reached":
+        return None
+    return w, eta * y[:m], eta * y[m:]
 
 
 def _priority_order(priority: tuple[int, ...], m: int) -> list[int]:

@@ -36,7 +36,10 @@ the angle the simulator's tip-over limit is on). A tilt above ``shield_latch_deg
 the shield: whatever the policy, the watchdog or ``enabled`` say, the command is the
 ``recovery_pose`` (mode SHIELD, with the reason), until a measured tilt is below
 ``shield_release_deg`` (hysteresis: a robot hovering at the latch threshold does not
-chatter between the policy and the recovery pose). Only a measured tilt moves the latch:
+chatter between the policy and the recovery pose). The policy that was active at the
+latch does not run again: after the release the command is the safe pose (with the
+reason) until a newly certified policy is activated, since that policy drove the robot
+there and, given the flippers back, drives it there again. Only a measured tilt moves the latch:
 a refused IMU value (NaN, not a rotation) neither latches nor releases it, so a latched
 shield stays latched while the tilt cannot be measured (the reason says so), and an
 unlatched one leaves the refused sample to the watchdog like any lost one. The shield
@@ -141,6 +144,10 @@ class LoopConfig:
 #: how a shield reason begins (:attr:`ControlOutput.reasons`, the node's diagnostics)
 SHIELD_REASON = "tilt shield latched"
 
+#: why the policy active at a latch does not run after the release
+TRIPPED_REASON = ("the active policy latched the tilt shield: the safe pose until a newly "
+                  "certified policy is activated")
+
 #: the :class:`LoopConfig` fields :meth:`FlipperLoop.reconfigure` may change at run time
 RUNTIME_FIELDS = frozenset({"imu_timeout", "odom_timeout", "points_timeout",
                             "max_probe_offset"})
@@ -168,6 +175,9 @@ class ShieldState:
     latched_tilt: float = math.nan
     #: the peak tilt while latched [deg]
     peak: float = math.nan
+    #: the policy that was active when the shield last latched (kept after the release):
+    #: it does not run again; a newly certified policy does
+    tripped: object | None = None
 
 
 @dataclass(frozen=True)
@@ -249,11 +259,11 @@ class FlipperLoop:
             return
         if sh.latched:
             if tilt < c.shield_release_deg:
-                self.shield = ShieldState()
+                self.shield = ShieldState(tripped=sh.tripped)
             elif tilt > sh.peak:
                 self.shield = dataclasses.replace(sh, peak=tilt)
         elif tilt > c.shield_latch_deg:
-            self.shield = ShieldState(True, now, tilt, tilt)
+            self.shield = ShieldState(True, now, tilt, tilt, tripped=self.policy)
 
     def on_odom(self, now: float, position: tuple[float, float, float],
                 quaternion_xyzw: tuple[float, float, float, float]) -> None:
@@ -380,6 +390,8 @@ class FlipperLoop:
                 height = answer.height.height
             else:
                 reasons.append(f"terrain ahead {answer.height.status.value}")
+        if policy is not None and policy is shield.tripped:
+            reasons.append(TRIPPED_REASON)
         if shield.latched:  # before everything: a tilted robot gets the recovery pose
             front, rear = c.recovery_pose
             return ControlOutput(front, rear, Mode.SHIELD,

@@ -6,7 +6,13 @@ import math
 
 import pytest
 
-from creps_ros.control.flipper_loop import SHIELD_REASON, FlipperLoop, LoopConfig, Mode
+from creps_ros.control.flipper_loop import (
+    SHIELD_REASON,
+    TRIPPED_REASON,
+    FlipperLoop,
+    LoopConfig,
+    Mode,
+)
 from creps_ros.perception.frames import quaternion_from_euler
 from creps_ros.safety.certificate import CertificateVerifier
 from test.control.test_flipper_loop import KEY, activate, feed
@@ -50,9 +56,20 @@ def test_the_shield_holds_until_below_the_release_threshold():
         assert out.mode is Mode.SHIELD, (pitch, out)
         assert "peak 40.0" in out.reasons[0]
     out = at(loop, 2.0, -24.0)
-    assert out.mode is Mode.POLICY and not out.reasons
-    # released: a tilt between the thresholds does not latch again
-    assert at(loop, 2.1, -30.0).mode is Mode.POLICY
+    assert out.mode is Mode.SAFE and out.reasons == (TRIPPED_REASON,)  # released
+    # a tilt between the thresholds does not latch again
+    assert at(loop, 2.1, -30.0).mode is Mode.SAFE
+
+
+def test_the_policy_that_latched_the_shield_runs_again_only_when_certified_anew():
+    loop = shield_loop()
+    at(loop, 1.0, -40.0)
+    out = at(loop, 1.5, -5.0)                            # released, level
+    assert out.mode is Mode.SAFE and (out.front, out.rear) == SAFE
+    assert out.reasons == (TRIPPED_REASON,)
+    assert activate(loop, now=1.6)[0]                    # a new certificate
+    assert at(loop, 1.7, -5.0).mode is Mode.POLICY
+    assert at(loop, 1.8, -40.0).mode is Mode.SHIELD      # and it can trip it again
 
 
 def test_roll_and_pitch_count_together():
@@ -94,7 +111,8 @@ def test_a_refused_tilt_neither_latches_nor_releases():
     out = loop.step(1.5)                  # refused for longer than imu_timeout
     assert out.mode is Mode.SHIELD and (out.front, out.rear) == RECOVERY
     assert any("imu stale" in r for r in out.reasons)
-    assert at(loop, 1.6, -5.0).mode is Mode.POLICY       # measured again, and level
+    out = at(loop, 1.6, -5.0)                            # measured again, and level
+    assert out.mode is Mode.SAFE and out.reasons == (TRIPPED_REASON,)
 
 
 def test_no_shield_when_switched_off():

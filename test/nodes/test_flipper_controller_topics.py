@@ -167,7 +167,8 @@ def test_markers_are_off_at_rate_zero(tmp_path):
 def test_the_tilt_shield_latches_and_releases_in_state_commands_and_diagnostics(tmp_path):
     """A body pitched 40 deg nose up (latch 35): MODE_SHIELD and the recovery pose on the
     command topic, an ERROR status naming the shield on /diagnostics; back at -0.1 rad
-    (below the release threshold, 25): the policy again, status OK."""
+    (below the release threshold, 25): the safe pose (that policy latched it), WARN; a
+    newly certified policy runs, status OK."""
     proc, driver, key = start(tmp_path, "recovery_pose:=[0.2, -0.2]")
     try:
         n = driver.node
@@ -198,7 +199,15 @@ def test_the_tilt_shield_latches_and_releases_in_state_commands_and_diagnostics(
         values = {v.key: v.value for v in shielded.values}
         assert values["mode"] == "shield" and float(values["tilt_deg"]) == pytest.approx(40.0)
         n_diag = len(diagnostics)
-        inputs.pitch = PITCH
+        inputs.pitch = PITCH                                 # released: the safe pose,
+        assert driver.pump(10.0, inputs, until=lambda: states[-1].mode
+                           == ControllerState.MODE_SAFE), proc.log()
+        assert driver.pump(5.0, inputs, until=lambda: any(
+            d.level == DiagnosticStatus.WARN and "latched the tilt shield" in d.message
+            for d in diagnostics[n_diag:])), proc.log()
+        inputs.cert.publish(certificate_to_msg(issue_certificate(   # until a new policy
+            key, OMEGA, candidate_id="c2", now=n.get_clock().now().nanoseconds * 1e-9,
+            validity_s=60.0, model_id="m")))
         assert driver.pump(10.0, inputs, until=lambda: states[-1].mode
                            == ControllerState.MODE_POLICY), proc.log()
         assert driver.pump(5.0, inputs, until=lambda: any(

@@ -13,7 +13,7 @@ its octomap, and its command goes back to the robot; the drive is the learner's:
 ``shielded`` after ``hold`` more seconds in the recovery pose (so the recovery itself is
 measured).
 
-Four measurements:
+Five measurements:
 
 * ``crossings``: ``--samples`` policies drawn (seeded) from config/policies/pallet_sim.json
   per robot seed, run with the shield watching but never latching (latch at 89 deg): the
@@ -26,6 +26,8 @@ Four measurements:
   takes, the tilt at the end;
 * ``stall_probes``: policies that stall at the face and it0-c5 with a misreading map
   (:data:`STALL_PROBES`, shield off, robot seed 10): does anything rear up slowly;
+* ``old_map`` (only with ``--only old_map``): the demo's seed-10 runaway of it0-c5 on the
+  map before 3bd134d, replayed with the shield on (:func:`old_map_runaway`);
 * ``latency``: the flipper slew limit and actuation delay the robot applies, read from its
   configuration (what a pose change can do in the time of a fast event).
 """
@@ -341,6 +343,35 @@ def rear_ups(cases: Sequence[tuple[str, Sequence[float], int]], drive: Drive,
     return rows
 
 
+def old_map_runaway(omegas_file: Path, progress: Callable[[str], None]) -> dict[str, Any]:
+    """The demo's seed-10 batch 0 (c0-c5 in order, ``omegas_file``) on one controller with
+    the map pruning before 3bd134d (:mod:`creps_ros.bench.oldmap`), the shield on: c0-c4
+    as that module drives them, the last through :func:`run_episode` (the learner's stop
+    at the latch)."""
+    from creps_ros.bench import oldmap
+
+    cands = oldmap.read_omegas(omegas_file)
+    robot = SimulatedRobot(seed=10)
+    loop = oldmap.make_loop("old")
+    rows = []
+    try:
+        clear = round(clear_distance(load_config()), 3)
+        for cid, w in cands[:-1]:
+            r = oldmap.run_episode(robot, loop, w, clear=clear)
+            rows.append({"candidate": cid, "outcome": r["outcome"],
+                         "peak_tilt": r["peak_tilt"]})
+            progress(f"old map {cid}: {r['outcome']}, peak {r['peak_tilt']:.1f} deg")
+        cid, w = cands[-1]
+        ep = run_episode(robot, loop, w, Drive())
+        rows.append({"candidate": cid, **ep.summary()})
+        progress(f"old map {cid}: {ep.outcome}, peak {ep.peak_tilt:.1f} deg, latch "
+                 f"{ep.latch_time}")
+    finally:
+        loop.close()
+        robot.close()
+    return {"seed": 10, "episodes": rows}
+
+
 def latency() -> dict[str, float]:
     """What the embedded robot's flippers can do: slew limit and actuation delay."""
     cfg = load_config()
@@ -359,7 +390,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--latch", type=float, default=None, help="latch threshold [deg] for "
                     "the rear-up runs (default: config/flipper_controller.yaml's)")
     ap.add_argument("--release", type=float, default=None)
-    ap.add_argument("--only", choices=("crossings", "rear_up", "stalls"), default=None)
+    ap.add_argument("--only", choices=("crossings", "rear_up", "stalls", "old_map"),
+                    default=None)
+    ap.add_argument("--omegas", type=Path, default=Path("docs/results/shield/c0_c5.json"),
+                    help="old_map: the demo's seed-10 batch-0 candidates, in order")
     ap.add_argument("--poses", default=",".join(RECOVERY_POSES))
     ap.add_argument("--rear-ups", default=",".join(REAR_UPS))
     ap.add_argument("--speed", type=float, default=None, help="rear-up runs: drive speed "
@@ -399,6 +433,8 @@ def main(argv: list[str] | None = None) -> int:
         result["rear_up"] = rear_ups(cases, rear_drive, poses, latch, release, progress)
     if args.only in (None, "stalls"):
         result["stall_probes"] = stall_probes(10, drive, progress)
+    if args.only == "old_map":
+        result["old_map"] = old_map_runaway(args.omegas, progress)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "summary.json").write_text(json.dumps(result, indent=1))

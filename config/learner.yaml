@@ -16,7 +16,7 @@ learner:
     activation_timeout: 10.0
     speed: 0.3
     duration: 30.0
-    cmd_rate: 20.0
+    reset_settle_time: 0.5   # = sim_rover settle_time (lock-step)
     reset_service: ""
     min_update_episodes: 2
     # longer in the safe pose in total -> the episode is aborted (a crossing on sim_rover

@@ -68,6 +68,14 @@ clears it and ``destroy_node`` (also on SIGINT / SIGTERM) stops it. The helper
 node ignores the command line: it subscribes the main node's resolved
 (namespaced, remapped) ``imu`` name, so ``-r imu:=...`` and ``-r __ns:=...`` work
 as before; the command publisher and everything else belong to the main node.
+
+Lock-step (``lockstep``, for ``sim_rover``'s lock-step mode only): the IMU, odometry and
+scans are handled on the main thread in the order of their stamps
+(:class:`creps_ros.control.lockstep.LockstepFeed`), their ages are measured on those stamps
+(simulated time), the terrain map is in this process, there is no watchdog timer, and each
+IMU message gets exactly one command, with its ``~/state`` stamped with the IMU's stamp: the
+simulation waits for that state before it steps on. Not for a real robot: there the
+watchdog's steady clock is what makes stale inputs safe.
 """
 
 from __future__ import annotations
@@ -77,6 +85,7 @@ import threading
 import time
 
 import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
 from creps_ros_interfaces.msg import ActivePolicy, Certificate, CertificateEvent, ControllerState
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -93,6 +102,7 @@ from visualization_msgs.msg import MarkerArray
 
 from creps_ros.common.wire import InputError
 from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig
+from creps_ros.control.lockstep import LockstepFeed
 from creps_ros.control.map_worker import MapWorker
 from creps_ros.control.markers import MarkerGeometry, controller_markers
 from creps_ros.control.resend import ResendSchedule
@@ -179,6 +189,10 @@ PARAMS = [
     ParamSpec("warn_period", 2.0, "minimum time between two warnings of one kind (watchdog, "
               "refused certificate, cloud or scan) [s]; the next says how many were held back",
               0.0, 600.0),
+    ParamSpec("lockstep", False, "sim_rover's lock-step mode (simulation only): inputs in "
+              "stamp order on one thread, ages on the stamps, the map in this process, no "
+              "watchdog timer, one command and ~/state (stamped as the IMU) per IMU message",
+              read_only=True),
     ParamSpec("start_enabled", True, "run the policy as soon as one is certified (at "
               "start-up; at run time use the ~/enable service)", read_only=True),
 ]
@@ -207,9 +221,11 @@ class FlipperController(Node):
         verifier = CertificateVerifier(load_key(p["key_file"]),
                                        nonce_file=p["nonce_file"] or None)
         # started last among the things that can fail, so a bad config leaves no child
+        self._lockstep = bool(p["lockstep"])
         backend = MapWorker(map_cfg, log_error=self.get_logger().error) \
-            if p["map_process"] else None
+            if p["map_process"] and not self._lockstep else None
         self.loop = FlipperLoop(cfg, verifier, map_backend=backend)
+        self._feed = LockstepFeed(self.loop) if self._lockstep else None
         self._dropped_scans = 0                     # main thread
         self.loop.enabled = bool(p["start_enabled"])
         self.warn_period = p["warn_period"]
@@ -242,6 +258,8 @@ class FlipperController(Node):
         self.create_subscription(Odometry, "odom", self.odom_callback, qos_profile_sensor_data)
         self.create_subscription(PointCloud2, "points", self.points_callback,
                                  qos_profile_sensor_data)
+        if self._lockstep:  # after odom and points: the IMU closes a tick
+            self.create_subscription(Imu, "imu", self.imu_callback, qos_profile_sensor_data)
         self.create_subscription(Certificate, "certified_policy", self.certificate_callback,
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(SetBool, "~/enable", self.enable_callback)
@@ -294,10 +312,12 @@ class FlipperController(Node):
             f"_{self.get_name()}_imu", namespace=self.get_namespace(), context=self.context,
             use_global_arguments=False, enable_rosout=False, start_parameter_services=False,
             parameter_overrides=[Parameter("start_type_description_service", value=False)])
-        self._cmd_node.create_subscription(Imu, self.resolve_topic_name("imu"),
-                                           self.imu_callback, qos_profile_sensor_data)
-        self._watchdog_timer = self._cmd_node.create_timer(
-            self._schedule.tick_period, self.watchdog_callback, clock=self._steady)
+        self._watchdog_timer = None
+        if not self._lockstep:  # lock-step: the IMU on the main thread, no watchdog timer
+            self._cmd_node.create_subscription(Imu, self.resolve_topic_name("imu"),
+                                               self.imu_callback, qos_profile_sensor_data)
+            self._watchdog_timer = self._cmd_node.create_timer(
+                self._schedule.tick_period, self.watchdog_callback, clock=self._steady)
         self._period_changed = self._cmd_node.create_guard_condition(self._set_period)
         self._cmd_executor = SingleThreadedExecutor(context=self.context)
         self._cmd_executor.add_node(self._cmd_node)
@@ -309,7 +329,7 @@ class FlipperController(Node):
         """Command thread: a new ``rate_hz`` takes effect now (the next tick one new tick
         period from now)."""
         period, self._pending_period = self._pending_period, None
-        if period is None:
+        if period is None or self._watchdog_timer is None:
             return
         self._schedule.set_period(period)
         self._watchdog_timer.timer_period_ns = int(round(self._schedule.tick_period * 1e9))
@@ -360,7 +380,11 @@ class FlipperController(Node):
     # ------------------------------------------------------------- callbacks
 
     def imu_callback(self, msg: Imu) -> None:
-        """Command thread."""
+        """Command thread (lock-step: main thread)."""
+        if self._feed is not None:
+            o = msg.orientation
+            return self._lockstep_outputs(self._feed.on_imu(_ns(msg.header.stamp),
+                                                            (o.x, o.y, o.z, o.w)))
         now = self._watch_time()
         o = msg.orientation
         refused = self.loop.on_imu(now, (o.x, o.y, o.z, o.w))
@@ -371,6 +395,9 @@ class FlipperController(Node):
 
     def odom_callback(self, msg: Odometry) -> None:
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
+        if self._feed is not None:
+            return self._lockstep_outputs(self._feed.on_odom(
+                _ns(msg.header.stamp), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w)))
         self.loop.on_odom(self._watch_time(), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
 
     def points_callback(self, msg: PointCloud2) -> None:
@@ -384,6 +411,8 @@ class FlipperController(Node):
         except InputError as exc:
             self._warn("cloud", f"dropped a malformed point cloud: {exc}")
             return
+        if self._feed is not None:
+            return self._lockstep_outputs(self._feed.on_points(_ns(msg.header.stamp), pts))
         try:
             dropped = self.loop.on_points(self._watch_time(), pts)
         except ValueError as exc:  # e.g. the sensor outside the octree's range
@@ -442,14 +471,25 @@ class FlipperController(Node):
 
     # ------------------------------------------------------------- output
 
-    def _publish(self, out: ControlOutput, now: float) -> None:
-        """Command thread: the command first, then the state (off the latency path)."""
+    def _lockstep_outputs(self, outputs: list) -> None:
+        """Lock-step (main thread): publish the answers to the ticks just completed."""
+        for problem in self._feed.take_problems():
+            self._warn("lockstep", problem)
+        for tick in outputs:
+            stamp = tick.stamp_ns
+            self._publish(tick.output, stamp * 1e-9, TimeMsg(
+                sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000))
+
+    def _publish(self, out: ControlOutput, now: float, stamp: TimeMsg | None = None) -> None:
+        """Command thread: the command first, then the state (off the latency path),
+        stamped ``stamp`` (lock-step: the IMU's) or now on the ROS clock."""
         front, rear = out.front, out.rear
         msg = self._cmd_msg
         msg.data = [front if f else rear for f in self._is_front]
         self.cmd_pub.publish(msg)
         self.state_pub.publish(controller_state(out, Header(
-            stamp=self._clock.now().to_msg(), frame_id=self.base_frame)))
+            stamp=stamp if stamp is not None else self._clock.now().to_msg(),
+            frame_id=self.base_frame)))
         self._last_output = out
         self._schedule.sent(now)
         if out.reasons and out.reasons != ("no certified policy",):
@@ -466,6 +506,10 @@ class FlipperController(Node):
                                               if held else ""))
         else:
             self._held_warnings[key] = self._held_warnings.get(key, 0) + 1
+
+
+def _ns(stamp: TimeMsg) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def main(args: list[str] | None = None) -> int:

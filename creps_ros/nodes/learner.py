@@ -24,7 +24,10 @@ goal or a service that comes while one of these or ``request_policy`` / ``update
 is refused as busy):
 
 * ``~/run_episode`` (RunEpisode) — drive forward at the goal's speed for its duration
-  (0: the ``speed`` / ``duration`` parameters) on ``cmd_vel``, with feedback (time,
+  (0: the ``speed`` / ``duration`` parameters) on ``cmd_vel``, one command per tick (an
+  odometry pose paired with the controller's state of that stamp:
+  :mod:`creps_ros.learning.drive`; after a reset the drive starts ``reset_settle_time``
+  later), with feedback (time,
   distance, pitch) every 0.1 s; measure the reward from odometry (distance along the start
   heading / (speed x duration)), the safety from reported unsafe events, the within-limits
   fraction from the controller state, and record the episode
@@ -116,6 +119,7 @@ from creps_ros.core.policies import context_free, initial_policy, load_policy
 from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.clear import ClearRule, ClearWatch
 from creps_ros.learning.config import ConfigError, load_learning_config
+from creps_ros.learning.drive import TickDrive, TickPairs
 from creps_ros.learning.inputs import ActivePolicy
 from creps_ros.learning.learner import EpisodeRecord, Learner, StopPhase
 from creps_ros.learning.real_episode import EpisodeMeter, EpisodeOutcome, record_real_episode
@@ -198,7 +202,9 @@ PARAMS = [
     ParamSpec("speed", 0.3, "episode drive speed [m/s]", 0.01, 2.0),
     ParamSpec("duration", 30.0, "episode duration [s] (in the node's clock: sim time if set)",
               0.1, 600.0),
-    ParamSpec("cmd_rate", 20.0, "cmd_vel publishing rate during an episode [Hz]", 1.0, 200.0),
+    ParamSpec("reset_settle_time", 0.5, "an episode starts this long after the reset "
+              "service answered [s, node clock] (sim_rover's settle_time in lock-step must be "
+              "the same)", 0.0, 60.0),
     ParamSpec("reset_service", "", "Trigger service called before each episode (e.g. "
               "/sim_rover/reset); empty on the real robot", read_only=True),
     ParamSpec("min_update_episodes", 2, "episodes needed for an update", 2, 10000),
@@ -296,6 +302,8 @@ class LearnerNode(Node):
         self._odom: tuple[float, float, float] | None = None  # x, y, yaw
         self._meter = EpisodeMeter(KEPT_EVENTS)
         self._clear: ClearWatch | None = None   # the running episode's clear stop
+        self._pairs = TickPairs()               # subscription callbacks only
+        self._drive: TickDrive | None = None    # the running episode's drive (_episode_lock)
         self._recording = False
         self._abort = threading.Event()   # abort_episode: stop the running episode
         # an abort is acknowledged only for an episode that has not yet been judged
@@ -427,13 +435,13 @@ class LearnerNode(Node):
             self.get_logger().warning(f"odometry dropped, the last good pose stays: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
             return
+        stamp = _ns(msg.header.stamp)
         watch = self._clear
         if watch is not None and self._recording:
             # the pose's own time: the speed over ground is measured between poses, and
             # their arrival times jitter by the transport's delays
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            watch.on_distance(stamp if stamp > 0 else self._now(),
-                              self._meter.distance(self._odom[:2]))
+            watch.on_distance(stamp * 1e-9, self._meter.distance(self._odom[:2]))
+        self._ticks(self._pairs.on_odom(stamp, self._odom))
 
     def _on_event(self, msg: UnsafeEvent) -> None:
         if not self._recording:
@@ -447,26 +455,52 @@ class LearnerNode(Node):
         self._meter.on_unsafe_event(event)
 
     def _on_state(self, msg: ControllerState) -> None:
-        if not self._recording:
-            return
         try:
             pitch, policy_ran, saturated = read_controller_state(msg)
         except InputError as exc:
             self.get_logger().warning(f"controller state dropped: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
             return
-        now = self._now()
-        self._meter.on_pitch(pitch)  # a non-finite pitch is not kept
-        self._meter.on_saturation(1.0 if saturated else 0.0, policy_ran=policy_ran,
-                                  time=now)
-        watch = self._clear
-        if watch is not None:   # a non-finite value is not steady driving
-            watch.on_state(now, pitch, float(msg.front), float(msg.rear), policy_ran)
+        stamp = _ns(msg.header.stamp)
+        now = stamp * 1e-9   # the state's own time (lock-step: its tick)
+        if self._recording:
+            self._meter.on_pitch(pitch)  # a non-finite pitch is not kept
+            self._meter.on_saturation(1.0 if saturated else 0.0, policy_ran=policy_ran,
+                                      time=now)
+            watch = self._clear
+            if watch is not None:   # a non-finite value is not steady driving
+                watch.on_state(now, pitch, float(msg.front), float(msg.rear), policy_ran)
+        self._ticks(self._pairs.on_state(stamp))
+
+    def _ticks(self, ticks: list) -> None:
+        """The running episode's drive decides each tick (odometry and state paired); the
+        answer goes out at once (lock-step: the simulation waits for it)."""
+        for stamp, pose in ticks:
+            with self._episode_lock:
+                drive = self._drive
+                if drive is None or self._abort.is_set():
+                    return
+                started = drive.start is not None
+                speed = drive.on_tick(stamp, pose)
+                if speed is None:
+                    continue
+                if not started:   # the start tick: measured from here
+                    self._meter.start(pose, time=stamp * 1e-9)
+                    self._clear = drive.clear
+                    self._recording = True
+                elif drive.end is not None:
+                    self._recording = False
+                twist = Twist()
+                twist.linear.x = speed
+                self.cmd_pub.publish(twist)
 
     # ------------------------------------------------------------ helpers
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _now_ns(self) -> int:
+        return int(self.get_clock().now().nanoseconds)
 
     def _publish_policy(self) -> None:
         self.policy_pub.publish(upper_policy(self.learner.policy, self.learner.iteration))
@@ -511,9 +545,9 @@ class LearnerNode(Node):
             time.sleep(0.05)
         return True
 
-    def _sleep(self, seconds: float) -> None:
-        """Sleep in the node's clock (sim time aware); ends early on abort_episode."""
-        end = self._now() + seconds
+    def _sleep_until(self, end: float) -> None:
+        """Sleep until ``end`` on the node's clock (sim time aware); ends early on
+        abort_episode."""
         while self._now() < end and rclpy.ok(context=self.context):
             if self._abort.wait(0.005):
                 return
@@ -611,11 +645,15 @@ class LearnerNode(Node):
                 self.learner.check_candidate(active.candidate_id)
             except ValueError as exc:
                 return EpisodeOutcome(False, f"episode refused: {exc}")
+            start_ns = self._now_ns()
             if self.reset_client is not None:
                 if not self.reset_client.wait_for_service(timeout_sec=5.0):
                     return EpisodeOutcome(False, "reset service unavailable")
                 self.reset_client.call(Trigger.Request())
-                self._sleep(0.5)
+                # from the clock as the reset answered: lock-step holds it at the reset's
+                # tick, so the start tick is the same on every run
+                start_ns = self._now_ns() + round(self.p["reset_settle_time"] * 1e9)
+                self._sleep_until(start_ns * 1e-9)
             if self._odom is None:
                 return EpisodeOutcome(False, "no odometry")
             if goal_handle.is_cancel_requested:  # cancelled before the cancel path saw it
@@ -623,39 +661,40 @@ class LearnerNode(Node):
             if self._abort.is_set():
                 return EpisodeOutcome(False, f"episode aborted before the rover moved "
                                              f"({self._abort_why}); nothing recorded")
-            self._meter.start(self._odom, time=self._now())
-            self._clear = ClearWatch(self._clear_rule(), speed)
-            self._recording = True
-            t0 = self._now()
-            t_end, next_feedback = t0 + duration, t0
-            clear: tuple[float, float] | None = None   # (measured speed, time left)
-            period = 1.0 / self.p["cmd_rate"]
-            twist = Twist()
-            twist.linear.x = speed
-            while (self._now() < t_end and rclpy.ok(context=self.context)
+            drive = TickDrive(start_ns, speed, round(duration * 1e9),
+                              ClearWatch(self._clear_rule(), speed))
+            with self._episode_lock:
+                self._drive = drive
+                last = self._pairs.last   # the robot may stand at the start tick already
+            if last is not None:
+                self._ticks([last])
+            next_feedback = time.monotonic()
+            while (drive.end is None and rclpy.ok(context=self.context)
                    and not self._abort.is_set()):
-                self.cmd_pub.publish(twist)
-                now = self._now()
-                if now >= next_feedback:
-                    next_feedback = now + FEEDBACK_PERIOD
+                if drive.start is not None and time.monotonic() >= next_feedback:
+                    next_feedback = time.monotonic() + FEEDBACK_PERIOD
                     self._feedback(goal_handle, RunEpisode.Feedback(
-                        time=now - t0, distance=self._meter.distance(self._odom[:2]),
+                        time=max(self._now() - drive.start[0] * 1e-9, 0.0),
+                        distance=self._meter.distance(self._odom[:2]),
                         pitch=self._meter.pitch))
                 if goal_handle.is_cancel_requested:
                     self._stop_episode(CANCELLED, goal_handle)
-                crossed = self._clear.clear(now)
-                if crossed is not None:
-                    clear = (crossed, t_end - now)
-                    break
-                self._sleep(period)
-            self._stop_rover()
+                self._abort.wait(0.02)
             with self._episode_lock:
+                self._drive = None
                 self._recording = self._in_episode = False
                 operator = self._abort_why if self._abort.is_set() else None
-            end = min(self._now(), t_end)
-            aborted = self._abort_reason(operator, end < t_end and clear is None, changes)
+                end_tick = drive.end
+            if end_tick is None:
+                self._stop_rover()
+            end = end_tick.stamp_ns * 1e-9 if end_tick is not None else self._now()
+            clear = end_tick.clear if end_tick is not None else None
+            aborted = self._abort_reason(operator, end_tick is None, changes)
+            if drive.start is None:
+                aborted = aborted or "the drive did not start"
             try:
-                m = self._meter.finish(self._odom[:2], speed, duration, clear)
+                end_xy = end_tick.pose[:2] if end_tick is not None else self._odom[:2]
+                m = self._meter.finish(end_xy, speed, duration, clear)
             except ValueError as exc:
                 m, aborted = None, aborted or f"odometry: {exc}"
             if aborted is None:
@@ -667,6 +706,7 @@ class LearnerNode(Node):
                 self._recording = self._in_episode = False
                 self._episode_goal = None
                 self._clear = None
+                self._drive = None
 
     def _clear_rule(self) -> ClearRule:
         p = self.p
@@ -827,6 +867,10 @@ class LearnerNode(Node):
 
             return self.learner.learn_in_sim(batch, iterations, on_iter, should_stop=stop,
                                              n_samples=samples)
+
+
+def _ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def main(args: list[str] | None = None) -> int:

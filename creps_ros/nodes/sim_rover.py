@@ -12,6 +12,20 @@ Follows ``cmd_vel`` (linear.x; turning is not modelled: tracks share one speed; 
 warning when a command is changed. The robot itself is :class:`creps_ros.sim.robot.SimulatedRobot`.
 ``~/reset`` (std_srvs/Trigger) puts the robot back in front of the obstacle.
 
+Time (``lockstep``): free-running, a wall-clock timer steps the physics every
+``control_dt / real_time_factor`` and never waits for anyone, so what the controller and the
+learner do lands on whichever tick their threads happen to see (an outcome changes with the
+machine's load). In lock-step (:mod:`creps_ros.sim.lockstep`) a step waits for the
+controller's answer to the last tick (its ``flipper_controller/state`` stamped with the
+tick's time: the command in it is applied ``command_latency`` later; the command topic is
+not read) and, during an episode, for the driver's next ``cmd_vel``; after a reset time runs
+``settle_time`` and then holds until a drive command, and a zero speed holds it until the
+next reset. ``real_time_factor`` is then only a cap. IMU, odometry and joint states go out
+on every control step, scans every ``control rate / scan_rate`` steps counted from the
+reset, all stamped with the tick's exact time. A missing answer stalls the simulation: the
+tick's messages are sent again every second (duplicates are ignored by their stamps) and
+after ``stall_grace`` wall seconds a warning says what is missing.
+
 What the robot is (``world``): by default the stated real world of
 config/real_world.yaml, outside the gate's model family (physics rate, a pallet as
 built, the controller's own octomap, its own physical parameters), so there is a reality gap to
@@ -26,7 +40,7 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from creps_ros_interfaces.msg import UnsafeEvent
+from creps_ros_interfaces.msg import ControllerState, UnsafeEvent
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
@@ -41,6 +55,7 @@ from creps_ros.nodes.conversions import points_to_cloud
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.nodes.topic_messages import unsafe_event
+from creps_ros.sim.lockstep import Lockstep
 from creps_ros.sim.real_world import WORLDS
 from creps_ros.sim.robot import SimulatedRobot
 
@@ -58,8 +73,19 @@ PARAMS = [
               "gate's nominal model: no reality gap)", read_only=True, choices=WORLDS),
     ParamSpec("world_config", "", "real-world YAML (empty: the package's "
               "config/real_world.yaml)", read_only=True),
-    ParamSpec("real_time_factor", 1.0, "simulated seconds per wall second", 0.05, 20.0,
-              read_only=True),
+    ParamSpec("real_time_factor", 1.0, "simulated seconds per wall second (lock-step: the "
+              "most, a busy machine gets less)", 0.05, 20.0, read_only=True),
+    ParamSpec("lockstep", False, "lock-step time: a step waits for the controller's answer "
+              "to the last tick and, during an episode, the driver's cmd_vel (outcomes "
+              "independent of the machine's load); false: a wall-clock timer", read_only=True),
+    ParamSpec("command_latency", 0.025, "lock-step: sensor-to-actuation latency of the "
+              "controller's commands [sim s], rounded to control steps (added to the "
+              "world's actuation delay)", 0.0, 0.5, read_only=True),
+    ParamSpec("settle_time", 0.5, "lock-step: after a reset time runs this long, then holds "
+              "until a drive command [sim s]; equal to the driver's wait after a reset (the "
+              "learner's reset_settle_time)", 0.025, 10.0, read_only=True),
+    ParamSpec("stall_grace", 5.0, "lock-step: an answer missing for this long [wall s] is "
+              "logged (the simulation keeps waiting)", 0.1, 3600.0, read_only=True),
     ParamSpec("scan_rate", 10.0, "laser scans per simulated second", 0.5, 50.0),
     ParamSpec("pace_period", 30.0, "how often the real-time factor reached is logged [s of "
               "wall time] (0: never)", 0.0, 3600.0, read_only=True),
@@ -76,6 +102,12 @@ PARAMS = [
 
 #: minimum time between two log lines about one kind of refused command [s]
 WARN_PERIOD = 5.0
+#: lock-step: a tick's messages are sent again after this long without its answer [wall s]
+RESEND_PERIOD = 1.0
+
+
+def _stamp_ns(ns: int) -> Time:
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
 def _stamp(t: float) -> Time:
@@ -105,12 +137,28 @@ class SimRover(Node):
         self.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                                  self.flipper_callback, 10)
         self.create_service(Trigger, "~/reset", self.reset_callback)
-        self.create_timer(self.robot.control_dt / p["real_time_factor"], self.step_callback)
+        self.lockstep: Lockstep | None = None
+        step = self.step_callback
+        if p["lockstep"]:
+            dt = self.robot.control_dt
+            self.lockstep = Lockstep(int(round(dt * 1e9)), max(1, round(p["settle_time"] / dt)),
+                                     round(p["command_latency"] / dt))
+            self._scan_every = max(1, round(1.0 / (p["scan_rate"] * dt)))
+            self._tick_msgs: list = []
+            self._waiting_since = self._sent_at = time.monotonic()
+            self.create_subscription(ControllerState, "flipper_controller/state",
+                                     self.answer_callback, q)
+            step = self.lockstep_callback
+        self.create_timer(self.robot.control_dt / p["real_time_factor"], step)
         # how fast the simulation really runs (a busy machine falls behind the asked factor)
         self._pace = (time.monotonic(), self.robot.time)
         self.get_logger().info(
             f"sim rover up on '{p['obstacle']}' ({self.robot.description}); control step "
-            f"{self.robot.control_dt * 1e3:.0f} ms at x{p['real_time_factor']:g} real time")
+            f"{self.robot.control_dt * 1e3:.0f} ms at x{p['real_time_factor']:g} real time"
+            + (f" at most, lock-step (command latency "
+               f"{self.lockstep.latency_ticks * self.robot.control_dt * 1e3:.0f} ms, settle "
+               f"{self.lockstep.settle_ticks * self.robot.control_dt:g} s)"
+               if self.lockstep else ", free-running"))
 
     # ------------------------------------------------------------- callbacks
 
@@ -119,9 +167,23 @@ class SimRover(Node):
             self.get_logger().warning(reason, throttle_duration_sec=WARN_PERIOD)
 
     def cmd_vel_callback(self, msg: Twist) -> None:
-        self._warn(self.robot.command_speed(float(msg.linear.x)))
+        speed = float(msg.linear.x)
+        self._warn(self.robot.command_speed(speed))
+        if self.lockstep is not None:
+            self._warn(self.lockstep.on_drive(speed))
+
+    def answer_callback(self, msg: ControllerState) -> None:
+        """Lock-step: the controller's state stamped with a tick is its answer to it."""
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        front, rear = float(msg.front), float(msg.rear)
+        if not (math.isfinite(front) and math.isfinite(rear)):
+            self._warn(f"ignored a controller answer with command ({front}, {rear})")
+            return
+        self.lockstep.on_answer(stamp, front, rear)
 
     def flipper_callback(self, msg: Float64MultiArray) -> None:
+        if self.lockstep is not None:
+            return  # lock-step applies the command of the answer, after command_latency
         data = np.asarray(msg.data, dtype=float)
         if data.shape != self.front_mask.shape or not np.all(np.isfinite(data)):
             self._warn(f"ignored flipper command {list(msg.data)[:8]}: need "
@@ -140,6 +202,8 @@ class SimRover(Node):
 
     def reset_callback(self, req: Trigger.Request, resp: Trigger.Response):
         self.robot.reset()
+        if self.lockstep is not None:
+            self.lockstep.on_reset()
         resp.success, resp.message = True, "robot placed in front of the obstacle"
         return resp
 
@@ -164,9 +228,67 @@ class SimRover(Node):
             self.get_logger().warning(f"unsafe event: {event['cause']} ({event['value']:.3g}) "
                                       f"at {event['episode_time']:.2f} s")
 
+    def lockstep_callback(self) -> None:
+        """Lock-step: one step when the last tick is answered (see the module docstring)."""
+        ls, robot, p = self.lockstep, self.robot, self.p
+        now = time.monotonic()
+        if ls.tick < 0:
+            ls.first_tick()
+            self._publish_tick(scan=True)
+            return
+        if not ls.can_step():
+            if ls.stalled_on_answer:
+                if now - self._sent_at >= RESEND_PERIOD:   # e.g. sent before discovery
+                    self._sent_at = now
+                    for pub, msg in self._tick_msgs:
+                        pub.publish(msg)
+                if now - self._waiting_since >= p["stall_grace"]:
+                    self.get_logger().warning(
+                        f"lock-step: simulated time stands at {ls.stamp_ns * 1e-9:.3f} s "
+                        f"waiting {now - self._waiting_since:.0f} s (wall) for "
+                        + " and ".join(ls.missing()), throttle_duration_sec=WARN_PERIOD)
+            else:
+                self._waiting_since = now
+            return
+        apply = ls.step()
+        if apply is not None:
+            self._warn(robot.command_flippers(*apply))
+        robot.step()
+        self._waiting_since = now
+        wall0, sim0 = self._pace
+        if p["pace_period"] > 0 and now - wall0 >= p["pace_period"]:
+            self._report_pace(wall0, sim0, robot.time)
+        self._publish_tick(scan=(ls.since_reset - 1) % self._scan_every == 0)
+        self._publish_event()
+
+    def _publish_tick(self, scan: bool) -> None:
+        """Lock-step: the tick's sensors, all stamped with its exact time (kept for a
+        resend)."""
+        stamp = _stamp_ns(self.lockstep.stamp_ns)
+        self._sent_at = time.monotonic()
+        msgs = [(self.clock_pub, Clock(clock=stamp))]
+        if scan:
+            msgs.append((self.points_pub, points_to_cloud(self.robot.scan(), Header(
+                stamp=stamp, frame_id="laser"))))
+        msgs += self._state_msgs(stamp)
+        self._tick_msgs = msgs
+        for pub, msg in msgs:
+            pub.publish(msg)
+
+    def _publish_event(self) -> None:
+        event = self.robot.new_unsafe_event()
+        if event is not None:
+            self.event_pub.publish(unsafe_event(event))
+            self.get_logger().warning(f"unsafe event: {event['cause']} ({event['value']:.3g}) "
+                                      f"at {event['episode_time']:.2f} s")
+
     def _publish_state(self, t: float) -> None:
+        for pub, msg in self._state_msgs(_stamp(t)):
+            pub.publish(msg)
+
+    def _state_msgs(self, stamp: Time) -> list:
+        """Odometry, joint states and the IMU (last: the controller's tick) of one stamp."""
         r = self.robot.imu()
-        stamp = _stamp(t)
         imu = Imu(header=Header(stamp=stamp, frame_id="base_link"))
         o = imu.orientation
         o.x, o.y, o.z, o.w = r.orientation
@@ -174,7 +296,6 @@ class SimRover(Node):
             r.angular_velocity_body)
         imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = (
             r.specific_force_body)
-        self.imu_pub.publish(imu)
         odom = Odometry(header=Header(stamp=stamp, frame_id="odom"), child_frame_id="base_link")
         pose, tw = odom.pose.pose, odom.twist.twist
         pose.position.x, pose.position.y, pose.position.z = r.position
@@ -182,11 +303,11 @@ class SimRover(Node):
             r.orientation)
         tw.linear.x, tw.linear.y, tw.linear.z = r.velocity_body
         tw.angular.x, tw.angular.y, tw.angular.z = r.angular_velocity_body
-        self.odom_pub.publish(odom)
         angles = self.robot.joint_angles()
-        self.joint_pub.publish(JointState(
+        joints = JointState(
             header=Header(stamp=stamp), name=list(self.p["joint_names"]),
-            position=[angles.get(j, math.nan) for j in self.p["joint_names"]]))
+            position=[angles.get(j, math.nan) for j in self.p["joint_names"]])
+        return [(self.odom_pub, odom), (self.joint_pub, joints), (self.imu_pub, imu)]
 
     def destroy_node(self) -> None:
         self.robot.close()

@@ -41,7 +41,7 @@ def learner(tmp_path):
     ctx = Context()
     rclpy.init(context=ctx, domain_id=next_domain_id(), args=[
         "--ros-args", "-p", f"state_dir:={tmp_path / 'state'}", "-p", "duration:=0.1",
-        "-p", "cmd_rate:=50.0", "-p", f"key_file:={key_path}"])
+        "-p", f"key_file:={key_path}"])
     node = LearnerNode(context=ctx)
     node.test_key = load_key(key_path)
     cand = node.binding.issue("it0-c0", OMEGA)        # as request_policy would, certified

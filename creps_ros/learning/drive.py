@@ -37,7 +37,7 @@ class TickPairs:
         self.last: tuple[int, Pose2] | None = None
 
     def on_odom(self, stamp_ns: int, pose: Pose2) -> list[tuple[int, Pose2]]:
-        if stamp_ns > self._odom_seen:        # an older or repeated pose is not a tick
+        if stamp_ns >= self._odom_seen:       # an older pose is not a tick
             self._odom_seen = stamp_ns
             self._odom.append((stamp_ns, pose))
         return self._ready()
@@ -78,6 +78,11 @@ class TickDrive:
         self.start: tuple[int, Pose2] | None = None
         self.end: DriveEnd | None = None
         self._last = -1
+
+    @property
+    def last_tick(self) -> int:
+        """The last tick seen [ns] (-1: none)."""
+        return self._last
 
     @property
     def driving(self) -> bool:

@@ -238,8 +238,12 @@ BUSY = "busy with another long request"
 #: why an episode stopped by ~/abort_episode, or by cancelling its goal, does not count
 OPERATOR = "operator: abort_episode was called"
 CANCELLED = "operator: the run_episode goal was cancelled"
-#: period of the RunEpisode feedback [s] (node clock)
+#: period of the RunEpisode feedback [wall s]
 FEEDBACK_PERIOD = 0.1
+#: an episode without a tick (odometry paired with a controller state) for this long [wall
+#: s] is stopped as aborted: the graph is broken (lock-step: the simulation waits for the
+#: learner's answers, so only a dead node stops the ticks, never a busy machine)
+TICK_TIMEOUT = 60.0
 
 
 @dataclass(frozen=True)
@@ -435,7 +439,7 @@ class LearnerNode(Node):
             self.get_logger().warning(f"odometry dropped, the last good pose stays: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
             return
-        stamp = _ns(msg.header.stamp)
+        stamp = self._stamp_ns(msg.header.stamp)
         watch = self._clear
         if watch is not None and self._recording:
             # the pose's own time: the speed over ground is measured between poses, and
@@ -461,7 +465,7 @@ class LearnerNode(Node):
             self.get_logger().warning(f"controller state dropped: {exc}",
                                       throttle_duration_sec=WARN_PERIOD)
             return
-        stamp = _ns(msg.header.stamp)
+        stamp = self._stamp_ns(msg.header.stamp)
         now = stamp * 1e-9   # the state's own time (lock-step: its tick)
         if self._recording:
             self._meter.on_pitch(pitch)  # a non-finite pitch is not kept
@@ -500,7 +504,13 @@ class LearnerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _now_ns(self) -> int:
-        return int(self.get_clock().now().nanoseconds)
+        return round(self._now() * 1e9)
+
+    def _stamp_ns(self, stamp) -> int:
+        """A message's stamp [ns]; an unstamped (zero) one counts at its arrival on the
+        node clock."""
+        ns = _ns(stamp)
+        return ns if ns > 0 else self._now_ns()
 
     def _publish_policy(self) -> None:
         self.policy_pub.publish(upper_policy(self.learner.policy, self.learner.iteration))
@@ -668,7 +678,8 @@ class LearnerNode(Node):
                 last = self._pairs.last   # the robot may stand at the start tick already
             if last is not None:
                 self._ticks([last])
-            next_feedback = time.monotonic()
+            next_feedback = quiet_since = time.monotonic()
+            seen = drive.last_tick
             while (drive.end is None and rclpy.ok(context=self.context)
                    and not self._abort.is_set()):
                 if drive.start is not None and time.monotonic() >= next_feedback:
@@ -679,6 +690,11 @@ class LearnerNode(Node):
                         pitch=self._meter.pitch))
                 if goal_handle.is_cancel_requested:
                     self._stop_episode(CANCELLED, goal_handle)
+                if drive.last_tick != seen:
+                    seen, quiet_since = drive.last_tick, time.monotonic()
+                elif time.monotonic() - quiet_since > TICK_TIMEOUT:
+                    self._stop_episode(f"no tick (odometry with a controller state) for "
+                                       f"{TICK_TIMEOUT:g} s of wall time")
                 self._abort.wait(0.02)
             with self._episode_lock:
                 self._drive = None

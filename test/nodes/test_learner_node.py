@@ -86,7 +86,14 @@ class GoalHandle:
 def run_episode(node, goal: RunEpisode.Goal | None = None,
                 handle: GoalHandle | None = None) -> RunEpisode.Result:
     handle = handle or GoalHandle(goal or RunEpisode.Goal())
-    result = node.execute_episode(handle)
+    out: dict = {}
+    thread = threading.Thread(target=lambda: out.update(result=node.execute_episode(handle)))
+    thread.start()
+    while thread.is_alive():   # the robot: a tick (pose and controller state) every 5 ms
+        if node._drive is not None and node._odom is not None:
+            node._ticks([(node._now_ns(), node._odom)])
+        thread.join(0.005)
+    result = out["result"]
     # a goal ends succeeded exactly when the result says so (cancelled: see the tests)
     assert handle.state == ("succeeded" if result.success else
                             "canceled" if handle.is_cancel_requested else "aborted")
@@ -109,14 +116,25 @@ class Episode:
         self.thread = threading.Thread(target=lambda: self.result.update(
             resp=run_episode(node, handle=self.handle)))
         self.thread.start()
-        # the first feedback: the episode has read its start time (``_recording`` is set
-        # just before, and a test acting in between would race the episode's start)
+        # the drive starts at the first tick (odometry and a controller state) once the
+        # episode waits for it; the first feedback follows (``_recording`` is set just
+        # before, and a test acting in between would race the episode's start)
+        while node._drive is None and self.thread.is_alive():
+            self.thread.join(0.001)
+        if self.thread.is_alive():
+            self.tick()
         while not self.handle.feedback and self.thread.is_alive():
             self.thread.join(0.001)
         assert node._recording and self.handle.feedback
 
+    def tick(self) -> None:
+        """A tick now: the latest pose with a controller state of this time."""
+        self.node._ticks([(round(self.t * 1e9), self.node._odom)])
+
     def finish(self) -> RunEpisode.Result:
         self.t = 1e6
+        if self.thread.is_alive() and self.node._drive is not None:
+            self.tick()
         return self.join()
 
     def join(self) -> RunEpisode.Result:

@@ -29,4 +29,5 @@ flipper_controller:
     nonce_file: ""   # on the robot e.g. /var/lib/creps_ros/nonces.json (survives restarts)
     warn_period: 2.0
     max_cloud_points: 50000   # larger clouds are dropped unread (the rover's have ~10k)
+    lockstep: false   # sim_rover's lock-step mode only (make demo sets it); never on a robot
     start_enabled: true

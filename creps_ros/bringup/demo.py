@@ -42,6 +42,16 @@ from creps_ros.bringup.graph import graph
 from creps_ros.bringup.runner import GraphProcesses, prepare_key
 from creps_ros.common.resources import resolve_path, share_directory
 
+#: sim_rover's scans per simulated second: enough for the map at 0.3 m/s, and the octomap
+#: updates are the controller's main cost when the simulator runs faster than real time
+SCAN_RATE = 5.0
+#: after a reset sim_rover settles this long and the learner waits as long [sim s] (lock-step
+#: holds time there until the learner's first drive command: both must be equal)
+SETTLE_TIME = 0.5
+#: lock-step: the controller's sensor-to-actuation latency sim_rover applies [sim s] (one
+#: control step; the world's own actuation delay comes on top)
+COMMAND_LATENCY = 0.025
+
 #: A batch's update counts as converged when it moves the policy mean by less than this
 #: many of the policy's standard deviations in every parameter.
 CONVERGED_STEP = 0.5
@@ -77,7 +87,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--full-episodes", action="store_true",
                     help="run every episode for its whole duration (default: an episode "
                          "ends once the robot has crossed, the rest counted at its speed)")
-    ap.add_argument("--real-time-factor", type=float, default=3.0)
+    ap.add_argument("--real-time-factor", type=float, default=3.0,
+                    help="simulated seconds per wall second (lock-step: at most)")
+    ap.add_argument("--free-running", action="store_true",
+                    help="sim_rover on a wall-clock timer instead of lock-step: the "
+                         "controller's latency is then its wall-clock latency x the real-time "
+                         "factor reached, and the outcome depends on the machine's load")
     ap.add_argument("--world", choices=("real", "draw", "nominal"), default="real",
                     help="what sim_rover is (config/real_world.yaml by default)")
     ap.add_argument("--seed", type=int, default=7, help="sim_rover's seed (its pallet, starts)")
@@ -135,12 +150,13 @@ def main(argv: list[str] | None = None) -> int:
         learner.update(initial_mean="[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
                        initial_std="[1.0, 1.0, 0.5, 1.0, 1.0, 0.5]")
     extra = {
-        # 5 scans per simulated second: enough for the map at 0.3 m/s, and the octomap
-        # updates are the controller's main cost when the simulator runs faster than real time
-        "sim_rover": {"real_time_factor": args.real_time_factor, "scan_rate": 5.0,
-                      "world": args.world, "seed": args.seed},
-        "flipper_controller": {"nonce_file": str(out / "controller_nonces.json")},
-        "learner": learner,
+        "sim_rover": {"real_time_factor": args.real_time_factor, "scan_rate": SCAN_RATE,
+                      "world": args.world, "seed": args.seed,
+                      "lockstep": not args.free_running, "settle_time": SETTLE_TIME,
+                      "command_latency": COMMAND_LATENCY},
+        "flipper_controller": {"nonce_file": str(out / "controller_nonces.json"),
+                               "lockstep": not args.free_running},
+        "learner": dict(learner, reset_settle_time=SETTLE_TIME),
     }
     print(f"starting the demo graph on ROS domain {args.domain_id}: "
           f"{', '.join(s.name for s in graph('demo'))}; logs in {out / 'logs'}")
@@ -372,6 +388,8 @@ def _report(args: argparse.Namespace, out: Path, state: Path, batches: list[dict
         "audited_episodes": None if audit is None else audit["episodes"],
         "audit_problems": None if audit is None else audit["problems"],
         "world": args.world, "seed": args.seed, "real_time_factor": args.real_time_factor,
+        "time": "free-running" if args.free_running else "lock-step",
+        "reality_gap": _reality_gap(args),
         "real_time_factor_reached": _pace(out / "logs" / "sim_rover.log"),
         "episode_duration": args.episode_duration, "wall_s": round(wall, 1),
         "converged_rule": f"the update on the batch moves every parameter of the policy "
@@ -425,8 +443,33 @@ def _markdown(t: dict[str, Any]) -> str:
         lines.append(f"sim_rover ran at x{pace['median']:.2f} real time (median of "
                      f"{pace['windows']} windows, lowest x{pace['lowest']:.2f}; asked "
                      f"x{t['real_time_factor']:g}).")
-    lines.append(f"Converged: {t['converged_rule']}. Wall time {t['wall_s']:.0f} s.")
+    if t.get("reality_gap"):
+        lines += ["", "The reality gap (sim_rover against the gate's model):", "",
+                  "| difference | robot | gate | modelled by the gate |", "|---|---|---|---|"]
+        for g in t["reality_gap"]:
+            lines.append(f"| {g['name']} | {_values(g['robot'])} | {_values(g['gate'])} | "
+                         f"{'yes' if g['modelled'] else 'no'} |")
+        lines.append("")
+    lines.append(f"Time: {t.get('time', 'free-running')}. Converged: {t['converged_rule']}. "
+                 f"Wall time {t['wall_s']:.0f} s.")
     return "\n".join(lines)
+
+
+def _reality_gap(args: argparse.Namespace) -> list[dict[str, Any]] | None:
+    """The named differences between sim_rover and the gate's model (world real only)."""
+    if args.world != "real":
+        return None
+    from creps_ros.sim.config import load_config
+    from creps_ros.sim.obstacles import obstacle_config
+    from creps_ros.sim.real_world import load_real_world, reality_gap
+
+    return reality_gap(obstacle_config("pallet", load_config()), load_real_world(), args.seed,
+                       scan_rate=SCAN_RATE, lockstep=not args.free_running,
+                       command_latency=COMMAND_LATENCY)
+
+
+def _values(d: dict[str, Any]) -> str:
+    return ", ".join(f"{k} {v}" for k, v in d.items())
 
 
 def _pace(log: Path) -> dict[str, float] | None:

@@ -78,7 +78,8 @@ def test_the_learner_reads_its_live_parameters_where_it_uses_them(tmp_path):
     try:
         live = {s.name for s in PARAMS if not s.read_only}
         assert live == {"max_tries", "verdict_timeout", "activation_timeout", "speed",
-                        "duration", "reset_settle_time", "min_update_episodes", "max_safe_pose_time",
+                        "duration", "reset_settle_time", "min_update_episodes",
+                        "max_safe_pose_time",
                         "sim_iterations", "sim_workers", "sim_obstacle", "clear_distance",
                         "clear_settle_time", "clear_steady_pitch", "clear_steady_flipper",
                         "clear_steady_speed"}

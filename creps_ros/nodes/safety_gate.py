@@ -26,6 +26,7 @@ from collections import deque
 
 from creps_ros_interfaces.msg import Certificate, GateVerdict, PolicyCandidate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -101,9 +102,12 @@ class SafetyGateNode(Node):
         self.counts = {"safe": 0, "unsafe": 0, "rejected": 0}
         self.create_subscription(PolicyCandidate, "~/candidates", self.candidate_callback,
                                  reliable)
-        # verdicts come from the worker thread; publish them from the executor
-        self.create_timer(0.01, self.flush_verdicts)
-        self.create_timer(p["diagnostics_period"], self.diagnostics_callback)
+        # verdicts come from the worker thread; publish them from the executor. Both timers
+        # on the steady clock: with use_sim_time a simulated clock may stand still (sim_rover's
+        # lock-step holds it between episodes) and verdicts must still go out
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.01, self.flush_verdicts, clock=steady)
+        self.create_timer(p["diagnostics_period"], self.diagnostics_callback, clock=steady)
         self.get_logger().info(
             f"safety gate up: model {self.evaluator.model_id}, {self.evaluator.n_variants} "
             f"variants, {p['executor']} executor with {p['workers']} workers")

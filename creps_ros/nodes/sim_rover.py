@@ -145,7 +145,8 @@ class SimRover(Node):
                                      round(p["command_latency"] / dt))
             self._scan_every = max(1, round(1.0 / (p["scan_rate"] * dt)))
             self._tick_msgs: list = []
-            self._waiting_since = self._sent_at = time.monotonic()
+            self._waiting_since = self._sent_at = self._stepped_at = time.monotonic()
+            self._min_period = dt / p["real_time_factor"]
             self.create_subscription(ControllerState, "flipper_controller/state",
                                      self.answer_callback, q)
             step = self.lockstep_callback
@@ -171,6 +172,7 @@ class SimRover(Node):
         self._warn(self.robot.command_speed(speed))
         if self.lockstep is not None:
             self._warn(self.lockstep.on_drive(speed))
+            self.lockstep_callback()
 
     def answer_callback(self, msg: ControllerState) -> None:
         """Lock-step: the controller's state stamped with a tick is its answer to it."""
@@ -179,7 +181,8 @@ class SimRover(Node):
         if not (math.isfinite(front) and math.isfinite(rear)):
             self._warn(f"ignored a controller answer with command ({front}, {rear})")
             return
-        self.lockstep.on_answer(stamp, front, rear)
+        if self.lockstep.on_answer(stamp, front, rear):
+            self.lockstep_callback()
 
     def flipper_callback(self, msg: Float64MultiArray) -> None:
         if self.lockstep is not None:
@@ -229,7 +232,9 @@ class SimRover(Node):
                                       f"at {event['episode_time']:.2f} s")
 
     def lockstep_callback(self) -> None:
-        """Lock-step: one step when the last tick is answered (see the module docstring)."""
+        """Lock-step: one step when the last tick is answered (see the module docstring);
+        from the timer and as soon as an answer completes a tick, at most one step per
+        ``control_dt / real_time_factor`` of wall time."""
         ls, robot, p = self.lockstep, self.robot, self.p
         now = time.monotonic()
         if ls.tick < 0:
@@ -250,6 +255,9 @@ class SimRover(Node):
             else:
                 self._waiting_since = now
             return
+        if now - self._stepped_at < 0.8 * self._min_period:
+            return   # the real-time factor's cap; the timer steps next
+        self._stepped_at = now
         apply = ls.step()
         if apply is not None:
             self._warn(robot.command_flippers(*apply))

@@ -1,0 +1,46 @@
+"""The learner's tick-by-tick drive (creps_ros.learning.drive): decisions on stamps only."""
+
+from __future__ import annotations
+
+from creps_ros.learning.clear import ClearRule, ClearWatch
+from creps_ros.learning.drive import TickDrive, TickPairs
+
+TICK = 25_000_000
+
+
+def test_a_tick_needs_its_odometry_and_a_state_at_or_after_it_in_either_order():
+    pairs = TickPairs()
+    assert pairs.on_odom(0, (0.0, 0.0, 0.0)) == []
+    assert pairs.on_state(0) == [(0, (0.0, 0.0, 0.0))]
+    assert pairs.on_state(TICK) == []                      # the state first, then the pose
+    assert pairs.on_odom(TICK, (0.1, 0.0, 0.0)) == [(TICK, (0.1, 0.0, 0.0))]
+    assert pairs.on_odom(0, (9.0, 0.0, 0.0)) == []         # an older pose is no tick
+    assert pairs.last == (TICK, (0.1, 0.0, 0.0))
+
+
+def test_the_drive_starts_at_the_first_tick_at_its_start_and_stops_at_the_duration():
+    drive = TickDrive(start_ns=4 * TICK, speed=0.3, duration_ns=10 * TICK,
+                      clear=ClearWatch(ClearRule(), 0.3))
+    answers = [drive.on_tick(k * TICK, (0.01 * k, 0.0, 0.0)) for k in range(20)]
+    assert answers[:4] == [None] * 4 and answers[4:14] == [0.3] * 10
+    assert answers[14] == 0.0 and answers[15:] == [None] * 5
+    assert drive.start == (4 * TICK, (0.04, 0.0, 0.0))
+    assert drive.end.stamp_ns == 14 * TICK and drive.end.clear is None
+    assert drive.on_tick(14 * TICK, (0.0, 0.0, 0.0)) is None     # a repeated tick
+
+
+def test_the_clear_stop_is_decided_on_a_tick_with_the_time_left_from_it():
+    watch = ClearWatch(ClearRule(distance=0.05, settle_time=0.1), 0.3)
+    drive = TickDrive(start_ns=0, speed=0.3, duration_ns=40 * TICK, clear=watch)
+    end = None
+    for k in range(40):
+        t = k * TICK
+        x = 0.3 * t * 1e-9
+        watch.on_distance(t * 1e-9, x)
+        watch.on_state(t * 1e-9, 0.0, 0.1, 0.2, True)
+        if drive.on_tick(t, (x, 0.0, 0.0)) == 0.0:
+            end = k
+            break
+    assert end is not None and drive.end.clear is not None
+    speed, left = drive.end.clear
+    assert abs(speed - 0.3) < 1e-9 and abs(left - (40 - end) * TICK * 1e-9) < 1e-12

@@ -90,7 +90,8 @@ PARAMS = [
     ParamSpec("pace_period", 30.0, "how often the real-time factor reached is logged [s of "
               "wall time] (0: never)", 0.0, 3600.0, read_only=True),
     ParamSpec("imu_rate", 40.0, "IMU and odometry messages per simulated second (at most "
-              "the control rate of the simulator)", 1.0, 1000.0),
+              "the control rate of the simulator; lock-step: every control step)", 1.0,
+              1000.0),
     ParamSpec("joint_names", JOINTS, "flipper joints in command order", read_only=True),
     ParamSpec("command_timeout", 0.5, "cmd_vel older than this [sim s] stops the tracks",
               0.01, 10.0, read_only=True),
@@ -143,7 +144,6 @@ class SimRover(Node):
             dt = self.robot.control_dt
             self.lockstep = Lockstep(int(round(dt * 1e9)), max(1, round(p["settle_time"] / dt)),
                                      round(p["command_latency"] / dt))
-            self._scan_every = max(1, round(1.0 / (p["scan_rate"] * dt)))
             self._tick_msgs: list = []
             self._waiting_since = self._sent_at = self._stepped_at = time.monotonic()
             self._min_period = dt / p["real_time_factor"]
@@ -266,8 +266,10 @@ class SimRover(Node):
         wall0, sim0 = self._pace
         if p["pace_period"] > 0 and now - wall0 >= p["pace_period"]:
             self._report_pace(wall0, sim0, robot.time)
-        self._publish_tick(scan=(ls.since_reset - 1) % self._scan_every == 0)
+        # the event first: it reaches the learner before the tick it belongs to ends
         self._publish_event()
+        every = max(1, round(1.0 / (p["scan_rate"] * robot.control_dt)))
+        self._publish_tick(scan=(ls.since_reset - 1) % every == 0)
 
     def _publish_tick(self, scan: bool) -> None:
         """Lock-step: the tick's sensors, all stamped with its exact time (kept for a

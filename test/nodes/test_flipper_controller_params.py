@@ -50,6 +50,7 @@ READ_ONLY = {
     "map_process": False,
     "key_file": "/tmp/other.key",
     "nonce_file": "/tmp/other_nonces.json",
+    "lockstep": True,
     "start_enabled": False,
 }
 LIVE = ["rate_hz", "imu_timeout", "odom_timeout", "points_timeout", "max_probe_offset",

@@ -36,7 +36,8 @@ def test_in_lock_step_without_a_controller_time_stands_still_and_the_log_says_wh
         while "waiting" not in proc.log():
             assert proc.alive() and time.monotonic() < end, proc.log()
             time.sleep(0.2)
+        log = proc.log()
     finally:
         proc.stop()
     assert re.search(r"lock-step: simulated time stands at 0\.000 s waiting \d+ s \(wall\) "
-                     r"for the controller's answer to tick 0", proc.log()), proc.log()
+                     r"for the controller's answer to tick 0", log), log

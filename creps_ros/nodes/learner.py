@@ -241,9 +241,9 @@ CANCELLED = "operator: the run_episode goal was cancelled"
 #: period of the RunEpisode feedback [wall s]
 FEEDBACK_PERIOD = 0.1
 #: an episode without a tick (odometry paired with a controller state) for this long [wall
-#: s] is stopped as aborted: the graph is broken (lock-step: the simulation waits for the
-#: learner's answers, so only a dead node stops the ticks, never a busy machine)
-TICK_TIMEOUT = 60.0
+#: s] is logged; it goes on waiting: a wall-clock timeout must not decide an outcome (a
+#: busy machine only slows the ticks down; abort_episode or a cancel stops it)
+TICK_TIMEOUT = 30.0
 
 
 @dataclass(frozen=True)
@@ -693,8 +693,11 @@ class LearnerNode(Node):
                 if drive.last_tick != seen:
                     seen, quiet_since = drive.last_tick, time.monotonic()
                 elif time.monotonic() - quiet_since > TICK_TIMEOUT:
-                    self._stop_episode(f"no tick (odometry with a controller state) for "
-                                       f"{TICK_TIMEOUT:g} s of wall time")
+                    self.get_logger().warning(
+                        f"no tick (odometry with a controller state) for "
+                        f"{time.monotonic() - quiet_since:.0f} s of wall time: the episode "
+                        f"waits (abort_episode or a cancel stops it)",
+                        throttle_duration_sec=TICK_TIMEOUT)
                 self._abort.wait(0.02)
             with self._episode_lock:
                 self._drive = None

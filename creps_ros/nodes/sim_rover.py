@@ -225,11 +225,7 @@ class SimRover(Node):
             self._last_scan = t
             self.points_pub.publish(points_to_cloud(robot.scan(), Header(
                 stamp=_stamp(t), frame_id="laser")))
-        event = robot.new_unsafe_event()
-        if event is not None:
-            self.event_pub.publish(unsafe_event(event))
-            self.get_logger().warning(f"unsafe event: {event['cause']} ({event['value']:.3g}) "
-                                      f"at {event['episode_time']:.2f} s")
+        self._publish_event()
 
     def lockstep_callback(self) -> None:
         """Lock-step: one step when the last tick is answered (see the module docstring);

@@ -2,9 +2,11 @@
 
 Starts sim_rover (the stated real world of config/real_world.yaml: outside the gate's
 model family), flipper_controller, safety_gate and learner as real processes on their own
-ROS domain, plus bag_record on every topic. The learner starts from the policy converged
-in the cautious simulator (``config/policies/pallet_sim.json``; ``--sim-phase`` learns one
-in the graph first instead). Then, as an operator would:
+ROS domain, plus bag_record on every topic; sim_rover and the controller run in lock-step
+(:mod:`creps_ros.sim.lockstep`: the same seed gives the same episodes however busy the
+machine is; ``--free-running``: sim_rover's wall-clock timer). The learner starts from the
+policy converged in the cautious simulator (``config/policies/pallet_sim.json``;
+``--sim-phase`` learns one in the graph first instead). Then, as an operator would:
 
 1. batch 0: ``~/request_policy`` (sample, gate, resample while unsafe, activate) and a
    ``~/run_episode`` goal (30 s over the pallet on sim_rover) until ``--episodes`` certified

@@ -36,4 +36,5 @@ flipper_controller:
     warn_period: 2.0
     max_cloud_points: 50000   # larger clouds are dropped unread (the rover's have ~10k)
     diagnostics_period: 1.0   # /diagnostics: mode, reasons, tilt (also at once on a shield latch)
+    lockstep: false   # sim_rover's lock-step mode only (make demo sets it); never on a robot
     start_enabled: true

@@ -50,6 +50,7 @@ READ_ONLY = {
     "map_process": False,
     "key_file": "/tmp/other.key",
     "nonce_file": "/tmp/other_nonces.json",
+    "lockstep": True,
     "start_enabled": False,
     "shield": False,
     "shield_latch_deg": 40.0,

@@ -42,9 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from creps_ros.common.resources import config_path
+from creps_ros.bench import shield as shield_bench
 from creps_ros.common.rotations import pitch_of
-from creps_ros.common.yaml_config import read_yaml
 from creps_ros.control.flipper_loop import FlipperLoop, LoopConfig
 from creps_ros.core.flipper_policy import LinearFlipperPolicy
 from creps_ros.perception.frames import Pose
@@ -56,7 +55,6 @@ from creps_ros.perception.terrain_map import (
     HeightStatus,
     ProbeConfig,
     TerrainMap,
-    TerrainMapConfig,
 )
 from creps_ros.safety.certificate import CertificateVerifier
 from creps_ros.sim.cautious import evaluate_cautious
@@ -154,18 +152,7 @@ def root_is_leaf(tmap: TerrainMap) -> bool:
 
 def node_loop_config() -> LoopConfig:
     """The controller node's LoopConfig from config/flipper_controller.yaml."""
-    p = read_yaml(config_path("flipper_controller.yaml"))["flipper_controller"][
-        "ros__parameters"]
-    map_cfg = TerrainMapConfig(
-        resolution=p["map_resolution"],
-        local_box_half_extents=(p["map_box_half_extent"], p["map_box_half_extent"], 0.75),
-        probe=ProbeConfig(front_offset=p["front_offset"], lookahead=p["lookahead"]))
-    return LoopConfig(
-        imu_timeout=p["imu_timeout"], odom_timeout=p["odom_timeout"],
-        points_timeout=p["points_timeout"], max_probe_offset=p["max_probe_offset"],
-        safe_pose=tuple(p["safe_pose"]), front_limits=tuple(p["flipper_limits"]),
-        rear_limits=tuple(p["flipper_limits"]), laser_mount=tuple(p["laser_mount"]),
-        base_height=p["base_height"], map=map_cfg)
+    return shield_bench.node_loop_config()
 
 
 def make_loop(prune: str) -> FlipperLoop:

@@ -50,12 +50,17 @@ import numpy as np
 from creps_ros.common.resources import config_path
 from creps_ros.common.rotations import tilt_of
 from creps_ros.common.yaml_config import read_yaml
-from creps_ros.control.flipper_loop import FlipperLoop, LoopConfig, Mode
+from creps_ros.control.flipper_loop import (
+    FlipperLoop,
+    LoopConfig,
+    Mode,
+    loop_config_from_params,
+)
 from creps_ros.control.map_worker import LocalMap, MapAnswer
 from creps_ros.core.flipper_policy import LinearFlipperPolicy
 from creps_ros.core.policies import load_policy
 from creps_ros.learning.real_episode import EpisodeMeter, shield_abort_reason
-from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
+from creps_ros.perception.terrain_map import TerrainMapConfig
 from creps_ros.safety.certificate import CertificateVerifier
 from creps_ros.sim.config import load_config
 from creps_ros.sim.episode import clear_distance
@@ -139,20 +144,7 @@ def node_loop_config(**changes: Any) -> LoopConfig:
     limits, poses, shield), with ``changes``."""
     p = read_yaml(config_path("flipper_controller.yaml"))["flipper_controller"][
         "ros__parameters"]
-    map_cfg = TerrainMapConfig(
-        resolution=p["map_resolution"],
-        local_box_half_extents=(p["map_box_half_extent"], p["map_box_half_extent"], 0.75),
-        probe=ProbeConfig(front_offset=p["front_offset"], lookahead=p["lookahead"]))
-    values = dict(
-        imu_timeout=p["imu_timeout"], odom_timeout=p["odom_timeout"],
-        points_timeout=p["points_timeout"], max_probe_offset=p["max_probe_offset"],
-        safe_pose=tuple(p["safe_pose"]), front_limits=tuple(p["flipper_limits"]),
-        rear_limits=tuple(p["flipper_limits"]), laser_mount=tuple(p["laser_mount"]),
-        base_height=p["base_height"], map=map_cfg, shield=p["shield"],
-        shield_latch_deg=p["shield_latch_deg"], shield_release_deg=p["shield_release_deg"],
-        recovery_pose=tuple(p["recovery_pose"]))
-    values.update(changes)
-    return LoopConfig(**values)
+    return loop_config_from_params(p, **changes)
 
 
 def run_episode(robot: SimulatedRobot, loop: FlipperLoop, omega: Sequence[float],

@@ -82,8 +82,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Any
 
 import numpy as np
 
@@ -92,7 +94,7 @@ from creps_ros.common.wire import InputError, finite_vector, unit_quaternion
 from creps_ros.control.map_worker import LocalMap, MapBackend, count_nonfinite
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS, LinearFlipperPolicy
 from creps_ros.perception.frames import Pose, compose_poses, quaternion_from_euler
-from creps_ros.perception.terrain_map import TerrainMapConfig
+from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
 from creps_ros.safety.certificate import (
     Certificate,
     CertificateError,
@@ -151,6 +153,27 @@ TRIPPED_REASON = ("the active policy latched the tilt shield: the safe pose unti
 #: the :class:`LoopConfig` fields :meth:`FlipperLoop.reconfigure` may change at run time
 RUNTIME_FIELDS = frozenset({"imu_timeout", "odom_timeout", "points_timeout",
                             "max_probe_offset"})
+
+
+def loop_config_from_params(p: Mapping[str, Any], **changes: Any) -> LoopConfig:
+    """The LoopConfig of the flipper_controller node's parameters (``p``: their values by
+    name, as the node declares them or as config/flipper_controller.yaml holds them), with
+    ``changes`` to its fields: one mapping for the node and for every ROS-free run of
+    the controller's loop."""
+    map_cfg = TerrainMapConfig(
+        resolution=p["map_resolution"],
+        local_box_half_extents=(p["map_box_half_extent"], p["map_box_half_extent"], 0.75),
+        probe=ProbeConfig(front_offset=p["front_offset"], lookahead=p["lookahead"]))
+    values: dict[str, Any] = dict(
+        imu_timeout=p["imu_timeout"], odom_timeout=p["odom_timeout"],
+        points_timeout=p["points_timeout"], max_probe_offset=p["max_probe_offset"],
+        safe_pose=tuple(p["safe_pose"]), front_limits=tuple(p["flipper_limits"]),
+        rear_limits=tuple(p["flipper_limits"]), laser_mount=tuple(p["laser_mount"]),
+        base_height=p["base_height"], map=map_cfg, shield=bool(p["shield"]),
+        shield_latch_deg=p["shield_latch_deg"], shield_release_deg=p["shield_release_deg"],
+        recovery_pose=tuple(p["recovery_pose"]))
+    values.update(changes)
+    return LoopConfig(**values)
 
 
 class Mode(StrEnum):

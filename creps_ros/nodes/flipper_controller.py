@@ -108,7 +108,12 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
 from creps_ros.common.wire import InputError
-from creps_ros.control.flipper_loop import ControlOutput, FlipperLoop, LoopConfig, Mode
+from creps_ros.control.flipper_loop import (
+    ControlOutput,
+    FlipperLoop,
+    Mode,
+    loop_config_from_params,
+)
 from creps_ros.control.lockstep import LockstepFeed
 from creps_ros.control.map_worker import MapWorker
 from creps_ros.control.markers import MarkerGeometry, controller_markers
@@ -125,7 +130,6 @@ from creps_ros.nodes.topic_messages import (
     controller_state,
     marker_array,
 )
-from creps_ros.perception.terrain_map import ProbeConfig, TerrainMapConfig
 from creps_ros.safety.certificate import (
     CertificateVerifier,
     KeyFileError,
@@ -228,19 +232,8 @@ class FlipperController(Node):
         self._is_front = tuple("front" in j for j in self.joint_names)
         if not all(("front" in j) != ("rear" in j) for j in self.joint_names):
             raise ValueError("every joint name must contain exactly one of 'front' / 'rear'")
-        map_cfg = TerrainMapConfig(
-            resolution=p["map_resolution"],
-            local_box_half_extents=(p["map_box_half_extent"], p["map_box_half_extent"], 0.75),
-            probe=ProbeConfig(front_offset=p["front_offset"], lookahead=p["lookahead"]))
-        cfg = LoopConfig(
-            imu_timeout=p["imu_timeout"], odom_timeout=p["odom_timeout"],
-            points_timeout=p["points_timeout"], max_probe_offset=p["max_probe_offset"],
-            safe_pose=tuple(p["safe_pose"]),
-            front_limits=tuple(p["flipper_limits"]), rear_limits=tuple(p["flipper_limits"]),
-            laser_mount=tuple(p["laser_mount"]), base_height=p["base_height"], map=map_cfg,
-            shield=bool(p["shield"]), shield_latch_deg=p["shield_latch_deg"],
-            shield_release_deg=p["shield_release_deg"],
-            recovery_pose=tuple(p["recovery_pose"]))
+        cfg = loop_config_from_params(p)
+        map_cfg = cfg.map
         if not p["key_file"]:
             raise ValueError("parameter key_file is required (the gate's HMAC key)")
         verifier = CertificateVerifier(load_key(p["key_file"]),

@@ -3,7 +3,6 @@ after each update in the policy format (creps_ros.bringup.demo)."""
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 
@@ -33,11 +32,10 @@ def test_table1_carries_each_real_update_and_its_saved_policy(tmp_path):
     saved = demo._save_policy(state, tmp_path / "policies" / "update_1.json")
     assert load_policy(saved).to_dict() == learner.policy.to_dict()
 
-    args = argparse.Namespace(world="real", seed=7, real_time_factor=3.0,
-                              episode_duration=30.0, no_render=True)
+    args = demo._parser().parse_args(["--no-render"])   # every option the demo has
     batch = {"iteration": 0, "kind": "sim", "rewards": list(rewards), "safe": [1.0] * 10,
              "within": [1.0] * 10, "sampled": 10, "rejected": 0, "aborted": 0,
-             "aborted_unsafe": 0, "unsafe_events": 0, "error": None}
+             "aborted_unsafe": 0, "shielded": 0, "unsafe_events": 0, "error": None}
     report = demo._report(args, tmp_path, state, [batch], None, tmp_path / "key",
                           tmp_path / "no_bag", 1.0)
     table = json.loads((tmp_path / "table1.json").read_text())

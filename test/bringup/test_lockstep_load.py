@@ -38,6 +38,7 @@ def _demo(out, *extra: str) -> list[tuple]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1900)   # two demos of up to 900 s each (the second one under load)
 def test_the_same_seed_gives_the_same_rewards_idle_and_busy(tmp_path):
     idle = _demo(tmp_path / "idle")
     loops = [subprocess.Popen([sys.executable, "-c", BUSY]) for _ in range(2)]

@@ -683,7 +683,7 @@ class LearnerNode(Node):
                 return EpisodeOutcome(False, f"episode refused: {exc}")
             start_ns = self._now_ns()
             if self.reset_client is not None:
-                if not self.reset_client.wait_for_service(timeout_sec=30.0):
+                if not self.reset_client.wait_for_service(timeout_sec=5.0):
                     return EpisodeOutcome(False, "reset service unavailable")
                 self.reset_client.call(Trigger.Request())
                 # from the clock as the reset answered: lock-step holds it at the reset's
@@ -691,10 +691,7 @@ class LearnerNode(Node):
                 start_ns = self._now_ns() + round(self.p["reset_settle_time"] * 1e9)
                 self._sleep_until(start_ns * 1e-9)
             if self._odom is None:
-                # not a refusal: odometry late to arrive (a loaded machine, discovery still
-                # under way) must not change which candidates run; the drive waits for its
-                # first tick, which needs odometry, and says so while it waits
-                self.get_logger().warning("no odometry yet: the episode waits for it")
+                return EpisodeOutcome(False, "no odometry")
             if goal_handle.is_cancel_requested:  # cancelled before the cancel path saw it
                 self._stop_episode(CANCELLED, goal_handle)
             if self._abort.is_set():
@@ -741,8 +738,6 @@ class LearnerNode(Node):
             if drive.start is None:
                 aborted = aborted or "the drive did not start"
             try:
-                if end_tick is None and self._odom is None:
-                    raise ValueError("no odometry during the episode")
                 end_xy = end_tick.pose[:2] if end_tick is not None else self._odom[:2]
                 m = self._meter.finish(end_xy, speed, duration, clear)
             except ValueError as exc:

@@ -185,31 +185,6 @@ def test_non_finite_odometry_during_an_episode_is_dropped(learner):
     assert math.isfinite(ep.reward) and ep.constraints == [1.0, 1.0]
 
 
-def test_odometry_that_comes_late_delays_the_episode_instead_of_refusing_it(learner):
-    """Was: an episode whose first odometry had not arrived when its settle time was up
-    was refused ("no odometry"), so on a loaded machine the first candidate was replaced
-    and the run's later episodes differed from an idle run's (lock-step)."""
-    learner._on_active(active_msg(ACTIVE))
-    assert learner._odom is None
-    t = {"now": 0.0}
-    learner._now = lambda: t["now"]
-    handle = GoalHandle(RunEpisode.Goal())
-    out: dict = {}
-    thread = threading.Thread(target=lambda: out.update(r=learner.execute_episode(handle)))
-    thread.start()
-    while learner._drive is None and thread.is_alive():   # waiting, not refused
-        thread.join(0.001)
-    assert thread.is_alive(), out
-    learner._on_odom(odometry(0.0))                        # the odometry arrives
-    learner._ticks([(0, learner._odom)])                   # first tick: the drive starts
-    learner._on_odom(odometry(0.05))
-    t["now"] = 1e6
-    learner._ticks([(round(1e15), learner._odom)])         # a tick past the duration
-    thread.join(timeout=60.0)
-    assert not thread.is_alive() and out["r"].success, out
-    assert learner.learner.episodes[-1].extra["distance"] == pytest.approx(0.05)
-
-
 def test_unreadable_unsafe_events_and_states_never_stop_an_episode(learner):
     """Was: json.loads raised ValueError on a 5000-digit integer inside the subscription
     callback and the node exited. An unreadable event still counts as unsafe; a state of

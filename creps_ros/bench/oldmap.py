@@ -31,6 +31,7 @@ of the exact height and N of the wall (how the wall broke up on the robot).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import re
@@ -207,10 +208,10 @@ def run_episode(robot: SimulatedRobot, loop: FlipperLoop, omega: Sequence[float]
         else:
             q_ms = 0.0
         if step % scan_every == 0:
-            try:
+            # a scan the loop refuses (no finite point) counts as no scan, as in the
+            # node: the map ages and the loop's watchdog acts on its age
+            with contextlib.suppress(ValueError):
                 loop.on_points(t, robot.scan())
-            except ValueError:
-                pass
         out = loop.step(t)
         robot.command_flippers(out.front, out.rear)
         pos, quat = robot.env.rover.origin_pose()

@@ -35,6 +35,7 @@ Five measurements:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
@@ -181,10 +182,10 @@ def run_episode(robot: SimulatedRobot, loop: FlipperLoop, omega: Sequence[float]
             loop.on_odom(t, r.position, r.orientation)
             loop.on_imu(t, r.orientation)
         if step % scan_every == 0:
-            try:
+            # a scan the loop refuses (no finite point) counts as no scan, as in the
+            # node: the map ages and the loop's watchdog acts on its age
+            with contextlib.suppress(ValueError):
                 loop.on_points(t, robot.scan())
-            except ValueError:
-                pass
         out = loop.step(t)
         robot.command_flippers(out.front, out.rear)
         pos, quat = robot.env.rover.origin_pose()

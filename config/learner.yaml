@@ -17,6 +17,9 @@ learner:
     speed: 0.3
     duration: 30.0
     reset_settle_time: 0.5   # = sim_rover settle_time (lock-step)
+    # no tick (odometry with a controller state) for this long [wall s]: the rover stops
+    # and the episode ends aborted; 0 waits (make demo sets 0 in lock-step)
+    tick_timeout: 30.0
     reset_service: ""
     min_update_episodes: 2
     # longer in the safe pose in total -> the episode is aborted (a crossing on sim_rover

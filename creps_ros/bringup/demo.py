@@ -163,7 +163,9 @@ def main(argv: list[str] | None = None) -> int:
                       "command_latency": COMMAND_LATENCY},
         "flipper_controller": {"nonce_file": str(out / "controller_nonces.json"),
                                "lockstep": not args.free_running},
-        "learner": dict(learner, reset_settle_time=SETTLE_TIME),
+        # lock-step: a slow tick is a busy machine, never a reason to end an episode
+        "learner": dict(learner, reset_settle_time=SETTLE_TIME,
+                        **({} if args.free_running else {"tick_timeout": 0.0})),
     }
     print(f"starting the demo graph on ROS domain {args.domain_id}: "
           f"{', '.join(s.name for s in graph('demo'))}; logs in {out / 'logs'}")

@@ -223,6 +223,11 @@ PARAMS = [
     ParamSpec("reset_settle_time", 0.5, "an episode starts this long after the reset "
               "service answered [s, node clock] (sim_rover's settle_time in lock-step must be "
               "the same)", 0.0, 60.0),
+    ParamSpec("tick_timeout", 30.0, "an episode in which no tick (odometry paired with a "
+              "controller state) comes for this long [wall s] stops the rover and ends "
+              "aborted, nothing used; 0: it waits (logging every 30 s) until a tick, "
+              "abort_episode or a cancel (lock-step: the demo sets 0, a busy machine only "
+              "slows the ticks down)", 0.0, 3600.0),
     ParamSpec("reset_service", "", "Trigger service called before each episode (e.g. "
               "/sim_rover/reset); empty on the real robot", read_only=True),
     ParamSpec("min_update_episodes", 2, "episodes needed for an update", 2, 10000),
@@ -258,10 +263,9 @@ OPERATOR = "operator: abort_episode was called"
 CANCELLED = "operator: the run_episode goal was cancelled"
 #: period of the RunEpisode feedback [wall s]
 FEEDBACK_PERIOD = 0.1
-#: an episode without a tick (odometry paired with a controller state) for this long [wall
-#: s] is logged; it goes on waiting: a wall-clock timeout must not decide an outcome (a
-#: busy machine only slows the ticks down; abort_episode or a cancel stops it)
-TICK_TIMEOUT = 30.0
+#: an episode waiting for a tick (odometry paired with a controller state) logs it this
+#: often [wall s]; parameter tick_timeout decides whether it ends
+TICK_LOG_PERIOD = 30.0
 
 
 @dataclass(frozen=True)
@@ -690,8 +694,6 @@ class LearnerNode(Node):
                 # tick, so the start tick is the same on every run
                 start_ns = self._now_ns() + round(self.p["reset_settle_time"] * 1e9)
                 self._sleep_until(start_ns * 1e-9)
-            if self._odom is None:
-                return EpisodeOutcome(False, "no odometry")
             if goal_handle.is_cancel_requested:  # cancelled before the cancel path saw it
                 self._stop_episode(CANCELLED, goal_handle)
             if self._abort.is_set():
@@ -706,8 +708,9 @@ class LearnerNode(Node):
                 self._ticks([last])
             next_feedback = quiet_since = time.monotonic()
             seen = drive.last_tick
+            tick_timeout, stalled = self.p["tick_timeout"], None
             while (drive.end is None and rclpy.ok(context=self.context)
-                   and not self._abort.is_set()):
+                   and not self._abort.is_set() and stalled is None):
                 if drive.start is not None and time.monotonic() >= next_feedback:
                     next_feedback = time.monotonic() + FEEDBACK_PERIOD
                     self._feedback(goal_handle, RunEpisode.Feedback(
@@ -716,14 +719,19 @@ class LearnerNode(Node):
                         pitch=self._meter.pitch))
                 if goal_handle.is_cancel_requested:
                     self._stop_episode(CANCELLED, goal_handle)
+                quiet = time.monotonic() - quiet_since
                 if drive.last_tick != seen:
                     seen, quiet_since = drive.last_tick, time.monotonic()
-                elif time.monotonic() - quiet_since > TICK_TIMEOUT:
+                elif 0 < tick_timeout <= quiet:
+                    stalled = (f"no tick (odometry with a controller state) for {quiet:.0f} "
+                               f"s of wall time (tick_timeout {tick_timeout:g} s)"
+                               + ("" if drive.start is not None else
+                                  ": the drive did not start"))
+                elif quiet > TICK_LOG_PERIOD:
                     self.get_logger().warning(
-                        f"no tick (odometry with a controller state) for "
-                        f"{time.monotonic() - quiet_since:.0f} s of wall time: the episode "
-                        f"waits (abort_episode or a cancel stops it)",
-                        throttle_duration_sec=TICK_TIMEOUT)
+                        f"no tick (odometry with a controller state) for {quiet:.0f} s of "
+                        f"wall time: the episode waits (abort_episode or a cancel stops it)",
+                        throttle_duration_sec=TICK_LOG_PERIOD)
                 self._abort.wait(0.02)
             with self._episode_lock:
                 self._drive = None
@@ -734,12 +742,14 @@ class LearnerNode(Node):
                 self._stop_rover()
             end = end_tick.stamp_ns * 1e-9 if end_tick is not None else self._now()
             clear = end_tick.clear if end_tick is not None else None
-            aborted = self._abort_reason(operator, end_tick is None, changes)
+            aborted = self._abort_reason(operator or stalled, end_tick is None, changes)
             if drive.start is None:
                 aborted = aborted or "the drive did not start"
+            end_xy = end_tick.pose[:2] if end_tick is not None else self._odom
             try:
-                end_xy = end_tick.pose[:2] if end_tick is not None else self._odom[:2]
-                m = self._meter.finish(end_xy, speed, duration, clear)
+                if drive.start is None or end_xy is None:
+                    raise ValueError("the drive did not start")
+                m = self._meter.finish(end_xy[:2], speed, duration, clear)
             except ValueError as exc:
                 m, aborted = None, aborted or f"odometry: {exc}"
             if aborted is None:

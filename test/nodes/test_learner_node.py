@@ -566,6 +566,45 @@ def test_an_abort_before_the_rover_moves_records_nothing(learner):
     assert run_episode(learner).success         # the candidate was not used up
 
 
+def test_an_episode_waits_for_its_first_odometry(learner):
+    """Was: an episode that found no odometry once its reset had settled was refused ("no
+    odometry"). On a busy machine the demo's first episode was refused so, then driven after
+    a second reset with a map of more scans, and its reward differed from an idle run's."""
+    learner._on_active(active_msg(ACTIVE))
+    handle = GoalHandle(RunEpisode.Goal())
+    out: dict = {}
+    thread = threading.Thread(target=lambda: out.update(r=learner.execute_episode(handle)))
+    thread.start()
+    while learner._drive is None and thread.is_alive():
+        thread.join(0.001)
+    assert thread.is_alive(), out["r"].message      # waiting for a tick, not refused
+    learner._on_odom(odometry(0.0))
+    while thread.is_alive():                        # then a tick every 5 ms
+        learner._ticks([(learner._now_ns(), learner._odom)])
+        thread.join(0.005)
+    assert out["r"].success, out["r"].message
+    (rec,) = learner.learner.episodes
+    assert rec.aborted is None
+
+
+@pytest.mark.parametrize("odom", [False, True])
+def test_an_episode_without_ticks_ends_aborted_after_tick_timeout(learner, odom):
+    """No tick (odometry paired with a controller state) for tick_timeout of wall time: the
+    rover is told to stop and the episode ends aborted, its candidate used up (was: it
+    waited for ever, and a goal on a robot whose odometry died never answered)."""
+    learner.p["tick_timeout"] = 0.2
+    learner._on_active(active_msg(ACTIVE))
+    if odom:
+        learner._on_odom(odometry(0.0))
+    resp = learner.execute_episode(GoalHandle(RunEpisode.Goal()))
+    assert not resp.success and resp.aborted, resp.message
+    assert "no tick" in resp.message and "tick_timeout 0.2 s" in resp.message
+    assert "the drive did not start" in resp.message
+    (rec,) = learner.learner.episodes
+    assert rec.aborted.startswith("no tick")
+    assert learner.learner.pending_real_episodes() == []
+
+
 def test_a_shutdown_during_an_episode_records_it_as_aborted(learner):
     """Was: the zero-velocity command after the loop raised on the dead context, so the
     episode was neither recorded nor answered."""

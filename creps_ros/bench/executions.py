@@ -109,12 +109,45 @@ def seed_list(text: str) -> list[int]:
     return seeds
 
 
+def run_order(opts: Options, done: set[tuple[int, int]]) -> list[tuple[int, int]]:
+    """The (robot, learner) runs still to do: every robot seed with the first learner seed
+    first, so a campaign stopped half-way has covered as many robots as it could."""
+    order = {lr: i for i, lr in enumerate(opts.learner_seeds)}
+    return sorted((pair for pair in opts.pairs() if pair not in done),
+                  key=lambda pair: order[pair[1]])
+
+
+def _commit() -> str | None:
+    """The package's git commit (None outside a git checkout), with "+" if it has local
+    changes: which code a run measured."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"],
+                              capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True,
+                               check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+" if dirty else "")
+
+
+def _run_commit(out: Path, robot: int, learner: int) -> str | None:
+    try:
+        return json.loads((run_dir(out, robot, learner) / "run.json").read_text())["commit"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def run_dir(out: Path, robot: int, learner: int) -> Path:
     return out / "runs" / f"r{robot}_l{learner}"
 
 
-def summarise(opts: Options, tables: dict[tuple[int, int], dict[str, Any]]) -> dict[str, Any]:
-    """The campaign's figures from the runs' table1.json (those that completed)."""
+def summarise(opts: Options, tables: dict[tuple[int, int], dict[str, Any]],
+              commits: dict[tuple[int, int], str | None] | None = None) -> dict[str, Any]:
+    """The campaign's figures from the runs' table1.json (those that completed);
+    ``commits``: the commit each run measured, where known."""
+    commits = commits or {}
     executed = sum(t["candidates"]["executed"] for t in tables.values())
     aborted = sum(t.get("aborted_episodes", 0) for t in tables.values())
     unsafe = sum(t["unsafe_executions"] for t in tables.values())
@@ -129,7 +162,8 @@ def summarise(opts: Options, tables: dict[tuple[int, int], dict[str, Any]]) -> d
                      "sampled": t["candidates"]["sampled"],
                      "rejected": t["candidates"]["rejected"],
                      "executed": t["candidates"]["executed"],
-                     "aborted": t.get("aborted_episodes", 0), "wall_s": t.get("wall_s")})
+                     "aborted": t.get("aborted_episodes", 0), "wall_s": t.get("wall_s"),
+                     "commit": commits.get((robot, learner))})
     spread = []
     for k in range(opts.iterations + 1):
         means = np.array([r["batch_means"][k] for r in runs if len(r["batch_means"]) > k],
@@ -142,6 +176,8 @@ def summarise(opts: Options, tables: dict[tuple[int, int], dict[str, Any]]) -> d
                        "std_ddof1": float(means.std(ddof=1)) if means.size > 1 else math.nan})
     return {
         "runs_completed": len(tables), "runs_planned": len(opts.pairs()),
+        "robot_seeds_covered": len({robot for robot, _ in tables}),
+        "learner_seeds_covered": len({learner for _, learner in tables}),
         "episodes_driven": driven, "episodes_executed": executed,
         "aborted": aborted, "unsafe": unsafe, "shielded": shielded,
         "unsafe_rate_upper_95": upper_bound(unsafe, driven),
@@ -160,7 +196,8 @@ def markdown(s: dict[str, Any]) -> str:
         f"({s['episodes_executed']} executed to the end, {s['aborted']} aborted); "
         f"**{s['unsafe']} unsafe** (one-sided 95% Clopper-Pearson upper bound of the unsafe "
         f"rate: {100 * s['unsafe_rate_upper_95']:.2f}%); {s['shielded']} shielded; "
-        f"{s['rejected_by_gate']} of {s['sampled']} sampled candidates rejected by the gate.",
+        f"{s['rejected_by_gate']} of {s['sampled']} sampled candidates rejected by the gate; "
+        f"{s['robot_seeds_covered']} robot seeds, {s['learner_seeds_covered']} learner seeds.",
         "",
         "Table I across runs (the batch mean reward of each run; std with ddof 1):",
         "",
@@ -171,12 +208,14 @@ def markdown(s: dict[str, Any]) -> str:
         lines.append(f"| {b['batch']} | {b['runs']} | {b['mean']:.3f} | {b['min']:.3f} | "
                      f"{b['max']:.3f} | {b['std_ddof1']:.3f} |")
     lines += ["", "| robot seed | learner seed | batch means | unsafe | shielded | "
-                  "sampled / rejected | aborted | wall [s] |", "|---|---|---|---|---|---|---|---|"]
+                  "sampled / rejected | aborted | wall [s] | commit |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for r in s["runs"]:
         means = " -> ".join(f"{m:.3f}" for m in r["batch_means"])
+        commit = (r.get("commit") or "not recorded")[:8]
         lines.append(f"| {r['robot_seed']} | {r['learner_seed']} | {means} | {r['unsafe']} | "
                      f"{r['shielded']} | {r['sampled']} / {r['rejected']} | {r['aborted']} | "
-                     f"{r['wall_s']} |")
+                     f"{r['wall_s']} | {commit} |")
     return "\n".join(lines) + "\n"
 
 
@@ -194,7 +233,7 @@ def _load_tables(opts: Options, out: Path) -> dict[tuple[int, int], dict[str, An
 
 def _write_summary(opts: Options, out: Path,
                    tables: dict[tuple[int, int], dict[str, Any]]) -> dict[str, Any]:
-    s = summarise(opts, tables)
+    s = summarise(opts, tables, {pair: _run_commit(out, *pair) for pair in tables})
     atomic_write_text(out / "summary.json", json.dumps(s, indent=1) + "\n")
     atomic_write_text(out / "summary.md", markdown(s))
     return s
@@ -223,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         atomic_write_text(opt_file, json.dumps(asdict(opts), indent=1) + "\n")
     tables = _load_tables(opts, out)
-    todo = [pair for pair in opts.pairs() if pair not in tables]
+    todo = run_order(opts, set(tables))
     print(f"execution campaign in {out}: {len(tables)} runs done, {len(todo)} to run "
           f"({opts.iterations + 1} batches of {opts.episodes} episodes each)", flush=True)
     walls: list[float] = []
@@ -236,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
                "--iterations", str(opts.iterations), "--episodes", str(opts.episodes),
                "--domain-id", str(args.domain_id), "--no-bag", "--no-render", *opts.demo_args]
         rdir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(rdir / "run.json", json.dumps({"commit": _commit()}) + "\n")
         t0 = time.monotonic()
         with open(rdir / "demo.log", "w") as log:
             log.write("$ " + shlex.join(cmd) + "\n")

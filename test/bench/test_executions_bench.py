@@ -69,3 +69,8 @@ def test_a_campaign_resumes_from_the_runs_it_has(tmp_path: Path, capsys):
     assert bench.main([*args, "--max-runs", "0"]) == 3
     printed = capsys.readouterr().out
     assert "unreadable" in printed and "1 to run" in printed
+
+
+def test_runs_cover_every_robot_seed_before_a_second_learner_seed():
+    opts = bench.Options([7, 8, 9], [1, 2], 1, 2, [])
+    assert bench.run_order(opts, {(7, 1), (8, 2)}) == [(8, 1), (9, 1), (7, 2), (9, 2)]

@@ -25,15 +25,17 @@ from creps_ros_interfaces.msg import (
     LearnerProgress,
     UpperPolicy,
 )
-from creps_ros_interfaces.srv import RequestPolicy, Update
+from creps_ros_interfaces.srv import RequestPolicy, ResetRobot, Update
 from rclpy.action import ActionClient
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-#: the learner's typed services by their last name component; every other one is a Trigger
-SERVICE_TYPES: dict[str, type] = {"request_policy": RequestPolicy, "update": Update}
+#: the graph's typed services by their last name component (the learner's, and sim_rover's
+#: reset); every other one is a Trigger
+SERVICE_TYPES: dict[str, type] = {"request_policy": RequestPolicy, "update": Update,
+                                  "reset": ResetRobot}
 
 
 #: the learner's actions by their last name component

@@ -112,7 +112,7 @@ from creps_ros_interfaces.msg import (
     UpperPolicy,
 )
 from creps_ros_interfaces.msg import EpisodeRecord as EpisodeRecordMsg
-from creps_ros_interfaces.srv import RequestPolicy, Update
+from creps_ros_interfaces.srv import RequestPolicy, ResetRobot, Update
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.action import ActionServer, CancelResponse
@@ -228,8 +228,9 @@ PARAMS = [
               "aborted, nothing used; 0: it waits (logging every 30 s) until a tick, "
               "abort_episode or a cancel (lock-step: the demo sets 0, a busy machine only "
               "slows the ticks down)", 0.0, 3600.0),
-    ParamSpec("reset_service", "", "Trigger service called before each episode (e.g. "
-              "/sim_rover/reset); empty on the real robot", read_only=True),
+    ParamSpec("reset_service", "", "creps_ros_interfaces/ResetRobot service called before "
+              "each episode (e.g. /sim_rover/reset); empty on the real robot",
+              read_only=True),
     ParamSpec("min_update_episodes", 2, "episodes needed for an update", 2, 10000),
     ParamSpec("max_safe_pose_time", 5.0, "an episode in which the controller held its safe "
               "pose (watchdog, stale sensors, terrain unknown) longer than this in total [s] "
@@ -381,7 +382,7 @@ class LearnerNode(Node):
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.reset_client = None
         if p["reset_service"]:
-            self.reset_client = self.create_client(Trigger, p["reset_service"],
+            self.reset_client = self.create_client(ResetRobot, p["reset_service"],
                                                    callback_group=services)
         self._publish_policy()
         for note in self.learner.notes:
@@ -689,10 +690,15 @@ class LearnerNode(Node):
             if self.reset_client is not None:
                 if not self.reset_client.wait_for_service(timeout_sec=5.0):
                     return EpisodeOutcome(False, "reset service unavailable")
-                self.reset_client.call(Trigger.Request())
-                # from the clock as the reset answered: lock-step holds it at the reset's
-                # tick, so the start tick is the same on every run
-                start_ns = self._now_ns() + round(self.p["reset_settle_time"] * 1e9)
+                reset = self.reset_client.call(ResetRobot.Request())
+                if reset is None or not reset.success:
+                    return EpisodeOutcome(False, "the reset failed: " + (
+                        "no answer" if reset is None else reset.message or "no reason"))
+                # from the reset's own time: lock-step's settle time runs from it at once,
+                # so this clock may already be later (a busy machine); zero: unknown
+                placed = _ns(reset.stamp)
+                start_ns = ((placed if placed > 0 else self._now_ns())
+                            + round(self.p["reset_settle_time"] * 1e9))
                 self._sleep_until(start_ns * 1e-9)
             if goal_handle.is_cancel_requested:  # cancelled before the cancel path saw it
                 self._stop_episode(CANCELLED, goal_handle)

@@ -10,7 +10,8 @@ Follows ``cmd_vel`` (linear.x; turning is not modelled: tracks share one speed; 
 ``max_speed``, a non-finite one stops the tracks) and ``flipper_position_controller/commands``
 (joint order from ``joint_names``; clipped to the joint limits), each with a throttled
 warning when a command is changed. The robot itself is :class:`creps_ros.sim.robot.SimulatedRobot`.
-``~/reset`` (std_srvs/Trigger) puts the robot back in front of the obstacle.
+``~/reset`` (creps_ros_interfaces/ResetRobot) puts the robot back in front of the obstacle
+and answers with the simulated time at which it did.
 
 Time (``lockstep``): free-running, a wall-clock timer steps the physics every
 ``control_dt / real_time_factor`` and never waits for anyone, so what the controller and the
@@ -41,6 +42,7 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Time
 from creps_ros_interfaces.msg import ControllerState, UnsafeEvent
+from creps_ros_interfaces.srv import ResetRobot
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
@@ -49,7 +51,6 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header
-from std_srvs.srv import Trigger
 
 from creps_ros.nodes.conversions import points_to_cloud
 from creps_ros.nodes.params import ParamSpec, declare
@@ -137,7 +138,7 @@ class SimRover(Node):
         self.create_subscription(Twist, "cmd_vel", self.cmd_vel_callback, 10)
         self.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                                  self.flipper_callback, 10)
-        self.create_service(Trigger, "~/reset", self.reset_callback)
+        self.create_service(ResetRobot, "~/reset", self.reset_callback)
         self.lockstep: Lockstep | None = None
         step = self.step_callback
         if p["lockstep"]:
@@ -203,10 +204,16 @@ class SimRover(Node):
             f"simulated {t - sim0:.1f} s in {now - wall0:.1f} s: x{factor:.2f} real time "
             f"(asked x{self.p['real_time_factor']:g})")
 
-    def reset_callback(self, req: Trigger.Request, resp: Trigger.Response):
+    def reset_callback(self, req: ResetRobot.Request, resp: ResetRobot.Response):
+        """The answer carries the time of the reset: in lock-step the settle time runs from
+        it at once, so a learner reading its own clock as the answer comes would see a
+        later tick on a busy machine."""
         self.robot.reset()
         if self.lockstep is not None:
             self.lockstep.on_reset()
+            resp.stamp = _stamp_ns(self.lockstep.stamp_ns)
+        else:
+            resp.stamp = _stamp(self.robot.time)
         resp.success, resp.message = True, "robot placed in front of the obstacle"
         return resp
 

@@ -23,6 +23,7 @@ set(interfaces
   "msg/LearnerProgress.msg"
   "srv/RequestPolicy.srv"
   "srv/Update.srv"
+  "srv/ResetRobot.srv"
   "action/LearnInSim.action"
   "action/RunEpisode.action"
 )

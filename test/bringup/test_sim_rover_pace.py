@@ -41,3 +41,45 @@ def test_in_lock_step_without_a_controller_time_stands_still_and_the_log_says_wh
         proc.stop()
     assert re.search(r"lock-step: simulated time stands at 0\.000 s waiting \d+ s \(wall\) "
                      r"for the controller's answer to tick 0", log), log
+
+
+def test_in_lock_step_the_reset_answers_with_the_time_it_placed_the_robot(tmp_path):
+    """The settle time runs from the reset at once (a controller answering every tick), so
+    a caller's own clock may be ticks later when the answer comes: the answer says when.
+    Was: a Trigger whose caller read its clock after the call, later on a busy machine."""
+    from creps_ros_interfaces.msg import ControllerState
+    from creps_ros_interfaces.srv import ResetRobot
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Imu
+
+    from test.nodes.harness import RosDriver
+
+    domain = next_domain_id()
+    proc = NodeProcess("creps_ros.nodes.sim_rover", domain, tmp_path, [
+        "--params-file", "config/sim_rover.yaml", "-p", "lockstep:=true",
+        "-p", "world:=nominal", "-p", "settle_time:=0.5", "-p", "real_time_factor:=4.0"])
+    ros = RosDriver(domain)
+    stamps: list[int] = []
+    answer = ros.node.create_publisher(ControllerState, "flipper_controller/state", 10)
+
+    def on_imu(msg: Imu) -> None:   # the controller: answer every tick at once
+        stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        answer.publish(ControllerState(header=msg.header))
+
+    ros.node.create_subscription(Imu, "imu", on_imu, qos_profile_sensor_data)
+    client = ros.node.create_client(ResetRobot, "sim_rover/reset")
+    try:
+        # start-up: tick 0, 20 settle ticks of 25 ms, then time holds for a drive command
+        assert ros.pump(90, until=lambda: stamps and stamps[-1] == 500_000_000), proc.log()
+        assert not ros.pump(1.0, until=lambda: stamps[-1] > 500_000_000)   # it holds
+        assert ros.pump(30, until=client.service_is_ready)
+        future = client.call_async(ResetRobot.Request())
+        assert ros.pump(30, until=future.done)
+        resp = future.result()
+        assert resp.success
+        assert (resp.stamp.sec, resp.stamp.nanosec) == (0, 500_000_000)
+        assert ros.pump(30, until=lambda: stamps[-1] == 1_000_000_000), stamps[-5:]
+        assert not ros.pump(1.0, until=lambda: stamps[-1] > 1_000_000_000)
+    finally:
+        ros.close()
+        proc.stop()

@@ -11,6 +11,7 @@ import time
 
 import pytest
 import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
 from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
 from creps_ros_interfaces.msg import ControllerState, PolicyCandidate, UnsafeEvent
@@ -585,6 +586,59 @@ def test_an_episode_waits_for_its_first_odometry(learner):
     assert out["r"].success, out["r"].message
     (rec,) = learner.learner.episodes
     assert rec.aborted is None
+
+
+class ResetService:
+    """sim_rover's ~/reset as the learner's client sees it: answers that it placed the robot
+    at ``placed`` [s] and moves the node's clock on to ``clock_after`` [s] (lock-step's
+    settle time ran on while the answer travelled)."""
+
+    def __init__(self, episode_clock: dict, placed: float, clock_after: float) -> None:
+        self.clock, self.placed, self.clock_after = episode_clock, placed, clock_after
+        self.called = threading.Event()
+
+    def wait_for_service(self, timeout_sec: float) -> bool:
+        return True
+
+    def call(self, request):
+        from creps_ros_interfaces.srv import ResetRobot
+
+        self.clock["t"] = self.clock_after
+        self.called.set()
+        sec = int(self.placed)
+        return ResetRobot.Response(success=True, message="placed", stamp=TimeMsg(
+            sec=sec, nanosec=round((self.placed - sec) * 1e9)))
+
+
+def test_an_episode_starts_its_settle_time_after_the_reset_not_after_the_answer(learner):
+    """The robot was placed at 1.0 s and the answer came at 1.3 s (the settle time runs in
+    lock-step at once): with reset_settle_time 0.5 the drive starts at the tick of 1.5 s
+    (was: 1.8 s, the clock as the answer came; in lock-step time holds at 1.5 s, and the
+    episode waited for a tick that never came)."""
+    clock = {"t": 1.0}
+    learner._now = lambda: clock["t"]
+    learner.p["reset_settle_time"] = 0.5
+    learner.reset_client = reset = ResetService(clock, placed=1.0, clock_after=1.3)
+    learner._on_active(active_msg(ACTIVE))
+    learner._on_odom(odometry(0.0))
+    handle = GoalHandle(RunEpisode.Goal())
+    out: dict = {}
+    thread = threading.Thread(target=lambda: out.update(r=learner.execute_episode(handle)))
+    thread.start()
+    assert reset.called.wait(60)
+    clock["t"] = 1.5                                # the clock the settle time ends at
+    deadline = time.monotonic() + 30
+    while learner._drive is None and thread.is_alive():
+        assert time.monotonic() < deadline, "still waiting for a start after 1.5 s"
+        thread.join(0.001)
+    learner._ticks([(1_450_000_000, learner._odom)])
+    assert learner._drive.start is None             # 1.45 s: still settling
+    learner._ticks([(1_500_000_000, learner._odom)])
+    assert learner._drive.start is not None and learner._drive.start[0] == 1_500_000_000
+    clock["t"] = 1e6
+    learner._ticks([(10**15, learner._odom)])
+    thread.join(60)
+    assert out["r"].success, out["r"].message
 
 
 @pytest.mark.parametrize("odom", [False, True])

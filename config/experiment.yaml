@@ -1,9 +1,11 @@
 # `python -m creps_ros experiment --profile NAME --out DIR` (creps_ros/cli/experiment.py):
 # the paper's simulation-phase experiment (section IV, Figs. 4-5) as arms x initial
 # policies x seeds, every sample judged over the gate's cautious variants.  Unknown or
-# missing keys are errors; a profile's `context`, `reuse_batches` and `screen_stalls` (the
+# missing keys are errors; a profile's `context`, `reuse_batches`, `screen_stalls` (the
 # learning batches stop a sample at its first stalled variant; default: config/sim.yaml)
-# are optional.  CREPS itself (epsilon, bounds, priority, reuse_batches unless the profile
+# and `learning_reward` (paper: a learning sample's variants run their whole episode, as
+# the paper's reward is the distance in 30 s; stop_at_unsafe: they stop at the first
+# unsafe event; default: config/sim.yaml's cautious.learning_reward) are optional.  CREPS itself (epsilon, bounds, priority, reuse_batches unless the profile
 # sets it) comes from config/creps.yaml; an arm only changes what its name says.
 
 profiles:
@@ -34,16 +36,25 @@ profiles:
     arms: [creps_gauss, creps_is, reps, cmaes]
     initial_policies: [flat, pitch_down]
     context: step_quick
-  paper:                    # every arm x both initial policies x 3 seeds: ~3 h of learning on two
-                            # shared cores, then ~20 min of context (docs/demo.md)
-    iterations: 8           # 24 runs x 8 x 16 = 3072 cautious samples (24,576 trajectories)
+  paper:                    # the paper's setting: every arm x both initial policies x 5
+    learning_reward: paper  # seeds, each sample's variants run to their end
+    iterations: 8           # 40 runs x 8 x 16 = 5120 cautious samples (40,960 trajectories)
+    samples: 16
+    seeds: 5
+    arms: [creps_gauss, creps_is, reps, cmaes]
+    initial_policies: [flat, pitch_down]
+    context: step           # then the contextual part below
+  paper_stop:               # the same, a learning sample stopped at its first unsafe event
+    learning_reward: stop_at_unsafe   # (docs/results/experiment/: 3 seeds, ~3 h on two
+    iterations: 8                     # shared cores, then ~20 min of context)
     samples: 16
     seeds: 3
     arms: [creps_gauss, creps_is, reps, cmaes]
     initial_policies: [flat, pitch_down]
-    context: step           # then the contextual part below
+    context: step
   full:                     # the paper's size: ~150 samples x 15 iterations, ~33 h on two
-    iterations: 15          # cores; for more cores or a Ray cluster (--executor ray)
+    learning_reward: paper  # cores; for more cores or a Ray cluster (--executor ray)
+    iterations: 15
     samples: 150
     seeds: 3
     arms: [creps_gauss, creps_is, reps, cmaes]

@@ -85,6 +85,7 @@ episode:
   start_yaw_jitter: 0.0175
   early_termination: true
   stop_on_unsafe: false
+  topple_tilt_deg: 0.0            # > 0: the episode ends once the tilt exceeds it (toppled)
   stall_time: 8.0                 # > the 6 s no-progress-then-climb seen in the prototype
   stall_distance: 0.02
   stall_tilt: 0.05
@@ -183,3 +184,12 @@ cautious:
   # variant instead of eight; the learner then avoids stalls as it avoids unsafe samples
   # (docs/simulator.md, "Speed").
   screen_stalls: false
+  # How a learning sample earns its reward (the gate's verdicts always stop at the first
+  # unsafe event). stop_at_unsafe: every variant stops at its first unsafe event and an
+  # unsafe sample runs no further variants, so it earns only the distance before the event
+  # (reward alone then steers away from unsafe samples). paper: every variant runs its whole
+  # 30 s as in the paper (reward = distance in 30 s, safety a separate 0/1), ending early
+  # only once the robot tilts past topple_tilt_deg (toppled past recovery) or in the clear
+  # and stall stops. The shipped policies were learned with stop_at_unsafe (docs/method.md).
+  learning_reward: stop_at_unsafe
+  topple_tilt_deg: 90.0

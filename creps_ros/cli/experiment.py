@@ -63,6 +63,7 @@ from creps_ros.common.yaml_config import ConfigError, read_section, read_yaml
 from creps_ros.core.policies import POLICY_KINDS, initial_policy
 from creps_ros.core.search import ConstrainedREPS, CrepsSettings
 from creps_ros.learning.config import EXECUTOR_KINDS, load_learning_config
+from creps_ros.sim.config import LEARNING_REWARDS
 
 METHODS = ("creps", "cmaes")
 PROFILE_KEYS = {"iterations": int, "samples": int, "seeds": int, "arms": list,
@@ -141,6 +142,9 @@ class Experiment:
     context: ContextDesign | None = None
     #: the learning batches screen stalls (None: config/sim.yaml's cautious.screen_stalls)
     screen_stalls: bool | None = None
+    #: how a learning sample earns its reward, ``paper`` or ``stop_at_unsafe`` (None:
+    #: config/sim.yaml's cautious.learning_reward)
+    learning_reward: str | None = None
 
     def key(self, model_id: str) -> dict[str, Any]:
         """What a resumed run must share with the one that wrote the directory: the
@@ -154,7 +158,9 @@ class Experiment:
              "initial_policies": {k: [list(m), list(s)]
                                   for k, (m, s) in self.initial_policies.items()},
              "settings": settings, "model": model_id,
-             **({} if self.screen_stalls is None else {"screen_stalls": self.screen_stalls})},
+             **({} if self.screen_stalls is None else {"screen_stalls": self.screen_stalls}),
+             **({} if self.learning_reward is None
+                else {"learning_reward": self.learning_reward})},
             default=str))
 
 
@@ -184,6 +190,9 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
     # optional: the learning batches stop a sample at its first stalled variant
     screen_of = {name: p.pop("screen_stalls", None) if isinstance(p, dict) else None
                  for name, p in raw_profiles.items()}
+    # optional: how a learning sample earns its reward (the paper's: its whole episode)
+    reward_of = {name: p.pop("learning_reward", None) if isinstance(p, dict) else None
+                 for name, p in raw_profiles.items()}
     profiles = {name: read_section(path, raw_profiles, name, PROFILE_KEYS)
                 for name in raw_profiles}
     arm_defs = {name: read_section(path, doc["arms"], name, ARM_KEYS) for name in doc["arms"]}
@@ -208,6 +217,10 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
         if screen is not None and not isinstance(screen, bool):
             raise ConfigError(f"{path}: profiles.{pname}.screen_stalls must be true or false, "
                               f"got {screen!r}")
+    for pname, mode in reward_of.items():
+        if mode is not None and mode not in LEARNING_REWARDS:
+            raise ConfigError(f"{path}: profiles.{pname}.learning_reward must be one of "
+                              f"{', '.join(LEARNING_REWARDS)}, got {mode!r}")
     prof = profiles[profile]
     if seeds is not None and seeds < 1:
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
@@ -242,7 +255,8 @@ def load_experiment(profile: str, path: Path | None = None, arms: list[str] | No
                               f"{', '.join(map(str, contexts)) or 'none'}")
     return Experiment(profile, prof["iterations"], prof["samples"],
                       seeds if seeds is not None else prof["seeds"], tuple(arm_list), inits,
-                      settings, contexts.get(context_of[profile]), screen_of[profile])
+                      settings, contexts.get(context_of[profile]), screen_of[profile],
+                      reward_of[profile])
 
 
 def _context_design(path: Path, section: dict, name: str, arm_defs: dict,
@@ -395,12 +409,13 @@ def _new_state(exp: Experiment, arm: Arm, init: str, seed: int) -> dict[str, Any
 
 def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any,
                   terrain: Callable[[Any], dict[str, Any]] | None = None,
-                  screen_stalls: bool | None = None) -> dict[str, Any]:
+                  screen_stalls: bool | None = None,
+                  learning_reward: str | None = None) -> dict[str, Any]:
     """One iteration of one run: sample, judge every sample cautiously, update.
 
     ``terrain``: the obstacle of each candidate (CREPS arms), from its context or fixed;
-    None: the evaluator's own.  ``screen_stalls``: see ``CautiousEvaluator.evaluate_batch``
-    (None: the model's setting)."""
+    None: the evaluator's own.  ``screen_stalls``, ``learning_reward``: see
+    ``CautiousEvaluator.evaluate_batch`` (None: the model's setting)."""
     search = state["search"]
     ev = state["evaluator"]
     evaluator.restore({"batch_seed": ev["batch_seed"],
@@ -420,7 +435,8 @@ def run_iteration(state: dict[str, Any], arm: Arm, evaluator: Any,
             raise ValueError("a terrain per sample needs a CREPS arm")
         omegas = search.ask()
     rewards, cons = evaluator.evaluate_batch(omegas, terrains=terrains,
-                                             screen_stalls=screen_stalls)
+                                             screen_stalls=screen_stalls,
+                                             learning_reward=learning_reward)
     ran = sum(len(v.results) for v in evaluator.last_verdicts)
     if arm.method == "creps":
         for c, r, k in zip(cands, rewards, cons, strict=True):
@@ -532,7 +548,8 @@ def evaluate_final(state: dict[str, Any], arm: Arm, exp: Experiment, evaluator: 
     evaluator.restore({"batch_seed": 10**6 * seed + FRESH_SEED_OFFSET,
                        "failures": [0] * evaluator.n_variants})
     # every variant of every fresh sample, whatever the learning batches screened
-    rewards, cons = evaluator.evaluate_batch(omegas, screen_stalls=False)
+    rewards, cons = evaluator.evaluate_batch(omegas, screen_stalls=False,
+                                             learning_reward="stop_at_unsafe")
     crossed = sum(1 for v in evaluator.last_verdicts if v.safe and v.reward > CROSSED_REWARD)
     cfg = evaluator.config
     tasks = []
@@ -664,7 +681,8 @@ def main(argv: list[str] | None = None) -> int:
             while len(state["history"]) < exp.iterations:
                 with c_stdout_redirected(to_stderr=False):
                     row = run_iteration(state, arm, evaluator,
-                                        screen_stalls=exp.screen_stalls)
+                                        screen_stalls=exp.screen_stalls,
+                                        learning_reward=exp.learning_reward)
                 save_state(run_dir / "state.pkl", state)
                 runs[(arm.name, init, s)] = state["history"]
                 print(f"  {arm.name:<11} {init:<10} seed {s} it {row['iteration']:>2}: "

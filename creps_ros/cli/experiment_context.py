@@ -171,7 +171,8 @@ def run_context(out: Path, exp: Experiment, evaluator: Any,
 
             while len(state["history"]) < design.iterations:
                 with c_stdout_redirected(to_stderr=False):
-                    row = run_iteration(state, design.arm, evaluator, terrain)
+                    row = run_iteration(state, design.arm, evaluator, terrain,
+                                        learning_reward=exp.learning_reward)
                 save_state(run_dir / "state.pkl", state)
                 print(f"  {name:<11} seed {seed} it {row['iteration']:>2}: mean reward "
                       f"{row['mean_reward']:.3f}, safety {row['mean_safety']:.2f}, crossed "

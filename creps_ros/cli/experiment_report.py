@@ -321,6 +321,16 @@ def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None,
     return out
 
 
+def learning_reward_of(exp: Any) -> str:
+    """The experiment's learning-reward setting (its profile's, else config/sim.yaml's)."""
+    mode = getattr(exp, "learning_reward", None)
+    if mode is None:
+        from creps_ros.sim.config import load_config
+
+        mode = load_config().cautious.learning_reward
+    return str(mode)
+
+
 def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
                  finals: Mapping[RunKey, Mapping[str, Any]], wall: float | None) -> None:
     """summary.json, report.md, summary.md (the table alone), fig4/fig5 and history/;
@@ -334,6 +344,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
         else None
     atomic_write_text(out / "summary.json", json.dumps(
         {"commit": code, "profile": exp.profile, "machine": machine(),
+         "learning_reward": learning_reward_of(exp),
          "iterations": exp.iterations, "samples": exp.samples, "seeds": exp.seeds,
          "arms": entries, "aggregate": agg}, indent=1))
     history = out / "history"
@@ -359,7 +370,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
             f"{_fmt(a['wall_s'], 0)} |")
     head = (f"Experiment `{exp.profile}`: {exp.iterations} iterations x {exp.samples} "
             f"cautious samples per run, {exp.seeds} seed(s) per arm and initial policy; "
-            f"mean +- std over the seeds.")
+            f"learning reward `{learning_reward_of(exp)}`; mean +- std over the seeds.")
     motion_lines = motion_table(motion) if motion else []
     context_path = out / "context" / "summary.md"   # experiment_context writes it
     context_lines = context_path.read_text(encoding="utf-8").splitlines() \

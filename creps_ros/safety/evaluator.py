@@ -79,15 +79,19 @@ class CautiousEvaluator:
                        progress: Callable[[int, int], None] | None = None,
                        terrains: Sequence[dict[str, Any]] | None = None,
                        screen_stalls: bool | None = None,
+                       learning_reward: str | None = None,
                        ) -> tuple[np.ndarray, np.ndarray]:
         """CREPS rewards and constraint vectors [safe, within limits] of many policies,
         each the cautious (worst-case) value; seeds continue from batch to batch.
         ``terrains``: per policy, ``terrain`` fields replacing the model's (the obstacle of
         a sample's context, e.g. ``{"kind": "step", "step_height": 0.1}``).
 
-        The variants run in waves, the one that found most policies unsafe so far first,
-        and a policy found unsafe runs no further variants (its safety is 0 whatever they
-        give; its reward is the worst of the variants it ran, up to its event).  With
+        The variants run in waves, the one that found most policies unsafe so far first.
+        With ``learning_reward`` ``stop_at_unsafe`` (default: ``cautious.learning_reward``)
+        a policy found unsafe runs no further variants (its safety is 0 whatever they
+        give; its reward is the worst of the variants it ran, up to its event); with
+        ``paper`` every variant runs to its end (see
+        :func:`creps_ros.sim.cautious.evaluate_cautious_staged`).  With
         ``screen_stalls`` (default: ``cautious.screen_stalls``) a policy that stalls in a
         variant runs no further variants either, with safety 0."""
         seeds = list(range(self._batch_seed, self._batch_seed + len(omegas)))
@@ -101,7 +105,7 @@ class CautiousEvaluator:
             list(omegas), self._executor, seeds, self.config, order=self.variant_order(),
             progress=progress, configs=configs,
             screen_stalls=self.config.cautious.screen_stalls if screen_stalls is None
-            else bool(screen_stalls))
+            else bool(screen_stalls), learning_reward=learning_reward)
         self.last_verdicts = verdicts
         names = [v.name for v in self.variants]
         for v in verdicts:

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from creps_ros.sim.config import SimConfig, UncertaintyConfig, load_config
+from creps_ros.sim.config import LEARNING_REWARDS, SimConfig, UncertaintyConfig, load_config
 from creps_ros.sim.detectors import UnsafeEvent
 from creps_ros.sim.episode import RolloutResult, Termination, rollout
 
@@ -135,11 +135,15 @@ def variant_seed(seed: int, index: int) -> int:
 
 
 def cautious_config(cfg: SimConfig, threshold_scale: float, stop_on_unsafe: bool,
-                    square_on: bool = False) -> SimConfig:
-    """Stricter thresholds (tilt and hard-hit limits times ``threshold_scale``), and with
-    ``square_on`` no start-yaw jitter (the start x jitter stays)."""
+                    square_on: bool = False, topple_tilt_deg: float | None = None
+                    ) -> SimConfig:
+    """Stricter thresholds (tilt and hard-hit limits times ``threshold_scale``), with
+    ``square_on`` no start-yaw jitter (the start x jitter stays), and with
+    ``topple_tilt_deg`` that topple stop (None: the model's)."""
     sf = cfg.safety
     episode: dict[str, object] = {"stop_on_unsafe": bool(stop_on_unsafe)}
+    if topple_tilt_deg is not None:
+        episode["topple_tilt_deg"] = float(topple_tilt_deg)
     if square_on:
         episode["start_yaw_jitter"] = 0.0
     return cfg.replace(
@@ -290,8 +294,10 @@ def plan_verdict(
     threshold_scale: float | None = None,
     stop_on_unsafe: bool | None = None,
     height_source: str | None = None,
+    topple_tilt_deg: float | None = None,
 ) -> VerdictPlan:
-    """The variant rollouts of the verdict of ``omega`` (options as :func:`evaluate_cautious`)."""
+    """The variant rollouts of the verdict of ``omega`` (options as :func:`evaluate_cautious`;
+    ``topple_tilt_deg``: the episodes' topple stop, None: the model's)."""
     cfg = config if config is not None else load_config()
     cc = cfg.cautious
     scale = cc.threshold_scale if threshold_scale is None else float(threshold_scale)
@@ -308,7 +314,7 @@ def plan_verdict(
         raise ValueError("variant names must be unique")
     if mode == "nominal" and "nominal" not in [v.name for v in vs]:
         vs = (nominal_variant(cfg), *vs)  # the nominal reward needs the nominal model
-    strict = cautious_config(cfg, scale, stop, cc.square_on)
+    strict = cautious_config(cfg, scale, stop, cc.square_on, topple_tilt_deg)
     w = tuple(float(x) for x in np.asarray(omega, dtype=float).reshape(-1))
     tasks = tuple(
         VariantTask(w, int(seed) if v.name == "nominal" else variant_seed(seed, k),
@@ -359,11 +365,19 @@ def evaluate_cautious_staged(
     progress: Progress | None = None,
     configs: Sequence[SimConfig] | None = None,
     screen_stalls: bool = False,
+    learning_reward: str | None = None,
     **options: object,
 ) -> list[CautiousVerdict]:
     """Cautious verdicts for learning: the variants run in waves, ``order`` giving the
-    variant (an index into the design) of each wave, every rollout stops at its first
-    unsafe event, and a policy found unsafe is not run in the later waves.
+    variant (an index into the design) of each wave.
+
+    ``learning_reward`` (None: the model's ``cautious.learning_reward``):
+    ``stop_at_unsafe``, every rollout stops at its first unsafe event and a policy found
+    unsafe is not run in the later waves (its reward: the worst of the variants it ran,
+    truncated at the event); ``paper``, every rollout runs its whole episode (ending early
+    only where the robot topples past ``cautious.topple_tilt_deg``, or in the clear and
+    stall stops) and an unsafe policy runs every variant: its reward is that of its runs
+    to the end, as in the paper, and its safety 0.
 
     ``screen_stalls``: a policy whose rollout in a wave ends in the stall stop is not run
     in the later waves either; its verdict is ``screened`` and not safe (it may only ever
@@ -385,10 +399,20 @@ def evaluate_cautious_staged(
     seeds = list(range(len(omegas))) if seeds is None else list(seeds)
     if len(seeds) != len(omegas):
         raise ValueError("need one seed per policy")
-    options = {**options, "stop_on_unsafe": True}
     if configs is not None and len(configs) != len(omegas):
         raise ValueError("need one config per policy")
     models = list(configs) if configs is not None else [config] * len(omegas)
+    if learning_reward is None:
+        first = models[0] if models and models[0] is not None else load_config()
+        learning_reward = first.cautious.learning_reward
+    if learning_reward not in LEARNING_REWARDS:
+        raise ValueError(f"unknown learning_reward {learning_reward!r}; choose one of "
+                         f"{LEARNING_REWARDS}")
+    run_on = learning_reward == "paper"
+    options = {**options, "stop_on_unsafe": not run_on}
+    if run_on:
+        first = models[0] if models and models[0] is not None else load_config()
+        options["topple_tilt_deg"] = first.cautious.topple_tilt_deg
     plans = [plan_verdict(w, s, c, **options)
              for w, s, c in zip(omegas, seeds, models, strict=True)]
     if not plans:
@@ -416,8 +440,8 @@ def evaluate_cautious_staged(
         for i in alive:
             r = ran[i][k]
             screened[i] = screen_stalls and r.safe and r.terminated == Termination.STALL
-        dropped = [i for i in alive if not ran[i][k].safe or screened[i]]
-        alive = [i for i in alive if ran[i][k].safe and not screened[i]]
+        dropped = [i for i in alive if (not run_on and not ran[i][k].safe) or screened[i]]
+        alive = [i for i in alive if i not in dropped]
         done += len(results) + len(dropped) * (n_var - 1 - wave)
         if progress is not None:
             progress(done, total)

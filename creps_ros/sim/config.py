@@ -118,6 +118,10 @@ class EpisodeConfig:
     early_termination: bool = True
     #: End the episode at the first unsafe event (for a gate: the verdict is known).
     stop_on_unsafe: bool = False
+    #: End the episode once the body tilt exceeds this [deg]: the robot has toppled past
+    #: recovery (the paper's "topples over"; termination ``toppled``, the reward the
+    #: distance so far). 0: never (the episode runs on whatever the tilt).
+    topple_tilt_deg: float = 0.0
     #: Stall: robot (nearly) motionless and steady for this long [s].
     stall_time: float = 8.0
     stall_distance: float = 0.02
@@ -238,6 +242,20 @@ class CautiousConfig:
     #: that ends in the stall stop and count it as not safe: a screen that may only ever
     #: reject, which spares the other variants of the samples that stall.
     screen_stalls: bool = False
+    #: How a sample of the learner's batches earns its reward (the gate's verdicts always
+    #: stop at the first unsafe event): ``stop_at_unsafe``, every variant ends at its first
+    #: unsafe event and a sample found unsafe runs no further variants, so an unsafe sample
+    #: earns only the distance before its event; ``paper``, every variant runs its whole
+    #: episode as in the paper (the reward is the distance travelled in 30 s, safety a
+    #: separate 0/1), ending early only where the robot topples past recovery
+    #: (``topple_tilt_deg``) or in the clear and stall stops.
+    learning_reward: str = "stop_at_unsafe"
+    #: ``paper`` learning reward: the tilt past which a robot has toppled [deg].
+    topple_tilt_deg: float = 90.0
+
+
+#: the values of ``cautious.learning_reward``
+LEARNING_REWARDS = ("stop_at_unsafe", "paper")
 
 
 @dataclass(frozen=True)

@@ -73,6 +73,8 @@ class Termination(StrEnum):
     STALL = "stall"
     #: the first unsafe event, with stop_on_unsafe
     UNSAFE = "unsafe"
+    #: the body tilted past topple_tilt_deg: toppled past recovery
+    TOPPLED = "toppled"
 
 
 @dataclass(frozen=True, eq=False)
@@ -350,6 +352,9 @@ class SafeTraversalEpisode:
             done = self._early_termination()
         if not done and ep.stop_on_unsafe and log.first is not None:
             self._terminated = Termination.UNSAFE
+            done = True
+        if not done and 0.0 < ep.topple_tilt_deg < math.degrees(tilt):
+            self._terminated = Termination.TOPPLED
             done = True
         self._done = done
         return obs, done

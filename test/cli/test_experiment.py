@@ -36,12 +36,17 @@ arms:
 
 
 def test_the_shipped_profiles_load():
-    for profile in ("quick", "paper", "full"):
+    for profile in ("quick", "paper", "paper_stop", "full"):
         exp = load_experiment(profile)
         assert {a.name for a in exp.arms} == {"creps_gauss", "creps_is", "reps", "cmaes"}
         assert len(exp.initial_policies) == 2 and exp.seeds >= 1
     assert {a.name: a.min_safety for a in load_experiment("paper").arms}["reps"] == 0.0
-    assert load_experiment("paper").seeds >= 3
+    assert load_experiment("paper").seeds >= 5
+    # the paper's reward (a sample's whole episode) in its profiles, the stop as a second row
+    assert [load_experiment(p).learning_reward for p in ("paper", "full", "paper_stop")] == [
+        "paper", "paper", "stop_at_unsafe"]
+    assert load_experiment("paper").key("m")["learning_reward"] == "paper"
+    assert load_experiment("quick").learning_reward is None
     full = load_experiment("full")      # the paper's own size
     assert (full.iterations, full.samples, full.seeds) == (15, 150, 3)
     phase = load_experiment("phase")   # one learner's simulation phase at the paper's size
@@ -62,6 +67,8 @@ def test_the_shipped_profiles_load():
     (("samples: 2", "samples: 2\n    reuse_batches: -1"), "reuse_batches must be an integer"),
     (("samples: 2", "samples: 2\n    reuse_batches: two"), "reuse_batches must be an integer"),
     (("samples: 2", "samples: 2\n    screen_stalls: 1"), "screen_stalls must be true or false"),
+    (("samples: 2", "samples: 2\n    learning_reward: truncated"),
+     "learning_reward must be one of stop_at_unsafe, paper"),
     (("arms: [creps_is, cmaes]", "arms: [creps_is, nope]"), "nope"),
     (("method: cmaes, policy: gaussian", "method: cmaes, policy: importance_sampling"),
      "does not fit"),

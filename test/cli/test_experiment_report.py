@@ -135,7 +135,7 @@ def test_claim_5_compares_the_creps_motion_with_the_reference_and_shows_reps(tmp
 
 
 def test_the_policy_kl_column_says_how_many_runs_recorded_it(tmp_path):
-    exp = load_experiment("paper")
+    exp = load_experiment("paper_stop")
     runs = {(a.name, i, s): history([0.3, 0.9], [1.0, 1.0]) for a in exp.arms
             for i in exp.initial_policies for s in range(exp.seeds)}
     for row in runs[("creps_gauss", "flat", 0)]:   # as written by an older version

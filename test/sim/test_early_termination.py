@@ -56,3 +56,20 @@ def test_a_robot_standing_still_is_a_stall_before_the_stall_window(config) -> No
     # the early traces are a prefix of the full episode's
     n = len(still.traces["x"])
     assert np.array_equal(still.traces["x"], full.traces["x"][:n])
+
+
+def test_the_topple_stop_ends_the_episode_at_the_first_step_past_its_tilt(config) -> None:
+    """topple_tilt_deg > 0 ends the episode (``toppled``) at the first control step whose
+    tilt exceeds it, with the distance so far as the reward; 0 never does."""
+    from creps_ros.sim.episode import Termination
+
+    limit = 10.0          # a climb tilts past 10 deg; a real topple is past 90
+    off = rollout(CLIMB, seed=0, config=config)
+    tilts = np.degrees(off.traces["tilt"])
+    first = int(np.argmax(tilts > limit))
+    assert tilts[first] > limit and off.terminated != Termination.TOPPLED
+    on = rollout(CLIMB, seed=0, config=config.replace(episode={"topple_tilt_deg": limit}))
+    assert on.terminated == Termination.TOPPLED
+    assert len(on.traces["time"]) == first + 1
+    assert np.array_equal(on.traces["tilt"], off.traces["tilt"][:first + 1])
+    assert on.distance == pytest.approx(on.traces["x"][-1] - on.traces["x"][0], abs=0.05)

@@ -721,6 +721,22 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _same_design(stored: dict[str, Any], current: dict[str, Any]) -> bool:
+    """Whether a directory's key describes this experiment, the simulator model aside (a
+    report reads the runs, it does not continue them). A CREPS setting the stored key
+    lacks was added to the code after those runs; it matches if this experiment keeps it
+    at its default, which is what those runs did."""
+    defaults = json.loads(json.dumps(dataclasses.asdict(CrepsSettings()), default=str))
+    now = {k: v for k, v in current.items() if k != "model"}
+    then = {k: v for k, v in stored.items() if k != "model"}
+    if "settings" in now and isinstance(then.get("settings"), dict):
+        added = set(now["settings"]) - set(then["settings"])
+        if any(now["settings"][k] != defaults.get(k) for k in added):
+            return False
+        now["settings"] = {k: v for k, v in now["settings"].items() if k not in added}
+    return now == then
+
+
 def _report_only(out: Path, exp: Experiment) -> int:
     """Rewrite the report from the states the runs saved (none is changed)."""
     key_path = out / "experiment.json"
@@ -728,8 +744,7 @@ def _report_only(out: Path, exp: Experiment) -> int:
         print(f"error: {out} holds no experiment", file=sys.stderr)
         return 2
     key = json.loads(key_path.read_text(encoding="utf-8"))
-    if {k: v for k, v in key.items() if k != "model"} != {
-            k: v for k, v in exp.key("").items() if k != "model"}:
+    if not _same_design(key, exp.key("")):
         print(f"error: {out} holds another experiment (profile, arms or CREPS settings "
               f"differ)", file=sys.stderr)
         return 2

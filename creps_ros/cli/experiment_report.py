@@ -20,11 +20,16 @@ from creps_ros.common.provenance import commit, machine
 
 RunKey = tuple[str, str, int]
 
-#: a run has "converged" at the first iteration whose batch (fresh samples of the policy
-#: of that iteration) has mean safety >= this and mean reward within REWARD_SLACK of the
-#: run's best batch
+#: the safety claim 1 asks of a final policy's fresh samples
 SAFE_ENOUGH = 0.8
-REWARD_SLACK = 0.05
+#: a run has "converged" at the first iteration k from which every batch's mean reward is
+#: at least CONVERGED_REWARD (an absolute level: most samples cross; a stall at the face
+#: earns ~0.05, a crossing ~0.96) and no later batch beats batch k's by more than PLATEAU
+#: (no longer rising), with at least PLATEAU_BATCHES batches from k on: a run still rising
+#: at its last iteration, or one that never crossed, has not converged
+CONVERGED_REWARD = 0.7
+PLATEAU = 0.05
+PLATEAU_BATCHES = 2
 #: a safe sample with a worst-case reward above this crossed the pallet in every variant
 #: (a crossing earns ~0.96-0.99, a stall at the face ~0.05)
 CROSSED_REWARD = 0.5
@@ -43,13 +48,14 @@ def _unsafe(row: Mapping[str, Any]) -> int:
 
 
 def converged_at(history: list[dict]) -> dict[str, Any] | None:
-    """The first iteration whose batch is safe enough with a reward within REWARD_SLACK
-    of the run's best batch, and the trajectories (samples x variants) spent until then."""
-    if not history:
-        return None
-    best = max(r["mean_reward"] for r in history)
-    for r in history:
-        if r["mean_safety"] >= SAFE_ENOUGH and r["mean_reward"] >= (1 - REWARD_SLACK) * best:
+    """The iteration the run converged at (the rule of CONVERGED_REWARD, PLATEAU and
+    PLATEAU_BATCHES), with the trajectories until then: nominal (samples x variants, as the
+    paper counts them) and run (the variant rollouts actually run); None: not converged."""
+    rewards = [float(r["mean_reward"]) for r in history]
+    for k in range(len(rewards) - PLATEAU_BATCHES + 1):
+        rest = rewards[k:]
+        if min(rest) >= CONVERGED_REWARD and max(rest) <= rewards[k] + PLATEAU:
+            r = history[k]
             return {"iteration": r["iteration"], "trajectories": r["nominal_trajectories"],
                     "trajectories_run": r["trajectories"]}
     return None
@@ -77,8 +83,18 @@ def run_entry(key: RunKey, history: list[dict], final: Mapping[str, Any] | None
     return entry
 
 
-def _mean_sd(values: list[float]) -> tuple[float, float]:
-    return (float(np.mean(values)), float(np.std(values))) if values else (float("nan"),) * 2
+def _mean_sd(values: list[float]) -> tuple[float, float, float]:
+    """Mean, sample standard deviation (ddof 1) and the half-width of the mean's 95%
+    Student-t interval over the seeds (nan where fewer than two values)."""
+    from scipy import stats
+
+    n = len(values)
+    if n == 0:
+        return (float("nan"),) * 3
+    if n == 1:
+        return float(values[0]), float("nan"), float("nan")
+    sd = float(np.std(values, ddof=1))
+    return float(np.mean(values)), sd, float(stats.t.ppf(0.975, n - 1) * sd / np.sqrt(n))
 
 
 def aggregate(exp: Any, entries: list[dict]) -> dict[str, dict[str, Any]]:
@@ -112,6 +128,8 @@ def aggregate(exp: Any, entries: list[dict]) -> dict[str, dict[str, Any]]:
                    "converged": sum(c is not None for c in conv),
                    "converged_trajectories": _mean_sd([c["trajectories"] for c in conv
                                                        if c is not None]),
+                   "converged_trajectories_run": _mean_sd([
+                       c["trajectories_run"] for c in conv if c is not None]),
                    "finished": len(fin)}
             for k in ("fresh_reward", "fresh_safety", "drawn_reward", "drawn_safety"):
                 agg[k] = _mean_sd([f[k] for f in fin])
@@ -119,11 +137,15 @@ def aggregate(exp: Any, entries: list[dict]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _fmt(ms: tuple[float, float], digits: int = 3) -> str:
-    m, s = ms
+def _fmt(ms: tuple[float, ...], digits: int = 3) -> str:
+    """``mean +- sd [+-t95]`` (see :func:`_mean_sd`); a single value alone."""
+    m, s = ms[0], ms[1]
     if not np.isfinite(m):
         return "-"
-    return f"{m:.{digits}f} +- {s:.{digits}f}"
+    if not np.isfinite(s):
+        return f"{m:.{digits}f}"
+    t95 = f" [+-{ms[2]:.{digits}f}]" if len(ms) > 2 and np.isfinite(ms[2]) else ""
+    return f"{m:.{digits}f} +- {s:.{digits}f}{t95}"
 
 
 def _kl_cell(a: Mapping[str, Any]) -> str:
@@ -355,7 +377,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
         atomic_write_text(history / f"{run_name(key)}.jsonl", "\n".join(lines) + "\n")
     table = ["| arm | initial policy | seeds | iterations | last batch reward | last batch "
              "safety | fresh reward | fresh safety | drawn-model reward | drawn-model safety "
-             "| converged (runs, trajectories) | unsafe samples while learning | "
+             "| converged (runs; trajectories nominal / run) | unsafe samples while learning | "
              "policy KL per update (median) | trajectories run | wall [s] |",
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for a in agg.values():
@@ -364,13 +386,16 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
             f"{_fmt(a['last_batch_reward'])} | {_fmt(a['last_batch_safety'], 2)} | "
             f"{_fmt(a['fresh_reward'])} | {_fmt(a['fresh_safety'], 2)} | "
             f"{_fmt(a['drawn_reward'])} | {_fmt(a['drawn_safety'], 2)} | "
-            f"{a['converged']} of {a['seeds']}, {_fmt(a['converged_trajectories'], 0)} | "
+            f"{a['converged']} of {a['seeds']}, {_fmt(a['converged_trajectories'], 0)} / "
+            f"{_fmt(a['converged_trajectories_run'], 0)} | "
             f"{_fmt(a['unsafe_rollouts'], 1)} | {_kl_cell(a)} | "
             f"{_fmt(a['rollouts'], 0)} | "
             f"{_fmt(a['wall_s'], 0)} |")
     head = (f"Experiment `{exp.profile}`: {exp.iterations} iterations x {exp.samples} "
             f"cautious samples per run, {exp.seeds} seed(s) per arm and initial policy; "
-            f"learning reward `{learning_reward_of(exp)}`; mean +- std over the seeds.")
+            f"learning reward `{learning_reward_of(exp)}`. Every cell: mean +- sample "
+            f"standard deviation (ddof 1) [+- half-width of the mean's 95% Student-t "
+            f"interval] over the seeds.")
     motion_lines = motion_table(motion) if motion else []
     context_path = out / "context" / "summary.md"   # experiment_context writes it
     context_lines = context_path.read_text(encoding="utf-8").splitlines() \
@@ -385,9 +410,14 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
         "policy, judged as the gate judges (every cautious variant, worst-case reward, new "
         "start offsets); *drawn-model* are those samples once more, each on one model drawn "
         "inside the gate's uncertainty ranges, run to the full 30 s with the ground-truth "
-        "limits; *converged* counts the runs whose batch first reached mean safety >= "
-        f"{SAFE_ENOUGH} with a reward within {REWARD_SLACK:.0%} of the run's best batch, and "
-        "the trajectories (samples x variants, as the paper counts them) until then; "
+        "limits; *converged* counts the runs that reached a plateau: from some iteration "
+        f"on every batch's mean reward is at least {CONVERGED_REWARD} (an absolute level: a "
+        f"stall earns ~0.05, a crossing ~0.96) and none beats that iteration's by more "
+        f"than {PLATEAU}, over at least {PLATEAU_BATCHES} batches (a run still rising at "
+        "its last iteration, or one that never crossed, has not converged), and the "
+        "trajectories until then, nominal (samples x variants, as the paper counts them) "
+        "and run (the variant rollouts run: a sample's stall screen or unsafe stop spares "
+        "the rest); "
         "*unsafe samples* were judged unsafe in at least one variant while learning; "
         "*policy KL* is the KL divergence of each refitted upper-level policy from the one "
         "before it (the update bounds the sample weights' KL by epsilon, not this one: with "
@@ -423,39 +453,67 @@ def motion_table(doc: Mapping[str, Any]) -> list[str]:
 
 
 def plot_curves(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]]) -> None:
-    """Figs. 4 and 5: batch mean safety and reward per iteration against simulated
-    trajectories, mean +- std over the seeds, one panel per initial policy."""
+    """Figs. 4 and 5 as the paper lays them out: batch mean safety and reward against
+    simulated trajectories, one line per arm (the mean over the seeds) with a band of the
+    mean's 95% Student-t interval, one panel per initial policy, the same y range in every
+    panel and the legend below the panels. The bottom axis counts nominal trajectories
+    (samples x variants, as the paper does); the top axis the variant rollouts actually
+    run (mean over the runs of every arm)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from scipy import stats
 
     inits = list(exp.initial_policies)
     for fname, key, label in (("fig4_safety.png", "mean_safety", "batch mean safety"),
                               ("fig5_reward.png", "mean_reward", "batch mean reward")):
-        fig, axes = plt.subplots(1, len(inits), figsize=(5 * len(inits), 3.8), squeeze=False)
+        fig, axes = plt.subplots(1, len(inits), figsize=(5.2 * len(inits), 4.4),
+                                 squeeze=False, sharey=True)
+        handles: dict[str, Any] = {}
         for col, init in enumerate(inits):
             ax = axes[0, col]
+            ran: dict[int, list[float]] = {}
             for arm in exp.arms:
                 hs = [h for s in range(exp.seeds) if (h := runs.get((arm.name, init, s)))]
                 if not hs:
                     continue
                 n = min(len(h) for h in hs)
                 x = [hs[0][i]["nominal_trajectories"] for i in range(n)]
+                for h in hs:
+                    for i in range(n):
+                        ran.setdefault(x[i], []).append(h[i]["trajectories"])
                 vals = np.array([[h[i][key] for i in range(n)] for h in hs])
-                m, sd = vals.mean(0), vals.std(0)
-                ax.plot(x, m, "o-", ms=3, label=f"{arm.name} ({len(hs)} seeds)")
-                ax.fill_between(x, m - sd, m + sd, alpha=0.15)
+                m = vals.mean(0)
+                (line,) = ax.plot(x, m, "o-", ms=3, label=f"{arm.name} ({len(hs)} seeds)")
+                handles[line.get_label()] = line
+                if len(hs) > 1:
+                    half = (stats.t.ppf(0.975, len(hs) - 1) * vals.std(0, ddof=1)
+                            / np.sqrt(len(hs)))
+                    band = ax.fill_between(x, m - half, m + half, alpha=0.15,
+                                           color=line.get_color())
+                    handles.setdefault("band: 95% t-interval of the mean over seeds", band)
             if key == "mean_safety":
-                ax.axhline(exp.settings.min_expected[0], color="k", lw=0.8, ls=":",
-                           label="bound")
-                ax.set_ylim(-0.02, 1.02)
-            ax.set(title=f"initial policy: {init}", ylabel=label,
-                   xlabel="simulated trajectories (samples x variants)")
-            if ax.get_lines():
-                ax.legend(fontsize=7)
-        fig.suptitle(f"{label}, {exp.samples} cautious samples per iteration, mean +- std "
-                     f"over seeds", fontsize=9)
-        fig.tight_layout()
+                bound = ax.axhline(exp.settings.min_expected[0], color="k", lw=0.8, ls=":")
+                handles.setdefault("expected-safety bound (CREPS)", bound)
+            ax.set_ylim(-0.02, 1.02)
+            ax.set(title=f"initial policy: {init}", xlabel="simulated trajectories, nominal "
+                   "(samples x variants)")
+            if col == 0:
+                ax.set_ylabel(label)
+            if ran:
+                top = ax.twiny()
+                top.set_xlim(ax.get_xlim())
+                ticks = sorted(ran)[1::2] if len(ran) > 6 else sorted(ran)
+                top.set_xticks(ticks)
+                top.set_xticklabels([f"{np.mean(ran[t]):.0f}" for t in ticks], fontsize=7)
+                top.set_xlabel("rollouts run (mean over runs)", fontsize=8)
+        fig.suptitle(f"Fig. {4 if key == 'mean_safety' else 5}: {label}, {exp.samples} "
+                     f"cautious samples per iteration, learning reward "
+                     f"{learning_reward_of(exp)}", fontsize=9)
+        if handles:
+            fig.legend(list(handles.values()), list(handles), loc="lower center",
+                       ncol=min(4, len(handles)), fontsize=7, frameon=False)
+        fig.tight_layout(rect=(0, 0.1, 1, 1))
         fig.savefig(out / fname, dpi=100)
         plt.close(fig)

@@ -39,10 +39,17 @@ def final(reward: float, safety: float) -> dict:
             "drawn_safety": safety}
 
 
-def test_convergence_is_the_first_safe_batch_near_the_best():
-    h = history([0.2, 0.9, 0.96, 1.0], [1.0, 0.5, 1.0, 1.0])
+def test_convergence_is_a_plateau_above_an_absolute_reward_level():
+    h = history([0.2, 0.9, 0.96, 0.93], [1.0, 0.5, 1.0, 1.0])
+    # iteration 1 is beaten by more than 0.05 later; from 2 on nothing rises further
     assert converged_at(h) == {"iteration": 2, "trajectories": 96, "trajectories_run": 96}
+    # still rising at its last iteration: not converged
+    assert converged_at(history([0.2, 0.8, 0.9, 0.98], [1.0] * 4)) is None
+    # a plateau that never crossed (stalls earn ~0.05): not converged
+    assert converged_at(history([0.05, 0.06, 0.05, 0.06], [1.0] * 4)) is None
+    # one batch at the level is no plateau yet
     assert converged_at(history([0.2, 0.9], [0.5, 0.5])) is None
+    assert converged_at(history([0.9, 0.92], [0.5, 0.5]))["iteration"] == 0
 
 
 @pytest.mark.parametrize("reps_better", [True, False])
@@ -143,9 +150,9 @@ def test_the_policy_kl_column_says_how_many_runs_recorded_it(tmp_path):
     write_report(tmp_path, exp, runs, {}, wall=None)
     table = (tmp_path / "summary.md").read_text()
     row = next(line for line in table.splitlines() if line.startswith("| creps_gauss | flat"))
-    assert "| 0.45 +- 0.00 (2 of 3 runs) |" in row
+    assert "| 0.45 +- 0.00 [+-0.00] (2 of 3 runs) |" in row
     other = next(line for line in table.splitlines() if line.startswith("| reps | flat"))
-    assert "| 0.45 +- 0.00 |" in other
+    assert "| 0.45 +- 0.00 [+-0.00] |" in other
 
 
 def test_claim_2_states_what_unsafe_samples_earned(tmp_path):
@@ -164,3 +171,19 @@ def test_claim_2_states_what_unsafe_samples_earned(tmp_path):
                   if p.startswith("**Claim 2**"))
     assert "the 16 unsafe samples of all runs earned at most 0.200 (mean 0.200), a safe " \
         "crossing 0.970 on average (32 samples)" in claim2
+
+
+def test_table_cells_are_the_mean_the_sample_std_and_the_t_interval(tmp_path):
+    """Three seeds at 0.3, 0.6, 0.9: mean 0.6, sample std (ddof 1) 0.3, 95% t-interval
+    half-width t(0.975, 2) * 0.3 / sqrt(3) = 0.745; a single run shows its value alone."""
+    exp = load_experiment("paper_stop")
+    runs = {(a.name, i, s): history([0.2, 0.3 + 0.3 * s], [1.0, 1.0]) for a in exp.arms
+            for i in exp.initial_policies for s in range(exp.seeds)}
+    runs = {k: v for k, v in runs.items() if k[0] != "reps" or k[2] == 0}
+    write_report(tmp_path, exp, runs, {}, wall=None)
+    table = (tmp_path / "summary.md").read_text()
+    assert "sample standard deviation (ddof 1)" in table and "Student-t" in table
+    row = next(line for line in table.splitlines() if line.startswith("| creps_gauss | flat"))
+    assert "| 0.600 +- 0.300 [+-0.745] |" in row
+    single = next(line for line in table.splitlines() if line.startswith("| reps | flat"))
+    assert "| 0.300 | 1.00 |" in single

@@ -1,6 +1,6 @@
 # Parameters of the flipper_controller node (declared with descriptions and ranges in
 # creps_ros/nodes/flipper_controller.py; a test checks that the two agree).
-flipper_controller:
+/**/flipper_controller:   # any namespace: a second rover under -r __ns:=/robot2 reads this too
   ros__parameters:
     joint_names: [front_left_flipper_j, front_right_flipper_j, rear_left_flipper_j,
                   rear_right_flipper_j]

@@ -1,6 +1,6 @@
 # Parameters of the learner node (declared with descriptions and ranges in
 # creps_ros/nodes/learner.py; a test checks that the two agree).
-learner:
+/**/learner:   # any namespace: a second rover under -r __ns:=/robot2 reads this too
   ros__parameters:
     key_file: ""          # the gate's key (chmod 600); set per deployment, the demo generates one
     state_dir: creps_state

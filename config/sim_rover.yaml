@@ -1,6 +1,6 @@
 # Parameters of the sim_rover node (declared with descriptions and ranges in
 # creps_ros/nodes/sim_rover.py; a test checks that the two agree).
-sim_rover:
+/**/sim_rover:   # any namespace: a second rover under -r __ns:=/robot2 reads this too
   ros__parameters:
     sim_config: ""
     obstacle: pallet

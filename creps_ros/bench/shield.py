@@ -50,7 +50,7 @@ import numpy as np
 
 from creps_ros.common.resources import config_path
 from creps_ros.common.rotations import tilt_of
-from creps_ros.common.yaml_config import read_yaml
+from creps_ros.common.yaml_config import node_parameters, read_yaml
 from creps_ros.control.flipper_loop import (
     FlipperLoop,
     LoopConfig,
@@ -143,8 +143,8 @@ class EpisodeTrace:
 def node_loop_config(**changes: Any) -> LoopConfig:
     """The controller node's LoopConfig from config/flipper_controller.yaml (map, probe,
     limits, poses, shield), with ``changes``."""
-    p = read_yaml(config_path("flipper_controller.yaml"))["flipper_controller"][
-        "ros__parameters"]
+    path = config_path("flipper_controller.yaml")
+    p = node_parameters(read_yaml(path), "flipper_controller", str(path))
     return loop_config_from_params(p, **changes)
 
 

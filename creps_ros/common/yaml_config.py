@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ["ConfigError", "check_value", "read_section", "read_yaml"]
+__all__ = ["ConfigError", "check_value", "node_parameters", "read_section", "read_yaml"]
 
 
 class ConfigError(ValueError):
@@ -81,3 +81,23 @@ def read_section(path: str | PathLike[str], doc: Any, name: str,
         raise ConfigError(f"{path}: missing keys in '{name}': {sorted(missing)}")
     return {key: check_value(f"{path}: {name}.{key}", section[key], kind)
             for key, kind in keys.items()}
+
+
+def node_parameters(doc: Any, node: str, where: str = "") -> dict[str, Any]:
+    """The ``ros__parameters`` a ROS 2 parameter file ``doc`` gives the node named ``node``
+    in any namespace: the sections keyed ``/**``, ``/**/node`` and ``node`` (in that order,
+    later ones winning, as rcl reads them for a node outside any namespace); ConfigError
+    naming ``where`` if there is none."""
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{where or 'parameter file'}: expected a mapping of node names")
+    out: dict[str, Any] = {}
+    found = False
+    for key in ("/**", f"/**/{node}", node, f"/{node}"):
+        section = doc.get(key)
+        if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
+            out.update(section["ros__parameters"])
+            found = True
+    if not found:
+        raise ConfigError(f"{where or 'parameter file'}: no ros__parameters for {node!r} "
+                          f"(keys: {', '.join(map(str, doc))})")
+    return out

@@ -17,6 +17,7 @@ from creps_ros_interfaces.msg import Certificate, ControllerState
 from geometry_msgs.msg import Twist
 from rosbags.highlevel import AnyReader
 
+from creps_ros.common.yaml_config import node_parameters
 from creps_ros.core.flipper_policy import LinearFlipperPolicy
 from creps_ros.nodes.safety_messages import certificate_to_msg
 from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
@@ -164,7 +165,7 @@ def test_replayed_inputs_give_the_same_commands(tmp_path):
     assert nearest.max() <= 1e-12  # (the loop normalises the quaternion: last-bit changes)
     # 2. every command is the certified policy applied to that pitch and height, exactly
     params = yaml.safe_load((REPO / "config/flipper_controller.yaml").read_text())
-    limits = tuple(params["flipper_controller"]["ros__parameters"]["flipper_limits"])
+    limits = tuple(node_parameters(params, "flipper_controller")["flipper_limits"])
     policy = LinearFlipperPolicy(OMEGA, limits, limits)
     for pitch, (_t, height, front, rear) in replayed.items():
         cmd = policy.command(pitch, height)
@@ -174,7 +175,7 @@ def test_replayed_inputs_give_the_same_commands(tmp_path):
     #    on a height measured within max_probe_offset of its pose, 0.17 s of driving),
     #    give or take one map voxel (each scan goes into the map at the odometry pose of
     #    its arrival, which the same race shifts by up to one odometry period)
-    voxel = params["flipper_controller"]["ros__parameters"]["map_resolution"]
+    voxel = node_parameters(params, "flipper_controller")["map_resolution"]
     envelope = live_height_envelope(recorded, window=1.0)
     outside = [(p, replayed[p][1], envelope[p]) for p in set(replayed) & set(recorded)
                if not envelope[p][0] - voxel <= replayed[p][1] <= envelope[p][1] + voxel]

@@ -9,6 +9,7 @@ in range, so the two cannot drift apart.
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,6 +19,11 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.parameter import Parameter
+
+#: parameters rclpy declares itself (never in a node's table)
+RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
 
 
 @dataclass(frozen=True)
@@ -50,6 +56,31 @@ class ParamSpec:
                 return f"{self.name} must be a list of {len(self.default)} values"
         return None
 
+    def range_text(self) -> str:
+        """The accepted values, for a message: ``range [lo, hi]``, ``one of [...]`` or
+        the kind of value."""
+        if self.choices is not None:
+            return f"one of {list(self.choices)}"
+        if self.min is not None or self.max is not None:
+            return f"range [{self.min}, {self.max}]"
+        if isinstance(self.default, list | tuple):
+            return f"a list of {len(self.default)} values"
+        return f"a {type(self.default).__name__}"
+
+    def widened(self, value: Any) -> Any:
+        """``value`` as this parameter's type where YAML or the command line wrote an
+        integer for a floating-point value (``2`` for 2.0, ``[0, 1]`` for [0.0, 1.0]);
+        otherwise unchanged."""
+        if isinstance(self.default, float) and isinstance(value, int) \
+                and not isinstance(value, bool):
+            return float(value)
+        if isinstance(self.default, list | tuple) and self.default \
+                and all(isinstance(x, float) for x in self.default) \
+                and isinstance(value, list | tuple) \
+                and all(isinstance(x, int) and not isinstance(x, bool) for x in value):
+            return [float(x) for x in value]
+        return value
+
     def descriptor(self) -> ParameterDescriptor:
         d = ParameterDescriptor(description=self.description, read_only=self.read_only)
         if self.choices is not None:
@@ -74,16 +105,41 @@ def declare(node, specs: list[ParamSpec]) -> dict[str, Any]:
     declaration fail with a message naming the parameter, so a broken config
     stops the node at start-up instead of running with a surprise.
     """
+    by_name = {s.name: s for s in specs}
+    # rclpy keeps a node's overrides (command line and parameter files) here before any
+    # declaration: the only place to see a misspelt name, or an integer for a double
+    overrides = getattr(node, "_parameter_overrides", {})
+    for name in sorted(overrides):
+        if name in by_name or name in RCLPY_PARAMETERS or name.startswith("qos_overrides."):
+            continue
+        near = difflib.get_close_matches(name, list(by_name), n=1, cutoff=0.8)
+        if near:
+            raise ValueError(f"unknown parameter {name!r} (did you mean {near[0]!r}?); "
+                             f"{node.get_name()}'s parameters are in docs/parameters.md")
+        node.get_logger().warning(
+            f"parameter {name!r} is not one of {node.get_name()}'s and is ignored "
+            f"(docs/parameters.md lists them)")
+    for spec in specs:
+        if spec.name in overrides:
+            raw = overrides[spec.name].value
+            wide = spec.widened(raw)
+            if wide is not raw:
+                overrides[spec.name] = Parameter(spec.name, value=wide)
     values = {}
     for spec in specs:
         default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
-        param = node.declare_parameter(spec.name, default, spec.descriptor())
+        given = overrides[spec.name].value if spec.name in overrides else default
+        try:
+            param = node.declare_parameter(spec.name, default, spec.descriptor())
+        except (InvalidParameterValueException, InvalidParameterTypeException):
+            raise ValueError(f"parameter {spec.name}={given!r} refused: "
+                             f"{spec.check(given) or 'of the wrong type'} "
+                             f"(accepted: {spec.range_text()})") from None
         value = param.value
         problem = spec.check(value)
         if problem:
-            raise ValueError(f"parameter {problem}")
+            raise ValueError(f"parameter {problem} (accepted: {spec.range_text()})")
         values[spec.name] = value
-    by_name = {s.name: s for s in specs}
 
     def on_set(params) -> SetParametersResult:
         for p in params:

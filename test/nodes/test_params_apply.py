@@ -82,7 +82,7 @@ def test_the_learner_reads_its_live_parameters_where_it_uses_them(tmp_path):
                         "max_safe_pose_time",
                         "sim_iterations", "sim_workers", "sim_obstacle", "clear_distance",
                         "clear_settle_time", "clear_steady_pitch", "clear_steady_flipper",
-                        "clear_steady_speed"}
+                        "clear_steady_speed", "tick_timeout"}
         assert node.set_parameters([Parameter("max_tries", value=3)])[0].successful
         assert node.p["max_tries"] == 3
         # the clear stop is read when an episode starts
@@ -101,3 +101,64 @@ def test_a_string_parameter_with_choices_refuses_others() -> None:
     assert spec.check("draw") is None
     assert "must be one of ['real', 'draw']" in spec.check("moon")
     assert spec.descriptor().additional_constraints == "one of real, draw"
+
+
+def _start(tmp_path, *ros_args: str) -> tuple[int, str]:
+    """Start flipper_controller with its file and ``ros_args``; (exit code, its output)
+    once it exits, or (None, output) if it still runs after 120 s (then stopped)."""
+    import subprocess
+    import sys
+
+    from creps_ros.safety.certificate import generate_key_file
+    from test.nodes.harness import REPO, node_env
+
+    key = generate_key_file(tmp_path / "gate.key")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "creps_ros.nodes.flipper_controller", "--ros-args",
+         "--params-file", str(REPO / "config" / "flipper_controller.yaml"),
+         "-p", f"key_file:={key}", *ros_args],
+        env=node_env(next_domain_id()), cwd=REPO, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True)
+    try:
+        out, _ = proc.communicate(timeout=120)
+        return proc.returncode, out
+    except subprocess.TimeoutExpired:
+        pass
+    proc.terminate()
+    out, _ = proc.communicate(timeout=30)
+    return None, out
+
+
+@pytest.mark.parametrize("arg, message", [
+    ("markers_rate_hz:=500.0", "parameter markers_rate_hz=500.0 refused: markers_rate_hz=500.0 "
+                               "is above its maximum"),
+    ("markers_rate:=2.0", "unknown parameter 'markers_rate' (did you mean 'markers_rate_hz'?)"),
+    ("markers_rate_hz:=fast", "parameter markers_rate_hz='fast' refused"),
+])
+def test_a_wrong_parameter_stops_the_node_with_one_line(tmp_path, arg, message):
+    """Was: a misspelt name was ignored, a value out of range or of the wrong type ended in
+    a 24-line rclpy traceback."""
+    code, out = _start(tmp_path, "-p", arg)
+    lines = [line for line in out.splitlines() if line.strip()]
+    errors = [line for line in lines if line.startswith("flipper_controller: error:")]
+    assert code == 1, out
+    assert len(errors) == 1 and message in errors[0], out
+    assert "Traceback" not in out, out
+
+
+def test_an_integer_for_a_double_parameter_is_taken_as_the_number(context):
+    """``markers_rate_hz: 2`` in YAML (or ``:=2``) is 2.0, not a type error."""
+    from rclpy.node import Node
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=next_domain_id(), args=[
+        "--ros-args", "-p", "rate:=2", "-p", "gains:=[0, 1]"])
+    try:
+        node = Node("widen", context=ctx)
+        values = declare(node, [ParamSpec("rate", 5.0, "a rate", 0.0, 10.0),
+                                ParamSpec("gains", (0.5, 0.5), "two gains")])
+        assert values == {"rate": 2.0, "gains": [0.0, 1.0]}
+        assert node.get_parameter("rate").value == 2.0
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

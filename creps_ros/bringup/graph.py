@@ -34,7 +34,7 @@ def graph(profile: str) -> list[NodeSpec]:
         NodeSpec("safety_gate", "creps_ros.nodes.safety_gate", "safety_gate.yaml",
                  dict(common), needs_key=True),
         NodeSpec("learner", "creps_ros.nodes.learner", "learner.yaml",
-                 dict(common, **({"reset_service": "/sim_rover/reset"} if sim_time else {})),
+                 dict(common, **({"reset_service": "sim_rover/reset"} if sim_time else {})),
                  needs_key=True),  # signs its candidates, checks verdicts
     ]
     if profile == "demo":

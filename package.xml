@@ -12,22 +12,36 @@
   <license>BSD-3-Clause</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>creps_ros_interfaces</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- pip-only dependencies (no rosdep keys): pybullet, octomap-python, mcap,
-       mcap-ros2-support, cma (the experiment's CMA-ES arm). Install them with: pip install -r requirements.txt -->
+  <exec_depend>python3-pil</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+  <!-- pip-only: pybullet (imports pybullet, pybullet_utils), octomap-python (octomap),
+       mcap, mcap-ros2-support (mcap_ros2), cma (the experiment's CMA-ES arm), ray
+       (optional executor); tests: cvxpy-base, clarabel, rosbags. Pinned in
+       requirements*.txt: pip install -r requirements.txt -r requirements-test.txt.
+       test/test_package_xml.py checks this list against the imports. -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
 
   <export>

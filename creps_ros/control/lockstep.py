@@ -101,12 +101,9 @@ class LockstepFeed:
 
     def _insert(self, stamp_ns: int, points: np.ndarray) -> None:
         try:
-            dropped = self.loop.on_points(stamp_ns * 1e-9, points)
+            self.loop.on_points(stamp_ns * 1e-9, points)   # non-finite points: the node counts
         except ValueError as exc:
             self.problems.append(f"scan not inserted into the terrain map: {exc}")
-            return
-        if dropped:
-            self.problems.append(f"dropped {dropped} non-finite points of {len(points)}")
 
     def take_problems(self) -> list[str]:
         problems, self.problems = self.problems, []

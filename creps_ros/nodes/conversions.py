@@ -86,6 +86,12 @@ def cloud_to_points(msg: PointCloud2) -> np.ndarray:
     return np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(float)
 
 
+def nonfinite_points(points: np.ndarray) -> int:
+    """How many points of an (N, 3) array have a non-finite coordinate (a laser beam
+    without a return in a non-dense cloud)."""
+    return int(np.count_nonzero(~np.isfinite(points).all(axis=1))) if len(points) else 0
+
+
 def odometry_xy_yaw(position: tuple[float, float, float],
                     quaternion_xyzw: tuple[float, float, float, float]
                     ) -> tuple[float, float, float]:

@@ -119,7 +119,7 @@ from creps_ros.control.map_worker import MapWorker
 from creps_ros.control.markers import MarkerGeometry, controller_markers
 from creps_ros.control.resend import ResendSchedule
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS
-from creps_ros.nodes.conversions import cloud_to_points
+from creps_ros.nodes.conversions import cloud_to_points, nonfinite_points
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.nodes.safety_messages import certificate_from_msg
@@ -245,6 +245,8 @@ class FlipperController(Node):
         self.loop = FlipperLoop(cfg, verifier, map_backend=backend)
         self._feed = LockstepFeed(self.loop) if self._lockstep else None
         self._dropped_scans = 0                     # main thread
+        #: scans with non-finite points (no return) and those points, for /diagnostics
+        self._nonfinite_scans = self._nonfinite_points = 0
         self.loop.enabled = bool(p["start_enabled"])
         self.warn_period = p["warn_period"]
         self.max_cloud_points = int(p["max_cloud_points"])
@@ -432,15 +434,23 @@ class FlipperController(Node):
         except InputError as exc:
             self._warn("cloud", f"dropped a malformed point cloud: {exc}")
             return
+        # a non-dense cloud marks the beams without a return non-finite (the rover's own
+        # laser does, thousands per scan): counted on /diagnostics, not a warning; a cloud
+        # that says it is dense and is not is malformed input
+        bad = nonfinite_points(pts)
+        if bad:
+            self._nonfinite_scans += 1
+            self._nonfinite_points += bad
+            if msg.is_dense:
+                self._warn("nan_points", f"a point cloud marked dense holds {bad} non-finite "
+                           f"points of {len(pts)} (they are dropped)")
         if self._feed is not None:
             return self._lockstep_outputs(self._feed.on_points(_ns(msg.header.stamp), pts))
         try:
-            dropped = self.loop.on_points(self._watch_time(), pts)
+            self.loop.on_points(self._watch_time(), pts)
         except ValueError as exc:  # e.g. the sensor outside the octree's range
             self._warn("map_insert", f"scan not inserted into the terrain map: {exc}")
             return
-        if dropped:
-            self._warn("nan_points", f"dropped {dropped} non-finite points of {len(pts)}")
         skipped = getattr(self.loop.map, "dropped_scans", 0)
         if skipped > self._dropped_scans:
             self._dropped_scans = skipped
@@ -482,7 +492,9 @@ class FlipperController(Node):
         """Main thread (and the command thread at a shield latch or release): the latest
         command's mode, reasons and tilt on /diagnostics."""
         self.diag_pub.publish(controller_diagnostics(
-            self._last_output, self.get_name(), Header(stamp=self._clock.now().to_msg())))
+            self._last_output, self.get_name(), Header(stamp=self._clock.now().to_msg()),
+            extra=(("scans_with_nonfinite_points", str(self._nonfinite_scans)),
+                   ("nonfinite_points_dropped", str(self._nonfinite_points)))))
 
     def enable_callback(self, req: SetBool.Request, resp: SetBool.Response):
         self.loop.enabled = bool(req.data)

@@ -79,15 +79,18 @@ def read_controller_state(msg: ControllerState) -> tuple[float, Mode, bool]:
     return float(msg.pitch), mode, bool(msg.saturated)
 
 
-def controller_diagnostics(out: ControlOutput | None, name: str, header: Header
-                           ) -> DiagnosticArray:
+def controller_diagnostics(out: ControlOutput | None, name: str, header: Header,
+                           extra: Sequence[tuple[str, str]] = ()) -> DiagnosticArray:
     """The controller's ``/diagnostics`` status for its latest command: level OK while the
     policy runs (or before any command), WARN in the safe pose, ERROR while the tilt shield
     holds the recovery pose; the message is the mode and its reasons, the values the mode,
-    the reasons one by one, the tilt, pitch and roll [deg] and the command [rad]."""
+    the reasons one by one, the tilt, pitch and roll [deg], the command [rad] and ``extra``
+    (key, value) pairs (the node's input counters)."""
+    more = [KeyValue(key=k, value=v) for k, v in extra]
     if out is None:
         status = DiagnosticStatus(level=DiagnosticStatus.OK, name=name,
-                                  hardware_id="flipper_controller", message="no command yet")
+                                  hardware_id="flipper_controller", message="no command yet",
+                                  values=more)
         return DiagnosticArray(header=header, status=[status])
     level = {Mode.POLICY: DiagnosticStatus.OK, Mode.SAFE: DiagnosticStatus.WARN,
              Mode.SHIELD: DiagnosticStatus.ERROR}[out.mode]
@@ -97,7 +100,7 @@ def controller_diagnostics(out: ControlOutput | None, name: str, header: Header
                 for k, v in (("pitch_deg", out.pitch), ("roll_deg", out.roll))],
               KeyValue(key="tilt_deg", value=f"{out.tilt:.2f}"),
               KeyValue(key="front", value=f"{out.front:.4f}"),
-              KeyValue(key="rear", value=f"{out.rear:.4f}")]
+              KeyValue(key="rear", value=f"{out.rear:.4f}"), *more]
     message = str(out.mode) + (": " + "; ".join(out.reasons) if out.reasons else "")
     status = DiagnosticStatus(level=level, name=name, hardware_id="flipper_controller",
                               message=message, values=values)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -25,6 +27,11 @@ def test_layout_metadata_and_mcap_records_match_rosbag2_jazzy(tmp_path):
     bag_dir = tmp_path / "run1"
     write_sample_bag(bag_dir).close()
     assert sorted(p.name for p in bag_dir.iterdir()) == ["metadata.yaml", "run1_0.mcap"]
+    # shared files, as rosbag2 writes them (metadata.yaml was 0600, a temporary file's)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert {p.name: p.stat().st_mode & 0o777 for p in bag_dir.iterdir()} == {
+        "metadata.yaml": 0o644, "run1_0.mcap": 0o644 & ~umask}
 
     info = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert info["version"] == 9 and info["storage_identifier"] == "mcap"

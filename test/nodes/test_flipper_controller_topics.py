@@ -215,3 +215,43 @@ def test_the_tilt_shield_latches_and_releases_in_state_commands_and_diagnostics(
     finally:
         driver.close()
         proc.stop()
+
+
+def test_non_finite_points_are_counted_on_diagnostics_not_warned(tmp_path):
+    """A non-dense cloud (beams without a return are NaN, as the rover's laser gives them)
+    is normal input: its points are counted on /diagnostics and nothing is logged (was a
+    warning every 2 s). A cloud marked dense that holds NaN is malformed: a warning."""
+    import numpy as np
+
+    proc, driver, _ = start(tmp_path, "diagnostics_period:=0.2")
+    try:
+        n = driver.node
+        inputs = Inputs(driver)
+        diagnostics = []
+        n.create_subscription(DiagnosticArray, "/diagnostics",
+                              lambda m: diagnostics.extend(m.status), 50)
+        scan = flat_ground_scan()
+        scan[::4] = np.nan                     # 300 of 1200 beams without a return
+
+        def send() -> None:
+            inputs()
+            inputs.cloud.publish(points_to_cloud(scan, Header(frame_id="laser")))
+
+        def counted() -> dict:
+            values = [{v.key: v.value for v in d.values} for d in diagnostics]
+            return next((v for v in reversed(values)
+                         if int(v.get("scans_with_nonfinite_points", 0)) >= 3), {})
+
+        assert driver.pump(60.0, send, period=0.1, until=lambda: bool(counted())), proc.log()
+        got = counted()
+        assert int(got["nonfinite_points_dropped"]) == 300 * int(
+            got["scans_with_nonfinite_points"])
+        assert "non-finite" not in proc.log()
+        dense = points_to_cloud(scan, Header(frame_id="laser"))
+        dense.is_dense = True                  # says dense, is not
+        inputs.cloud.publish(dense)
+        assert driver.pump(10.0, inputs, until=lambda: "marked dense holds 300 non-finite"
+                           in proc.log()), proc.log()
+    finally:
+        driver.close()
+        proc.stop()

@@ -47,7 +47,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_system_default
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header
@@ -130,10 +130,14 @@ class SimRover(Node):
         self._last_scan = self._last_imu = -1e9
         q = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
-        self.imu_pub = self.create_publisher(Imu, "imu", qos_profile_sensor_data)
-        self.odom_pub = self.create_publisher(Odometry, "odom", qos_profile_sensor_data)
+        # REP-2003: a driver publishes its sensors with the system default (reliable), so
+        # a reliable subscriber (RViz, ros2 topic echo) and a sensor-data (best-effort)
+        # one both match; the graph's own nodes subscribe best-effort
+        self.imu_pub = self.create_publisher(Imu, "imu", qos_profile_system_default)
+        self.odom_pub = self.create_publisher(Odometry, "odom", qos_profile_system_default)
         self.joint_pub = self.create_publisher(JointState, "joint_states", 10)
-        self.points_pub = self.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
+        self.points_pub = self.create_publisher(PointCloud2, "points",
+                                                qos_profile_system_default)
         self.event_pub = self.create_publisher(UnsafeEvent, "unsafe_events", q)
         self.create_subscription(Twist, "cmd_vel", self.cmd_vel_callback, 10)
         self.create_subscription(Float64MultiArray, "flipper_position_controller/commands",

@@ -83,3 +83,35 @@ def test_in_lock_step_the_reset_answers_with_the_time_it_placed_the_robot(tmp_pa
     finally:
         ros.close()
         proc.stop()
+
+
+def test_reliable_and_sensor_data_subscribers_both_get_the_sensors(tmp_path):
+    """REP-2003: sim_rover publishes imu, odom and points with the system default QoS, so
+    a reliable subscriber (RViz's default, ``ros2 topic echo``) gets them as a best-effort
+    one does (was: best-effort publishers, "incompatible QoS" for a reliable subscriber)."""
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from sensor_msgs.msg import Imu, PointCloud2
+
+    from test.nodes.harness import RosDriver
+
+    domain = next_domain_id()
+    proc = NodeProcess("creps_ros.nodes.sim_rover", domain, tmp_path, [
+        "--params-file", "config/sim_rover.yaml", "-p", "world:=nominal"])
+    ros = RosDriver(domain)
+    got: dict[tuple[str, str], int] = {}
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    for kind, qos in (("reliable", reliable), ("sensor", qos_profile_sensor_data)):
+        for topic, msg_type in (("imu", Imu), ("odom", Odometry), ("points", PointCloud2)):
+            got[(kind, topic)] = 0
+
+            def count(_msg, key=(kind, topic)) -> None:
+                got[key] += 1
+
+            ros.node.create_subscription(msg_type, topic, count, qos)
+    try:
+        assert ros.pump(90, until=lambda: all(n >= 3 for n in got.values())), (
+            got, proc.log())
+    finally:
+        ros.close()
+        proc.stop()

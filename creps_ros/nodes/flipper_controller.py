@@ -565,7 +565,8 @@ def _ns(stamp: TimeMsg) -> int:
 
 def main(args: list[str] | None = None) -> int:
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
-    return run_node(FlipperController, "flipper_controller", args, (ValueError, KeyFileError))
+    return run_node(FlipperController, "flipper_controller", args, (ValueError, KeyFileError),
+                    specs=PARAMS, summary=__doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":

@@ -951,7 +951,7 @@ def _ns(stamp) -> int:
 def main(args: list[str] | None = None) -> int:
     return run_node(LearnerNode, "learner", args,
                     (ValueError, StateError, ConfigError, KeyFileError, FileNotFoundError),
-                    threads=4)
+                    threads=4, specs=PARAMS, summary=__doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":

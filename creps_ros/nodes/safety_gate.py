@@ -150,7 +150,8 @@ class SafetyGateNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     return run_node(SafetyGateNode, "safety_gate", args,
-                    (ValueError, KeyFileError, FileNotFoundError))
+                    (ValueError, KeyFileError, FileNotFoundError), specs=PARAMS,
+                    summary=__doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":

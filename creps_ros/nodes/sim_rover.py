@@ -332,7 +332,8 @@ class SimRover(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(SimRover, "sim_rover", args, (ValueError, FileNotFoundError))
+    return run_node(SimRover, "sim_rover", args, (ValueError, FileNotFoundError),
+                    specs=PARAMS, summary=__doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":

@@ -63,3 +63,18 @@ def test_a_namespaced_node_reads_its_parameter_file(tmp_path):
     finally:
         ros.close()
         proc.stop()
+
+
+@pytest.mark.parametrize("node", NODES)
+def test_help_prints_the_usage_and_every_parameter(node):
+    """Was: --help said "key_file is required", or started the simulator."""
+    import subprocess
+    import sys
+
+    specs = importlib.import_module(f"creps_ros.nodes.{node}").PARAMS
+    out = subprocess.run([sys.executable, "-m", f"creps_ros.nodes.{node}", "--help"],
+                         capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith(f"usage: {node} [--ros-args")
+    for spec in specs:
+        assert f"  {spec.name} = " in out.stdout, spec.name

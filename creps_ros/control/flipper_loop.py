@@ -216,6 +216,9 @@ class ControlOutput:
     #: body tilt (pitch and roll together) of the latest good IMU sample [deg]; roll [rad]
     tilt: float = math.nan
     roll: float = math.nan
+    #: ages of the inputs at this command [s] (nan: none yet): imu, odometry, point cloud,
+    #: and the newest scan in the terrain map's answer
+    ages: tuple[tuple[str, float], ...] = ()
 
 
 class FlipperLoop:
@@ -415,18 +418,24 @@ class FlipperLoop:
                 reasons.append(f"terrain ahead {answer.height.status.value}")
         if policy is not None and policy is shield.tripped:
             reasons.append(TRIPPED_REASON)
+        nan = math.nan
+        scan_time = answer.scan_time if answer is not None else None
+        ages = (("imu", now - imu[0] if imu is not None else nan),
+                ("odom", now - odom[0] if odom is not None else nan),
+                ("points", now - points_time if points_time is not None else nan),
+                ("map_scan", now - scan_time if scan_time is not None else nan))
         if shield.latched:  # before everything: a tilted robot gets the recovery pose
             front, rear = c.recovery_pose
             return ControlOutput(front, rear, Mode.SHIELD,
                                  (self._shield_reason(now, shield, imu, imu_bad), *reasons),
-                                 pitch, height, tilt=tilt, roll=roll)
+                                 pitch, height, tilt=tilt, roll=roll, ages=ages)
         if reasons or policy is None:
             front, rear = c.safe_pose
             return ControlOutput(front, rear, Mode.SAFE, tuple(reasons), pitch, height,
-                                 tilt=tilt, roll=roll)
+                                 tilt=tilt, roll=roll, ages=ages)
         cmd = policy.command(pitch, height)
         return ControlOutput(cmd.front, cmd.rear, Mode.POLICY, (), pitch, height, cmd.saturated,
-                             tilt=tilt, roll=roll)
+                             tilt=tilt, roll=roll, ages=ages)
 
     def _shield_reason(self, now: float, shield: ShieldState,
                        imu: tuple[float, float, float, float] | None,

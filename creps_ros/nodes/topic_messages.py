@@ -84,8 +84,9 @@ def controller_diagnostics(out: ControlOutput | None, name: str, header: Header,
     """The controller's ``/diagnostics`` status for its latest command: level OK while the
     policy runs (or before any command), WARN in the safe pose, ERROR while the tilt shield
     holds the recovery pose; the message is the mode and its reasons, the values the mode,
-    the reasons one by one, the tilt, pitch and roll [deg], the command [rad] and ``extra``
-    (key, value) pairs (the node's input counters)."""
+    the reasons one by one, the tilt, pitch and roll [deg], the command [rad], the age of
+    every input and of the map's newest scan [s] and ``extra`` (key, value) pairs (the
+    node's input counters)."""
     more = [KeyValue(key=k, value=v) for k, v in extra]
     if out is None:
         status = DiagnosticStatus(level=DiagnosticStatus.OK, name=name,
@@ -100,7 +101,9 @@ def controller_diagnostics(out: ControlOutput | None, name: str, header: Header,
                 for k, v in (("pitch_deg", out.pitch), ("roll_deg", out.roll))],
               KeyValue(key="tilt_deg", value=f"{out.tilt:.2f}"),
               KeyValue(key="front", value=f"{out.front:.4f}"),
-              KeyValue(key="rear", value=f"{out.rear:.4f}"), *more]
+              KeyValue(key="rear", value=f"{out.rear:.4f}"),
+              *[KeyValue(key=f"{k}_age_s", value=f"{v:.3f}" if math.isfinite(v) else "none")
+                for k, v in out.ages], *more]
     message = str(out.mode) + (": " + "; ".join(out.reasons) if out.reasons else "")
     status = DiagnosticStatus(level=level, name=name, hardware_id="flipper_controller",
                               message=message, values=values)

@@ -237,3 +237,19 @@ def test_marker_array_of_the_controller_markers():
             assert (m.pose.position.x, m.pose.position.y, m.pose.position.z) == \
                 pytest.approx(spec.points[0])
     assert arr.markers[1].text == "height +0.050 m"
+
+
+def test_controller_diagnostics_carry_the_input_ages_and_counters():
+    from creps_ros.nodes.topic_messages import controller_diagnostics
+
+    out = ControlOutput(front=0.0, rear=0.0, mode=Mode.SAFE, reasons=("imu stale (0.31 s)",),
+                        pitch=math.nan, height_ahead=math.nan,
+                        ages=(("imu", 0.31), ("odom", 0.02), ("points", 0.1),
+                              ("map_scan", math.nan)))
+    (status,) = controller_diagnostics(out, "flipper_controller", Header(),
+                                       extra=(("scans_with_nonfinite_points", "4"),)).status
+    values = {v.key: v.value for v in status.values}
+    assert (values["imu_age_s"], values["odom_age_s"], values["points_age_s"],
+            values["map_scan_age_s"]) == ("0.310", "0.020", "0.100", "none")
+    assert values["scans_with_nonfinite_points"] == "4"
+    assert status.message == "safe: imu stale (0.31 s)"

@@ -9,7 +9,9 @@ uses, so the two cannot drift apart. Arguments:
 * ``key_file``: the HMAC key shared by the safety gate, the controller and the learner.
   ``rover`` refuses to start without one (a robot never runs on a key nobody
   provisioned); ``demo`` generates one under ``run_dir`` when it is empty;
-* ``run_dir``: the learner's state (and the demo's generated key);
+* ``run_dir``: the learner's state, the controller's accepted certificate nonces (a
+  certificate captured before a restart stays refused after it) and the demo's
+  generated key;
 * ``namespace``: every node's namespace (e.g. ``robot2`` for a second rover; the
   package's parameter files are keyed ``/**/<node>`` and apply there too);
 * ``params_file``: a parameter file of your own, applied on top of the package's
@@ -26,7 +28,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from creps_ros.bringup.graph import graph
+from creps_ros.bringup.graph import graph, run_parameters
 from creps_ros.bringup.runner import prepare_key
 from creps_ros.common.resources import share_directory
 
@@ -67,8 +69,7 @@ def _nodes(context):
             params["use_sim_time"] = _flag(arg["use_sim_time"], "use_sim_time")
         if spec.needs_key:
             params["key_file"] = key
-        if spec.name == "learner":
-            params["state_dir"] = str(run_dir / "learner_state")
+        params.update(run_parameters(run_dir).get(spec.name, {}))
         files = [str(config / spec.params_file)]
         if arg["params_file"]:
             files.append(arg["params_file"])

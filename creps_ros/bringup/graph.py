@@ -11,6 +11,8 @@ from the pip environment, where ``ros2 launch`` does not exist.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
 
 
 @dataclass(frozen=True)
@@ -43,3 +45,13 @@ def graph(profile: str) -> list[NodeSpec]:
     elif profile != "rover":
         raise ValueError(f"unknown graph profile {profile!r} (rover | demo)")
     return nodes
+
+
+def run_parameters(run_dir: str | PathLike[str]) -> dict[str, dict[str, str]]:
+    """The per-run state files of a graph started in ``run_dir`` (the runner's and the
+    launch file's): the learner's state, and the controller's accepted certificate nonces,
+    persisted so that a certificate captured before a controller restart is refused after
+    it (a replay; without the file the controller's memory starts empty)."""
+    run = Path(run_dir)
+    return {"learner": {"state_dir": str(run / "learner_state")},
+            "flipper_controller": {"nonce_file": str(run / "controller_nonces.json")}}

@@ -21,7 +21,7 @@ import threading
 import time
 from pathlib import Path
 
-from creps_ros.bringup.graph import NodeSpec, graph
+from creps_ros.bringup.graph import NodeSpec, graph, run_parameters
 from creps_ros.common.resources import share_directory
 from creps_ros.safety.certificate import generate_key_file
 
@@ -114,14 +114,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="parameter files (default: the package's config/)")
     parser.add_argument("--key-file", help="gate/controller HMAC key (demo: generated)")
     parser.add_argument("--run-dir", type=Path, default=Path("out/run"),
-                        help="logs, generated key and learner state")
+                        help="logs, generated key, learner state, controller nonces")
     args = parser.parse_args(argv)
     config_dir = args.config_dir or share_directory() / "config"
     args.run_dir.mkdir(parents=True, exist_ok=True)
     if args.profile == "rover" and not args.key_file:
         parser.error("the rover profile needs --key-file (the key the gate signs with)")
     key = prepare_key(args.key_file, args.run_dir)
-    extra = {"learner": {"state_dir": str(args.run_dir / "learner_state")}}
+    extra = run_parameters(args.run_dir)
     g = GraphProcesses(graph(args.profile), config_dir, key, extra,
                        log_dir=args.run_dir / "logs")
     stopping = threading.Event()

@@ -13,7 +13,14 @@ flipper controller activates only policies whose certificate verifies:
   The memory lives in the process unless the verifier is given a ``nonce_file``: then
   the nonces still valid are written there (atomically) before a certificate is
   accepted and read back on start, so a certificate captured before a restart is
-  refused after it too.
+  refused after it too;
+* a clock that steps (an NTP correction, a wrong RTC at boot, ``/clock`` moved forward
+  and back): nonces are pruned by the clock, so after a step forward and back a pruned
+  nonce would be new again. The verifier also keeps the newest ``issued_at`` it accepted
+  (in the nonce file too) and refuses a certificate issued before it: a gate issues in
+  time order, so only a replay is older. What it assumes of the clock: that the gate's and
+  the controller's advance together; after a step back, genuine certificates are refused
+  (the safe pose holds) until the clock passes the newest accepted issue time again.
 
 Two forms carry the same signed payload. On the topic (``certified_policy``,
 creps_ros_interfaces/Certificate) it is the fields themselves, :class:`SignedCertificate`
@@ -41,6 +48,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import json
+import math
 import os
 import re
 import secrets
@@ -102,6 +110,30 @@ def generate_key_file(path: str | Path) -> Path:
     return path
 
 
+#: a key file is a hex line: anything longer is not one
+MAX_KEY_FILE_BYTES = 4096
+
+
+def _read_bounded(path: Path, limit: int) -> bytes:
+    """At most ``limit`` + 1 bytes of ``path``, opened without blocking (a FIFO put in a
+    file's place must not hang the reader) and without following a symlink swapped in
+    after the caller's check."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0))
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(f"{path} is not a regular file")
+        chunks, left = [], limit + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 16))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
 def load_key(path: str | Path) -> bytes:
     """Read a hex key; refuse files that group or others may read or write."""
     path = Path(path)
@@ -117,11 +149,19 @@ def load_key(path: str | Path) -> bytes:
             f"readable by its owner only (chmod 600 {path})")
     if hasattr(os, "getuid") and st.st_uid != os.getuid():
         raise KeyFileError(f"certificate key {path} is not owned by this user")
-    text = path.read_text().strip()
+    if not st.st_mode & stat.S_IRUSR:   # root reads a mode-000 file all the same
+        raise KeyFileError(f"certificate key {path} has mode {stat.S_IMODE(st.st_mode):04o}; "
+                           f"its owner must be able to read it (chmod 600 {path})")
+    if st.st_size > MAX_KEY_FILE_BYTES:
+        raise KeyFileError(f"certificate key {path} has {st.st_size} bytes, more than a key "
+                           f"file holds ({MAX_KEY_FILE_BYTES})")
     try:
+        text = _read_bounded(path, MAX_KEY_FILE_BYTES).decode("ascii").strip()
         key = bytes.fromhex(text)
-    except ValueError as exc:
-        raise KeyFileError(f"certificate key {path} is not hex") from exc
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise KeyFileError(f"certificate key {path} is not hex text") from exc
+    except OSError as exc:
+        raise KeyFileError(f"certificate key {path} cannot be read ({exc})") from exc
     if len(key) < MIN_KEY_BYTES:
         raise KeyFileError(f"certificate key {path} has {len(key)} bytes, need >= "
                            f"{MIN_KEY_BYTES}")
@@ -320,8 +360,10 @@ class CertificateVerifier:
         self.max_validity_s = float(max_validity_s)
         self.nonce_file = Path(nonce_file) if nonce_file is not None else None
         self._seen: dict[str, float] = {}  # nonce -> expiry
+        #: the newest issued_at accepted (-inf: none): an older certificate is a replay
+        self.newest_issued = -math.inf
         if self.nonce_file is not None:
-            self._seen = _read_nonces(self.nonce_file)
+            self._seen, self.newest_issued = _read_nonces(self.nonce_file)
 
     def verify(self, wire: object, now: float) -> Certificate:
         """Return the certificate or raise CertificateError with the reason (for any
@@ -366,15 +408,23 @@ class CertificateVerifier:
         self._prune(now)
         if cert.nonce in self._seen:
             raise CertificateError("replayed", f"nonce {cert.nonce[:8]}... already used")
+        if cert.issued_at < self.newest_issued:
+            raise CertificateError(
+                "replayed", f"issued {self.newest_issued - cert.issued_at:.3f} s before the "
+                f"newest certificate accepted (a gate issues in time order: a replay, or "
+                f"this clock stepped back)")
+        newest = max(self.newest_issued, cert.issued_at)
         if self.nonce_file is not None:
             try:
-                _write_nonces(self.nonce_file, {**self._seen, cert.nonce: cert.expires_at})
+                _write_nonces(self.nonce_file, {**self._seen, cert.nonce: cert.expires_at},
+                              newest)
             except OSError as exc:
                 raise CertificateError(
                     "nonce_store", f"cannot record the nonce in {self.nonce_file} "
                     f"({exc.strerror or exc}); refused so that it cannot be replayed later"
                 ) from exc
         self._seen[cert.nonce] = cert.expires_at
+        self.newest_issued = newest
         return cert
 
     def _prune(self, now: float) -> None:
@@ -392,12 +442,23 @@ _NONCE_FILE_HINT = ("delete it only if no certificate issued in the last validit
                     "(certificate_validity of the gate) can be replayed")
 
 
-def _read_nonces(path: Path) -> dict[str, float]:
-    """The nonce -> expiry map of ``path``; empty if the file does not exist."""
+def _read_nonces(path: Path) -> tuple[dict[str, float], float]:
+    """The nonce -> expiry map of ``path`` and the newest issue time accepted; empty and
+    -inf if the file does not exist. Checked before it is read: a regular file of at most
+    the size a full store takes (a FIFO or a link to /dev/zero is refused, not read)."""
+    limit = MAX_NONCES * 128
     try:
-        text = path.read_text(encoding="utf-8")
+        st = path.stat()
     except FileNotFoundError:
-        return {}
+        return {}, -math.inf
+    except OSError as exc:
+        raise NonceFileError(f"nonce file {path} cannot be read ({exc}); "
+                             f"{_NONCE_FILE_HINT}") from exc
+    if not stat.S_ISREG(st.st_mode) or st.st_size > limit:
+        raise NonceFileError(f"nonce file {path} is not a regular file of at most {limit} "
+                             f"bytes; {_NONCE_FILE_HINT}")
+    try:
+        text = _read_bounded(path, limit).decode("utf-8")
     except (OSError, UnicodeError) as exc:
         raise NonceFileError(f"nonce file {path} cannot be read ({exc}); "
                              f"{_NONCE_FILE_HINT}") from exc
@@ -409,15 +470,18 @@ def _read_nonces(path: Path) -> dict[str, float]:
         raw = doc["nonces"]
         if not isinstance(raw, dict) or len(raw) > MAX_NONCES:
             raise InputError(f"nonces must be an object of at most {MAX_NONCES} entries")
-        return {bounded_str(n, "nonce"): _hex_float(exp, "expiry") for n, exp in raw.items()}
+        seen = {bounded_str(n, "nonce"): _hex_float(exp, "expiry") for n, exp in raw.items()}
+        newest = doc.get("newest_issued_at")   # absent in files of older versions
+        return seen, (-math.inf if newest is None else _hex_float(newest, "newest_issued_at"))
     except (InputError, CertificateError) as exc:
         raise NonceFileError(f"nonce file {path} is not one this verifier wrote ({exc}); "
                              f"{_NONCE_FILE_HINT}") from exc
 
 
-def _write_nonces(path: Path, seen: dict[str, float]) -> None:
+def _write_nonces(path: Path, seen: dict[str, float], newest_issued: float) -> None:
     if len(seen) > MAX_NONCES:
         raise OSError(f"more than {MAX_NONCES} unexpired nonces")
     atomic_write_text(path, json.dumps({
         "format": NONCE_FORMAT, "version": VERSION,
-        "nonces": {n: float(exp).hex() for n, exp in seen.items()}}, sort_keys=True))
+        "nonces": {n: float(exp).hex() for n, exp in seen.items()},
+        "newest_issued_at": float(newest_issued).hex()}, sort_keys=True))

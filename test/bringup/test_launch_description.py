@@ -96,6 +96,10 @@ def test_the_rover_profile_in_a_namespace_with_a_params_file(launch_file, tmp_pa
         assert overrides["key_file"] == str(key) and overrides["use_sim_time"] is False
     learner = nodes[2].kwargs["parameters"][-1]
     assert learner["state_dir"] == str(tmp_path / "run" / "learner_state")
+    # persisted by default: a certificate captured before a controller restart stays
+    # refused after it (was: nonce_file "" in the shipped graph)
+    controller = nodes[0].kwargs["parameters"][-1]
+    assert controller["nonce_file"] == str(tmp_path / "run" / "controller_nonces.json")
 
 
 def test_the_demo_profile_generates_its_key_and_runs_on_sim_time(launch_file, tmp_path):

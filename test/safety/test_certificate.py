@@ -287,3 +287,24 @@ def test_hostile_certificate_fields_verify_only_unchanged(signed):
     except CertificateError:
         return
     assert cert == _GOOD_FIELDS.certificate()   # only the genuine one (a no-op mutation)
+
+
+@pytest.mark.parametrize("content, mode, match", [
+    (b"\xff\xfe binary", 0o600, "is not hex text"),
+    (None, 0o000, "its owner must be able to read it"),
+    (b"ab" * 5000, 0o600, "more than a key file holds"),
+])
+def test_a_bad_key_file_is_refused_naming_it(tmp_path, content, mode, match):
+    """Was: a binary key raised UnicodeDecodeError naming no file; as root a mode-000 key
+    was read (only group and other bits were checked)."""
+    import os
+
+    path = tmp_path / "gate.key"
+    if content is None:
+        generate_key_file(path)
+    else:
+        path.write_bytes(content)
+    os.chmod(path, mode)
+    with pytest.raises(KeyFileError, match=match) as info:
+        load_key(path)
+    assert str(path) in str(info.value)

@@ -82,3 +82,48 @@ def test_a_nonce_that_cannot_be_recorded_refuses_the_certificate(tmp_path, monke
     assert v.remembered == 0
     monkeypatch.undo()                                       # the disk has room again
     assert v.verify(cert(100.0, cid="c2"), now=100.0).candidate_id == "c2"
+
+
+@pytest.mark.parametrize("persisted", [False, True])
+def test_a_clock_stepped_forward_and_back_does_not_reopen_a_replay(tmp_path, persisted):
+    """Was: certificate A's nonce was pruned once the clock passed its expiry (a jump
+    forward, a newer certificate accepted), and with the clock back A was accepted again.
+    Certificates older than the newest accepted one are refused, across a restart too."""
+    path = tmp_path / "nonces.json" if persisted else None
+    a, b = cert(100.0, cid="a"), cert(2000.0, cid="b")
+    v = CertificateVerifier(KEY, nonce_file=path)
+    v.verify(a, now=101.0)
+    v.verify(b, now=2000.5)            # the clock jumped: a's nonce is pruned
+    assert v.remembered == 1
+    if persisted:
+        v = CertificateVerifier(KEY, nonce_file=path)
+    with pytest.raises(CertificateError) as info:
+        v.verify(a, now=102.0)          # the clock back: a is valid by its window
+    assert info.value.reason == "replayed" and "before the newest" in info.value.detail
+    assert v.verify(cert(2001.0, cid="c"), now=2001.5).candidate_id == "c"
+
+
+def test_a_nonce_file_of_an_older_version_without_the_newest_time_reads(tmp_path):
+    path = tmp_path / "nonces.json"
+    path.write_text(json.dumps({"format": "creps_ros.seen_nonces", "version": 1,
+                                "nonces": {"ab" * 16: (500.0).hex()}}))
+    v = CertificateVerifier(KEY, nonce_file=path)
+    assert v.remembered == 1 and v.newest_issued == float("-inf")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "dev_zero", "huge"])
+def test_a_nonce_file_that_is_no_regular_file_or_too_big_is_refused_unread(tmp_path, kind):
+    """Was: read whole before any check: a FIFO hung the controller before it had any
+    publisher, a link to /dev/zero grew it to 4 GB (MemoryError)."""
+    import os
+
+    path = tmp_path / "nonces.json"
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "dev_zero":
+        path.symlink_to("/dev/zero")
+    else:
+        with open(path, "wb") as fh:
+            fh.truncate(100_000 * 128 + 1)
+    with pytest.raises(NonceFileError, match="not a regular file of at most"):
+        CertificateVerifier(KEY, nonce_file=path)

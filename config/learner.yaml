@@ -20,6 +20,9 @@
     # no tick (odometry with a controller state) for this long [wall s]: the rover stops
     # and the episode ends aborted; 0 waits (make demo sets 0 in lock-step)
     tick_timeout: 30.0
+    # ticks of a running episode further apart than this on the robot's clock [s]: the
+    # clock jumped, the episode ends aborted (0: no check)
+    max_tick_gap: 1.0
     reset_service: ""
     min_update_episodes: 2
     # longer in the safe pose in total -> the episode is aborted (a crossing on sim_rover

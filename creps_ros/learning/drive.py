@@ -7,7 +7,8 @@ that time) and what the controller did (a controller state stamped at or after i
 :class:`TickDrive` decides at every tick what the tracks are told: nothing before the start
 time, then the episode's speed, and zero at the first tick at or after the start plus the
 duration, or at the first tick at which the clear stop holds
-(:class:`~creps_ros.learning.clear.ClearWatch`). The learner answers every tick of an
+(:class:`~creps_ros.learning.clear.ClearWatch`); a jump of the robot's clock between two
+ticks of a running drive (``max_gap_ns``) ends it as aborted. The learner answers every tick of an
 episode with a ``cmd_vel``; in ``sim_rover``'s lock-step mode the simulation waits for that
 answer, so the start, the stop and the clear decision land on the same ticks on an idle and
 on a busy machine. On a real robot the same rule sends a command per tick (the controller's
@@ -56,12 +57,14 @@ class TickPairs:
 
 @dataclass(frozen=True)
 class DriveEnd:
-    """Where an episode's drive ended: the tick [ns], the pose there, and for a clear stop
-    (measured speed [m/s], time left [s])."""
+    """Where an episode's drive ended: the tick [ns], the pose there, for a clear stop
+    (measured speed [m/s], time left [s]), and why the episode does not count if its
+    clock jumped (None: it ended as the rules say)."""
 
     stamp_ns: int
     pose: Pose2
     clear: tuple[float, float] | None
+    aborted: str | None = None
 
 
 class TickDrive:
@@ -69,8 +72,12 @@ class TickDrive:
     may start at."""
 
     def __init__(self, start_ns: int, speed: float, duration_ns: int,
-                 clear: ClearWatch) -> None:
+                 clear: ClearWatch, max_gap_ns: int = 0) -> None:
         self.start_ns = int(start_ns)
+        #: once driving, two ticks further apart than this on the robot's clock [ns] (or a
+        #: tick this much older than the last) mean the clock jumped: the drive ends,
+        #: aborted (0: no check)
+        self.max_gap_ns = int(max_gap_ns)
         self.speed = float(speed)
         self.duration_ns = int(duration_ns)
         self.clear = clear
@@ -91,7 +98,18 @@ class TickDrive:
     def on_tick(self, stamp_ns: int, pose: Pose2) -> float | None:
         """The speed to command for this tick (None: none, the episode has not started or
         is over)."""
-        if stamp_ns <= self._last or self.end is not None:
+        if self.end is not None:
+            return None
+        gap = stamp_ns - self._last
+        if self.start is not None and self.max_gap_ns > 0 and (
+                gap > self.max_gap_ns or -gap > self.max_gap_ns):
+            what = "forward" if gap > 0 else "back"
+            self.end = DriveEnd(self._last, pose, None, (
+                f"the robot's clock jumped {what} {abs(gap) * 1e-9:.3f} s between two ticks "
+                f"(max_tick_gap {self.max_gap_ns * 1e-9:g} s): the episode's times do not "
+                f"measure it"))
+            return 0.0
+        if stamp_ns <= self._last:
             return None
         self._last = stamp_ns
         if self.start is None:

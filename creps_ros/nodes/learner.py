@@ -228,6 +228,9 @@ PARAMS = [
               "aborted, nothing used; 0: it waits (logging every 30 s) until a tick, "
               "abort_episode or a cancel (lock-step: the demo sets 0, a busy machine only "
               "slows the ticks down)", 0.0, 3600.0),
+    ParamSpec("max_tick_gap", 1.0, "two ticks of a running episode further apart than this "
+              "on the robot's clock (a /clock or system-time jump, forward or back) end it, "
+              "recorded as aborted [s]; 0: no check", 0.0, 3600.0),
     ParamSpec("reset_service", "", "creps_ros_interfaces/ResetRobot service called before "
               "each episode (e.g. /sim_rover/reset); empty on the real robot",
               read_only=True),
@@ -706,7 +709,8 @@ class LearnerNode(Node):
                 return EpisodeOutcome(False, f"episode aborted before the rover moved "
                                              f"({self._abort_why}); nothing recorded")
             drive = TickDrive(start_ns, speed, round(duration * 1e9),
-                              ClearWatch(self._clear_rule(), speed))
+                              ClearWatch(self._clear_rule(), speed),
+                              max_gap_ns=round(self.p["max_tick_gap"] * 1e9))
             with self._episode_lock:
                 self._drive = drive
                 last = self._pairs.last   # the robot may stand at the start tick already
@@ -749,6 +753,8 @@ class LearnerNode(Node):
             end = end_tick.stamp_ns * 1e-9 if end_tick is not None else self._now()
             clear = end_tick.clear if end_tick is not None else None
             aborted = self._abort_reason(operator or stalled, end_tick is None, changes)
+            if aborted is None and end_tick is not None:
+                aborted = end_tick.aborted      # the robot's clock jumped
             if drive.start is None:
                 aborted = aborted or "the drive did not start"
             end_xy = end_tick.pose[:2] if end_tick is not None else self._odom

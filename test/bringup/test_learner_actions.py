@@ -106,7 +106,10 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
         "-p", "gate_node:=operator",          # the test's node acts as the gate
         "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
         "-p", "max_tries:=1", "-p", "verdict_timeout:=30.0",
-        "-p", "activation_timeout:=30.0"])
+        "-p", "activation_timeout:=30.0",
+        # the test's own timer stamps the poses with the wall clock: on a loaded machine it
+        # can stall for more than a second, which is no clock jump
+        "-p", "max_tick_gap:=0.0"])
     client = GraphClient(domain, "operator")
     world = GateAndRover(client, load_key(key_file))
     try:
@@ -193,7 +196,8 @@ def test_an_episode_past_the_clear_line_ends_early_with_the_rest_counted(tmp_pat
         "-p", "gate_node:=operator",          # the test's node acts as the gate
         "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
         "-p", f"speed:={ROVER_SPEED}", "-p", "clear_distance:=0.5", "-p", "max_tries:=1",
-        "-p", "verdict_timeout:=30.0", "-p", "activation_timeout:=30.0"])
+        "-p", "verdict_timeout:=30.0", "-p", "activation_timeout:=30.0",
+        "-p", "max_tick_gap:=0.0"])   # wall-clock stamps from the test's timer (see above)
     client = GraphClient(domain, "operator")
     world = GateAndRover(client, load_key(key_file))
     try:
@@ -230,7 +234,10 @@ def test_a_shield_latch_stops_the_episode_and_records_it_as_shielded(tmp_path):
         "-p", "gate_node:=operator",          # the test's node acts as the gate
         "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
         "-p", "max_tries:=1", "-p", "verdict_timeout:=30.0",
-        "-p", "activation_timeout:=30.0"])
+        "-p", "activation_timeout:=30.0",
+        # the test's own timer stamps the poses with the wall clock: on a loaded machine it
+        # can stall for more than a second, which is no clock jump
+        "-p", "max_tick_gap:=0.0"])
     client = GraphClient(domain, "operator")
     world = GateAndRover(client, load_key(key_file))
     try:

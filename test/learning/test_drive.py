@@ -44,3 +44,30 @@ def test_the_clear_stop_is_decided_on_a_tick_with_the_time_left_from_it():
     assert end is not None and drive.end.clear is not None
     speed, left = drive.end.clear
     assert abs(speed - 0.3) < 1e-9 and abs(left - (40 - end) * TICK * 1e-9) < 1e-12
+
+
+def test_a_clock_jump_between_two_ticks_ends_the_drive_as_aborted():
+    """Was: a /clock jump of +1000 s ended the episode at once, recorded as a valid one
+    (0.6 m of reward), and a jump back left it waiting with no command."""
+    for jump, what in ((1000 * 10**9, "forward 1000.000 s"), (-30 * 10**9, "back 30.000 s")):
+        drive = TickDrive(start_ns=0, speed=0.3, duration_ns=1200 * TICK,
+                          clear=ClearWatch(ClearRule(), 0.3), max_gap_ns=10**9)
+        t = 0
+        for k in range(100):                       # 2.5 s of normal ticks
+            t = 10**9 * 1000 + k * TICK
+            assert drive.on_tick(t, (0.0075 * k, 0.0, 0.0)) == 0.3
+        assert drive.on_tick(t + jump, (0.75, 0.0, 0.0)) == 0.0     # stop the rover
+        assert drive.end is not None and drive.end.stamp_ns == t
+        assert drive.end.aborted.startswith(f"the robot's clock jumped {what}")
+        assert drive.on_tick(t + TICK, (0.76, 0.0, 0.0)) is None
+    # without the check (max_gap_ns 0) a forward jump ends the drive as the duration says
+    plain = TickDrive(start_ns=0, speed=0.3, duration_ns=1200 * TICK,
+                      clear=ClearWatch(ClearRule(), 0.3))
+    plain.on_tick(0, (0.0, 0.0, 0.0))
+    assert plain.on_tick(1000 * 10**9, (0.6, 0.0, 0.0)) == 0.0 and plain.end.aborted is None
+    # a slightly older tick (reordered, within the gap) is ignored, as before
+    drive = TickDrive(start_ns=0, speed=0.3, duration_ns=1200 * TICK,
+                      clear=ClearWatch(ClearRule(), 0.3), max_gap_ns=10**9)
+    drive.on_tick(0, (0.0, 0.0, 0.0))
+    drive.on_tick(2 * TICK, (0.0, 0.0, 0.0))
+    assert drive.on_tick(TICK, (0.0, 0.0, 0.0)) is None and drive.end is None

@@ -33,7 +33,8 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
     learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
         "-p", "gate_node:=attacker",          # the test's node acts as the gate
         "-p", f"key_file:={key}", "-p", f"state_dir:={state}", "-p", "duration:=0.3",
-        "-p", "max_tries:=1", "-p", "verdict_timeout:=3.0", "-p", "activation_timeout:=1.0"])
+        "-p", "max_tries:=1", "-p", "verdict_timeout:=3.0", "-p", "activation_timeout:=1.0",
+        "-p", "max_tick_gap:=0.0"])   # poses stamped on arrival: a stalled test is no jump
     driver = RosDriver(domain, "attacker")
     node = driver.node
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,

@@ -42,7 +42,10 @@ def learner(tmp_path):
     ctx = Context()
     rclpy.init(context=ctx, domain_id=next_domain_id(), args=[
         "--ros-args", "-p", f"state_dir:={tmp_path / 'state'}", "-p", "duration:=0.1",
-        "-p", f"key_file:={key_path}"])
+        "-p", f"key_file:={key_path}",
+        # Episode.finish ends an episode by moving the clock on to 1e6 s: the clock-jump
+        # check is off here, and on in its own test below
+        "-p", "max_tick_gap:=0.0"])
     node = LearnerNode(context=ctx)
     node.test_key = load_key(key_path)
     cand = node.binding.issue("it0-c0", OMEGA)        # as request_policy would, certified
@@ -656,6 +659,23 @@ def test_an_episode_without_ticks_ends_aborted_after_tick_timeout(learner, odom)
     assert "the drive did not start" in resp.message
     (rec,) = learner.learner.episodes
     assert rec.aborted.startswith("no tick")
+    assert learner.learner.pending_real_episodes() == []
+
+
+def test_a_clock_jump_during_an_episode_records_it_as_aborted(learner):
+    """Was: a /clock jump of +1000 s two seconds into an episode ended it at once and
+    recorded it as valid (reward 0.198 for 0.6 m), and it entered the next update."""
+    learner.p["max_tick_gap"] = 1.0
+    learner._on_active(active_msg(ACTIVE))
+    learner._on_odom(odometry(0.0))
+    episode = Episode(learner)
+    episode.t = 0.05
+    episode.tick()
+    resp = episode.finish()                   # the clock on to 1e6 s: a jump
+    assert not resp.success and resp.aborted, resp.message
+    assert "the robot's clock jumped forward" in resp.message
+    (rec,) = learner.learner.episodes
+    assert rec.aborted.startswith("the robot's clock jumped forward")
     assert learner.learner.pending_real_episodes() == []
 
 

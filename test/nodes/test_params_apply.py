@@ -82,7 +82,7 @@ def test_the_learner_reads_its_live_parameters_where_it_uses_them(tmp_path):
                         "max_safe_pose_time",
                         "sim_iterations", "sim_workers", "sim_obstacle", "clear_distance",
                         "clear_settle_time", "clear_steady_pitch", "clear_steady_flipper",
-                        "clear_steady_speed", "tick_timeout"}
+                        "clear_steady_speed", "tick_timeout", "max_tick_gap"}
         assert node.set_parameters([Parameter("max_tries", value=3)])[0].successful
         assert node.p["max_tries"] == 3
         # the clear stop is read when an episode starts

@@ -161,6 +161,13 @@ class Learner:
         fields.update(changes)
         return LearnerState(**fields)
 
+    @property
+    def failed(self) -> str | None:
+        """Why the last write failed (None: every write so far landed); a failed learner
+        refuses changes: load it again from its store (:class:`LearnerStore`) to go on
+        from the committed state."""
+        return self._failed
+
     def _check_usable(self) -> None:
         if self._failed is not None:
             raise StateError(f"{self.store.dir}: an earlier write failed ({self._failed}); "

@@ -298,7 +298,14 @@ def _one_at_a_time(service: Callable) -> Callable:
             resp.success, resp.message = False, BUSY
             return resp
         try:
+            problem = self._reload_if_failed()
+            if problem is not None:
+                resp.success, resp.message = False, problem
+                return resp
             return service(self, req, resp)
+        except (OSError, StateError) as exc:   # a full disk: refused, the node stays up
+            resp.success, resp.message = False, self._write_failed(exc)
+            return resp
         finally:
             self._lock.release()
 
@@ -321,9 +328,13 @@ class LearnerNode(Node):
                                    f"initial_policy {p['initial_policy']}")
         else:
             initial = initial_policy(p["policy_kind"], p["initial_mean"], p["initial_std"])
-        self.learner = Learner(LearnerStore(Path(p["state_dir"])), settings, initial,
-                               p["seed"], real_settings=cfg.real_settings,
-                               noise_from_crossings=cfg.noise_from_crossings)
+        def load_learner() -> Learner:
+            return Learner(LearnerStore(Path(p["state_dir"])), settings, initial,
+                           p["seed"], real_settings=cfg.real_settings,
+                           noise_from_crossings=cfg.noise_from_crossings)
+
+        self._load_learner = load_learner
+        self.learner = load_learner()
         self._lock = threading.Lock()  # one long service at a time
         self._verdicts: dict[str, _Verdict] = {}   # for the candidate being requested
         self._verdict_msgs: dict[str, GateVerdict] = {}  # its verdict as received
@@ -666,7 +677,12 @@ class LearnerNode(Node):
         if refusal is not None:
             return end_episode_goal(goal_handle, EpisodeOutcome(False, refusal))
         try:
-            outcome = self._episode(goal_handle, *values)
+            problem = self._reload_if_failed()
+            outcome = (EpisodeOutcome(False, problem) if problem is not None
+                       else self._episode(goal_handle, *values))
+        except (OSError, StateError) as exc:   # recorded nothing: the disk refused it
+            self._stop_rover()
+            outcome = EpisodeOutcome(False, self._write_failed(exc))
         finally:
             self._lock.release()
         if outcome.record is not None:
@@ -774,6 +790,30 @@ class LearnerNode(Node):
                 self._episode_goal = None
                 self._clear = None
                 self._drive = None
+
+    def _write_failed(self, exc: BaseException) -> str:
+        text = (f"the learner's state in {self.p['state_dir']} could not be written "
+                f"({exc}); nothing after the last committed change was kept, and the next "
+                f"request loads the committed state again (free the disk first)")
+        self.get_logger().error(text)
+        return text
+
+    def _reload_if_failed(self) -> str | None:
+        """After a failed write: the committed state loaded again from the store (what a
+        restart would do), so the node goes on once the disk takes writes again; None if
+        the learner is usable, else why not yet."""
+        if self.learner.failed is None:
+            return None
+        try:
+            fresh = self._load_learner()   # reading; the next write says if the disk is back
+        except (OSError, StateError) as exc:
+            return (f"the learner's state in {self.p['state_dir']} cannot be loaded again "
+                    f"({exc}); free the disk and ask again")
+        self.learner = fresh
+        self.get_logger().info(f"learner state reloaded from {self.p['state_dir']} after a "
+                               f"failed write: iteration {fresh.iteration}, "
+                               f"{len(fresh.episodes)} episodes")
+        return None
 
     def _clear_rule(self) -> ClearRule:
         p = self.p

@@ -862,3 +862,29 @@ def test_a_simulation_goal_out_of_range_is_refused(learner):
     result = learn_in_sim(learner, LearnInSim.Goal(samples=1))
     assert not result.success and "sim_samples=1 is below its minimum" in result.message
     assert result.iterations_done == 0 and not learner._lock.locked()
+
+
+def test_a_full_disk_refuses_the_episode_keeps_the_node_up_and_it_resumes(learner,
+                                                                        monkeypatch):
+    """Was: ENOSPC from the state write escaped the executor and later goals got no
+    answer. The goal is refused with the reason, nothing half-written is kept, and once
+    the disk takes writes again the learner loads its committed state and goes on."""
+    import errno
+
+    from creps_ros.learning.store import LearnerStore
+
+    def full(self, path, record):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    learner._on_active(active_msg(ACTIVE))
+    learner._on_odom(odometry(0.0))
+    with monkeypatch.context() as m:
+        m.setattr(LearnerStore, "append_jsonl", full)
+        resp = run_episode(learner)
+        assert not resp.success and "could not be written" in resp.message, resp.message
+        assert "No space left on device" in resp.message
+        assert learner.learner.failed is not None and learner.learner.episodes == []
+    again = run_episode(learner)               # space is back: reloaded, recorded
+    assert again.success, again.message
+    assert learner.learner.failed is None and len(learner.learner.episodes) == 1
+    assert len((learner.learner.store.episodes_path).read_text().splitlines()) == 1

@@ -105,6 +105,9 @@ class GraphClient:
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        #: set to a check of the graph (e.g. its processes all running): every wait ends
+        #: early, as unanswered, once it returns False
+        self.alive: Callable[[], bool] | None = None
         self.verdicts: list[GateVerdict] = []
         self.progress: list[LearnerProgress] = []
         self.episodes: list[EpisodeRecord] = []
@@ -126,11 +129,15 @@ class GraphClient:
         self._clients: dict[str, object] = {}
 
     def spin(self, seconds: float, until: Callable[[], bool] | None = None) -> bool:
+        """Spin for ``seconds``, or until ``until()`` holds (returns whether it did), or
+        until :attr:`alive` says the graph is gone."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.02)
             if until is not None and until():
                 return True
+            if self.alive is not None and not self.alive():
+                break
         return until() if until is not None else True
 
     def wait_for_services(self, names: list[str], timeout: float = 60.0) -> list[str]:

@@ -59,9 +59,20 @@ SETTLE_TIME = 0.5
 #: control step; the world's own actuation delay comes on top)
 COMMAND_LATENCY = 0.025
 
+#: lock-step: how long the demo waits for a verdict, an activation, an episode or an
+#: update [wall s]. Only the machine's speed decides how long those take, so no wall-clock
+#: deadline may decide the outcome: the waits end early only when a node of the graph exits
+#: (the operator's client stops waiting at once). Free-running keeps the defaults.
+LOCKSTEP_WAIT = 24 * 3600.0
+
 #: A batch's update counts as converged when it moves the policy mean by less than this
 #: many of the policy's standard deviations in every parameter.
 CONVERGED_STEP = 0.5
+
+
+def _wait(args: argparse.Namespace, free_running: float) -> float:
+    """How long to wait for an answer of the graph [wall s] (see LOCKSTEP_WAIT)."""
+    return free_running if args.free_running else LOCKSTEP_WAIT
 
 
 def _stop_recorder(recorder: subprocess.Popen | None) -> None:
@@ -163,9 +174,12 @@ def main(argv: list[str] | None = None) -> int:
                       "command_latency": COMMAND_LATENCY},
         "flipper_controller": {"nonce_file": str(out / "controller_nonces.json"),
                                "lockstep": not args.free_running},
-        # lock-step: a slow tick is a busy machine, never a reason to end an episode
+        # lock-step: a slow tick, verdict or activation is a busy machine, never a reason
+        # to end an episode or a request
         "learner": dict(learner, reset_settle_time=SETTLE_TIME,
-                        **({} if args.free_running else {"tick_timeout": 0.0})),
+                        **({} if args.free_running else {
+                            "tick_timeout": 0.0, "verdict_timeout": 3600.0,
+                            "activation_timeout": 600.0})),
     }
     print(f"starting the demo graph on ROS domain {args.domain_id}: "
           f"{', '.join(s.name for s in graph('demo'))}; logs in {out / 'logs'}")
@@ -183,6 +197,7 @@ def main(argv: list[str] | None = None) -> int:
             env=env, stdout=open(out / "logs" / "bag_record.log", "w"),
             stderr=subprocess.STDOUT)
     client = GraphClient(args.domain_id, "demo_operator")
+    client.alive = lambda: not procs.dead()   # a node that exits ends every wait
     batches: list[dict[str, Any]] = []
     code = 0
     try:
@@ -210,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"error: {batch['error']}")
                 return 1
             if k < args.iterations:
-                up = client.call("/learner/update", timeout=120)
+                up = client.call("/learner/update", timeout=_wait(args, 120.0))
                 print(f"  update: {up.message}")
                 if not up.success:
                     return 1
@@ -288,7 +303,7 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
                              f"only {len(batch['rewards'])} certified episodes"
             return batch
         n_verdicts = len(client.verdicts)
-        resp = client.call("/learner/request_policy", timeout=900)
+        resp = client.call("/learner/request_policy", timeout=_wait(args, 900.0))
         verdicts = client.verdicts[n_verdicts:]
         client.spin(0.2)
         verdicts = client.verdicts[n_verdicts:]
@@ -299,7 +314,7 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
                 continue
             batch["error"] = f"request_policy failed: {resp.message}"
             return batch
-        ep = client.run("/learner/run_episode", timeout=900)
+        ep = client.run("/learner/run_episode", timeout=_wait(args, 900.0))
         if not ep.success:
             shielded = ep.aborted and is_shielded(ep.abort_reason)
             batch["shielded" if shielded else "aborted"] += 1

@@ -81,8 +81,9 @@ def _parser() -> argparse.ArgumentParser:
                          "with learner seed i (cycled)")
     ap.add_argument("--iterations", type=int, default=2, help="real-phase updates per run")
     ap.add_argument("--episodes", type=int, default=10, help="certified episodes per batch")
-    ap.add_argument("--domain-id", type=int, default=78,
-                    help="ROS domain of the runs (one run at a time)")
+    ap.add_argument("--domain-id", type=int, default=16,
+                    help="ROS domain of the runs (one run at a time; default 16: outside the "
+                         "20..169 the tests use and the demo's 15)")
     ap.add_argument("--demo-arg", action="append", default=[], metavar="ARG",
                     help="an extra argument for every demo run (repeatable), e.g. "
                          "--demo-arg=--full-episodes")

@@ -59,6 +59,10 @@ SETTLE_TIME = 0.5
 #: control step; the world's own actuation delay comes on top)
 COMMAND_LATENCY = 0.025
 
+#: the demo's ROS domain: below the tests' 20..169 (test/nodes/harness.py) and the benches'
+#: 170..232, so that a test suite run at the same time never shares its graph
+DEMO_DOMAIN = 15
+
 #: lock-step: how long the demo waits for a verdict, an activation, an episode or an
 #: update [wall s]. Only the machine's speed decides how long those take, so no wall-clock
 #: deadline may decide the outcome: the waits end early only when a node of the graph exits
@@ -115,7 +119,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="what sim_rover is (config/real_world.yaml by default)")
     ap.add_argument("--seed", type=int, default=7, help="sim_rover's seed (its pallet, starts)")
     ap.add_argument("--learner-seed", type=int, default=1)
-    ap.add_argument("--domain-id", type=int, default=77)
+    ap.add_argument("--domain-id", type=int, default=DEMO_DOMAIN,
+                    help=f"ROS domain of the graph (default {DEMO_DOMAIN}: outside the 20..169 "
+                         f"the tests use, so a test run never joins a demo)")
     ap.add_argument("--no-bag", action="store_true")
     ap.add_argument("--no-render", action="store_true", help="skip the contact sheets")
     return ap

@@ -25,10 +25,12 @@ class Client:
 
     def call(self, name: str, timeout: float = 0.0):
         assert name == "/learner/request_policy"
+        assert timeout >= 24 * 3600.0      # lock-step: no deadline decides the outcome
         return RequestPolicy.Response(success=True, message="activated")
 
     def run(self, name: str, goal=None, timeout: float = 0.0):
         assert name == "/learner/run_episode"
+        assert timeout >= 24 * 3600.0
         result = self.results.pop(0)
         self.episodes += [r for r in self.records if r.episode_id == result.episode_id
                           and (result.success or result.aborted)]
@@ -59,7 +61,7 @@ def test_refused_and_aborted_episodes_are_counted_and_replaced():
         RunEpisode.Result(success=True, message="episode 5: reward 0.800", episode_id=5,
                           reward=0.8, safe=True, within_limits=1.0),
     ], [record(4, 0.1, n_events=2), record(5, 0.8)])
-    args = argparse.Namespace(episodes=1, max_candidates=10)
+    args = argparse.Namespace(episodes=1, max_candidates=10, free_running=False)
     batch = _run_batch(client, Procs(), args, 0, "sim")
     assert batch["error"] is None
     assert batch["rewards"] == [0.8] and batch["safe"] == [1.0]
@@ -81,7 +83,7 @@ def test_shielded_episodes_are_counted_apart_from_aborted_and_unsafe_ones():
         RunEpisode.Result(success=True, message="episode 7: reward 0.900", episode_id=7,
                           reward=0.9, safe=True, within_limits=1.0),
     ], [record(4, 0.2), record(5, 0.1, n_events=1), record(6, 0.3), record(7, 0.9)])
-    batch = _run_batch(client, Procs(), argparse.Namespace(episodes=1, max_candidates=10),
+    batch = _run_batch(client, Procs(), argparse.Namespace(episodes=1, max_candidates=10, free_running=False),
                        0, "real")
     assert batch["error"] is None and batch["rewards"] == [0.9]
     assert batch["shielded"] == 1 and batch["aborted"] == 1

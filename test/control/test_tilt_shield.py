@@ -130,3 +130,15 @@ def test_no_shield_when_switched_off():
 def test_a_shield_configuration_that_cannot_work_is_refused(kw):
     with pytest.raises(ValueError):
         LoopConfig(**kw)
+
+
+@pytest.mark.parametrize("roll_deg, pitch_deg", [(180.0, 0.0), (-179.0, 0.0), (0.0, 120.0),
+                                                 (90.0, 0.0)])
+def test_an_upside_down_or_sideways_robot_latches_the_shield(roll_deg, pitch_deg):
+    """An IMU reading of 180 deg roll (upside down), 120 deg pitch (over backwards) or 90
+    deg roll (on its side): the tilt is the angle of the body's z axis from vertical, so
+    each latches the shield (was a reliability finding: 180 deg roll kept the policy)."""
+    loop = shield_loop()
+    out = at(loop, 1.0, pitch_deg, roll_deg)
+    assert out.mode is Mode.SHIELD and (out.front, out.rear) == RECOVERY, out
+    assert out.tilt >= 89.0

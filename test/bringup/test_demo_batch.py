@@ -83,8 +83,8 @@ def test_shielded_episodes_are_counted_apart_from_aborted_and_unsafe_ones():
         RunEpisode.Result(success=True, message="episode 7: reward 0.900", episode_id=7,
                           reward=0.9, safe=True, within_limits=1.0),
     ], [record(4, 0.2), record(5, 0.1, n_events=1), record(6, 0.3), record(7, 0.9)])
-    batch = _run_batch(client, Procs(), argparse.Namespace(episodes=1, max_candidates=10, free_running=False),
-                       0, "real")
+    args = argparse.Namespace(episodes=1, max_candidates=10, free_running=False)
+    batch = _run_batch(client, Procs(), args, 0, "real")
     assert batch["error"] is None and batch["rewards"] == [0.9]
     assert batch["shielded"] == 1 and batch["aborted"] == 1
     assert batch["aborted_unsafe"] == 1

@@ -121,12 +121,11 @@ def _start(tmp_path, *ros_args: str) -> tuple[int, str]:
         stderr=subprocess.STDOUT, text=True)
     try:
         out, _ = proc.communicate(timeout=120)
-        return proc.returncode, out
-    except subprocess.TimeoutExpired:
-        pass
-    proc.terminate()
-    out, _ = proc.communicate(timeout=30)
-    return None, out
+    except subprocess.TimeoutExpired:     # still running: it took the parameter
+        proc.terminate()
+        out, _ = proc.communicate(timeout=30)
+        return None, out
+    return proc.returncode, out
 
 
 @pytest.mark.parametrize("arg, message", [

@@ -1,4 +1,4 @@
-# `python -m creps_ros experiment --profile NAME --out DIR` (creps_ros/cli/experiment.py):
+# `python -m creps_ros experiment --profile NAME --out DIR` (creps_ros/experiments/):
 # the paper's simulation-phase experiment (section IV, Figs. 4-5) as arms x initial
 # policies x seeds, every sample judged over the gate's cautious variants.  Unknown or
 # missing keys are errors; a profile's `context`, `reuse_batches`, `screen_stalls` (the
@@ -90,7 +90,7 @@ arms:
 # gaussian CREPS arm: its linear-Gaussian policy takes phi(s)) against one context-free
 # run per `eval_heights` entry, each with samples / len(eval_heights) per iteration (the
 # same total budget); every final policy judged on `fresh_samples` new samples per height
-# (creps_ros/cli/experiment_context.py).
+# (creps_ros/experiments/context.py).
 contexts:
   step:                     # per seed 8 x 24 + 3 x 8 x 8 = 384 samples learning, 96 fresh
     obstacle: step

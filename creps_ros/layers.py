@@ -15,6 +15,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("perception and recording", ("perception", "bag")),
     ("simulation", ("sim",)),
     ("safety, control and learning", ("safety", "control", "learning")),
+    ("experiments", ("experiments",)),
     ("ROS adapters", ("nodes",)),
     ("bring-up and tools", ("bringup", "cli", "bench", "__main__")),
 )

@@ -43,9 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from creps_ros.bench import shield as shield_bench
 from creps_ros.common.rotations import pitch_of
-from creps_ros.control.flipper_loop import FlipperLoop, LoopConfig
+from creps_ros.control.flipper_loop import FlipperLoop, configured_loop_config
 from creps_ros.core.flipper_policy import LinearFlipperPolicy
 from creps_ros.perception.frames import Pose
 from creps_ros.perception.terrain_map import (
@@ -151,14 +150,9 @@ def root_is_leaf(tmap: TerrainMap) -> bool:
     return tree.size() > 0 and not tree.getRoot().hasChildren()
 
 
-def node_loop_config() -> LoopConfig:
-    """The controller node's LoopConfig from config/flipper_controller.yaml."""
-    return shield_bench.node_loop_config()
-
-
 def make_loop(prune: str) -> FlipperLoop:
     """A FlipperLoop as the node builds it, its map in this process with ``prune``."""
-    cfg = node_loop_config()
+    cfg = configured_loop_config()
     loop = FlipperLoop(cfg, CertificateVerifier(bytes(32)))
     if prune == "old":
         loop.map.terrain = DeleteNodePruneMap(cfg.map)

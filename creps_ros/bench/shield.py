@@ -50,12 +50,11 @@ import numpy as np
 
 from creps_ros.common.resources import config_path
 from creps_ros.common.rotations import tilt_of
-from creps_ros.common.yaml_config import node_parameters, read_yaml
+from creps_ros.common.yaml_config import read_yaml
 from creps_ros.control.flipper_loop import (
     FlipperLoop,
-    LoopConfig,
     Mode,
-    loop_config_from_params,
+    configured_loop_config,
 )
 from creps_ros.control.map_worker import LocalMap, MapAnswer
 from creps_ros.core.flipper_policy import LinearFlipperPolicy
@@ -138,14 +137,6 @@ class EpisodeTrace:
         d = asdict(self)
         d.pop("traces")
         return d
-
-
-def node_loop_config(**changes: Any) -> LoopConfig:
-    """The controller node's LoopConfig from config/flipper_controller.yaml (map, probe,
-    limits, poses, shield), with ``changes``."""
-    path = config_path("flipper_controller.yaml")
-    p = node_parameters(read_yaml(path), "flipper_controller", str(path))
-    return loop_config_from_params(p, **changes)
 
 
 def run_episode(robot: SimulatedRobot, loop: FlipperLoop, omega: Sequence[float],
@@ -260,7 +251,7 @@ class MisreadMap(LocalMap):
 def make_loop(gain: float = 1.0, bias: float = 0.0, **changes: Any) -> FlipperLoop:
     """A FlipperLoop as the node builds it (its map in this process; with ``gain`` /
     ``bias`` other than 1 / 0, a map that misreads)."""
-    cfg = node_loop_config(**changes)
+    cfg = configured_loop_config(**changes)
     backend = None if (gain, bias) == (1.0, 0.0) else MisreadMap(cfg.map, gain, bias)
     return FlipperLoop(cfg, CertificateVerifier(bytes(32)), map_backend=backend)
 
@@ -396,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="write summary.json here")
     args = ap.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",") if s]
-    cfg = node_loop_config()
+    cfg = configured_loop_config()
     latch = args.latch if args.latch is not None else cfg.shield_latch_deg
     release = args.release if args.release is not None else cfg.shield_release_deg
     drive = Drive(clear_distance=round(clear_distance(load_config()), 3))

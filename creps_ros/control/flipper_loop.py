@@ -89,8 +89,10 @@ from typing import Any
 
 import numpy as np
 
+from creps_ros.common.resources import config_path
 from creps_ros.common.rotations import pitch_of, roll_of, tilt_of
 from creps_ros.common.wire import InputError, finite_vector, unit_quaternion
+from creps_ros.common.yaml_config import node_parameters, read_yaml
 from creps_ros.control.map_worker import LocalMap, MapBackend, count_nonfinite
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS, LinearFlipperPolicy
 from creps_ros.perception.frames import Pose, compose_poses, quaternion_from_euler
@@ -174,6 +176,15 @@ def loop_config_from_params(p: Mapping[str, Any], **changes: Any) -> LoopConfig:
         recovery_pose=tuple(p["recovery_pose"]))
     values.update(changes)
     return LoopConfig(**values)
+
+
+def configured_loop_config(**changes: Any) -> LoopConfig:
+    """The LoopConfig of config/flipper_controller.yaml, the node's shipped parameters
+    (map, probe, limits, poses, shield), with ``changes``: the controller of every
+    ROS-free run (benchmarks, replays)."""
+    path = config_path("flipper_controller.yaml")
+    p = node_parameters(read_yaml(path), "flipper_controller", str(path))
+    return loop_config_from_params(p, **changes)
 
 
 class Mode(StrEnum):

@@ -3,7 +3,7 @@ every number re-derived from the runs' histories and final evaluations.
 
 ``runs`` maps (arm, initial policy, seed) to the run's history (one row per iteration, its
 samples in ``samples_detail``); ``finals`` maps the same keys to the final evaluation of a
-finished run (:func:`creps_ros.cli.experiment.evaluate_final`).
+finished run (:func:`creps_ros.experiments.run.evaluate_final`).
 """
 
 from __future__ import annotations
@@ -397,7 +397,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
             f"standard deviation (ddof 1) [+- half-width of the mean's 95% Student-t "
             f"interval] over the seeds.")
     motion_lines = motion_table(motion) if motion else []
-    context_path = out / "context" / "summary.md"   # experiment_context writes it
+    context_path = out / "context" / "summary.md"   # the contextual part writes it
     context_lines = context_path.read_text(encoding="utf-8").splitlines() \
         if context_path.exists() else []
     atomic_write_text(out / "summary.md", "\n".join(

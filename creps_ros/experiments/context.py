@@ -31,19 +31,13 @@ from typing import Any
 
 import numpy as np
 
-from creps_ros.cli.experiment import (
-    STATE_FORMAT,
-    ContextDesign,
-    Experiment,
-    load_state,
-    run_iteration,
-    save_state,
-)
-from creps_ros.cli.experiment_report import CROSSED_REWARD
 from creps_ros.common.fileio import atomic_write_text
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.policies import initial_policy
 from creps_ros.core.search import ConstrainedREPS
+from creps_ros.experiments.design import ContextDesign, Experiment
+from creps_ros.experiments.report import CROSSED_REWARD
+from creps_ros.experiments.run import STATE_FORMAT, load_state, run_iteration, save_state
 from creps_ros.sim.quiet import c_stdout_redirected
 
 CONTEXTUAL = "contextual"

@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from creps_ros.cli.experiment import load_experiment
-from creps_ros.cli.experiment_report import converged_at, write_report
+from creps_ros.experiments.design import load_experiment
+from creps_ros.experiments.report import converged_at, write_report
 
 
 def history(rewards: list[float], safeties: list[float], samples: int = 4) -> list[dict]:
@@ -156,7 +156,7 @@ def test_the_policy_kl_column_says_how_many_runs_recorded_it(tmp_path):
 
 
 def test_claim_2_states_what_unsafe_samples_earned(tmp_path):
-    from creps_ros.cli.experiment_report import outcome_rewards
+    from creps_ros.experiments.report import outcome_rewards
 
     exp = load_experiment("quick")
     runs = {(a.name, i, 0): history([0.2, 0.97], [0.5, 1.0]) for a in exp.arms

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from creps_ros.cli.experiment import load_experiment
 from creps_ros.common.yaml_config import ConfigError
+from creps_ros.experiments.design import load_experiment
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -175,20 +175,20 @@ def test_the_arms_of_one_seed_share_their_first_samples():
     first batch, so their first updates differ by the safety bound alone."""
     import numpy as np
 
-    from creps_ros.cli.experiment import _new_state
+    from creps_ros.experiments.run import new_state
 
     exp = load_experiment("quick")
     arms = {a.name: a for a in exp.arms}
-    first = {name: np.array([c.omega for c in _new_state(exp, arms[name], "flat", 0)
+    first = {name: np.array([c.omega for c in new_state(exp, arms[name], "flat", 0)
                              ["search"].ask()]) for name in ("creps_gauss", "reps")}
     np.testing.assert_array_equal(first["creps_gauss"], first["reps"])
-    other = np.array([c.omega for c in _new_state(exp, arms["reps"], "flat", 1)
+    other = np.array([c.omega for c in new_state(exp, arms["reps"], "flat", 1)
                       ["search"].ask()])
     assert not np.allclose(other, first["reps"])
 
 
 def test_a_corrupt_run_state_is_a_clear_error_naming_the_file(tmp_path):
-    from creps_ros.cli.experiment import load_state
+    from creps_ros.experiments.run import load_state
 
     bad = tmp_path / "state.pkl"
     bad.write_bytes(b"\x80\x04garbage")
@@ -201,12 +201,33 @@ def test_the_cmaes_arm_writes_no_log_files_into_the_working_directory(tmp_path, 
     """pycma's augmented Lagrangian logs to ./outcmaes unless told not to."""
     import numpy as np
 
-    from creps_ros.cli.experiment import _CmaesSearch
+    from creps_ros.core.cmaes import CmaesSearch
 
     monkeypatch.chdir(tmp_path)
-    search = _CmaesSearch(np.zeros(6), np.ones(6), samples=4, seed=0, min_safety=0.8,
+    search = CmaesSearch(np.zeros(6), np.ones(6), samples=4, seed=0, min_safety=0.8,
                           min_within=0.9)
     for _ in range(3):
         xs = search.ask()
         search.tell(xs, -np.sum(xs**2, axis=1), np.tile([1.0, 1.0], (len(xs), 1)))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_states_written_before_the_experiments_package_still_load():
+    """The committed runs' states pickled their CMA-ES search and the contextual part's
+    features under the modules of creps_ros/cli/; they load into today's classes, and
+    the search goes on drawing (a report and a resume read them)."""
+    from creps_ros.core.cmaes import CmaesSearch, NormalDraws
+    from creps_ros.experiments.context import StepFeatures
+    from creps_ros.experiments.run import load_state
+
+    results = REPO / "docs" / "results" / "experiment"
+    raw = (results / "cmaes" / "flat" / "seed0" / "state.pkl").read_bytes()
+    assert b"creps_ros.cli.experiment" in raw   # written by the old layout
+    state = load_state(results / "cmaes" / "flat" / "seed0" / "state.pkl")
+    assert isinstance(state["search"], CmaesSearch)
+    assert isinstance(state["search"].es.opts["randn"], NormalDraws)
+    assert state["search"].ask().shape[1] == 6
+    ctx = load_state(results / "context" / "contextual" / "seed0" / "state.pkl")
+    assert b"creps_ros.cli.experiment_context" in (
+        results / "context" / "contextual" / "seed0" / "state.pkl").read_bytes()
+    assert isinstance(ctx["search"].features, StepFeatures)

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from creps_ros.cli.experiment import load_experiment
-from creps_ros.cli.experiment_context import (
+from creps_ros.common.yaml_config import ConfigError
+from creps_ros.experiments.context import (
     CONTEXTUAL,
     StepFeatures,
     UniformHeights,
@@ -24,7 +24,7 @@ from creps_ros.cli.experiment_context import (
     new_state,
     run_names,
 )
-from creps_ros.common.yaml_config import ConfigError
+from creps_ros.experiments.design import load_experiment
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -188,7 +188,7 @@ def test_a_killed_contextual_part_resumes_with_the_results_of_an_uninterrupted_o
 
 
 def test_a_changed_design_is_refused_before_any_rollout_and_more_seeds_are_not(tmp_path):
-    from creps_ros.cli.experiment import main
+    from creps_ros.experiments.runner import report_only, run_experiment
 
     config = _config(tmp_path)
     design = load_experiment("tiny", config).context
@@ -199,8 +199,7 @@ def test_a_changed_design_is_refused_before_any_rollout_and_more_seeds_are_not(t
     out = tmp_path / "out"
     (out / "context").mkdir(parents=True)
     (out / "context" / "experiment.json").write_text(json.dumps({**stored, "samples": 6}))
-    assert main(["--profile", "tiny", "--config", str(config), "--out", str(out),
-                 "--executor", "serial"]) == 2
+    exp = load_experiment("tiny", config)
+    assert run_experiment(out, exp, executor="serial") == 2
     assert not (out / "creps_gauss").exists()   # refused before the arms ran
-    assert main(["--profile", "tiny", "--config", str(config), "--out", str(out),
-                 "--report"]) == 2
+    assert report_only(out, exp) == 2

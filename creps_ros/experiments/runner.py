@@ -1,0 +1,196 @@
+"""An experiment from start to report: every run of the design in turn (resumed where its
+state says), the contextual part, the motion comparison, and the report after every
+iteration; or the report alone from saved states.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from creps_ros.common.fileio import atomic_write_text
+from creps_ros.core.search import CrepsSettings
+from creps_ros.experiments.context import run_context, write_context_report
+from creps_ros.experiments.design import Experiment
+from creps_ros.experiments.report import run_name, write_report
+from creps_ros.experiments.run import (
+    evaluate_final,
+    final_policy,
+    load_state,
+    new_state,
+    run_iteration,
+    save_state,
+)
+
+
+def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int, executor: Any
+               ) -> list[dict[str, Any]]:
+    """Fig. 6: the motion of each arm's final policies and of the climbing reference in the
+    nominal model; writes ``motion.json`` and ``fig6_histograms.png``."""
+    from creps_ros.learning.plots import plot_motion
+    from creps_ros.sim.config import load_config
+    from creps_ros.sim.motion import sample_motion
+    from creps_ros.sim.references import CLIMB
+
+    cfg = load_config()
+    samples = [sample_motion("climbing reference", [CLIMB], rollouts, cfg, executor=executor)]
+    for arm in exp.arms:
+        for init in exp.initial_policies:
+            finals = [runs[(arm.name, init, s)][-1]["policy_mean"] for s in range(exp.seeds)
+                      if runs.get((arm.name, init, s))]
+            if finals:
+                samples.append(sample_motion(f"{arm.name}/{init}", finals, rollouts, cfg,
+                                             executor=executor))
+    rows = [{"policy": m.name, "omegas": [list(w) for w in m.omegas], "rollouts": m.rollouts,
+             "safe": m.safe, "crossed": m.crossed, "mean_reward": m.mean_reward,
+             **m.figures()} for m in samples]
+    atomic_write_text(out / "motion.json", json.dumps(
+        {"model": "nominal (config/sim.yaml), exact height, early termination",
+         "hit_limit": cfg.safety.hit_limit, "rows": rows}, indent=1))
+    plot_motion(out / "fig6_histograms.png", samples, cfg.safety.hit_limit,
+                title=f"Motion of the final policies, {rollouts} rollouts each, nominal model")
+    return rows
+
+
+# ----------------------------------------------------------------------------- main
+
+
+def run_experiment(out: Path, exp: Experiment, executor: str = "process", workers: int = 2,
+                   ray_address: str | None = None, context: bool = True, motion: int = 10
+                   ) -> int:
+    """Run (or resume) every run of ``exp`` into ``out``; the exit status (2: ``out`` holds
+    another experiment)."""
+    from creps_ros.safety.evaluator import CautiousEvaluator
+    from creps_ros.sim.quiet import c_stdout_redirected
+
+    evaluator = CautiousEvaluator(executor=executor, workers=workers,
+                                  ray_address=ray_address)
+    key = exp.key(evaluator.model_id)
+    out.mkdir(parents=True, exist_ok=True)
+    key_path = out / "experiment.json"
+    if key_path.exists():
+        if json.loads(key_path.read_text(encoding="utf-8")) != key:
+            evaluator.close()
+            print(f"error: {out} holds another experiment (profile, arms, CREPS settings "
+                  f"or simulator model differ); use another --out", file=sys.stderr)
+            return 2
+    else:
+        atomic_write_text(key_path, json.dumps(key, indent=1))
+    context_key = out / "context" / "experiment.json"
+    if exp.context is not None and context and context_key.exists() and not \
+            exp.context.matches(json.loads(context_key.read_text(encoding="utf-8")),
+                                evaluator.model_id):
+        evaluator.close()
+        print(f"error: {out / 'context'} holds another contextual design or simulator "
+              f"model; use another --out or --no-context", file=sys.stderr)
+        return 2
+
+    t_start = time.perf_counter()
+    runs: dict[tuple[str, str, int], list[dict]] = {}
+    finals: dict[tuple[str, str, int], dict[str, Any]] = {}
+    print(f"experiment {exp.profile}: arms {[a.name for a in exp.arms]}, initial policies "
+          f"{list(exp.initial_policies)}, {exp.seeds} seed(s), {exp.iterations} x "
+          f"{exp.samples} cautious samples per run; results in {out}", flush=True)
+    with evaluator:
+        plan = [(arm, init, s) for s in range(exp.seeds) for arm in exp.arms
+                for init in exp.initial_policies]
+        for arm, init, s in plan:
+            run_dir = out / arm.name / init / f"seed{s}"
+            run_dir.mkdir(parents=True, exist_ok=True)
+            state = load_state(run_dir / "state.pkl") or new_state(exp, arm, init, s)
+            runs[(arm.name, init, s)] = state["history"]
+            while len(state["history"]) < exp.iterations:
+                with c_stdout_redirected(to_stderr=False):
+                    row = run_iteration(state, arm, evaluator,
+                                        screen_stalls=exp.screen_stalls,
+                                        learning_reward=exp.learning_reward)
+                save_state(run_dir / "state.pkl", state)
+                runs[(arm.name, init, s)] = state["history"]
+                print(f"  {arm.name:<11} {init:<10} seed {s} it {row['iteration']:>2}: "
+                      f"mean reward {row['mean_reward']:.3f}, safety "
+                      f"{row['mean_safety']:.2f}, crossed {row['crossed']}/{row['samples']}, "
+                      f"{row['trajectories']} trajectories, {row['wall_s']:.0f} s",
+                      flush=True)
+                write_report(out, exp, runs, finals, time.perf_counter() - t_start)
+            key = (arm.name, init, s)
+            if "final" not in state:
+                with c_stdout_redirected(to_stderr=False):
+                    state["final"] = evaluate_final(state, arm, exp, evaluator, init, s)
+                save_state(run_dir / "state.pkl", state)
+                f = state["final"]
+                print(f"  {arm.name:<11} {init:<10} seed {s} final policy: fresh reward "
+                      f"{f['fresh_reward']:.3f}, safety {f['fresh_safety']:.2f}; on drawn "
+                      f"models {f['drawn_reward']:.3f}, {f['drawn_safety']:.2f}", flush=True)
+            policy_file = out / "policies" / f"{run_name(key)}.json"
+            policy_file.parent.mkdir(exist_ok=True)
+            final_policy(state, arm).save(policy_file)
+            finals[key] = {**state["final"], "policy": str(policy_file.relative_to(out))}
+            write_report(out, exp, runs, finals, time.perf_counter() - t_start)
+        if exp.context is not None and context:
+            run_context(out, exp, evaluator, lambda: write_report(
+                out, exp, runs, finals, time.perf_counter() - t_start))
+    if motion:
+        from creps_ros.sim.executors import make_executor
+
+        print(f"motion of the final policies: {motion} rollouts each", flush=True)
+        with make_executor(executor, workers, ray_address) as ex:
+            run_motion(out, exp, runs, motion, ex)
+    write_report(out, exp, runs, finals, time.perf_counter() - t_start)
+    print((out / "summary.md").read_text(encoding="utf-8"))
+    return 0
+
+
+def same_design(stored: dict[str, Any], current: dict[str, Any]) -> bool:
+    """Whether a directory's key describes this experiment, the simulator model aside (a
+    report reads the runs, it does not continue them). A CREPS setting the stored key
+    lacks was added to the code after those runs; it matches if this experiment keeps it
+    at its default, which is what those runs did."""
+    defaults = json.loads(json.dumps(dataclasses.asdict(CrepsSettings()), default=str))
+    now = {k: v for k, v in current.items() if k != "model"}
+    then = {k: v for k, v in stored.items() if k != "model"}
+    if "settings" in now and isinstance(then.get("settings"), dict):
+        added = set(now["settings"]) - set(then["settings"])
+        if any(now["settings"][k] != defaults.get(k) for k in added):
+            return False
+        now["settings"] = {k: v for k, v in now["settings"].items() if k not in added}
+    return now == then
+
+
+def report_only(out: Path, exp: Experiment) -> int:
+    """Rewrite the report from the states the runs saved (none is changed)."""
+    key_path = out / "experiment.json"
+    if not key_path.exists():
+        print(f"error: {out} holds no experiment", file=sys.stderr)
+        return 2
+    key = json.loads(key_path.read_text(encoding="utf-8"))
+    if not same_design(key, exp.key("")):
+        print(f"error: {out} holds another experiment (profile, arms or CREPS settings "
+              f"differ)", file=sys.stderr)
+        return 2
+    runs: dict[tuple[str, str, int], list[dict]] = {}
+    finals: dict[tuple[str, str, int], dict[str, Any]] = {}
+    for s in range(exp.seeds):
+        for arm in exp.arms:
+            for init in exp.initial_policies:
+                state = load_state(out / arm.name / init / f"seed{s}" / "state.pkl")
+                if state is None:
+                    continue
+                runs[(arm.name, init, s)] = state["history"]
+                if "final" in state:
+                    policy = Path("policies") / f"{run_name((arm.name, init, s))}.json"
+                    finals[(arm.name, init, s)] = {**state["final"], "policy": str(policy)}
+    context_key = out / "context" / "experiment.json"
+    if exp.context is not None and context_key.exists():
+        if not exp.context.matches(json.loads(context_key.read_text(encoding="utf-8")), None):
+            print(f"error: {out / 'context'} holds another contextual design",
+                  file=sys.stderr)
+            return 2
+        write_context_report(out, exp)
+    write_report(out, exp, runs, finals, None)
+    print((out / "summary.md").read_text(encoding="utf-8"))
+    return 0
+

@@ -23,6 +23,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
 #: allowed imports between packages of the same layer (importer -> imported)
 SAME_LAYER_IMPORTS: frozenset[tuple[str, str]] = frozenset({
     ("control", "safety"),      # the loop verifies the gate's certificates
+    ("learning", "safety"),     # the learner signs candidates, checks verdicts, runs the
+                                # cautious simulator in its simulation phase
     ("bench", "bringup"),       # benchmarks start the graph the way users do
     ("bench", "cli"),
     ("__main__", "cli"),

@@ -1,101 +1,28 @@
 """learner: holds the upper-level policy and the episode dataset; runs CREPS.
 
-Services (each answers when its work is done, while the node keeps serving everything
-else — services and actions run in a reentrant callback group on a multi-threaded
-executor):
+Services ``~/request_policy`` (sample, have the gate judge, resample while unsafe, wait
+for the controller to activate the certified candidate), ``~/update`` (CREPS on the real
+episodes since the last update) and ``~/abort_episode``; actions ``~/run_episode`` (one
+real episode over the obstacle, recorded) and ``~/learn_in_sim`` (the simulation phase).
+Publishes ``~/policy``, ``~/episodes`` and ``~/progress``; everything is persisted in
+``state_dir`` before a service or goal answers.
 
-* ``~/request_policy`` (creps_ros_interfaces/RequestPolicy) — sample omega, send it to
-  the gate (``safety_gate/candidates``, creps_ros_interfaces/PolicyCandidate, signed with
-  ``key_file``: the gate evaluates only signed candidates), wait for its verdict
-  (``safety_gate/verdicts``, GateVerdict; a safe one paired by candidate id with its
-  certificate on ``certified_policy``, Certificate), resample while unsafe (at most
-  ``max_tries``; a ``rejected`` verdict ends the request with its reason), and wait
-  until the flipper controller reports the certified policy active; the response
-  carries the activated candidate's id and omega, the number of candidates sent and the
-  gate's verdict on the last one judged;
-* ``~/update`` (creps_ros_interfaces/Update) — CREPS on the real episodes since the last
-  update; the response carries the update's figures (expected reward and constraints of
-  the weights, KL of the weights and of the policy, feasible, the solver's status);
-* ``~/abort_episode`` (std_srvs/Trigger) — stop the running episode: the rover stops at
-  once and the episode is recorded as aborted (left out of updates).
-
-A controller state in MODE_SHIELD (the controller's tilt shield latched) stops the running
-episode the same way at once: it is recorded as aborted with a reason beginning
-"shielded: " and ``extra["outcome"]`` "shielded" (or "unsafe" if an unsafe event came
-too), neither a crossing nor unsafe, and never enters an update
-(:mod:`creps_ros.learning.real_episode`).
-
-Actions (creps_ros_interfaces/action; each goal runs on its own executor thread, and a
-goal or a service that comes while one of these or ``request_policy`` / ``update`` runs
-is refused as busy):
-
-* ``~/run_episode`` (RunEpisode) — drive forward at the goal's speed for its duration
-  (0: the ``speed`` / ``duration`` parameters) on ``cmd_vel``, one command per tick (an
-  odometry pose paired with the controller's state of that stamp:
-  :mod:`creps_ros.learning.drive`; after a reset the drive starts ``reset_settle_time``
-  later), with feedback (time,
-  distance, pitch) every 0.1 s; measure the reward from odometry (distance along the start
-  heading / (speed x duration)), the safety from reported unsafe events, the within-limits
-  fraction from the controller state, and record the episode
-  (:mod:`creps_ros.learning.real_episode`); one episode per candidate of the current
-  iteration (a second one, or one of a policy left active from before an update, is
-  refused before the rover moves). A refused goal ends aborted at once with the reason
-  in the result's message and nothing recorded. Cancelling the goal stops the episode the
-  way ``~/abort_episode`` does: the rover stops, the episode is recorded as aborted and
-  the goal ends cancelled;
-* ``~/learn_in_sim`` (LearnInSim) — the simulation phase: the goal's iterations x samples
-  (0: ``sim_iterations`` / ``sim_samples``) judged in the cautious simulator, with
-  feedback after every wave of rollouts and every iteration; cancelling gives up the
-  iteration under way and keeps the finished ones (each is persisted as it finishes).
-  Refused while real episodes wait for an update.
-
-Published: ``~/policy`` (creps_ros_interfaces/UpperPolicy, transient local: the current
-upper-level policy's kind, mean and std, and the whole policy as a policy-file document;
-at start-up and after every update), ``~/episodes`` (every recorded episode,
-creps_ros_interfaces/EpisodeRecord: :func:`creps_ros.nodes.safety_messages.episode_to_msg`
-says where the record's ``extra`` goes) and ``~/progress``
-(creps_ros_interfaces/LearnerProgress: request_policy's candidates, the simulation
-phase's rollouts and iterations, and each real update's record: eta, the KL of the weights
-and of the policy, the mean shift in old-policy standard deviations, the reward noise used,
-whether the step was cut, and why). Everything is persisted in
-``state_dir`` before a service or a goal answers.
-
-Episodes are bound to the learner's own candidates
-(:mod:`creps_ros.learning.binding`): candidate ids carry a random suffix, a verdict
-counts only if the gate's MAC on it verifies (and, if safe, its certificate, checked
-with the same key as the controller does: the GateVerdict message has no certificate
-field, so the learner pairs a safe verdict with the certificate for the same candidate
-id it receives on ``certified_policy``, whichever comes first,
-:class:`creps_ros.safety.signing.CertificatePairing`), and an episode is recorded only for the
-candidate that request_policy got a verified safe certificate for, with exactly that
-omega, and that ``active_policy`` (creps_ros_interfaces/ActivePolicy) then reported. Any
-other well-formed ``active_policy`` is refused (logged at most once per 5 s) and unbinds
-the candidate until it is reported again or a new request succeeds: it never reaches the
-dataset.
-An episode during which the bound candidate changed (or was unbound) is not recorded.
-
-Subscribed data is outside data and no message stops the node or a service
-(:mod:`creps_ros.learning.inputs`): an ``active_policy`` whose candidate id is over 128
-characters or whose omega is not finite is ignored (the bound candidate stays);
-odometry with a non-finite position or a quaternion that is not a rotation is dropped
-(the last good pose stays); a controller state (``flipper_controller/state``,
-creps_ros_interfaces/ControllerState) whose mode is none of MODE_SAFE, MODE_POLICY and
-MODE_SHIELD is dropped, and a non-finite pitch in one is not kept; an ``unsafe_events`` message
-(creps_ros_interfaces/UnsafeEvent) that cannot be read (a time or value that is not
-finite, an empty cause or one over 128 characters) still counts as an unsafe event,
-recorded as cause "unreadable". Each kind is logged at most once per 5 s. An episode whose
-reward would not be finite is not recorded; the result says so.
+This module is wiring: messages in and out, parameters, services and actions. The logic
+is ROS-free in :mod:`creps_ros.learning`: the request loop and the verdicts it waits for
+(:mod:`~creps_ros.learning.policy_request`), one real episode
+(:mod:`~creps_ros.learning.episode_session`), the simulation phase
+(:mod:`~creps_ros.learning.sim_phase`) and the learner's state
+(:mod:`~creps_ros.learning.learner`). What each service and action does, what the node
+refuses and why: docs/nodes.md, section "learner".
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -126,18 +53,20 @@ from creps_ros.common.resources import config_path, resolve_path
 from creps_ros.common.wire import InputError
 from creps_ros.control.flipper_loop import Mode
 from creps_ros.core.policies import context_free, initial_policy, load_policy
-from creps_ros.learning.binding import CandidateBinding
-from creps_ros.learning.clear import ClearRule, ClearWatch
+from creps_ros.learning.clear import ClearRule
 from creps_ros.learning.config import ConfigError, load_learning_config
-from creps_ros.learning.drive import TickDrive, TickPairs
-from creps_ros.learning.inputs import ActivePolicy
-from creps_ros.learning.learner import EpisodeRecord, Learner, StopPhase
-from creps_ros.learning.real_episode import (
-    EpisodeMeter,
-    EpisodeOutcome,
-    record_real_episode,
-    shield_abort_reason,
+from creps_ros.learning.episode_session import (
+    CANCELLED,
+    OPERATOR,
+    EpisodeHooks,
+    EpisodeSession,
+    EpisodeSettings,
 )
+from creps_ros.learning.learner import EpisodeRecord, Learner
+from creps_ros.learning.policy_request import Verdict, VerdictDesk
+from creps_ros.learning.policy_request import request_policy as run_request
+from creps_ros.learning.real_episode import EpisodeOutcome
+from creps_ros.learning.sim_phase import run_sim_phase
 from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.learner_messages import (
@@ -173,12 +102,9 @@ from creps_ros.safety.certificate import (
     KeyFileError,
     load_key,
 )
-from creps_ros.safety.signing import (
-    CertificatePairing,
-    CheckedVerdict,
-    sign_candidate,
-    verify_verdict,
-)
+from creps_ros.safety.signing import sign_candidate, verify_verdict
+
+__all__ = ["CANCELLED", "OPERATOR", "LearnerNode", "main"]
 
 #: minimum time between two log lines about refused input of one kind [s]
 WARN_PERIOD = 5.0
@@ -262,31 +188,12 @@ PARAMS = [
 SPECS = {spec.name: spec for spec in PARAMS}
 
 BUSY = "busy with another long request"
-#: why an episode stopped by ~/abort_episode, or by cancelling its goal, does not count
-OPERATOR = "operator: abort_episode was called"
-CANCELLED = "operator: the run_episode goal was cancelled"
-#: period of the RunEpisode feedback [wall s]
-FEEDBACK_PERIOD = 0.1
-#: an episode waiting for a tick (odometry paired with a controller state) logs it this
-#: often [wall s]; parameter tick_timeout decides whether it ends
-TICK_LOG_PERIOD = 30.0
 
 
-@dataclass(frozen=True)
-class _Verdict:
-    checked: CheckedVerdict
-    #: the verdict as the gate published it
-    msg: GateVerdict
-
-    @property
-    def reason(self) -> str:
-        return str(self.msg.reason)[:MAX_REASON_CHARS]
-
-
-def verdict_message(v: _Verdict) -> GateVerdict:
+def verdict_message(v: Verdict) -> GateVerdict:
     """A verified verdict as a GateVerdict: id and status as the MAC covers them, the
     figures as the gate reported them (one that does not read keeps its default)."""
-    return reported_verdict(v.msg, v.checked.candidate_id, v.checked.status)
+    return reported_verdict(v.report, v.checked.candidate_id, v.checked.status)
 
 
 def _one_at_a_time(service: Callable) -> Callable:
@@ -328,6 +235,7 @@ class LearnerNode(Node):
                                    f"initial_policy {p['initial_policy']}")
         else:
             initial = initial_policy(p["policy_kind"], p["initial_mean"], p["initial_std"])
+
         def load_learner() -> Learner:
             return Learner(LearnerStore(Path(p["state_dir"])), settings, initial,
                            p["seed"], real_settings=cfg.real_settings,
@@ -336,23 +244,9 @@ class LearnerNode(Node):
         self._load_learner = load_learner
         self.learner = load_learner()
         self._lock = threading.Lock()  # one long service at a time
-        self._verdicts: dict[str, _Verdict] = {}   # for the candidate being requested
-        self._verdict_msgs: dict[str, GateVerdict] = {}  # its verdict as received
-        self._pairing = CertificatePairing()       # safe verdict + certified_policy
-        self._verdict_cv = threading.Condition()       # guards _verdicts and binding
-        self.binding = CandidateBinding()
-        self._odom: tuple[float, float, float] | None = None  # x, y, yaw
-        self._meter = EpisodeMeter(KEPT_EVENTS)
-        self._clear: ClearWatch | None = None   # the running episode's clear stop
-        self._pairs = TickPairs()               # subscription callbacks only
-        self._drive: TickDrive | None = None    # the running episode's drive (_episode_lock)
-        self._recording = False
-        self._abort = threading.Event()   # abort_episode: stop the running episode
-        # an abort is acknowledged only for an episode that has not yet been judged
-        self._episode_lock = threading.Lock()
-        self._in_episode = False
-        self._episode_goal = None   # the goal handle of the running episode
-        self._abort_why: str | None = None   # why it was stopped (with _abort)
+        self.desk = VerdictDesk()      # the requested candidate's verdicts and binding
+        self._warned: dict[str, float] = {}   # kind of refused input -> last warning
+        self.session = EpisodeSession(self._send_speed, lambda: self._now(), KEPT_EVENTS)
 
         subs = MutuallyExclusiveCallbackGroup()
         services = ReentrantCallbackGroup()
@@ -409,153 +303,86 @@ class LearnerNode(Node):
 
     # ------------------------------------------------------------ subscriptions
 
+    def _warn(self, kind: str, text: str) -> None:
+        """A warning about refused input, at most one per WARN_PERIOD of each kind."""
+        now = time.monotonic()
+        if now - self._warned.get(kind, -WARN_PERIOD) >= WARN_PERIOD:
+            self._warned[kind] = now
+            self.get_logger().warning(text)
+
     def _on_verdict(self, msg: GateVerdict) -> None:
-        with self._verdict_cv:
-            if not self.binding.is_issued(msg.candidate_id):
-                return  # another candidate's (an earlier request's, or anyone's)
+        if not self.desk.is_issued(msg.candidate_id):
+            return  # another candidate's (an earlier request's, or anyone's)
         try:
             checked = verify_verdict(self._key, verdict_fields(msg))
         except InputError as exc:
-            self.get_logger().warning(f"verdict for {msg.candidate_id!r} ignored: {exc}",
-                                      throttle_duration_sec=WARN_PERIOD)
+            self._warn("verdict", f"verdict for {msg.candidate_id!r} ignored: {exc}")
             return
-        with self._verdict_cv:
-            if not self.binding.is_issued(checked.candidate_id):
-                return  # a new request began meanwhile
-            self._verdict_msgs.setdefault(checked.candidate_id, msg)
-            self._on_paired(self._pairing.on_verdict(checked))
+        problem = self.desk.on_verdict(checked, msg, str(msg.reason)[:MAX_REASON_CHARS])
+        if problem is not None:
+            self._warn("certificate", problem)
 
     def _on_certificate(self, msg: Certificate) -> None:
-        with self._verdict_cv:
-            if not self.binding.is_issued(msg.candidate_id):
-                return  # another candidate's: the controller judges those on its own
+        if not self.desk.is_issued(msg.candidate_id):
+            return  # another candidate's: the controller judges those on its own
         try:
             cert = self._cert_verifier.verify(certificate_from_msg(msg), self._now())
         except CertificateError as exc:
-            self.get_logger().warning(f"certificate for {msg.candidate_id!r} ignored: {exc}",
-                                      throttle_duration_sec=WARN_PERIOD)
+            self._warn("certificate", f"certificate for {msg.candidate_id!r} ignored: {exc}")
             return
-        with self._verdict_cv:
-            if not self.binding.is_issued(cert.candidate_id):
-                return
-            self._on_paired(self._pairing.on_certificate(cert))
-
-    def _on_paired(self, checked: CheckedVerdict | None) -> None:
-        """A verdict complete (a safe one with its certificate); holds _verdict_cv."""
-        if checked is None:
-            return  # a safe verdict waiting for its certificate, or the reverse
-        if checked.certificate is not None:
-            reason = self.binding.on_certified(checked.candidate_id,
-                                               checked.certificate.omega)
-            if reason is not None:
-                self.get_logger().warning(f"certificate ignored: {reason}",
-                                          throttle_duration_sec=WARN_PERIOD)
-                return
-        self._verdicts.setdefault(checked.candidate_id, _Verdict(
-            checked, self._verdict_msgs[checked.candidate_id]))
-        self._verdict_cv.notify_all()
+        problem = self.desk.on_certificate(cert)
+        if problem is not None:
+            self._warn("certificate", problem)
 
     def _on_active(self, msg: ActivePolicyMsg) -> None:
         try:
             active = read_active_policy(msg)
         except InputError as exc:
-            self.get_logger().warning(f"active_policy ignored, the bound candidate stays: "
-                                      f"{exc}", throttle_duration_sec=WARN_PERIOD)
+            self._warn("active", f"active_policy ignored, the bound candidate stays: {exc}")
             return
-        with self._verdict_cv:
-            reason = self.binding.on_active(active.candidate_id, active.omega)
-            self._verdict_cv.notify_all()
+        reason = self.desk.on_active(active.candidate_id, active.omega)
         if reason is not None:
-            self.get_logger().warning(f"active_policy refused, no episode is recorded for "
-                                      f"it: {reason}", throttle_duration_sec=WARN_PERIOD)
+            self._warn("active", f"active_policy refused, no episode is recorded for it: {reason}")
 
     def _on_odom(self, msg: Odometry) -> None:
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
         try:
-            self._odom = odometry_xy_yaw((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+            pose = odometry_xy_yaw((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
         except InputError as exc:
-            self.get_logger().warning(f"odometry dropped, the last good pose stays: {exc}",
-                                      throttle_duration_sec=WARN_PERIOD)
+            self._warn("odom", f"odometry dropped, the last good pose stays: {exc}")
             return
-        stamp = self._stamp_ns(msg.header.stamp)
-        watch = self._clear
-        if watch is not None and self._recording:
-            # the pose's own time: the speed over ground is measured between poses, and
-            # their arrival times jitter by the transport's delays
-            watch.on_distance(stamp * 1e-9, self._meter.distance(self._odom[:2]))
-        self._ticks(self._pairs.on_odom(stamp, self._odom))
+        self.session.on_pose(self._stamp_ns(msg.header.stamp), pose)
 
     def _on_event(self, msg: UnsafeEvent) -> None:
-        if not self._recording:
+        if not self.session.recording:
             return
         try:
             event = read_unsafe_event(msg)
         except InputError as exc:
             event = {"cause": "unreadable", "reason": str(exc)}
-            self.get_logger().warning(f"unreadable unsafe event counted as unsafe: {exc}",
-                                      throttle_duration_sec=WARN_PERIOD)
-        self._meter.on_unsafe_event(event)
+            self._warn("event", f"unreadable unsafe event counted as unsafe: {exc}")
+        self.session.on_unsafe_event(event)
 
     def _on_state(self, msg: ControllerState) -> None:
         try:
             pitch, mode, saturated = read_controller_state(msg)
         except InputError as exc:
-            self.get_logger().warning(f"controller state dropped: {exc}",
-                                      throttle_duration_sec=WARN_PERIOD)
+            self._warn("state", f"controller state dropped: {exc}")
             return
-        stamp = self._stamp_ns(msg.header.stamp)
-        now = stamp * 1e-9   # the state's own time (lock-step: its tick)
-        policy_ran = mode is Mode.POLICY
-        if self._recording:
-            if mode is Mode.SHIELD:
-                seen = f"{math.degrees(pitch):+.1f} deg" if math.isfinite(pitch) else "unknown"
-                reason = (f"the controller's tilt shield latched {now - self._meter.t0:.2f} "
-                          f"s into the episode (pitch {seen}; its reason on /diagnostics)")
-                if self._meter.on_shield(reason, now):
-                    self._stop_episode(shield_abort_reason(reason))
-            self._meter.on_pitch(pitch)  # a non-finite pitch is not kept
-            self._meter.on_saturation(1.0 if saturated else 0.0, policy_ran=policy_ran,
-                                      time=now)
-            watch = self._clear
-            if watch is not None:   # a non-finite value is not steady driving
-                watch.on_state(now, pitch, float(msg.front), float(msg.rear), policy_ran)
-        self._ticks(self._pairs.on_state(stamp))
-
-    def _ticks(self, ticks: list) -> None:
-        """The running episode's drive decides each tick (odometry and state paired); the
-        answer goes out at once (lock-step: the simulation waits for it)."""
-        for stamp, pose in ticks:
-            with self._episode_lock:
-                drive = self._drive
-                if drive is None or self._abort.is_set():
-                    return
-                started = drive.start is not None
-                speed = drive.on_tick(stamp, pose)
-                if speed is None:
-                    continue
-                if not started:   # the start tick: measured from here
-                    self._meter.start(pose, time=stamp * 1e-9)
-                    self._clear = drive.clear
-                    self._recording = True
-                elif drive.end is not None:
-                    self._recording = False
-                twist = Twist()
-                twist.linear.x = speed
-                self.cmd_pub.publish(twist)
+        self.session.on_state(self._stamp_ns(msg.header.stamp), pitch, mode is Mode.POLICY,
+                              mode is Mode.SHIELD, saturated, float(msg.front),
+                              float(msg.rear))
 
     # ------------------------------------------------------------ helpers
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _now_ns(self) -> int:
-        return round(self._now() * 1e9)
-
     def _stamp_ns(self, stamp) -> int:
         """A message's stamp [ns]; an unstamped (zero) one counts at its arrival on the
         node clock."""
         ns = _ns(stamp)
-        return ns if ns > 0 else self._now_ns()
+        return ns if ns > 0 else round(self._now() * 1e9)
 
     def _publish_policy(self) -> None:
         self.policy_pub.publish(upper_policy(self.learner.policy, self.learner.iteration))
@@ -565,23 +392,6 @@ class LearnerNode(Node):
         ``fields``, stamped now on the node's clock."""
         self.progress_pub.publish(learner_progress(self.get_clock().now().to_msg(), phase,
                                                    **fields))
-
-    def _bound(self) -> tuple[ActivePolicy | None, int]:
-        """The bound candidate and the binding's change count."""
-        with self._verdict_cv:
-            bound, changes = self.binding.bound, self.binding.changes
-        return (None if bound is None else ActivePolicy(bound.candidate_id, bound.omega),
-                changes)
-
-    def _wait_verdict(self, cid: str, timeout: float) -> _Verdict | None:
-        end = time.monotonic() + timeout
-        with self._verdict_cv:
-            while cid not in self._verdicts:
-                left = end - time.monotonic()
-                if left <= 0:
-                    return None
-                self._verdict_cv.wait(left)
-            return self._verdicts.pop(cid)
 
     def _gate_subscribed(self) -> bool:
         if self.candidate_pub.get_subscription_count() == 0:
@@ -600,196 +410,45 @@ class LearnerNode(Node):
             time.sleep(0.05)
         return True
 
-    def _sleep_until(self, end: float) -> None:
-        """Sleep until ``end`` on the node's clock (sim time aware); ends early on
-        abort_episode."""
-        while self._now() < end and rclpy.ok(context=self.context):
-            if self._abort.wait(0.005):
-                return
+    def _ok(self) -> bool:
+        return rclpy.ok(context=self.context)
 
-    # ------------------------------------------------------------ services
-
-    @_one_at_a_time
-    def request_policy(self, req: RequestPolicy.Request,
-                       resp: RequestPolicy.Response) -> RequestPolicy.Response:
-        # a candidate is published once (reliable, volatile): one sent before the gate has
-        # subscribed (a graph still starting) would be lost and the wait would time out
-        if not self._wait_for_gate(self.p["verdict_timeout"]):
-            resp.success = False
-            resp.message = (f"no safety gate ({self.p['gate_node']}) subscribes to "
-                            f"{self.candidate_pub.topic_name} (waited "
-                            f"{self.p['verdict_timeout']:g} s)")
-            return resp
-        for attempt in range(1, self.p["max_tries"] + 1):
-            resp.attempts = attempt
-            base_id, omega = self.learner.propose()
-            with self._verdict_cv:
-                cid = self.binding.issue(base_id, omega).candidate_id
-                self._verdicts.clear()
-                self._verdict_msgs.clear()
-                self._pairing.clear()
-            self.candidate_pub.publish(candidate_to_msg(sign_candidate(
-                self._key, cid, omega, iteration=self.learner.iteration)))
-            self._progress(LearnerProgress.PHASE_REQUEST_POLICY,
-                           iteration=self.learner.iteration, attempt=attempt,
-                           candidate_id=cid)
-            verdict = self._wait_verdict(cid, self.p["verdict_timeout"])
-            if verdict is None:
-                resp.success = False
-                resp.message = f"no verdict for {cid} within {self.p['verdict_timeout']} s"
-                return resp
-            resp.verdict = verdict_message(verdict)
-            status = verdict.checked.status
-            if status == "rejected":  # not a judgement of omega: resampling would skip it
-                resp.success = False
-                resp.message = f"the gate rejected {cid}: {verdict.reason}"
-                return resp
-            if status != "safe":
-                self.get_logger().info(f"attempt {attempt}: {cid} {verdict.reason}")
-                continue
-            with self._verdict_cv:  # woken by _on_active
-                bound = self._verdict_cv.wait_for(lambda c=cid: self.binding.is_bound(c),
-                                                  timeout=self.p["activation_timeout"])
-            if bound:
-                resp.success = True
-                resp.candidate_id, resp.omega = cid, [float(w) for w in omega]
-                resp.message = (f"activated {cid} after {attempt} candidate(s): "
-                                f"omega {np.round(omega, 4).tolist()}")
-                self.get_logger().info(resp.message)
-                return resp
-            resp.success = False
-            resp.message = f"{cid} certified but the controller did not activate it"
-            return resp
-        resp.success = False
-        resp.message = f"no safe candidate in {self.p['max_tries']} tries"
-        return resp
-
-    def execute_episode(self, goal_handle) -> RunEpisode.Result:
-        """The ``~/run_episode`` action: one episode, then its goal ends succeeded (recorded,
-        counts), cancelled (the goal was cancelled) or aborted (refused, or recorded as
-        aborted); the result says which."""
-        goal = goal_handle.request
-        values, refusal = episode_goal_values(goal, self.p, SPECS)
-        if refusal is None:
-            refusal = self.learner.setting_refusal(*values)
-        if refusal is None and not self._lock.acquire(blocking=False):
-            refusal = BUSY
-        if refusal is not None:
-            return end_episode_goal(goal_handle, EpisodeOutcome(False, refusal))
+    def _send_speed(self, speed: float) -> None:
+        """The tracks' command; after a shutdown there is no context left to send it."""
+        twist = Twist()
+        twist.linear.x = float(speed)
         try:
-            problem = self._reload_if_failed()
-            outcome = (EpisodeOutcome(False, problem) if problem is not None
-                       else self._episode(goal_handle, *values))
-        except (OSError, StateError) as exc:   # recorded nothing: the disk refused it
-            self._stop_rover()
-            outcome = EpisodeOutcome(False, self._write_failed(exc))
-        finally:
-            self._lock.release()
-        if outcome.record is not None:
-            self._publish_episode(outcome.record)
-        if outcome.success:   # rclpy: one log call site, one severity
-            self.get_logger().info(outcome.message)
-        else:
-            self.get_logger().warning(outcome.message)
-        return end_episode_goal(goal_handle, outcome)
+            self.cmd_pub.publish(twist)
+        except Exception:
+            if self._ok():
+                raise
 
-    def _episode(self, goal_handle, speed: float, duration: float) -> EpisodeOutcome:
-        with self._episode_lock:
-            self._abort.clear()   # an abort from an earlier episode must not cut this one
-            self._in_episode, self._episode_goal = True, goal_handle
+    def _reset_robot(self) -> int | str:
+        """The reset service: when the robot was placed [ns], or why it failed."""
+        if not self.reset_client.wait_for_service(timeout_sec=5.0):
+            return "reset service unavailable"
+        reset = self.reset_client.call(ResetRobot.Request())
+        if reset is None or not reset.success:
+            return "the reset failed: " + ("no answer" if reset is None
+                                           else reset.message or "no reason")
+        return _ns(reset.stamp)
+
+    def _publish_episode(self, rec: EpisodeRecord) -> None:
         try:
-            active, changes = self._bound()
-            if active is None:
-                return EpisodeOutcome(False, "no active certified policy")
-            try:
-                self.learner.check_candidate(active.candidate_id)
-            except ValueError as exc:
-                return EpisodeOutcome(False, f"episode refused: {exc}")
-            start_ns = self._now_ns()
-            if self.reset_client is not None:
-                if not self.reset_client.wait_for_service(timeout_sec=5.0):
-                    return EpisodeOutcome(False, "reset service unavailable")
-                reset = self.reset_client.call(ResetRobot.Request())
-                if reset is None or not reset.success:
-                    return EpisodeOutcome(False, "the reset failed: " + (
-                        "no answer" if reset is None else reset.message or "no reason"))
-                # from the reset's own time: lock-step's settle time runs from it at once,
-                # so this clock may already be later (a busy machine); zero: unknown
-                placed = _ns(reset.stamp)
-                start_ns = ((placed if placed > 0 else self._now_ns())
-                            + round(self.p["reset_settle_time"] * 1e9))
-                self._sleep_until(start_ns * 1e-9)
-            if goal_handle.is_cancel_requested:  # cancelled before the cancel path saw it
-                self._stop_episode(CANCELLED, goal_handle)
-            if self._abort.is_set():
-                return EpisodeOutcome(False, f"episode aborted before the rover moved "
-                                             f"({self._abort_why}); nothing recorded")
-            drive = TickDrive(start_ns, speed, round(duration * 1e9),
-                              ClearWatch(self._clear_rule(), speed),
-                              max_gap_ns=round(self.p["max_tick_gap"] * 1e9))
-            with self._episode_lock:
-                self._drive = drive
-                last = self._pairs.last   # the robot may stand at the start tick already
-            if last is not None:
-                self._ticks([last])
-            next_feedback = quiet_since = time.monotonic()
-            seen = drive.last_tick
-            tick_timeout, stalled = self.p["tick_timeout"], None
-            while (drive.end is None and rclpy.ok(context=self.context)
-                   and not self._abort.is_set() and stalled is None):
-                if drive.start is not None and time.monotonic() >= next_feedback:
-                    next_feedback = time.monotonic() + FEEDBACK_PERIOD
-                    self._feedback(goal_handle, RunEpisode.Feedback(
-                        time=max(self._now() - drive.start[0] * 1e-9, 0.0),
-                        distance=self._meter.distance(self._odom[:2]),
-                        pitch=self._meter.pitch))
-                if goal_handle.is_cancel_requested:
-                    self._stop_episode(CANCELLED, goal_handle)
-                quiet = time.monotonic() - quiet_since
-                if drive.last_tick != seen:
-                    seen, quiet_since = drive.last_tick, time.monotonic()
-                elif 0 < tick_timeout <= quiet:
-                    stalled = (f"no tick (odometry with a controller state) for {quiet:.0f} "
-                               f"s of wall time (tick_timeout {tick_timeout:g} s)"
-                               + ("" if drive.start is not None else
-                                  ": the drive did not start"))
-                elif quiet > TICK_LOG_PERIOD:
-                    self.get_logger().warning(
-                        f"no tick (odometry with a controller state) for {quiet:.0f} s of "
-                        f"wall time: the episode waits (abort_episode or a cancel stops it)",
-                        throttle_duration_sec=TICK_LOG_PERIOD)
-                self._abort.wait(0.02)
-            with self._episode_lock:
-                self._drive = None
-                self._recording = self._in_episode = False
-                operator = self._abort_why if self._abort.is_set() else None
-                end_tick = drive.end
-            if end_tick is None:
-                self._stop_rover()
-            end = end_tick.stamp_ns * 1e-9 if end_tick is not None else self._now()
-            clear = end_tick.clear if end_tick is not None else None
-            aborted = self._abort_reason(operator or stalled, end_tick is None, changes)
-            if aborted is None and end_tick is not None:
-                aborted = end_tick.aborted      # the robot's clock jumped
-            if drive.start is None:
-                aborted = aborted or "the drive did not start"
-            end_xy = end_tick.pose[:2] if end_tick is not None else self._odom
-            try:
-                if drive.start is None or end_xy is None:
-                    raise ValueError("the drive did not start")
-                m = self._meter.finish(end_xy[:2], speed, duration, clear)
-            except ValueError as exc:
-                m, aborted = None, aborted or f"odometry: {exc}"
-            if aborted is None:
-                aborted = self._meter.abort_reason(end, self.p["max_safe_pose_time"])
-            return record_real_episode(self.learner, active.candidate_id, active.omega, m,
-                                       aborted)
-        finally:
-            with self._episode_lock:
-                self._recording = self._in_episode = False
-                self._episode_goal = None
-                self._clear = None
-                self._drive = None
+            self.episode_pub.publish(episode_to_msg(rec))
+        except Exception:
+            if self._ok():
+                raise
+            # shut down mid-episode: the record is on disk, there is nobody to tell
+
+    def _feedback(self, goal_handle,
+                  feedback: RunEpisode.Feedback | LearnInSim.Feedback) -> None:
+        """Publish a goal's feedback; after a shutdown there is nobody to send it to."""
+        try:
+            goal_handle.publish_feedback(feedback)
+        except Exception:
+            if self._ok():
+                raise
 
     def _write_failed(self, exc: BaseException) -> str:
         text = (f"the learner's state in {self.p['state_dir']} could not be written "
@@ -815,16 +474,96 @@ class LearnerNode(Node):
                                f"{len(fresh.episodes)} episodes")
         return None
 
-    def _clear_rule(self) -> ClearRule:
+    # ------------------------------------------------------------ services
+
+    @_one_at_a_time
+    def request_policy(self, req: RequestPolicy.Request,
+                       resp: RequestPolicy.Response) -> RequestPolicy.Response:
+        # a candidate is published once (reliable, volatile): one sent before the gate has
+        # subscribed (a graph still starting) would be lost and the wait would time out
+        if not self._wait_for_gate(self.p["verdict_timeout"]):
+            resp.success = False
+            resp.message = (f"no safety gate ({self.p['gate_node']}) subscribes to "
+                            f"{self.candidate_pub.topic_name} (waited "
+                            f"{self.p['verdict_timeout']:g} s)")
+            return resp
+
+        def send(cid: str, omega: np.ndarray) -> None:
+            self.candidate_pub.publish(candidate_to_msg(sign_candidate(
+                self._key, cid, omega, iteration=self.learner.iteration)))
+
+        def progress(attempt: int, cid: str) -> None:
+            self._progress(LearnerProgress.PHASE_REQUEST_POLICY,
+                           iteration=self.learner.iteration, attempt=attempt,
+                           candidate_id=cid)
+
+        out = run_request(self.learner, self.desk, send, self.p["max_tries"],
+                          self.p["verdict_timeout"], self.p["activation_timeout"], progress,
+                          self.get_logger().info)
+        resp.success, resp.message, resp.attempts = out.success, out.message, out.attempts
+        if out.verdict is not None:
+            resp.verdict = verdict_message(out.verdict)
+        if out.success:
+            resp.candidate_id, resp.omega = out.candidate_id, list(out.omega)
+            self.get_logger().info(out.message)
+        return resp
+
+    def execute_episode(self, goal_handle) -> RunEpisode.Result:
+        """The ``~/run_episode`` action: one episode, then its goal ends succeeded (recorded,
+        counts), cancelled (the goal was cancelled) or aborted (refused, or recorded as
+        aborted); the result says which."""
+        goal = goal_handle.request
+        values, refusal = episode_goal_values(goal, self.p, SPECS)
+        if refusal is None:
+            refusal = self.learner.setting_refusal(*values)
+        if refusal is None and not self._lock.acquire(blocking=False):
+            refusal = BUSY
+        if refusal is not None:
+            return end_episode_goal(goal_handle, EpisodeOutcome(False, refusal))
+        try:
+            problem = self._reload_if_failed()
+            outcome = (EpisodeOutcome(False, problem) if problem is not None
+                       else self._episode(goal_handle, *values))
+        except (OSError, StateError) as exc:   # recorded nothing: the disk refused it
+            self._send_speed(0.0)
+            outcome = EpisodeOutcome(False, self._write_failed(exc))
+        finally:
+            self._lock.release()
+        if outcome.record is not None:
+            self._publish_episode(outcome.record)
+        if outcome.success:   # rclpy: one log call site, one severity
+            self.get_logger().info(outcome.message)
+        else:
+            self.get_logger().warning(outcome.message)
+        return end_episode_goal(goal_handle, outcome)
+
+    def _episode_settings(self) -> EpisodeSettings:
+        """The episode parameters as they are now (they may change between episodes)."""
         p = self.p
-        return ClearRule(distance=p["clear_distance"], settle_time=p["clear_settle_time"],
-                         steady_pitch=p["clear_steady_pitch"],
-                         steady_flipper=p["clear_steady_flipper"],
-                         steady_speed=p["clear_steady_speed"])
+        return EpisodeSettings(
+            reset_settle_time=p["reset_settle_time"], tick_timeout=p["tick_timeout"],
+            max_tick_gap=p["max_tick_gap"], max_safe_pose_time=p["max_safe_pose_time"],
+            clear=ClearRule(distance=p["clear_distance"], settle_time=p["clear_settle_time"],
+                            steady_pitch=p["clear_steady_pitch"],
+                            steady_flipper=p["clear_steady_flipper"],
+                            steady_speed=p["clear_steady_speed"]))
+
+    def _episode(self, goal_handle, speed: float, duration: float) -> EpisodeOutcome:
+        def feedback(t: float, distance: float, pitch: float) -> None:
+            self._feedback(goal_handle, RunEpisode.Feedback(time=t, distance=distance,
+                                                            pitch=pitch))
+
+        hooks = EpisodeHooks(
+            bound=self.desk.bound,
+            reset=self._reset_robot if self.reset_client is not None else None,
+            feedback=feedback, cancelled=lambda: goal_handle.is_cancel_requested,
+            ok=self._ok, warn=self.get_logger().warning)
+        return self.session.run(self.learner, speed, duration, self._episode_settings(), hooks,
+                                owner=goal_handle)
 
     def abort_episode(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         """Stop the running episode; it is recorded as aborted and left out of updates."""
-        if not self._stop_episode(OPERATOR):
+        if not self.session.stop(OPERATOR):
             resp.success, resp.message = False, "no episode is running"
             return resp
         resp.success, resp.message = True, "episode aborted by the operator"
@@ -833,57 +572,8 @@ class LearnerNode(Node):
     def cancel_episode(self, goal_handle) -> CancelResponse:
         """A cancelled ``~/run_episode`` goal: its episode stops as abort_episode stops it
         (one that has not started yet stops before the rover moves)."""
-        self._stop_episode(CANCELLED, goal_handle)
+        self.session.stop(CANCELLED, goal_handle)
         return CancelResponse.ACCEPT
-
-    def _stop_episode(self, why: str, goal_handle=None) -> bool:
-        """Stop the running episode (only if it is ``goal_handle``'s, when given): the
-        rover stops at once, the episode is recorded as aborted ``why``. False if there is
-        no such episode (an abort is acknowledged only for one not yet judged)."""
-        with self._episode_lock:
-            if not self._in_episode or (goal_handle is not None
-                                        and goal_handle is not self._episode_goal):
-                return False
-            if not self._abort.is_set():
-                self._abort_why = why
-                self._abort.set()
-        return True
-
-    def _publish_episode(self, rec: EpisodeRecord) -> None:
-        try:
-            self.episode_pub.publish(episode_to_msg(rec))
-        except Exception:
-            if rclpy.ok(context=self.context):
-                raise
-            # shut down mid-episode: the record is on disk, there is nobody to tell
-
-    def _feedback(self, goal_handle,
-                  feedback: RunEpisode.Feedback | LearnInSim.Feedback) -> None:
-        """Publish a goal's feedback; after a shutdown there is nobody to send it to."""
-        try:
-            goal_handle.publish_feedback(feedback)
-        except Exception:
-            if rclpy.ok(context=self.context):
-                raise
-
-    def _stop_rover(self) -> None:
-        """Zero velocity; after a shutdown there is no context left to send it with."""
-        try:
-            self.cmd_pub.publish(Twist())
-        except Exception:
-            if rclpy.ok(context=self.context):
-                raise
-
-    def _abort_reason(self, operator: str | None, cut_short: bool,
-                      changes: int) -> str | None:
-        """Why the episode that just ended does not count (before its measurement)."""
-        if operator is not None:
-            return operator
-        if cut_short:
-            return "interrupted: the node shut down during the episode"
-        if self._bound()[1] != changes:
-            return "the certified policy was not the active one throughout (see the log)"
-        return None
 
     @_one_at_a_time
     def update(self, req: Update.Request, resp: Update.Response) -> Update.Response:
@@ -954,40 +644,28 @@ class LearnerNode(Node):
                             self.learner.policy)
 
     def _sim_phase(self, goal_handle, iterations: int, samples: int) -> list:
-        from creps_ros.safety.evaluator import CautiousEvaluator
-
         def stop() -> bool:
-            return goal_handle.is_cancel_requested or not rclpy.ok(context=self.context)
+            return goal_handle.is_cancel_requested or not self._ok()
 
-        last: list = []   # the last finished iteration's record
-        with CautiousEvaluator(obstacle=self.p["sim_obstacle"], executor="process",
-                               workers=self.p["sim_workers"]) as ev:
-            def progress(done: int, total: int) -> None:
-                self._progress(LearnerProgress.PHASE_SIM, iteration=self.learner.iteration,
-                               done=done, total=total)
-                self._feedback(goal_handle, sim_feedback(
-                    self.learner.iteration, done, total, last[-1] if last else None))
-                if stop():
-                    raise StopPhase  # the iteration under way is given up
+        def on_wave(done: int, total: int, last) -> None:
+            self._progress(LearnerProgress.PHASE_SIM, iteration=self.learner.iteration,
+                           done=done, total=total)
+            self._feedback(goal_handle, sim_feedback(self.learner.iteration, done, total,
+                                                     last))
 
-            def batch(omegas, contexts):
-                return ev.evaluate_batch(omegas, progress=progress)
+        def on_iteration(rec, total: int) -> None:
+            self._progress(LearnerProgress.PHASE_SIM, iteration=rec.iteration,
+                           finished_iteration=True, mean_reward=rec.mean_reward,
+                           mean_constraints=rec.mean_constraints,
+                           status=str(rec.result.status))
+            self._publish_policy()
+            self._feedback(goal_handle, sim_feedback(self.learner.iteration, 0, total, rec))
+            self.get_logger().info(
+                f"sim iteration {rec.iteration}: mean reward {rec.mean_reward:.3f}, "
+                f"mean safety {rec.mean_constraints[0]:.2f}, {rec.result.status}")
 
-            def on_iter(rec) -> None:
-                last[:] = [rec]
-                self._progress(LearnerProgress.PHASE_SIM, iteration=rec.iteration,
-                               finished_iteration=True, mean_reward=rec.mean_reward,
-                               mean_constraints=rec.mean_constraints,
-                               status=str(rec.result.status))
-                self._publish_policy()
-                self._feedback(goal_handle, sim_feedback(
-                    self.learner.iteration, 0, samples * len(ev.variants), rec))
-                self.get_logger().info(
-                    f"sim iteration {rec.iteration}: mean reward {rec.mean_reward:.3f}, "
-                    f"mean safety {rec.mean_constraints[0]:.2f}, {rec.result.status}")
-
-            return self.learner.learn_in_sim(batch, iterations, on_iter, should_stop=stop,
-                                             n_samples=samples)
+        return run_sim_phase(self.learner, iterations, samples, self.p["sim_obstacle"],
+                             self.p["sim_workers"], stop, on_wave, on_iteration)
 
 
 def _ns(stamp) -> int:

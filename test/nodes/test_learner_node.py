@@ -48,8 +48,8 @@ def learner(tmp_path):
         "-p", "max_tick_gap:=0.0"])
     node = LearnerNode(context=ctx)
     node.test_key = load_key(key_path)
-    cand = node.binding.issue("it0-c0", OMEGA)        # as request_policy would, certified
-    assert node.binding.on_certified(cand.candidate_id, cand.omega) is None
+    cand = node.desk.binding.issue("it0-c0", OMEGA)        # as request_policy would, certified
+    assert node.desk.binding.on_certified(cand.candidate_id, cand.omega) is None
     ACTIVE.clear()
     ACTIVE.update(candidate_id=cand.candidate_id, omega=OMEGA)
     yield node
@@ -94,8 +94,8 @@ def run_episode(node, goal: RunEpisode.Goal | None = None,
     thread = threading.Thread(target=lambda: out.update(result=node.execute_episode(handle)))
     thread.start()
     while thread.is_alive():   # the robot: a tick (pose and controller state) every 5 ms
-        if node._drive is not None and node._odom is not None:
-            node._ticks([(node._now_ns(), node._odom)])
+        if node.session.drive is not None and node.session.pose is not None:
+            node.session.ticks([(round(node._now() * 1e9), node.session.pose)])
         thread.join(0.005)
     result = out["result"]
     # a goal ends succeeded exactly when the result says so (cancelled: see the tests)
@@ -121,23 +121,23 @@ class Episode:
             resp=run_episode(node, handle=self.handle)))
         self.thread.start()
         # the drive starts at the first tick (odometry and a controller state) once the
-        # episode waits for it; the first feedback follows (``_recording`` is set just
+        # episode waits for it; the first feedback follows (``session.recording`` is set just
         # before, and a test acting in between would race the episode's start)
-        while node._drive is None and self.thread.is_alive():
+        while node.session.drive is None and self.thread.is_alive():
             self.thread.join(0.001)
         if self.thread.is_alive():
             self.tick()
         while not self.handle.feedback and self.thread.is_alive():
             self.thread.join(0.001)
-        assert node._recording and self.handle.feedback
+        assert node.session.recording and self.handle.feedback
 
     def tick(self) -> None:
         """A tick now: the latest pose with a controller state of this time."""
-        self.node._ticks([(round(self.t * 1e9), self.node._odom)])
+        self.node.session.ticks([(round(self.t * 1e9), self.node.session.pose)])
 
     def finish(self) -> RunEpisode.Result:
         self.t = 1e6
-        if self.thread.is_alive() and self.node._drive is not None:
+        if self.thread.is_alive() and self.node.session.drive is not None:
             self.tick()
         return self.join()
 
@@ -340,15 +340,15 @@ def test_a_forged_safe_verdict_certifies_nothing(learner):
     from creps_ros.safety.gate import Evaluation, GateVerdict
 
     other = bytes(range(32))
-    cand = learner.binding.issue("it0-c1", [9.0] * 6)
+    cand = learner.desk.binding.issue("it0-c1", [9.0] * 6)
     cert = issue_certificate(other, [9.0] * 6, candidate_id=cand.candidate_id,
                              now=learner._now(), validity_s=60.0, model_id="m")
     learner._on_verdict(verdict_to_msg(GateVerdict(
         cand.candidate_id, "safe", "safe", cand.omega, Evaluation(True, 1.0, (1.0, 1.0)),
         0.1, cert), other))
     learner._on_certificate(certificate_to_msg(cert))
-    assert not learner.binding.is_certified(cand.candidate_id)
-    assert learner._verdicts == {}
+    assert not learner.desk.binding.is_certified(cand.candidate_id)
+    assert learner.desk.pending() == {}
     learner._on_active(active_msg({"candidate_id": cand.candidate_id, "omega": [9.0] * 6}))
     learner._on_odom(odometry(0.0))
     assert run_episode(learner).message == "no active certified policy"
@@ -364,7 +364,7 @@ def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate
     from creps_ros.safety.gate import Evaluation, GateVerdict
 
     key, other = learner.test_key, bytes(range(32))
-    cand = learner.binding.issue("it0-c1", OMEGA)
+    cand = learner.desk.binding.issue("it0-c1", OMEGA)
     cid = cand.candidate_id
     now = learner._now()
 
@@ -376,7 +376,7 @@ def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate
     learner._on_verdict(verdict_to_msg(GateVerdict(
         cid, "safe", "safe", tuple(OMEGA), Evaluation(True, 1.0, (1.0, 1.0)), 0.1,
         genuine), key))
-    assert learner._verdicts == {} and not learner.binding.is_certified(cid)  # waits
+    assert learner.desk.pending() == {} and not learner.desk.binding.is_certified(cid)  # waits
     hostile = [cert(k=other), cert(c="it0-c9-0123456789abcdef"),
                dataclasses.replace(genuine, omega=(*OMEGA[:5], float("nan"))),
                dataclasses.replace(genuine, omega=(9.0,) * 6),
@@ -384,19 +384,18 @@ def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate
                dataclasses.replace(genuine, mac="0" * 64)]
     for forged in hostile:
         learner._on_certificate(certificate_to_msg(forged))
-        assert learner._verdicts == {} and not learner.binding.is_certified(cid)
+        assert learner.desk.pending() == {} and not learner.desk.binding.is_certified(cid)
     learner._on_certificate(certificate_to_msg(genuine))
-    assert learner.binding.is_certified(cid) and learner._verdicts[cid].checked.certificate
+    assert learner.desk.binding.is_certified(cid)
+    assert learner.desk.pending()[cid].checked.certificate
     # a new request: the old certificate, sent again, certifies nothing
-    learner._verdicts.clear()
-    new = learner.binding.issue("it0-c2", OMEGA)
-    learner._pairing.clear()
+    new_cid = learner.desk.issue("it0-c2", OMEGA)
     learner._on_certificate(certificate_to_msg(dataclasses.replace(
-        genuine, candidate_id=new.candidate_id)))          # tampered: bad MAC
+        genuine, candidate_id=new_cid)))          # tampered: bad MAC
     learner._on_certificate(certificate_to_msg(genuine))   # not the candidate requested
     learner._on_verdict(verdict_to_msg(GateVerdict(
-        new.candidate_id, "safe", "safe", tuple(OMEGA), None, 0.1), key))
-    assert learner._verdicts == {} and not learner.binding.is_certified(new.candidate_id)
+        new_cid, "safe", "safe", tuple(OMEGA), None, 0.1), key))
+    assert learner.desk.pending() == {} and not learner.desk.binding.is_certified(new_cid)
 
 
 def test_without_a_gate_subscribed_no_candidate_is_sent_into_the_void(learner):
@@ -452,8 +451,8 @@ def test_an_episode_during_which_the_active_policy_changed_is_recorded_as_aborte
     learner._on_active(active_msg(ACTIVE))     # reported again: no change
     assert episode.finish().success
     for k, changed in enumerate(([], [True]), start=1):  # changed; changed and back
-        cand = learner.binding.issue(f"it0-c{k}", OMEGA)   # one episode per candidate
-        assert learner.binding.on_certified(cand.candidate_id, cand.omega) is None
+        cand = learner.desk.binding.issue(f"it0-c{k}", OMEGA)   # one episode per candidate
+        assert learner.desk.binding.on_certified(cand.candidate_id, cand.omega) is None
         active = {"candidate_id": cand.candidate_id, "omega": OMEGA}
         learner._on_active(active_msg(active))
         learner._on_odom(odometry(0.0))
@@ -556,15 +555,15 @@ def test_a_shield_state_stops_the_episode_as_shielded(learner):
 def test_an_abort_before_the_rover_moves_records_nothing(learner):
     learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
-    learner._in_episode = True                  # as run_episode sets it on entry
+    learner.session._in_episode = True                  # as run_episode sets it on entry
     assert learner.abort_episode(Trigger.Request(), Trigger.Response()).success
-    learner._in_episode = False
-    real_clear = learner._abort.clear
-    learner._abort.clear = lambda: None         # the abort lands during the setup
+    learner.session._in_episode = False
+    real_clear = learner.session.abort.clear
+    learner.session.abort.clear = lambda: None         # the abort lands during the setup
     try:
         resp = run_episode(learner)
     finally:
-        learner._abort.clear = real_clear
+        learner.session.abort.clear = real_clear
     assert not resp.success and "before the rover moved" in resp.message
     assert learner.learner.episodes == []
     assert run_episode(learner).success         # the candidate was not used up
@@ -579,12 +578,12 @@ def test_an_episode_waits_for_its_first_odometry(learner):
     out: dict = {}
     thread = threading.Thread(target=lambda: out.update(r=learner.execute_episode(handle)))
     thread.start()
-    while learner._drive is None and thread.is_alive():
+    while learner.session.drive is None and thread.is_alive():
         thread.join(0.001)
     assert thread.is_alive(), out["r"].message      # waiting for a tick, not refused
     learner._on_odom(odometry(0.0))
     while thread.is_alive():                        # then a tick every 5 ms
-        learner._ticks([(learner._now_ns(), learner._odom)])
+        learner.session.ticks([(round(learner._now() * 1e9), learner.session.pose)])
         thread.join(0.005)
     assert out["r"].success, out["r"].message
     (rec,) = learner.learner.episodes
@@ -631,15 +630,16 @@ def test_an_episode_starts_its_settle_time_after_the_reset_not_after_the_answer(
     assert reset.called.wait(60)
     clock["t"] = 1.5                                # the clock the settle time ends at
     deadline = time.monotonic() + 30
-    while learner._drive is None and thread.is_alive():
+    while learner.session.drive is None and thread.is_alive():
         assert time.monotonic() < deadline, "still waiting for a start after 1.5 s"
         thread.join(0.001)
-    learner._ticks([(1_450_000_000, learner._odom)])
-    assert learner._drive.start is None             # 1.45 s: still settling
-    learner._ticks([(1_500_000_000, learner._odom)])
-    assert learner._drive.start is not None and learner._drive.start[0] == 1_500_000_000
+    learner.session.ticks([(1_450_000_000, learner.session.pose)])
+    assert learner.session.drive.start is None             # 1.45 s: still settling
+    learner.session.ticks([(1_500_000_000, learner.session.pose)])
+    drive = learner.session.drive
+    assert drive.start is not None and drive.start[0] == 1_500_000_000
     clock["t"] = 1e6
-    learner._ticks([(10**15, learner._odom)])
+    learner.session.ticks([(10**15, learner.session.pose)])
     thread.join(60)
     assert out["r"].success, out["r"].message
 
@@ -720,7 +720,8 @@ def test_a_simulation_phase_never_drops_pending_real_episodes(learner):
 def test_a_verdict_whose_figures_do_not_read_keeps_their_defaults():
     from creps_ros_interfaces.msg import Margin
 
-    from creps_ros.nodes.learner import _Verdict, verdict_message
+    from creps_ros.learning.policy_request import Verdict
+    from creps_ros.nodes.learner import verdict_message
     from creps_ros.safety.signing import CheckedVerdict
 
     received = VerdictMsg(candidate_id="c1", status="safe", safe=True, reason="r" * 10_000,
@@ -729,7 +730,7 @@ def test_a_verdict_whose_figures_do_not_read_keeps_their_defaults():
                                    Margin(name="hit", value=float("nan"))],
                           seconds=float("nan"), failing_variant="v" * 1000,
                           event="tip_over", mac="m" * 10_000)
-    msg = verdict_message(_Verdict(CheckedVerdict("c1", "unsafe", None), received))
+    msg = verdict_message(Verdict(CheckedVerdict("c1", "unsafe", None), received, ""))
     assert (msg.candidate_id, msg.status, msg.safe) == ("c1", VerdictMsg.STATUS_UNSAFE,
                                                         False)   # as the MAC covers them
     assert msg.reason == "r" * 200
@@ -737,7 +738,7 @@ def test_a_verdict_whose_figures_do_not_read_keeps_their_defaults():
     assert msg.margins == [] and msg.seconds == 0.0 and msg.failing_variant == ""
     assert msg.event == "tip_over" and list(msg.omega) == [1.0, 2.0] and msg.mac == ""
     many = VerdictMsg(omega=[0.0] * 10_000, margins=[Margin(name="m", value=0.0)] * 1000)
-    short = verdict_message(_Verdict(CheckedVerdict("c1", "unsafe", None), many))
+    short = verdict_message(Verdict(CheckedVerdict("c1", "unsafe", None), many, ""))
     assert list(short.omega) == [] and short.margins == []
 
 

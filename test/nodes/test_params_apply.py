@@ -87,7 +87,7 @@ def test_the_learner_reads_its_live_parameters_where_it_uses_them(tmp_path):
         assert node.p["max_tries"] == 3
         # the clear stop is read when an episode starts
         assert node.set_parameters([Parameter("clear_distance", value=2.5)])[0].successful
-        assert node._clear_rule().distance == 2.5
+        assert node._episode_settings().clear.distance == 2.5
         assert not node.set_parameters([Parameter("sim_samples", value=7)])[0].successful
     finally:
         node.destroy_node()

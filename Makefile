@@ -81,7 +81,7 @@ test-fast: $(IFACE_STAMP)
 	$(BIN)/python -m pytest -m "not slow"
 
 bench: $(IFACE_STAMP)
-	$(BIN)/python -m creps_ros.bench.dual
+	$(BIN)/python -m creps_ros.bench.dual_solve
 
 clean:
 	rm -rf $(VENV) $(OUT) build *.egg-info

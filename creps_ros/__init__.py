@@ -8,7 +8,7 @@ already set (it only takes effect if numpy is not imported yet, as in every node
 command of the package). Its matrices are small (N x a few columns) and its processes
 share the cores with simulation workers; there a multi-threaded BLAS spins for cores
 that are busy: one CREPS dual at N = 1000 took 36 ms instead of 1.5 ms with both cores
-loaded (``python -m creps_ros.bench.dual``).
+loaded (``python -m creps_ros.bench.dual_solve``).
 """
 
 import os

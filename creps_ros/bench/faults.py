@@ -30,7 +30,7 @@ Every class runs against real node processes on one ROS domain
    controller's watchdog commanding.
 4. **kills** — ``--kills`` SIGKILLs of the learner at seeded random points (during
    start-up, or a random delay after calling ``~/update``) on one ``state_dir`` that the
-   bench fills with episodes through :class:`~creps_ros.learning.learner.Learner`; after
+   bench fills with episodes through :class:`~creps_ros.learning.learner_state.Learner`; after
    each kill the state is loaded with the package's loader and checked: every episode
    there once, none lost, none in two updates, none both updated and pending.
 5. **burst** — 600 candidates (signed, unsigned, signed with another key, bad MAC) as
@@ -1248,8 +1248,8 @@ class Campaign:
 
         from creps_ros.common.resources import config_path
         from creps_ros.core.policies import initial_policy
-        from creps_ros.learning.config import load_learning_config
-        from creps_ros.learning.learner import Learner
+        from creps_ros.learning.creps_config import load_learning_config
+        from creps_ros.learning.learner_state import Learner
         from creps_ros.learning.store import LearnerStore, StateError
         from creps_ros.nodes.learner import PARAMS
 

@@ -52,7 +52,7 @@ from scipy.stats import chi2
 from creps_ros.common.resources import config_path
 from creps_ros.core.policies import load_policy
 from creps_ros.core.search import ConstrainedREPS, CrepsSettings, reward_noise_of
-from creps_ros.learning.config import load_learning_config
+from creps_ros.learning.creps_config import load_learning_config
 
 CROSS_REWARD, STALL_REWARD, REWARD_NOISE = 0.98, 0.055, 0.003
 CASES = ("pure noise", "demo-like", "informative")

@@ -582,12 +582,12 @@ def _audit(bag_dir: Path, key_file: Path) -> dict[str, Any]:
 def _render(args: argparse.Namespace, out: Path, start_policy: Any, state: Path) -> None:
     """Contact sheets of the starting and the final policy mean on the robot's world."""
     from creps_ros.learning.store import LearnerStore
+    from creps_ros.sim.camera import render_rollout, save_png
     from creps_ros.sim.cautious import draw_variant
     from creps_ros.sim.config import load_config
     from creps_ros.sim.obstacles import obstacle_config
     from creps_ros.sim.quiet import c_stdout_redirected
     from creps_ros.sim.real_world import load_real_world, real_world_config
-    from creps_ros.sim.render import render_rollout, save_png
 
     cfg = obstacle_config("pallet", load_config())
     if args.world == "real":

@@ -14,9 +14,9 @@ import sys
 from pathlib import Path
 
 from creps_ros.common.yaml_config import ConfigError
+from creps_ros.experiments.campaign import report_only, run_experiment
 from creps_ros.experiments.design import load_experiment
-from creps_ros.experiments.runner import report_only, run_experiment
-from creps_ros.learning.config import EXECUTOR_KINDS
+from creps_ros.learning.creps_config import EXECUTOR_KINDS
 
 
 def parse(argv: list[str] | None) -> argparse.Namespace:

@@ -37,7 +37,7 @@ from creps_ros.common.resources import config_path
 from creps_ros.core.policies import initial_policy
 from creps_ros.core.problems import SafeRegionProblem
 from creps_ros.core.search import ConstrainedREPS, CrepsSettings, IterationRecord, run
-from creps_ros.learning.config import (
+from creps_ros.learning.creps_config import (
     EXECUTOR_KINDS,
     POLICY_KINDS,
     ConfigError,
@@ -321,7 +321,7 @@ def run_rover(args: argparse.Namespace, cfg: LearningConfig, demo: DemoConfig) -
             res = rollout(final_mean, seed=0, config=sim_cfg)
         sheet = None
     else:
-        from creps_ros.sim.render import render_rollout, save_png
+        from creps_ros.sim.camera import render_rollout, save_png
 
         with c_stdout_redirected():
             frames, res = render_rollout(final_mean, seed=0, config=sim_cfg)

@@ -71,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     width, height = _parse_size(parser, args.size)
     cfg = build_sim_config(parser, args)
 
+    from creps_ros.sim.camera import Camera, render_rollout, save_gif, save_png
     from creps_ros.sim.quiet import c_stdout_redirected
-    from creps_ros.sim.render import Camera, render_rollout, save_gif, save_png
 
     t0 = time.perf_counter()
     with c_stdout_redirected():

@@ -41,6 +41,6 @@ A profile with a ``context`` then runs its contextual part (the step height as c
 Modules: :mod:`~creps_ros.experiments.design` (the profiles), :mod:`~creps_ros.experiments.run`
 (one run's state and iteration), :mod:`~creps_ros.experiments.context` (the contextual part),
 :mod:`~creps_ros.experiments.report` (report, tables, figures) and
-:mod:`~creps_ros.experiments.runner` (the whole experiment); the CMA-ES arm's search is
+:mod:`~creps_ros.experiments.campaign` (the whole experiment); the CMA-ES arm's search is
 :class:`creps_ros.core.cmaes.CmaesSearch`.
 """

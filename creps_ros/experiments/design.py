@@ -17,7 +17,7 @@ from creps_ros.common.resources import config_path
 from creps_ros.common.yaml_config import ConfigError, read_section, read_yaml
 from creps_ros.core.policies import POLICY_KINDS
 from creps_ros.core.search import CrepsSettings
-from creps_ros.learning.config import load_learning_config
+from creps_ros.learning.creps_config import load_learning_config
 from creps_ros.sim.config import LEARNING_REWARDS
 
 METHODS = ("creps", "cmaes")

@@ -9,7 +9,7 @@ format, attaching each episode's gate verdict by candidate id when the episode d
 carry one, and to a safe verdict the certificates logged for its candidate (as their
 fields: ``verdict["certificate"]``, and any further ones in
 ``verdict["other_certificates"]``, for ``bag_tool episodes --key`` to verify), so a
-:class:`~creps_ros.learning.learner.Learner` whose state directory holds that file runs
+:class:`~creps_ros.learning.learner_state.Learner` whose state directory holds that file runs
 ``update()`` on the logged real episodes exactly as it would have live.
 
 From an EpisodeRecord message the record's ``extra`` is rebuilt from the fields the

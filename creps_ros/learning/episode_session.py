@@ -32,7 +32,7 @@ from typing import Any
 from creps_ros.learning.clear import ClearRule, ClearWatch
 from creps_ros.learning.drive import TickDrive, TickPairs
 from creps_ros.learning.inputs import ActivePolicy
-from creps_ros.learning.learner import Learner
+from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.real_episode import (
     EpisodeMeter,
     EpisodeOutcome,

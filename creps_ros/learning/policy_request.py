@@ -21,7 +21,7 @@ import numpy as np
 
 from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.inputs import ActivePolicy
-from creps_ros.learning.learner import Learner
+from creps_ros.learning.learner_state import Learner
 from creps_ros.safety.certificate import Certificate
 from creps_ros.safety.signing import CertificatePairing, CheckedVerdict
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from creps_ros.core import task
-from creps_ros.learning.learner import EpisodeRecord, Learner
+from creps_ros.learning.learner_state import EpisodeRecord, Learner
 
 __all__ = ["MAX_PLAUSIBLE_REWARD", "SHIELDED", "EpisodeMeasurement", "EpisodeMeter",
            "EpisodeOutcome", "is_shielded", "record_real_episode", "shield_abort_reason"]

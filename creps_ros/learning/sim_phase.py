@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from creps_ros.learning.learner import Learner, StopPhase
+from creps_ros.learning.learner_state import Learner, StopPhase
 
 __all__ = ["run_sim_phase"]
 

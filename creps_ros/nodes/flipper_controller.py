@@ -77,7 +77,7 @@ as before; the command publisher and everything else belong to the main node.
 
 Lock-step (``lockstep``, for ``sim_rover``'s lock-step mode only): the IMU, odometry and
 scans are handled on the main thread in the order of their stamps
-(:class:`creps_ros.control.lockstep.LockstepFeed`), their ages are measured on those stamps
+(:class:`creps_ros.control.lockstep_inputs.LockstepFeed`), their ages are measured on those stamps
 (simulated time), the terrain map is in this process, there is no watchdog timer, and each
 IMU message gets exactly one command, with its ``~/state`` stamped with the IMU's stamp: the
 simulation waits for that state before it steps on. Not for a real robot: there the
@@ -114,7 +114,7 @@ from creps_ros.control.flipper_loop import (
     Mode,
     loop_config_from_params,
 )
-from creps_ros.control.lockstep import LockstepFeed
+from creps_ros.control.lockstep_inputs import LockstepFeed
 from creps_ros.control.map_worker import MapWorker
 from creps_ros.control.markers import MarkerGeometry, controller_markers
 from creps_ros.control.resend import ResendSchedule

@@ -12,7 +12,7 @@ is ROS-free in :mod:`creps_ros.learning`: the request loop and the verdicts it w
 (:mod:`~creps_ros.learning.policy_request`), one real episode
 (:mod:`~creps_ros.learning.episode_session`), the simulation phase
 (:mod:`~creps_ros.learning.sim_phase`) and the learner's state
-(:mod:`~creps_ros.learning.learner`). What each service and action does, what the node
+(:mod:`~creps_ros.learning.learner_state`). What each service and action does, what the node
 refuses and why: docs/nodes.md, section "learner".
 """
 
@@ -54,7 +54,7 @@ from creps_ros.common.wire import InputError
 from creps_ros.control.flipper_loop import Mode
 from creps_ros.core.policies import context_free, initial_policy, load_policy
 from creps_ros.learning.clear import ClearRule
-from creps_ros.learning.config import ConfigError, load_learning_config
+from creps_ros.learning.creps_config import ConfigError, load_learning_config
 from creps_ros.learning.episode_session import (
     CANCELLED,
     OPERATOR,
@@ -62,7 +62,7 @@ from creps_ros.learning.episode_session import (
     EpisodeSession,
     EpisodeSettings,
 )
-from creps_ros.learning.learner import EpisodeRecord, Learner
+from creps_ros.learning.learner_state import EpisodeRecord, Learner
 from creps_ros.learning.policy_request import Verdict, VerdictDesk
 from creps_ros.learning.policy_request import request_policy as run_request
 from creps_ros.learning.real_episode import EpisodeOutcome

@@ -12,7 +12,8 @@ creps_ros_interfaces messages become their fields and back:
 * ``certified_policy`` — Certificate <->
   :class:`~creps_ros.safety.certificate.SignedCertificate` (float64 fields copied as
   they are: the MAC over their ``float.hex`` form verifies on the other side);
-* ``learner/episodes`` — EpisodeRecord from :class:`~creps_ros.learning.learner.EpisodeRecord`.
+* ``learner/episodes`` — EpisodeRecord from
+  :class:`~creps_ros.learning.learner_state.EpisodeRecord`.
 
 Messages come from anyone on the domain: the ``*_from_msg`` functions only copy the
 fields (sequences as lists) and never raise on their values; the code that reads them
@@ -35,7 +36,7 @@ from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
 from creps_ros_interfaces.msg import Margin, PolicyCandidate, UnsafeEvent
 
 from creps_ros.common.wire import InputError, bounded_str, finite_float
-from creps_ros.learning.learner import EpisodeRecord
+from creps_ros.learning.learner_state import EpisodeRecord
 from creps_ros.safety.certificate import SignedCertificate
 from creps_ros.safety.gate import GateVerdict
 from creps_ros.safety.signing import SignedCandidate, VerdictFields, sign_verdict

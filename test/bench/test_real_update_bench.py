@@ -88,7 +88,7 @@ def test_the_shipped_default_keeps_todays_update_in_the_simulation_phase():
     refit, no noise floor: ``solve`` without a floor and ``fit``, the code as it was), the
     real phase takes the small-batch update with the noise from the crossing rewards."""
     from creps_ros.common.resources import config_path
-    from creps_ros.learning.config import load_learning_config
+    from creps_ros.learning.creps_config import load_learning_config
 
     cfg = load_learning_config(config_path("creps.yaml"))
     assert not cfg.settings.relative_refit and cfg.settings.reward_noise == 0

@@ -11,7 +11,7 @@ import pytest
 from creps_ros.bench.shield import REAR_UPS, Drive, make_loop, run_episode
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.search import CrepsSettings
-from creps_ros.learning.learner import Learner
+from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.real_episode import EpisodeMeter, record_real_episode
 from creps_ros.learning.store import LearnerStore
 from creps_ros.sim.robot import SimulatedRobot

@@ -12,7 +12,7 @@ from creps_ros.bringup import demo
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.policies import load_policy
 from creps_ros.core.search import CrepsSettings
-from creps_ros.learning.learner import Learner
+from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.store import LearnerStore
 
 

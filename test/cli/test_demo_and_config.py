@@ -12,7 +12,7 @@ import pytest
 
 from creps_ros.common.resources import config_path
 from creps_ros.core.policies import load_policy
-from creps_ros.learning.config import ConfigError, load_demo_config, load_learning_config
+from creps_ros.learning.creps_config import ConfigError, load_demo_config, load_learning_config
 
 
 def test_shipped_config_is_valid():

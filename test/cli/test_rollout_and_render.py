@@ -190,8 +190,8 @@ def test_render_rejects_bad_output_options(args, message):
 @pytest.mark.slow
 def test_rendering_does_not_change_the_rollout():
     """The render loop drives SafeTraversalEpisode like run_policy: same outcome as rollout."""
+    from creps_ros.sim.camera import Camera, render_rollout
     from creps_ros.sim.episode import rollout
-    from creps_ros.sim.render import Camera, render_rollout
 
     omega = np.array([0.0, 3.0, 0.5, 0.0, 0.0, 0.0])
     frames, res = render_rollout(omega, seed=2, fps=4, camera=Camera(width=64, height=48))

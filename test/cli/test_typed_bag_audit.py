@@ -17,7 +17,7 @@ from rclpy.serialization import serialize_message
 from creps_ros.bag.qos import make_profile
 from creps_ros.bag.writer import BagWriter
 from creps_ros.learning.bag_episodes import extract_episodes
-from creps_ros.learning.learner import EpisodeRecord
+from creps_ros.learning.learner_state import EpisodeRecord
 from creps_ros.nodes.safety_messages import (
     candidate_to_msg,
     certificate_to_msg,

@@ -1,4 +1,4 @@
-"""The controller's inputs in lock-step (creps_ros.control.lockstep): the answer to a tick
+"""The controller's inputs in lock-step (creps_ros.control.lockstep_inputs): the answer to a tick
 does not depend on the order the transport delivers the tick's messages in."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from creps_ros.control.flipper_loop import FlipperLoop, LoopConfig
-from creps_ros.control.lockstep import LockstepFeed
+from creps_ros.control.lockstep_inputs import LockstepFeed
 from creps_ros.safety.certificate import CertificateVerifier, issue_certificate
 
 TICK = 25_000_000

@@ -188,7 +188,7 @@ def test_a_killed_contextual_part_resumes_with_the_results_of_an_uninterrupted_o
 
 
 def test_a_changed_design_is_refused_before_any_rollout_and_more_seeds_are_not(tmp_path):
-    from creps_ros.experiments.runner import report_only, run_experiment
+    from creps_ros.experiments.campaign import report_only, run_experiment
 
     config = _config(tmp_path)
     design = load_experiment("tiny", config).context

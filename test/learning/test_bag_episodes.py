@@ -19,7 +19,7 @@ from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.problems import SafeRegionProblem
 from creps_ros.core.search import CrepsSettings
 from creps_ros.learning.bag_episodes import extract_episodes
-from creps_ros.learning.learner import Learner
+from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.store import LearnerStore
 from creps_ros.safety.certificate import issue_certificate
 from test.bag.helpers import T0, run_cli

@@ -18,7 +18,7 @@ from creps_ros.learning.episode_session import (
     EpisodeSettings,
 )
 from creps_ros.learning.inputs import ActivePolicy
-from creps_ros.learning.learner import Learner
+from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.store import LearnerStore
 
 SETTINGS = CrepsSettings(epsilon=0.5, min_expected=(0.8, 0.9), n_samples=20)

@@ -10,7 +10,7 @@ import pytest
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.problems import SafeRegionProblem
 from creps_ros.core.search import CrepsSettings
-from creps_ros.learning.learner import Learner
+from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.store import LearnerStore, StateError
 
 SETTINGS = CrepsSettings(epsilon=0.5, min_expected=(0.8, 0.9), n_samples=20)
@@ -175,7 +175,7 @@ def test_bad_episodes_are_rejected(tmp_path):
 def test_a_stopped_sim_phase_keeps_its_finished_iterations_only(tmp_path):
     """A rollout that raises StopPhase (a cancelled goal) gives up the iteration under way:
     the finished one is committed, the second is not, and the phase ends."""
-    from creps_ros.learning.learner import StopPhase
+    from creps_ros.learning.learner_state import StopPhase
 
     learner = new_learner(tmp_path)
     problem = SafeRegionProblem()

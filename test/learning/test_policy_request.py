@@ -11,7 +11,7 @@ import pytest
 
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.search import CrepsSettings
-from creps_ros.learning.learner import Learner
+from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.policy_request import VerdictDesk, request_policy
 from creps_ros.learning.store import LearnerStore
 from creps_ros.safety.certificate import Certificate

@@ -69,7 +69,7 @@ def test_an_episode_is_recorded_as_measured_or_as_aborted(tmp_path):
 
     from creps_ros.core.gaussian import LinearGaussianPolicy
     from creps_ros.core.search import CrepsSettings
-    from creps_ros.learning.learner import Learner
+    from creps_ros.learning.learner_state import Learner
     from creps_ros.learning.real_episode import record_real_episode
     from creps_ros.learning.store import LearnerStore
 
@@ -97,7 +97,7 @@ def test_an_episode_of_another_speed_or_duration_is_refused_until_the_update(tmp
 
     from creps_ros.core.gaussian import LinearGaussianPolicy
     from creps_ros.core.search import CrepsSettings
-    from creps_ros.learning.learner import Learner
+    from creps_ros.learning.learner_state import Learner
     from creps_ros.learning.real_episode import record_real_episode
     from creps_ros.learning.store import LearnerStore
 
@@ -122,7 +122,7 @@ def test_a_shielded_episode_is_its_own_outcome_and_never_in_an_update(tmp_path):
 
     from creps_ros.core.gaussian import LinearGaussianPolicy
     from creps_ros.core.search import CrepsSettings
-    from creps_ros.learning.learner import Learner
+    from creps_ros.learning.learner_state import Learner
     from creps_ros.learning.real_episode import (
         SHIELDED,
         is_shielded,

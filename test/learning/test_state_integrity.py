@@ -18,7 +18,7 @@ import creps_ros.learning.store as store_mod
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.problems import SafeRegionProblem
 from creps_ros.core.search import CrepsSettings
-from creps_ros.learning.learner import Learner
+from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.store import LearnerStore, StateError
 
 SETTINGS = CrepsSettings(epsilon=0.5, min_expected=(0.8, 0.9), n_samples=20)

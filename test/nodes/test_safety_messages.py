@@ -12,7 +12,7 @@ from hypothesis import given
 from rclpy.serialization import deserialize_message, serialize_message
 
 from creps_ros.common.wire import InputError
-from creps_ros.learning.learner import EpisodeRecord as Record
+from creps_ros.learning.learner_state import EpisodeRecord as Record
 from creps_ros.nodes.safety_messages import (
     candidate_from_msg,
     candidate_to_msg,

@@ -1,6 +1,6 @@
 """Benchmark of one CREPS update (dual solve + weights) for growing sample counts.
 
-    python -m creps_ros.bench.dual [--repeats 30] [--sizes 150 1000 10000] [--rounds 3]
+    python -m creps_ros.bench.dual_solve [--repeats 30] [--sizes 150 1000 10000] [--rounds 3]
 
 Problem: 6-D policy parameters, a 2-D context matched by 2 features, 2 constraints
 (a safety indicator that the reward optimum violates, and a joint-limit indicator),

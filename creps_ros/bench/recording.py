@@ -1,6 +1,6 @@
 """Recording throughput of the real bag_record node: IMU + point clouds for ~10 s.
 
-    python -m creps_ros.bench.bag_record [--duration 10] [--imu-rate 200] [--cloud-rate 20]
+    python -m creps_ros.bench.recording [--duration 10] [--imu-rate 200] [--cloud-rate 20]
         [--points 10000] [--compression zstd] [--reliable] [--keep DIR]
 
 Starts ``bag_record`` as its own process on an isolated ROS domain, publishes IMU messages
@@ -28,7 +28,7 @@ import numpy as np
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m creps_ros.bench.bag_record",
+    ap = argparse.ArgumentParser(prog="python -m creps_ros.bench.recording",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=10.0, help="seconds of publishing")
     ap.add_argument("--imu-rate", type=float, default=200.0)

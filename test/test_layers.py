@@ -178,3 +178,22 @@ def test_no_import_circle():
 def test_the_circle_check_sees_a_circle():
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
     assert cycles(graph) == [["a", "b", "c"]]
+
+
+def test_messages_that_share_a_name_with_a_logic_type_are_imported_as_msg():
+    """In the ROS adapters and the bring-up (nodes/, bringup/), a message type named like
+    a class of the logic (GateVerdict, Certificate, ActivePolicy, EpisodeRecord,
+    UnsafeEvent) is imported as ``<Name>Msg``, so the two never collide in a module."""
+    logic = {node.name for path in PACKAGE.rglob("*.py")
+             for node in ast.walk(ast.parse(path.read_text(), str(path)))
+             if isinstance(node, ast.ClassDef)}
+    found = []
+    adapters = [*(PACKAGE / "nodes").glob("*.py"), *(PACKAGE / "bringup").glob("*.py")]
+    for path in sorted(adapters):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom) and node.module == "creps_ros_interfaces.msg":
+                found += [f"{path.relative_to(PACKAGE.parent)}:{node.lineno} imports "
+                          f"{a.name} as {a.asname or a.name}"
+                          for a in node.names
+                          if a.name in logic and a.asname != f"{a.name}Msg"]
+    assert not found, "\n".join(found)

@@ -42,8 +42,9 @@ Every class runs against real node processes on one ROS domain
 
 The table lists per class the cases tried and the failures; every failure is also
 printed with what was sent. Exit status 0 when there are none, 1 otherwise, 2 when the
-campaign itself could not run. Without ``--short`` the "Measured" section of
-``docs/reliability.md`` is rewritten with the table (``--no-doc`` skips it).
+campaign itself could not run. ``--doc FILE`` (a run without ``--short``) rewrites the
+"Measured" section of that document with the table, e.g. ``--doc docs/reliability.md`` in
+a clone of the repository.
 """
 
 from __future__ import annotations
@@ -84,7 +85,6 @@ BURST = 600
 OMEGA = [5.0, 5.0, 2.0, -5.0, -5.0, -2.0]
 SPECIAL = [math.nan, math.inf, -math.inf, 1e308, -1e308, 1e200, -1e200, 5e-324, 0.0, -0.0,
            1.0, -1.0, 1e-300, 2.0**63, -(2.0**63)]
-DOC = Path(__file__).resolve().parents[2] / "docs" / "reliability.md"
 MEASURED = "## Measured"
 
 
@@ -1068,7 +1068,7 @@ class Campaign:
 
         from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
         from creps_ros.safety.certificate import issue_certificate
-        from creps_ros.safety.gate import Evaluation, GateVerdict
+        from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 
         for _ in range(3):
             if request.done():
@@ -1079,9 +1079,9 @@ class Campaign:
             cid, omega = candidates[-1]
             cert = issue_certificate(self.s.key, omega, candidate_id=cid, now=ros.now(),
                                      validity_s=600.0, model_id="bench")
-            verdict_pub.publish(verdict_to_msg(GateVerdict(
+            verdict_pub.publish(verdict_to_msg(signed_verdict(GateVerdict(
                 cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.0,
-                cert), self.s.key))
+                cert), self.s.key)))
             cert_pub.publish(certificate_to_msg(cert))
             time.sleep(0.5)
             active_pub.publish(ActivePolicy(candidate_id=cid, omega=omega, model_id="bench",
@@ -1639,13 +1639,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kills", type=int, help=f"SIGKILLs of the learner (full {FULL['kills']})")
     ap.add_argument("--soak-seconds", type=float, help=f"(full {FULL['soak']:g})")
     ap.add_argument("--out", type=Path, help="write the markdown table here")
-    ap.add_argument("--doc", type=Path, default=DOC, help="file whose 'Measured' section a "
-                    "run without --short rewrites (default docs/reliability.md)")
-    ap.add_argument("--no-doc", action="store_true", help="do not write --doc")
+    ap.add_argument("--doc", type=Path, default=None, help="rewrite this document's "
+                    "'Measured' section with the table (a run without --short; e.g. "
+                    "docs/reliability.md in a clone of the repository)")
     ap.add_argument("--keep", type=Path, help="keep logs and state here (default: removed)")
     ap.add_argument("--domain", type=int, default=DOMAIN,
                     help=f"ROS domain (default {DOMAIN}; each class in its own namespace)")
     args = ap.parse_args(argv)
+    if args.doc is not None and not args.doc.is_file():
+        ap.error(f"--doc {args.doc}: no such file (its 'Measured' section is rewritten)")
     base = SHORT if args.short else FULL
     messages = args.messages if args.messages is not None else base["messages"]
     kills = args.kills if args.kills is not None else base["kills"]
@@ -1688,7 +1690,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{sum(len(r.failures) for r in results)} failures in {seconds:.0f} s")
     if args.out is not None:
         args.out.write_text(body)
-    if not args.short and not args.no_doc:
+    if args.doc is not None and not args.short:
         command = "python -m creps_ros.bench.faults " + " ".join(
             argv if argv is not None else sys.argv[1:])
         write_doc(args.doc, body, command.strip(), seconds, load)

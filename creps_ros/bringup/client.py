@@ -18,10 +18,10 @@ from collections.abc import Callable
 import rclpy
 from action_msgs.msg import GoalStatus
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
+from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
+from creps_ros_interfaces.msg import EpisodeRecord as EpisodeRecordMsg
+from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
 from creps_ros_interfaces.msg import (
-    ActivePolicy,
-    EpisodeRecord,
-    GateVerdict,
     LearnerProgress,
     UpperPolicy,
 )
@@ -108,23 +108,23 @@ class GraphClient:
         #: set to a check of the graph (e.g. its processes all running): every wait ends
         #: early, as unanswered, once it returns False
         self.alive: Callable[[], bool] | None = None
-        self.verdicts: list[GateVerdict] = []
+        self.verdicts: list[GateVerdictMsg] = []
         self.progress: list[LearnerProgress] = []
-        self.episodes: list[EpisodeRecord] = []
+        self.episodes: list[EpisodeRecordMsg] = []
         self.policies: list[UpperPolicy] = []
-        self.active: list[ActivePolicy] = []
+        self.active: list[ActivePolicyMsg] = []
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         n = self.node
-        n.create_subscription(GateVerdict, "safety_gate/verdicts", self.verdicts.append,
+        n.create_subscription(GateVerdictMsg, "safety_gate/verdicts", self.verdicts.append,
                               reliable)
         n.create_subscription(LearnerProgress, "learner/progress", self.progress.append,
                               reliable)
-        n.create_subscription(EpisodeRecord, "learner/episodes", self.episodes.append,
+        n.create_subscription(EpisodeRecordMsg, "learner/episodes", self.episodes.append,
                               reliable)
         n.create_subscription(UpperPolicy, "learner/policy", self.policies.append, latched)
-        n.create_subscription(ActivePolicy, "flipper_controller/active_policy",
+        n.create_subscription(ActivePolicyMsg, "flipper_controller/active_policy",
                               self.active.append, latched)
         self._clients: dict[str, object] = {}
 

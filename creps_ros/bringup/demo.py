@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 from creps_ros_interfaces.action import LearnInSim
-from creps_ros_interfaces.msg import EpisodeRecord
+from creps_ros_interfaces.msg import EpisodeRecord as EpisodeRecordMsg
 
 from creps_ros.bringup.client import GraphClient
 from creps_ros.bringup.graph import graph
@@ -363,7 +363,7 @@ UPDATE_RECORD_KEYS = ("eta", "weight_kl", "policy_kl", "mean_shift", "reward_noi
                       "noise_source", "eta_floor", "step_cut", "refit", "status", "why")
 
 
-def _episode_record(client: GraphClient, eid: int) -> EpisodeRecord:
+def _episode_record(client: GraphClient, eid: int) -> EpisodeRecordMsg:
     """The learner's record of the episode ``eid`` just run (its ``~/episodes`` message)."""
     for _ in range(50):
         for rec in reversed(client.episodes):

@@ -271,7 +271,10 @@ class EpisodeSession:
             if drive.start is not None and time.monotonic() >= next_feedback:
                 next_feedback = time.monotonic() + FEEDBACK_PERIOD
                 pose = self.pose
-                hooks.feedback(max(self._now() - drive.start[0] * 1e-9, 0.0),
+                # the time of the last tick, the robot's own: a tick at the duration ends
+                # the drive, so feedback never reads past it however late ticks come
+                elapsed = (drive.last_tick - drive.start[0]) * 1e-9
+                hooks.feedback(min(max(elapsed, 0.0), drive.duration_ns * 1e-9),
                                self.meter.distance(pose[:2]) if pose is not None else 0.0,
                                self.meter.pitch)
             if hooks.cancelled():

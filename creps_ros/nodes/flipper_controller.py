@@ -92,7 +92,9 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
-from creps_ros_interfaces.msg import ActivePolicy, Certificate, CertificateEvent, ControllerState
+from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
+from creps_ros_interfaces.msg import Certificate as CertificateMsg
+from creps_ros_interfaces.msg import CertificateEvent, ControllerState
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -269,7 +271,7 @@ class FlipperController(Node):
         self.cmd_pub = self.create_publisher(
             Float64MultiArray, "flipper_position_controller/commands", 10)
         self.state_pub = self.create_publisher(ControllerState, "~/state", 10)
-        self.policy_pub = self.create_publisher(ActivePolicy, "~/active_policy", latched)
+        self.policy_pub = self.create_publisher(ActivePolicyMsg, "~/active_policy", latched)
         self.event_pub = self.create_publisher(CertificateEvent, "~/certificate_events", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -283,7 +285,7 @@ class FlipperController(Node):
                                  qos_profile_sensor_data)
         if self._lockstep:  # after odom and points: the IMU closes a tick
             self.create_subscription(Imu, "imu", self.imu_callback, qos_profile_sensor_data)
-        self.create_subscription(Certificate, "certified_policy", self.certificate_callback,
+        self.create_subscription(CertificateMsg, "certified_policy", self.certificate_callback,
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(SetBool, "~/enable", self.enable_callback)
         self.create_service(Trigger, "~/reset_map", self.reset_map_callback)
@@ -457,7 +459,7 @@ class FlipperController(Node):
             self._warn("map_behind", f"terrain map process behind: {skipped} scans skipped "
                        f"so far (the newest is kept)")
 
-    def certificate_callback(self, msg: Certificate) -> None:
+    def certificate_callback(self, msg: CertificateMsg) -> None:
         now = self._now()
         ok, reason = self.loop.offer_certificate(certificate_from_msg(msg), now)
         if ok:

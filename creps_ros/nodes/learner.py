@@ -29,16 +29,16 @@ import numpy as np
 import rclpy
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
 from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
+from creps_ros_interfaces.msg import Certificate as CertificateMsg
 from creps_ros_interfaces.msg import (
-    Certificate,
     ControllerState,
-    GateVerdict,
     LearnerProgress,
     PolicyCandidate,
-    UnsafeEvent,
     UpperPolicy,
 )
 from creps_ros_interfaces.msg import EpisodeRecord as EpisodeRecordMsg
+from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
+from creps_ros_interfaces.msg import UnsafeEvent as UnsafeEventMsg
 from creps_ros_interfaces.srv import RequestPolicy, ResetRobot, Update
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
@@ -190,8 +190,8 @@ SPECS = {spec.name: spec for spec in PARAMS}
 BUSY = "busy with another long request"
 
 
-def verdict_message(v: Verdict) -> GateVerdict:
-    """A verified verdict as a GateVerdict: id and status as the MAC covers them, the
+def verdict_message(v: Verdict) -> GateVerdictMsg:
+    """A verified verdict as a GateVerdict message: id and status as the MAC covers them, the
     figures as the gate reported them (one that does not read keeps its default)."""
     return reported_verdict(v.report, v.checked.candidate_id, v.checked.status)
 
@@ -260,16 +260,16 @@ class LearnerNode(Node):
         self.episode_pub = self.create_publisher(EpisodeRecordMsg, "~/episodes", reliable)
         self.progress_pub = self.create_publisher(LearnerProgress, "~/progress", reliable)
         # every verdict of a burst must arrive: the learner's own is among them
-        self.create_subscription(GateVerdict, "safety_gate/verdicts", self._on_verdict,
+        self.create_subscription(GateVerdictMsg, "safety_gate/verdicts", self._on_verdict,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
                                  callback_group=subs)
-        self.create_subscription(Certificate, "certified_policy", self._on_certificate,
+        self.create_subscription(CertificateMsg, "certified_policy", self._on_certificate,
                                  reliable, callback_group=subs)
         self.create_subscription(ActivePolicyMsg, "flipper_controller/active_policy",
                                  self._on_active, latched, callback_group=subs)
         self.create_subscription(Odometry, "odom", self._on_odom, qos_profile_sensor_data,
                                  callback_group=subs)
-        self.create_subscription(UnsafeEvent, "unsafe_events", self._on_event, reliable,
+        self.create_subscription(UnsafeEventMsg, "unsafe_events", self._on_event, reliable,
                                  callback_group=subs)
         self.create_subscription(ControllerState, "flipper_controller/state",
                                  self._on_state, 10, callback_group=subs)
@@ -310,7 +310,7 @@ class LearnerNode(Node):
             self._warned[kind] = now
             self.get_logger().warning(text)
 
-    def _on_verdict(self, msg: GateVerdict) -> None:
+    def _on_verdict(self, msg: GateVerdictMsg) -> None:
         if not self.desk.is_issued(msg.candidate_id):
             return  # another candidate's (an earlier request's, or anyone's)
         try:
@@ -322,7 +322,7 @@ class LearnerNode(Node):
         if problem is not None:
             self._warn("certificate", problem)
 
-    def _on_certificate(self, msg: Certificate) -> None:
+    def _on_certificate(self, msg: CertificateMsg) -> None:
         if not self.desk.is_issued(msg.candidate_id):
             return  # another candidate's: the controller judges those on its own
         try:
@@ -353,7 +353,7 @@ class LearnerNode(Node):
             return
         self.session.on_pose(self._stamp_ns(msg.header.stamp), pose)
 
-    def _on_event(self, msg: UnsafeEvent) -> None:
+    def _on_event(self, msg: UnsafeEventMsg) -> None:
         if not self.session.recording:
             return
         try:

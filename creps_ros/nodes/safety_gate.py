@@ -24,7 +24,9 @@ from __future__ import annotations
 
 from collections import deque
 
-from creps_ros_interfaces.msg import Certificate, GateVerdict, PolicyCandidate
+from creps_ros_interfaces.msg import Certificate as CertificateMsg
+from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
+from creps_ros_interfaces.msg import PolicyCandidate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -90,8 +92,8 @@ class SafetyGateNode(Node):
         # every candidate must get its verdict, so a burst must fit in the history of both
         # (beyond max_queue the gate answers "queue full" at once, which is cheap)
         reliable = QoSProfile(depth=BURST_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-        self.verdict_pub = self.create_publisher(GateVerdict, "~/verdicts", reliable)
-        self.cert_pub = self.create_publisher(Certificate, "certified_policy", reliable)
+        self.verdict_pub = self.create_publisher(GateVerdictMsg, "~/verdicts", reliable)
+        self.cert_pub = self.create_publisher(CertificateMsg, "certified_policy", reliable)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._pending: deque[gate_logic.GateVerdict] = deque()  # appended by the worker thread
         self.gate = SafetyGate(
@@ -119,7 +121,7 @@ class SafetyGateNode(Node):
         while self._pending:
             v = self._pending.popleft()
             self.counts[v.status] += 1
-            self.verdict_pub.publish(verdict_to_msg(v, self._key))
+            self.verdict_pub.publish(verdict_to_msg(v))
             if v.certificate is not None:
                 self.cert_pub.publish(certificate_to_msg(v.certificate))
             text = f"candidate {v.candidate_id}: {v.status} ({v.reason}) in {v.seconds:.2f} s"

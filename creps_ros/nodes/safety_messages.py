@@ -33,13 +33,14 @@ from typing import Any
 from creps_ros_interfaces.msg import Certificate as CertificateMsg
 from creps_ros_interfaces.msg import EpisodeRecord as EpisodeRecordMsg
 from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
-from creps_ros_interfaces.msg import Margin, PolicyCandidate, UnsafeEvent
+from creps_ros_interfaces.msg import Margin, PolicyCandidate
+from creps_ros_interfaces.msg import UnsafeEvent as UnsafeEventMsg
 
 from creps_ros.common.wire import InputError, bounded_str, finite_float
 from creps_ros.learning.learner_state import EpisodeRecord
 from creps_ros.safety.certificate import SignedCertificate
 from creps_ros.safety.gate import GateVerdict
-from creps_ros.safety.signing import SignedCandidate, VerdictFields, sign_verdict
+from creps_ros.safety.signing import SignedCandidate, VerdictFields
 
 #: longest figure sequence (omega, constraints, margins) copied from a received verdict
 MAX_FIGURES = 64
@@ -85,15 +86,16 @@ def certificate_from_msg(msg: Any) -> SignedCertificate:
 # ----------------------------------------------------------------- verdicts
 
 
-def verdict_to_msg(v: GateVerdict, key: bytes) -> GateVerdictMsg:
-    """The gate's verdict as published, with its MAC over (candidate id, status). The
-    certificate of a safe verdict is not in it: it goes out on ``certified_policy``."""
+def verdict_to_msg(v: GateVerdict) -> GateVerdictMsg:
+    """The gate's verdict as published, with the gate's MAC over (candidate id, status)
+    (:func:`creps_ros.safety.gate.signed_verdict`). The certificate of a safe verdict is
+    not in it: it goes out on ``certified_policy``."""
     ev = v.evaluation
     msg = GateVerdictMsg(candidate_id=v.candidate_id, status=str(v.status),
                          safe=v.status == GateVerdictMsg.STATUS_SAFE, reason=v.reason,
                          omega=[] if v.omega is None else _floats(v.omega),
                          reward=math.nan, seconds=float(v.seconds),
-                         mac=sign_verdict(key, v.candidate_id, v.status))
+                         mac=v.mac)
     if ev is not None:
         msg.reward = float(ev.reward)
         msg.constraints = _floats(ev.constraints)
@@ -150,7 +152,7 @@ def reported_verdict(msg: GateVerdictMsg, candidate_id: str, status: str) -> Gat
 # ----------------------------------------------------------------- episodes
 
 
-def _event_msg(event: Mapping[str, Any]) -> UnsafeEvent:
+def _event_msg(event: Mapping[str, Any]) -> UnsafeEventMsg:
     """One unsafe event of an episode record (a dict as the learner keeps it): the
     fields it has, NaN / empty for the others."""
     def number(name: str) -> float:
@@ -161,7 +163,7 @@ def _event_msg(event: Mapping[str, Any]) -> UnsafeEvent:
             return math.nan
 
     cause = event.get("cause")
-    return UnsafeEvent(time=number("time"), episode_time=number("episode_time"),
+    return UnsafeEventMsg(time=number("time"), episode_time=number("episode_time"),
                        cause=cause[:128] if isinstance(cause, str) else "",
                        value=number("value"))
 

@@ -41,7 +41,8 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from creps_ros_interfaces.msg import ControllerState, UnsafeEvent
+from creps_ros_interfaces.msg import ControllerState
+from creps_ros_interfaces.msg import UnsafeEvent as UnsafeEventMsg
 from creps_ros_interfaces.srv import ResetRobot
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
@@ -138,7 +139,7 @@ class SimRover(Node):
         self.joint_pub = self.create_publisher(JointState, "joint_states", 10)
         self.points_pub = self.create_publisher(PointCloud2, "points",
                                                 qos_profile_system_default)
-        self.event_pub = self.create_publisher(UnsafeEvent, "unsafe_events", q)
+        self.event_pub = self.create_publisher(UnsafeEventMsg, "unsafe_events", q)
         self.create_subscription(Twist, "cmd_vel", self.cmd_vel_callback, 10)
         self.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                                  self.flipper_callback, 10)

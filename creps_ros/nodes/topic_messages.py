@@ -16,14 +16,14 @@ from typing import Any
 
 from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time
+from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
 from creps_ros_interfaces.msg import (
-    ActivePolicy,
     CertificateEvent,
     ControllerState,
     LearnerProgress,
-    UnsafeEvent,
     UpperPolicy,
 )
+from creps_ros_interfaces.msg import UnsafeEvent as UnsafeEventMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA, Header
@@ -113,12 +113,12 @@ def controller_diagnostics(out: ControlOutput | None, name: str, header: Header,
 # ----------------------------------------------------- active_policy, certificate_events
 
 def active_policy(candidate_id: str, omega: Sequence[float], model_id: str,
-                  activated_at: float) -> ActivePolicy:
-    return ActivePolicy(candidate_id=candidate_id, omega=[float(w) for w in omega],
+                  activated_at: float) -> ActivePolicyMsg:
+    return ActivePolicyMsg(candidate_id=candidate_id, omega=[float(w) for w in omega],
                         model_id=model_id, activated_at=float(activated_at))
 
 
-def read_active_policy(msg: ActivePolicy):
+def read_active_policy(msg: ActivePolicyMsg):
     """The :class:`creps_ros.learning.inputs.ActivePolicy` a message reports; InputError
     for an over-long candidate id or a non-finite omega."""
     return parse_active_policy(msg.candidate_id, [float(w) for w in msg.omega])
@@ -132,13 +132,13 @@ def certificate_event(time: float, accepted: bool, reason: str, candidate_id: st
 
 # ------------------------------------------------------------------------- unsafe_events
 
-def unsafe_event(event: dict[str, Any]) -> UnsafeEvent:
+def unsafe_event(event: dict[str, Any]) -> UnsafeEventMsg:
     """The robot's event dict (``time``, ``episode_time``, ``cause``, ``value``)."""
-    return UnsafeEvent(time=float(event["time"]), episode_time=float(event["episode_time"]),
+    return UnsafeEventMsg(time=float(event["time"]), episode_time=float(event["episode_time"]),
                        cause=str(event["cause"]), value=float(event["value"]))
 
 
-def read_unsafe_event(msg: UnsafeEvent) -> dict[str, Any]:
+def read_unsafe_event(msg: UnsafeEventMsg) -> dict[str, Any]:
     """The event as a flat dict (:func:`creps_ros.learning.inputs.parse_unsafe_event`)."""
     return parse_unsafe_event(msg.time, msg.episode_time, msg.cause, msg.value)
 

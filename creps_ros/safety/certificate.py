@@ -45,12 +45,9 @@ fields are type-checked.
 
 from __future__ import annotations
 
-import hashlib
-import hmac
 import json
 import math
 import os
-import re
 import secrets
 import stat
 from dataclasses import dataclass
@@ -68,13 +65,13 @@ from creps_ros.common.wire import (
     require_object,
 )
 from creps_ros.core.flipper_policy import N_PARAMS, validate_omega
+from creps_ros.safety.mac import MAC_HEX, as_list, mac_matches, mac_of
 
 FORMAT = "creps_ros.certificate"
 VERSION = 1
 MIN_KEY_BYTES = 32
 #: longest certificate accepted on the wire [bytes]; a real one is ~500-700 B
 MAX_CERTIFICATE_BYTES = 4096
-_MAC_HEX = re.compile(r"[0-9a-f]{64}")
 
 
 class CertificateError(ValueError):
@@ -197,14 +194,6 @@ class Certificate:
         return np.array(self.omega, dtype=float)
 
 
-def _canonical(payload: dict) -> bytes:
-    return json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()
-
-
-def _mac(key: bytes, payload: dict) -> str:
-    return hmac.new(key, _canonical(payload), hashlib.sha256).hexdigest()
-
-
 @dataclass(frozen=True)
 class SignedCertificate:
     """A certificate as its fields (the Certificate message's): the payload and its MAC.
@@ -234,7 +223,7 @@ class SignedCertificate:
             if self.format != FORMAT or self.version != VERSION:
                 raise CertificateError("malformed", "unknown format/version")
             return Certificate(
-                omega=finite_vector(_as_list(self.omega), N_PARAMS, "omega"),
+                omega=finite_vector(as_list(self.omega), N_PARAMS, "omega"),
                 verdict=bounded_str(self.verdict, "verdict"),
                 candidate_id=bounded_str(self.candidate_id, "candidate_id"),
                 issued_at=finite_float(self.issued_at, "issued_at"),
@@ -252,7 +241,7 @@ class SignedCertificate:
     def as_dict(self) -> dict:
         """The fields as JSON-able values (floats as numbers: JSON keeps them exact)."""
         return {"format": self.format, "version": self.version,
-                "omega": list(_as_list(self.omega)), "verdict": self.verdict,
+                "omega": list(as_list(self.omega)), "verdict": self.verdict,
                 "candidate_id": self.candidate_id, "issued_at": self.issued_at,
                 "expires_at": self.expires_at, "nonce": self.nonce,
                 "model_id": self.model_id, "mac": self.mac}
@@ -270,17 +259,6 @@ _SIGNED_FIELDS = ("format", "version", "omega", "verdict", "candidate_id", "issu
                   "expires_at", "nonce", "model_id", "mac")
 
 
-def _as_list(values: object) -> object:
-    """A sequence of a message (list, tuple, numpy array, array.array) as a list."""
-    if isinstance(values, (list, tuple)):
-        return list(values)
-    if isinstance(values, np.ndarray) and values.ndim == 1:
-        return [float(v) for v in values]
-    if type(values).__name__ == "array" and hasattr(values, "typecode"):
-        return list(values)
-    return values
-
-
 def issue_certificate(key: bytes, omega: object, *, candidate_id: str, now: float,
                       validity_s: float, model_id: str,
                       verdict: str = "safe") -> SignedCertificate:
@@ -292,7 +270,7 @@ def issue_certificate(key: bytes, omega: object, *, candidate_id: str, now: floa
                        candidate_id=str(candidate_id), issued_at=float(now),
                        expires_at=float(now) + float(validity_s),
                        nonce=secrets.token_hex(16), model_id=str(model_id))
-    return SignedCertificate.of(cert, _mac(key, cert.payload()))
+    return SignedCertificate.of(cert, mac_of(key, cert.payload()))
 
 
 def issue(key: bytes, omega: object, *, candidate_id: str, now: float, validity_s: float,
@@ -372,10 +350,10 @@ class CertificateVerifier:
         if isinstance(wire, SignedCertificate):
             cert = wire.certificate()        # every field checked before the MAC
             mac = wire.mac
-            if not isinstance(mac, str) or not _MAC_HEX.fullmatch(mac):
+            if not isinstance(mac, str) or not MAC_HEX.fullmatch(mac):
                 raise CertificateError("malformed",
                                        "not a certificate: mac must be 64 lowercase hex digits")
-            if not hmac.compare_digest(_mac(self._key, cert.payload()), mac):
+            if not mac_matches(self._key, cert.payload(), mac):
                 raise CertificateError("bad_mac",
                                        "signature does not match (forged or tampered)")
             return self._accept(cert, now)
@@ -386,11 +364,11 @@ class CertificateVerifier:
             payload, mac = doc["payload"], doc["mac"]
             if not isinstance(payload, dict) or not isinstance(mac, str):
                 raise InputError("payload must be an object and mac a string")
-            if not _MAC_HEX.fullmatch(mac):
+            if not MAC_HEX.fullmatch(mac):
                 raise InputError("mac must be 64 lowercase hex digits")
         except InputError as exc:
             raise CertificateError("malformed", f"not a certificate: {exc}") from exc
-        if not hmac.compare_digest(_mac(self._key, payload), mac):
+        if not mac_matches(self._key, payload, mac):
             raise CertificateError("bad_mac", "signature does not match (forged or tampered)")
         return self._accept(_parse(payload), now)
 

@@ -21,6 +21,7 @@ the gate has queued before (a captured candidate sent again), among the last
 
 from __future__ import annotations
 
+import dataclasses
 import queue
 import threading
 import time
@@ -37,6 +38,7 @@ from creps_ros.safety.signing import (
     CandidateAuthError,
     SignedCandidate,
     parse_signed_candidate,
+    sign_verdict,
 )
 
 #: candidate id of a verdict for a candidate whose id cannot be read
@@ -77,6 +79,16 @@ class GateVerdict:
     evaluation: Evaluation | None
     seconds: float
     certificate: SignedCertificate | None = None
+    #: the gate's MAC over (candidate id, status), so the learner can tell the gate's
+    #: verdicts from forged ones (:func:`signed_verdict`)
+    mac: str = ""
+
+
+def signed_verdict(verdict: GateVerdict, key: bytes) -> GateVerdict:
+    """``verdict`` with its MAC under ``key``
+    (:func:`~creps_ros.safety.signing.sign_verdict`)."""
+    return dataclasses.replace(verdict, mac=sign_verdict(key, verdict.candidate_id,
+                                                         str(verdict.status)))
 
 
 def parse_candidate(candidate: SignedCandidate, key: bytes) -> tuple[str, np.ndarray]:
@@ -114,25 +126,25 @@ class SafetyGate:
         try:
             cid, omega = parse_candidate(candidate, self._key)
         except CandidateAuthError as exc:
-            self.on_verdict(GateVerdict(_best_effort_id(candidate), VerdictStatus.REJECTED,
+            self._answer(GateVerdict(_best_effort_id(candidate), VerdictStatus.REJECTED,
                                         f"unauthenticated candidate: {exc}", None, None,
                                         time.perf_counter() - t0))
             return
         except InputError as exc:
             cid = _best_effort_id(candidate)
-            self.on_verdict(GateVerdict(cid, VerdictStatus.REJECTED,
+            self._answer(GateVerdict(cid, VerdictStatus.REJECTED,
                                         f"malformed candidate: {exc}", None, None,
                                         time.perf_counter() - t0))
             return
         if cid in self._seen_ids:
-            self.on_verdict(GateVerdict(
+            self._answer(GateVerdict(
                 cid, VerdictStatus.REJECTED, "replayed candidate: this id was submitted before",
                 tuple(omega), None, time.perf_counter() - t0))
             return
         try:
             self._queue.put_nowait((cid, omega))
         except queue.Full:
-            self.on_verdict(GateVerdict(
+            self._answer(GateVerdict(
                 cid, VerdictStatus.REJECTED,
                 f"queue full ({self._queue.maxsize} waiting); resubmit later",
                 tuple(omega), None, time.perf_counter() - t0))
@@ -140,6 +152,10 @@ class SafetyGate:
         self._seen_ids[cid] = None
         while len(self._seen_ids) > REMEMBERED_IDS:
             self._seen_ids.popitem(last=False)
+
+    def _answer(self, verdict: GateVerdict) -> None:
+        """Every verdict leaves the gate signed."""
+        self.on_verdict(signed_verdict(verdict, self._key))
 
     @property
     def queue_length(self) -> int:
@@ -177,7 +193,7 @@ class SafetyGate:
                         tuple(omega), ev, seconds)
             self.processed += 1
             self.busy_with = None
-            self.on_verdict(verdict)
+            self._answer(verdict)
 
 
 def _best_effort_id(candidate: object) -> str:

@@ -32,10 +32,6 @@ binds episodes only to its current candidate (:mod:`creps_ros.learning.binding`)
 
 from __future__ import annotations
 
-import hashlib
-import hmac
-import json
-import re
 from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -50,22 +46,17 @@ from creps_ros.safety.certificate import (
     CertificateVerifier,
     SignedCertificate,
 )
+from creps_ros.safety.mac import MAC_HEX, as_list, mac_matches, mac_of
 
 CANDIDATE_FORMAT = "creps_ros.candidate"
 VERDICT_FORMAT = "creps_ros.verdict"
 VERSION = 1
 #: verdict statuses a gate gives
 VERDICT_STATUSES = ("safe", "unsafe", "rejected")
-_MAC_HEX = re.compile(r"[0-9a-f]{64}")
 
 
 class CandidateAuthError(InputError):
     """A well-formed candidate that is not signed with the shared key."""
-
-
-def _mac(key: bytes, payload: dict) -> str:
-    canonical = json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()
-    return hmac.new(key, canonical, hashlib.sha256).hexdigest()
 
 
 def _candidate_payload(candidate_id: str, omega: Iterable[float]) -> dict:
@@ -92,14 +83,8 @@ def sign_candidate(key: bytes, candidate_id: str, omega: Iterable[float],
     if len(values) != N_PARAMS or not all(np.isfinite(values)):
         raise ValueError(f"omega must be {N_PARAMS} finite values")
     cid = str(candidate_id)
-    return SignedCandidate(cid, tuple(values), _mac(key, _candidate_payload(cid, values)),
+    return SignedCandidate(cid, tuple(values), mac_of(key, _candidate_payload(cid, values)),
                            int(iteration))
-
-
-def _as_list(values: object) -> object:
-    if isinstance(values, np.ndarray) and values.ndim == 1:
-        return [float(v) for v in values]
-    return list(values) if isinstance(values, tuple) else values
 
 
 def parse_signed_candidate(candidate: SignedCandidate, key: bytes) -> tuple[str, np.ndarray]:
@@ -114,15 +99,15 @@ def parse_signed_candidate(candidate: SignedCandidate, key: bytes) -> tuple[str,
         raise InputError(f"a candidate must be a SignedCandidate, got "
                          f"{type(candidate).__name__}")
     cid = bounded_str(candidate.candidate_id, "candidate_id")
-    omega = finite_vector(_as_list(candidate.omega), N_PARAMS, "omega")
+    omega = finite_vector(as_list(candidate.omega), N_PARAMS, "omega")
     mac = candidate.mac
     if mac == "" or mac is None:
         raise CandidateAuthError(
             "unsigned candidate (empty mac): the gate evaluates only candidates signed by "
             "the learner with the shared key_file")
-    if not isinstance(mac, str) or not _MAC_HEX.fullmatch(mac):
+    if not isinstance(mac, str) or not MAC_HEX.fullmatch(mac):
         raise CandidateAuthError("candidate mac must be 64 lowercase hex digits")
-    if not hmac.compare_digest(_mac(key, _candidate_payload(cid, omega)), mac):
+    if not mac_matches(key, _candidate_payload(cid, omega), mac):
         raise CandidateAuthError("candidate signature does not match (another key, or "
                                  "candidate_id/omega changed after signing)")
     return cid, np.array(omega, dtype=float)
@@ -137,7 +122,7 @@ def sign_verdict(key: bytes, candidate_id: str, status: str) -> str:
     """The MAC the gate attaches to its verdict on ``candidate_id``."""
     if status not in VERDICT_STATUSES:
         raise ValueError(f"unknown verdict status {status!r}")
-    return _mac(key, _verdict_payload(str(candidate_id), status))
+    return mac_of(key, _verdict_payload(str(candidate_id), status))
 
 
 @dataclass(frozen=True)
@@ -165,9 +150,9 @@ def verify_verdict(key: bytes, fields: VerdictFields) -> CheckedVerdict:
     status, mac = fields.status, fields.mac
     if status not in VERDICT_STATUSES:
         raise InputError("verdict status is not one of " + ", ".join(VERDICT_STATUSES))
-    if not isinstance(mac, str) or not _MAC_HEX.fullmatch(mac):
+    if not isinstance(mac, str) or not MAC_HEX.fullmatch(mac):
         raise InputError("verdict has no mac of 64 lowercase hex digits (unsigned)")
-    if not hmac.compare_digest(_mac(key, _verdict_payload(cid, str(status))), mac):
+    if not mac_matches(key, _verdict_payload(cid, str(status)), mac):
         raise InputError("verdict signature does not match (forged or tampered)")
     return CheckedVerdict(cid, str(status), None)
 

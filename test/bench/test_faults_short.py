@@ -26,3 +26,15 @@ def test_short_campaign_reports_no_failures(tmp_path):
     assert set(rows) == set(CLASSES), report
     assert {name: int(n) for name, n in rows.items()} == dict.fromkeys(CLASSES, 0), report
     assert proc.returncode == 0, report
+
+
+def test_the_document_to_rewrite_is_an_argument_checked_before_the_campaign(tmp_path):
+    """No path computed from the package's location (an installed package has no docs/):
+    without --doc nothing is rewritten, and a --doc that does not exist is refused before
+    any node starts."""
+    from creps_ros.bench import faults
+
+    assert not hasattr(faults, "DOC")
+    with pytest.raises(SystemExit) as exc:
+        faults.main(["--doc", str(tmp_path / "absent.md")])
+    assert exc.value.code == 2

@@ -31,7 +31,7 @@ from creps_ros.bringup.client import GraphClient
 from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
 from creps_ros.nodes.topic_messages import read_upper_policy
 from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
-from creps_ros.safety.gate import Evaluation, GateVerdict
+from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 from test.nodes.harness import NodeProcess, next_domain_id
 
 BUSY = "busy with another long request"
@@ -72,9 +72,9 @@ class GateAndRover:
         now = self.client.node.get_clock().now().nanoseconds * 1e-9
         cert = issue_certificate(self.key, omega, candidate_id=cid, now=now,
                                  validity_s=600.0, model_id="test")
-        self.verdict_pub.publish(verdict_to_msg(GateVerdict(
+        self.verdict_pub.publish(verdict_to_msg(signed_verdict(GateVerdict(
             cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert),
-            self.key))
+            self.key)))
         self.cert_pub.publish(certificate_to_msg(cert))
         self.active_pub.publish(ActivePolicy(candidate_id=cid, omega=omega, model_id="test",
                                              activated_at=now))

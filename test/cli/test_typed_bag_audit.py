@@ -25,7 +25,7 @@ from creps_ros.nodes.safety_messages import (
     verdict_to_msg,
 )
 from creps_ros.safety.certificate import issue_certificate
-from creps_ros.safety.gate import Evaluation, GateVerdict
+from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 from creps_ros.safety.signing import sign_candidate
 from test.bag.helpers import T0, run_cli
 
@@ -101,8 +101,8 @@ def write_bag(tmp_path):
             if k == 2:   # anyone's forged certificate for the same candidate, first
                 write("/certified_policy", certificate_to_msg(dataclasses.replace(
                     cert, omega=(9.0,) * 6)))
-            write("/safety_gate/verdicts", verdict_to_msg(GateVerdict(
-                cid, "safe", "safe in every variant", tuple(omega), ev, 1.25, cert), KEY))
+            write("/safety_gate/verdicts", verdict_to_msg(signed_verdict(GateVerdict(
+                cid, "safe", "safe in every variant", tuple(omega), ev, 1.25, cert), KEY)))
             write("/certified_policy", certificate_to_msg(cert))
             rec = EpisodeRecord(k, cid, omega, 0.5 + k, [1.0, 1.0], "real", 0, 1.7e9 + k,
                                 extra={"distance": 1.5, "n_events": 1,
@@ -112,8 +112,8 @@ def write_bag(tmp_path):
             write("/learner/episodes", episode_to_msg(rec))
         else:
             ev = Evaluation(False, 0.1, (0.0, 1.0), "friction_low", "tip_over")
-            write("/safety_gate/verdicts", verdict_to_msg(GateVerdict(
-                cid, "unsafe", "unsafe: tip_over", tuple(omega), ev, 1.0), KEY))
+            write("/safety_gate/verdicts", verdict_to_msg(signed_verdict(GateVerdict(
+                cid, "unsafe", "unsafe: tip_over", tuple(omega), ev, 1.0), KEY)))
     bag.write(h["/learner/episodes"], b"\x00\x01\x00\x00\x05", t)   # a corrupt message
     bag.close()
     return tmp_path / "bag", sent

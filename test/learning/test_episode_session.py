@@ -170,3 +170,28 @@ def test_refusals_before_the_rover_moves(learner):
     assert run(robot, learner, reset=lambda: "the reset failed: no answer").message == (
         "the reset failed: no answer")
     assert learner.episodes == [] and robot.speeds == []
+
+
+def test_feedback_time_is_the_last_ticks_and_never_passes_the_duration(learner):
+    """The robot's clock may run past the episode's end before the tick that ends it
+    arrives (a busy machine, a late message): the feedback reports the time of the last
+    tick, at most the duration, not the clock's."""
+    robot = Robot(learner)
+    feedback = []
+
+    def late_end(robot, thread):
+        while not robot.session.recording:
+            robot.tick()
+            thread.join(0.002)
+        robot.tick(dt=0.5)
+        robot.t += 100.0                     # the clock runs on, no tick comes
+        n = len(feedback)
+        while len(feedback) < n + 3:
+            thread.join(0.01)
+
+    outcome = run(robot, learner, drive=late_end,
+                  feedback=lambda *f: feedback.append(f))
+    assert outcome.success, outcome.message
+    times = [f[0] for f in feedback]
+    assert times == sorted(times) and times[-1] <= 1.0
+    assert max(times) >= 0.5                 # the tick at 0.5 s into the episode

@@ -214,9 +214,9 @@ def test_an_oversize_certificate_field_is_refused_before_its_mac(running, monkey
                                     events.append, 10)
     assert driver.pump(30.0, until=lambda: node.event_pub.get_subscription_count() > 0)
     macs = []
-    real_mac = certificate._mac
-    monkeypatch.setattr(certificate, "_mac", lambda key, payload: macs.append(1)
-                        or real_mac(key, payload))
+    real_mac = certificate.mac_matches
+    monkeypatch.setattr(certificate, "mac_matches", lambda key, payload, mac: macs.append(1)
+                        or real_mac(key, payload, mac))
     good = issue_certificate(bytes(range(32)), OMEGA, candidate_id="c", now=node._now(),
                              validity_s=60.0, model_id="m")
     macs.clear()

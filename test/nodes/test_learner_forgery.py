@@ -19,7 +19,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 
 from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
 from creps_ros.safety.certificate import generate_key_file, issue_certificate
-from creps_ros.safety.gate import Evaluation, GateVerdict
+from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 from test.nodes.harness import NodeProcess, RosDriver, next_domain_id
 
 ATTACKER_KEY = bytes(range(32))     # not the graph's key
@@ -52,9 +52,9 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         cid, omega = msg.candidate_id, [float(w) for w in msg.omega]
         cert = issue_certificate(ATTACKER_KEY, omega, candidate_id=cid, now=0.0,
                                  validity_s=3600.0, model_id="attacker")
-        forged = verdict_to_msg(GateVerdict(
+        forged = verdict_to_msg(signed_verdict(GateVerdict(
             cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.0, cert),
-            ATTACKER_KEY)
+            ATTACKER_KEY))
         verdict_pub.publish(forged)         # first: the refusals are logged once per 5 s
         cert_pub.publish(certificate_to_msg(cert))
         # then hostile values: unsigned, huge id, NaN figures, a MAC that is no MAC

@@ -247,7 +247,12 @@ class FakeGate:
         node._gate_subscribed = lambda: True    # the gate is there
 
     def publish(self, msg) -> None:
-        from creps_ros.safety.gate import Evaluation, GateVerdict, parse_candidate
+        from creps_ros.safety.gate import (
+            Evaluation,
+            GateVerdict,
+            parse_candidate,
+            signed_verdict,
+        )
 
         assert type(msg).__name__ == "PolicyCandidate"
         cid, omega = parse_candidate(candidate_from_msg(msg), self.node.test_key)  # or raises
@@ -264,7 +269,7 @@ class FakeGate:
                             Evaluation(False, 0.0, (0.0, 1.0), "v1", "tip_over"), 0.1)
         if v.certificate is not None and self.cert_first:
             self.node._on_certificate(certificate_to_msg(v.certificate))
-        self.node._on_verdict(verdict_to_msg(v, self.node.test_key))
+        self.node._on_verdict(verdict_to_msg(signed_verdict(v, self.node.test_key)))
         if v.certificate is not None and not self.cert_first:
             self.node._on_certificate(certificate_to_msg(v.certificate))
         if v.status == "safe" and self.activate:
@@ -337,15 +342,15 @@ def test_a_forged_active_policy_never_reaches_the_dataset(learner):
 def test_a_forged_safe_verdict_certifies_nothing(learner):
     """A process that answers a candidate with its own 'safe' verdict (and reports it
     active) gets no episode: the verdict's MAC and certificate do not verify."""
-    from creps_ros.safety.gate import Evaluation, GateVerdict
+    from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 
     other = bytes(range(32))
     cand = learner.desk.binding.issue("it0-c1", [9.0] * 6)
     cert = issue_certificate(other, [9.0] * 6, candidate_id=cand.candidate_id,
                              now=learner._now(), validity_s=60.0, model_id="m")
-    learner._on_verdict(verdict_to_msg(GateVerdict(
+    learner._on_verdict(verdict_to_msg(signed_verdict(GateVerdict(
         cand.candidate_id, "safe", "safe", cand.omega, Evaluation(True, 1.0, (1.0, 1.0)),
-        0.1, cert), other))
+        0.1, cert), other)))
     learner._on_certificate(certificate_to_msg(cert))
     assert not learner.desk.binding.is_certified(cand.candidate_id)
     assert learner.desk.pending() == {}
@@ -361,7 +366,7 @@ def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate
     the verdict waiting; the genuine one completes it."""
     import dataclasses
 
-    from creps_ros.safety.gate import Evaluation, GateVerdict
+    from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 
     key, other = learner.test_key, bytes(range(32))
     cand = learner.desk.binding.issue("it0-c1", OMEGA)
@@ -373,9 +378,9 @@ def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate
                                  model_id="m")
 
     genuine = cert()
-    learner._on_verdict(verdict_to_msg(GateVerdict(
+    learner._on_verdict(verdict_to_msg(signed_verdict(GateVerdict(
         cid, "safe", "safe", tuple(OMEGA), Evaluation(True, 1.0, (1.0, 1.0)), 0.1,
-        genuine), key))
+        genuine), key)))
     assert learner.desk.pending() == {} and not learner.desk.binding.is_certified(cid)  # waits
     hostile = [cert(k=other), cert(c="it0-c9-0123456789abcdef"),
                dataclasses.replace(genuine, omega=(*OMEGA[:5], float("nan"))),
@@ -393,8 +398,8 @@ def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate
     learner._on_certificate(certificate_to_msg(dataclasses.replace(
         genuine, candidate_id=new_cid)))          # tampered: bad MAC
     learner._on_certificate(certificate_to_msg(genuine))   # not the candidate requested
-    learner._on_verdict(verdict_to_msg(GateVerdict(
-        new_cid, "safe", "safe", tuple(OMEGA), None, 0.1), key))
+    learner._on_verdict(verdict_to_msg(signed_verdict(GateVerdict(
+        new_cid, "safe", "safe", tuple(OMEGA), None, 0.1), key)))
     assert learner.desk.pending() == {} and not learner.desk.binding.is_certified(new_cid)
 
 
@@ -428,12 +433,12 @@ def test_without_a_gate_subscribed_no_candidate_is_sent_into_the_void(learner):
 def test_a_rejected_verdict_ends_the_request_instead_of_resampling(learner):
     class Rejecting(FakeGate):
         def publish(self, msg):
-            from creps_ros.safety.gate import GateVerdict
+            from creps_ros.safety.gate import GateVerdict, signed_verdict
 
             cid = msg.candidate_id
             self.sent.append(cid)
-            self.node._on_verdict(verdict_to_msg(GateVerdict(
-                cid, "rejected", "queue full", None, None, 0.0), self.node.test_key))
+            self.node._on_verdict(verdict_to_msg(signed_verdict(GateVerdict(
+                cid, "rejected", "queue full", None, None, 0.0), self.node.test_key)))
 
     gate = learner.candidate_pub = Rejecting(learner)
     resp = request_policy(learner)

@@ -23,7 +23,7 @@ from creps_ros.nodes.safety_messages import (
     verdict_to_msg,
 )
 from creps_ros.safety.certificate import CertificateError, CertificateVerifier, issue_certificate
-from creps_ros.safety.gate import Evaluation
+from creps_ros.safety.gate import Evaluation, signed_verdict
 from creps_ros.safety.gate import GateVerdict as Verdict
 from creps_ros.safety.signing import parse_signed_candidate, sign_candidate, verify_verdict
 from test.fuzz import FUZZ
@@ -59,15 +59,15 @@ def test_a_certificate_round_trips_exactly_and_verifies():
 
 def test_a_verdict_carries_its_figures_and_a_mac_over_id_and_status():
     ev = Evaluation(False, 0.25, (0.0, 1.0), "friction_low", "tip_over", {"tilt": 0.1})
-    msg = through_cdr(verdict_to_msg(Verdict("c1", "unsafe", "unsafe: tip_over",
-                                             tuple(OMEGA), ev, 2.5), KEY))
+    msg = through_cdr(verdict_to_msg(signed_verdict(Verdict("c1", "unsafe", "unsafe: tip_over",
+                                             tuple(OMEGA), ev, 2.5), KEY)))
     assert isinstance(msg, GateVerdict) and msg.status == GateVerdict.STATUS_UNSAFE
     assert not msg.safe and list(msg.omega) == OMEGA and msg.reward == 0.25
     assert list(msg.constraints) == [0.0, 1.0] and msg.failing_variant == "friction_low"
     assert [(m.name, m.value) for m in msg.margins] == [("tilt", 0.1)]
     assert verify_verdict(KEY, verdict_fields(msg)).status == "unsafe"
-    rejected = verdict_to_msg(Verdict("unknown", "rejected", "malformed", None, None, 0.0),
-                              KEY)
+    rejected = verdict_to_msg(signed_verdict(
+        Verdict("unknown", "rejected", "malformed", None, None, 0.0), KEY))
     assert list(rejected.omega) == [] and math.isnan(rejected.reward)
 
 

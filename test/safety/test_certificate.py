@@ -17,12 +17,12 @@ from creps_ros.safety.certificate import (
     CertificateVerifier,
     KeyFileError,
     SignedCertificate,
-    _mac,
     generate_key_file,
     issue,
     issue_certificate,
     load_key,
 )
+from creps_ros.safety.mac import mac_of
 from test.fuzz import FUZZ, hostile_texts, json_values, mutations
 from test.typed_fuzz import (
     field_mutations,
@@ -137,7 +137,7 @@ def test_malformed_omega_cannot_be_signed(key):
 
 def _signed(key: bytes, payload: dict) -> str:
     """A wire string with a valid MAC over any payload (what a key holder could send)."""
-    return json.dumps({"payload": payload, "mac": _mac(key, payload)})
+    return json.dumps({"payload": payload, "mac": mac_of(key, payload)})
 
 
 def test_non_ascii_mac_is_malformed_not_a_type_error(key):
@@ -219,7 +219,7 @@ def test_the_fields_form_verifies_exactly_and_has_the_wire_forms_mac():
     cert = CertificateVerifier(_KEY).verify(signed, now=101.0)
     assert list(cert.omega) == OMEGA and cert.candidate_id == "c1"
     wire = json.loads(signed.wire())                  # the same payload, the same MAC
-    assert wire["mac"] == signed.mac == _mac(_KEY, cert.payload())
+    assert wire["mac"] == signed.mac == mac_of(_KEY, cert.payload())
     assert CertificateVerifier(_KEY).verify(signed.wire(), now=101.0) == cert
     assert SignedCertificate.from_dict(json.loads(json.dumps(signed.as_dict()))) == signed
 

@@ -207,3 +207,26 @@ def test_a_signed_candidate_is_exact_and_a_replayed_id_is_rejected():
     assert [v.status for v in verdicts] == ["safe", "rejected"]
     assert "replayed" in verdicts[1].reason and verdicts[1].certificate is None
     gate.close()
+
+
+def test_every_verdict_leaves_the_gate_signed():
+    """Safe, unsafe, malformed, unsigned and replayed candidates: each verdict carries the
+    gate's MAC over its id and status, which the learner's check accepts (and a verdict
+    whose status was changed fails)."""
+    from creps_ros.safety.signing import VerdictFields, verify_verdict
+
+    gate, verdicts = make_gate()
+    gate.submit(cand("a"))
+    gate.submit(cand("b", bias=1.5))
+    gate.submit(SignedCandidate("c", (1.0, 2.0), "0" * 64))
+    gate.submit(cand("d", key=b"another key, not the gate's"))
+    gate.submit(cand("a"))
+    wait_for(verdicts, 5)
+    gate.close()
+    assert {v.status for v in verdicts} == {"safe", "unsafe", "rejected"}
+    for v in verdicts:
+        fields = VerdictFields(v.candidate_id, str(v.status), v.mac)
+        assert verify_verdict(KEY, fields).status == v.status
+        other = "safe" if v.status != "safe" else "unsafe"
+        with pytest.raises(InputError):
+            verify_verdict(KEY, VerdictFields(v.candidate_id, other, v.mac))

@@ -6,6 +6,7 @@
                   rear_right_flipper_j]
     rate_hz: 50.0
     imu_timeout: 0.2
+    max_imu_stamp_offset: 1.0
     odom_timeout: 0.5
     points_timeout: 1.0
     max_probe_offset: 0.05

@@ -51,9 +51,13 @@ DOMAINS = (170, 232)
 
 SIM_ROVER = NodeSpec("sim_rover", "creps_ros.nodes.sim_rover", "sim_rover.yaml",
                      {"world": "nominal", "real_time_factor": 1.0})
+# the controllers run on system time (the certificate is issued on it) while sim_rover
+# stamps its IMU with simulated time, and the replayed bag keeps the recorded stamps: the
+# IMU stamp check would refuse them all, so it is off here
 CONTROLLER = NodeSpec("flipper_controller", "creps_ros.nodes.flipper_controller",
                       "flipper_controller.yaml",
-                      {"imu_timeout": 1.0, "points_timeout": 5.0}, needs_key=True)
+                      {"imu_timeout": 1.0, "points_timeout": 5.0,
+                       "max_imu_stamp_offset": 0.0}, needs_key=True)
 
 
 class BenchError(RuntimeError):

@@ -108,6 +108,10 @@ from creps_ros.safety.certificate import (
 @dataclass(frozen=True)
 class LoopConfig:
     imu_timeout: float = 0.2
+    #: an IMU sample stamped further than this from the node's clock [s], in either
+    #: direction (a stale driver buffer, a bag played into the live graph, a wrong RTC),
+    #: is refused like a bad value; 0: stamps are not checked
+    max_imu_stamp_offset: float = 1.0
     odom_timeout: float = 0.5
     points_timeout: float = 1.0
     #: flipper angles [rad] (front, rear) used whenever the policy may not run
@@ -154,7 +158,7 @@ TRIPPED_REASON = ("the active policy latched the tilt shield: the safe pose unti
 
 #: the :class:`LoopConfig` fields :meth:`FlipperLoop.reconfigure` may change at run time
 RUNTIME_FIELDS = frozenset({"imu_timeout", "odom_timeout", "points_timeout",
-                            "max_probe_offset"})
+                            "max_probe_offset", "max_imu_stamp_offset"})
 
 
 def loop_config_from_params(p: Mapping[str, Any], **changes: Any) -> LoopConfig:
@@ -168,6 +172,7 @@ def loop_config_from_params(p: Mapping[str, Any], **changes: Any) -> LoopConfig:
         probe=ProbeConfig(front_offset=p["front_offset"], lookahead=p["lookahead"]))
     values: dict[str, Any] = dict(
         imu_timeout=p["imu_timeout"], odom_timeout=p["odom_timeout"],
+        max_imu_stamp_offset=p["max_imu_stamp_offset"],
         points_timeout=p["points_timeout"], max_probe_offset=p["max_probe_offset"],
         safe_pose=tuple(p["safe_pose"]), front_limits=tuple(p["flipper_limits"]),
         rear_limits=tuple(p["flipper_limits"]), laser_mount=tuple(p["laser_mount"]),
@@ -271,11 +276,19 @@ class FlipperLoop:
             raise ValueError(f"cannot change {', '.join(sorted(fixed))} while running")
         self.config = dataclasses.replace(self.config, **changes)  # one attribute: atomic
 
-    def on_imu(self, now: float,
-               quaternion_xyzw: tuple[float, float, float, float]) -> str | None:
-        """Take an IMU orientation and move the tilt shield. A refused one is like a lost
-        one: the last good pitch stays in use until ``imu_timeout`` and the shield stays
-        as it is; returns why it was refused (None: taken)."""
+    def on_imu(self, now: float, quaternion_xyzw: tuple[float, float, float, float],
+               stamp_offset: float | None = None) -> str | None:
+        """Take an IMU orientation and move the tilt shield. ``stamp_offset``: the
+        sample's stamp minus the node's clock [s] (None: unstamped, not checked). A
+        refused one is like a lost one: the last good pitch stays in use until
+        ``imu_timeout`` and the shield stays as it is; returns why it was refused (None:
+        taken)."""
+        limit = self.config.max_imu_stamp_offset
+        if stamp_offset is not None and limit > 0 and not abs(stamp_offset) <= limit:
+            where = "ahead of" if stamp_offset > 0 else "behind"
+            self._imu_bad = (f"imu stamp refused ({abs(stamp_offset):.3g} s {where} the "
+                             f"clock, max_imu_stamp_offset {limit:g} s)")
+            return self._imu_bad
         try:
             q = unit_quaternion(quaternion_xyzw, "imu orientation")
         except InputError as exc:

@@ -1,87 +1,18 @@
 """flipper_controller: runs the certified 6-parameter flipper policy on the rover.
 
-Subscribes ``imu`` (sensor_msgs/Imu), ``points`` (sensor_msgs/PointCloud2, laser
-frame), ``odom`` (nav_msgs/Odometry) and ``certified_policy`` (creps_ros_interfaces/Certificate,
-gate certificates). Publishes ``flipper_position_controller/commands``
-(std_msgs/Float64MultiArray, ros2_control forward position controller: one value
-per joint in ``joint_names`` order), ``~/state`` (creps_ros_interfaces/ControllerState,
-one per command, stamped on the ROS clock in ``base_frame``: pitch, height ahead, the
-commanded angles, mode MODE_POLICY, MODE_SAFE or MODE_SHIELD, saturated when the policy
-asked for more than the joint limits), ``/diagnostics`` (diagnostic_msgs/DiagnosticArray,
-one status named after the node: the latest command's mode and reasons, tilt, pitch and
-roll; OK / WARN in the safe pose / ERROR while the tilt shield holds the recovery pose;
-every ``diagnostics_period`` and at once when the shield latches or releases),
-``~/active_policy`` (creps_ros_interfaces/ActivePolicy, transient local),
-``~/certificate_events`` (creps_ros_interfaces/CertificateEvent: every accepted or
-rejected certificate with its reason) and ``~/markers``
-(visualization_msgs/MarkerArray in ``base_frame``, ``markers_rate_hz`` times a second, 0:
-never: the probe point with the terrain height there, and the commanded flipper angles;
-built by :mod:`creps_ros.control.markers`). Services ``~/enable`` (std_srvs/SetBool) and
-``~/reset_map`` (std_srvs/Trigger).
+Subscribes ``imu``, ``points`` (laser frame), ``odom`` and ``certified_policy`` (gate
+certificates); publishes ``flipper_position_controller/commands`` (one angle per joint
+in ``joint_names`` order), ``~/state``, ``/diagnostics``, ``~/active_policy``,
+``~/certificate_events`` and ``~/markers``; services ``~/enable`` and ``~/reset_map``.
+A command goes out on every IMU message and from a watchdog on the steady clock, so stale
+inputs drive the flippers to the safe pose; no message stops the node, and its last act
+is the safe pose.
 
-A command goes out on every IMU message (lowest latency) and, from a watchdog timer,
-whenever no command has gone out for a period (``1 / rate_hz``), so stale inputs
-still drive the flippers to the safe pose. Every IMU message also moves the tilt shield
-(``shield_latch_deg`` / ``shield_release_deg`` / ``recovery_pose``, read-only: safety
-limits; see :mod:`creps_ros.control.flipper_loop`). The timer ticks twice per period and
-:class:`creps_ros.control.resend.ResendSchedule` counts the ticks, so a command
-goes out at least once per period (a command rate of exactly ``rate_hz`` without
-IMU). All other decisions are in :class:`creps_ros.control.flipper_loop.FlipperLoop`.
-
-Clocks: the watchdog (its timer, the age of every input, the warning periods) runs
-on the steady clock, which always advances: neither ``use_sim_time`` (also set on a
-running node) nor a ``/clock`` that stops can stop it or make stale inputs look
-fresh. Only the certificates are checked against the node's ROS clock (sim time
-with ``use_sim_time``), because the gate issues them on its own ROS clock; the
-``time`` of a certificate event and ``activated_at`` are on that clock too.
-
-Parameters: the read-only ones (the geometry of the map and the robot, the joints,
-the limits, the key, ``start_enabled``: use ``~/enable`` at run time) are refused
-when set on a running node; all others are applied at once: the timeouts and
-``max_probe_offset`` by the next command, ``rate_hz`` by the next timer tick,
-``warn_period`` and ``max_cloud_points`` by the next warning or cloud.
-
-No message stops the node: a certificate that does not verify (a field that is not
-finite or over 128 characters, another format, forged, tampered, expired, replayed,
-...), a malformed point cloud, or an IMU / odometry value that is not finite or not a
-rotation is refused with a reason (certificate events on ``~/certificate_events``, one
-each; log warnings at most once per ``warn_period`` per kind) and the node goes on.
-Size caps come before any work: every ``certified_policy`` field is checked before
-its MAC is computed, a cloud of more than ``max_cloud_points`` points on its header
-before conversion.
-Should it stop anyway (an exception, ``destroy_node``), its last act while the ROS
-context is still up is the safe pose on the command topic, after the command
-thread has stopped.
-
-Threads: the command path (the ``imu`` subscription and the watchdog timer) runs
-on its own executor thread, on a hidden helper node ``_<name>_imu`` in the same
-namespace whose only entities are those two; everything else (odometry, scans,
-certificates, services, parameters) stays on the main node and the main thread.
-rclpy's executor rebuilds its wait set over every entity of its nodes at each
-wake-up and runs one callback at a time, so on a single executor an IMU message
-queued behind odometry, a service call or a whole scan; now it only waits for the
-GIL: at most ``GIL_SWITCH_INTERVAL`` (set for this process) behind Python code on
-another thread, but for the whole of a C call that holds the GIL. octomap's scan
-insert is such a call (~3 ms per 1200 points, ~20 ms per 10k) and so is the
-height query after it (~1.4 ms), hence ``map_process`` (default true): the
-terrain map lives in a child process
-(:class:`creps_ros.control.map_worker.MapWorker`) and this process only hands
-scans and queries over and reads the answers. If that process dies, the error
-is logged, the height is unknown (safe pose, reason "terrain map process died")
-and it is restarted with an empty map (at most 5 times a minute; after that it
-stays down and the flippers stay at the safe pose until the node is restarted); ``~/reset_map``
-clears it and ``destroy_node`` (also on SIGINT / SIGTERM) stops it. The helper
-node ignores the command line: it subscribes the main node's resolved
-(namespaced, remapped) ``imu`` name, so ``-r imu:=...`` and ``-r __ns:=...`` work
-as before; the command publisher and everything else belong to the main node.
-
-Lock-step (``lockstep``, for ``sim_rover``'s lock-step mode only): the IMU, odometry and
-scans are handled on the main thread in the order of their stamps
-(:class:`creps_ros.control.lockstep_inputs.LockstepFeed`), their ages are measured on those stamps
-(simulated time), the terrain map is in this process, there is no watchdog timer, and each
-IMU message gets exactly one command, with its ``~/state`` stamped with the IMU's stamp: the
-simulation waits for that state before it steps on. Not for a real robot: there the
-watchdog's steady clock is what makes stale inputs safe.
+This module is wiring: messages in and out, parameters, the command thread and the map
+process. Every decision is :class:`creps_ros.control.flipper_loop.FlipperLoop`'s (the
+watchdog, certified activation, the tilt shield); lock-step inputs are
+:class:`creps_ros.control.lockstep_inputs.LockstepFeed`'s. Topics, clocks, parameters,
+threads and what the node refuses: docs/nodes.md, section "flipper_controller".
 """
 
 from __future__ import annotations
@@ -149,7 +80,8 @@ JOINTS = ["front_left_flipper_j", "front_right_flipper_j", "rear_left_flipper_j"
 
 #: parameters applied to a running node (post-set callback); all others are read-only
 LIVE_PARAMS = frozenset({"rate_hz", "imu_timeout", "odom_timeout", "points_timeout",
-                         "max_probe_offset", "warn_period", "max_cloud_points"})
+                         "max_probe_offset", "max_imu_stamp_offset", "warn_period",
+                         "max_cloud_points"})
 
 PARAMS = [
     ParamSpec("joint_names", JOINTS, "flipper joints in command order; front joints get the "
@@ -158,6 +90,11 @@ PARAMS = [
     ParamSpec("rate_hz", 50.0, "watchdog rate: commands are re-sent at least this often "
               "(also without IMU; a fast IMU adds none)", 1.0, 1000.0),
     ParamSpec("imu_timeout", 0.2, "IMU older than this [s] -> safe pose", 0.001, 10.0),
+    ParamSpec("max_imu_stamp_offset", 1.0, "an IMU message stamped further than this from "
+              "the node's clock [s], ahead or behind (a stale driver buffer, a bag played "
+              "into the live graph), is refused like a bad value: the safe pose once the "
+              "last good one is imu_timeout old; unstamped (zero) messages are not checked; "
+              "0: no check", 0.0, 3600.0),
     ParamSpec("odom_timeout", 0.5, "odometry older than this [s] -> safe pose", 0.001, 10.0),
     ParamSpec("points_timeout", 1.0, "point cloud older than this [s] -> safe pose",
               0.001, 30.0),
@@ -313,7 +250,8 @@ class FlipperController(Node):
         timeouts = {}
         for param in params:
             name, value = param.name, param.value
-            if name in ("imu_timeout", "odom_timeout", "points_timeout", "max_probe_offset"):
+            if name in ("imu_timeout", "odom_timeout", "points_timeout", "max_probe_offset",
+                        "max_imu_stamp_offset"):
                 timeouts[name] = float(value)
             elif name == "warn_period":
                 self.warn_period = float(value)
@@ -412,7 +350,9 @@ class FlipperController(Node):
                                                             (o.x, o.y, o.z, o.w)))
         now = self._watch_time()
         o = msg.orientation
-        refused = self.loop.on_imu(now, (o.x, o.y, o.z, o.w))
+        stamp = _ns(msg.header.stamp)   # unstamped (zero): judged by arrival only
+        offset = None if stamp == 0 else stamp * 1e-9 - self._now()
+        refused = self.loop.on_imu(now, (o.x, o.y, o.z, o.w), offset)
         if refused is not None:
             self._warn("imu", f"{refused}; the last good pitch is used until it is "
                        f"imu_timeout old")

@@ -100,6 +100,35 @@ def test_a_refused_imu_sample_holds_the_last_good_pitch_until_imu_timeout():
     assert loop.step(1.22).mode == "policy"
 
 
+@pytest.mark.parametrize("offset", [36_000.0, -1.7e9, -2**31 - 1.0, 1.01, -1.01,
+                                    float("nan")])
+def test_an_imu_stamp_far_from_the_clock_is_refused_and_the_pose_goes_safe(offset):
+    """Stamps 10 h ahead, at 1970, at int32-min, just over the limit either way: the
+    sample is refused like a bad value (the last good pitch until imu_timeout, then the
+    safe pose with the stamp named)."""
+    loop = make_loop(imu_timeout=0.2, max_imu_stamp_offset=1.0)
+    activate(loop)
+    feed(loop, 1.0, pitch=-0.1)
+    q = (0.0, math.sin(-0.25), 0.0, math.cos(-0.25))   # nose up 0.5 rad: not taken
+    assert loop.on_imu(1.1, q, stamp_offset=offset).startswith("imu stamp refused")
+    assert loop.step(1.1).pitch == pytest.approx(-0.1)
+    loop.on_imu(1.25, q, stamp_offset=offset)
+    out = loop.step(1.25)
+    assert out.mode == "safe"
+    assert any(r.startswith("imu stale") and "imu stamp refused" in r for r in out.reasons)
+
+
+def test_an_imu_stamp_within_the_limit_or_unchecked_is_taken():
+    loop = make_loop(max_imu_stamp_offset=1.0)
+    activate(loop)
+    feed(loop, 1.0)
+    q = (0.0, math.sin(-0.05), 0.0, math.cos(-0.05))
+    assert loop.on_imu(1.1, q, stamp_offset=-0.99) is None
+    assert loop.on_imu(1.11, q, stamp_offset=None) is None     # unstamped
+    unchecked = make_loop(max_imu_stamp_offset=0.0)
+    assert unchecked.on_imu(1.0, q, stamp_offset=1e9) is None
+
+
 def test_bad_imu_samples_among_good_ones_never_switch_the_mode():
     """50 bad samples/s among 50 good ones for 2 s: the policy runs on every command."""
     loop = make_loop(imu_timeout=0.2)

@@ -59,7 +59,7 @@ READ_ONLY = {
     "diagnostics_period": 2.0,
 }
 LIVE = ["rate_hz", "imu_timeout", "odom_timeout", "points_timeout", "max_probe_offset",
-        "warn_period", "max_cloud_points"]
+        "max_imu_stamp_offset", "warn_period", "max_cloud_points"]
 
 
 def test_every_parameter_is_read_only_or_applied_and_tested():
@@ -127,15 +127,17 @@ def test_joint_names_are_refused_and_the_command_layout_stays(running):
 
 
 @pytest.mark.parametrize("name", ["imu_timeout", "odom_timeout", "points_timeout",
-                                  "max_probe_offset"])
+                                  "max_probe_offset", "max_imu_stamp_offset"])
 def test_a_timeout_is_applied_to_the_loop(running, name):
     node, driver, client = running
     value = 0.77 if name != "max_probe_offset" else 0.33
+    before = getattr(node.loop.config, name)
     assert set_param(driver, client, name, value).successful
     assert getattr(node.loop.config, name) == value
     # out of range: refused, the applied value stays
     assert not set_param(driver, client, name, 1e6).successful
     assert getattr(node.loop.config, name) == value
+    assert set_param(driver, client, name, before).successful
 
 
 def test_imu_timeout_changes_what_counts_as_stale(running):
@@ -242,6 +244,54 @@ def _inputs(driver):
     n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                           lambda m: commands.append(list(m.data)), 50)
     return pubs, commands
+
+
+def test_imu_stamped_far_from_the_clock_is_refused_and_the_flippers_go_safe(tmp_path):
+    """Was: an IMU stamped 10 h ahead (or at 1970) kept the policy running, freshness
+    judged by arrival alone. Now such a sample is refused: the safe pose once the last
+    good one is imu_timeout old, the reason on /diagnostics; a sample stamped now brings
+    the policy back."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    node, driver, client, key, stop = _start(tmp_path, [
+        "-p", "imu_timeout:=0.3", "-p", "rate_hz:=20.0", "-p", "points_timeout:=30.0",
+        "-p", "map_process:=false"])
+    try:
+        (imu_pub, odom_pub, cloud_pub, cert_pub), commands = _inputs(driver)
+        states = []
+        driver.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: states.extend(
+            " ".join(kv.value for kv in st.values) for st in m.status), 50)
+        assert driver.pump(30.0, until=lambda: imu_pub.get_subscription_count() > 0
+                           and cert_pub.get_subscription_count() > 0 and len(commands) > 0)
+        scan = points_to_cloud(flat_ground_scan(), Header(frame_id="laser"))
+        shift = {"s": 0.0}
+
+        def inputs():
+            odom = Odometry()
+            odom.pose.pose.position.z = 0.092
+            odom.pose.pose.orientation.w = 1.0
+            odom_pub.publish(odom)
+            imu = Imu()
+            imu.orientation.y, imu.orientation.w = math.sin(-0.05), math.cos(-0.05)
+            sec, nsec = divmod(round((node._now() + shift["s"]) * 1e9), 10**9)
+            imu.header.stamp = Time(sec=int(sec), nanosec=int(nsec))
+            imu_pub.publish(imu)
+            cloud_pub.publish(scan)
+
+        cert_pub.publish(certificate_to_msg(issue_certificate(
+            key, OMEGA, candidate_id="c", now=node._now(), validity_s=60.0, model_id="m")))
+        assert driver.pump(30.0, inputs, until=lambda: commands[-1][2] == pytest.approx(-0.2))
+        for ahead in (36_000.0, -node._now()):          # 10 h ahead; 1970
+            shift["s"] = ahead
+            states.clear()
+            assert driver.pump(30.0, inputs, until=lambda: commands[-1] == SAFE)
+            assert driver.pump(30.0, inputs, until=lambda: any(
+                "imu stamp refused" in text for text in states)), states[-3:]
+            shift["s"] = 0.0
+            assert driver.pump(30.0, inputs,
+                               until=lambda: commands[-1][2] == pytest.approx(-0.2))
+    finally:
+        stop()
 
 
 @pytest.mark.parametrize("stopped_clock", [False, True])

@@ -35,7 +35,10 @@ def controller(domain: int, tmp: Path, key: Path, name: str) -> NodeProcess:
     log_dir.mkdir()
     return NodeProcess("creps_ros.nodes.flipper_controller", domain, log_dir, [
         "--params-file", str(REPO / "config/flipper_controller.yaml"),
-        "-p", f"key_file:={key}", "-p", "imu_timeout:=1.0", "-p", "points_timeout:=5.0"])
+        "-p", f"key_file:={key}", "-p", "imu_timeout:=1.0", "-p", "points_timeout:=5.0",
+        # system time here (the certificate is issued on it) against sim_rover's simulated
+        # IMU stamps, live and replayed: the stamp check would refuse every sample
+        "-p", "max_imu_stamp_offset:=0.0"])
 
 
 def recorder(domain: int, out: Path, topics: list[str], log: Path) -> subprocess.Popen:

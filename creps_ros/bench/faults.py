@@ -39,6 +39,9 @@ Every class runs against real node processes on one ROS domain
 6. **soak** — ``--soak-seconds`` of 200 Hz IMU, 50 Hz odometry and 10 Hz 10k-point
    clouds into the controller running a policy: RSS and IMU -> state latency (the state
    is published right after the command) median / p99 in the first and the last window.
+7. **clocks** — IMU stamped 10 h ahead, at 1970, at int32-min and 5 s behind the
+   controller's clock while odometry and clouds keep the policy able to run: the safe
+   pose each time, and the policy back on IMU stamped now.
 
 The table lists per class the cases tried and the failures; every failure is also
 printed with what was sent. Exit status 0 when there are none, 1 otherwise, 2 when the
@@ -824,13 +827,14 @@ class Campaign:
             ("burst", lambda: self.burst(gate_g, gate, mq)),
             ("parameters", lambda: self.parameters(ctl, gate, lrn)),
             ("certificates", lambda: self.certificates(cert_g, cert_ctl, nonces)),
+            ("clocks", lambda: self.imu_stamps(self._soak_proc)),
             ("soak", lambda: self.soak(self._soak_proc)),
             ("kills", self.kills),
         ]
         for name, step in steps:
-            if name == "soak" and self._soak_proc is None:
-                self.result("6 soak").fail("not run: the controller of the certificate "
-                                           "attacks is not running")
+            if name in ("soak", "clocks") and self._soak_proc is None:
+                self.result("6 soak" if name == "soak" else "7 clocks").fail(
+                    "not run: the controller of the certificate attacks is not running")
                 continue
             t0 = time.monotonic()
             out = step()
@@ -1179,6 +1183,94 @@ class Campaign:
         except NodeDied as exc:
             self._died(res, "flipper_controller", g, exc)
             return None
+
+    # ------------------------------------------------------------------ 7. clocks
+
+    def imu_stamps(self, proc: subprocess.Popen) -> None:
+        """IMU samples stamped far from the controller's clock (10 h ahead, 1970,
+        int32-min, 5 s behind) while odometry and clouds keep the policy able to run: each
+        must take the flippers to the safe pose, and a sample stamped now must bring the
+        policy back."""
+        from builtin_interfaces.msg import Time
+        from creps_ros_interfaces.msg import Certificate, ControllerState
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import Imu, PointCloud2
+
+        from creps_ros.nodes.safety_messages import certificate_to_msg
+        from creps_ros.safety.certificate import issue_certificate
+
+        res = self.result("7 clocks")
+        ros = self.cert_ros   # on the controller's domain
+        n = ros.node
+        modes: list[int] = []
+        n.create_subscription(ControllerState, "flipper_controller/state",
+                              lambda m: modes.append(int(m.mode)), reliable(100))
+        imu_pub = n.create_publisher(Imu, "imu", sensor_qos())
+        odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
+        cloud_pub = n.create_publisher(PointCloud2, "points", sensor_qos())
+        cert_pub = n.create_publisher(Certificate, "certified_policy", reliable(10))
+        alive = alive_check(proc, "flipper_controller")
+        cloud = good_cloud(flat_ground())
+        offset = {"s": 0.0, "sec": None}
+        stop = threading.Event()
+
+        def feed() -> None:
+            k = 0
+            while not stop.wait(0.01):
+                msg = good_imu(-0.1)
+                if offset["sec"] is not None:
+                    msg.header.stamp = Time(sec=offset["sec"], nanosec=0)
+                else:
+                    t = ros.now() + offset["s"]
+                    msg.header.stamp = Time(sec=int(t), nanosec=int((t % 1) * 1e9))
+                try:
+                    imu_pub.publish(msg)
+                    if k % 5 == 0:
+                        odom_pub.publish(good_odom())
+                    if k % 20 == 0:
+                        cloud_pub.publish(cloud)
+                except Exception:   # the context is closing
+                    return
+                k += 1
+
+        def mode_becomes(mode: int, timeout: float = 15.0) -> bool:
+            n0 = len(modes)
+            return ros.wait(lambda: len(modes) > n0 + 5 and modes[-1] == mode
+                            and all(m == mode for m in modes[-5:]), timeout, alive)
+
+        thread = threading.Thread(target=feed, daemon=True)
+        try:
+            ros.wait(lambda: imu_pub.get_subscription_count() > 0, 30, alive)
+            thread.start()
+            cert_pub.publish(certificate_to_msg(issue_certificate(
+                self.s.key, OMEGA, candidate_id="clocks", now=ros.now(), validity_s=600.0,
+                model_id="bench")))
+            res.tried += 1
+            if not mode_becomes(ControllerState.MODE_POLICY, 30.0):
+                res.fail("the policy did not run on IMU stamped now (not tested further)")
+                return
+            for name, ahead, sec in (("10 h ahead", 36_000.0, None),
+                                     ("at 1970", None, 1),
+                                     ("at int32-min", None, -(2**31)),
+                                     ("5 s behind", -5.0, None)):
+                res.tried += 1
+                offset["s"], offset["sec"] = (ahead or 0.0), sec
+                if not mode_becomes(ControllerState.MODE_SAFE):
+                    res.fail(f"IMU stamped {name}: the policy went on running")
+                offset["s"], offset["sec"] = 0.0, None
+                res.tried += 1
+                if not mode_becomes(ControllerState.MODE_POLICY):
+                    res.fail(f"after IMU stamped {name}: the policy did not come back on "
+                             f"IMU stamped now")
+            res.figures.append("IMU stamped 10 h ahead, at 1970, at int32-min and 5 s "
+                               "behind: safe pose each time, the policy back on IMU "
+                               "stamped now")
+        except NodeDied as exc:
+            res.fail(f"flipper_controller died: {exc}")
+        finally:
+            stop.set()
+            if thread.is_alive():
+                thread.join(2.0)
 
     # ------------------------------------------------------------------ 3. parameters
 

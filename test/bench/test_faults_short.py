@@ -12,7 +12,8 @@ import sys
 
 import pytest
 
-CLASSES = ("1 fuzz", "2 certificates", "3 parameters", "4 kills", "5 burst", "6 soak")
+CLASSES = ("1 fuzz", "2 certificates", "3 parameters", "4 kills", "5 burst", "6 soak",
+           "7 clocks")
 
 
 @pytest.mark.slow

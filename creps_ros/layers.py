@@ -39,6 +39,7 @@ THIRD_PARTY_FLOOR: dict[str, str] = {
     "sensor_msgs": "ROS adapters",
     "nav_msgs": "ROS adapters",
     "geometry_msgs": "ROS adapters",
+    "tf2_msgs": "ROS adapters",
     "std_srvs": "ROS adapters",
     "rosgraph_msgs": "ROS adapters",
     "diagnostic_msgs": "ROS adapters",

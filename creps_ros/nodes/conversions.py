@@ -1,5 +1,9 @@
 """Message <-> numpy conversions shared by the nodes (sensor_msgs_py is not on pip).
 
+Transforms: :func:`transform_stamped` and :func:`tf_message` turn the frame tree's edges
+(:class:`creps_ros.perception.frame_tree.FrameTransform`) into what ``/tf`` and
+``/tf_static`` carry (tf2_msgs/TFMessage); :func:`frame_transform` reads one back.
+
 PointCloud2 packing follows sensor_msgs/PointField conventions: x, y, z as FLOAT32
 at offsets 0, 4, 8 in little-endian points; unpacking accepts any layout that
 has float32 x/y/z fields (extra fields, padding, big-endian).
@@ -11,12 +15,19 @@ Messages come from anyone on the domain: :func:`cloud_to_points` and
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import TransformStamped
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
+from tf2_msgs.msg import TFMessage
 
 from creps_ros.common.rotations import yaw_of
 from creps_ros.common.wire import InputError, finite_vector, unit_quaternion
+from creps_ros.perception.frame_tree import FrameTransform
+from creps_ros.perception.frames import Pose
 
 _DTYPES = {
     PointField.INT8: "i1", PointField.UINT8: "u1", PointField.INT16: "i2",
@@ -99,3 +110,38 @@ def odometry_xy_yaw(position: tuple[float, float, float],
     for a non-finite position or a quaternion that is not a rotation."""
     x, y, _ = finite_vector(position, 3, "odometry position")
     return x, y, yaw_of(unit_quaternion(quaternion_xyzw, "odometry orientation"))
+
+
+def stamp_ns_of(stamp: Time) -> int:
+    """A builtin_interfaces/Time as integer nanoseconds (exact)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def transform_stamped(transform: FrameTransform) -> TransformStamped:
+    """One frame-tree edge as geometry_msgs/TransformStamped (header: the parent frame and
+    the edge's stamp; child_frame_id: the child)."""
+    ns = int(transform.stamp_ns)
+    msg = TransformStamped(header=Header(
+        stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
+        frame_id=transform.parent), child_frame_id=transform.child)
+    t, r = msg.transform.translation, msg.transform.rotation
+    t.x, t.y, t.z = (float(v) for v in transform.pose[0])
+    r.x, r.y, r.z, r.w = (float(v) for v in transform.pose[1])
+    return msg
+
+
+def tf_message(transforms: Iterable[FrameTransform]) -> TFMessage:
+    """The edges as one tf2_msgs/TFMessage (what /tf and /tf_static carry)."""
+    return TFMessage(transforms=[transform_stamped(t) for t in transforms])
+
+
+def frame_transform(msg) -> FrameTransform:
+    """A geometry_msgs/TransformStamped (an rclpy message or one decoded from a bag) back as
+    a frame-tree edge; InputError for a non-finite translation or a quaternion that is not
+    a rotation."""
+    t, r = msg.transform.translation, msg.transform.rotation
+    position = finite_vector((t.x, t.y, t.z), 3, "transform translation")
+    rotation = unit_quaternion((r.x, r.y, r.z, r.w), "transform rotation")
+    return FrameTransform(str(msg.header.frame_id), str(msg.child_frame_id),
+                          Pose(np.asarray(position, float), np.asarray(rotation, float)),
+                          stamp_ns_of(msg.header.stamp))

@@ -3,9 +3,12 @@
 Publishes ``/clock`` (sim time; ``real_time_factor`` > 1 runs faster than real
 time), ``imu`` (sensor_msgs/Imu), ``odom`` (nav_msgs/Odometry, base_link in the
 ``odom`` frame), ``joint_states`` (the four flipper joints), ``points``
-(sensor_msgs/PointCloud2 from the simulated laser, in the ``laser`` frame) and
+(sensor_msgs/PointCloud2 from the simulated laser, in the ``laser`` frame),
 ``unsafe_events`` (creps_ros_interfaces/UnsafeEvent: the first unsafe event the robot actually
-experiences after each reset — tip-over, hard hit, scanner or self contact).
+experiences after each reset — tip-over, hard hit, scanner or self contact), and the frames
+as tf2 has them: ``/tf`` (tf2_msgs/TFMessage: ``odom -> base_link`` with the pose and stamp
+of each odometry message) and ``/tf_static`` (``base_link -> laser``, the simulator's laser
+mount; transient local, once at start-up).
 Follows ``cmd_vel`` (linear.x; turning is not modelled: tracks share one speed; clipped to
 ``max_speed``, a non-finite one stops the tracks) and ``flipper_position_controller/commands``
 (joint order from ``joint_names``; clipped to the joint limits), each with a throttled
@@ -48,15 +51,28 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_system_default
+from rclpy.qos import (
+    DurabilityPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_system_default,
+)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header
+from tf2_msgs.msg import TFMessage
 
-from creps_ros.nodes.conversions import points_to_cloud
+from creps_ros.nodes.conversions import points_to_cloud, stamp_ns_of, tf_message
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.nodes.topic_messages import unsafe_event
+from creps_ros.perception.frame_tree import (
+    BASE_LINK,
+    LASER,
+    ODOM,
+    mount_transform,
+    odometry_transform,
+)
 from creps_ros.sim.lockstep import Lockstep
 from creps_ros.sim.real_world import WORLDS
 from creps_ros.sim.robot import SimulatedRobot
@@ -107,6 +123,9 @@ PARAMS = [
 WARN_PERIOD = 5.0
 #: lock-step: a tick's messages are sent again after this long without its answer [wall s]
 RESEND_PERIOD = 1.0
+#: tf2's static-transform QoS: the last message kept for every later subscriber
+TF_STATIC_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def _stamp_ns(ns: int) -> Time:
@@ -140,6 +159,11 @@ class SimRover(Node):
         self.points_pub = self.create_publisher(PointCloud2, "points",
                                                 qos_profile_system_default)
         self.event_pub = self.create_publisher(UnsafeEventMsg, "unsafe_events", q)
+        # absolute, as tf2 listens (remappable: -r /tf:=/robot2/tf)
+        self.tf_pub = self.create_publisher(TFMessage, "/tf", 100)
+        self.tf_static_pub = self.create_publisher(TFMessage, "/tf_static", TF_STATIC_QOS)
+        self.tf_static_pub.publish(tf_message([mount_transform(
+            self.robot.laser_mount, stamp_ns=int(round(self.robot.time * 1e9)))]))
         self.create_subscription(Twist, "cmd_vel", self.cmd_vel_callback, 10)
         self.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
                                  self.flipper_callback, 10)
@@ -236,7 +260,7 @@ class SimRover(Node):
         if t - self._last_scan >= 1.0 / p["scan_rate"] - 1e-9:
             self._last_scan = t
             self.points_pub.publish(points_to_cloud(robot.scan(), Header(
-                stamp=_stamp(t), frame_id="laser")))
+                stamp=_stamp(t), frame_id=LASER)))
         self._publish_event()
 
     def lockstep_callback(self) -> None:
@@ -287,11 +311,13 @@ class SimRover(Node):
         msgs = [(self.clock_pub, Clock(clock=stamp))]
         if scan:
             msgs.append((self.points_pub, points_to_cloud(self.robot.scan(), Header(
-                stamp=stamp, frame_id="laser"))))
+                stamp=stamp, frame_id=LASER))))
         msgs += self._state_msgs(stamp)
         self._tick_msgs = msgs
         for pub, msg in msgs:
             pub.publish(msg)
+            if pub is self.odom_pub:
+                self._publish_tf(msg)   # not resent: tf2 warns about repeated stamps
 
     def _publish_event(self) -> None:
         event = self.robot.new_unsafe_event()
@@ -303,18 +329,27 @@ class SimRover(Node):
     def _publish_state(self, t: float) -> None:
         for pub, msg in self._state_msgs(_stamp(t)):
             pub.publish(msg)
+            if pub is self.odom_pub:
+                self._publish_tf(msg)
+
+    def _publish_tf(self, odom: Odometry) -> None:
+        """``odom -> base_link`` on /tf: the odometry message's pose at its stamp."""
+        p, o = odom.pose.pose.position, odom.pose.pose.orientation
+        self.tf_pub.publish(tf_message([odometry_transform(
+            (p.x, p.y, p.z), (o.x, o.y, o.z, o.w), stamp_ns_of(odom.header.stamp),
+            parent=odom.header.frame_id, child=odom.child_frame_id)]))
 
     def _state_msgs(self, stamp: Time) -> list:
         """Odometry, joint states and the IMU (last: the controller's tick) of one stamp."""
         r = self.robot.imu()
-        imu = Imu(header=Header(stamp=stamp, frame_id="base_link"))
+        imu = Imu(header=Header(stamp=stamp, frame_id=BASE_LINK))
         o = imu.orientation
         o.x, o.y, o.z, o.w = r.orientation
         imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = (
             r.angular_velocity_body)
         imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = (
             r.specific_force_body)
-        odom = Odometry(header=Header(stamp=stamp, frame_id="odom"), child_frame_id="base_link")
+        odom = Odometry(header=Header(stamp=stamp, frame_id=ODOM), child_frame_id=BASE_LINK)
         pose, tw = odom.pose.pose, odom.twist.twist
         pose.position.x, pose.position.y, pose.position.z = r.position
         pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (

@@ -114,6 +114,13 @@ class SimulatedRobot:
         return self._time_before + self.env.time
 
     @property
+    def laser_mount(self) -> tuple[float, float, float]:
+        """Where the laser's optical centre is in ``base_link`` [m] (its axes are
+        base_link's): the simulator's ``perception.laser_mount``, the one the rays start
+        from."""
+        return tuple(float(v) for v in self.laser.mount.position)
+
+    @property
     def speed(self) -> float:
         """The track speed the drive is running at now [m/s] (after the ramp)."""
         return self._speed

@@ -144,3 +144,47 @@ def test_odometry_that_is_no_rotation_raises_input_error():
                    ((0, 0, 0), (0, 0, 0, 0))]:
         with pytest.raises(InputError):
             odometry_xy_yaw(pos, q)
+
+
+def test_frame_transforms_go_into_tf_messages_and_come_back_exactly():
+    """What sim_rover puts on /tf and /tf_static: each edge one TransformStamped, the
+    parent in header.frame_id, the stamp to the nanosecond, the values as float64."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from tf2_msgs.msg import TFMessage
+
+    from creps_ros.nodes.conversions import frame_transform, stamp_ns_of, tf_message
+    from creps_ros.perception.frame_tree import mount_transform, odometry_transform
+
+    q = (0.01, -0.2, 0.03, math.sqrt(1 - 0.01**2 - 0.2**2 - 0.03**2))
+    edges = [odometry_transform((1.25, -0.5, 0.092), q, 12_345_678_901),
+             mount_transform([0.14, 0.0, 0.16], stamp_ns=7)]
+    msg = deserialize_message(serialize_message(tf_message(edges)), TFMessage)
+    assert [(t.header.frame_id, t.child_frame_id) for t in msg.transforms] == [
+        ("odom", "base_link"), ("base_link", "laser")]
+    first = msg.transforms[0]
+    assert (first.header.stamp.sec, first.header.stamp.nanosec) == (12, 345_678_901)
+    assert stamp_ns_of(first.header.stamp) == 12_345_678_901
+    r = first.transform.rotation
+    assert (r.x, r.y, r.z, r.w) == q
+    back = [frame_transform(t) for t in msg.transforms]
+    for edge, got in zip(edges, back, strict=True):
+        assert (got.parent, got.child, got.stamp_ns) == (edge.parent, edge.child,
+                                                         edge.stamp_ns)
+        np.testing.assert_array_equal(got.pose.position, edge.pose.position)
+        np.testing.assert_allclose(got.pose.orientation, edge.pose.orientation, rtol=0,
+                                   atol=1e-15)
+
+
+def test_a_transform_that_is_no_rotation_is_refused():
+    from geometry_msgs.msg import TransformStamped
+
+    from creps_ros.nodes.conversions import frame_transform
+
+    bad = TransformStamped()
+    bad.transform.rotation.w = 0.0
+    with pytest.raises(InputError):
+        frame_transform(bad)
+    bad.transform.rotation.w = 1.0
+    bad.transform.translation.x = math.nan
+    with pytest.raises(InputError):
+        frame_transform(bad)

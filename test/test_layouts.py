@@ -3,11 +3,10 @@ installs them with the rover's URDF."""
 
 from __future__ import annotations
 
+import ast
 import json
-import runpy
 from glob import glob
 
-import setuptools
 import yaml
 
 from test.nodes.harness import REPO
@@ -42,11 +41,14 @@ def test_the_foxglove_layout_is_one_3d_panel_with_the_same_topics_and_the_urdf()
 
 
 def test_setup_installs_the_layouts_and_the_urdf(monkeypatch):
-    got = {}
-    monkeypatch.setattr(setuptools, "setup", lambda **kw: got.update(kw))
+    """setup.py's data_files, evaluated as setup() would get them."""
+    tree = ast.parse((REPO / "setup.py").read_text())
+    (expr,) = [k.value for node in ast.walk(tree) if isinstance(node, ast.Call)
+               for k in node.keywords if k.arg == "data_files"]
     monkeypatch.chdir(REPO)
-    runpy.run_path(str(REPO / "setup.py"))
-    installed = {f"{dest}/{src.rsplit('/', 1)[-1]}" for dest, srcs in got["data_files"]
+    data_files = eval(compile(ast.Expression(expr), "setup.py", "eval"),
+                      {"glob": glob, "PACKAGE": "creps_ros"})
+    installed = {f"{dest}/{src.rsplit('/', 1)[-1]}" for dest, srcs in data_files
                  for src in srcs}
     assert {"share/creps_ros/config/creps_rover.rviz",
             "share/creps_ros/config/foxglove_layout.json",

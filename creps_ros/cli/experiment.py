@@ -31,10 +31,12 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--ray-address", default=None)
     ap.add_argument("--report", action="store_true",
-                    help="only rewrite the report from the runs' saved states (no rollouts; "
-                         "safe while another process continues the runs)")
+                    help="only rewrite the report from the runs' saved states (no learning; "
+                         "Fig. 6's rollouts of the final policy files run again; safe while "
+                         "another process continues the runs)")
     ap.add_argument("--motion", type=int, default=10,
-                    help="rollouts per policy of the final motion comparison (0: skip)")
+                    help="rollouts per policy of the final motion comparison and of Fig. 6 "
+                         "(0: skip)")
     ap.add_argument("--no-context", dest="context", action="store_false",
                     help="skip the profile's contextual part (--arms and --seeds apply to "
                          "the arms only; the part has its own seeds)")
@@ -53,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.report:
-        return report_only(args.out, exp)
+        return report_only(args.out, exp, args.motion)
     return run_experiment(args.out, exp, args.executor, args.workers, args.ray_address,
                           args.context, args.motion)
 

@@ -29,10 +29,13 @@ sample) are rewritten after every iteration
 (:mod:`creps_ros.experiments.report`).
 
 When every run has finished, the motion of the final policies is compared with the
-hand-made climbing reference (the paper's Fig. 6): ``--motion`` rollouts per arm and
-initial policy in the nominal model, cycling through the seeds' final means, and as many
-of the reference; ``DIR/motion.json``, ``DIR/fig6_histograms.png`` (histograms of base
-acceleration and pitch) and a table in ``DIR/summary.md``.
+hand-made climbing reference: ``--motion`` rollouts per arm and initial policy in the
+nominal model, cycling through the seeds' final means, and as many of the reference;
+``DIR/motion.json`` and a table in ``DIR/summary.md``. The paper's Fig. 6 compares two
+policies: the mean of one ``creps_gauss`` run's final policy and the climbing reference,
+``--motion`` rollouts each (:mod:`creps_ros.experiments.fig6`); ``DIR/fig6.json`` and
+``DIR/fig6_acceleration_pitch.png`` (relative histograms of base acceleration and |pitch|,
+the limits marked). ``--report`` rolls Fig. 6 out again from the final policy files.
 
 A profile with a ``context`` then runs its contextual part (the step height as context,
 :mod:`creps_ros.experiments.context`) before the motion comparison.
@@ -40,7 +43,8 @@ A profile with a ``context`` then runs its contextual part (the step height as c
 
 Modules: :mod:`~creps_ros.experiments.design` (the profiles), :mod:`~creps_ros.experiments.run`
 (one run's state and iteration), :mod:`~creps_ros.experiments.context` (the contextual part),
-:mod:`~creps_ros.experiments.report` (report, tables, figures) and
+:mod:`~creps_ros.experiments.report` (report, tables, figures),
+:mod:`~creps_ros.experiments.fig6` (Fig. 6) and
 :mod:`~creps_ros.experiments.campaign` (the whole experiment); the CMA-ES arm's search is
 :class:`creps_ros.core.cmaes.CmaesSearch`.
 """

@@ -16,7 +16,9 @@ from creps_ros.common.fileio import atomic_write_text
 from creps_ros.core.search import CrepsSettings
 from creps_ros.experiments.context import run_context, write_context_report
 from creps_ros.experiments.design import Experiment
-from creps_ros.experiments.report import run_name, write_report
+from creps_ros.experiments.fig6 import ROLLOUTS as FIG6_ROLLOUTS
+from creps_ros.experiments.fig6 import make_fig6
+from creps_ros.experiments.report import SAFE_ENOUGH, run_name, write_report
 from creps_ros.experiments.run import (
     evaluate_final,
     final_policy,
@@ -29,9 +31,9 @@ from creps_ros.experiments.run import (
 
 def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int, executor: Any
                ) -> list[dict[str, Any]]:
-    """Fig. 6: the motion of each arm's final policies and of the climbing reference in the
-    nominal model; writes ``motion.json`` and ``fig6_histograms.png``."""
-    from creps_ros.learning.plots import plot_motion
+    """The motion of each arm's final policies and of the climbing reference in the
+    nominal model (the table of the report's Fig. 6 section, claim 5); writes
+    ``motion.json``."""
     from creps_ros.sim.config import load_config
     from creps_ros.sim.motion import sample_motion
     from creps_ros.sim.references import CLIMB
@@ -51,8 +53,6 @@ def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int, executor: 
     atomic_write_text(out / "motion.json", json.dumps(
         {"model": "nominal (config/sim.yaml), exact height, early termination",
          "hit_limit": cfg.safety.hit_limit, "rows": rows}, indent=1))
-    plot_motion(out / "fig6_histograms.png", samples, cfg.safety.hit_limit,
-                title=f"Motion of the final policies, {rollouts} rollouts each, nominal model")
     return rows
 
 
@@ -139,6 +139,7 @@ def run_experiment(out: Path, exp: Experiment, executor: str = "process", worker
         print(f"motion of the final policies: {motion} rollouts each", flush=True)
         with make_executor(executor, workers, ray_address) as ex:
             run_motion(out, exp, runs, motion, ex)
+            make_fig6(out, finals, SAFE_ENOUGH, motion, ex)
     write_report(out, exp, runs, finals, time.perf_counter() - t_start)
     print((out / "summary.md").read_text(encoding="utf-8"))
     return 0
@@ -160,8 +161,10 @@ def same_design(stored: dict[str, Any], current: dict[str, Any]) -> bool:
     return now == then
 
 
-def report_only(out: Path, exp: Experiment) -> int:
-    """Rewrite the report from the states the runs saved (none is changed)."""
+def report_only(out: Path, exp: Experiment, fig6_rollouts: int = FIG6_ROLLOUTS) -> int:
+    """Rewrite the report from the states the runs saved (none is changed), with Fig. 6
+    rolled out again from the final policy files (``fig6_rollouts`` rollouts per policy,
+    serially; 0: Fig. 6 left as it is)."""
     key_path = out / "experiment.json"
     if not key_path.exists():
         print(f"error: {out} holds no experiment", file=sys.stderr)
@@ -190,6 +193,11 @@ def report_only(out: Path, exp: Experiment) -> int:
                   file=sys.stderr)
             return 2
         write_context_report(out, exp)
+    if fig6_rollouts:
+        from creps_ros.sim.quiet import c_stdout_redirected
+
+        with c_stdout_redirected(to_stderr=False):
+            make_fig6(out, finals, SAFE_ENOUGH, fig6_rollouts)
     write_report(out, exp, runs, finals, None)
     print((out / "summary.md").read_text(encoding="utf-8"))
     return 0

@@ -1,5 +1,6 @@
 """The experiment's report: ``summary.json``, ``report.md``, Figs. 4-5 and the histories,
-every number re-derived from the runs' histories and final evaluations.
+every number re-derived from the runs' histories and final evaluations (Fig. 6's caption
+from ``fig6.json``, :mod:`creps_ros.experiments.fig6`).
 
 ``runs`` maps (arm, initial policy, seed) to the run's history (one row per iteration, its
 samples in ``samples_detail``); ``finals`` maps the same keys to the final evaluation of a
@@ -17,6 +18,9 @@ import numpy as np
 
 from creps_ros.common.fileio import atomic_write_text
 from creps_ros.common.provenance import commit, machine
+from creps_ros.experiments.fig6 import DATA as FIG6_DATA
+from creps_ros.experiments.fig6 import FIGURE as FIG6_FIGURE
+from creps_ros.experiments.fig6 import caption
 
 RunKey = tuple[str, str, int]
 
@@ -364,6 +368,8 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
     motion_path = out / "motion.json"
     motion = json.loads(motion_path.read_text(encoding="utf-8")) if motion_path.exists() \
         else None
+    fig6_path = out / FIG6_DATA   # the fig6 module writes it
+    fig6 = json.loads(fig6_path.read_text(encoding="utf-8")) if fig6_path.exists() else None
     atomic_write_text(out / "summary.json", json.dumps(
         {"commit": code, "profile": exp.profile, "machine": machine(),
          "learning_reward": learning_reward_of(exp),
@@ -397,6 +403,7 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
             f"standard deviation (ddof 1) [+- half-width of the mean's 95% Student-t "
             f"interval] over the seeds.")
     motion_lines = motion_table(motion) if motion else []
+    fig6_lines = [caption(fig6), ""] if fig6 else []
     context_path = out / "context" / "summary.md"   # the contextual part writes it
     context_lines = context_path.read_text(encoding="utf-8").splitlines() \
         if context_path.exists() else []
@@ -423,14 +430,16 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
         "before it (the update bounds the sample weights' KL by epsilon, not this one: with "
         "few samples the refit can move further by sampling noise alone; CMA-ES: none).",
         "Figures: `fig4_safety.png` (batch mean safety, the bound dotted), "
-        "`fig5_reward.png` (batch mean reward), `fig6_histograms.png` (Fig. 6). Every rollout: "
+        f"`fig5_reward.png` (batch mean reward), `{FIG6_FIGURE}` (Fig. 6: the learned CREPS "
+        "policy's mean against the climbing reference). Every rollout: "
         "`history/<arm>_<initial policy>_seed<k>.jsonl`; the final policies: "
         "`policies/` (the package's policy format)."]
     atomic_write_text(out / "report.md", "\n".join(
         [f"# The simulation-phase experiment, profile `{exp.profile}`", "", head, "",
          *table, "", *legend, "", "## The paper's claims", "",
          *[p + "\n" for p in claims(exp, agg, motion, entries, outcome_rewards(runs))],
-         *(["## Motion (Fig. 6)", "", *motion_lines, ""] if motion_lines else []),
+         *(["## Motion (Fig. 6)", "", *fig6_lines, *motion_lines, ""]
+           if fig6_lines or motion_lines else []),
          *(["## Context: the step height", "", *context_lines, ""] if context_lines else []),
          f"Commit {code}; {machine()}"
          + (f"; wall time of the last invocation {wall:.0f} s." if wall is not None else ".")])
@@ -440,7 +449,8 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
 
 def motion_table(doc: Mapping[str, Any]) -> list[str]:
     lines = [f"Motion of the final policies ({doc['model']}; ground-truth hard-hit limit "
-             f"{doc['hit_limit']:g} m/s^2), `fig6_histograms.png`:", "",
+             f"{doc['hit_limit']:g} m/s^2), each arm and initial policy cycling through "
+             f"its seeds' final means:", "",
              "| policy | rollouts | safe | crossed | mean reward | accel p50 / p99 / max "
              "[m/s^2] | abs pitch p50 / p99 / max [deg] |",
              "|---|---:|---:|---:|---:|---:|---:|"]

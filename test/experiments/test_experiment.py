@@ -156,7 +156,9 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
                                                  "cmaes/flat"]
     assert ma["rows"][0]["crossed"] == 2   # the reference crosses
     assert "Motion of the final policies" in (tmp_path / "cut" / "summary.md").read_text()
-    assert (tmp_path / "cut" / "fig6_histograms.png").stat().st_size > 0
+    # Fig. 6 shows a creps_gauss run's final policy: this experiment has none
+    assert not (tmp_path / "cut" / "fig6_acceleration_pitch.png").exists()
+    assert not (tmp_path / "cut" / "fig6_histograms.png").exists()
 
     # the report alone, rewritten from the saved states: the same figures
     before = json.loads((tmp_path / "cut" / "summary.json").read_text())["arms"]

@@ -67,7 +67,7 @@ def test_nodes_do_not_import_each_other():
              for p in sorted((PACKAGE / "nodes").glob("*.py"))
              for line, mod in imports(p)
              if mod.startswith("creps_ros.nodes.") and mod.split(".")[2] not in (
-                 "bag_common", "conversions", "params", "param_docs", "runtime",
+                 "bag_common", "conversions", "fields", "params", "param_docs", "runtime",
                  "topic_messages", "safety_messages", "learner_messages")]
     assert not found, "\n".join(found)
 

@@ -535,6 +535,7 @@ class Fuzzer:
 
     def active_policy(self, cid: str, omega: list[float]) -> Any:
         """An ActivePolicy of the learner's candidate with hostile field values."""
+        from builtin_interfaces.msg import Time
         from creps_ros_interfaces.msg import ActivePolicy
 
         values = list(omega)
@@ -546,18 +547,47 @@ class Fuzzer:
         return ActivePolicy(
             candidate_id=self.text() if self.chance(0.4) else cid, omega=values,
             model_id=self.text() if self.chance(0.3) else "bench",
-            activated_at=self.num() if self.chance(0.3) else 1.0)
+            activated_at=self.time() if self.chance(0.3) else Time(sec=1))
 
     def unsafe_event(self) -> Any:
         """An UnsafeEvent with hostile field values."""
+        from builtin_interfaces.msg import Duration, Time
         from creps_ros_interfaces.msg import UnsafeEvent
+        from std_msgs.msg import Header
 
         def value(good: float) -> float:
             return self.num() if self.chance(0.4) else good
 
-        return UnsafeEvent(time=value(1.0), episode_time=value(0.5),
+        return UnsafeEvent(header=Header(stamp=self.time() if self.chance(0.4) else Time(sec=1),
+                                         frame_id=self.text() if self.chance(0.2) else ""),
+                           episode_time=self.duration() if self.chance(0.4)
+                           else Duration(nanosec=500_000_000),
                            cause=self.text() if self.chance(0.5) else "tip_over",
-                           value=value(60.0))
+                           value=value(1.05))
+
+    def time(self) -> Any:
+        """A builtin_interfaces/Time anywhere in its range (1970, int32 extremes)."""
+        from builtin_interfaces.msg import Time
+
+        return Time(sec=int(self.pick([0, 1, 2**31 - 1, -(2**31), 1_800_000_000])),
+                    nanosec=int(self.pick([0, 999_999_999, 500_000_000])))
+
+    def duration(self) -> Any:
+        """A builtin_interfaces/Duration anywhere in its range (negative, int32 extremes)."""
+        from builtin_interfaces.msg import Duration
+
+        return Duration(sec=int(self.pick([0, -1, 2**31 - 1, -(2**31), 30])),
+                        nanosec=int(self.pick([0, 999_999_999])))
+
+    def constraints(self) -> list[Any]:
+        """ConstraintValue[]: none, the two named ones with any values, unknown or repeated
+        names, or thousands of them."""
+        from creps_ros_interfaces.msg import ConstraintValue
+
+        n = int(self.rng.choice([0, 2, 2, 3, 1000]))
+        names = ["safety", "within_limits"]
+        return [ConstraintValue(name=names[i] if i < 2 and self.chance(0.8)
+                                else self.text(100), value=self.num()) for i in range(n)]
 
     def mac(self, genuine: str) -> str:
         """A MAC field: the genuine one (a replay, or a tampered message), another 64 hex
@@ -629,7 +659,7 @@ class Fuzzer:
         n = int(self.rng.choice([0, 6, 6, 100, 10_000]))
         msg.omega = list(omega) if n == 6 and self.chance(0.5) else [self.num()
                                                                     for _ in range(n)]
-        msg.constraints = [self.num() for _ in range(int(self.rng.choice([0, 2, 1000])))]
+        msg.constraints = self.constraints()
         msg.margins = [Margin(name=self.text(5000) if self.chance(0.1) else f"m{i}",
                               value=self.num())
                        for i in range(int(self.rng.choice([0, 3, 500])))]
@@ -1068,9 +1098,8 @@ class Campaign:
     def _bind(self, ros: Ros, request: Any, candidates: list, verdict_pub: Any,
               cert_pub: Any, active_pub: Any, alive: Callable[[], None]) -> bool:
         """Act as gate and controller for the learner's current candidate."""
-        from creps_ros_interfaces.msg import ActivePolicy
-
         from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
+        from creps_ros.nodes.topic_messages import active_policy
         from creps_ros.safety.certificate import issue_certificate
         from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 
@@ -1088,8 +1117,7 @@ class Campaign:
                 cert), self.s.key)))
             cert_pub.publish(certificate_to_msg(cert))
             time.sleep(0.5)
-            active_pub.publish(ActivePolicy(candidate_id=cid, omega=omega, model_id="bench",
-                                            activated_at=ros.now()))
+            active_pub.publish(active_policy(cid, omega, "bench", ros.now()))
             ros.wait(request.done, 20, alive)
             if request.done() and request.result().success:
                 return True
@@ -1375,7 +1403,8 @@ class Campaign:
                 return
             if len(lrn.pending_real_episodes()) < 2:
                 for _ in range(int(rng.integers(2, 5))):
-                    cid, omega = lrn.propose()   # one episode per candidate, as live
+                    drawn = lrn.propose()   # one episode per candidate, as live
+                    cid, omega = drawn.id, drawn.omega
                     rec = lrn.record_episode(
                         cid, omega, float(rng.random()),
                         [float(v) for v in rng.uniform(0.5, 1.0, n_cons)])

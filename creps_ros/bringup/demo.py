@@ -273,7 +273,7 @@ def _sim_phase(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
     last_report = [0.0]
 
     def report(fb: LearnInSim.Feedback) -> None:
-        if fb.rollouts_done == 0 and math.isfinite(fb.batch_mean_reward):  # one finished
+        if fb.rollouts_done == 0 and fb.has_batch:  # one finished
             print(f"  iteration {fb.iteration - 1}: batch mean reward "
                   f"{fb.batch_mean_reward:.3f}, safety {fb.batch_mean_safety:.2f}")
         elif time.monotonic() - last_report[0] > 15:

@@ -12,9 +12,10 @@ the constraints are (safe, fraction of control steps within the flipper limits).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
-__all__ = ["CONSTRAINT_NAMES", "constraints", "extrapolated_distance", "forward_distance",
-           "traverse_reward"]
+__all__ = ["CONSTRAINT_NAMES", "constraints", "constraints_by_name", "extrapolated_distance",
+           "forward_distance", "traverse_reward"]
 
 #: the constraint vector's entries, in the order CREPS receives them
 CONSTRAINT_NAMES = ("safety", "within_limits")
@@ -42,3 +43,23 @@ def extrapolated_distance(distance: float, speed: float, time_left: float) -> fl
 def constraints(safe: bool, within_fraction: float) -> list[float]:
     """The constraint vector of one episode: [1 if safe else 0, within-limits fraction]."""
     return [1.0 if safe else 0.0, float(within_fraction)]
+
+
+def constraints_by_name(pairs: Iterable[tuple[str, float]]) -> list[float]:
+    """A constraint vector (``CONSTRAINT_NAMES`` order) from (name, value) pairs in any
+    order; no pairs: empty (nothing measured). ValueError when a name is unknown, repeated
+    or missing."""
+    by_name: dict[str, float] = {}
+    for name, value in pairs:
+        if name not in CONSTRAINT_NAMES:
+            raise ValueError(f"unknown constraint {str(name)[:40]!r} (known: "
+                             f"{', '.join(CONSTRAINT_NAMES)})")
+        if name in by_name:
+            raise ValueError(f"constraint {name!r} given twice")
+        by_name[name] = float(value)
+    if not by_name:
+        return []
+    missing = [n for n in CONSTRAINT_NAMES if n not in by_name]
+    if missing:
+        raise ValueError(f"constraint values without {', '.join(missing)}")
+    return [by_name[n] for n in CONSTRAINT_NAMES]

@@ -16,11 +16,13 @@ From an EpisodeRecord message the record's ``extra`` is rebuilt from the fields 
 message has (``distance``, ``n_events``, ``events``, ``safe_pose_fraction``; none of
 them when the episode was aborted before any measurement); what the message does not
 carry (the measured reward of an aborted episode, event fields beyond UnsafeEvent's) is
-not in the bag. ``update()`` reads neither. Bags of earlier versions (std_msgs/String
-JSON episodes, diagnostic_msgs/DiagnosticStatus verdicts with the certificate among
-their values) are read too. Messages are decoded from the definitions stored in the bag
-(mcap_ros2's dynamic decoder); one that does not decode or read is skipped and reported,
-the rest kept.
+not in the bag. ``update()`` reads neither. Bags of earlier versions are read too:
+std_msgs/String JSON episodes, diagnostic_msgs/DiagnosticStatus verdicts with the
+certificate among their values, and the first typed messages (constraints as an unnamed
+``float64[]``, times as ``float64`` seconds, a tip-over's tilt in degrees, which is
+converted to the radians of today's UnsafeEvent). Messages are decoded from the
+definitions stored in the bag (mcap_ros2's dynamic decoder); one that does not decode or
+read is skipped and reported, the rest kept.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ from typing import Any
 from creps_ros.bag import msgdefs
 from creps_ros.bag.errors import BagError
 from creps_ros.bag.reader import BagMessage, BagReader
+from creps_ros.common.stamps import seconds_of
+from creps_ros.core.task import constraints_by_name
 from creps_ros.learning.store import EPISODE_FIELDS, EPISODE_OPTIONAL
 
 STRING = "std_msgs/msg/String"
@@ -102,11 +106,45 @@ def _number(value: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _seconds(value: Any) -> float | None:
+    """A time field in seconds: a builtin_interfaces Time or Duration, or the ``float64``
+    seconds of earlier versions; None for NaN / inf."""
+    return seconds_of(value) if hasattr(value, "sec") else _number(value)
+
+
+def _constraints(values: Any) -> list[float]:
+    """A constraint vector from named ``ConstraintValue``s, or from the unnamed
+    ``float64[]`` of earlier versions (already in ``CONSTRAINT_NAMES`` order)."""
+    values = list(values)
+    if values and hasattr(values[0], "name"):
+        return constraints_by_name((str(v.name), float(v.value)) for v in values)
+    return _floats(values)
+
+
+#: the unsafe event cause whose value earlier versions gave in degrees
+TIP_OVER = "tip_over"
+
+
+def _event(e: Any) -> dict[str, Any]:
+    """An UnsafeEvent as the learner keeps it: ``time`` [s], ``episode_time`` [s],
+    ``cause``, ``value`` (SI: a tip-over's tilt in radians)."""
+    cause, value = str(e.cause), _number(e.value)
+    if hasattr(e, "header"):
+        time = _seconds(e.header.stamp)
+    else:                               # earlier versions: float seconds, tilt in degrees
+        time = _number(e.time)
+        if cause == TIP_OVER and value is not None:
+            value = math.radians(value)
+    fields = (("time", time), ("episode_time", _seconds(e.episode_time)), ("cause", cause),
+              ("value", value))
+    return {k: v for k, v in fields if v is not None}
+
+
 def _typed_verdict(msg: Any, log_time: int) -> dict[str, Any]:
     """A GateVerdict message as the learner's store keeps a verdict (JSON-able)."""
     return {"candidate_id": str(msg.candidate_id), "status": str(msg.status),
             "safe": bool(msg.safe), "reason": str(msg.reason), "omega": _floats(msg.omega),
-            "reward": _number(msg.reward), "constraints": _floats(msg.constraints),
+            "reward": _number(msg.reward), "constraints": _constraints(msg.constraints),
             "failing_variant": str(msg.failing_variant) or None,
             "event": str(msg.event) or None,
             "margins": {str(m.name): float(m.value) for m in msg.margins},
@@ -144,22 +182,19 @@ def _typed_episode(msg: Any) -> dict[str, Any]:
     docstring for ``extra``)."""
     extra: dict[str, Any] = {}
     distance, fraction = _number(msg.distance), _number(msg.safe_pose_fraction)
-    events = [{k: v for k, v in (("time", _number(e.time)),
-                                 ("episode_time", _number(e.episode_time)),
-                                 ("cause", str(e.cause)), ("value", _number(e.value)))
-               if v is not None} for e in msg.events]
+    events = [_event(e) for e in msg.events]
     if distance is not None or fraction is not None or msg.n_events or events:
         extra = {"distance": distance, "events": events, "n_events": int(msg.n_events),
                  "safe_pose_fraction": fraction}
         extra = {k: v for k, v in extra.items() if v is not None}
     rec = {"episode_id": int(msg.episode_id), "candidate_id": str(msg.candidate_id),
            "omega": _floats(msg.omega), "reward": float(msg.reward),
-           "constraints": _floats(msg.constraints), "source": str(msg.source),
-           "iteration": int(msg.iteration), "wall_time": float(msg.wall_time),
+           "constraints": _constraints(msg.constraints), "source": str(msg.source),
+           "iteration": int(msg.iteration), "wall_time": _seconds(msg.wall_time),
            "verdict": None, "extra": extra,
            "aborted": (str(msg.abort_reason) or "aborted") if msg.aborted else None}
-    if not all(math.isfinite(v) for v in (rec["reward"], *rec["omega"],
-                                           *rec["constraints"], rec["wall_time"])):
+    if rec["wall_time"] is None or not all(
+            math.isfinite(v) for v in (rec["reward"], *rec["omega"], *rec["constraints"])):
         raise ValueError("a reward, omega, constraint or wall time that is not finite")
     return rec
 

@@ -31,7 +31,9 @@ from __future__ import annotations
 import secrets
 from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+
+from creps_ros.learning.candidate import Candidate, exact_omega
+from creps_ros.learning.inputs import ActivePolicy
 
 #: superseded candidate ids remembered to name a replayed report as such
 REMEMBERED_IDS = 1024
@@ -40,18 +42,6 @@ REMEMBERED_IDS = 1024
 def random_suffix() -> str:
     """16 hex digits from the operating system's random source."""
     return secrets.token_hex(8)
-
-
-@dataclass(frozen=True)
-class Candidate:
-    """A candidate the learner issued: its id and exact omega."""
-
-    candidate_id: str
-    omega: tuple[float, ...]
-
-
-def _exact(omega: Iterable[float]) -> tuple[float, ...]:
-    return tuple(float(v) for v in omega)
 
 
 class CandidateBinding:
@@ -67,39 +57,40 @@ class CandidateBinding:
         self._issued: Candidate | None = None      # the candidate being requested
         self._certified = False                     # ... has a verified certificate
         self._bound: Candidate | None = None        # episodes may be recorded for it
-        self._last_report: Candidate | None = None  # latest well-formed active_policy
+        self._last_report: ActivePolicy | None = None  # latest well-formed active_policy
         self.changes = 0                            # how often _bound changed
         self._superseded: deque[str] = deque(maxlen=REMEMBERED_IDS)
 
     # ------------------------------------------------------------------ events
 
-    def issue(self, base_id: str, omega: Iterable[float]) -> Candidate:
-        """A new candidate to send to the gate: ``base_id`` plus a random suffix. The
+    def issue(self, drawn: Candidate) -> Candidate:
+        """The drawn candidate as sent to the gate: with a random nonce in its id. The
         bound candidate stays bound (the controller runs it until it activates another)."""
         if self._issued is not None:
-            self._superseded.append(self._issued.candidate_id)
-        self._issued = Candidate(f"{base_id}-{self._suffix()}", _exact(omega))
+            self._superseded.append(self._issued.id)
+        self._issued = drawn.issued(self._suffix())
         self._certified = False
         return self._issued
 
     def on_certified(self, candidate_id: str, omega: Iterable[float]) -> str | None:
         """A verified safe certificate for ``candidate_id``: None if it certifies the
         candidate being requested with exactly its omega, else why it is ignored."""
-        reason = self._mismatch(candidate_id, _exact(omega), "certificate")
+        reason = self._mismatch(candidate_id, exact_omega(omega), "certificate")
         if reason is None:
             self._certified = True
-            if self._last_report == self._issued:  # the report came before the verdict
+            report = self._last_report
+            if report is not None and self._issued.matches(report.candidate_id, report.omega):
                 self._set_bound(self._issued)
         return reason
 
     def on_active(self, candidate_id: str, omega: Iterable[float]) -> str | None:
         """A report on ``active_policy``: None if the candidate is now bound, else why it
         was refused (and nothing is bound any more)."""
-        reported = self._last_report = Candidate(candidate_id, _exact(omega))
-        if reported == self._bound:
+        reported = self._last_report = ActivePolicy(candidate_id, exact_omega(omega))
+        if self._bound is not None and self._bound.matches(candidate_id, reported.omega):
             return None                             # the bound one, reported again
         reason = self._mismatch(candidate_id, reported.omega, "report")
-        self._set_bound(reported if reason is None else None)
+        self._set_bound(self._issued if reason is None else None)
         return reason
 
     # ------------------------------------------------------------------ queries
@@ -111,14 +102,14 @@ class CandidateBinding:
 
     def is_issued(self, candidate_id: str) -> bool:
         """Whether ``candidate_id`` is the candidate being requested."""
-        return self._issued is not None and self._issued.candidate_id == candidate_id
+        return self._issued is not None and self._issued.id == candidate_id
 
     def is_certified(self, candidate_id: str) -> bool:
         return (self._certified and self._issued is not None
-                and self._issued.candidate_id == candidate_id)
+                and self._issued.id == candidate_id)
 
     def is_bound(self, candidate_id: str) -> bool:
-        return self._bound is not None and self._bound.candidate_id == candidate_id
+        return self._bound is not None and self._bound.id == candidate_id
 
     # ------------------------------------------------------------------ helpers
 
@@ -131,7 +122,7 @@ class CandidateBinding:
         """None if ``candidate_id`` is the issued candidate with exactly ``omega`` (and,
         for a report, certified), else the reason."""
         issued = self._issued
-        if issued is not None and candidate_id == issued.candidate_id:
+        if issued is not None and candidate_id == issued.id:
             if omega != issued.omega:
                 return (f"{what} for candidate {candidate_id!r} has another omega than the "
                         f"one this learner issued")
@@ -144,4 +135,4 @@ class CandidateBinding:
         return f"{what} for candidate {candidate_id!r}, which this learner did not issue"
 
 
-__all__ = ["Candidate", "CandidateBinding", "REMEMBERED_IDS", "random_suffix"]
+__all__ = ["CandidateBinding", "REMEMBERED_IDS", "random_suffix"]

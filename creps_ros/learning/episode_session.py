@@ -29,9 +29,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from creps_ros.learning.candidate import Candidate
 from creps_ros.learning.clear import ClearRule, ClearWatch
 from creps_ros.learning.drive import TickDrive, TickPairs
-from creps_ros.learning.inputs import ActivePolicy
 from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.real_episode import (
     EpisodeMeter,
@@ -69,7 +69,7 @@ class EpisodeHooks:
     """What :meth:`EpisodeSession.run` needs from the process that runs it."""
 
     #: the bound candidate (certified and reported active) and the binding's change count
-    bound: Callable[[], tuple[ActivePolicy | None, int]]
+    bound: Callable[[], tuple[Candidate | None, int]]
     #: place the robot at the start and say when [ns on the robot's clock; 0: unknown], or
     #: why it failed (a str); None: no reset (a real robot)
     reset: Callable[[], int | str] | None = None
@@ -98,6 +98,7 @@ class EpisodeSession:
         self.pairs = TickPairs()               # input callbacks only
         self.drive: TickDrive | None = None    # the running episode's drive (lock)
         self.recording = False
+        self._state_pitch = math.nan            # the latest controller state's finite pitch
         self.abort = threading.Event()          # stop the running episode
         # a stop is acknowledged only for an episode that has not yet been judged
         self.lock = threading.Lock()
@@ -128,6 +129,8 @@ class EpisodeSession:
         (``policy_ran``) or the tilt shield is latched (``shielded``, which stops the
         episode)."""
         now = stamp_ns * 1e-9   # the state's own time (lock-step: its tick)
+        if math.isfinite(pitch):
+            self._state_pitch = pitch
         if self.recording:
             if shielded:
                 seen = f"{math.degrees(pitch):+.1f} deg" if math.isfinite(pitch) else "unknown"
@@ -157,6 +160,9 @@ class EpisodeSession:
                     continue
                 if not started:   # the start tick: measured from here
                     self.meter.start(pose, time=stamp * 1e-9)
+                    # the start tick's state is not recorded (it came before the start):
+                    # its pitch is the first feedback's, which so has no NaN
+                    self.meter.on_pitch(self._state_pitch)
                     self.clear = drive.clear
                     self.recording = True
                 elif drive.end is not None:
@@ -205,7 +211,7 @@ class EpisodeSession:
         if active is None:
             return EpisodeOutcome(False, "no active certified policy")
         try:
-            learner.check_candidate(active.candidate_id)
+            learner.check_candidate(active)
         except ValueError as exc:
             return EpisodeOutcome(False, f"episode refused: {exc}")
         start_ns = self._now_ns()
@@ -256,7 +262,7 @@ class EpisodeSession:
             m, aborted = None, aborted or f"odometry: {exc}"
         if aborted is None:
             aborted = self.meter.abort_reason(end, settings.max_safe_pose_time)
-        return record_real_episode(learner, active.candidate_id, active.omega, m, aborted)
+        return record_real_episode(learner, active.id, active.omega, m, aborted)
 
     def _wait_for_end(self, drive: TickDrive, tick_timeout: float, hooks: EpisodeHooks,
                       owner: Any) -> str | None:

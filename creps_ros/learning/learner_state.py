@@ -33,6 +33,7 @@ from creps_ros.core.search import (
     reward_noise_of,
 )
 from creps_ros.core.search import run as run_creps
+from creps_ros.learning.candidate import Candidate, exact_omega, parse_candidate_id
 from creps_ros.learning.store import LearnerState, LearnerStore, StateError
 
 
@@ -198,21 +199,26 @@ class Learner:
 
     # ------------------------------------------------------------------ real phase
 
-    def propose(self) -> tuple[str, np.ndarray]:
+    def propose(self) -> Candidate:
         """Draw one candidate from the current policy (persisted before returning)."""
         self._check_usable()
         omega = self.policy.sample(self.rng, n=1)[0]
-        cid = f"it{self.iteration}-c{self.next_candidate}"
+        candidate = Candidate(self.iteration, self.next_candidate, exact_omega(omega))
         self._commit(next_candidate=self.next_candidate + 1)
-        return cid, omega
+        return candidate
 
-    def check_candidate(self, candidate_id: str) -> None:
-        """Raise ValueError unless a real episode of ``candidate_id`` may be recorded: the
-        candidate was drawn from the current policy (this iteration's ``propose``) and has
-        no episode yet. A policy left active from before an update or run twice would
-        otherwise enter an update as if it were a new draw from the current policy."""
-        prefix = f"it{self.iteration}-c"
-        if not candidate_id.startswith(prefix):
+    def check_candidate(self, candidate: Candidate | str) -> None:
+        """Raise ValueError unless a real episode of ``candidate`` (or of a wire id, as a
+        dataset keeps it) may be recorded: the candidate was drawn from the current policy
+        (this iteration's ``propose``) and has no episode yet. A policy left active from
+        before an update or run twice would otherwise enter an update as if it were a new
+        draw from the current policy."""
+        if isinstance(candidate, Candidate):
+            candidate_id, iteration = candidate.id, candidate.iteration
+        else:
+            parsed = parse_candidate_id(candidate)
+            candidate_id, iteration = candidate, None if parsed is None else parsed[0]
+        if iteration != self.iteration:
             raise ValueError(f"{candidate_id} was not drawn from the current policy "
                              f"(iteration {self.iteration}): request a new policy")
         if any(e.candidate_id == candidate_id for e in self.episodes):

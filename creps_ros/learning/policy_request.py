@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from creps_ros.learning.binding import CandidateBinding
-from creps_ros.learning.inputs import ActivePolicy
+from creps_ros.learning.candidate import Candidate
 from creps_ros.learning.learner_state import Learner
 from creps_ros.safety.certificate import Certificate
 from creps_ros.safety.signing import CertificatePairing, CheckedVerdict
@@ -54,14 +54,15 @@ class VerdictDesk:
         with self._cv:
             return self.binding.is_issued(candidate_id)
 
-    def issue(self, base_id: str, omega: Iterable[float]) -> str:
-        """A new candidate's wire id; the answers about earlier ones are forgotten."""
+    def issue(self, drawn: Candidate) -> Candidate:
+        """The drawn candidate as sent to the gate (with its nonce); the answers about
+        earlier ones are forgotten."""
         with self._cv:
-            cid = self.binding.issue(base_id, omega).candidate_id
+            issued = self.binding.issue(drawn)
             self._verdicts.clear()
             self._reports.clear()
             self._pairing.clear()
-        return cid
+        return issued
 
     def on_verdict(self, checked: CheckedVerdict, report: Any, reason: str) -> str | None:
         """A verdict whose MAC verified; why it was ignored, else None."""
@@ -85,13 +86,11 @@ class VerdictDesk:
             self._cv.notify_all()
         return reason
 
-    def bound(self) -> tuple[ActivePolicy | None, int]:
+    def bound(self) -> tuple[Candidate | None, int]:
         """The bound candidate (certified and reported active) and the binding's change
         count."""
         with self._cv:
-            bound, changes = self.binding.bound, self.binding.changes
-        return (None if bound is None else ActivePolicy(bound.candidate_id, bound.omega),
-                changes)
+            return self.binding.bound, self.binding.changes
 
     def pending(self) -> dict[str, Verdict]:
         """The complete verdicts not yet taken (a copy)."""
@@ -138,19 +137,19 @@ class RequestOutcome:
 
 
 def request_policy(learner: Learner, desk: VerdictDesk,
-                   send: Callable[[str, np.ndarray], None], max_tries: int,
+                   send: Callable[[Candidate], None], max_tries: int,
                    verdict_timeout: float, activation_timeout: float,
                    progress: Callable[[int, str], None] = lambda attempt, cid: None,
                    log: Callable[[str], None] = lambda text: None) -> RequestOutcome:
-    """Sample from ``learner``, ``send`` each candidate (its wire id and omega) to the
-    gate, resample while the verdict is unsafe (at most ``max_tries``), then wait for the
-    controller to activate the certified one. A ``rejected`` verdict ends the request (it
+    """Sample from ``learner``, ``send`` each issued candidate to the gate, resample while
+    the verdict is unsafe (at most ``max_tries``), then wait for the controller to activate
+    the certified one. A ``rejected`` verdict ends the request (it
     is not a judgement of omega: resampling would skip it)."""
     verdict: Verdict | None = None
     for attempt in range(1, max_tries + 1):
-        base_id, omega = learner.propose()
-        cid = desk.issue(base_id, omega)
-        send(cid, omega)
+        candidate = desk.issue(learner.propose())
+        cid, omega = candidate.id, candidate.omega
+        send(candidate)
         progress(attempt, cid)
         judged = desk.wait_verdict(cid, verdict_timeout)
         if judged is None:
@@ -167,7 +166,7 @@ def request_policy(learner: Learner, desk: VerdictDesk,
         if desk.wait_bound(cid, activation_timeout):
             return RequestOutcome(True, f"activated {cid} after {attempt} candidate(s): "
                                         f"omega {np.round(omega, 4).tolist()}", attempt, cid,
-                                  tuple(float(w) for w in omega), verdict)
+                                  omega, verdict)
         return RequestOutcome(False, f"{cid} certified but the controller did not activate "
                                      f"it", attempt, verdict=verdict)
     return RequestOutcome(False, f"no safe candidate in {max_tries} tries", max_tries,

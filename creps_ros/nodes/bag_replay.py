@@ -32,6 +32,7 @@ from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import QoSProfile
 
+from creps_ros.bag import msgdefs
 from creps_ros.bag.errors import BagError
 from creps_ros.bag.reader import BagReader
 from creps_ros.nodes.bag_common import (
@@ -219,6 +220,14 @@ def select_topics(bag: BagReader, args: argparse.Namespace) -> dict:
         except (ImportError, ValueError):
             log(f"skipping {name}: type {meta.type or '(none)'} is not available in this "
                 f"environment ({meta.message_count} messages)")
+            continue
+        installed = msgdefs.type_hash(meta.type)
+        if meta.type_description_hash and installed and meta.type_description_hash != installed:
+            # the bytes follow the bag's definition, not this one: subscribers would misread
+            log(f"skipping {name}: recorded with another definition of {meta.type} "
+                f"({meta.type_description_hash[:18]}..., installed {installed[:18]}...; "
+                f"{meta.message_count} messages); `bag_tool episodes` reads it with the "
+                "bag's own definitions")
             continue
         chosen[name] = (meta, cls)
     return chosen

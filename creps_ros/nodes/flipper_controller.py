@@ -25,7 +25,8 @@ import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
 from creps_ros_interfaces.msg import Certificate as CertificateMsg
-from creps_ros_interfaces.msg import CertificateEvent, ControllerState
+from creps_ros_interfaces.msg import CertificateEvent as CertificateEventMsg
+from creps_ros_interfaces.msg import ControllerState
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -40,6 +41,7 @@ from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
+from creps_ros.common.stamps import ns_of
 from creps_ros.common.wire import InputError
 from creps_ros.control.flipper_loop import (
     ControlOutput,
@@ -53,6 +55,7 @@ from creps_ros.control.markers import MarkerGeometry, controller_markers
 from creps_ros.control.resend import ResendSchedule
 from creps_ros.core.flipper_policy import DEFAULT_LIMITS
 from creps_ros.nodes.conversions import cloud_to_points, nonfinite_points
+from creps_ros.nodes.fields import time_msg_ns
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.nodes.safety_messages import certificate_from_msg
@@ -209,7 +212,7 @@ class FlipperController(Node):
             Float64MultiArray, "flipper_position_controller/commands", 10)
         self.state_pub = self.create_publisher(ControllerState, "~/state", 10)
         self.policy_pub = self.create_publisher(ActivePolicyMsg, "~/active_policy", latched)
-        self.event_pub = self.create_publisher(CertificateEvent, "~/certificate_events", 10)
+        self.event_pub = self.create_publisher(CertificateEventMsg, "~/certificate_events", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(p["diagnostics_period"], self.diagnostics_callback,
@@ -346,11 +349,11 @@ class FlipperController(Node):
         """Command thread (lock-step: main thread)."""
         if self._feed is not None:
             o = msg.orientation
-            return self._lockstep_outputs(self._feed.on_imu(_ns(msg.header.stamp),
+            return self._lockstep_outputs(self._feed.on_imu(ns_of(msg.header.stamp),
                                                             (o.x, o.y, o.z, o.w)))
         now = self._watch_time()
         o = msg.orientation
-        stamp = _ns(msg.header.stamp)   # unstamped (zero): judged by arrival only
+        stamp = ns_of(msg.header.stamp)   # unstamped (zero): judged by arrival only
         offset = None if stamp == 0 else stamp * 1e-9 - self._now()
         refused = self.loop.on_imu(now, (o.x, o.y, o.z, o.w), offset)
         if refused is not None:
@@ -362,7 +365,7 @@ class FlipperController(Node):
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
         if self._feed is not None:
             return self._lockstep_outputs(self._feed.on_odom(
-                _ns(msg.header.stamp), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w)))
+                ns_of(msg.header.stamp), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w)))
         self.loop.on_odom(self._watch_time(), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
 
     def points_callback(self, msg: PointCloud2) -> None:
@@ -387,7 +390,7 @@ class FlipperController(Node):
                 self._warn("nan_points", f"a point cloud marked dense holds {bad} non-finite "
                            f"points of {len(pts)} (they are dropped)")
         if self._feed is not None:
-            return self._lockstep_outputs(self._feed.on_points(_ns(msg.header.stamp), pts))
+            return self._lockstep_outputs(self._feed.on_points(ns_of(msg.header.stamp), pts))
         try:
             self.loop.on_points(self._watch_time(), pts)
         except ValueError as exc:  # e.g. the sensor outside the octree's range
@@ -458,8 +461,7 @@ class FlipperController(Node):
             self._warn("lockstep", problem)
         for tick in outputs:
             stamp = tick.stamp_ns
-            self._publish(tick.output, stamp * 1e-9, TimeMsg(
-                sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000))
+            self._publish(tick.output, stamp * 1e-9, time_msg_ns(stamp))
 
     def _publish(self, out: ControlOutput, now: float, stamp: TimeMsg | None = None) -> None:
         """Command thread: the command first, then the state (off the latency path),
@@ -499,10 +501,6 @@ class FlipperController(Node):
                                               if held else ""))
         else:
             self._held_warnings[key] = self._held_warnings.get(key, 0) + 1
-
-
-def _ns(stamp: TimeMsg) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def main(args: list[str] | None = None) -> int:

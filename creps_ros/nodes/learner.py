@@ -50,9 +50,11 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from std_srvs.srv import Trigger
 
 from creps_ros.common.resources import config_path, resolve_path
+from creps_ros.common.stamps import ns_of
 from creps_ros.common.wire import InputError
 from creps_ros.control.flipper_loop import Mode
 from creps_ros.core.policies import context_free, initial_policy, load_policy
+from creps_ros.learning.candidate import Candidate
 from creps_ros.learning.clear import ClearRule
 from creps_ros.learning.creps_config import ConfigError, load_learning_config
 from creps_ros.learning.episode_session import (
@@ -73,6 +75,7 @@ from creps_ros.nodes.learner_messages import (
     UPDATE_PROGRESS_FIELDS,
     end_episode_goal,
     end_sim_goal,
+    episode_feedback,
     episode_goal_values,
     fill_update,
     sim_feedback,
@@ -381,7 +384,7 @@ class LearnerNode(Node):
     def _stamp_ns(self, stamp) -> int:
         """A message's stamp [ns]; an unstamped (zero) one counts at its arrival on the
         node clock."""
-        ns = _ns(stamp)
+        ns = ns_of(stamp)
         return ns if ns > 0 else round(self._now() * 1e9)
 
     def _publish_policy(self) -> None:
@@ -431,7 +434,7 @@ class LearnerNode(Node):
         if reset is None or not reset.success:
             return "the reset failed: " + ("no answer" if reset is None
                                            else reset.message or "no reason")
-        return _ns(reset.stamp)
+        return ns_of(reset.stamp)
 
     def _publish_episode(self, rec: EpisodeRecord) -> None:
         try:
@@ -488,9 +491,9 @@ class LearnerNode(Node):
                             f"{self.p['verdict_timeout']:g} s)")
             return resp
 
-        def send(cid: str, omega: np.ndarray) -> None:
+        def send(candidate: Candidate) -> None:
             self.candidate_pub.publish(candidate_to_msg(sign_candidate(
-                self._key, cid, omega, iteration=self.learner.iteration)))
+                self._key, candidate.id, candidate.omega, iteration=candidate.iteration)))
 
         def progress(attempt: int, cid: str) -> None:
             self._progress(LearnerProgress.PHASE_REQUEST_POLICY,
@@ -550,8 +553,7 @@ class LearnerNode(Node):
 
     def _episode(self, goal_handle, speed: float, duration: float) -> EpisodeOutcome:
         def feedback(t: float, distance: float, pitch: float) -> None:
-            self._feedback(goal_handle, RunEpisode.Feedback(time=t, distance=distance,
-                                                            pitch=pitch))
+            self._feedback(goal_handle, episode_feedback(t, distance, pitch))
 
         hooks = EpisodeHooks(
             bound=self.desk.bound,
@@ -666,10 +668,6 @@ class LearnerNode(Node):
 
         return run_sim_phase(self.learner, iterations, samples, self.p["sim_obstacle"],
                              self.p["sim_workers"], stop, on_wave, on_iteration)
-
-
-def _ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -14,9 +14,10 @@ from creps_ros_interfaces.action import LearnInSim, RunEpisode
 from creps_ros_interfaces.srv import Update
 
 from creps_ros.learning.real_episode import EpisodeOutcome
+from creps_ros.nodes.fields import constraint_msgs, duration_msg
 from creps_ros.nodes.params import ParamSpec
 
-__all__ = ["UPDATE_PROGRESS_FIELDS", "end_episode_goal", "end_sim_goal",
+__all__ = ["UPDATE_PROGRESS_FIELDS", "end_episode_goal", "end_sim_goal", "episode_feedback",
            "episode_goal_values", "fill_update", "sim_feedback", "sim_goal_values",
            "update_progress"]
 
@@ -26,9 +27,9 @@ def fill_update(resp: Update.Response, summary: dict, iteration: int) -> Update.
     iteration after the update)."""
     resp.iteration, resp.n_episodes = iteration, int(summary["n_episodes"])
     resp.mean_reward = float(summary["mean_reward"])
-    resp.mean_constraints = [float(c) for c in summary["mean_constraints"]]
+    resp.mean_constraints = constraint_msgs(summary["mean_constraints"])
     resp.expected_reward = float(summary["expected_reward"])
-    resp.expected_constraints = [float(c) for c in summary["expected_constraints"]]
+    resp.expected_constraints = constraint_msgs(summary["expected_constraints"])
     resp.kl, resp.policy_kl = float(summary["kl"]), float(summary["policy_kl"])
     resp.feasible, resp.status = bool(summary["feasible"]), str(summary["status"])
     resp.new_mean = [float(m) for m in summary["new_mean"]]
@@ -72,6 +73,13 @@ def episode_goal_values(goal: RunEpisode.Goal, params: dict, specs: dict[str, Pa
     return (speed, duration), why_speed or why_duration
 
 
+def episode_feedback(elapsed: float, distance: float, pitch: float) -> RunEpisode.Feedback:
+    """RunEpisode feedback: time since the episode's start [s], distance along the start
+    heading [m], body pitch [rad]."""
+    return RunEpisode.Feedback(elapsed=duration_msg(elapsed), distance=float(distance),
+                               pitch=float(pitch))
+
+
 def end_episode_goal(goal_handle, outcome: EpisodeOutcome) -> RunEpisode.Result:
     """Set the goal's final state from ``outcome`` and build its RunEpisode result."""
     result = RunEpisode.Result(success=outcome.success, message=outcome.message,
@@ -110,11 +118,14 @@ def sim_goal_values(goal: LearnInSim.Goal, params: dict, specs: dict[str, ParamS
 
 def sim_feedback(iteration: int, done: int, total: int, last) -> LearnInSim.Feedback:
     """LearnInSim feedback: the iteration being sampled, its rollouts, and the figures of
-    the last finished batch (``last``, an IterationRecord; None: NaN)."""
-    return LearnInSim.Feedback(
-        iteration=iteration, rollouts_done=done, rollouts_total=total,
-        batch_mean_reward=math.nan if last is None else float(last.mean_reward),
-        batch_mean_safety=math.nan if last is None else float(last.mean_constraints[0]))
+    the last finished batch (``last``, an IterationRecord; None: ``has_batch`` false and
+    both figures 0)."""
+    fb = LearnInSim.Feedback(iteration=iteration, rollouts_done=done, rollouts_total=total,
+                             has_batch=last is not None)
+    if last is not None:
+        fb.batch_mean_reward = float(last.mean_reward)
+        fb.batch_mean_safety = float(last.mean_constraints[0])
+    return fb
 
 
 def end_sim_goal(goal_handle, success: bool, message: str, records: list,
@@ -127,7 +138,7 @@ def end_sim_goal(goal_handle, success: bool, message: str, records: list,
     if records:
         last = records[-1]
         result.mean_reward = float(last.mean_reward)
-        result.mean_constraints = [float(c) for c in last.mean_constraints]
+        result.mean_constraints = constraint_msgs(last.mean_constraints)
         result.status = str(last.result.status)
     _end_goal(goal_handle, success)
     return result

@@ -35,9 +35,12 @@ from creps_ros_interfaces.msg import EpisodeRecord as EpisodeRecordMsg
 from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
 from creps_ros_interfaces.msg import Margin, PolicyCandidate
 from creps_ros_interfaces.msg import UnsafeEvent as UnsafeEventMsg
+from std_msgs.msg import Header
 
 from creps_ros.common.wire import InputError, bounded_str, finite_float
 from creps_ros.learning.learner_state import EpisodeRecord
+from creps_ros.nodes.fields import constraint_msgs, constraint_vector, duration_msg, time_msg
+from creps_ros.nodes.topic_messages import BODY_FRAME
 from creps_ros.safety.certificate import SignedCertificate
 from creps_ros.safety.gate import GateVerdict
 from creps_ros.safety.signing import SignedCandidate, VerdictFields
@@ -98,7 +101,7 @@ def verdict_to_msg(v: GateVerdict) -> GateVerdictMsg:
                          mac=v.mac)
     if ev is not None:
         msg.reward = float(ev.reward)
-        msg.constraints = _floats(ev.constraints)
+        msg.constraints = constraint_msgs(ev.constraints)
         msg.failing_variant = ev.failing_variant or ""
         msg.event = ev.event or ""
         msg.margins = [Margin(name=str(k), value=float(x)) for k, x in ev.margins.items()]
@@ -127,10 +130,15 @@ def reported_verdict(msg: GateVerdictMsg, candidate_id: str, status: str) -> Gat
         except InputError:
             return None
 
-    for name in ("omega", "constraints"):
-        value = numbers(getattr(msg, name))
-        if value is not None:
-            setattr(out, name, value)
+    omega = numbers(msg.omega)
+    if omega is not None:
+        out.omega = omega
+    if len(msg.constraints) <= MAX_FIGURES:
+        try:
+            values = constraint_vector(msg.constraints)
+            out.constraints = constraint_msgs([finite_float(c, "constraint") for c in values])
+        except InputError:
+            pass
     for name in ("reward", "seconds"):
         if math.isfinite(getattr(msg, name)):
             setattr(out, name, float(getattr(msg, name)))
@@ -153,8 +161,9 @@ def reported_verdict(msg: GateVerdictMsg, candidate_id: str, status: str) -> Gat
 
 
 def _event_msg(event: Mapping[str, Any]) -> UnsafeEventMsg:
-    """One unsafe event of an episode record (a dict as the learner keeps it): the
-    fields it has, NaN / empty for the others."""
+    """One unsafe event of an episode record (a dict as the learner keeps it, which has
+    it from an ``unsafe_events`` message: SI units): the fields it has, NaN / zero / empty
+    for the others."""
     def number(name: str) -> float:
         value = event.get(name)
         try:
@@ -163,9 +172,10 @@ def _event_msg(event: Mapping[str, Any]) -> UnsafeEventMsg:
             return math.nan
 
     cause = event.get("cause")
-    return UnsafeEventMsg(time=number("time"), episode_time=number("episode_time"),
-                       cause=cause[:128] if isinstance(cause, str) else "",
-                       value=number("value"))
+    return UnsafeEventMsg(header=Header(stamp=time_msg(number("time")), frame_id=BODY_FRAME),
+                          episode_time=duration_msg(number("episode_time")),
+                          cause=cause[:128] if isinstance(cause, str) else "",
+                          value=number("value"))
 
 
 def episode_to_msg(rec: EpisodeRecord) -> EpisodeRecordMsg:
@@ -190,8 +200,8 @@ def episode_to_msg(rec: EpisodeRecord) -> EpisodeRecordMsg:
     return EpisodeRecordMsg(
         episode_id=int(rec.episode_id), candidate_id=rec.candidate_id,
         omega=_floats(rec.omega), reward=float(rec.reward),
-        constraints=_floats(rec.constraints), source=rec.source,
-        iteration=int(rec.iteration), wall_time=float(rec.wall_time),
+        constraints=constraint_msgs(rec.constraints), source=rec.source,
+        iteration=int(rec.iteration), wall_time=time_msg(float(rec.wall_time)),
         aborted=rec.aborted is not None, abort_reason=rec.aborted or "",
         distance=number("distance"),
         n_events=min(n_events, 2**32 - 1) if isinstance(n_events, int) and n_events >= 0 else 0,

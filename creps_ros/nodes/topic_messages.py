@@ -14,11 +14,10 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time
 from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
+from creps_ros_interfaces.msg import CertificateEvent as CertificateEventMsg
 from creps_ros_interfaces.msg import (
-    CertificateEvent,
     ControllerState,
     LearnerProgress,
     UpperPolicy,
@@ -29,6 +28,7 @@ from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from creps_ros.common.stamps import seconds_of
 from creps_ros.common.wire import InputError, parse_json
 from creps_ros.control.flipper_loop import ControlOutput, Mode
 from creps_ros.control.markers import ARROW, SPHERE, TEXT, MarkerSpec
@@ -37,6 +37,7 @@ from creps_ros.core.policy_io import PolicyFormatError
 from creps_ros.core.upper_policy import UpperLevelPolicy
 from creps_ros.learning.inputs import parse_active_policy, parse_unsafe_event
 from creps_ros.learning.policy_summary import policy_mean, policy_std
+from creps_ros.nodes.fields import constraint_msgs, duration_msg, time_msg
 
 #: longest ``UpperPolicy.document`` a subscriber reads [bytes]: a particle policy of 2000
 #: particles in 6 dimensions is ~0.3 MB
@@ -45,12 +46,6 @@ MAX_POLICY_DOCUMENT_BYTES = 8 * 1024 * 1024
 MAX_FAILED_CHARS = 2000
 
 _MARKER_TYPES = {SPHERE: Marker.SPHERE, TEXT: Marker.TEXT_VIEW_FACING, ARROW: Marker.ARROW}
-
-
-def stamp_of(seconds: float) -> Time:
-    """A time in seconds as builtin_interfaces/Time."""
-    ns = int(round(seconds * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 # ----------------------------------------------------------------- flipper_controller/state
@@ -114,8 +109,9 @@ def controller_diagnostics(out: ControlOutput | None, name: str, header: Header,
 
 def active_policy(candidate_id: str, omega: Sequence[float], model_id: str,
                   activated_at: float) -> ActivePolicyMsg:
+    """The controller's active policy, activated at ``activated_at`` [s, its clock]."""
     return ActivePolicyMsg(candidate_id=candidate_id, omega=[float(w) for w in omega],
-                        model_id=model_id, activated_at=float(activated_at))
+                           model_id=model_id, activated_at=time_msg(activated_at))
 
 
 def read_active_policy(msg: ActivePolicyMsg):
@@ -125,22 +121,41 @@ def read_active_policy(msg: ActivePolicyMsg):
 
 
 def certificate_event(time: float, accepted: bool, reason: str, candidate_id: str = "",
-                      omega: Sequence[float] = ()) -> CertificateEvent:
-    return CertificateEvent(time=float(time), accepted=bool(accepted), reason=reason,
-                            candidate_id=candidate_id, omega=[float(w) for w in omega])
+                      omega: Sequence[float] = ()) -> CertificateEventMsg:
+    """The controller's judgement of a certificate at ``time`` [s, its clock]."""
+    return CertificateEventMsg(header=Header(stamp=time_msg(time)), accepted=bool(accepted),
+                               reason=reason, candidate_id=candidate_id,
+                               omega=[float(w) for w in omega])
 
 
 # ------------------------------------------------------------------------- unsafe_events
 
-def unsafe_event(event: dict[str, Any]) -> UnsafeEventMsg:
-    """The robot's event dict (``time``, ``episode_time``, ``cause``, ``value``)."""
-    return UnsafeEventMsg(time=float(event["time"]), episode_time=float(event["episode_time"]),
-                       cause=str(event["cause"]), value=float(event["value"]))
+#: the robot's body frame of an unsafe event
+BODY_FRAME = "base_link"
+
+
+def event_value_si(cause: str, value: float) -> float:
+    """An unsafe event's value in the message's SI units: the detectors report a tip-over's
+    tilt in degrees, the message carries radians; the other causes are already SI
+    (an acceleration [m/s^2], a contact count)."""
+    return math.radians(value) if cause == UnsafeEventMsg.CAUSE_TIP_OVER else float(value)
+
+
+def unsafe_event(event: dict[str, Any], frame_id: str = BODY_FRAME) -> UnsafeEventMsg:
+    """The robot's event dict (``time`` [s, robot clock], ``episode_time`` [s], ``cause``,
+    ``value`` as the detectors give it) as a message (stamped at ``time``, SI units)."""
+    cause = str(event["cause"])
+    return UnsafeEventMsg(header=Header(stamp=time_msg(float(event["time"])),
+                                        frame_id=frame_id),
+                          episode_time=duration_msg(float(event["episode_time"])),
+                          cause=cause, value=event_value_si(cause, float(event["value"])))
 
 
 def read_unsafe_event(msg: UnsafeEventMsg) -> dict[str, Any]:
-    """The event as a flat dict (:func:`creps_ros.learning.inputs.parse_unsafe_event`)."""
-    return parse_unsafe_event(msg.time, msg.episode_time, msg.cause, msg.value)
+    """The event as a flat dict (:func:`creps_ros.learning.inputs.parse_unsafe_event`):
+    ``time`` the stamp [s], ``episode_time`` [s], ``cause`` and ``value`` (SI)."""
+    return parse_unsafe_event(seconds_of(msg.header.stamp), seconds_of(msg.episode_time),
+                              msg.cause, msg.value)
 
 
 # ------------------------------------------------------------ learner/policy, /progress
@@ -181,7 +196,7 @@ def learner_progress(stamp: Time, phase: str, **fields: Any) -> LearnerProgress:
         if name not in LearnerProgress.get_fields_and_field_types():
             raise TypeError(f"LearnerProgress has no field {name!r}")
         if name == "mean_constraints":
-            value = [float(v) for v in value]
+            value = constraint_msgs(value)
         elif name in ("failed", "why"):
             value = str(value)[:MAX_FAILED_CHARS]
         elif name == "mean_reward":
@@ -196,8 +211,7 @@ def marker_array(specs: Sequence[MarkerSpec], header: Header, namespace: str,
                  lifetime: float) -> MarkerArray:
     """visualization_msgs/MarkerArray of plain marker specs (all in ``header``'s frame),
     each shown for ``lifetime`` s unless replaced (0: until replaced)."""
-    life_ns = int(round(max(lifetime, 0.0) * 1e9)) if math.isfinite(lifetime) else 0
-    life = DurationMsg(sec=life_ns // 1_000_000_000, nanosec=life_ns % 1_000_000_000)
+    life = duration_msg(max(lifetime, 0.0) if math.isfinite(lifetime) else 0.0)
     markers = []
     for spec in specs:
         m = Marker(header=header, ns=namespace, id=spec.id, type=_MARKER_TYPES[spec.kind],

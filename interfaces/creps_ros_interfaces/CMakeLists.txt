@@ -12,6 +12,7 @@ find_package(std_msgs REQUIRED)
 set(interfaces
   "msg/PolicyCandidate.msg"
   "msg/Margin.msg"
+  "msg/ConstraintValue.msg"
   "msg/GateVerdict.msg"
   "msg/Certificate.msg"
   "msg/CertificateEvent.msg"

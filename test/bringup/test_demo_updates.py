@@ -26,7 +26,8 @@ def test_table1_carries_each_real_update_and_its_saved_policy(tmp_path):
     rng = np.random.default_rng(0)
     rewards = 0.98 + 0.003 * rng.normal(size=10)
     for r in rewards:
-        cid, omega = learner.propose()
+        drawn = learner.propose()
+        cid, omega = drawn.id, np.array(drawn.omega)
         learner.record_episode(cid, omega, float(r), [1.0, 1.0], extra={"extrapolated": 4.0})
     learner.update()
     saved = demo._save_policy(state, tmp_path / "policies" / "update_1.json")

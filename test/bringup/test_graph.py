@@ -14,6 +14,7 @@ from action_msgs.msg import GoalStatus
 from creps_ros.bringup.client import GraphClient
 from creps_ros.bringup.graph import graph
 from creps_ros.bringup.runner import GraphProcesses, prepare_key
+from creps_ros.common.stamps import seconds_of
 from test.nodes.harness import REPO, next_domain_id, node_env
 
 pytestmark = pytest.mark.slow
@@ -73,7 +74,8 @@ def test_gated_episodes_update_and_resume(tmp_path):
             assert ep.success, f"{ep.message}\n{logs(tmp_path)}"
             assert goal.status == GoalStatus.STATUS_SUCCEEDED and not ep.aborted
             # feedback every 0.1 s of sim time while the rover drove
-            assert len(goal.feedback) > 10 and goal.feedback[-1].time <= 6.0
+            assert len(goal.feedback) > 10
+            assert seconds_of(goal.feedback[-1].elapsed) <= 6.0
             assert goal.feedback[-1].distance > 0.0
             rewards.append(ep.reward)
         assert all(np.isfinite(rewards)) and max(rewards) > 0.0

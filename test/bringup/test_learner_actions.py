@@ -10,7 +10,6 @@ certificates and active_policy reports) and as the rover (odometry)."""
 from __future__ import annotations
 
 import json
-import math
 
 import pytest
 from action_msgs.msg import GoalStatus
@@ -28,8 +27,10 @@ from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from creps_ros.bringup.client import GraphClient
+from creps_ros.common.stamps import seconds_of
+from creps_ros.nodes.fields import constraint_vector
 from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
-from creps_ros.nodes.topic_messages import read_upper_policy
+from creps_ros.nodes.topic_messages import active_policy, read_upper_policy
 from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
 from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 from test.nodes.harness import NodeProcess, next_domain_id
@@ -76,8 +77,7 @@ class GateAndRover:
             cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert),
             self.key)))
         self.cert_pub.publish(certificate_to_msg(cert))
-        self.active_pub.publish(ActivePolicy(candidate_id=cid, omega=omega, model_id="test",
-                                             activated_at=now))
+        self.active_pub.publish(active_policy(cid, omega, "test", now))
 
     def drive(self) -> None:
         # 0.25 m/s in ROS time (the learner's clock here), however the timer is scheduled;
@@ -133,7 +133,7 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
         assert long_goal.status == GoalStatus.STATUS_CANCELED, cancelled.message
         assert not cancelled.success and cancelled.aborted
         assert cancelled.abort_reason == "operator: the run_episode goal was cancelled"
-        assert long_goal.feedback[-1].time < 30.0
+        assert seconds_of(long_goal.feedback[-1].elapsed) < 30.0
         assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
         n_twists = len(world.twists)
         client.spin(1.0)
@@ -148,7 +148,7 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
         assert ep.success and goal.status == GoalStatus.STATUS_SUCCEEDED, ep.message
         assert not ep.aborted and ep.safe and ep.within_limits == 1.0 and ep.reward > 0.0
         assert len(goal.feedback) >= 5, goal.feedback
-        times = [f.time for f in goal.feedback]
+        times = [seconds_of(f.elapsed) for f in goal.feedback]
         assert times == sorted(times) and times[-1] <= 1.5
         assert goal.feedback[-1].distance > 0.0 and goal.feedback[-1].pitch == 0.05
         assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
@@ -158,7 +158,8 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
         assert rec.candidate_id == resp.candidate_id and list(rec.omega) == list(resp.omega)
         assert rec.source == rec.SOURCE_REAL and not rec.aborted and rec.abort_reason == ""
         assert rec.reward == ep.reward and rec.distance > 0.0 and rec.n_events == 0
-        assert 0.0 <= rec.safe_pose_fraction <= 1.0 and list(rec.constraints) == [1.0, 1.0]
+        assert 0.0 <= rec.safe_pose_fraction <= 1.0
+        assert constraint_vector(rec.constraints) == [1.0, 1.0]
 
         # one episode per candidate: a second goal is refused before the rover moves
         n_twists = len(world.twists)
@@ -212,7 +213,7 @@ def test_an_episode_past_the_clear_line_ends_early_with_the_rest_counted(tmp_pat
         ep = goal.result(timeout=120)
         assert ep.success and not ep.aborted, f"{ep.message}\n{learner.log()}"
         # ended soon after 0.5 m at 0.25 m/s and a settle time, not after 60 s
-        assert goal.feedback[-1].time < 20.0, goal.feedback[-1]
+        assert seconds_of(goal.feedback[-1].elapsed) < 20.0, goal.feedback[-1]
         assert "for the time left after crossing" in ep.message
         assert 0.9 < ep.reward < 1.1, ep.message   # ~ the whole 60 s at the rover's speed
         assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
@@ -254,7 +255,7 @@ def test_a_shield_latch_stops_the_episode_and_records_it_as_shielded(tmp_path):
         ep = goal.result(timeout=60)
         assert not ep.success and ep.aborted, ep.message
         assert ep.abort_reason.startswith("shielded: the controller's tilt shield latched")
-        assert goal.feedback[-1].time < 30.0                  # not the whole 60 s
+        assert seconds_of(goal.feedback[-1].elapsed) < 30.0      # not the whole 60 s
         assert client.spin(10.0, until=lambda: world.twists[-1:] == [0.0])  # stopped
         rec = json.loads((state / "episodes.jsonl").read_text().splitlines()[-1])
         assert rec["aborted"].startswith("shielded: ")
@@ -279,7 +280,7 @@ def test_learn_in_sim_gives_feedback_per_iteration_and_a_cancel_keeps_one(tmp_pa
         first: list = []
 
         def finished(fb: LearnInSim.Feedback) -> bool:
-            return fb.rollouts_done == 0 and math.isfinite(fb.batch_mean_reward)
+            return fb.rollouts_done == 0 and fb.has_batch
 
         goal = client.send_goal("/learner/learn_in_sim",
                                 LearnInSim.Goal(iterations=3, samples=3),
@@ -295,12 +296,14 @@ def test_learn_in_sim_gives_feedback_per_iteration_and_a_cancel_keeps_one(tmp_pa
         assert "cancelled" in result.message
         # the feedback before: rollouts of iteration 0, then the finished batch's figures
         waves = [f for f in goal.feedback if f.rollouts_done > 0]
-        assert waves and waves[0].iteration == 0 and math.isnan(waves[0].batch_mean_reward)
+        assert waves and waves[0].iteration == 0 and not waves[0].has_batch
+        assert waves[0].batch_mean_reward == 0.0         # no NaN before the first batch
         assert all(f.rollouts_total == waves[0].rollouts_total for f in waves)
         fb = first[0]
         assert fb.iteration == 1 and 0.0 <= fb.batch_mean_safety <= 1.0
         assert result.mean_reward == fb.batch_mean_reward
-        assert list(result.mean_constraints)[0] == fb.batch_mean_safety
+        assert [c.name for c in result.mean_constraints] == ["safety", "within_limits"]
+        assert result.mean_constraints[0].value == fb.batch_mean_safety
         updates = [json.loads(x) for x in (state / "updates.jsonl").read_text().splitlines()]
         assert [u["kind"] for u in updates] == ["sim"]             # one iteration kept
         assert list(result.policy_mean) == pytest.approx(

@@ -22,8 +22,10 @@ import sys
 import time
 
 import rclpy
+from builtin_interfaces.msg import Duration, Time
 from creps_ros_interfaces.action import RunEpisode
 from creps_ros_interfaces.msg import (
+    ConstraintValue,
     ControllerState,
     EpisodeRecord,
     GateVerdict,
@@ -35,6 +37,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from std_msgs.msg import Header
 
 #: a peer never outlives its test by long [s]
 LIFETIME = 60.0
@@ -48,12 +51,20 @@ def controller_state() -> ControllerState:
     return msg
 
 
+def constraints(safety: float, within_limits: float) -> list[ConstraintValue]:
+    return [ConstraintValue(name=ConstraintValue.SAFETY, value=safety),
+            ConstraintValue(name=ConstraintValue.WITHIN_LIMITS, value=within_limits)]
+
+
 def episode_record() -> EpisodeRecord:
     return EpisodeRecord(
         episode_id=7, candidate_id="it2-c3-ab12", omega=OMEGA, reward=0.81,
-        constraints=[1.0, 0.95], source=EpisodeRecord.SOURCE_REAL, iteration=2,
-        wall_time=1.8e9, aborted=False, distance=7.3, n_events=1,
-        events=[UnsafeEvent(time=12.5, episode_time=3.25, cause="hard_hit", value=41.0)],
+        constraints=constraints(1.0, 0.95), source=EpisodeRecord.SOURCE_REAL, iteration=2,
+        wall_time=Time(sec=1_800_000_000), aborted=False, distance=7.3, n_events=1,
+        events=[UnsafeEvent(header=Header(stamp=Time(sec=12, nanosec=500_000_000),
+                                          frame_id="base_link"),
+                            episode_time=Duration(sec=3, nanosec=250_000_000),
+                            cause=UnsafeEvent.CAUSE_HARD_HIT, value=41.0)],
         safe_pose_fraction=0.02)
 
 
@@ -75,7 +86,8 @@ def listen(node: Node, done: list[bool]) -> None:
         print(json.dumps({
             "candidate_id": msg.candidate_id, "status": msg.status, "safe": msg.safe,
             "omega": list(msg.omega), "reward": msg.reward,
-            "constraints": list(msg.constraints), "failing_variant": msg.failing_variant,
+            "constraints": {c.name: c.value for c in msg.constraints},
+            "failing_variant": msg.failing_variant,
             "margins": {m.name: m.value for m in msg.margins}, "seconds": msg.seconds}),
             flush=True)
         done.append(True)
@@ -91,15 +103,15 @@ def serve(node: Node) -> None:
         resp.candidate_id, resp.omega, resp.attempts = "it0-c1-peer", OMEGA, 2
         resp.verdict = GateVerdict(
             candidate_id="it0-c1-peer", status=GateVerdict.STATUS_SAFE, safe=True,
-            reason="safe in 8 variants", omega=OMEGA, reward=0.7, constraints=[1.0, 1.0],
+            reason="safe in 8 variants", omega=OMEGA, reward=0.7, constraints=constraints(1.0, 1.0),
             margins=[Margin(name="tilt", value=0.4), Margin(name="hit", value=0.2)],
             seconds=1.6)
         return resp
 
     def update(req: Update.Request, resp: Update.Response):
         resp.success, resp.message, resp.iteration, resp.n_episodes = True, "ok", 3, 10
-        resp.mean_reward, resp.mean_constraints = 0.6, [0.9, 1.0]
-        resp.expected_reward, resp.expected_constraints = 0.7, [0.95, 1.0]
+        resp.mean_reward, resp.mean_constraints = 0.6, constraints(0.9, 1.0)
+        resp.expected_reward, resp.expected_constraints = 0.7, constraints(0.95, 1.0)
         resp.kl, resp.policy_kl, resp.feasible, resp.status = 0.5, 0.3, True, "optimal"
         resp.new_mean = OMEGA
         return resp
@@ -114,8 +126,10 @@ def serve(node: Node) -> None:
                 result.aborted, result.abort_reason = True, "cancelled"
                 result.message = f"stopped at {t:.2f} s"
                 return result
+            ns = round(t * 1e9)
             goal_handle.publish_feedback(RunEpisode.Feedback(
-                time=t, distance=goal.speed * t, pitch=0.01 * math.sin(t)))
+                elapsed=Duration(sec=ns // 10**9, nanosec=ns % 10**9),
+                distance=goal.speed * t, pitch=0.01 * math.sin(t)))
             time.sleep(0.05)
         goal_handle.succeed()
         result.success, result.episode_id, result.safe = True, 4, True

@@ -24,6 +24,8 @@ from creps_ros_interfaces.msg import (
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from rclpy.action import ActionClient
 
+from creps_ros.common.stamps import seconds_of
+from test.interfaces.peer import constraints
 from test.nodes.harness import REPO, RosDriver, next_domain_id, node_env
 
 pytestmark = pytest.mark.slow
@@ -101,9 +103,11 @@ def test_messages_from_another_process_arrive_whole(graph):
     assert (s.pitch, s.height_ahead, s.front, s.rear) == (0.12, 0.05, 0.7, -0.3)
     e = episodes[-1]
     assert e.episode_id == 7 and e.source == EpisodeRecord.SOURCE_REAL
-    assert list(e.omega) == OMEGA and list(e.constraints) == [1.0, 0.95]
-    assert [(ev.cause, ev.episode_time, ev.value) for ev in e.events] == [
-        ("hard_hit", 3.25, 41.0)]
+    assert list(e.omega) == OMEGA and e.constraints == constraints(1.0, 0.95)
+    assert e.wall_time.sec == 1_800_000_000
+    assert [(ev.cause, ev.header.stamp.sec, ev.header.stamp.nanosec, ev.header.frame_id,
+             ev.episode_time.sec, ev.episode_time.nanosec, ev.value) for ev in e.events] == [
+        ("hard_hit", 12, 500_000_000, "base_link", 3, 250_000_000, 41.0)]
 
 
 def test_a_message_to_another_process_arrives_whole(graph):
@@ -113,7 +117,7 @@ def test_a_message_to_another_process_arrives_whole(graph):
     verdict = GateVerdict(
         candidate_id="it1-c2-f00d", status=GateVerdict.STATUS_UNSAFE, safe=False,
         reason="tip_over in variant heavy", omega=OMEGA, reward=0.4,
-        constraints=[0.0, 1.0], failing_variant="heavy", event="tip_over",
+        constraints=constraints(0.0, 1.0), failing_variant="heavy", event="tip_over",
         margins=[Margin(name="tilt", value=1.3)], seconds=1.7)
 
     def received() -> bool:
@@ -123,7 +127,8 @@ def test_a_message_to_another_process_arrives_whole(graph):
                        until=received), peer.output()
     got = json.loads(next(line for line in peer.lines if line.startswith("{")))
     assert got == {"candidate_id": "it1-c2-f00d", "status": "unsafe", "safe": False,
-                   "omega": OMEGA, "reward": 0.4, "constraints": [0.0, 1.0],
+                   "omega": OMEGA, "reward": 0.4,
+                   "constraints": {"safety": 0.0, "within_limits": 1.0},
                    "failing_variant": "heavy", "margins": {"tilt": 1.3}, "seconds": 1.7}
     assert peer.proc.wait(10) == 0
 
@@ -148,7 +153,7 @@ def test_services_answer_with_typed_responses(graph):
     up = call(driver, driver.node.create_client(Update, "/peer/update"), Update.Request())
     assert up.success and up.feasible and up.status == "optimal"
     assert (up.expected_reward, up.kl, up.policy_kl) == (0.7, 0.5, 0.3)
-    assert list(up.expected_constraints) == [0.95, 1.0] and list(up.new_mean) == OMEGA
+    assert up.expected_constraints == constraints(0.95, 1.0) and list(up.new_mean) == OMEGA
 
 
 def send_goal(driver: RosDriver, client: ActionClient, goal, feedback: list):
@@ -173,8 +178,10 @@ def test_an_action_gives_feedback_a_result_and_can_be_cancelled(graph):
     r = result.result().result
     assert r.success and r.safe and not r.aborted and (r.reward, r.episode_id) == (0.9, 4)
     assert len(feedback) >= 3
-    assert all(math.isclose(f.distance, 0.3 * f.time) for f in feedback)
-    assert [f.time for f in feedback] == sorted(f.time for f in feedback)
+    elapsed = [seconds_of(f.elapsed) for f in feedback]
+    assert all(math.isclose(f.distance, 0.3 * t, abs_tol=1e-9)
+               for f, t in zip(feedback, elapsed, strict=True))
+    assert elapsed == sorted(elapsed)
 
     feedback.clear()
     handle = send_goal(driver, client, RunEpisode.Goal(duration=30.0, speed=0.3), feedback)
@@ -187,7 +194,7 @@ def test_an_action_gives_feedback_a_result_and_can_be_cancelled(graph):
     assert result.result().status == GoalStatus.STATUS_CANCELED
     r = result.result().result
     assert r.aborted and r.abort_reason == "cancelled" and not r.success
-    assert feedback[-1].time < 30.0
+    assert seconds_of(feedback[-1].elapsed) < 30.0
 
     rejected = send_goal(driver, client, RunEpisode.Goal(duration=0.0), [])
     assert not rejected.accepted
@@ -249,9 +256,10 @@ def test_an_action_is_recorded_with_its_feedback_and_status(graph, tmp_path):
             connections=[conns[status_topic]])]
     # what the recorder got is what the client got: all of it, or (had a subscription
     # matched late under load) all but the first few
-    times = [f.time for f in feedback]
+    times = [(f.elapsed.sec, f.elapsed.nanosec) for f in feedback]
     assert got and len(got) >= len(feedback) // 2, (len(got), len(feedback))
-    assert [m.feedback.time for m in got] == times[len(times) - len(got):]
+    assert [(m.feedback.elapsed.sec, m.feedback.elapsed.nanosec) for m in got] == \
+        times[len(times) - len(got):]
     assert [m.feedback.distance for m in got] == [f.distance for f in feedback][
         len(times) - len(got):]
     assert all(bytes(m.goal_id.uuid) == bytes(handle.goal_id.uuid) for m in got)

@@ -15,7 +15,8 @@ from rclpy.type_support import check_for_type_support
 from creps_ros.bag.msgdefs import msg_text
 
 PACKAGE = "creps_ros_interfaces"
-MESSAGES = ["ActivePolicy", "Certificate", "CertificateEvent", "ControllerState",
+MESSAGES = ["ActivePolicy", "Certificate", "CertificateEvent", "ConstraintValue",
+            "ControllerState",
             "EpisodeRecord", "GateVerdict", "LearnerProgress", "Margin", "PolicyCandidate",
             "UnsafeEvent", "UpperPolicy"]
 SERVICES = ["RequestPolicy", "Update"]
@@ -63,7 +64,8 @@ def test_message_fields_and_types():
         "mac": "string"}
     assert GateVerdict.get_fields_and_field_types() == {
         "candidate_id": "string", "status": "string", "safe": "boolean", "reason": "string",
-        "omega": "sequence<double>", "reward": "double", "constraints": "sequence<double>",
+        "omega": "sequence<double>", "reward": "double",
+        "constraints": f"sequence<{PACKAGE}/ConstraintValue>",
         "failing_variant": "string", "event": "string",
         "margins": f"sequence<{PACKAGE}/Margin>", "seconds": "double", "mac": "string"}
     assert ControllerState.get_fields_and_field_types() == {
@@ -71,13 +73,31 @@ def test_message_fields_and_types():
         "front": "double", "rear": "double", "mode": "uint8", "saturated": "boolean"}
     assert ActivePolicy.get_fields_and_field_types() == {
         "candidate_id": "string", "omega": "double[6]", "model_id": "string",
-        "activated_at": "double"}
+        "activated_at": "builtin_interfaces/Time"}
     cert = Certificate.get_fields_and_field_types()
     assert list(cert) == ["format", "version", "omega", "verdict", "candidate_id",
                           "issued_at", "expires_at", "nonce", "model_id", "mac"]
     episode = EpisodeRecord.get_fields_and_field_types()
     assert episode["events"] == f"sequence<{PACKAGE}/UnsafeEvent>"
     assert episode["episode_id"] == "uint64" and episode["aborted"] == "boolean"
+    assert episode["wall_time"] == "builtin_interfaces/Time"
+    assert episode["constraints"] == f"sequence<{PACKAGE}/ConstraintValue>"
+
+
+def test_stamped_messages_have_a_header_and_si_units():
+    from creps_ros_interfaces.msg import CertificateEvent, ConstraintValue, UnsafeEvent
+
+    assert UnsafeEvent.get_fields_and_field_types() == {
+        "header": "std_msgs/Header", "episode_time": "builtin_interfaces/Duration",
+        "cause": "string", "value": "double"}
+    assert CertificateEvent.get_fields_and_field_types()["header"] == "std_msgs/Header"
+    assert "time" not in CertificateEvent.get_fields_and_field_types()
+    assert ConstraintValue.get_fields_and_field_types() == {"name": "string",
+                                                            "value": "double"}
+    assert (ConstraintValue.SAFETY, ConstraintValue.WITHIN_LIMITS) == ("safety",
+                                                                        "within_limits")
+    text = msg_text(f"{PACKAGE}/msg/UnsafeEvent")
+    assert "tilt [rad]" in text and "[deg]" not in text
 
 
 def test_constants():
@@ -104,22 +124,29 @@ def test_service_and_action_parts():
             "status"} <= set(Update.Response.get_fields_and_field_types())
     assert list(LearnInSim.Goal.get_fields_and_field_types()) == ["iterations", "samples"]
     assert list(LearnInSim.Feedback.get_fields_and_field_types()) == [
-        "iteration", "rollouts_done", "rollouts_total", "batch_mean_reward",
+        "iteration", "rollouts_done", "rollouts_total", "has_batch", "batch_mean_reward",
         "batch_mean_safety"]
     assert list(RunEpisode.Goal.get_fields_and_field_types()) == ["duration", "speed"]
     assert list(RunEpisode.Feedback.get_fields_and_field_types()) == [
-        "time", "distance", "pitch"]
+        "elapsed", "distance", "pitch"]
     assert {"reward", "safe", "within_limits", "aborted", "abort_reason"} <= set(
         RunEpisode.Result.get_fields_and_field_types())
 
 
 def test_omega_is_a_fixed_array_of_six_and_a_record_round_trips_through_cdr():
-    from creps_ros_interfaces.msg import EpisodeRecord, PolicyCandidate, UnsafeEvent
+    from creps_ros_interfaces.msg import (
+        ConstraintValue,
+        EpisodeRecord,
+        PolicyCandidate,
+        UnsafeEvent,
+    )
 
     assert list(PolicyCandidate().omega) == [0.0] * 6
     rec = EpisodeRecord(episode_id=2**40, candidate_id="it1-c0-x", omega=[0.1] * 6,
-                        reward=math.pi, constraints=[1.0, 0.5],
-                        events=[UnsafeEvent(cause="tip_over", value=95.0)])
+                        reward=math.pi,
+                        constraints=[ConstraintValue(name="safety", value=1.0),
+                                     ConstraintValue(name="within_limits", value=0.5)],
+                        events=[UnsafeEvent(cause="tip_over", value=1.66)])
     back = deserialize_message(serialize_message(rec), EpisodeRecord)
     assert back == rec
     assert back.events[0].cause == "tip_over" and list(back.omega) == [0.1] * 6

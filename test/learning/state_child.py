@@ -32,7 +32,8 @@ def main(state_dir: str, seed: int) -> None:
     rng = np.random.default_rng(seed)
     print("ready", flush=True)
     while True:
-        cid, omega = learner.propose()
+        drawn = learner.propose()
+        cid, omega = drawn.id, np.array(drawn.omega)
         r, c = problem.evaluate(omega[None], None, rng)
         rec = learner.record_episode(cid, omega, float(r[0]), [1.0, float(c[0, 1])])
         print(f"ack {rec.episode_id}", flush=True)

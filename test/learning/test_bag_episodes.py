@@ -4,20 +4,31 @@ as if live: the typed messages of this version, and the JSON strings of earlier 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 import pytest
-from creps_ros_interfaces.msg import Certificate, EpisodeRecord, GateVerdict, Margin
+from builtin_interfaces.msg import Time
+from creps_ros_interfaces.msg import (
+    Certificate,
+    ConstraintValue,
+    EpisodeRecord,
+    GateVerdict,
+    Margin,
+)
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
 from creps_ros.bag.qos import make_profile
 from creps_ros.bag.writer import BagWriter
+from creps_ros.common.stamps import NS_PER_S, ns_from_seconds
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.problems import SafeRegionProblem
 from creps_ros.core.search import CrepsSettings
+from creps_ros.core.task import CONSTRAINT_NAMES
 from creps_ros.learning.bag_episodes import extract_episodes
 from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.store import LearnerStore
@@ -35,10 +46,22 @@ def new_learner(path, seed=0) -> Learner:
 KEY = bytes(range(32))
 
 
+def constraint_msgs(values) -> list[ConstraintValue]:
+    """Named constraint values as the learner publishes them."""
+    return [ConstraintValue(name=n, value=float(v))
+            for n, v in zip(CONSTRAINT_NAMES, values, strict=True)]
+
+
+def time_msg(seconds: float) -> Time:
+    ns = ns_from_seconds(seconds)
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
 def typed_verdict(cid: str, omega, status: str = "safe") -> GateVerdict:
     return GateVerdict(candidate_id=cid, status=status, safe=status == "safe",
                        reason=f"{status}: ok", omega=list(omega), reward=0.7,
-                       constraints=[1.0, 1.0], margins=[Margin(name="pitch", value=0.2)],
+                       constraints=constraint_msgs([1.0, 1.0]),
+                       margins=[Margin(name="pitch", value=0.2)],
                        seconds=1.5, mac="0" * 64)
 
 
@@ -53,8 +76,8 @@ def certificate(cid: str, omega, t: int) -> Certificate:
 def typed_episode(rec) -> EpisodeRecord:
     return EpisodeRecord(episode_id=rec.episode_id, candidate_id=rec.candidate_id,
                          omega=list(rec.omega), reward=rec.reward,
-                         constraints=list(rec.constraints), source=rec.source,
-                         iteration=rec.iteration, wall_time=rec.wall_time,
+                         constraints=constraint_msgs(rec.constraints), source=rec.source,
+                         iteration=rec.iteration, wall_time=time_msg(rec.wall_time),
                          distance=rec.extra["distance"], n_events=rec.extra["n_events"],
                          safe_pose_fraction=rec.extra["safe_pose_fraction"])
 
@@ -98,10 +121,12 @@ def live_run(tmp_path, request):
     t = T0
     for k in range(8):
         if k % 3 == 0:                    # an unsafe try, resampled
-            cid_bad, om_bad = live.propose()
+            drawn = live.propose()
+            cid_bad, om_bad = drawn.id, np.array(drawn.omega)
             bag.write(h_v, serialize_message(verdict(cid_bad, om_bad, "unsafe")), t)
             t += 1000
-        cid, omega = live.propose()
+        drawn = live.propose()
+        cid, omega = drawn.id, np.array(drawn.omega)
         bag.write(h_v, serialize_message(verdict(cid, omega)), t)
         if typed:
             bag.write(h_c, serialize_message(certificate(cid, omega, t)), t + 100)
@@ -168,3 +193,49 @@ def test_filters_and_missing_topic(live_run, tmp_path):
                   "--topic", "/nope")
     assert res.returncode == 1 and "no topic /nope" in res.stderr
     assert "Traceback" not in res.stderr
+
+
+DATA = Path(__file__).parent / "data"
+
+
+def test_a_bag_of_the_first_typed_messages_still_reads(tmp_path):
+    """Bags recorded before the interfaces were stamped: EpisodeRecord with float64 times,
+    an unnamed float64[] of constraints and a tip-over's tilt in degrees, GateVerdict with
+    float64[] constraints. The bag carries those definitions; the episodes come out in
+    today's units (the tilt in radians)."""
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    episode_type = "creps_ros_interfaces/msg/EpisodeRecord"
+    verdict_type = "creps_ros_interfaces/msg/GateVerdict"
+    episode_def = (DATA / "EpisodeRecord_float_times.msg").read_text()
+    verdict_def = (DATA / "GateVerdict_float_constraints.msg").read_text()
+    assert "float64 wall_time" in episode_def and "tilt [deg]" in episode_def
+    encode_episode = serialize_dynamic(episode_type, episode_def)[episode_type]
+    encode_verdict = serialize_dynamic(verdict_type, verdict_def)[verdict_type]
+    bag = BagWriter(tmp_path / "bag")
+    profiles = [make_profile(depth=50)]
+    h_ep = bag.add_topic("/learner/episodes", episode_type, profiles, definition=episode_def)
+    h_v = bag.add_topic("/safety_gate/verdicts", verdict_type, profiles,
+                        definition=verdict_def)
+    omega = [0.5, 2.0, 0.3, 0.0, 0.0, -0.2]
+    bag.write(h_v, encode_verdict({
+        "candidate_id": "it0-c1-ab", "status": "safe", "safe": True, "reason": "safe",
+        "omega": omega, "reward": 0.9, "constraints": [1.0, 0.95], "failing_variant": "",
+        "event": "", "margins": [], "seconds": 1.5, "mac": "0" * 64}), T0)
+    bag.write(h_ep, encode_episode({
+        "episode_id": 3, "candidate_id": "it0-c1-ab", "omega": omega, "reward": 0.4,
+        "constraints": [0.0, 0.9], "source": "real", "iteration": 0,
+        "wall_time": 1_700_000_000.123456, "aborted": False, "abort_reason": "",
+        "distance": 3.5, "n_events": 1,
+        "events": [{"time": 12.5, "episode_time": 3.25, "cause": "tip_over", "value": 95.0}],
+        "safe_pose_fraction": 0.0}), T0 + 1000)
+    bag.close()
+
+    res = extract_episodes(tmp_path / "bag")
+    assert not res.skipped and res.attached == 1
+    (ep,) = res.episodes
+    assert ep["constraints"] == [0.0, 0.9] and ep["wall_time"] == 1_700_000_000.123456
+    assert ep["verdict"]["constraints"] == [1.0, 0.95]
+    (event,) = ep["extra"]["events"]
+    assert event == {"time": 12.5, "episode_time": 3.25, "cause": "tip_over",
+                     "value": pytest.approx(math.radians(95.0))}

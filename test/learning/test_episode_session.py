@@ -17,7 +17,6 @@ from creps_ros.learning.episode_session import (
     EpisodeSession,
     EpisodeSettings,
 )
-from creps_ros.learning.inputs import ActivePolicy
 from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.store import LearnerStore
 
@@ -33,8 +32,7 @@ class Robot:
 
     def __init__(self, learner: Learner) -> None:
         self.t, self.x, self.speeds = 0.0, 0.0, []
-        base_id, omega = learner.propose()
-        self.active = ActivePolicy(base_id + "-0123456789abcdef", tuple(omega))
+        self.active = learner.propose().issued("0123456789abcdef")
         self.changes = 0
         self.session = EpisodeSession(self.speeds.append, lambda: self.t)
 
@@ -78,7 +76,7 @@ def test_an_episode_drives_its_duration_and_is_recorded_as_measured(learner):
     outcome = run(robot, learner, reset=lambda: 0, feedback=lambda *f: feedback.append(f))
     assert outcome.success, outcome.message
     (rec,) = learner.episodes
-    assert rec.candidate_id == robot.active.candidate_id
+    assert rec.candidate_id == robot.active.id
     assert np.array_equal(rec.omega, np.asarray(robot.active.omega))
     # started at the first tick at or after the settle time, 0.3 m/s for 1 s: reward ~1
     assert rec.reward == pytest.approx(1.0, abs=0.06)
@@ -195,3 +193,23 @@ def test_feedback_time_is_the_last_ticks_and_never_passes_the_duration(learner):
     times = [f[0] for f in feedback]
     assert times == sorted(times) and times[-1] <= 1.0
     assert max(times) >= 0.5                 # the tick at 0.5 s into the episode
+
+
+def test_the_first_feedback_has_the_start_ticks_pitch_not_nan(learner):
+    """Was: the start tick's controller state came before the recording started, so its
+    pitch was not kept and the first feedback said NaN until the next state."""
+    robot = Robot(learner)
+    feedback = []
+
+    def start_then_hold(robot, thread):
+        while not robot.session.recording:
+            robot.tick(pitch=0.25)
+            thread.join(0.002)
+        while not feedback:                  # no tick after the start one yet
+            thread.join(0.005)
+
+    outcome = run(robot, learner, drive=start_then_hold,
+                  feedback=lambda *f: feedback.append(f))
+    assert outcome.success, outcome.message
+    elapsed, distance, pitch = feedback[0]
+    assert (elapsed, distance, pitch) == (0.0, 0.0, 0.25)

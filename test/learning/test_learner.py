@@ -25,7 +25,8 @@ def run_real_episodes(learner: Learner, n: int, seed: int = 0) -> None:
     problem = SafeRegionProblem()
     rng = np.random.default_rng(seed)
     for _ in range(n):
-        cid, omega = learner.propose()
+        drawn = learner.propose()
+        cid, omega = drawn.id, np.array(drawn.omega)
         r, c = problem.evaluate(omega[None], None, rng)
         learner.record_episode(cid, omega, float(r[0]), [1.0, float(c[0, 1])])
 
@@ -47,14 +48,14 @@ def test_update_changes_policy_and_persists(tmp_path):
 def test_restart_mid_run_loses_nothing_and_continues_the_random_stream(tmp_path):
     a = new_learner(tmp_path / "a")
     run_real_episodes(a, 4)
-    a_next = [a.propose()[1] for _ in range(3)]
+    a_next = [a.propose().omega for _ in range(3)]
 
     b = new_learner(tmp_path / "b")
     run_real_episodes(b, 4)
     del b  # "crash"
     b2 = new_learner(tmp_path / "b", seed=999)  # the seed is ignored on resume
     assert len(b2.pending_real_episodes()) == 4
-    b_next = [b2.propose()[1] for _ in range(3)]
+    b_next = [b2.propose().omega for _ in range(3)]
     np.testing.assert_array_equal(np.array(a_next), np.array(b_next))
 
 
@@ -98,7 +99,8 @@ def record_sim_episodes(learner: Learner, n: int, seed: int = 0) -> None:
     rewards the policy mean's opposite, so including them would move the update."""
     rng = np.random.default_rng(seed)
     for _ in range(n):
-        cid, omega = learner.propose()
+        drawn = learner.propose()
+        cid, omega = drawn.id, np.array(drawn.omega)
         learner.record_episode(cid, -omega, float(rng.uniform(2.0, 3.0)), [1.0, 1.0],
                                source="sim")
 
@@ -150,7 +152,8 @@ def test_an_aborted_episode_survives_a_restart_and_stays_out_of_updates(tmp_path
     field), so the first aborted episode made the learner's state unreadable."""
     learner = new_learner(tmp_path)
     run_real_episodes(learner, 2)
-    cid, omega = learner.propose()
+    drawn = learner.propose()
+    cid, omega = drawn.id, np.array(drawn.omega)
     learner.record_episode(cid, omega, 0.1, [1.0, 1.0], aborted="operator")
     run_real_episodes(learner, 1)
     again = new_learner(tmp_path)
@@ -164,7 +167,8 @@ def test_an_aborted_episode_survives_a_restart_and_stays_out_of_updates(tmp_path
 
 def test_bad_episodes_are_rejected(tmp_path):
     learner = new_learner(tmp_path)
-    cid, omega = learner.propose()
+    drawn = learner.propose()
+    cid, omega = drawn.id, np.array(drawn.omega)
     with pytest.raises(ValueError, match="finite"):
         learner.record_episode(cid, omega, float("nan"), [1.0, 1.0])
     with pytest.raises(ValueError, match="constraint"):
@@ -209,7 +213,8 @@ def test_a_real_update_takes_its_noise_from_the_crossings_and_records_its_step(t
     rng = np.random.default_rng(4)
     rewards = 0.98 + 0.003 * rng.normal(size=10)
     for r in rewards:
-        cid, omega = learner.propose()
+        drawn = learner.propose()
+        cid, omega = drawn.id, np.array(drawn.omega)
         learner.record_episode(cid, omega, float(r), [1.0, 1.0],
                                extra={"extrapolated": 5.0})
     summary = learner.update()
@@ -223,7 +228,8 @@ def test_a_real_update_takes_its_noise_from_the_crossings_and_records_its_step(t
     assert logged["why"] == summary["why"]
     # without crossings marked there is no estimate, and no floor
     for _ in range(10):
-        cid, omega = learner.propose()
+        drawn = learner.propose()
+        cid, omega = drawn.id, np.array(drawn.omega)
         learner.record_episode(cid, omega, 0.98, [1.0, 1.0])
     second = learner.update()
     assert not second["step_cut"] and second["reward_noise"] == 0.0

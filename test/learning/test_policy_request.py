@@ -11,6 +11,7 @@ import pytest
 
 from creps_ros.core.gaussian import LinearGaussianPolicy
 from creps_ros.core.search import CrepsSettings
+from creps_ros.learning.candidate import Candidate
 from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.policy_request import VerdictDesk, request_policy
 from creps_ros.learning.store import LearnerStore
@@ -41,7 +42,8 @@ class Gate:
         self.cert_first, self.activate, self.answer = cert_first, activate, answer
         self.cert_omega, self.sent = cert_omega, []
 
-    def __call__(self, cid: str, omega: np.ndarray) -> None:
+    def __call__(self, candidate: Candidate) -> None:
+        cid, omega = candidate.id, candidate.omega
         self.sent.append((cid, omega))
         if not self.answer:
             return
@@ -70,7 +72,7 @@ def test_unsafe_candidates_are_resampled_until_one_is_certified_and_active(learn
     cid, omega = gate.sent[-1]
     assert out.candidate_id == cid and out.omega == tuple(omega)
     assert out.verdict.checked.status == "safe" and out.verdict.report == {"report": cid}
-    assert desk.bound()[0].candidate_id == cid and desk.bound()[0].omega == tuple(omega)
+    assert desk.bound()[0].id == cid and desk.bound()[0].omega == tuple(omega)
     assert len({c for c, _ in gate.sent}) == 3       # a new wire id per candidate
 
 
@@ -107,8 +109,8 @@ def test_a_certificate_for_another_omega_leaves_the_verdict_waiting(learner):
 
 def test_answers_about_an_earlier_candidate_count_for_nothing(learner):
     desk = VerdictDesk()
-    old = desk.issue("it0-c0", [0.0] * 6)
-    new = desk.issue("it0-c1", [1.0] * 6)
+    old = desk.issue(Candidate(0, 0, tuple([0.0] * 6))).id
+    new = desk.issue(Candidate(0, 1, tuple([1.0] * 6))).id
     assert not desk.is_issued(old) and desk.is_issued(new)
     desk.on_verdict(CheckedVerdict(old, "safe", None), None, "safe")
     desk.on_certificate(certificate(old, [0.0] * 6))
@@ -118,7 +120,7 @@ def test_answers_about_an_earlier_candidate_count_for_nothing(learner):
 
 def test_a_verdict_from_another_thread_wakes_the_wait(learner):
     desk = VerdictDesk()
-    cid = desk.issue("it0-c0", [0.0] * 6)
+    cid = desk.issue(Candidate(0, 0, tuple([0.0] * 6))).id
     timer = threading.Timer(0.05, lambda: desk.on_verdict(
         CheckedVerdict(cid, "unsafe", None), None, "unsafe"))
     timer.start()

@@ -37,7 +37,8 @@ def run_real_episodes(learner: Learner, n: int, seed: int = 0) -> None:
     problem = SafeRegionProblem()
     rng = np.random.default_rng(seed)
     for _ in range(n):
-        cid, omega = learner.propose()
+        drawn = learner.propose()
+        cid, omega = drawn.id, np.array(drawn.omega)
         r, c = problem.evaluate(omega[None], None, rng)
         learner.record_episode(cid, omega, float(r[0]), [1.0, float(c[0, 1])])
 
@@ -341,7 +342,7 @@ def test_earlier_layout_is_converted(tmp_path):
     assert not (path / "policy.json").exists()
     np.testing.assert_array_equal(learner.policy.mean(), live.policy.mean())
     assert [e.episode_id for e in learner.pending_real_episodes()] == [4, 5]
-    np.testing.assert_array_equal(learner.propose()[1], live.propose()[1])
+    np.testing.assert_array_equal(learner.propose().omega, live.propose().omega)
 
 
 def test_earlier_layout_with_meta_deleted_is_refused(tmp_path):

@@ -103,7 +103,7 @@ def test_state_active_policy_events_and_markers_are_typed(controller):
     assert not events[0].accepted and events[0].reason.startswith("malformed")
     assert events[0].candidate_id == "" and list(events[0].omega) == []
     assert events[1].accepted and events[1].candidate_id == "genuine"
-    assert list(events[1].omega) == OMEGA and events[1].time > 0
+    assert list(events[1].omega) == OMEGA and events[1].header.stamp.sec > 0
 
     # the policy runs: the state says so and carries the commanded angles
     assert driver.pump(10.0, inputs, until=lambda: states[-1].mode
@@ -124,7 +124,7 @@ def test_state_active_policy_events_and_markers_are_typed(controller):
                           LATCHED)
     assert driver.pump(10.0, inputs, until=lambda: bool(active)), proc.log()
     assert active[-1].candidate_id == "genuine" and list(active[-1].omega) == OMEGA
-    assert active[-1].model_id == "m1" and active[-1].activated_at == events[1].time
+    assert active[-1].model_id == "m1" and active[-1].activated_at == events[1].header.stamp
 
     # markers: in the base frame, the probe sphere on the ground 0.45 m ahead, its height
     # as text, the two flipper arrows at the commanded angles

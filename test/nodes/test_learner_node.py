@@ -19,8 +19,12 @@ from creps_ros_interfaces.msg import GateVerdict as VerdictMsg
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
+from creps_ros.common.stamps import seconds_of
+from creps_ros.learning.candidate import Candidate
+from creps_ros.nodes.fields import constraint_vector
 from creps_ros.nodes.safety_messages import (
     candidate_from_msg,
     certificate_to_msg,
@@ -48,10 +52,10 @@ def learner(tmp_path):
         "-p", "max_tick_gap:=0.0"])
     node = LearnerNode(context=ctx)
     node.test_key = load_key(key_path)
-    cand = node.desk.binding.issue("it0-c0", OMEGA)        # as request_policy would, certified
-    assert node.desk.binding.on_certified(cand.candidate_id, cand.omega) is None
+    cand = node.desk.binding.issue(Candidate(0, 0, tuple(OMEGA)))   # as a request would, certified
+    assert node.desk.binding.on_certified(cand.id, cand.omega) is None
     ACTIVE.clear()
-    ACTIVE.update(candidate_id=cand.candidate_id, omega=OMEGA)
+    ACTIVE.update(candidate_id=cand.id, omega=OMEGA)
     yield node
     node.destroy_node()
     if ctx.ok():  # a test may have shut it down
@@ -196,10 +200,10 @@ def test_unreadable_unsafe_events_and_states_never_stop_an_episode(learner):
     learner._on_active(active_msg(ACTIVE))
     learner._on_odom(odometry(0.0))
     episode = Episode(learner)
-    learner._on_event(UnsafeEvent(time=1.0, episode_time=0.5, cause="tip_over",
+    learner._on_event(UnsafeEvent(header=Header(stamp=TimeMsg(sec=1)), cause="tip_over",
                                   value=math.inf))
     for k in range(20):
-        learner._on_event(UnsafeEvent(time=math.nan, cause="x" * 100_000 if k % 2 else ""))
+        learner._on_event(UnsafeEvent(value=math.nan, cause="x" * 100_000 if k % 2 else ""))
     learner._on_state(ControllerState(mode=7, saturated=True))
     learner._on_state(ControllerState(mode=255, pitch=math.nan))
     learner._on_state(controller_state(policy_ran=True, saturated=True, pitch=math.nan))
@@ -293,7 +297,8 @@ def test_a_certified_activated_candidate_is_recorded_with_its_exact_omega(learne
     assert resp.candidate_id == cid and list(resp.omega) == omega and resp.attempts == 2
     v = resp.verdict
     assert v.candidate_id == cid and v.status == VerdictMsg.STATUS_SAFE and v.safe
-    assert list(v.omega) == omega and v.reward == 1.0 and list(v.constraints) == [1.0, 1.0]
+    assert list(v.omega) == omega and v.reward == 1.0
+    assert constraint_vector(v.constraints) == [1.0, 1.0]
     assert v.seconds == 0.1 and len(v.mac) == 64
     assert unsafe_id != cid and len(cid.rsplit("-", 1)[1]) == 16      # random suffix
     learner._on_odom(odometry(0.0))
@@ -345,16 +350,16 @@ def test_a_forged_safe_verdict_certifies_nothing(learner):
     from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 
     other = bytes(range(32))
-    cand = learner.desk.binding.issue("it0-c1", [9.0] * 6)
-    cert = issue_certificate(other, [9.0] * 6, candidate_id=cand.candidate_id,
+    cand = learner.desk.binding.issue(Candidate(0, 1, tuple([9.0] * 6)))
+    cert = issue_certificate(other, [9.0] * 6, candidate_id=cand.id,
                              now=learner._now(), validity_s=60.0, model_id="m")
     learner._on_verdict(verdict_to_msg(signed_verdict(GateVerdict(
-        cand.candidate_id, "safe", "safe", cand.omega, Evaluation(True, 1.0, (1.0, 1.0)),
+        cand.id, "safe", "safe", cand.omega, Evaluation(True, 1.0, (1.0, 1.0)),
         0.1, cert), other)))
     learner._on_certificate(certificate_to_msg(cert))
-    assert not learner.desk.binding.is_certified(cand.candidate_id)
+    assert not learner.desk.binding.is_certified(cand.id)
     assert learner.desk.pending() == {}
-    learner._on_active(active_msg({"candidate_id": cand.candidate_id, "omega": [9.0] * 6}))
+    learner._on_active(active_msg({"candidate_id": cand.id, "omega": [9.0] * 6}))
     learner._on_odom(odometry(0.0))
     assert run_episode(learner).message == "no active certified policy"
 
@@ -369,8 +374,8 @@ def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate
     from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 
     key, other = learner.test_key, bytes(range(32))
-    cand = learner.desk.binding.issue("it0-c1", OMEGA)
-    cid = cand.candidate_id
+    cand = learner.desk.binding.issue(Candidate(0, 1, tuple(OMEGA)))
+    cid = cand.id
     now = learner._now()
 
     def cert(k=key, c=cid, omega=OMEGA):
@@ -394,7 +399,7 @@ def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate
     assert learner.desk.binding.is_certified(cid)
     assert learner.desk.pending()[cid].checked.certificate
     # a new request: the old certificate, sent again, certifies nothing
-    new_cid = learner.desk.issue("it0-c2", OMEGA)
+    new_cid = learner.desk.issue(Candidate(0, 2, tuple(OMEGA))).id
     learner._on_certificate(certificate_to_msg(dataclasses.replace(
         genuine, candidate_id=new_cid)))          # tampered: bad MAC
     learner._on_certificate(certificate_to_msg(genuine))   # not the candidate requested
@@ -456,9 +461,9 @@ def test_an_episode_during_which_the_active_policy_changed_is_recorded_as_aborte
     learner._on_active(active_msg(ACTIVE))     # reported again: no change
     assert episode.finish().success
     for k, changed in enumerate(([], [True]), start=1):  # changed; changed and back
-        cand = learner.desk.binding.issue(f"it0-c{k}", OMEGA)   # one episode per candidate
-        assert learner.desk.binding.on_certified(cand.candidate_id, cand.omega) is None
-        active = {"candidate_id": cand.candidate_id, "omega": OMEGA}
+        cand = learner.desk.binding.issue(Candidate(0, k, tuple(OMEGA)))  # one episode each
+        assert learner.desk.binding.on_certified(cand.id, cand.omega) is None
+        active = {"candidate_id": cand.id, "omega": OMEGA}
         learner._on_active(active_msg(active))
         learner._on_odom(odometry(0.0))
         episode = Episode(learner)
@@ -723,14 +728,16 @@ def test_a_simulation_phase_never_drops_pending_real_episodes(learner):
 
 
 def test_a_verdict_whose_figures_do_not_read_keeps_their_defaults():
-    from creps_ros_interfaces.msg import Margin
+    from creps_ros_interfaces.msg import ConstraintValue, Margin
 
     from creps_ros.learning.policy_request import Verdict
     from creps_ros.nodes.learner import verdict_message
     from creps_ros.safety.signing import CheckedVerdict
 
     received = VerdictMsg(candidate_id="c1", status="safe", safe=True, reason="r" * 10_000,
-                          omega=[1.0, 2.0], constraints=[float("nan")], reward=float("inf"),
+                          omega=[1.0, 2.0], reward=float("inf"),
+                          constraints=[ConstraintValue(name="safety", value=float("nan")),
+                                       ConstraintValue(name="within_limits", value=1.0)],
                           margins=[Margin(name="tilt", value=0.5),
                                    Margin(name="hit", value=float("nan"))],
                           seconds=float("nan"), failing_variant="v" * 1000,
@@ -782,8 +789,10 @@ def test_an_episode_goal_gives_feedback_and_a_result(learner):
     assert (result.episode_id, result.reward) == (rec.episode_id, rec.reward)
     assert result.safe and result.within_limits == 1.0 and not result.aborted
     assert result.reward == pytest.approx(0.03 / (0.3 * 1.0))
-    assert fb[0].time == 0.0 and math.isnan(fb[0].pitch) and fb[0].distance == 0.0
-    assert [f.time for f in fb[1:]] == pytest.approx([0.101, 0.201, 0.301])
+    # the harness's start tick has no controller state, so no pitch yet
+    assert seconds_of(fb[0].elapsed) == 0.0 and math.isnan(fb[0].pitch)
+    assert fb[0].distance == 0.0
+    assert [seconds_of(f.elapsed) for f in fb[1:]] == pytest.approx([0.101, 0.201, 0.301])
     assert [f.distance for f in fb[1:]] == pytest.approx([0.01, 0.02, 0.03])
     assert [f.pitch for f in fb[1:]] == pytest.approx([0.1, 0.2, 0.3])
     assert twists.sent[-1] == 0.0 and 0.3 in twists.sent

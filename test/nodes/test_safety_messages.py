@@ -13,6 +13,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from creps_ros.common.wire import InputError
 from creps_ros.learning.learner_state import EpisodeRecord as Record
+from creps_ros.nodes.fields import constraint_vector
 from creps_ros.nodes.safety_messages import (
     candidate_from_msg,
     candidate_to_msg,
@@ -63,7 +64,8 @@ def test_a_verdict_carries_its_figures_and_a_mac_over_id_and_status():
                                              tuple(OMEGA), ev, 2.5), KEY)))
     assert isinstance(msg, GateVerdict) and msg.status == GateVerdict.STATUS_UNSAFE
     assert not msg.safe and list(msg.omega) == OMEGA and msg.reward == 0.25
-    assert list(msg.constraints) == [0.0, 1.0] and msg.failing_variant == "friction_low"
+    assert constraint_vector(msg.constraints) == [0.0, 1.0]
+    assert msg.failing_variant == "friction_low"
     assert [(m.name, m.value) for m in msg.margins] == [("tilt", 0.1)]
     assert verify_verdict(KEY, verdict_fields(msg)).status == "unsafe"
     rejected = verdict_to_msg(signed_verdict(
@@ -97,13 +99,41 @@ def test_an_episode_record_goes_to_its_fields_and_extra_to_the_named_ones():
     assert isinstance(msg, EpisodeRecord)
     assert (msg.episode_id, msg.candidate_id, list(msg.omega), msg.reward) == (
         7, "it1-c2-x", OMEGA, 0.8)
-    assert list(msg.constraints) == [1.0, 0.5] and msg.source == EpisodeRecord.SOURCE_REAL
-    assert (msg.iteration, msg.wall_time, msg.aborted, msg.abort_reason) == (1, 1.7e9,
-                                                                             False, "")
+    assert [c.name for c in msg.constraints] == ["safety", "within_limits"]
+    assert constraint_vector(msg.constraints) == [1.0, 0.5]
+    assert msg.source == EpisodeRecord.SOURCE_REAL
+    assert (msg.iteration, msg.wall_time.sec, msg.wall_time.nanosec, msg.aborted,
+            msg.abort_reason) == (1, 1_700_000_000, 0, False, "")
     assert (msg.distance, msg.n_events, msg.safe_pose_fraction) == (2.5, 12, 0.1)
-    assert [(e.cause, e.time, e.value) for e in msg.events[:1]] == [("tip_over", 3.0, 41.0)]
-    assert msg.events[1].cause == "unreadable" and math.isnan(msg.events[1].time)
+    assert [(e.cause, e.header.stamp.sec, e.value) for e in msg.events[:1]] == [
+        ("tip_over", 3, 41.0)]
+    assert msg.events[0].header.frame_id == "base_link"
+    assert msg.events[1].cause == "unreadable" and msg.events[1].header.stamp.sec == 0
     aborted = episode_to_msg(Record(8, "c", OMEGA, 0.0, [0.0, 0.0], "real", 1, 1.0,
                                     extra={}, aborted="operator: abort_episode was called"))
     assert aborted.aborted and aborted.abort_reason.startswith("operator")
     assert math.isnan(aborted.distance) and aborted.n_events == 0 and aborted.events == []
+
+
+def test_a_stamped_episode_round_trips_through_a_bag_exactly(tmp_path):
+    """A real episode's wall time (time.time()) survives the stamp bit for bit; the named
+    constraints come back in CREPS's order; the events in SI units."""
+    from rclpy.serialization import serialize_message
+
+    from creps_ros.bag.qos import make_profile
+    from creps_ros.bag.writer import BagWriter
+    from creps_ros.learning.bag_episodes import extract_episodes
+    from test.bag.helpers import T0
+
+    rec = Record(5, "it1-c0-aa", [0.1] * 6, 0.7, [1.0, 0.85], "real", 1, 1_766_000_000.987654,
+                 extra={"distance": 2.0, "n_events": 1, "safe_pose_fraction": 0.0,
+                        "events": [{"time": 20.25, "episode_time": 4.5, "cause": "tip_over",
+                                    "value": 1.6}]})
+    bag = BagWriter(tmp_path / "bag")
+    h = bag.add_topic("/learner/episodes", "creps_ros_interfaces/msg/EpisodeRecord",
+                      [make_profile(depth=50)])
+    bag.write(h, serialize_message(episode_to_msg(rec)), T0)
+    bag.close()
+    (ep,) = extract_episodes(tmp_path / "bag").episodes
+    assert ep["wall_time"] == rec.wall_time and ep["constraints"] == [1.0, 0.85]
+    assert ep["extra"]["events"] == rec.extra["events"]

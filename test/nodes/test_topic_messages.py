@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from creps_ros_interfaces.msg import (
     ActivePolicy,
     ControllerState,
@@ -45,6 +45,10 @@ OMEGA = [0.5, 2.0, 0.3, 0.0, 0.0, -0.2]
 STD = [0.1, 0.2, 0.05, 0.01, 0.01, 0.1]
 hostile_floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                            st.sampled_from([math.nan, math.inf, -math.inf, 1e308]))
+hostile_times = st.builds(Time, sec=st.integers(-(2**31), 2**31 - 1),
+                          nanosec=st.integers(0, 2**32 - 1))
+hostile_durations = st.builds(Duration, sec=st.integers(-(2**31), 2**31 - 1),
+                              nanosec=st.integers(0, 2**32 - 1))
 hostile_strings = st.one_of(st.text(max_size=100),
                             st.integers(min_value=100, max_value=100_000).map(lambda n: "é" * n))
 
@@ -86,21 +90,36 @@ def test_a_state_of_an_unknown_mode_is_refused(mode):
 def test_active_policy_and_certificate_events_round_trip():
     msg = round_trip(active_policy("it0-c3", np.array(OMEGA), "m", 12.5))
     assert read_active_policy(msg).candidate_id == "it0-c3"
-    assert read_active_policy(msg).omega == tuple(OMEGA) and msg.activated_at == 12.5
+    assert read_active_policy(msg).omega == tuple(OMEGA)
+    assert msg.activated_at == Time(sec=12, nanosec=500_000_000)
     ok = round_trip(certificate_event(1.5, True, "ok", "it0-c3", OMEGA))
     assert ok.accepted and list(ok.omega) == OMEGA and ok.candidate_id == "it0-c3"
+    assert ok.header.stamp == Time(sec=1, nanosec=500_000_000)
     bad = round_trip(certificate_event(1.5, False, "malformed: x"))
     assert not bad.accepted and list(bad.omega) == [] and bad.candidate_id == ""
 
 
 def test_unsafe_event_round_trips_as_the_robots_dict():
-    event = {"time": 3.5, "episode_time": 1.25, "cause": "tip_over", "value": 1.2}
-    assert read_unsafe_event(round_trip(unsafe_event(event))) == event
+    event = {"time": 3.5, "episode_time": 1.25, "cause": "hard_hit", "value": 41.0}
+    msg = round_trip(unsafe_event(event))
+    assert msg.header.stamp == Time(sec=3, nanosec=500_000_000)
+    assert msg.header.frame_id == "base_link"
+    assert msg.episode_time == Duration(sec=1, nanosec=250_000_000)
+    assert read_unsafe_event(msg) == event
+
+
+def test_a_tip_overs_tilt_goes_out_in_radians():
+    # the detectors give the tilt in degrees; the message's unit is the radian (REP-103)
+    event = {"time": 3.5, "episode_time": 1.25, "cause": "tip_over", "value": 95.0}
+    msg = round_trip(unsafe_event(event))
+    assert msg.cause == UnsafeEvent.CAUSE_TIP_OVER
+    assert msg.value == pytest.approx(math.radians(95.0))
+    assert read_unsafe_event(msg)["value"] == pytest.approx(1.658, abs=1e-3)
 
 
 @FUZZ
 @given(hostile_strings, st.lists(hostile_floats, min_size=6, max_size=6), hostile_strings,
-       hostile_floats)
+       hostile_times)
 def test_hostile_active_policies_give_a_policy_or_input_error(cid, omega, model, at):
     msg = round_trip(ActivePolicy(candidate_id=cid, omega=omega, model_id=model,
                                   activated_at=at))
@@ -112,9 +131,10 @@ def test_hostile_active_policies_give_a_policy_or_input_error(cid, omega, model,
 
 
 @FUZZ
-@given(hostile_floats, hostile_floats, hostile_strings, hostile_floats)
+@given(hostile_times, hostile_durations, hostile_strings, hostile_floats)
 def test_hostile_unsafe_events_give_an_event_or_input_error(t, et, cause, value):
-    msg = round_trip(UnsafeEvent(time=t, episode_time=et, cause=cause, value=value))
+    msg = round_trip(UnsafeEvent(header=Header(stamp=t), episode_time=et, cause=cause,
+                                 value=value))
     try:
         event = read_unsafe_event(msg)
     except InputError:
@@ -192,7 +212,9 @@ def test_progress_messages_carry_the_fields_they_are_given():
                                      finished_iteration=True, mean_reward=np.float64(0.5),
                                      mean_constraints=np.array([0.9, 1.0]), status="optimal"))
     assert it.finished_iteration and it.mean_reward == 0.5
-    assert list(it.mean_constraints) == [0.9, 1.0] and it.status == "optimal"
+    assert [(c.name, c.value) for c in it.mean_constraints] == [("safety", 0.9),
+                                                                ("within_limits", 1.0)]
+    assert it.status == "optimal"
     failed = learner_progress(stamp, LearnerProgress.PHASE_SIM, finished=True,
                               failed="RuntimeError(" + "x" * 10_000 + ")")
     assert failed.finished and 0 < len(failed.failed) <= 2000

@@ -4,5 +4,5 @@
 string candidate_id
 float64[6] omega
 string model_id
-# controller clock [s]
-float64 activated_at
+# the controller's clock when it activated the policy
+builtin_interfaces/Time activated_at

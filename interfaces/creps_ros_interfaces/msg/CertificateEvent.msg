@@ -1,8 +1,8 @@
 # The flipper controller accepted or rejected a certificate
 # (topic flipper_controller/certificate_events).
 
-# controller clock [s]
-float64 time
+# stamp: the controller's clock when it judged the certificate; frame_id empty
+std_msgs/Header header
 bool accepted
 string reason
 # set when accepted

@@ -8,12 +8,12 @@ string candidate_id
 float64[6] omega
 # distance along the start heading / (speed x duration)
 float64 reward
-# [safety, within joint limits], each 0..1
-float64[] constraints
+# safety and within_limits, each 0..1 (ConstraintValue)
+ConstraintValue[] constraints
 string source
 uint32 iteration
-# seconds since the Unix epoch
-float64 wall_time
+# the learner's system clock (not sim time) when the episode was recorded
+builtin_interfaces/Time wall_time
 # an aborted episode uses up its candidate and never enters an update
 bool aborted
 string abort_reason

@@ -16,7 +16,7 @@ string reason
 float64[] omega
 # worst case over the variants; NaN and empty when not evaluated
 float64 reward
-float64[] constraints
+ConstraintValue[] constraints
 # the variant whose unsafe event came first; empty when safe or not evaluated
 string failing_variant
 string event

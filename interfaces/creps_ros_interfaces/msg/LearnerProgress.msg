@@ -19,7 +19,7 @@ uint32 total
 # figures and the solver's status follow ("noise_floor": the step was cut)
 bool finished_iteration
 float64 mean_reward
-float64[] mean_constraints
+ConstraintValue[] mean_constraints
 string status
 # PHASE_SIM: the phase ended (finished, cancelled or failed); failed holds the error
 bool finished

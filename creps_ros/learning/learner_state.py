@@ -200,12 +200,20 @@ class Learner:
     # ------------------------------------------------------------------ real phase
 
     def propose(self) -> Candidate:
-        """Draw one candidate from the current policy (persisted before returning)."""
+        """Draw one candidate from the current policy (persisted before returning),
+        through the same search as the simulation phase and the update (:meth:`_search`)."""
         self._check_usable()
-        omega = self.policy.sample(self.rng, n=1)[0]
-        candidate = Candidate(self.iteration, self.next_candidate, exact_omega(omega))
+        (asked,) = self._search().ask(1)
+        candidate = Candidate(self.iteration, self.next_candidate, exact_omega(asked.omega))
         self._commit(next_candidate=self.next_candidate + 1)
         return candidate
+
+    def _search(self) -> ConstrainedREPS:
+        """The real phase's search on the current policy and the learner's random stream:
+        :meth:`propose` asks it for a candidate, :meth:`update` adds the episodes to it and
+        updates (the simulation phase runs the same class). It holds nothing between calls
+        (the state is the learner's), so it is made anew each time."""
+        return ConstrainedREPS(self.policy, self.real_settings, self.rng)
 
     def check_candidate(self, candidate: Candidate | str) -> None:
         """Raise ValueError unless a real episode of ``candidate`` (or of a wire id, as a
@@ -282,9 +290,9 @@ class Learner:
         old_mean = np.asarray(self.policy.mean()).tolist()
         old_cov = getattr(self.policy, "cov", None)
         old_std = None if old_cov is None else np.sqrt(np.diag(old_cov)).tolist()
-        # the same search object as the simulation phase: the episodes were sampled from
-        # the current policy (this iteration's candidates), so they enter as its samples
-        search = ConstrainedREPS(self.policy, self.real_settings, self.rng)
+        # the search the candidates were asked from: the episodes were sampled from the
+        # current policy (this iteration's candidates), so they enter as its samples
+        search = self._search()
         for e in eps:
             search.add(e.omega, e.reward, e.constraints)
         noise, source = self._reward_noise(eps)

@@ -44,3 +44,19 @@ def test_a_learner_draws_candidates_and_checks_them_by_their_fields(tmp_path):
         learner.check_candidate("it0-cX-forged")
     with pytest.raises(ValueError, match="not drawn from the current policy"):
         learner.check_candidate(Candidate(1, 0, OMEGA))
+
+
+def test_the_real_phase_asks_the_same_search_as_the_simulation_phase(tmp_path):
+    """propose() is the search's ask on the learner's policy and random stream: the same
+    draws as a ConstrainedREPS made from them, one after another."""
+    import copy
+
+    from creps_ros.core.search import ConstrainedREPS
+
+    settings = CrepsSettings(epsilon=0.5, min_expected=(0.8, 0.9), n_samples=20)
+    learner = Learner(LearnerStore(tmp_path), settings,
+                      LinearGaussianPolicy(np.zeros(6), 0.36 * np.eye(6)), 4)
+    search = ConstrainedREPS(learner.policy, settings, copy.deepcopy(learner.rng))
+    asked = [c.omega for c in search.ask(1) + search.ask(1)]
+    drawn = [learner.propose().omega, learner.propose().omega]
+    assert drawn == [tuple(float(w) for w in a) for a in asked]

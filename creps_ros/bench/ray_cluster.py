@@ -1,0 +1,592 @@
+"""The Ray executor on a multi-node cluster: ``python -m creps_ros.bench.ray_cluster``.
+
+Starts a Ray cluster of two nodes on this machine with ``ray start`` (a head and a second
+node, ``--cpus-per-node`` CPUs each, separate processes, their files in a temporary
+directory, token authentication with a token of their own), waits until the cluster
+reports both nodes, and then:
+
+* **histories**: runs the same small experiment (``python -m creps_ros experiment``, a
+  profile of ``--iterations`` x ``--samples`` of ``--arms`` from ``--initial-policies``,
+  arms and initial policies as in config/experiment.yaml) twice, once with
+  ``--executor process --workers N`` and once with ``--executor ray --ray-address HEAD``
+  (N: the cluster's CPUs), and compares their ``history/`` and ``policies/`` files byte
+  by byte.  They must be identical: results may not depend on the number or kind of
+  workers.  Exit status 1 if any differs;
+* **overhead**: one batch of ``--tasks`` cautious variant rollouts (the tasks the
+  evaluator sends to an executor, of policies drawn from the first initial policy with
+  ``--seed``, the experiment's reward mode) run serially, on the process pool and on the
+  cluster, interleaved ``--rounds`` times (serial, process, Ray, serial, ...) so a drift
+  of the machine's load hits all three alike.  Seconds per rollout (serial) and the
+  overhead per task, (wall x cores - serial wall) / tasks: median and range over the
+  rounds; also the part of it spent outside the tasks' own rollouts (wall x cores - the
+  tasks' wall times as the workers measured them), which on a shared machine separates
+  what the executor costs from the cores the other work takes;
+* **cost model**: rollouts x (seconds per rollout + overhead per task) / cores, against
+  each experiment's measured learning time (the iterations' wall times in its
+  summary.json); also with the barrier the evaluator puts after each wave of variants
+  (each wave waits for its slowest rollout: ceil(wave / cores) rollouts one after
+  another), and the rest of the command (start-up, the final evaluation, the report)
+  as measured.
+
+The cluster is always stopped, whatever fails: SIGTERM to each ``ray start --block``
+process (it drains its node and stops its processes), then SIGKILL to their process
+groups and to any process left that names the temporary directory.  ``ray stop`` is not
+used: it stops every Ray process of the machine, other users' included.  Exit status 3:
+no two-node cluster could be started here (the reason is printed).
+
+``--json FILE`` keeps every figure, ``--markdown FILE`` the summary table with the
+machine and the command; ``--out DIR`` keeps the experiments' directories and the nodes'
+logs (default: a temporary directory, removed).  Keep it small on a shared machine and
+run it at a lower priority (``nice -n 10``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib.util
+import json
+import math
+import os
+import secrets
+import shlex
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from creps_ros.common.fileio import atomic_write_text
+from creps_ros.common.provenance import commit, machine
+from creps_ros.common.resources import config_path
+from creps_ros.common.yaml_config import read_yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+#: exit status when no two-node cluster could be started here
+NO_CLUSTER = 3
+
+
+class ClusterError(RuntimeError):
+    """A node of the local cluster did not start or did not join."""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("", 0))
+        return int(s.getsockname()[1])
+
+
+class LocalCluster:
+    """A Ray head and ``nodes - 1`` more nodes on this machine, each its own
+    ``ray start --block`` process (a process group of its own), sharing one temporary
+    directory and one authentication token; stopped by process id, never ``ray stop``.
+    This process becomes a driver of the cluster too: it must not have imported Ray
+    before :meth:`start` (Ray reads the authentication mode from the environment when it
+    is imported).
+
+        with LocalCluster(nodes=2, cpus_per_node=1) as cluster:
+            subprocess.run([...], env=cluster.env())   # a driver: RAY_AUTH_* set
+    """
+
+    def __init__(self, nodes: int = 2, cpus_per_node: int = 1, log_dir: Path | None = None,
+                 timeout: float = 180.0) -> None:
+        self.n_nodes, self.cpus_per_node, self.timeout = int(nodes), int(cpus_per_node), timeout
+        # short: Ray's socket paths live under it (a Unix socket path has ~107 characters)
+        self.temp_dir = Path(tempfile.mkdtemp(prefix="rayc", dir="/tmp"))
+        self.log_dir = Path(log_dir) if log_dir is not None else self.temp_dir
+        self.token_path = self.temp_dir / "auth_token"
+        self.address: str | None = None
+        self.nodes: list[dict[str, Any]] = []
+        self.start_s = 0.0
+        self._procs: list[subprocess.Popen] = []
+        self._saved_env: dict[str, str | None] = {}
+
+    def env(self) -> dict[str, str]:
+        """The environment of a node or a driver: this checkout first on the path, token
+        authentication with this cluster's token, no usage statistics."""
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(
+            [str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+        env.update({"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": str(self.token_path),
+                    "RAY_USAGE_STATS_ENABLED": "0"})
+        return env
+
+    def _start_node(self, args: list[str], name: str) -> subprocess.Popen:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.log_dir / f"{name}.log", "w") as log:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "ray.scripts.scripts", "start", "--block",
+                 "--num-cpus", str(self.cpus_per_node), "--disable-usage-stats", *args],
+                env=self.env(), cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL, start_new_session=True)
+        self._procs.append(proc)
+        return proc
+
+    def _log_tail(self, name: str) -> str:
+        try:
+            return (self.log_dir / f"{name}.log").read_text(errors="replace")[-1500:]
+        except OSError:
+            return ""
+
+    def start(self) -> None:
+        t0 = time.perf_counter()
+        self.token_path.write_text(secrets.token_hex(32))
+        self.token_path.chmod(0o600)
+        head = self._start_node(["--head", "--port", str(free_port()),
+                                 "--include-dashboard", "false",
+                                 "--temp-dir", str(self.temp_dir)], "head")
+        address_file = self.temp_dir / "ray_current_cluster"   # the head writes its address
+        deadline = time.monotonic() + self.timeout
+        while not (address_file.exists() and address_file.read_text().strip()):
+            if head.poll() is not None:
+                raise ClusterError(f"the head exited ({head.returncode}):\n"
+                                   f"{self._log_tail('head')}")
+            if time.monotonic() > deadline:
+                raise ClusterError(f"the head gave no address in {self.timeout:.0f} s:\n"
+                                   f"{self._log_tail('head')}")
+            time.sleep(0.5)
+        self.address = address_file.read_text().strip()
+        for k in range(1, self.n_nodes):
+            self._start_node(["--address", self.address], f"node{k}")
+        for key in ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN_PATH", "RAY_USAGE_STATS_ENABLED"):
+            self._saved_env[key] = os.environ.get(key)
+            os.environ[key] = self.env()[key]     # this process is a driver too
+        self.nodes = self._wait_for_nodes(deadline)
+        self.start_s = time.perf_counter() - t0
+
+    def _wait_for_nodes(self, deadline: float) -> list[dict[str, Any]]:
+        import ray
+
+        ray.init(address=self.address, include_dashboard=False, log_to_driver=False,
+                 configure_logging=False)
+        try:
+            while True:
+                alive = [n for n in ray.nodes() if n.get("Alive")]
+                if len(alive) >= self.n_nodes:
+                    return [{"node_id": n["NodeID"][:12], "ip": n["NodeManagerAddress"],
+                             "cpus": n.get("Resources", {}).get("CPU", 0.0)} for n in alive]
+                dead = [i for i, p in enumerate(self._procs) if p.poll() is not None]
+                if dead or time.monotonic() > deadline:
+                    name = "head" if dead and dead[0] == 0 else f"node{dead[0] if dead else 1}"
+                    raise ClusterError(f"{len(alive)} of {self.n_nodes} nodes joined:\n"
+                                       f"{self._log_tail(name)}")
+                time.sleep(0.5)
+        finally:
+            ray.shutdown()
+
+    def stop(self) -> list[int]:
+        """Stop every node: SIGTERM, then SIGKILL to the process groups and to whatever
+        still names the temporary directory; the pids that had to be killed so."""
+        for proc in reversed(self._procs):   # the other nodes first, the head last
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in reversed(self._procs):
+            try:
+                proc.wait(timeout=45)
+            except subprocess.TimeoutExpired:
+                pass
+        killed = []
+        for proc in self._procs:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)   # each node is its own session
+            except (ProcessLookupError, PermissionError):
+                pass
+            if proc.poll() is None:
+                proc.wait(timeout=10)
+        mark = str(self.temp_dir).encode()
+        for entry in Path("/proc").iterdir():
+            if not entry.name.isdigit() or int(entry.name) == os.getpid():
+                continue
+            try:
+                if mark in (entry / "cmdline").read_bytes():
+                    os.kill(int(entry.name), signal.SIGKILL)
+                    killed.append(int(entry.name))
+            except (OSError, ValueError):
+                pass
+        for key, value in self._saved_env.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        shutil.rmtree(self.temp_dir, ignore_errors=True)
+        return killed
+
+    def __enter__(self) -> LocalCluster:
+        try:
+            self.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        left = self.stop()
+        if left:
+            print(f"cluster: {len(left)} process(es) outlived their node and were killed: "
+                  f"{left}", file=sys.stderr)
+
+
+# ----------------------------------------------------------------------------- histories
+
+
+def write_profile(path: Path, args: argparse.Namespace) -> None:
+    """An experiment.yaml with one profile, ``cluster``, and the shipped arms and initial
+    policies."""
+    shipped = read_yaml(config_path("experiment.yaml"))
+    profile: dict[str, Any] = {"iterations": args.iterations, "samples": args.samples,
+                               "seeds": 1, "arms": args.arms.split(","),
+                               "initial_policies": args.initial_policies.split(",")}
+    if args.learning_reward:
+        profile["learning_reward"] = args.learning_reward
+    doc = {"profiles": {"cluster": profile}, "initial_policies": shipped["initial_policies"],
+           "arms": shipped["arms"]}
+    atomic_write_text(path, yaml.safe_dump(doc, sort_keys=False))
+
+
+def run_experiment(label: str, out: Path, profile: Path, executor_args: list[str],
+                   env: dict[str, str]) -> dict[str, Any]:
+    """One ``python -m creps_ros experiment`` into ``out``: its wall time and summary."""
+    cmd = [sys.executable, "-m", "creps_ros", "experiment", "--profile", "cluster",
+           "--config", str(profile), "--out", str(out), "--motion", "0", "--no-context",
+           *executor_args]
+    log_path = out.parent / f"{out.name}.log"
+    t0 = time.perf_counter()
+    with open(log_path, "w") as log:
+        log.write("$ " + shlex.join(cmd) + "\n")
+        log.flush()
+        code = subprocess.call(cmd, env=env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+    wall = time.perf_counter() - t0
+    if code != 0 or not (out / "summary.json").exists():
+        tail = log_path.read_text(errors="replace")[-2000:]
+        raise RuntimeError(f"the {label} experiment failed (exit {code}):\n{tail}")
+    summary = json.loads((out / "summary.json").read_text())
+    runs = summary["arms"]
+    return {"label": label, "command": shlex.join(cmd[1:]), "wall_s": wall,
+            "learning_s": sum(float(r["wall_s"]) for r in runs),
+            "rollouts": sum(int(r["rollouts"]) for r in runs),
+            "samples": sum(int(r["samples"]) for r in runs),
+            "waves": wave_sizes(out / "history")}
+
+
+def wave_sizes(history: Path) -> list[int]:
+    """Every wave's task count over all runs and iterations: a sample that ran k variant
+    rollouts was in the first k waves of its iteration."""
+    waves = []
+    for path in sorted(history.glob("*.jsonl")):
+        by_iteration: dict[int, list[int]] = {}
+        for line in path.read_text().splitlines():
+            if line.strip():
+                row = json.loads(line)
+                by_iteration.setdefault(row["iteration"], []).append(row["variant_rollouts"])
+        for ran in by_iteration.values():
+            waves += [sum(1 for k in ran if k > w) for w in range(max(ran))]
+    return waves
+
+
+def compare_trees(a: Path, b: Path, parts: tuple[str, ...] = ("history", "policies")
+                  ) -> dict[str, Any]:
+    """Byte comparison of the files under ``parts`` of two experiment directories:
+    the files compared, and every difference (missing on one side, or the first line
+    that differs)."""
+    names = sorted({p.relative_to(root).as_posix() for root in (a, b) for part in parts
+                    for p in (root / part).rglob("*") if p.is_file()})
+    diffs = []
+    for name in names:
+        fa, fb = a / name, b / name
+        if not (fa.exists() and fb.exists()):
+            diffs.append(f"{name}: only in {'the first' if fa.exists() else 'the second'}")
+            continue
+        ta, tb = fa.read_bytes(), fb.read_bytes()
+        if ta != tb:
+            la, lb = ta.splitlines(), tb.splitlines()
+            line = next((i for i, (x, y) in enumerate(zip(la, lb, strict=False))
+                         if x != y),
+                        min(len(la), len(lb)))
+            diffs.append(f"{name}: differs from line {line + 1} ({len(la)} / {len(lb)} lines)")
+    return {"files": len(names), "identical": not diffs and bool(names), "differences": diffs}
+
+
+# ----------------------------------------------------------------------------- overhead
+
+
+def timing_tasks(n_tasks: int, seed: int, initial_policy: str, learning_reward: str | None
+                 ) -> list[Any]:
+    """The first ``n_tasks`` variant rollouts of verdicts of policies drawn from
+    ``initial_policy`` (config/experiment.yaml), as the evaluator plans them for the
+    learning batches of ``learning_reward``."""
+    from creps_ros.sim.cautious import plan_verdict
+    from creps_ros.sim.config import load_config
+    from creps_ros.sim.obstacles import obstacle_config
+
+    cfg = obstacle_config("pallet", load_config())
+    mode = learning_reward or cfg.cautious.learning_reward
+    init = read_yaml(config_path("experiment.yaml"))["initial_policies"][initial_policy]
+    rng = np.random.default_rng(seed)
+    options: dict[str, Any] = {"stop_on_unsafe": mode != "paper"}
+    if mode == "paper":
+        options["topple_tilt_deg"] = cfg.cautious.topple_tilt_deg
+    tasks: list[Any] = []
+    k = 0
+    while len(tasks) < n_tasks:
+        omega = np.asarray(init["mean"]) + rng.standard_normal(6) * np.asarray(init["std"])
+        tasks += plan_verdict(omega, k, cfg, **options).tasks
+        k += 1
+    return tasks[:n_tasks]
+
+
+def time_batches(tasks: list[Any], address: str, cores: int, rounds: int) -> dict[str, Any]:
+    """The batch serially, on a process pool of ``cores`` workers and on the cluster,
+    interleaved; per round and executor the wall time and the tasks' own wall times."""
+    from creps_ros.sim.cautious import run_variant
+    from creps_ros.sim.executors import make_executor
+    from creps_ros.sim.quiet import c_stdout_redirected
+
+    warm = tasks[:min(len(tasks), 2 * cores)]
+    walls: dict[str, list[float]] = {"serial": [], "process": [], "ray": []}
+    inside: dict[str, list[float]] = {"serial": [], "process": [], "ray": []}
+    reference = None
+    same = True
+    with contextlib.ExitStack() as stack:
+        with c_stdout_redirected():   # PyBullet's prints, here and in the pool's workers
+            executors = {"serial": stack.enter_context(make_executor("serial")),
+                         "process": stack.enter_context(make_executor("process", cores)),
+                         "ray": stack.enter_context(make_executor("ray", address=address))}
+            if executors["ray"].workers != cores:
+                raise ClusterError(f"the cluster has {executors['ray'].workers} CPUs, "
+                                   f"expected {cores}")
+            for ex in executors.values():
+                ex.map(run_variant, warm)   # workers up, worlds built
+        for r in range(rounds):
+            for name, ex in executors.items():
+                with c_stdout_redirected():
+                    t0 = time.perf_counter()
+                    results = ex.map(run_variant, tasks)
+                    walls[name].append(time.perf_counter() - t0)
+                inside[name].append(sum(res.wall_time for res in results))
+                if reference is None:
+                    reference = results
+                else:
+                    same = same and all(x.same_outcome(y) for x, y in
+                                        zip(reference, results, strict=True))
+            print(f"  round {r + 1}/{rounds}: " + ", ".join(
+                f"{k} {v[-1]:.2f} s" for k, v in walls.items()), flush=True)
+    return {"tasks": len(tasks), "cores": cores, "rounds": rounds, "walls": walls,
+            "inside": inside, "same_outcomes": same}
+
+
+def _stats(xs: list[float]) -> dict[str, float]:
+    return {"median": statistics.median(xs), "min": min(xs), "max": max(xs)}
+
+
+def overheads(t: dict[str, Any]) -> dict[str, Any]:
+    """Seconds per rollout (serial) and, per parallel executor and round,
+    (wall x cores - serial wall) / tasks and (wall x cores - the tasks' own time) / tasks."""
+    n, c = t["tasks"], t["cores"]
+    serial = t["walls"]["serial"]
+    out: dict[str, Any] = {"per_rollout": _stats([w / n for w in serial])}
+    for name in ("process", "ray"):
+        walls, inside = t["walls"][name], t["inside"][name]
+        out[name] = {
+            "wall": _stats(walls),
+            "per_task": _stats([(w * c - s) / n for w, s in zip(walls, serial, strict=True)]),
+            "outside_tasks": _stats([(w * c - i) / n for w, i in zip(walls, inside,
+                                                                       strict=True)]),
+            "task_slowdown": _stats([i / s for i, s in zip(inside, serial, strict=True)]),
+        }
+    return out
+
+
+# ----------------------------------------------------------------------------- cost model
+
+
+def predict(rollouts: int, per_rollout: float, per_task: float, cores: int) -> float:
+    """The cost model: rollouts x (seconds per rollout + overhead per task) / cores."""
+    return rollouts * (per_rollout + per_task) / cores
+
+
+def predict_waves(waves: list[int], per_rollout: float, per_task: float, cores: int) -> float:
+    """The same with the barrier after each wave: ceil(wave / cores) rollouts in a row."""
+    return sum(math.ceil(w / cores) for w in waves) * (per_rollout + per_task)
+
+
+def cost_model(runs: dict[str, dict[str, Any]], ov: dict[str, Any], cores: int
+               ) -> dict[str, Any]:
+    s = ov["per_rollout"]["median"]
+    rows = {}
+    for name, run in runs.items():
+        o = ov[name]["per_task"]["median"]
+        rows[name] = {"rollouts": run["rollouts"], "waves": len(run["waves"]),
+                      "predicted_s": predict(run["rollouts"], s, o, cores),
+                      "predicted_waves_s": predict_waves(run["waves"], s, o, cores),
+                      "learning_s": run["learning_s"], "wall_s": run["wall_s"],
+                      "rest_s": run["wall_s"] - run["learning_s"]}
+    return rows
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def markdown(rep: dict[str, Any]) -> str:
+    ov, t = rep.get("overhead"), rep.get("timing")
+    h = rep["histories"]
+    lines = [f"`python -m creps_ros.bench.ray_cluster {rep['command']}` ({rep['date']}; "
+             f"{rep['machine']}; load average {rep['load_start']:.1f} at the start, "
+             f"{rep['load_end']:.1f} at the end; commit {rep['commit'][:12]})", "",
+             f"Cluster: {len(rep['nodes'])} nodes x {rep['cpus_per_node']} CPU "
+             f"(`ray start`, up in {rep['cluster_start_s']:.0f} s), address "
+             f"{rep['address']}."]
+    if h is not None:
+        lines += ["", f"Histories, process x {rep['cores']} against Ray on the cluster: "
+                      f"**{'identical' if h['identical'] else 'DIFFERENT'}** ({h['files']} "
+                      f"files of `history/` and `policies/`)"
+                      + ("" if h["identical"] else ": " + "; ".join(h["differences"])) + "."]
+    if ov is not None:
+        p = ov["per_rollout"]
+        lines += ["", f"Batch of {t['tasks']} cautious rollouts, {t['rounds']} rounds "
+                      f"interleaved (median, min-max over the rounds); rollout outcomes "
+                      f"identical on all three: {'yes' if t['same_outcomes'] else 'NO'}:", "",
+                  "| executor | wall [s] | per rollout [s] | overhead per task [s] | of it "
+                  "outside the tasks [s] | tasks' own time / serial |",
+                  "|---|---|---|---|---|---|",
+                  f"| serial | {_cell([x for x in t['walls']['serial']])} | {_cell(p)} | | | |"]
+        for name in ("process", "ray"):
+            o = ov[name]
+            lines.append(f"| {name} x {t['cores']} | {_cell(o['wall'])} | | "
+                         f"{_cell(o['per_task'], 3)} | {_cell(o['outside_tasks'], 3)} | "
+                         f"{_cell(o['task_slowdown'])} |")
+    if rep.get("cost_model"):
+        lines += ["", "Cost model, rollouts x (s per rollout + overhead per task) / cores, "
+                      "against the experiment's learning time:", "",
+                  "| experiment | rollouts | waves | predicted [s] | with the wave barrier "
+                  "[s] | measured learning [s] | whole command [s] |",
+                  "|---|---|---|---|---|---|---|"]
+        for name, r in rep["cost_model"].items():
+            lines.append(f"| {name} | {r['rollouts']} | {r['waves']} | "
+                         f"{r['predicted_s']:.1f} | {r['predicted_waves_s']:.1f} | "
+                         f"{r['learning_s']:.1f} | {r['wall_s']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _cell(x: dict[str, float] | list[float], digits: int = 2) -> str:
+    s = _stats(x) if isinstance(x, list) else x
+    return f"{s['median']:.{digits}f} ({s['min']:.{digits}f}-{s['max']:.{digits}f})"
+
+
+def parse(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m creps_ros.bench.ray_cluster",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--cpus-per-node", type=int, default=1)
+    ap.add_argument("--iterations", type=int, default=2, help="the experiment's iterations")
+    ap.add_argument("--samples", type=int, default=8, help="cautious samples per iteration")
+    ap.add_argument("--arms", default="creps_gauss", help="comma list of arms")
+    ap.add_argument("--initial-policies", default="flat", help="comma list")
+    ap.add_argument("--learning-reward", default="paper", choices=("paper", "stop_at_unsafe"),
+                    help="how a learning sample's variants run (default: the full profile's)")
+    ap.add_argument("--tasks", type=int, default=16, help="rollouts of the timed batch")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the batch")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the timed batch's policies")
+    ap.add_argument("--skip", default="", help="comma list of histories,overhead")
+    ap.add_argument("--out", type=Path, help="keep the experiments and the nodes' logs here")
+    ap.add_argument("--json", type=Path, help="write every figure here")
+    ap.add_argument("--markdown", type=Path, help="write the summary here")
+    args = ap.parse_args(argv)
+    if args.iterations < 1 or args.samples < 2 or args.tasks < 1 or args.rounds < 1 \
+            or args.cpus_per_node < 1:
+        ap.error("need --iterations >= 1, --samples >= 2, --tasks, --rounds and "
+                 "--cpus-per-node >= 1")
+    return args
+
+
+def measure(args: argparse.Namespace, skip: set[str], cluster: LocalCluster, work: Path,
+            rep: dict[str, Any]) -> int:
+    """Everything measured on the running cluster, into ``rep``; the exit status."""
+    cores = int(sum(n["cpus"] for n in cluster.nodes))
+    rep.update(address=cluster.address, nodes=cluster.nodes, cores=cores,
+               cluster_start_s=cluster.start_s)
+    print(f"cluster up in {cluster.start_s:.0f} s at {cluster.address}: "
+          f"{len(cluster.nodes)} nodes, {cores} CPUs", flush=True)
+    status = 0
+    runs: dict[str, dict[str, Any]] = {}
+    if "histories" not in skip:
+        profile = work / "experiment.yaml"
+        write_profile(profile, args)
+        for name, ex_args in (("process", ["--executor", "process", "--workers", str(cores)]),
+                              ("ray", ["--executor", "ray", "--ray-address", cluster.address])):
+            out = work / name
+            shutil.rmtree(out, ignore_errors=True)   # a fresh run, never a resume
+            runs[name] = r = run_experiment(name, out, profile, ex_args, cluster.env())
+            print(f"experiment on {name}: {r['wall_s']:.1f} s, of it learning "
+                  f"{r['learning_s']:.1f} s, {r['rollouts']} rollouts in "
+                  f"{len(r['waves'])} waves", flush=True)
+        rep["experiments"] = runs
+        rep["histories"] = h = compare_trees(work / "process", work / "ray")
+        print(f"histories: {'identical' if h['identical'] else 'DIFFERENT'} "
+              f"({h['files']} files)", flush=True)
+        for d in h["differences"]:
+            print(f"  {d}")
+        if not h["identical"]:
+            status = 1
+    if "overhead" not in skip:
+        print(f"timing {args.tasks} rollouts x {args.rounds} rounds (serial, process x "
+              f"{cores}, ray x {cores})", flush=True)
+        tasks = timing_tasks(args.tasks, args.seed, args.initial_policies.split(",")[0],
+                             args.learning_reward)
+        rep["timing"] = time_batches(tasks, cluster.address, cores, args.rounds)
+        rep["overhead"] = overheads(rep["timing"])
+        if runs:
+            rep["cost_model"] = cost_model(runs, rep["overhead"], cores)
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    skip = set(filter(None, args.skip.split(",")))
+    if importlib.util.find_spec("ray") is None:   # not imported: see LocalCluster
+        print("no two-node cluster: Ray is not installed (pip install 'ray==2.60.0')")
+        return NO_CLUSTER
+    work = Path(tempfile.mkdtemp(prefix="creps_ray_cluster_")) if args.out is None \
+        else args.out.resolve()
+    work.mkdir(parents=True, exist_ok=True)
+    rep: dict[str, Any] = {
+        "command": shlex.join(sys.argv[1:] if argv is None else argv),
+        "date": time.strftime("%Y-%m-%d"), "machine": machine(), "commit": commit(ROOT),
+        "load_start": os.getloadavg()[0], "cpus_per_node": args.cpus_per_node,
+        "histories": None}
+    print(f"ray cluster benchmark: {machine()}, load average {rep['load_start']:.1f}; "
+          f"work in {work}", flush=True)
+    status = 0
+    cluster = LocalCluster(nodes=2, cpus_per_node=args.cpus_per_node, log_dir=work)
+    try:
+        try:
+            cluster.start()
+        except Exception as exc:  # whatever keeps Ray from forming the cluster here
+            print(f"no two-node cluster: {type(exc).__name__}: {exc}")
+            return NO_CLUSTER
+        status = measure(args, skip, cluster, work, rep)
+    finally:
+        left = cluster.stop()
+        if left:
+            print(f"cluster: {len(left)} process(es) outlived their node and were killed: "
+                  f"{left}", file=sys.stderr)
+        if args.out is None:
+            shutil.rmtree(work, ignore_errors=True)
+    rep["load_end"] = os.getloadavg()[0]
+    text = markdown(rep)
+    print("\n" + text)
+    if args.json is not None:
+        atomic_write_text(args.json, json.dumps(rep, indent=1) + "\n")
+    if args.markdown is not None:
+        atomic_write_text(args.markdown, text)
+    return status
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -39,9 +39,28 @@ Every class runs against real node processes on one ROS domain
 6. **soak** — ``--soak-seconds`` of 200 Hz IMU, 50 Hz odometry and 10 Hz 10k-point
    clouds into the controller running a policy: RSS and IMU -> state latency (the state
    is published right after the command) median / p99 in the first and the last window.
+   Then the command gaps (between consecutive commands as they reach the bench, on its
+   steady clock: max, p99, median, how many over two watchdog periods) and the share of
+   states in policy mode under that load, under IMU messages with a 1 MB ``frame_id``
+   at 40 Hz and under 48k-point clouds at 30 Hz (max(6 s, a fifth of the soak) each),
+   with the scans the map process skipped. Figures only: a failure is a command out of
+   the limits, a node that died, or no command for longer than the watchdog's period
+   plus 5 s.
 7. **clocks** — IMU stamped 10 h ahead, at 1970, at int32-min and 5 s behind the
    controller's clock while odometry and clouds keep the policy able to run: the safe
-   pose each time, and the policy back on IMU stamped now.
+   pose each time, and the policy back on IMU stamped now. Then a learner with
+   ``use_sim_time`` on the bench's ``/clock`` (remapped into the class's namespace), the
+   bench acting as gate, controller and robot: a ``/clock`` step two seconds into an
+   episode, 1000 s forward in one, 30 s back in the next, must end each at once as
+   aborted with a reason that names the clock, the rover told to stop, the episode
+   recorded as aborted in ``episodes.jsonl`` (read with the package's loader) and used
+   by no update.
+8. **disk** — the learner's ``state_dir`` on a 1 MiB tmpfs that the bench fills:
+   ``request_policy`` and ``update`` refused naming the full disk, the node alive and
+   answering; the space freed, ``request_policy`` writes its candidate and succeeds (the
+   bench as gate and controller); a restart on the directory has every episode, the
+   iteration and the update it had. Skipped (a figure says so) where a tmpfs cannot be
+   mounted: it needs root and mount(8).
 
 The table lists per class the cases tried and the failures; every failure is also
 printed with what was sent. Exit status 0 when there are none, 1 otherwise, 2 when the
@@ -54,9 +73,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import json
 import math
 import os
+import re
 import secrets
 import shutil
 import signal
@@ -167,11 +188,16 @@ class Nodes:
         self.children = Children()
         self._n = 0
 
-    def start(self, spec: NodeSpec, namespace: str) -> tuple[NodeProc, subprocess.Popen]:
+    def start(self, spec: NodeSpec, namespace: str,
+              remaps: dict[str, str] | None = None) -> tuple[NodeProc, subprocess.Popen]:
+        """Start ``spec`` in ``namespace``; ``remaps``: more ``-r from:=to`` rules (e.g.
+        ``/clock`` into the namespace, so that one class's clock reaches no other node)."""
         self._n += 1
         log = self.root / f"{self._n:03d}_{spec.name}.log"
         params = dict(spec.parameters, key_file=str(self.key))
         argv = [sys.executable, "-m", spec.module, "--ros-args", "-r", f"__ns:={namespace}"]
+        for src, dst in (remaps or {}).items():
+            argv += ["-r", f"{src}:={dst}"]
         for k, v in params.items():
             argv += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
         proc = self.children.popen(spec.name, argv, ros_env(self.domain), log)
@@ -755,6 +781,199 @@ class Feeder:
         self._thread.join(2.0)
 
 
+class BenchClock:
+    """Simulated time that the bench publishes on a ``rosgraph_msgs/Clock`` topic at 100
+    Hz: it runs at the speed of the steady clock from ``start`` [s] and steps when told to
+    (a simulator restarted or reset, a clock publisher replaced)."""
+
+    def __init__(self, pub: Any, start: float = 100.0) -> None:
+        self._pub = pub
+        self._offset = start - time.monotonic()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def now(self) -> float:
+        with self._lock:
+            return time.monotonic() + self._offset
+
+    def jump(self, seconds: float) -> None:
+        with self._lock:
+            self._offset += seconds
+
+    def _run(self) -> None:
+        from rosgraph_msgs.msg import Clock
+
+        from creps_ros.nodes.fields import time_msg
+
+        while not self._stop.wait(0.01):
+            try:
+                self._pub.publish(Clock(clock=time_msg(self.now())))
+            except Exception:  # the context is closing
+                return
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+
+class BenchRobot:
+    """The rover and its flipper controller as the learner sees them, on a
+    :class:`BenchClock`: at 20 Hz one tick, an odometry pose and a policy-mode controller
+    state with the same stamp; the pose moves on at the last ``cmd_vel`` speed for one
+    tick of wall time (a clock that steps moves no robot)."""
+
+    PERIOD = 0.05
+
+    def __init__(self, clock: BenchClock, odom_pub: Any, state_pub: Any) -> None:
+        self.clock = clock
+        self._pubs = odom_pub, state_pub
+        #: every cmd_vel the learner sent: (steady time, speed)
+        self.speeds: list[tuple[float, float]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def on_cmd_vel(self, msg: Any) -> None:
+        self.speeds.append((time.monotonic(), float(msg.linear.x)))
+
+    def _run(self) -> None:
+        from creps_ros_interfaces.msg import ControllerState
+        from std_msgs.msg import Header
+
+        from creps_ros.nodes.fields import time_msg
+
+        odom_pub, state_pub = self._pubs
+        x = 0.0
+        while not self._stop.wait(self.PERIOD):
+            x += (self.speeds[-1][1] if self.speeds else 0.0) * self.PERIOD
+            stamp = time_msg(self.clock.now())
+            odom = good_odom()
+            odom.header.stamp = stamp
+            odom.pose.pose.position.x = x
+            state = ControllerState(header=Header(stamp=stamp, frame_id="base_link"),
+                                    pitch=0.0, mode=ControllerState.MODE_POLICY)
+            try:
+                odom_pub.publish(odom)
+                state_pub.publish(state)
+            except Exception:  # the context is closing
+                return
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+
+def mount_tmpfs(path: Path, size: str) -> str | None:
+    """Mount a tmpfs of ``size`` (mount's syntax: ``1m``) on ``path``: None once mounted,
+    else why it could not be (not root, no mount(8), the mount refused)."""
+    path.mkdir(parents=True, exist_ok=True)
+    if os.geteuid() != 0:
+        return "not root"
+    if shutil.which("mount") is None:
+        return "no mount(8) here"
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        return f"mount refused it: {done.stderr.strip() or done.returncode}"
+    return None
+
+
+def unmount(path: Path) -> None:
+    subprocess.run(["umount", "-l", str(path)], capture_output=True, check=False)
+
+
+def fill_disk(path: Path) -> int:
+    """Write the file ``path`` until its file system is full (ENOSPC); the bytes written."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    total = 0
+    try:
+        for chunk in (1 << 16, 1 << 12, 1 << 8, 1):
+            block = bytes(chunk)
+            while True:
+                try:
+                    n = os.write(fd, block)
+                except OSError as exc:
+                    if exc.errno != errno.ENOSPC:
+                        raise
+                    break
+                total += n
+                if n < chunk:
+                    break
+    finally:
+        os.close(fd)
+    return total
+
+
+def load_learner_state(state_dir: Path) -> Any:
+    """The learner's state in ``state_dir`` through the package's loader, with the
+    settings a learner node started with its defaults uses (this commits it again, as a
+    node starting on it does)."""
+    from creps_ros.common.resources import config_path
+    from creps_ros.core.policies import initial_policy
+    from creps_ros.learning.creps_config import load_learning_config
+    from creps_ros.learning.learner_state import Learner
+    from creps_ros.learning.store import LearnerStore
+    from creps_ros.nodes.learner import PARAMS
+
+    defaults = {p.name: p.default for p in PARAMS}
+    cfg = load_learning_config(config_path("creps.yaml"))
+    settings = dataclasses.replace(cfg.settings, n_samples=defaults["sim_samples"])
+    return Learner(LearnerStore(state_dir), settings,
+                   initial_policy("gaussian", defaults["initial_mean"],
+                                  defaults["initial_std"]), defaults["seed"],
+                   real_settings=cfg.real_settings,
+                   noise_from_crossings=cfg.noise_from_crossings)
+
+
+def gap_figures(arrivals: np.ndarray, states: list[tuple[float, int]], t0: float,
+                t1: float, period: float, policy_mode: int) -> str:
+    """Command gaps (between consecutive arrivals within ``[t0, t1]``, steady clock [s];
+    ``period``: the watchdog's) and the share of controller states (arrival, mode) in
+    ``policy_mode`` over the same window, as a line for the table."""
+    sel = arrivals[(arrivals >= t0) & (arrivals <= t1)]
+    modes = [m for t, m in states if t0 <= t <= t1]
+    share = (f"policy mode in {100.0 * modes.count(policy_mode) / len(modes):.1f}% of "
+             f"{len(modes)} states" if modes else "no controller state")
+    if sel.size < 2:
+        return f"{sel.size} commands; {share}"
+    gaps = np.diff(sel)
+    slow = int(np.sum(gaps > 2 * period))
+    return (f"{sel.size} commands ({sel.size / (t1 - t0):.1f}/s), gap max "
+            f"{gaps.max() * 1e3:.1f} ms / p99 {np.percentile(gaps, 99) * 1e3:.1f} ms / "
+            f"median {np.median(gaps) * 1e3:.1f} ms, {slow} over {2e3 * period:.0f} ms; "
+            f"{share}")
+
+
+def skipped_scans(log: str) -> int:
+    """The controller's count of scans its map process skipped, from its latest
+    (throttled) warning: a lower bound."""
+    found = re.findall(r"terrain map process behind: (\d+) scans skipped", log)
+    return int(found[-1]) if found else 0
+
+
+def publish_streams(streams: list[tuple[float, Callable[[], None]]], seconds: float,
+                    alive: Callable[[], None]) -> int:
+    """Call each stream's publish function once per its period [s] for ``seconds`` of
+    the steady clock (a stream that fell behind skips what it missed); the calls made."""
+    t0 = time.monotonic()
+    due = [t0] * len(streams)
+    calls = 0
+    next_check = t0
+    while (now := time.monotonic()) - t0 < seconds:
+        for i, (period, publish) in enumerate(streams):
+            if now >= due[i]:
+                publish()
+                calls += 1
+                due[i] = due[i] + period if due[i] + period > now else now + period
+        if now >= next_check:
+            alive()
+            next_check = now + 1.0
+        time.sleep(max(0.0, min(due) - time.monotonic()))
+    return calls
+
+
 def fuzz_topic(pub: Any, make: Callable[[], Any], n: int, pace: float,
                alive: Callable[[], None]) -> tuple[int, int]:
     """Publish ``n`` generated messages; (sent, not sendable)."""
@@ -792,6 +1011,16 @@ class NodeDied(RuntimeError):
 
 
 @dataclass
+class GatePeer:
+    """The bench's side of a learner's gate and controller (see Campaign._gate_peer)."""
+
+    candidates: list[tuple[str, list[float]]]
+    verdict_pub: Any
+    cert_pub: Any
+    active_pub: Any
+
+
+@dataclass
 class Setup:
     root: Path
     key_path: Path
@@ -814,6 +1043,7 @@ class Campaign:
         self.ros: list[Ros] = []
         self.cert_ros: Ros | None = None
         self._soak_proc: subprocess.Popen | None = None
+        self._cert_g: NodeProc | None = None      # its node (the log)
 
     def result(self, name: str) -> ClassResult:
         return self.results.setdefault(name, ClassResult(name))
@@ -858,8 +1088,10 @@ class Campaign:
             ("parameters", lambda: self.parameters(ctl, gate, lrn)),
             ("certificates", lambda: self.certificates(cert_g, cert_ctl, nonces)),
             ("clocks", lambda: self.imu_stamps(self._soak_proc)),
+            ("clock episodes", self.episode_clocks),
             ("soak", lambda: self.soak(self._soak_proc)),
             ("kills", self.kills),
+            ("disk", self.disk),
         ]
         for name, step in steps:
             if name in ("soak", "clocks") and self._soak_proc is None:
@@ -978,38 +1210,16 @@ class Campaign:
             self._died(res, "safety_gate", g, exc)
 
     def fuzz_learner(self, g: NodeProc, proc: subprocess.Popen) -> None:
-        from creps_ros_interfaces.msg import (
-            ActivePolicy,
-            Certificate,
-            ControllerState,
-            GateVerdict,
-            PolicyCandidate,
-            UnsafeEvent,
-        )
+        from creps_ros_interfaces.msg import ControllerState, UnsafeEvent
         from nav_msgs.msg import Odometry
 
         res = self.result("1 fuzz")
         ros = self.ros_on(2, "faults_learner")
         n = ros.node
         key = self.s.key
-        candidates: list[tuple[str, list[float]]] = []
-
-        def on_candidate(m: Any) -> None:
-            from creps_ros.nodes.safety_messages import candidate_from_msg
-            from creps_ros.safety.signing import parse_signed_candidate
-
-            try:
-                cid, omega = parse_signed_candidate(candidate_from_msg(m), key)
-            except ValueError:
-                return
-            candidates.append((cid, [float(v) for v in omega]))
-
-        n.create_subscription(PolicyCandidate, "safety_gate/candidates", on_candidate,
-                              reliable(50))
-        verdict_pub = n.create_publisher(GateVerdict, "safety_gate/verdicts", reliable(50))
-        cert_pub = n.create_publisher(Certificate, "certified_policy", reliable(50))
-        active_pub = n.create_publisher(ActivePolicy, "flipper_controller/active_policy",
-                                        reliable(1, latched=True))
+        peer = self._gate_peer(ros)
+        candidates, verdict_pub, cert_pub, active_pub = (
+            peer.candidates, peer.verdict_pub, peer.cert_pub, peer.active_pub)
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
         event_pub = n.create_publisher(UnsafeEvent, "unsafe_events", reliable(50))
         state_pub = n.create_publisher(ControllerState, "flipper_controller/state",
@@ -1073,6 +1283,55 @@ class Campaign:
         except NodeDied as exc:
             self._died(res, "learner", g, exc)
 
+    def _gate_peer(self, ros: Ros) -> GatePeer:
+        """The bench as the learner's gate and controller on ``ros``'s namespace: the
+        candidates the learner signed (checked with the key), the verdict, certificate and
+        active-policy publishers."""
+        from creps_ros_interfaces.msg import (
+            ActivePolicy,
+            Certificate,
+            GateVerdict,
+            PolicyCandidate,
+        )
+
+        n = ros.node
+        key = self.s.key
+        candidates: list[tuple[str, list[float]]] = []
+
+        def on_candidate(m: Any) -> None:
+            from creps_ros.nodes.safety_messages import candidate_from_msg
+            from creps_ros.safety.signing import parse_signed_candidate
+
+            try:
+                cid, omega = parse_signed_candidate(candidate_from_msg(m), key)
+            except ValueError:
+                return
+            candidates.append((cid, [float(v) for v in omega]))
+
+        n.create_subscription(PolicyCandidate, "safety_gate/candidates", on_candidate,
+                              reliable(50))
+        return GatePeer(
+            candidates,
+            n.create_publisher(GateVerdict, "safety_gate/verdicts", reliable(50)),
+            n.create_publisher(Certificate, "certified_policy", reliable(50)),
+            n.create_publisher(ActivePolicy, "flipper_controller/active_policy",
+                               reliable(1, latched=True)))
+
+    def _request_bound(self, ros: Ros, peer: GatePeer, alive: Callable[[], None],
+                       now: Callable[[], float] | None = None) -> str | None:
+        """``request_policy`` with the bench as gate and controller: None once the
+        learner bound its new candidate, else why not."""
+        seen = len(peer.candidates)
+        request = self._learner_call(ros, "request_policy", alive)
+        if not ros.wait(lambda: len(peer.candidates) > seen, 60, alive):
+            ros.wait(request.done, 10, alive)
+            answer = request.result().message if request.done() else "no answer"
+            return f"request_policy sent no candidate in 60 s ({answer})"
+        if not self._bind(ros, request, peer.candidates, peer.verdict_pub, peer.cert_pub,
+                          peer.active_pub, alive, now):
+            return "request_policy did not succeed with a genuine safe verdict"
+        return None
+
     def _learner_call(self, ros: Ros, service: str, alive: Callable[[], None]) -> Any:
         from creps_ros.bringup.client import service_type
 
@@ -1096,12 +1355,16 @@ class Campaign:
         return GoalResult(client.send_goal_async(kind.Goal()))
 
     def _bind(self, ros: Ros, request: Any, candidates: list, verdict_pub: Any,
-              cert_pub: Any, active_pub: Any, alive: Callable[[], None]) -> bool:
-        """Act as gate and controller for the learner's current candidate."""
+              cert_pub: Any, active_pub: Any, alive: Callable[[], None],
+              now: Callable[[], float] | None = None) -> bool:
+        """Act as gate and controller for the learner's current candidate; ``now``: the
+        learner's clock (default the bench's own, the system time)."""
         from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
         from creps_ros.nodes.topic_messages import active_policy
         from creps_ros.safety.certificate import issue_certificate
         from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
+
+        now = now or ros.now
 
         for _ in range(3):
             if request.done():
@@ -1110,14 +1373,14 @@ class Campaign:
                 ros.wait(lambda s=seen: len(candidates) > s, 60, alive)
             time.sleep(0.5)
             cid, omega = candidates[-1]
-            cert = issue_certificate(self.s.key, omega, candidate_id=cid, now=ros.now(),
+            cert = issue_certificate(self.s.key, omega, candidate_id=cid, now=now(),
                                      validity_s=600.0, model_id="bench")
             verdict_pub.publish(verdict_to_msg(signed_verdict(GateVerdict(
                 cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.0,
                 cert), self.s.key)))
             cert_pub.publish(certificate_to_msg(cert))
             time.sleep(0.5)
-            active_pub.publish(active_policy(cid, omega, "bench", ros.now()))
+            active_pub.publish(active_policy(cid, omega, "bench", now()))
             ros.wait(request.done, 20, alive)
             if request.done() and request.result().success:
                 return True
@@ -1207,6 +1470,7 @@ class Campaign:
             time.sleep(1.0)
             offer("replayed after a restart (nonce_file)", genuine, False, proc)
             offer("genuine after the restart", cert(), True, proc)
+            self._cert_g = g
             return proc
         except NodeDied as exc:
             self._died(res, "flipper_controller", g, exc)
@@ -1300,6 +1564,123 @@ class Campaign:
             if thread.is_alive():
                 thread.join(2.0)
 
+    #: /clock steps of :meth:`episode_clocks`, each two seconds into its own episode
+    CLOCK_JUMPS = (("forward 1000 s", 1000.0), ("back 30 s", -30.0))
+    #: the clock learner's episodes [s of its clock] and tick_timeout [wall s]: a jump
+    #: the learner misses ends the episode within seconds, not the jump's 30
+    CLOCK_EPISODE, CLOCK_TICK_TIMEOUT = 10.0, 5.0
+
+    def episode_clocks(self) -> None:
+        """The learner with ``use_sim_time`` on the bench's /clock (remapped into this
+        class's namespace), the bench acting as gate, controller and robot (ticks on its
+        clock): a /clock step two seconds into an episode, 1000 s forward in one and 30 s
+        back in the next, must end it at once as aborted with a reason that names the
+        clock, the rover told to stop, the episode recorded as aborted in the state
+        directory's episode log, and no update may use it."""
+        from creps_ros_interfaces.msg import ControllerState
+        from creps_ros_interfaces.srv import Update
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+        from rosgraph_msgs.msg import Clock
+        from std_srvs.srv import Trigger
+
+        from creps_ros.common.resources import config_path
+        from creps_ros.learning.creps_config import load_learning_config
+        from creps_ros.learning.store import LearnerStore
+
+        res = self.result("7 clocks")
+        ns = self.domain(7)
+        ros = self.ros_on(7, "faults_clocks")
+        n = ros.node
+        clock = BenchClock(n.create_publisher(Clock, f"{ns}/clock", 10))
+        robot = BenchRobot(clock, n.create_publisher(Odometry, "odom", sensor_qos()),
+                           n.create_publisher(ControllerState, "flipper_controller/state",
+                                              reliable(10)))
+        n.create_subscription(Twist, "cmd_vel", robot.on_cmd_vel, 10)
+        peer = self._gate_peer(ros)
+        state_dir = self.s.root / "clock_learner_state"
+        g, proc = self.nodes.start(learner_spec(
+            state_dir=str(state_dir), use_sim_time=True, gate_node="faults_clocks",
+            verdict_timeout=60.0, duration=self.CLOCK_EPISODE,
+            tick_timeout=self.CLOCK_TICK_TIMEOUT), ns, remaps={"/clock": f"{ns}/clock"})
+        alive = alive_check(proc, "learner")
+        episodes: list[tuple[str, str]] = []     # (the jump, its episode's candidate)
+        try:
+            for name, seconds in self.CLOCK_JUMPS:
+                res.tried += 1
+                why = self._request_bound(ros, peer, alive, clock.now)
+                if why is not None:
+                    res.fail(f"/clock {name}: {why}; not tested:\n{Nodes.log(g, 'learner')}")
+                    continue
+                episodes.append((name, peer.candidates[-1][0]))
+                n_cmd = len(robot.speeds)
+                goal = self._learner_goal(ros, "run_episode", alive)
+                if not ros.wait(lambda k=n_cmd: any(v > 0 for _, v in robot.speeds[k:]),
+                                30, alive):
+                    res.fail(f"/clock {name}: the episode did not start driving in 30 s")
+                    ros.call(Trigger, "learner/abort_episode", Trigger.Request())
+                    ros.wait(goal.done, 30, alive)
+                    continue
+                started = clock.now()
+                ros.wait(lambda t=started: clock.now() - t >= 2.0, 10, alive)
+                n_cmd, t_jump = len(robot.speeds), time.monotonic()
+                clock.jump(seconds)
+                wait = self.CLOCK_TICK_TIMEOUT + 15.0
+                if not ros.wait(goal.done, wait, alive):
+                    res.fail(f"/clock {name}: the episode had not ended {wait:g} s after "
+                             f"the jump (abort_episode called)")
+                    ros.call(Trigger, "learner/abort_episode", Trigger.Request())
+                    ros.wait(goal.done, 30, alive)
+                result = goal.result()
+                if result is None:
+                    res.fail(f"/clock {name}: the run_episode goal was not accepted")
+                    continue
+                stops = [t - t_jump for t, v in robot.speeds[n_cmd:] if v == 0.0]
+                stop = f"rover told to stop {stops[0]:.2f} s after the jump" if stops \
+                    else "no stop sent"
+                if not stops or robot.speeds[-1][1] != 0.0:
+                    res.fail(f"/clock {name}: {stop}, last cmd_vel {robot.speeds[-1][1]}")
+                if not (result.aborted and "clock" in result.abort_reason):
+                    res.fail(f"/clock {name} 2 s into the episode: ended "
+                             f"{'aborted' if result.aborted else 'as a valid episode'}, "
+                             f"not as a clock jump: {result.message}")
+                ended = (f"aborted ({result.abort_reason[:110]})" if result.aborted
+                         else f"valid, reward {result.reward:.3f}")
+                res.figures.append(f"learner on /clock (use_sim_time), the clock {name} 2 s "
+                                   f"into episode {result.episode_id}: {stop}; {ended}")
+            res.tried += 1
+            records = {r["candidate_id"]: r for r in LearnerStore(state_dir).read_episodes(
+                len(OMEGA), len(load_learning_config(config_path("creps.yaml"))
+                                .settings.min_expected), None)}
+            for name, cid in episodes:
+                rec = records.get(cid)
+                if rec is None:
+                    res.fail(f"/clock {name}: no episode of {cid} in episodes.jsonl")
+                elif not (rec["aborted"] and "clock" in rec["aborted"]):
+                    res.fail(f"/clock {name}: episodes.jsonl records episode "
+                             f"{rec['episode_id']} with aborted={rec['aborted']!r}, reward "
+                             f"{rec['reward']:.3f}")
+            resp = ros.call(Update, "learner/update", Update.Request())
+            used = [i for u in LearnerStore(state_dir).read_updates()
+                    for i in u.get("episode_ids", [])]
+            if resp is None:
+                res.fail("update after the clock jumps: no answer")
+            else:
+                res.figures.append(f"update after both: "
+                                   f"{'succeeded' if resp.success else 'refused'} "
+                                   f"({resp.message[:100]})")
+                if resp.success or used:
+                    res.fail(f"an update used the episodes the clock jumps cut "
+                             f"(episode ids {used}): {resp.message}")
+            if not answers(ros, "learner"):
+                res.fail("the clock learner no longer answers list_parameters")
+        except NodeDied as exc:
+            self._died(res, "learner", g, exc)
+        finally:
+            robot.stop()
+            clock.stop()
+            g.stop()
+
     # ------------------------------------------------------------------ 3. parameters
 
     def parameters(self, ctl: subprocess.Popen, gate: subprocess.Popen,
@@ -1366,27 +1747,14 @@ class Campaign:
     def kills(self) -> None:
         from creps_ros_interfaces.srv import Update
 
-        from creps_ros.common.resources import config_path
-        from creps_ros.core.policies import initial_policy
-        from creps_ros.learning.creps_config import load_learning_config
-        from creps_ros.learning.learner_state import Learner
-        from creps_ros.learning.store import LearnerStore, StateError
-        from creps_ros.nodes.learner import PARAMS
+        from creps_ros.learning.store import StateError
 
         res = self.result("4 kills")
-        defaults = {p.name: p.default for p in PARAMS}
-        cfg = load_learning_config(config_path("creps.yaml"))
-        settings = dataclasses.replace(cfg.settings, n_samples=defaults["sim_samples"])
-        n_cons = len(settings.min_expected)
         state_dir = self.s.root / "kill_learner_state"
         rng = np.random.default_rng([self.s.seed, 4])
 
-        def load() -> Learner:
-            return Learner(LearnerStore(state_dir), settings,
-                           initial_policy("gaussian", defaults["initial_mean"],
-                                          defaults["initial_std"]), defaults["seed"],
-                           real_settings=cfg.real_settings,
-                           noise_from_crossings=cfg.noise_from_crossings)
+        def load() -> Any:
+            return load_learner_state(state_dir)
 
         expected: set[int] = set()
         ros = self.ros_on(4, "faults_kills")
@@ -1399,7 +1767,7 @@ class Campaign:
             except StateError as exc:
                 res.fail(f"kill {i}: the state does not load: {exc}")
                 return
-            if not self._check_state(res, i, lrn, expected):
+            if not self._check_state(res, f"after kill {i}", lrn, expected):
                 return
             if len(lrn.pending_real_episodes()) < 2:
                 for _ in range(int(rng.integers(2, 5))):
@@ -1407,7 +1775,8 @@ class Campaign:
                     cid, omega = drawn.id, drawn.omega
                     rec = lrn.record_episode(
                         cid, omega, float(rng.random()),
-                        [float(v) for v in rng.uniform(0.5, 1.0, n_cons)])
+                        [float(v) for v in rng.uniform(
+                            0.5, 1.0, len(lrn.settings.min_expected))])
                     expected.add(rec.episode_id)
             del lrn
             g, proc = self.nodes.start(spec, self.domain(4))
@@ -1438,7 +1807,7 @@ class Campaign:
         except StateError as exc:
             res.fail(f"after the last kill: the state does not load: {exc}")
             return
-        if not self._check_state(res, self.s.kills, lrn, expected):
+        if not self._check_state(res, f"after kill {self.s.kills}", lrn, expected):
             return
         n_updates = lrn.n_updates
         del lrn
@@ -1455,14 +1824,16 @@ class Campaign:
                      f"{Nodes.log(g, 'learner')}")
         g.stop()
         lrn = load()
-        self._check_state(res, self.s.kills + 1, lrn, expected)
+        self._check_state(res, f"after kill {self.s.kills + 1}", lrn, expected)
         res.figures.append(
             f"{self.s.kills} SIGKILLs ({modes['startup']} during start-up, {modes['update']} "
             f"0-500 ms after calling update, {answered} of those after it had answered); "
             f"{len(expected)} episodes, {n_updates} updates committed")
 
     @staticmethod
-    def _check_state(res: ClassResult, i: int, lrn: Any, expected: set[int]) -> bool:
+    def _check_state(res: ClassResult, when: str, lrn: Any, expected: set[int]) -> bool:
+        """Every episode of ``expected`` in ``lrn`` once, in at most one update, and none
+        both updated and pending; each problem a failure ``when``."""
         ids = [e.episode_id for e in lrn.episodes]
         counted = Counter(i2 for u in lrn.store.read_updates() if u.get("kind") == "real"
                           for i2 in u["episode_ids"])
@@ -1484,8 +1855,117 @@ class Campaign:
             problems.append(f"{len(lrn.store.read_updates())} update lines, n_updates "
                             f"{lrn.n_updates}")
         for p in problems:
-            res.fail(f"after kill {i}: {p}")
+            res.fail(f"{when}: {p}")
         return not problems
+
+    # ------------------------------------------------------------------ 8. disk
+
+    #: the tmpfs of :meth:`disk` (the learner's state takes some 20 KB of it)
+    DISK_SIZE = "1m"
+
+    def disk(self) -> None:
+        """The learner's ``state_dir`` on a small tmpfs that the bench fills: request_policy
+        and update must be refused naming the full disk while the node stays up and
+        answers; once the space is back, request_policy must get past its state write
+        (the bench then acts as gate and controller and the request succeeds); a restart
+        on the same directory must find every episode, the iteration and the update it
+        had. Skipped where a tmpfs cannot be mounted (root and mount(8))."""
+        from creps_ros.learning.store import StateError
+
+        res = self.result("8 disk")
+        disk = self.s.root / "tiny_disk"
+        why = mount_tmpfs(disk, self.DISK_SIZE)
+        if why is not None:
+            res.figures.append(f"skipped: needs root and mount ({why})")
+            return
+        g = None
+        try:
+            state_dir = disk / "learner_state"
+            lrn = load_learner_state(state_dir)
+            n_cons = len(lrn.settings.min_expected)
+            expected = set()
+            for k in range(4):           # 2 episodes, an update, 2 more since it
+                drawn = lrn.propose()
+                expected.add(lrn.record_episode(drawn.id, drawn.omega, 0.5 + 0.1 * k,
+                                                [0.9] * n_cons).episode_id)
+                if k == 1:
+                    lrn.update(2)
+            had = (lrn.iteration, lrn.n_updates, len(lrn.pending_real_episodes()))
+            del lrn
+            spec = learner_spec(state_dir=str(state_dir), gate_node="faults_disk",
+                                verdict_timeout=20.0)
+            g, proc = self.nodes.start(spec, self.domain(8))
+            alive = alive_check(proc, "learner")
+            ros = self.ros_on(8, "faults_disk")
+            peer = self._gate_peer(ros)
+            if not answers(ros, "learner", 60):
+                res.fail(f"the learner on the tmpfs did not come up:\n{Nodes.log(g, 'learner')}")
+                return
+            filler = disk / "filler"
+            filled = fill_disk(filler)
+            for service in ("request_policy", "update"):
+                res.tried += 1
+                seen = len(peer.candidates)
+                call = self._learner_call(ros, service, alive)
+                ros.wait(call.done, 60, alive)
+                if not call.done():
+                    res.fail(f"{service} on a full disk: no answer in 60 s")
+                    continue
+                answer = call.result()
+                res.figures.append(f"{service} on the full disk ({filled // 1024} KiB "
+                                   f"filled): {'succeeded' if answer.success else 'refused'}"
+                                   f" ({answer.message[:140]})")
+                if answer.success or "No space left on device" not in answer.message:
+                    res.fail(f"{service} on a full disk: not refused with the reason: "
+                             f"{answer.message}")
+                if len(peer.candidates) > seen:
+                    res.fail(f"{service} on a full disk sent a candidate it could not "
+                             f"record")
+            res.tried += 1
+            alive()
+            if not answers(ros, "learner"):
+                res.fail("the learner no longer answers list_parameters on a full disk")
+            filler.unlink()
+            res.tried += 1
+            why = self._request_bound(ros, peer, alive)
+            res.figures.append("request_policy with the space back: "
+                               + ("succeeded (candidate written, certified, bound)"
+                                  if why is None else why))
+            if why is not None:
+                res.fail(f"request_policy with the space back: {why}:\n"
+                         f"{Nodes.log(g, 'learner')}")
+            res.tried += 1
+            g.stop()
+            g, proc = self.nodes.start(spec, self.domain(8))
+            up = f"iteration {had[0]}, {len(expected)} episodes, {had[2]} since the last " \
+                 f"update"
+            if not ros.wait(lambda: "learner up" in full_log(g), 60,
+                            alive_check(proc, "learner")):
+                res.fail(f"the learner did not restart on the state:\n{Nodes.log(g, 'learner')}")
+                return
+            g.stop()
+            line = next(ln for ln in full_log(g).splitlines() if "learner up" in ln)
+            if up not in line:
+                res.fail(f"after the restart: {line.split(': ', 1)[-1]}; expected {up}")
+            try:
+                lrn = load_learner_state(state_dir)
+            except StateError as exc:
+                res.fail(f"after the restart: the state does not load: {exc}")
+                return
+            kept = self._check_state(res, "after the restart", lrn, expected)
+            now = (lrn.iteration, lrn.n_updates, len(lrn.pending_real_episodes()))
+            if now != had:
+                res.fail(f"after the restart: (iteration, updates, pending) {now}, had {had}")
+            elif kept and up in line:
+                res.figures.append(f"restarted on the same state_dir: {up}, {had[1]} "
+                                   f"update, as before the disk filled")
+        except NodeDied as exc:
+            if g is not None:
+                self._died(res, "learner", g, exc)
+        finally:
+            if g is not None:
+                g.stop()
+            unmount(disk)
 
     # ------------------------------------------------------------------ 5. burst
 
@@ -1599,10 +2079,17 @@ class Campaign:
         sent: dict[int, float] = {}
         lat: list[tuple[float, float]] = []   # (send time, latency)
         commands: list[list[float]] = []
+        arrivals: list[float] = []                  # of each command [steady s]
+        states: list[tuple[float, int]] = []        # (arrival, mode)
         modes = Counter()
+
+        def on_command(m: Any) -> None:
+            arrivals.append(time.monotonic())
+            commands.append(list(m.data))
 
         def on_state(m: Any) -> None:
             t = time.monotonic()
+            states.append((t, int(m.mode)))
             if not math.isfinite(m.pitch):
                 return
             modes[float(m.mode)] += 1
@@ -1615,7 +2102,7 @@ class Campaign:
         n.create_subscription(ControllerState, "flipper_controller/state", on_state,
                               reliable(1000))
         n.create_subscription(Float64MultiArray, "flipper_position_controller/commands",
-                              lambda m: commands.append(list(m.data)), reliable(1000))
+                              on_command, reliable(1000))
         imu_pub = n.create_publisher(Imu, "imu", sensor_qos())
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
         cloud_pub = n.create_publisher(PointCloud2, "points", sensor_qos())
@@ -1672,6 +2159,8 @@ class Campaign:
                                f"{rss_end / 1024:.0f} MiB")
             res.figures.append(f"IMU -> state latency, first {window:g} s: {fig(start)}; "
                                f"last {window:g} s: {fig(end)}")
+            self._gaps(res, ros, (imu_pub, odom_pub, cloud_pub), states, arrivals,
+                       (t0 + 2.0, t0 + seconds), alive)
             bad = [c for c in commands if command_problem(c) is not None]
             if bad:
                 res.fail(f"soak: {len(bad)} commands out of limits, e.g. {bad[0]}")
@@ -1679,6 +2168,61 @@ class Campaign:
                 res.fail("soak: no controller state answered an IMU message")
         except NodeDied as exc:
             res.fail(f"flipper_controller: {exc}")
+
+    #: the loads of the gap measurement after the soak's own: (what, length of the IMU's
+    #: frame_id, IMU rate [Hz], cloud grid (flat_ground), cloud rate [Hz]); odometry at
+    #: 50 Hz throughout
+    GAP_LOADS = (("1 MB IMU frame_ids at 40 Hz (10k-point clouds 10 Hz)", 1_000_000, 40.0,
+                  (200, 50), 10.0),
+                 ("48k-point clouds at 30 Hz (IMU 200 Hz)", 0, 200.0, (400, 120), 30.0))
+
+    def _gaps(self, res: ClassResult, ros: Ros, pubs: tuple[Any, Any, Any],
+              states: list[tuple[float, int]], arrivals: list[float],
+              window: tuple[float, float], alive: Callable[[], None]) -> None:
+        """The controller's command gaps (between consecutive commands as they arrive at
+        the bench, on its steady clock) and the share of its states in policy mode under
+        the soak's load (its ``window``), then under each of GAP_LOADS for max(6 s, a fifth
+        of the soak), measured from 1 s into it. Figures only (timing on a loaded machine
+        decides nothing); a failure is no command for longer than the watchdog's period
+        plus 5 s."""
+        from creps_ros_interfaces.msg import ControllerState
+
+        imu_pub, odom_pub, cloud_pub = pubs
+        rate = self._get(ros, "flipper_controller", "rate_hz") or 50.0
+        period = 1.0 / float(rate)
+        policy = ControllerState.MODE_POLICY
+        res.figures.append("command gaps under the soak's load: " + gap_figures(
+            np.array(arrivals), states, *window, period, policy))
+        seconds = max(6.0, 0.2 * self.s.soak)
+        odom = good_odom()
+        t_first = window[0]
+        for what, frame_id, imu_hz, grid, cloud_hz in self.GAP_LOADS:
+            imu = good_imu(-0.1)
+            imu.header.frame_id = "f" * frame_id
+            big = good_cloud(flat_ground(*grid))
+            log0 = skipped_scans(full_log(self._cert_g)) if self._cert_g else 0
+            t0 = time.monotonic()
+            sent = publish_streams([(1.0 / imu_hz, lambda m=imu: imu_pub.publish(m)),
+                                    (0.02, lambda: odom_pub.publish(odom)),
+                                    (1.0 / cloud_hz, lambda m=big: cloud_pub.publish(m))],
+                                   seconds, alive)
+            t1 = time.monotonic()
+            res.tried += sent
+            text = gap_figures(np.array(arrivals), states, t0 + 1.0, t1, period, policy)
+            skipped = ""
+            if self._cert_g is not None:
+                skipped = (f"; the map process skipped at least "
+                           f"{skipped_scans(full_log(self._cert_g)) - log0} scans (its "
+                           f"warnings)")
+            res.figures.append(f"command gaps with {what}, odometry 50 Hz, {seconds:g} s: "
+                               f"{text}{skipped}")
+        alive()
+        every = np.array(arrivals)
+        every = every[every >= t_first]
+        worst = float(np.diff(every).max()) if every.size > 1 else math.inf
+        if worst > period + 5.0:
+            res.fail(f"soak: no command for {worst:.1f} s (the watchdog's period is "
+                     f"{period * 1e3:.0f} ms)")
 
 
 def new_value(spec: Any, current: Any) -> Any:

@@ -13,7 +13,7 @@ import sys
 import pytest
 
 CLASSES = ("1 fuzz", "2 certificates", "3 parameters", "4 kills", "5 burst", "6 soak",
-           "7 clocks")
+           "7 clocks", "8 disk")
 
 
 @pytest.mark.slow

@@ -20,7 +20,9 @@ reports both nodes, and then:
   overhead per task, (wall x cores - serial wall) / tasks: median and range over the
   rounds; also the part of it spent outside the tasks' own rollouts (wall x cores - the
   tasks' wall times as the workers measured them), which on a shared machine separates
-  what the executor costs from the cores the other work takes;
+  what the executor costs from the cores the other work takes; and, in each round,
+  ``--echo-tasks`` tasks that do nothing but carry a rollout's result (its traces
+  included) to a worker and back: the executor's own cost per task, wall / tasks;
 * **cost model**: rollouts x (seconds per rollout + overhead per task) / cores, against
   each experiment's measured learning time (the iterations' wall times in its
   summary.json); also with the barrier the evaluator puts after each wave of variants
@@ -48,6 +50,7 @@ import importlib.util
 import json
 import math
 import os
+import pickle
 import secrets
 import shlex
 import shutil
@@ -82,6 +85,39 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("", 0))
         return int(s.getsockname()[1])
+
+
+def processes() -> dict[int, tuple[int, int, bytes]]:
+    """Every process of this machine: pid -> (parent pid, start time in clock ticks after
+    boot, command line); the start time tells a pid from a later process reusing it."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+                fields = stat[stat.rindex(")") + 2:].split()
+                out[int(entry.name)] = (int(fields[1]), int(fields[19]),
+                                        (entry / "cmdline").read_bytes())
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+def descendants(pids: list[int]) -> set[tuple[int, int]]:
+    """The processes started by ``pids``, their children and so on (``pids`` not
+    included), as (pid, start time)."""
+    table = processes()
+    children: dict[int, list[int]] = {}
+    for pid, (ppid, _, _) in table.items():
+        children.setdefault(ppid, []).append(pid)
+    found: set[tuple[int, int]] = set()
+    todo = list(pids)
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if (child, table[child][1]) not in found:
+                found.add((child, table[child][1]))
+                todo.append(child)
+    return found
 
 
 class LocalCluster:
@@ -183,8 +219,10 @@ class LocalCluster:
             ray.shutdown()
 
     def stop(self) -> list[int]:
-        """Stop every node: SIGTERM, then SIGKILL to the process groups and to whatever
+        """Stop every node: SIGTERM, then SIGKILL to the process groups, to the nodes'
+        descendants (Ray's workers lead process groups of their own) and to whatever
         still names the temporary directory; the pids that had to be killed so."""
+        family = descendants([p.pid for p in self._procs])
         for proc in reversed(self._procs):   # the other nodes first, the head last
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
@@ -202,15 +240,13 @@ class LocalCluster:
             if proc.poll() is None:
                 proc.wait(timeout=10)
         mark = str(self.temp_dir).encode()
-        for entry in Path("/proc").iterdir():
-            if not entry.name.isdigit() or int(entry.name) == os.getpid():
-                continue
-            try:
-                if mark in (entry / "cmdline").read_bytes():
-                    os.kill(int(entry.name), signal.SIGKILL)
-                    killed.append(int(entry.name))
-            except (OSError, ValueError):
-                pass
+        for pid, (_, started, cmdline) in processes().items():
+            if ((pid, started) in family or mark in cmdline) and pid != os.getpid():
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                except (ProcessLookupError, PermissionError):
+                    pass
         for key, value in self._saved_env.items():
             if value is None:
                 os.environ.pop(key, None)
@@ -342,9 +378,16 @@ def timing_tasks(n_tasks: int, seed: int, initial_policy: str, learning_reward: 
     return tasks[:n_tasks]
 
 
-def time_batches(tasks: list[Any], address: str, cores: int, rounds: int) -> dict[str, Any]:
+def echo(x: Any) -> Any:
+    """Executor task that returns its argument: what a task costs without its work."""
+    return x
+
+
+def time_batches(tasks: list[Any], address: str, cores: int, rounds: int, n_echo: int
+                 ) -> dict[str, Any]:
     """The batch serially, on a process pool of ``cores`` workers and on the cluster,
-    interleaved; per round and executor the wall time and the tasks' own wall times."""
+    interleaved; per round and executor the wall time and the tasks' own wall times; and
+    ``n_echo`` tasks that only carry a rollout's result there and back."""
     from creps_ros.sim.cautious import run_variant
     from creps_ros.sim.executors import make_executor
     from creps_ros.sim.quiet import c_stdout_redirected
@@ -363,7 +406,10 @@ def time_batches(tasks: list[Any], address: str, cores: int, rounds: int) -> dic
                 raise ClusterError(f"the cluster has {executors['ray'].workers} CPUs, "
                                    f"expected {cores}")
             for ex in executors.values():
-                ex.map(run_variant, warm)   # workers up, worlds built
+                payload = ex.map(run_variant, warm)[0]   # workers up, worlds built
+            executors["process"].map(echo, [payload] * cores)
+            executors["ray"].map(echo, [payload] * cores)
+        echo_walls: dict[str, list[float]] = {"process": [], "ray": []}
         for r in range(rounds):
             for name, ex in executors.items():
                 with c_stdout_redirected():
@@ -376,10 +422,15 @@ def time_batches(tasks: list[Any], address: str, cores: int, rounds: int) -> dic
                 else:
                     same = same and all(x.same_outcome(y) for x, y in
                                         zip(reference, results, strict=True))
+            for name in echo_walls:
+                t0 = time.perf_counter()
+                executors[name].map(echo, [payload] * n_echo)
+                echo_walls[name].append(time.perf_counter() - t0)
             print(f"  round {r + 1}/{rounds}: " + ", ".join(
                 f"{k} {v[-1]:.2f} s" for k, v in walls.items()), flush=True)
     return {"tasks": len(tasks), "cores": cores, "rounds": rounds, "walls": walls,
-            "inside": inside, "same_outcomes": same}
+            "inside": inside, "same_outcomes": same, "echo_tasks": n_echo,
+            "echo_walls": echo_walls, "result_bytes": len(pickle.dumps(payload))}
 
 
 def _stats(xs: list[float]) -> dict[str, float]:
@@ -401,6 +452,9 @@ def overheads(t: dict[str, Any]) -> dict[str, Any]:
                                                                        strict=True)]),
             "task_slowdown": _stats([i / s for i, s in zip(inside, serial, strict=True)]),
         }
+        if t.get("echo_tasks"):
+            out[name]["echo_per_task"] = _stats([w / t["echo_tasks"]
+                                                 for w in t["echo_walls"][name]])
     return out
 
 
@@ -452,16 +506,20 @@ def markdown(rep: dict[str, Any]) -> str:
         p = ov["per_rollout"]
         lines += ["", f"Batch of {t['tasks']} cautious rollouts, {t['rounds']} rounds "
                       f"interleaved (median, min-max over the rounds); rollout outcomes "
-                      f"identical on all three: {'yes' if t['same_outcomes'] else 'NO'}:", "",
+                      f"identical on all three: {'yes' if t['same_outcomes'] else 'NO'}; a "
+                      f"result is {t['result_bytes'] / 1e3:.0f} kB pickled, "
+                      f"{t['echo_tasks']} of them carried there and back per round:", "",
                   "| executor | wall [s] | per rollout [s] | overhead per task [s] | of it "
-                  "outside the tasks [s] | tasks' own time / serial |",
-                  "|---|---|---|---|---|---|",
-                  f"| serial | {_cell([x for x in t['walls']['serial']])} | {_cell(p)} | | | |"]
+                  "outside the tasks [s] | tasks' own time / serial | a result there and "
+                  "back [ms] |",
+                  "|---|---|---|---|---|---|---|",
+                  f"| serial | {_cell(t['walls']['serial'])} | {_cell(p)} | | | | |"]
         for name in ("process", "ray"):
             o = ov[name]
+            ms = {k: 1e3 * v for k, v in o["echo_per_task"].items()}
             lines.append(f"| {name} x {t['cores']} | {_cell(o['wall'])} | | "
                          f"{_cell(o['per_task'], 3)} | {_cell(o['outside_tasks'], 3)} | "
-                         f"{_cell(o['task_slowdown'])} |")
+                         f"{_cell(o['task_slowdown'])} | {_cell(ms, 1)} |")
     if rep.get("cost_model"):
         lines += ["", "Cost model, rollouts x (s per rollout + overhead per task) / cores, "
                       "against the experiment's learning time:", "",
@@ -492,6 +550,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
                     help="how a learning sample's variants run (default: the full profile's)")
     ap.add_argument("--tasks", type=int, default=16, help="rollouts of the timed batch")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the batch")
+    ap.add_argument("--echo-tasks", type=int, default=64,
+                    help="tasks per round that only carry a rollout's result there and back")
     ap.add_argument("--seed", type=int, default=0, help="seed of the timed batch's policies")
     ap.add_argument("--skip", default="", help="comma list of histories,overhead")
     ap.add_argument("--out", type=Path, help="keep the experiments and the nodes' logs here")
@@ -499,9 +559,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--markdown", type=Path, help="write the summary here")
     args = ap.parse_args(argv)
     if args.iterations < 1 or args.samples < 2 or args.tasks < 1 or args.rounds < 1 \
-            or args.cpus_per_node < 1:
-        ap.error("need --iterations >= 1, --samples >= 2, --tasks, --rounds and "
-                 "--cpus-per-node >= 1")
+            or args.cpus_per_node < 1 or args.echo_tasks < 1:
+        ap.error("need --iterations >= 1, --samples >= 2, --tasks, --rounds, --echo-tasks "
+                 "and --cpus-per-node >= 1")
     return args
 
 
@@ -537,9 +597,13 @@ def measure(args: argparse.Namespace, skip: set[str], cluster: LocalCluster, wor
     if "overhead" not in skip:
         print(f"timing {args.tasks} rollouts x {args.rounds} rounds (serial, process x "
               f"{cores}, ray x {cores})", flush=True)
-        tasks = timing_tasks(args.tasks, args.seed, args.initial_policies.split(",")[0],
-                             args.learning_reward)
-        rep["timing"] = time_batches(tasks, cluster.address, cores, args.rounds)
+        from creps_ros.sim.quiet import c_stdout_redirected
+
+        with c_stdout_redirected():   # PyBullet's banner on import
+            tasks = timing_tasks(args.tasks, args.seed, args.initial_policies.split(",")[0],
+                                 args.learning_reward)
+        rep["timing"] = time_batches(tasks, cluster.address, cores, args.rounds,
+                                     args.echo_tasks)
         rep["overhead"] = overheads(rep["timing"])
         if runs:
             rep["cost_model"] = cost_model(runs, rep["overhead"], cores)

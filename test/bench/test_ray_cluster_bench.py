@@ -25,7 +25,8 @@ def test_a_two_node_cluster_gives_the_process_pools_histories(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "creps_ros.bench.ray_cluster", "--iterations", "1",
          "--samples", "2", "--learning-reward", "stop_at_unsafe", "--tasks", "2",
-         "--rounds", "1", "--json", str(report), "--markdown", str(tmp_path / "report.md")],
+         "--rounds", "1", "--echo-tasks", "2", "--json", str(report),
+         "--markdown", str(tmp_path / "report.md")],
         cwd=REPO, capture_output=True, text=True, timeout=540)
     if proc.returncode == NO_CLUSTER:
         reason = [line for line in proc.stdout.splitlines() if line.startswith("no two-node")]
@@ -41,6 +42,8 @@ def test_a_two_node_cluster_gives_the_process_pools_histories(tmp_path):
     assert exp["process"]["rollouts"] == exp["ray"]["rollouts"] > 0
     assert exp["process"]["waves"] == exp["ray"]["waves"]
     assert rep["timing"]["same_outcomes"] and rep["timing"]["tasks"] == 2
+    assert set(rep["overhead"]) == {"per_rollout", "process", "ray"}
+    assert all("echo_per_task" in rep["overhead"][k] for k in ("process", "ray"))
     assert set(rep["cost_model"]) == {"process", "ray"}
     assert "**identical**" in (tmp_path / "report.md").read_text()
     assert "2 nodes" in proc.stdout

@@ -38,9 +38,15 @@ class TickPairs:
         self.last: tuple[int, Pose2] | None = None
 
     def on_odom(self, stamp_ns: int, pose: Pose2) -> list[tuple[int, Pose2]]:
-        if stamp_ns >= self._odom_seen:       # an older pose is not a tick
-            self._odom_seen = stamp_ns
-            self._odom.append((stamp_ns, pose))
+        if stamp_ns < self._odom_seen:
+            # one driver's poses come in order: an older one means the robot's clock went
+            # back. Pairing starts again on the new clock, and the pose goes out as a tick
+            # at once, so a running drive sees the step (TickDrive decides: a jump ends it)
+            self._odom.clear()
+            self._odom_seen, self._state_seen = stamp_ns, -1
+            return [(stamp_ns, pose)]
+        self._odom_seen = stamp_ns
+        self._odom.append((stamp_ns, pose))
         return self._ready()
 
     def on_state(self, stamp_ns: int) -> list[tuple[int, Pose2]]:

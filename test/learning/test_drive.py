@@ -14,8 +14,19 @@ def test_a_tick_needs_its_odometry_and_a_state_at_or_after_it_in_either_order():
     assert pairs.on_state(0) == [(0, (0.0, 0.0, 0.0))]
     assert pairs.on_state(TICK) == []                      # the state first, then the pose
     assert pairs.on_odom(TICK, (0.1, 0.0, 0.0)) == [(TICK, (0.1, 0.0, 0.0))]
-    assert pairs.on_odom(0, (9.0, 0.0, 0.0)) == []         # an older pose is no tick
     assert pairs.last == (TICK, (0.1, 0.0, 0.0))
+
+
+def test_a_pose_older_than_the_last_goes_out_at_once_and_pairing_starts_again():
+    """Was: an older pose was dropped, so after the robot's clock stepped back no tick
+    reached the drive (and its jump check) until the clock had caught up: 30 s without a
+    command, then the episode drove on and counted."""
+    pairs = TickPairs()
+    pairs.on_odom(10 * TICK, (0.1, 0.0, 0.0))
+    assert pairs.on_state(10 * TICK) == [(10 * TICK, (0.1, 0.0, 0.0))]
+    assert pairs.on_odom(2 * TICK, (0.2, 0.0, 0.0)) == [(2 * TICK, (0.2, 0.0, 0.0))]
+    assert pairs.on_odom(3 * TICK, (0.3, 0.0, 0.0)) == []   # on the new clock: waits
+    assert pairs.on_state(3 * TICK) == [(3 * TICK, (0.3, 0.0, 0.0))]
 
 
 def test_the_drive_starts_at_the_first_tick_at_its_start_and_stops_at_the_duration():

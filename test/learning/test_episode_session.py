@@ -131,7 +131,10 @@ def test_no_tick_for_tick_timeout_ends_the_episode_as_aborted(learner):
     assert "the drive did not start" in rec.aborted and robot.speeds == [0.0]
 
 
-def test_a_jump_of_the_robots_clock_ends_the_episode_as_aborted(learner):
+@pytest.mark.parametrize("step,what", [(5.0, "forward"), (-30.0, "back")])
+def test_a_jump_of_the_robots_clock_ends_the_episode_as_aborted(learner, step, what):
+    """A step back was: no tick reached the drive until the clock had caught up, so the
+    rover drove on without commands and the episode counted."""
     robot = Robot(learner)
     settings = EpisodeSettings(tick_timeout=0.0, max_tick_gap=1.0)
 
@@ -139,11 +142,12 @@ def test_a_jump_of_the_robots_clock_ends_the_episode_as_aborted(learner):
         while not robot.session.recording:
             robot.tick()
             thread.join(0.002)
-        robot.tick(dt=5.0)
+        robot.tick(dt=step)
 
     outcome = run(robot, learner, settings=settings, drive=jump, duration=30.0)
     (rec,) = learner.episodes
-    assert not outcome.success and "clock jumped" in rec.aborted
+    assert not outcome.success and f"clock jumped {what}" in rec.aborted
+    assert robot.speeds[-1] == 0.0
 
 
 def test_the_active_policy_changing_during_the_episode_aborts_it(learner):

@@ -48,6 +48,7 @@ from creps_ros.bringup.graph import graph
 from creps_ros.bringup.runner import GraphProcesses, prepare_key
 from creps_ros.common.resources import resolve_path, share_directory
 from creps_ros.learning.real_episode import is_shielded
+from creps_ros.nodes.fields import constraint_vector
 
 #: sim_rover's scans per simulated second: enough for the map at 0.3 m/s, and the octomap
 #: updates are the controller's main cost when the simulator runs faster than real time
@@ -335,12 +336,13 @@ def _run_batch(client: GraphClient, procs: GraphProcesses, args: argparse.Namesp
                 return batch
             continue
         rec = _episode_record(client, ep.episode_id)
+        safe, within = constraint_vector(rec.constraints)
         batch["rewards"].append(rec.reward)
-        batch["safe"].append(rec.constraints[0])
-        batch["within"].append(rec.constraints[1])
+        batch["safe"].append(safe)
+        batch["within"].append(within)
         batch["unsafe_events"] += int(rec.n_events)
         print(f"  {len(batch['rewards']):2d}/{args.episodes}: {rec.candidate_id[:12]} "
-              f"reward {rec.reward:.3f}, {'safe' if rec.constraints[0] else 'UNSAFE'}"
+              f"reward {rec.reward:.3f}, {'safe' if safe else 'UNSAFE'}"
               f" (candidates so far {batch['sampled']}, rejected {batch['rejected']})")
     return batch
 

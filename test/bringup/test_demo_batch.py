@@ -11,6 +11,7 @@ from creps_ros_interfaces.msg import EpisodeRecord
 from creps_ros_interfaces.srv import RequestPolicy
 
 from creps_ros.bringup.demo import _run_batch
+from creps_ros.nodes.fields import constraint_msgs
 
 
 class Client:
@@ -47,7 +48,8 @@ class Procs:
 
 def record(eid: int, reward: float, n_events: int = 0) -> EpisodeRecord:
     return EpisodeRecord(episode_id=eid, candidate_id=f"it0-c{eid}-x", reward=reward,
-                         constraints=[1.0 if n_events == 0 else 0.0, 1.0], n_events=n_events)
+                         constraints=constraint_msgs([1.0 if n_events == 0 else 0.0, 1.0]),
+                         n_events=n_events)
 
 
 def test_refused_and_aborted_episodes_are_counted_and_replaced():

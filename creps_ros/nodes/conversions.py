@@ -18,14 +18,15 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TransformStamped
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 from tf2_msgs.msg import TFMessage
 
 from creps_ros.common.rotations import yaw_of
+from creps_ros.common.stamps import ns_of
 from creps_ros.common.wire import InputError, finite_vector, unit_quaternion
+from creps_ros.nodes.fields import time_msg_ns
 from creps_ros.perception.frame_tree import FrameTransform
 from creps_ros.perception.frames import Pose
 
@@ -112,18 +113,12 @@ def odometry_xy_yaw(position: tuple[float, float, float],
     return x, y, yaw_of(unit_quaternion(quaternion_xyzw, "odometry orientation"))
 
 
-def stamp_ns_of(stamp: Time) -> int:
-    """A builtin_interfaces/Time as integer nanoseconds (exact)."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def transform_stamped(transform: FrameTransform) -> TransformStamped:
     """One frame-tree edge as geometry_msgs/TransformStamped (header: the parent frame and
     the edge's stamp; child_frame_id: the child)."""
-    ns = int(transform.stamp_ns)
-    msg = TransformStamped(header=Header(
-        stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
-        frame_id=transform.parent), child_frame_id=transform.child)
+    msg = TransformStamped(header=Header(stamp=time_msg_ns(int(transform.stamp_ns)),
+                                         frame_id=transform.parent),
+                           child_frame_id=transform.child)
     t, r = msg.transform.translation, msg.transform.rotation
     t.x, t.y, t.z = (float(v) for v in transform.pose[0])
     r.x, r.y, r.z, r.w = (float(v) for v in transform.pose[1])
@@ -144,4 +139,4 @@ def frame_transform(msg) -> FrameTransform:
     rotation = unit_quaternion((r.x, r.y, r.z, r.w), "transform rotation")
     return FrameTransform(str(msg.header.frame_id), str(msg.child_frame_id),
                           Pose(np.asarray(position, float), np.asarray(rotation, float)),
-                          stamp_ns_of(msg.header.stamp))
+                          ns_of(msg.header.stamp))

@@ -62,7 +62,9 @@ from sensor_msgs.msg import Imu, JointState, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header
 from tf2_msgs.msg import TFMessage
 
-from creps_ros.nodes.conversions import points_to_cloud, stamp_ns_of, tf_message
+from creps_ros.common.stamps import ns_of
+from creps_ros.nodes.conversions import points_to_cloud, tf_message
+from creps_ros.nodes.fields import time_msg, time_msg_ns
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
 from creps_ros.nodes.topic_messages import unsafe_event
@@ -126,15 +128,6 @@ RESEND_PERIOD = 1.0
 #: tf2's static-transform QoS: the last message kept for every later subscriber
 TF_STATIC_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def _stamp_ns(ns: int) -> Time:
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
-
-
-def _stamp(t: float) -> Time:
-    sec = math.floor(t)
-    return Time(sec=int(sec), nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
 
 
 class SimRover(Node):
@@ -240,9 +233,9 @@ class SimRover(Node):
         self.robot.reset()
         if self.lockstep is not None:
             self.lockstep.on_reset()
-            resp.stamp = _stamp_ns(self.lockstep.stamp_ns)
+            resp.stamp = time_msg_ns(self.lockstep.stamp_ns)
         else:
-            resp.stamp = _stamp(self.robot.time)
+            resp.stamp = time_msg(self.robot.time)
         resp.success, resp.message = True, "robot placed in front of the obstacle"
         return resp
 
@@ -253,14 +246,14 @@ class SimRover(Node):
         wall0, sim0 = self._pace
         if p["pace_period"] > 0 and time.monotonic() - wall0 >= p["pace_period"]:
             self._report_pace(wall0, sim0, t)
-        self.clock_pub.publish(Clock(clock=_stamp(t)))
+        self.clock_pub.publish(Clock(clock=time_msg(t)))
         if t - self._last_imu >= 1.0 / p["imu_rate"] - 1e-9:
             self._last_imu = t
             self._publish_state(t)
         if t - self._last_scan >= 1.0 / p["scan_rate"] - 1e-9:
             self._last_scan = t
             self.points_pub.publish(points_to_cloud(robot.scan(), Header(
-                stamp=_stamp(t), frame_id=LASER)))
+                stamp=time_msg(t), frame_id=LASER)))
         self._publish_event()
 
     def lockstep_callback(self) -> None:
@@ -306,7 +299,7 @@ class SimRover(Node):
     def _publish_tick(self, scan: bool) -> None:
         """Lock-step: the tick's sensors, all stamped with its exact time (kept for a
         resend)."""
-        stamp = _stamp_ns(self.lockstep.stamp_ns)
+        stamp = time_msg_ns(self.lockstep.stamp_ns)
         self._sent_at = time.monotonic()
         msgs = [(self.clock_pub, Clock(clock=stamp))]
         if scan:
@@ -327,7 +320,7 @@ class SimRover(Node):
                                       f"at {event['episode_time']:.2f} s")
 
     def _publish_state(self, t: float) -> None:
-        for pub, msg in self._state_msgs(_stamp(t)):
+        for pub, msg in self._state_msgs(time_msg(t)):
             pub.publish(msg)
             if pub is self.odom_pub:
                 self._publish_tf(msg)
@@ -336,7 +329,7 @@ class SimRover(Node):
         """``odom -> base_link`` on /tf: the odometry message's pose at its stamp."""
         p, o = odom.pose.pose.position, odom.pose.pose.orientation
         self.tf_pub.publish(tf_message([odometry_transform(
-            (p.x, p.y, p.z), (o.x, o.y, o.z, o.w), stamp_ns_of(odom.header.stamp),
+            (p.x, p.y, p.z), (o.x, o.y, o.z, o.w), ns_of(odom.header.stamp),
             parent=odom.header.frame_id, child=odom.child_frame_id)]))
 
     def _state_msgs(self, stamp: Time) -> list:

@@ -152,7 +152,8 @@ def test_frame_transforms_go_into_tf_messages_and_come_back_exactly():
     from rclpy.serialization import deserialize_message, serialize_message
     from tf2_msgs.msg import TFMessage
 
-    from creps_ros.nodes.conversions import frame_transform, stamp_ns_of, tf_message
+    from creps_ros.common.stamps import ns_of
+    from creps_ros.nodes.conversions import frame_transform, tf_message
     from creps_ros.perception.frame_tree import mount_transform, odometry_transform
 
     q = (0.01, -0.2, 0.03, math.sqrt(1 - 0.01**2 - 0.2**2 - 0.03**2))
@@ -163,7 +164,7 @@ def test_frame_transforms_go_into_tf_messages_and_come_back_exactly():
         ("odom", "base_link"), ("base_link", "laser")]
     first = msg.transforms[0]
     assert (first.header.stamp.sec, first.header.stamp.nanosec) == (12, 345_678_901)
-    assert stamp_ns_of(first.header.stamp) == 12_345_678_901
+    assert ns_of(first.header.stamp) == 12_345_678_901
     r = first.transform.rotation
     assert (r.x, r.y, r.z, r.w) == q
     back = [frame_transform(t) for t in msg.transforms]

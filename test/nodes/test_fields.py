@@ -46,3 +46,12 @@ def test_constraint_values_are_named_in_crepss_order():
 def test_named_values_that_do_not_read_are_refused(names, match):
     with pytest.raises(InputError, match=match):
         constraint_vector([ConstraintValue(name=n, value=1.0) for n in names])
+
+
+def test_a_time_just_below_a_second_rounds_up_to_it():
+    # was (sim_rover's own stamp): the nanoseconds wrapped to 0 and the second stayed, a
+    # stamp one second in the past
+    t = time_msg(0.9999999999)
+    assert (t.sec, t.nanosec) == (1, 0)
+    t = time_msg(41.99999999996)
+    assert (t.sec, t.nanosec) == (42, 0)

@@ -12,29 +12,41 @@ reports both nodes, and then:
   (N: the cluster's CPUs), and compares their ``history/`` and ``policies/`` files byte
   by byte.  They must be identical: results may not depend on the number or kind of
   workers.  Exit status 1 if any differs;
-* **overhead**: one batch of ``--tasks`` cautious variant rollouts (the tasks the
-  evaluator sends to an executor, of policies drawn from the first initial policy with
-  ``--seed``, the experiment's reward mode) run serially, on the process pool and on the
-  cluster, interleaved ``--rounds`` times (serial, process, Ray, serial, ...) so a drift
-  of the machine's load hits all three alike.  Seconds per rollout (serial) and the
-  overhead per task, (wall x cores - serial wall) / tasks: median and range over the
-  rounds; also the part of it spent outside the tasks' own rollouts (wall x cores - the
-  tasks' wall times as the workers measured them), which on a shared machine separates
-  what the executor costs from the cores the other work takes; and, in each round,
-  ``--echo-tasks`` tasks that do nothing but carry a rollout's result (its traces
-  included) to a worker and back: the executor's own cost per task, wall / tasks;
-* **cost model**: rollouts x (seconds per rollout + overhead per task) / cores, against
-  each experiment's measured learning time (the iterations' wall times in its
-  summary.json); also with the barrier the evaluator puts after each wave of variants
-  (each wave waits for its slowest rollout: ceil(wave / cores) rollouts one after
-  another), and the rest of the command (start-up, the final evaluation, the report)
-  as measured.
+* **serial pass**: every variant rollout of the experiment's learning iterations, rebuilt
+  from its history, run once one after another in this process: the seconds per rollout
+  of exactly the rollouts the cost model is checked on.  Every sample that ran all its
+  variants must get the reward and safety its history recorded (exit status 1 if not);
+* **overhead**: one batch of ``--tasks`` cautious variant rollouts (tasks the evaluator
+  sends to an executor: picked with ``--seed`` from the experiment's learning rollouts,
+  or with ``--skip histories`` from verdicts of policies drawn from the first initial
+  policy) run serially, on the process pool and on the cluster, interleaved ``--rounds``
+  times (serial, process, Ray, serial, ...) so a drift of the machine's load hits all
+  three alike.  The overhead per task, (wall x cores - serial wall) / tasks: median and
+  range over the rounds; also the part of it spent outside the tasks' own rollouts (wall
+  x cores - the tasks' wall times as the workers measured them), which on a shared
+  machine separates what the executor costs from the cores the other work takes; and,
+  in each round, ``--echo-tasks`` tasks that do nothing but carry a rollout's result
+  (its traces included) to a worker and back: the executor's own cost per task, wall /
+  tasks;
+* **cost model**: rollouts x (seconds per rollout + overhead per task) / cores, the
+  seconds per rollout of the serial pass and the overhead of the batch, against each
+  experiment's measured learning time (the iterations' wall times in its summary.json);
+  also with the barrier the evaluator puts after each wave of variants: each wave's
+  rollouts handed to the first free worker, each taking its time in the serial pass
+  plus the overhead, the next wave starting when the wave's last rollout is done
+  (without a serial pass: ceil(wave / cores) rollouts one after another); and the rest
+  of the command (start-up, the final evaluation, the report) as measured;
+* **projection**: the learning time of ``--project`` (default ``full``) on
+  ``--project-cores`` dedicated CPUs with the serial pass's rollout times and Ray's own
+  cost per task: the cost model and the waves scheduled (each wave's rollout times
+  drawn from the serial pass).
 
 The cluster is always stopped, whatever fails: SIGTERM to each ``ray start --block``
 process (it drains its node and stops its processes), then SIGKILL to their process
-groups and to any process left that names the temporary directory.  ``ray stop`` is not
-used: it stops every Ray process of the machine, other users' included.  Exit status 3:
-no two-node cluster could be started here (the reason is printed).
+groups, to their descendants and to any process left that names the temporary
+directory.  ``ray stop`` is not used: it stops every Ray process of the machine, other
+users' included.  Exit status 3: no two-node cluster could be started here (the reason
+is printed).
 
 ``--json FILE`` keeps every figure, ``--markdown FILE`` the summary table with the
 machine and the command; ``--out DIR`` keeps the experiments' directories and the nodes'
@@ -71,6 +83,7 @@ from creps_ros.common.fileio import atomic_write_text
 from creps_ros.common.provenance import commit, machine
 from creps_ros.common.resources import config_path
 from creps_ros.common.yaml_config import read_yaml
+from creps_ros.sim.quiet import c_stdout_redirected
 
 ROOT = Path(__file__).resolve().parents[2]
 #: exit status when no two-node cluster could be started here
@@ -353,29 +366,103 @@ def compare_trees(a: Path, b: Path, parts: tuple[str, ...] = ("history", "polici
 # ----------------------------------------------------------------------------- overhead
 
 
-def timing_tasks(n_tasks: int, seed: int, initial_policy: str, learning_reward: str | None
-                 ) -> list[Any]:
-    """The first ``n_tasks`` variant rollouts of verdicts of policies drawn from
-    ``initial_policy`` (config/experiment.yaml), as the evaluator plans them for the
-    learning batches of ``learning_reward``."""
-    from creps_ros.sim.cautious import plan_verdict
+def _planning(learning_reward: str | None) -> tuple[Any, dict[str, Any]]:
+    """The experiment's evaluator's model and the options its learning batches plan
+    their verdicts with."""
     from creps_ros.sim.config import load_config
     from creps_ros.sim.obstacles import obstacle_config
 
     cfg = obstacle_config("pallet", load_config())
     mode = learning_reward or cfg.cautious.learning_reward
-    init = read_yaml(config_path("experiment.yaml"))["initial_policies"][initial_policy]
-    rng = np.random.default_rng(seed)
     options: dict[str, Any] = {"stop_on_unsafe": mode != "paper"}
     if mode == "paper":
         options["topple_tilt_deg"] = cfg.cautious.topple_tilt_deg
+    return cfg, options
+
+
+def learning_tasks(history: Path, learning_reward: str | None
+                   ) -> tuple[list[Any], list[list[int]], list[tuple[list[int], Any,
+                                                                    dict[str, Any]]]]:
+    """Every variant rollout the learning iterations of the experiment whose ``history``
+    directory is given ran, rebuilt from its samples (policy, verdict seed, rollouts
+    run, failing variant): the waves follow the evaluator's order, the variants that
+    found most policies unsafe so far first, so a sample that ran k rollouts ran the
+    first k variants of that order.  Also the waves (each a list of indices into the
+    rollouts, in the order the executor got them) and, per sample that ran every
+    variant, where its rollouts are in the list (in design order), its verdict's plan
+    and its history row, to check the rebuilt rollouts against what the experiment
+    recorded."""
+    from creps_ros.sim.cautious import plan_verdict
+
+    cfg, options = _planning(learning_reward)
+    names = [v.name for v in plan_verdict(np.zeros(6), 0, cfg).variants]
     tasks: list[Any] = []
-    k = 0
-    while len(tasks) < n_tasks:
-        omega = np.asarray(init["mean"]) + rng.standard_normal(6) * np.asarray(init["std"])
-        tasks += plan_verdict(omega, k, cfg, **options).tasks
-        k += 1
-    return tasks[:n_tasks]
+    waves: list[list[int]] = []
+    full: list[tuple[list[int], Any, dict[str, Any]]] = []
+    for path in sorted(history.glob("*.jsonl")):
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        failures = [0] * len(names)
+        for it in sorted({r["iteration"] for r in rows}):
+            order = sorted(range(len(names)), key=lambda k: (-failures[k], k))
+            batch = [r for r in rows if r["iteration"] == it]
+            first = len(waves)
+            waves += [[] for _ in range(max(r["variant_rollouts"] for r in batch))]
+            for r in batch:
+                plan = plan_verdict(r["omega"], int(r["seed"]), cfg, **options)
+                ran = order[:r["variant_rollouts"]]
+                if len(ran) == len(names):
+                    full.append(([len(tasks) + ran.index(k) for k in range(len(names))],
+                                 plan, r))
+                for j, k in enumerate(ran):
+                    waves[first + j].append(len(tasks))
+                    tasks.append(plan.tasks[k])
+                if r["failing_variant"] is not None:
+                    failures[names.index(r["failing_variant"])] += 1
+    return tasks, waves, full
+
+
+def reproduced(results: list[Any], full: list[tuple[list[int], Any, dict[str, Any]]]
+               ) -> int:
+    """How many of the samples that ran every variant get the reward and safety their
+    history row recorded from the rebuilt rollouts' results."""
+    same = 0
+    for where, plan, row in full:
+        v = plan.verdict([results[i] for i in where])
+        same += int(float(v.reward) == row["reward"] and bool(v.safe) == row["safe"])
+    return same
+
+
+def timing_tasks(n_tasks: int, seed: int, initial_policy: str, learning_reward: str | None,
+                 pool: list[Any] | None = None) -> list[Any]:
+    """``n_tasks`` variant rollouts picked at random (``seed``) from ``pool`` (e.g. an
+    experiment's :func:`learning_tasks`), or without one from the verdicts of
+    ``n_tasks`` policies drawn from ``initial_policy`` (config/experiment.yaml)."""
+    from creps_ros.sim.cautious import plan_verdict
+
+    rng = np.random.default_rng(seed)
+    if not pool:
+        cfg, options = _planning(learning_reward)
+        init = read_yaml(config_path("experiment.yaml"))["initial_policies"][initial_policy]
+        omegas = np.asarray(init["mean"]) + rng.standard_normal((n_tasks, 6)) \
+            * np.asarray(init["std"])
+        pool = [t for k, w in enumerate(omegas) for t in plan_verdict(w, k, cfg, **options).tasks]
+    pick = sorted(rng.choice(len(pool), size=min(n_tasks, len(pool)), replace=False))
+    return [pool[i] for i in pick]
+
+
+def serial_pass(tasks: list[Any]) -> tuple[list[float], list[Any]]:
+    """Each task's wall time and result, ``tasks`` run one after another in this
+    process."""
+    from creps_ros.sim.cautious import run_variant
+
+    walls, results = [], []
+    with c_stdout_redirected():
+        run_variant(tasks[0])   # the world built once, as the timed batches have it
+        for t in tasks:
+            t0 = time.perf_counter()
+            results.append(run_variant(t))
+            walls.append(time.perf_counter() - t0)
+    return walls, results
 
 
 def echo(x: Any) -> Any:
@@ -390,7 +477,6 @@ def time_batches(tasks: list[Any], address: str, cores: int, rounds: int, n_echo
     ``n_echo`` tasks that only carry a rollout's result there and back."""
     from creps_ros.sim.cautious import run_variant
     from creps_ros.sim.executors import make_executor
-    from creps_ros.sim.quiet import c_stdout_redirected
 
     warm = tasks[:min(len(tasks), 2 * cores)]
     walls: dict[str, list[float]] = {"serial": [], "process": [], "ray": []}
@@ -471,18 +557,68 @@ def predict_waves(waves: list[int], per_rollout: float, per_task: float, cores: 
     return sum(math.ceil(w / cores) for w in waves) * (per_rollout + per_task)
 
 
-def cost_model(runs: dict[str, dict[str, Any]], ov: dict[str, Any], cores: int
-               ) -> dict[str, Any]:
-    s = ov["per_rollout"]["median"]
+def predict_schedule(waves: list[list[int]], durations: list[float], per_task: float,
+                     cores: int) -> float:
+    """The waves one after another, each spread over ``cores`` workers as the executors
+    hand out tasks (the next task to the first worker free), each task taking its
+    serial time plus ``per_task``: the sum of the waves' makespans."""
+    total = 0.0
+    for wave in waves:
+        free = [0.0] * cores
+        for i in wave:
+            k = free.index(min(free))
+            free[k] += durations[i] + per_task
+        total += max(free)
+    return total
+
+
+def cost_model(runs: dict[str, dict[str, Any]], ov: dict[str, Any], cores: int,
+               serial: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Predicted against measured learning time per experiment; seconds per rollout from
+    the serial pass over the experiment's own rollouts if there was one (and the waves
+    scheduled with each rollout's own time), else the timed batch's (and every wave
+    ceil(wave / cores) rollouts long)."""
+    s = serial["per_rollout"] if serial else ov["per_rollout"]["median"]
     rows = {}
     for name, run in runs.items():
         o = ov[name]["per_task"]["median"]
         rows[name] = {"rollouts": run["rollouts"], "waves": len(run["waves"]),
+                      "per_rollout": s, "per_task": o,
+                      "per_rollout_from": "serial pass" if serial else "timed batch",
                       "predicted_s": predict(run["rollouts"], s, o, cores),
-                      "predicted_waves_s": predict_waves(run["waves"], s, o, cores),
+                      "predicted_waves_s": predict_schedule(
+                          serial["waves"], serial["durations"], o, cores) if serial
+                      else predict_waves(run["waves"], s, o, cores),
                       "learning_s": run["learning_s"], "wall_s": run["wall_s"],
                       "rest_s": run["wall_s"] - run["learning_s"]}
     return rows
+
+
+def project(profile: str, durations: list[float], per_task: float, cores: list[int],
+            seed: int = 0) -> dict[str, Any]:
+    """The learning time of a profile of config/experiment.yaml on ``cores`` CPUs, if its
+    rollouts cost what ``durations`` (a serial pass's) did: the cost model, and the waves
+    scheduled (every sample of a batch runs every variant, as with the paper's reward;
+    the runs one after another; each wave's rollout times drawn from ``durations``)."""
+    from creps_ros.experiments.design import load_experiment
+
+    exp = load_experiment(profile)
+    n_var = 8   # the gate's ff8 design
+    runs = len(exp.arms) * len(exp.initial_policies) * exp.seeds
+    n_waves = runs * exp.iterations * n_var
+    rollouts = n_waves * exp.samples
+    rng = np.random.default_rng(seed)
+    mean = float(np.mean(durations))
+    rows = []
+    for c in cores:
+        # the same number of waves, each a fresh draw of ``samples`` rollout times
+        drawn = rng.choice(durations, size=(min(n_waves, 400), exp.samples))
+        per_wave = statistics.mean(predict_schedule([list(range(exp.samples))], list(w),
+                                                    per_task, c) for w in drawn)
+        rows.append({"cores": c, "predicted_s": predict(rollouts, mean, per_task, c),
+                     "scheduled_s": per_wave * n_waves})
+    return {"profile": profile, "runs": runs, "waves": n_waves, "rollouts": rollouts,
+            "per_rollout": mean, "per_task": per_task, "rows": rows}
 
 
 # ----------------------------------------------------------------------------- report
@@ -520,16 +656,35 @@ def markdown(rep: dict[str, Any]) -> str:
             lines.append(f"| {name} x {t['cores']} | {_cell(o['wall'])} | | "
                          f"{_cell(o['per_task'], 3)} | {_cell(o['outside_tasks'], 3)} | "
                          f"{_cell(o['task_slowdown'])} | {_cell(ms, 1)} |")
+    sp = rep.get("serial_pass")
+    if sp:
+        lines += ["", f"The experiment's {sp['rollouts']} learning rollouts, rebuilt from "
+                      f"its history, once serially: {sp['wall_s']:.1f} s, "
+                      f"{sp['per_rollout']:.3f} s per rollout; {sp['reproduced']} of the "
+                      f"{sp['checked']} samples that ran every variant get the reward and "
+                      f"safety the history recorded."]
     if rep.get("cost_model"):
-        lines += ["", "Cost model, rollouts x (s per rollout + overhead per task) / cores, "
-                      "against the experiment's learning time:", "",
-                  "| experiment | rollouts | waves | predicted [s] | with the wave barrier "
+        first = next(iter(rep["cost_model"].values()))
+        lines += ["", f"Cost model, rollouts x (s per rollout + overhead per task) / cores, "
+                      f"s per rollout {first['per_rollout']:.3f} ({first['per_rollout_from']}), "
+                      f"against the experiment's learning time:", "",
+                  "| experiment | rollouts | waves | predicted [s] | the waves scheduled "
                   "[s] | measured learning [s] | whole command [s] |",
                   "|---|---|---|---|---|---|---|"]
         for name, r in rep["cost_model"].items():
             lines.append(f"| {name} | {r['rollouts']} | {r['waves']} | "
                          f"{r['predicted_s']:.1f} | {r['predicted_waves_s']:.1f} | "
                          f"{r['learning_s']:.1f} | {r['wall_s']:.1f} |")
+    pj = rep.get("projection")
+    if pj:
+        lines += ["", f"Projection for the `{pj['profile']}` profile ({pj['runs']} runs one "
+                      f"after another, {pj['waves']} waves, {pj['rollouts']} learning "
+                      f"rollouts), {pj['per_rollout']:.3f} s per rollout and "
+                      f"{1e3 * pj['per_task']:.1f} ms per task (Ray's, a result there and "
+                      f"back), on dedicated cores:", "",
+                  "| cores | cost model [h] | the waves scheduled [h] |", "|---|---|---|"]
+        lines += [f"| {r['cores']} | {r['predicted_s'] / 3600:.1f} | "
+                  f"{r['scheduled_s'] / 3600:.1f} |" for r in pj["rows"]]
     return "\n".join(lines) + "\n"
 
 
@@ -553,7 +708,11 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--echo-tasks", type=int, default=64,
                     help="tasks per round that only carry a rollout's result there and back")
     ap.add_argument("--seed", type=int, default=0, help="seed of the timed batch's policies")
-    ap.add_argument("--skip", default="", help="comma list of histories,overhead")
+    ap.add_argument("--skip", default="", help="comma list of histories,serial,overhead")
+    ap.add_argument("--project", default="full",
+                    help="a profile whose learning time to project from the figures ('': none)")
+    ap.add_argument("--project-cores", default="2,16,32,64,150",
+                    help="the cluster sizes of the projection")
     ap.add_argument("--out", type=Path, help="keep the experiments and the nodes' logs here")
     ap.add_argument("--json", type=Path, help="write every figure here")
     ap.add_argument("--markdown", type=Path, help="write the summary here")
@@ -594,19 +753,44 @@ def measure(args: argparse.Namespace, skip: set[str], cluster: LocalCluster, wor
             print(f"  {d}")
         if not h["identical"]:
             status = 1
+    pool: list[Any] = []
+    if runs:
+        with c_stdout_redirected():   # PyBullet's banner on import
+            pool, waves, full = learning_tasks(work / "process" / "history",
+                                               args.learning_reward)
+        if len(pool) != runs["process"]["rollouts"]:
+            raise RuntimeError(f"rebuilt {len(pool)} rollouts from the history, the "
+                               f"experiment ran {runs['process']['rollouts']}")
+    if "serial" not in skip and pool:
+        print(f"the experiment's {len(pool)} learning rollouts once serially", flush=True)
+        durations, results = serial_pass(pool)
+        wall = sum(durations)
+        rep["serial_pass"] = sp = {"rollouts": len(pool), "wall_s": wall,
+                                   "per_rollout": wall / len(pool), "checked": len(full),
+                                   "reproduced": reproduced(results, full),
+                                   "durations": durations, "waves": waves}
+        print(f"  {wall:.1f} s, {wall / len(pool):.3f} s per rollout; {sp['reproduced']} of "
+              f"{sp['checked']} samples that ran every variant get their recorded reward "
+              f"and safety", flush=True)
+        if sp["reproduced"] != sp["checked"]:
+            status = 1
     if "overhead" not in skip:
         print(f"timing {args.tasks} rollouts x {args.rounds} rounds (serial, process x "
               f"{cores}, ray x {cores})", flush=True)
-        from creps_ros.sim.quiet import c_stdout_redirected
-
         with c_stdout_redirected():   # PyBullet's banner on import
             tasks = timing_tasks(args.tasks, args.seed, args.initial_policies.split(",")[0],
-                                 args.learning_reward)
+                                 args.learning_reward, pool)
         rep["timing"] = time_batches(tasks, cluster.address, cores, args.rounds,
                                      args.echo_tasks)
         rep["overhead"] = overheads(rep["timing"])
         if runs:
-            rep["cost_model"] = cost_model(runs, rep["overhead"], cores)
+            rep["cost_model"] = cost_model(runs, rep["overhead"], cores,
+                                           rep.get("serial_pass"))
+        if rep.get("serial_pass") and args.project:
+            rep["projection"] = project(
+                args.project, rep["serial_pass"]["durations"],
+                rep["overhead"]["ray"]["echo_per_task"]["median"],
+                [int(c) for c in args.project_cores.split(",")], args.seed)
     return status
 
 

@@ -13,7 +13,13 @@ from pathlib import Path
 
 import pytest
 
-from creps_ros.bench.ray_cluster import NO_CLUSTER, compare_trees, predict, predict_waves
+from creps_ros.bench.ray_cluster import (
+    NO_CLUSTER,
+    compare_trees,
+    predict,
+    predict_schedule,
+    predict_waves,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -44,7 +50,13 @@ def test_a_two_node_cluster_gives_the_process_pools_histories(tmp_path):
     assert rep["timing"]["same_outcomes"] and rep["timing"]["tasks"] == 2
     assert set(rep["overhead"]) == {"per_rollout", "process", "ray"}
     assert all("echo_per_task" in rep["overhead"][k] for k in ("process", "ray"))
+    sp = rep["serial_pass"]      # the experiment's rollouts, rebuilt from its history
+    assert sp["rollouts"] == exp["process"]["rollouts"]
+    assert sp["reproduced"] == sp["checked"]
+    assert sorted(i for wave in sp["waves"] for i in wave) == list(range(sp["rollouts"]))
+    assert [len(w) for w in sp["waves"]] == exp["process"]["waves"]
     assert set(rep["cost_model"]) == {"process", "ray"}
+    assert [r["cores"] for r in rep["projection"]["rows"]] == [2, 16, 32, 64, 150]
     assert "**identical**" in (tmp_path / "report.md").read_text()
     assert "2 nodes" in proc.stdout
 
@@ -76,3 +88,8 @@ def test_the_cost_model_and_its_wave_barrier():
     assert predict(100, 1.0, 0.1, 4) == pytest.approx(27.5)
     # waves of 5 and 3 tasks on 4 cores: 2 + 1 rollouts one after another
     assert predict_waves([5, 3], 1.0, 0.1, 4) == pytest.approx(3.3)
+    # each task to the first free worker: 3 + 1 on one worker, 2 + 2 on the other; the
+    # second wave waits for the first
+    durations = [3.0, 2.0, 2.0, 1.0, 5.0]
+    assert predict_schedule([[0, 1, 2, 3], [4]], durations, 0.0, 2) == pytest.approx(4 + 5)
+    assert predict_schedule([[0, 1, 2, 3]], durations, 0.5, 2) == pytest.approx(5.0)

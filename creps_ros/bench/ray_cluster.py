@@ -247,7 +247,7 @@ class LocalCluster:
         killed = []
         for proc in self._procs:
             try:
-                os.killpg(proc.pid, signal.SIGKILL)   # each node is its own session
+                os.killpg(proc.pid, signal.SIGKILL)   # each node leads its own group
             except (ProcessLookupError, PermissionError):
                 pass
             if proc.poll() is None:

@@ -12,7 +12,7 @@
     seed: 1
     max_tries: 10
     verdict_timeout: 120.0
-    gate_node: safety_gate  # request_policy waits until this node subscribes to the candidates
+    gate_silence_timeout: 30.0   # a goal the gate says nothing about this long is sent again [s]
     activation_timeout: 10.0
     speed: 0.3
     duration: 30.0

@@ -1,13 +1,13 @@
 """Requesting a policy for the robot, without ROS: sample, have the gate judge, resample
 while unsafe, wait for the controller to activate the certified one.
 
-:class:`VerdictDesk` is where the gate's and the controller's answers about the candidate
-being requested meet, from any thread: verdicts whose MAC verified, certificates that
-verified (a safe verdict counts once its certificate has come, in either order:
-:class:`~creps_ros.safety.signing.CertificatePairing`), and the controller's reports of
-its active policy, all checked against the learner's own candidates
+The gate's judgement is one call, ``judge(candidate)``: the node sends the signed
+candidate as a goal of the gate's ``evaluate`` action and returns the verdict (a safe
+one with its certificate, both verified) or why there is none. :class:`VerdictDesk` is
+where the verdict on the candidate being requested meets the controller's reports of its
+active policy (from another thread), both checked against the learner's own candidates
 (:class:`~creps_ros.learning.binding.CandidateBinding`). :func:`request_policy` is the
-request's loop over it; the node sends each signed candidate and converts the answers.
+request's loop.
 """
 
 from __future__ import annotations
@@ -22,15 +22,14 @@ import numpy as np
 from creps_ros.learning.binding import CandidateBinding
 from creps_ros.learning.candidate import Candidate
 from creps_ros.learning.learner_state import Learner
-from creps_ros.safety.certificate import Certificate
-from creps_ros.safety.signing import CertificatePairing, CheckedVerdict
+from creps_ros.safety.signing import CheckedVerdict
 
-__all__ = ["RequestOutcome", "Verdict", "VerdictDesk", "request_policy"]
+__all__ = ["Judge", "RequestOutcome", "Verdict", "VerdictDesk", "request_policy"]
 
 
 @dataclass(frozen=True)
 class Verdict:
-    """A complete verdict on the requested candidate (a safe one with its certificate)."""
+    """The gate's verified verdict on a candidate (a safe one with its certificate)."""
 
     checked: CheckedVerdict
     #: the verdict as the gate reported it (the node's message, for its figures)
@@ -39,45 +38,37 @@ class Verdict:
     reason: str
 
 
+#: ``judge(candidate)``: the gate's verified verdict on the issued candidate, or why
+#: there is none (no gate, no answer in time, the answer did not verify)
+Judge = Callable[[Candidate], "Verdict | str"]
+
+
 class VerdictDesk:
-    """The candidate being requested and the answers about it (thread-safe)."""
+    """The candidate being requested, its certificate and the controller's reports
+    (thread-safe)."""
 
     def __init__(self, binding: CandidateBinding | None = None) -> None:
         self.binding = binding or CandidateBinding()
-        self._pairing = CertificatePairing()
-        self._verdicts: dict[str, Verdict] = {}   # complete, for the candidate requested
-        self._reports: dict[str, tuple[Any, str]] = {}   # its verdict as received
         self._cv = threading.Condition()
 
-    def is_issued(self, candidate_id: str) -> bool:
-        """Whether ``candidate_id`` is the learner's own, issued by this request."""
-        with self._cv:
-            return self.binding.is_issued(candidate_id)
-
     def issue(self, drawn: Candidate) -> Candidate:
-        """The drawn candidate as sent to the gate (with its nonce); the answers about
-        earlier ones are forgotten."""
+        """The drawn candidate as sent to the gate (with its nonce)."""
         with self._cv:
-            issued = self.binding.issue(drawn)
-            self._verdicts.clear()
-            self._reports.clear()
-            self._pairing.clear()
-        return issued
+            return self.binding.issue(drawn)
 
-    def on_verdict(self, checked: CheckedVerdict, report: Any, reason: str) -> str | None:
-        """A verdict whose MAC verified; why it was ignored, else None."""
+    def on_verdict(self, verdict: Verdict) -> str | None:
+        """The gate's verified verdict on the issued candidate; why it cannot be used (a
+        certificate for another omega or candidate), else None."""
+        checked = verdict.checked
         with self._cv:
             if not self.binding.is_issued(checked.candidate_id):
-                return None   # a new request began meanwhile
-            self._reports.setdefault(checked.candidate_id, (report, reason))
-            return self._on_paired(self._pairing.on_verdict(checked))
-
-    def on_certificate(self, cert: Certificate) -> str | None:
-        """A certificate that verified; why it was ignored, else None."""
-        with self._cv:
-            if not self.binding.is_issued(cert.candidate_id):
+                return f"verdict for {checked.candidate_id!r}, which is not being requested"
+            if checked.certificate is None:
                 return None
-            return self._on_paired(self._pairing.on_certificate(cert))
+            cert = checked.certificate      # (check_verdict pairs them; so does this)
+            reason = self.binding.on_certified(cert.candidate_id, cert.omega)
+            self._cv.notify_all()
+        return None if reason is None else f"certificate refused: {reason}"
 
     def on_active(self, candidate_id: str, omega: Iterable[float]) -> str | None:
         """The controller's report of its active policy; why it was refused, else None."""
@@ -92,36 +83,10 @@ class VerdictDesk:
         with self._cv:
             return self.binding.bound, self.binding.changes
 
-    def pending(self) -> dict[str, Verdict]:
-        """The complete verdicts not yet taken (a copy)."""
-        with self._cv:
-            return dict(self._verdicts)
-
-    def wait_verdict(self, candidate_id: str, timeout: float) -> Verdict | None:
-        """The complete verdict on ``candidate_id`` within ``timeout`` wall seconds."""
-        with self._cv:
-            if not self._cv.wait_for(lambda: candidate_id in self._verdicts, timeout):
-                return None
-            return self._verdicts.pop(candidate_id)
-
     def wait_bound(self, candidate_id: str, timeout: float) -> bool:
         """Whether the controller reports ``candidate_id`` active within ``timeout``."""
         with self._cv:
             return self._cv.wait_for(lambda: self.binding.is_bound(candidate_id), timeout)
-
-    def _on_paired(self, checked: CheckedVerdict | None) -> str | None:
-        """A verdict complete (a safe one with its certificate); holds the lock."""
-        if checked is None:
-            return None   # a safe verdict waiting for its certificate, or the reverse
-        if checked.certificate is not None:
-            reason = self.binding.on_certified(checked.candidate_id,
-                                               checked.certificate.omega)
-            if reason is not None:
-                return f"certificate ignored: {reason}"
-        report, reason = self._reports[checked.candidate_id]
-        self._verdicts.setdefault(checked.candidate_id, Verdict(checked, report, reason))
-        self._cv.notify_all()
-        return None
 
 
 @dataclass(frozen=True)
@@ -136,26 +101,26 @@ class RequestOutcome:
     verdict: Verdict | None = None
 
 
-def request_policy(learner: Learner, desk: VerdictDesk,
-                   send: Callable[[Candidate], None], max_tries: int,
-                   verdict_timeout: float, activation_timeout: float,
+def request_policy(learner: Learner, desk: VerdictDesk, judge: Judge, max_tries: int,
+                   activation_timeout: float,
                    progress: Callable[[int, str], None] = lambda attempt, cid: None,
                    log: Callable[[str], None] = lambda text: None) -> RequestOutcome:
-    """Sample from ``learner``, ``send`` each issued candidate to the gate, resample while
-    the verdict is unsafe (at most ``max_tries``), then wait for the controller to activate
-    the certified one. A ``rejected`` verdict ends the request (it
-    is not a judgement of omega: resampling would skip it)."""
+    """Sample from ``learner``, have the gate ``judge`` each issued candidate, resample
+    while the verdict is unsafe (at most ``max_tries``), then wait for the controller to
+    activate the certified one. A ``rejected`` verdict ends the request (it is not a
+    judgement of omega: resampling would skip it)."""
     verdict: Verdict | None = None
     for attempt in range(1, max_tries + 1):
         candidate = desk.issue(learner.propose())
         cid, omega = candidate.id, candidate.omega
-        send(candidate)
         progress(attempt, cid)
-        judged = desk.wait_verdict(cid, verdict_timeout)
-        if judged is None:
-            return RequestOutcome(False, f"no verdict for {cid} within {verdict_timeout} s",
-                                  attempt, verdict=verdict)
+        judged = judge(candidate)
+        if isinstance(judged, str):
+            return RequestOutcome(False, judged, attempt, verdict=verdict)
         verdict = judged
+        problem = desk.on_verdict(verdict)
+        if problem is not None:
+            return RequestOutcome(False, problem, attempt, verdict=verdict)
         status = verdict.checked.status
         if status == "rejected":
             return RequestOutcome(False, f"the gate rejected {cid}: {verdict.reason}",

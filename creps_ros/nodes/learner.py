@@ -29,13 +29,7 @@ import numpy as np
 import rclpy
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
 from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
-from creps_ros_interfaces.msg import Certificate as CertificateMsg
-from creps_ros_interfaces.msg import (
-    ControllerState,
-    LearnerProgress,
-    PolicyCandidate,
-    UpperPolicy,
-)
+from creps_ros_interfaces.msg import ControllerState, LearnerProgress, UpperPolicy
 from creps_ros_interfaces.msg import EpisodeRecord as EpisodeRecordMsg
 from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
 from creps_ros_interfaces.msg import UnsafeEvent as UnsafeEventMsg
@@ -54,7 +48,6 @@ from creps_ros.common.stamps import ns_of
 from creps_ros.common.wire import InputError
 from creps_ros.control.flipper_loop import Mode
 from creps_ros.core.policies import context_free, initial_policy, load_policy
-from creps_ros.learning.candidate import Candidate
 from creps_ros.learning.clear import ClearRule
 from creps_ros.learning.creps_config import ConfigError, load_learning_config
 from creps_ros.learning.episode_session import (
@@ -71,6 +64,7 @@ from creps_ros.learning.real_episode import EpisodeOutcome
 from creps_ros.learning.sim_phase import run_sim_phase
 from creps_ros.learning.store import LearnerStore, StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
+from creps_ros.nodes.gate_client import GateClient
 from creps_ros.nodes.learner_messages import (
     UPDATE_PROGRESS_FIELDS,
     end_episode_goal,
@@ -84,14 +78,7 @@ from creps_ros.nodes.learner_messages import (
 )
 from creps_ros.nodes.params import ParamSpec, declare
 from creps_ros.nodes.runtime import run_node
-from creps_ros.nodes.safety_messages import (
-    MAX_REASON_CHARS,
-    candidate_to_msg,
-    certificate_from_msg,
-    episode_to_msg,
-    reported_verdict,
-    verdict_fields,
-)
+from creps_ros.nodes.safety_messages import episode_to_msg, reported_verdict
 from creps_ros.nodes.topic_messages import (
     learner_progress,
     read_active_policy,
@@ -99,13 +86,7 @@ from creps_ros.nodes.topic_messages import (
     read_unsafe_event,
     upper_policy,
 )
-from creps_ros.safety.certificate import (
-    CertificateError,
-    CertificateVerifier,
-    KeyFileError,
-    load_key,
-)
-from creps_ros.safety.signing import sign_candidate, verify_verdict
+from creps_ros.safety.certificate import KeyFileError, load_key
 
 __all__ = ["CANCELLED", "OPERATOR", "LearnerNode", "main"]
 
@@ -139,11 +120,13 @@ PARAMS = [
               read_only=True),
     ParamSpec("max_tries", 10, "request_policy resamples at most this many candidates", 1,
               1000),
-    ParamSpec("verdict_timeout", 120.0, "seconds to wait for one gate verdict (and, before "
-              "the first candidate of a request, for the gate to subscribe)", 1.0, 3600.0),
-    ParamSpec("gate_node", "safety_gate", "name of the safety gate's node: request_policy "
-              "waits until that node subscribes to the candidates (another subscriber, e.g. "
-              "a recorder, does not judge them)", read_only=True),
+    ParamSpec("verdict_timeout", 120.0, "seconds to wait for one gate verdict, from the "
+              "candidate's first goal on (the gate's safety_gate/evaluate action; before the "
+              "first goal, for the gate to serve it)", 1.0, 3600.0),
+    ParamSpec("gate_silence_timeout", 30.0, "a candidate's goal the gate says nothing about "
+              "(no feedback, no result) for this long is sent again [wall s]: a gate that "
+              "restarted judges it anew, a running one answers with the verdict it gave",
+              1.0, 3600.0),
     ParamSpec("activation_timeout", 10.0, "seconds to wait for the controller to activate",
               0.1, 600.0),
     ParamSpec("speed", 0.3, "episode drive speed [m/s]", 0.01, 2.0),
@@ -230,7 +213,6 @@ class LearnerNode(Node):
             raise ValueError("parameter key_file is required (the gate's HMAC key: "
                              "candidates are signed with it)")
         self._key = load_key(p["key_file"])
-        self._cert_verifier = CertificateVerifier(self._key)
         cfg = load_learning_config(p["learning_config"] or config_path("creps.yaml"))
         settings = dataclasses.replace(cfg.settings, n_samples=p["sim_samples"])
         if p["initial_policy"]:
@@ -247,7 +229,7 @@ class LearnerNode(Node):
         self._load_learner = load_learner
         self.learner = load_learner()
         self._lock = threading.Lock()  # one long service at a time
-        self.desk = VerdictDesk()      # the requested candidate's verdicts and binding
+        self.desk = VerdictDesk()      # the requested candidate's binding
         self._warned: dict[str, float] = {}   # kind of refused input -> last warning
         self.session = EpisodeSession(self._send_speed, lambda: self._now(), KEPT_EVENTS)
 
@@ -256,18 +238,13 @@ class LearnerNode(Node):
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
-        self.candidate_pub = self.create_publisher(PolicyCandidate, "safety_gate/candidates",
-                                                   reliable)
+        self.gate = GateClient(self, self._key, self._now, MutuallyExclusiveCallbackGroup(),
+                               ok=self._ok,
+                               silence_timeout=lambda: self.p["gate_silence_timeout"])
         self.cmd_pub = self.create_publisher(Twist, "cmd_vel", 10)
         self.policy_pub = self.create_publisher(UpperPolicy, "~/policy", latched)
         self.episode_pub = self.create_publisher(EpisodeRecordMsg, "~/episodes", reliable)
         self.progress_pub = self.create_publisher(LearnerProgress, "~/progress", reliable)
-        # every verdict of a burst must arrive: the learner's own is among them
-        self.create_subscription(GateVerdictMsg, "safety_gate/verdicts", self._on_verdict,
-                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
-                                 callback_group=subs)
-        self.create_subscription(CertificateMsg, "certified_policy", self._on_certificate,
-                                 reliable, callback_group=subs)
         self.create_subscription(ActivePolicyMsg, "flipper_controller/active_policy",
                                  self._on_active, latched, callback_group=subs)
         self.create_subscription(Odometry, "odom", self._on_odom, qos_profile_sensor_data,
@@ -312,30 +289,6 @@ class LearnerNode(Node):
         if now - self._warned.get(kind, -WARN_PERIOD) >= WARN_PERIOD:
             self._warned[kind] = now
             self.get_logger().warning(text)
-
-    def _on_verdict(self, msg: GateVerdictMsg) -> None:
-        if not self.desk.is_issued(msg.candidate_id):
-            return  # another candidate's (an earlier request's, or anyone's)
-        try:
-            checked = verify_verdict(self._key, verdict_fields(msg))
-        except InputError as exc:
-            self._warn("verdict", f"verdict for {msg.candidate_id!r} ignored: {exc}")
-            return
-        problem = self.desk.on_verdict(checked, msg, str(msg.reason)[:MAX_REASON_CHARS])
-        if problem is not None:
-            self._warn("certificate", problem)
-
-    def _on_certificate(self, msg: CertificateMsg) -> None:
-        if not self.desk.is_issued(msg.candidate_id):
-            return  # another candidate's: the controller judges those on its own
-        try:
-            cert = self._cert_verifier.verify(certificate_from_msg(msg), self._now())
-        except CertificateError as exc:
-            self._warn("certificate", f"certificate for {msg.candidate_id!r} ignored: {exc}")
-            return
-        problem = self.desk.on_certificate(cert)
-        if problem is not None:
-            self._warn("certificate", problem)
 
     def _on_active(self, msg: ActivePolicyMsg) -> None:
         try:
@@ -395,23 +348,6 @@ class LearnerNode(Node):
         ``fields``, stamped now on the node's clock."""
         self.progress_pub.publish(learner_progress(self.get_clock().now().to_msg(), phase,
                                                    **fields))
-
-    def _gate_subscribed(self) -> bool:
-        if self.candidate_pub.get_subscription_count() == 0:
-            return False
-        return any(info.node_name == self.p["gate_node"]
-                   for info in self.get_subscriptions_info_by_topic(
-                       self.candidate_pub.topic_name))
-
-    def _wait_for_gate(self, timeout: float) -> bool:
-        """Whether the gate's node subscribes to the candidates within ``timeout`` wall
-        seconds (wall time: a simulated clock need not run while the graph starts)."""
-        end = time.monotonic() + timeout
-        while not self._gate_subscribed():
-            if time.monotonic() >= end or not rclpy.ok(context=self.context):
-                return False
-            time.sleep(0.05)
-        return True
 
     def _ok(self) -> bool:
         return rclpy.ok(context=self.context)
@@ -482,26 +418,14 @@ class LearnerNode(Node):
     @_one_at_a_time
     def request_policy(self, req: RequestPolicy.Request,
                        resp: RequestPolicy.Response) -> RequestPolicy.Response:
-        # a candidate is published once (reliable, volatile): one sent before the gate has
-        # subscribed (a graph still starting) would be lost and the wait would time out
-        if not self._wait_for_gate(self.p["verdict_timeout"]):
-            resp.success = False
-            resp.message = (f"no safety gate ({self.p['gate_node']}) subscribes to "
-                            f"{self.candidate_pub.topic_name} (waited "
-                            f"{self.p['verdict_timeout']:g} s)")
-            return resp
-
-        def send(candidate: Candidate) -> None:
-            self.candidate_pub.publish(candidate_to_msg(sign_candidate(
-                self._key, candidate.id, candidate.omega, iteration=candidate.iteration)))
-
         def progress(attempt: int, cid: str) -> None:
             self._progress(LearnerProgress.PHASE_REQUEST_POLICY,
                            iteration=self.learner.iteration, attempt=attempt,
                            candidate_id=cid)
 
-        out = run_request(self.learner, self.desk, send, self.p["max_tries"],
-                          self.p["verdict_timeout"], self.p["activation_timeout"], progress,
+        out = run_request(self.learner, self.desk,
+                          lambda c: self.gate.judge(c, self.p["verdict_timeout"]),
+                          self.p["max_tries"], self.p["activation_timeout"], progress,
                           self.get_logger().info)
         resp.success, resp.message, resp.attempts = out.success, out.message, out.attempts
         if out.verdict is not None:
@@ -509,6 +433,8 @@ class LearnerNode(Node):
         if out.success:
             resp.candidate_id, resp.omega = out.candidate_id, list(out.omega)
             self.get_logger().info(out.message)
+        else:
+            self.get_logger().warning(f"request_policy failed: {out.message}")
         return resp
 
     def execute_episode(self, goal_handle) -> RunEpisode.Result:

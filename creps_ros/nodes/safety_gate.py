@@ -1,33 +1,37 @@
 """safety_gate: certifies candidate flipper policies in the cautious simulator.
 
-Subscribes ``~/candidates`` (creps_ros_interfaces/PolicyCandidate, signed by the
-learner with the shared ``key_file``: :mod:`creps_ros.safety.signing`). Publishes one
-``~/verdicts`` (creps_ros_interfaces/GateVerdict) per candidate: status safe, unsafe or
-rejected with its reason, omega, reward, constraints, failing variant, event, margins,
-the time taken and the gate's ``mac`` over (id, status); for a safe one, the signed
-certificate on ``certified_policy`` (creps_ros_interfaces/Certificate), published right
-after the verdict, that the flipper controller accepts and the learner pairs with the
-verdict by candidate id (GateVerdict has no certificate field); and the gate's own
-status on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
+Serves the action ``~/evaluate`` (creps_ros_interfaces/EvaluateCandidate): the goal is a
+candidate signed by the learner with the shared ``key_file``
+(:mod:`creps_ros.safety.signing`), the feedback its place in the queue and the variant
+rollouts judged so far, the result its verdict (creps_ros_interfaces/GateVerdict: status
+safe, unsafe or rejected with its reason, omega, reward, constraints, failing variant,
+event, margins, the time taken and the gate's ``mac`` over (id, status)) with, for a
+safe one, the signed certificate. Publishes every verdict it makes on ``~/verdicts``
+(for recorders and monitors; nobody needs to listen), every certificate on
+``certified_policy`` (creps_ros_interfaces/Certificate), which the flipper controller
+accepts, and the gate's status on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
 
-The cautious evaluation (all variants, in a process pool) runs on a worker
-thread with a bounded queue, so the node answers and reports while it works.
-A candidate that cannot be read (an id over 128 characters, an omega that is not 6
-finite numbers: :func:`creps_ros.safety.gate.parse_candidate`) gets a
-``rejected`` verdict like any other, and so does one that is unsigned, signed with
-another key or changed after signing ("unauthenticated candidate: ..."), or whose id
-was submitted before ("replayed candidate"); rejected candidates are logged at most
-once per ``REJECTED_LOG_PERIOD``.
+A goal that is not a candidate signed with the key (unsigned, another key, changed after
+signing, unreadable) is refused when it arrives: it costs one MAC check and holds no
+memory. Every accepted goal gets one verdict; beyond ``max_queue`` waiting candidates
+the verdict is ``rejected`` ("queue full") at once. The same candidate sent again gets
+the verdict it got (a learner retrying after a lost answer). A goal still queued can be
+cancelled; one being evaluated cannot (its verdict comes within the evaluation's time).
+The evaluation (all variants, in a process pool) runs on a worker thread
+(:class:`creps_ros.safety.gate.SafetyGate`), so the node answers and reports while it
+works.
 """
 
 from __future__ import annotations
 
 from collections import deque
 
+from creps_ros_interfaces.action import EvaluateCandidate
 from creps_ros_interfaces.msg import Certificate as CertificateMsg
 from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
-from creps_ros_interfaces.msg import PolicyCandidate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -37,6 +41,7 @@ from creps_ros.nodes.runtime import run_node
 from creps_ros.nodes.safety_messages import (
     candidate_from_msg,
     certificate_to_msg,
+    evaluation_result,
     verdict_to_msg,
 )
 from creps_ros.safety import gate as gate_logic
@@ -67,10 +72,9 @@ PARAMS = [
               read_only=True),
 ]
 
-#: history depth of the candidate subscription and the verdict publisher: a burst of this
-#: many candidates is received whole and every one answered (at depth 50, 600 candidates
-#: sent at once got ~55 verdicts)
-BURST_DEPTH = 1000
+#: history depth of the verdict and certificate topics (a log: the answers go in the
+#: action's results)
+TOPIC_DEPTH = 50
 
 #: at most one log line per this many seconds about rejected candidates [s] (each still
 #: gets its verdict on ~/verdicts)
@@ -89,49 +93,115 @@ class SafetyGateNode(Node):
             config_path=p["sim_config"] or None, obstacle=p["obstacle"],
             executor=p["executor"], workers=p["workers"],
             ray_address=p["ray_address"] or None, seed=p["seed"])
-        # every candidate must get its verdict, so a burst must fit in the history of both
-        # (beyond max_queue the gate answers "queue full" at once, which is cheap)
-        reliable = QoSProfile(depth=BURST_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        reliable = QoSProfile(depth=TOPIC_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
         self.verdict_pub = self.create_publisher(GateVerdictMsg, "~/verdicts", reliable)
         self.cert_pub = self.create_publisher(CertificateMsg, "certified_policy", reliable)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._pending: deque[gate_logic.GateVerdict] = deque()  # appended by the worker thread
+        # from the worker thread; the executor's thread takes them (timer below)
+        self._made: deque[gate_logic.GateVerdict] = deque()
+        self._answers: deque[tuple[ServerGoalHandle, gate_logic.GateVerdict]] = deque()
+        self._feedback: deque[tuple[ServerGoalHandle, tuple[int, int, int]]] = deque()
+        self._results: dict[bytes, gate_logic.GateVerdict] = {}   # goal id -> its verdict
+        self._jobs: dict[bytes, tuple] = {}      # goal id -> (job, reply) while queued
         self.gate = SafetyGate(
             self.evaluator.evaluate, key, model_id=self.evaluator.model_id,
             clock=lambda: self.get_clock().now().nanoseconds * 1e-9,
             validity_s=p["certificate_validity"], max_queue=p["max_queue"],
-            on_verdict=self._pending.append)
-        self.counts = {"safe": 0, "unsafe": 0, "rejected": 0}
-        self.create_subscription(PolicyCandidate, "~/candidates", self.candidate_callback,
-                                 reliable)
-        # verdicts come from the worker thread; publish them from the executor. Both timers
+            on_verdict=self._made.append, rollouts=self.evaluator.n_rollouts)
+        self.counts = {"safe": 0, "unsafe": 0, "rejected": 0, "refused goals": 0}
+        self.action = ActionServer(
+            self, EvaluateCandidate, "~/evaluate", self.execute_goal,
+            goal_callback=self.goal_callback, handle_accepted_callback=self.accept_goal,
+            cancel_callback=self.cancel_goal)
+        # answers come from the worker thread; send them from the executor. Both timers
         # on the steady clock: with use_sim_time a simulated clock may stand still (sim_rover's
         # lock-step holds it between episodes) and verdicts must still go out
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.01, self.flush_verdicts, clock=steady)
+        self.create_timer(0.01, self.flush, clock=steady)
         self.create_timer(p["diagnostics_period"], self.diagnostics_callback, clock=steady)
         self.get_logger().info(
             f"safety gate up: model {self.evaluator.model_id}, {self.evaluator.n_variants} "
             f"variants, {p['executor']} executor with {p['workers']} workers")
 
-    def candidate_callback(self, msg: PolicyCandidate) -> None:
-        self.gate.submit(candidate_from_msg(msg))
+    # ------------------------------------------------------------ the action
 
-    def flush_verdicts(self) -> None:
-        while self._pending:
-            v = self._pending.popleft()
-            self.counts[v.status] += 1
-            self.verdict_pub.publish(verdict_to_msg(v))
-            if v.certificate is not None:
-                self.cert_pub.publish(certificate_to_msg(v.certificate))
-            text = f"candidate {v.candidate_id}: {v.status} ({v.reason}) in {v.seconds:.2f} s"
-            if v.status == "safe":  # (rclpy forbids one call site with two severities)
-                self.get_logger().info(text)
-            elif v.status == "unsafe":
-                self.get_logger().warning(text)
-            else:                   # malformed, unsigned, replayed, queue full: anyone
-                                    # can send many
-                self.get_logger().warning(text, throttle_duration_sec=REJECTED_LOG_PERIOD)
+    def goal_callback(self, goal: EvaluateCandidate.Goal) -> GoalResponse:
+        """Only a candidate signed with the key is accepted (the check is one MAC)."""
+        refusal = self.gate.authenticate(candidate_from_msg(goal.candidate))
+        if refusal is None:
+            return GoalResponse.ACCEPT
+        self.counts["refused goals"] += 1
+        self.get_logger().warning(f"goal refused: {refusal.reason}",
+                                  throttle_duration_sec=REJECTED_LOG_PERIOD)
+        return GoalResponse.REJECT
+
+    def accept_goal(self, goal_handle: ServerGoalHandle) -> None:
+        """Queue an accepted goal's candidate; its verdict ends it (:meth:`flush`)."""
+        key = bytes(goal_handle.goal_id.uuid)
+
+        def reply(verdict: gate_logic.GateVerdict) -> None:
+            self._answers.append((goal_handle, verdict))
+
+        def progress(position: int, done: int, total: int) -> None:
+            self._feedback.append((goal_handle, (position, done, total)))
+
+        job = self.gate.submit(candidate_from_msg(goal_handle.request.candidate), reply,
+                               progress)
+        if job is not None:
+            self._jobs[key] = (job, reply)
+
+    def cancel_goal(self, goal_handle: ServerGoalHandle) -> CancelResponse:
+        """A goal still queued is withdrawn (its result: rejected, "cancelled"); one being
+        evaluated goes on."""
+        key = bytes(goal_handle.goal_id.uuid)
+        job, reply = self._jobs.get(key, (None, None))
+        if job is None or not self.gate.withdraw(job, reply):
+            return CancelResponse.REJECT
+        cid = job.candidate_id
+        self._answers.append((goal_handle, gate_logic.signed_verdict(gate_logic.GateVerdict(
+            cid, gate_logic.VerdictStatus.REJECTED, "cancelled", tuple(job.omega), None,
+            0.0), self._key)))
+        return CancelResponse.ACCEPT
+
+    def execute_goal(self, goal_handle: ServerGoalHandle) -> EvaluateCandidate.Result:
+        """Runs once the verdict is there (:meth:`flush`): ends the goal with it."""
+        verdict = self._results.pop(bytes(goal_handle.goal_id.uuid))
+        if goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            goal_handle.succeed()
+        return evaluation_result(verdict)
+
+    # ------------------------------------------------------------ from the worker
+
+    def flush(self) -> None:
+        """Publish the verdicts made, send feedback, and end the goals answered."""
+        while self._made:
+            self._publish(self._made.popleft())
+        while self._feedback:
+            goal_handle, (position, done, total) = self._feedback.popleft()
+            if goal_handle.is_active:
+                goal_handle.publish_feedback(EvaluateCandidate.Feedback(
+                    queue_position=position, variants_done=done, variants_total=total))
+        while self._answers:
+            goal_handle, verdict = self._answers.popleft()
+            key = bytes(goal_handle.goal_id.uuid)
+            self._jobs.pop(key, None)
+            self._results[key] = verdict
+            goal_handle.execute()
+
+    def _publish(self, v: gate_logic.GateVerdict) -> None:
+        self.counts[v.status] += 1
+        self.verdict_pub.publish(verdict_to_msg(v))
+        if v.certificate is not None:
+            self.cert_pub.publish(certificate_to_msg(v.certificate))
+        text = f"candidate {v.candidate_id}: {v.status} ({v.reason}) in {v.seconds:.2f} s"
+        if v.status == "safe":  # (rclpy forbids one call site with two severities)
+            self.get_logger().info(text)
+        elif v.status == "unsafe":
+            self.get_logger().warning(text)
+        else:                   # queue full, evaluation failed
+            self.get_logger().warning(text, throttle_duration_sec=REJECTED_LOG_PERIOD)
 
     def diagnostics_callback(self) -> None:
         busy = self.gate.busy_with

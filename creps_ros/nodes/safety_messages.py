@@ -4,8 +4,10 @@ The signing and verifying code (:mod:`creps_ros.safety`) and the learner's recor
 (:mod:`creps_ros.learning`) know no ROS types; these functions are the one place where
 creps_ros_interfaces messages become their fields and back:
 
-* ``safety_gate/candidates`` — PolicyCandidate <->
-  :class:`~creps_ros.safety.signing.SignedCandidate`;
+* ``safety_gate/evaluate`` (action EvaluateCandidate) — its goal's PolicyCandidate <->
+  :class:`~creps_ros.safety.signing.SignedCandidate`; its result from the gate's
+  :class:`~creps_ros.safety.gate.GateVerdict` (:func:`evaluation_result`) and back
+  (:func:`verdict_fields`, :func:`result_certificate`);
 * ``safety_gate/verdicts`` — GateVerdict (the message) from the gate's
   :class:`~creps_ros.safety.gate.GateVerdict` and its MAC; the signed fields back as
   :class:`~creps_ros.safety.signing.VerdictFields`;
@@ -30,6 +32,7 @@ import math
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from creps_ros_interfaces.action import EvaluateCandidate
 from creps_ros_interfaces.msg import Certificate as CertificateMsg
 from creps_ros_interfaces.msg import EpisodeRecord as EpisodeRecordMsg
 from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
@@ -106,6 +109,22 @@ def verdict_to_msg(v: GateVerdict) -> GateVerdictMsg:
         msg.event = ev.event or ""
         msg.margins = [Margin(name=str(k), value=float(x)) for k, x in ev.margins.items()]
     return msg
+
+
+def evaluation_result(v: GateVerdict) -> EvaluateCandidate.Result:
+    """The gate's verdict as the result of an ``EvaluateCandidate`` goal: the verdict
+    message and, for a safe one, its certificate."""
+    result = EvaluateCandidate.Result(verdict=verdict_to_msg(v))
+    if v.certificate is not None:
+        result.has_certificate = True
+        result.certificate = certificate_to_msg(v.certificate)
+    return result
+
+
+def result_certificate(result: Any) -> SignedCertificate | None:
+    """The certificate an ``EvaluateCandidate`` result carries, as received (None if it
+    says it has none)."""
+    return certificate_from_msg(result.certificate) if result.has_certificate else None
 
 
 def verdict_fields(msg: GateVerdictMsg) -> VerdictFields:
@@ -211,4 +230,5 @@ def episode_to_msg(rec: EpisodeRecord) -> EpisodeRecordMsg:
 
 __all__ = ["MAX_FIGURES", "MAX_REASON_CHARS", "candidate_from_msg", "candidate_to_msg",
            "certificate_from_msg", "certificate_to_msg", "episode_to_msg",
-           "reported_verdict", "verdict_fields", "verdict_to_msg"]
+           "evaluation_result", "reported_verdict", "result_certificate", "verdict_fields",
+           "verdict_to_msg"]

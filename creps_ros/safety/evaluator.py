@@ -49,17 +49,33 @@ class CautiousEvaluator:
         model, e.g. an experiment's final evaluation."""
         return self._executor
 
-    def evaluate(self, omega: np.ndarray) -> Evaluation:
+    @property
+    def n_rollouts(self) -> int:
+        """Variant rollouts a verdict may run (twice the variants with
+        ``cautious.gate_perception``)."""
+        return self.n_variants * (2 if self.config.cautious.gate_perception else 1)
+
+    def evaluate(self, omega: np.ndarray,
+                 progress: Callable[[int, int], None] | None = None) -> Evaluation:
         """The gate's question: is this policy safe in every variant? (stops at the first
         unsafe event of each variant: the verdict is known then).  With
         ``cautious.gate_perception`` a policy safe on the exact height runs every variant
-        again on the octomap height, and must be safe there too."""
+        again on the octomap height, and must be safe there too.  ``progress(done,
+        total)`` counts the variant rollouts finished of :attr:`n_rollouts`."""
+        total = self.n_rollouts
+
+        def counted(offset: int) -> Callable[[int, int], None] | None:
+            if progress is None:
+                return None
+            return lambda done, _n: progress(offset + done, total)
+
         v = evaluate_cautious(omega, self._executor, self.seed, self.config,
-                              stop_on_unsafe=True)
+                              stop_on_unsafe=True, progress=counted(0))
         verdicts = [(v, "")]
         if v.safe and self.config.cautious.gate_perception:
             verdicts.append((evaluate_cautious(omega, self._executor, self.seed, self.config,
-                                               stop_on_unsafe=True, height_source="octomap"),
+                                               stop_on_unsafe=True, height_source="octomap",
+                                               progress=counted(self.n_variants)),
                              " (octomap)"))
         failed = [(x, tag) for x, tag in verdicts if not x.safe]
         event, failing = None, None

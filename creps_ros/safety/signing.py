@@ -1,7 +1,8 @@
 """Signed messages between the learner and the safety gate: candidates and verdicts.
 
-Anyone on the DDS domain can publish on ``safety_gate/candidates`` and
-``safety_gate/verdicts`` (the pip Fast DDS has no security plugins), so both carry an
+Anyone on the DDS domain can send goals to the gate's ``safety_gate/evaluate`` action
+and answer as a gate (the pip Fast DDS has no security plugins), so candidates and
+verdicts carry an
 HMAC-SHA256 made with the key file the gate and the flipper controller already share
 (:func:`creps_ros.safety.certificate.load_key`). The code here works on the messages'
 fields (:class:`SignedCandidate`, :class:`VerdictFields`); the nodes convert them to and
@@ -19,20 +20,18 @@ from creps_ros_interfaces/PolicyCandidate and GateVerdict
   candidate only on a verdict the gate really gave (a process that could fake
   ``unsafe`` verdicts could choose which samples reach the dataset); a safe verdict
   also needs the certificate, which the learner verifies like the controller does
-  (:func:`check_verdict`). The GateVerdict message has no certificate field: the gate
-  publishes it on ``certified_policy`` and the learner pairs the two by candidate id
-  (:class:`CertificatePairing`).
+  (:func:`check_verdict`); the action's result carries both.
 
 Each MAC is computed over a canonical JSON object whose ``format`` names the message
 kind, so a candidate's MAC is never valid for a verdict or a certificate, and the
-reverse. A captured signed message can be sent again as it is: the gate refuses a
-candidate id it has seen before (:class:`creps_ros.safety.gate.SafetyGate`), the learner
+reverse. A captured signed message can be sent again as it is: the gate answers a
+candidate id it has judged with the verdict it gave, and evaluates and certifies
+nothing new (:class:`creps_ros.safety.gate.SafetyGate`); the learner
 binds episodes only to its current candidate (:mod:`creps_ros.learning.binding`).
 """
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -184,54 +183,7 @@ def check_verdict(key: bytes, fields: VerdictFields, certificate: SignedCertific
     return attach_certificate(checked, cert)
 
 
-#: candidates whose certificate or safe verdict a CertificatePairing waits with at most
-PAIRING_IDS = 16
-
-
-class CertificatePairing:
-    """Pairs the gate's safe verdicts with their certificates, by candidate id.
-
-    The gate publishes a safe verdict on ``safety_gate/verdicts`` and its certificate on
-    ``certified_policy``; either may arrive first. Give it verdicts whose MAC verified
-    (:func:`verify_verdict`) and certificates that verified (with the learner's
-    :class:`~creps_ros.safety.certificate.CertificateVerifier`); each call returns the
-    completed verdict when there is one. Memory: the last :data:`PAIRING_IDS` candidate
-    ids of each kind. Not thread-safe (the learner calls it from one callback group).
-    """
-
-    def __init__(self, max_ids: int = PAIRING_IDS) -> None:
-        self.max_ids = max_ids
-        self._verdicts: OrderedDict[str, CheckedVerdict] = OrderedDict()
-        self._certificates: OrderedDict[str, Certificate] = OrderedDict()
-
-    def on_verdict(self, checked: CheckedVerdict) -> CheckedVerdict | None:
-        if checked.status != "safe":
-            return checked
-        cert = self._certificates.pop(checked.candidate_id, None)
-        if cert is not None:
-            return attach_certificate(checked, cert)
-        self._remember(self._verdicts, checked.candidate_id, checked)
-        return None
-
-    def on_certificate(self, cert: Certificate) -> CheckedVerdict | None:
-        checked = self._verdicts.pop(cert.candidate_id, None)
-        if checked is not None:
-            return attach_certificate(checked, cert)
-        self._remember(self._certificates, cert.candidate_id, cert)
-        return None
-
-    def clear(self) -> None:
-        self._verdicts.clear()
-        self._certificates.clear()
-
-    def _remember(self, memory: OrderedDict, cid: str, value: object) -> None:
-        memory[cid] = value
-        memory.move_to_end(cid)
-        while len(memory) > self.max_ids:
-            memory.popitem(last=False)
-
-
-__all__ = ["CANDIDATE_FORMAT", "CandidateAuthError", "CertificatePairing", "CheckedVerdict",
+__all__ = ["CANDIDATE_FORMAT", "CandidateAuthError", "CheckedVerdict",
            "SignedCandidate", "VERDICT_FORMAT", "VERDICT_STATUSES", "VerdictFields",
            "attach_certificate", "check_verdict", "parse_signed_candidate", "sign_candidate",
            "sign_verdict", "verify_verdict"]

@@ -25,6 +25,7 @@ set(interfaces
   "srv/RequestPolicy.srv"
   "srv/Update.srv"
   "srv/ResetRobot.srv"
+  "action/EvaluateCandidate.action"
   "action/LearnInSim.action"
   "action/RunEpisode.action"
 )

@@ -4,8 +4,9 @@ refused, so is one whose duration differs from the episodes since the last updat
 cancelled one stops the rover and is recorded as aborted, and learn_in_sim
 gives feedback per iteration and keeps the finished iteration when cancelled.
 
-The test acts as the gate and the controller with the graph's key (genuine verdicts,
-certificates and active_policy reports) and as the rover (odometry)."""
+The test acts as the gate and the controller with the graph's key (the gate's evaluate
+action with genuine verdicts and certificates, active_policy reports) and as the rover
+(odometry)."""
 
 from __future__ import annotations
 
@@ -14,14 +15,7 @@ import json
 import pytest
 from action_msgs.msg import GoalStatus
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
-from creps_ros_interfaces.msg import (
-    ActivePolicy,
-    Certificate,
-    ControllerState,
-    LearnerProgress,
-    PolicyCandidate,
-)
-from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
+from creps_ros_interfaces.msg import ActivePolicy, ControllerState, LearnerProgress
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -29,10 +23,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from creps_ros.bringup.client import GraphClient
 from creps_ros.common.stamps import seconds_of
 from creps_ros.nodes.fields import constraint_vector
-from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
 from creps_ros.nodes.topic_messages import active_policy, read_upper_policy
-from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
-from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
+from creps_ros.safety.certificate import generate_key_file, load_key
+from test.nodes.fake_gate import FakeGateServer
 from test.nodes.harness import NodeProcess, next_domain_id
 
 BUSY = "busy with another long request"
@@ -48,17 +41,12 @@ class GateAndRover:
         self.t0 = client.node.get_clock().now().nanoseconds * 1e-9
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
-        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.active_pub = node.create_publisher(ActivePolicy,
                                                 "flipper_controller/active_policy", latched)
-        self.verdict_pub = node.create_publisher(GateVerdictMsg, "safety_gate/verdicts",
-                                                 reliable)
-        self.cert_pub = node.create_publisher(Certificate, "certified_policy", reliable)
+        self.gate = FakeGateServer(node, key, on_answer=self.activate)
         self.odom_pub = node.create_publisher(Odometry, "odom", qos_profile_sensor_data)
         self.state_pub = node.create_publisher(ControllerState, "flipper_controller/state",
                                                10)
-        self.candidate_sub = node.create_subscription(PolicyCandidate, "safety_gate/candidates",
-                                                      self.judge, reliable)
         self.twists: list[float] = []
         self.cmd_sub = node.create_subscription(
             Twist, "cmd_vel", lambda m: self.twists.append(m.linear.x), 50)
@@ -68,16 +56,9 @@ class GateAndRover:
         self.mode = ControllerState.MODE_POLICY
         node.create_timer(0.02, self.drive)
 
-    def judge(self, msg: PolicyCandidate) -> None:
-        cid, omega = msg.candidate_id, [float(w) for w in msg.omega]
-        now = self.client.node.get_clock().now().nanoseconds * 1e-9
-        cert = issue_certificate(self.key, omega, candidate_id=cid, now=now,
-                                 validity_s=600.0, model_id="test")
-        self.verdict_pub.publish(verdict_to_msg(signed_verdict(GateVerdict(
-            cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert),
-            self.key)))
-        self.cert_pub.publish(certificate_to_msg(cert))
-        self.active_pub.publish(active_policy(cid, omega, "test", now))
+    def activate(self, cid: str, omega: list[float], verdict) -> None:
+        """The controller's report of the certified candidate."""
+        self.active_pub.publish(active_policy(cid, omega, "test", self.gate.now()))
 
     def drive(self) -> None:
         # 0.25 m/s in ROS time (the learner's clock here), however the timer is scheduled;
@@ -91,9 +72,6 @@ class GateAndRover:
 
     def matched(self) -> bool:
         return (self.active_pub.get_subscription_count() > 0
-                and self.verdict_pub.get_subscription_count() > 0
-                and self.cert_pub.get_subscription_count() > 0
-                and self.candidate_sub.get_publisher_count() > 0
                 and self.odom_pub.get_subscription_count() > 0
                 and self.cmd_sub.get_publisher_count() > 0)
 
@@ -103,7 +81,6 @@ def test_episode_goals_feedback_refusal_and_cancel(tmp_path):
     key_file = generate_key_file(tmp_path / "gate.key")
     state = tmp_path / "state"
     learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
-        "-p", "gate_node:=operator",          # the test's node acts as the gate
         "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
         "-p", "max_tries:=1", "-p", "verdict_timeout:=30.0",
         "-p", "activation_timeout:=30.0",
@@ -194,7 +171,6 @@ def test_an_episode_past_the_clear_line_ends_early_with_the_rest_counted(tmp_pat
     key_file = generate_key_file(tmp_path / "gate.key")
     state = tmp_path / "state"
     learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
-        "-p", "gate_node:=operator",          # the test's node acts as the gate
         "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
         "-p", f"speed:={ROVER_SPEED}", "-p", "clear_distance:=0.5", "-p", "max_tries:=1",
         "-p", "verdict_timeout:=30.0", "-p", "activation_timeout:=30.0",
@@ -232,7 +208,6 @@ def test_a_shield_latch_stops_the_episode_and_records_it_as_shielded(tmp_path):
     key_file = generate_key_file(tmp_path / "gate.key")
     state = tmp_path / "state"
     learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
-        "-p", "gate_node:=operator",          # the test's node acts as the gate
         "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "duration:=60.0",
         "-p", "max_tries:=1", "-p", "verdict_timeout:=30.0",
         "-p", "activation_timeout:=30.0",
@@ -271,7 +246,6 @@ def test_learn_in_sim_gives_feedback_per_iteration_and_a_cancel_keeps_one(tmp_pa
     key_file = generate_key_file(tmp_path / "gate.key")
     state = tmp_path / "state"
     learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
-        "-p", "gate_node:=operator",          # the test's node acts as the gate
         "-p", f"key_file:={key_file}", "-p", f"state_dir:={state}", "-p", "sim_workers:=1"])
     client = GraphClient(domain, "operator")
     try:

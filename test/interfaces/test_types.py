@@ -20,7 +20,7 @@ MESSAGES = ["ActivePolicy", "Certificate", "CertificateEvent", "ConstraintValue"
             "EpisodeRecord", "GateVerdict", "LearnerProgress", "Margin", "PolicyCandidate",
             "UnsafeEvent", "UpperPolicy"]
 SERVICES = ["RequestPolicy", "Update"]
-ACTIONS = ["LearnInSim", "RunEpisode"]
+ACTIONS = ["EvaluateCandidate", "LearnInSim", "RunEpisode"]
 
 
 def interface(kind: str, name: str):

@@ -1,5 +1,6 @@
-"""A real learner process on its own domain, and a process that impersonates the gate and
-the controller: its forged verdicts and active_policy reports never become episodes.
+"""A real learner process on its own domain, and a process that impersonates the gate (its
+evaluate action) and the controller: its forged verdicts and active_policy reports never
+become episodes.
 
 Was (issue 17 §4): a spoofed ``flipper_controller/active_policy`` plus odometry made the
 learner record the attacker's omega as real episodes, and ``update`` moved the policy mean
@@ -7,23 +8,26 @@ to [9, 9, 9, 9, 9, 9]."""
 
 from __future__ import annotations
 
-import dataclasses
-
-from creps_ros_interfaces.action import RunEpisode
-from creps_ros_interfaces.msg import ActivePolicy, Certificate, PolicyCandidate
-from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
+from creps_ros_interfaces.action import EvaluateCandidate, RunEpisode
+from creps_ros_interfaces.msg import ActivePolicy, PolicyCandidate
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from nav_msgs.msg import Odometry
-from rclpy.action import ActionClient
+from rclpy.action import ActionClient, ActionServer
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
+from creps_ros.nodes.safety_messages import evaluation_result
 from creps_ros.safety.certificate import generate_key_file, issue_certificate
 from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 from test.nodes.harness import NodeProcess, RosDriver, next_domain_id
 
 ATTACKER_KEY = bytes(range(32))     # not the graph's key
 FORGED = [9.0] * 6
+#: what the impersonated gate answers, one per request: its own 'safe' verdict signed
+#: with its key, then hostile values (unsigned, a huge id, NaN figures and a MAC that is
+#: no MAC, a status that is none, a genuine-looking verdict with a tampered certificate)
+HOSTILE = [{}, dict(mac=""), dict(candidate_id="x" * 100_000),
+           dict(reward=float("nan"), omega=[float("inf")] * 6, mac="F" * 64),
+           dict(status="safe" * 1000), "certificate"]
 
 
 def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
@@ -31,47 +35,40 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
     key = generate_key_file(tmp_path / "gate.key")
     state = tmp_path / "state"
     learner = NodeProcess("creps_ros.nodes.learner", domain, tmp_path, [
-        "-p", "gate_node:=attacker",          # the test's node acts as the gate
         "-p", f"key_file:={key}", "-p", f"state_dir:={state}", "-p", "duration:=0.3",
-        "-p", "max_tries:=1", "-p", "verdict_timeout:=3.0", "-p", "activation_timeout:=1.0",
+        "-p", "max_tries:=1", "-p", "verdict_timeout:=30.0", "-p", "activation_timeout:=1.0",
         "-p", "max_tick_gap:=0.0"])   # poses stamped on arrival: a stalled test is no jump
     driver = RosDriver(domain, "attacker")
     node = driver.node
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          reliability=ReliabilityPolicy.RELIABLE)
-    reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
     active_pub = node.create_publisher(ActivePolicy, "flipper_controller/active_policy",
                                        latched)
-    verdict_pub = node.create_publisher(GateVerdictMsg, "safety_gate/verdicts", reliable)
-    cert_pub = node.create_publisher(Certificate, "certified_policy", reliable)
     odom_pub = node.create_publisher(Odometry, "odom", qos_profile_sensor_data)
     candidates: list[PolicyCandidate] = []
 
-    def impersonate_gate_and_controller(msg: PolicyCandidate) -> None:
+    def impersonate_gate_and_controller(goal_handle) -> EvaluateCandidate.Result:
+        msg = goal_handle.request.candidate
         candidates.append(msg)
         cid, omega = msg.candidate_id, [float(w) for w in msg.omega]
         cert = issue_certificate(ATTACKER_KEY, omega, candidate_id=cid, now=0.0,
                                  validity_s=3600.0, model_id="attacker")
-        forged = verdict_to_msg(signed_verdict(GateVerdict(
+        result = evaluation_result(signed_verdict(GateVerdict(
             cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.0, cert),
             ATTACKER_KEY))
-        verdict_pub.publish(forged)         # first: the refusals are logged once per 5 s
-        cert_pub.publish(certificate_to_msg(cert))
-        # then hostile values: unsigned, huge id, NaN figures, a MAC that is no MAC
-        for hostile in (dict(mac=""), dict(candidate_id="x" * 100_000),
-                        dict(reward=float("nan"), omega=[float("inf")] * 6, mac="F" * 64),
-                        dict(status="safe" * 1000)):
-            bad = GateVerdictMsg()
-            for name in GateVerdictMsg.get_fields_and_field_types():
-                setattr(bad, name, hostile.get(name, getattr(forged, name)))
-            verdict_pub.publish(bad)
-        for bad_cert in (dataclasses.replace(cert, omega=(float("nan"),) * 6),
-                         dataclasses.replace(cert, nonce="n" * 100_000, mac="")):
-            cert_pub.publish(certificate_to_msg(bad_cert))
+        hostile = HOSTILE[min(len(candidates), len(HOSTILE)) - 1]
+        if hostile == "certificate":
+            result.certificate.omega = [float("nan")] * 6
+            result.certificate.nonce = "n" * 100_000
+        else:
+            for name, value in hostile.items():
+                setattr(result.verdict, name, value)
         active_pub.publish(ActivePolicy(candidate_id=cid, omega=omega, model_id="attacker"))
+        goal_handle.succeed()
+        return result
 
-    candidate_sub = node.create_subscription(PolicyCandidate, "safety_gate/candidates",
-                                             impersonate_gate_and_controller, reliable)
+    ActionServer(node, EvaluateCandidate, "safety_gate/evaluate",
+                 impersonate_gate_and_controller)
     odom = Odometry()
     odom.pose.pose.orientation.w = 1.0
 
@@ -100,10 +97,8 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
     try:
         # every endpoint matched before anything is sent (on a busy machine discovery can
         # lag the services; the latched active_policy keeps only its last message)
-        assert driver.pump(60.0, until=lambda: active_pub.get_subscription_count() > 0
-                           and verdict_pub.get_subscription_count() > 0
-                           and cert_pub.get_subscription_count() > 0
-                           and candidate_sub.get_publisher_count() > 0), learner.log()
+        assert driver.pump(60.0, until=lambda: active_pub.get_subscription_count() > 0),\
+            learner.log()
         # the old predictable id and the attacker's omega, as in the issue
         active_pub.publish(ActivePolicy(candidate_id="it0-c0", omega=FORGED))
         # a matched writer does not mean the learner's reader has matched it yet: wait for
@@ -112,14 +107,15 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         episode = run_episode()
         assert not episode.success and episode.message == "no active certified policy"
 
-        request = call("/learner/request_policy")        # answered by the impersonator
-        assert not request.success, request.message
-        assert len(candidates) == 1 and len(candidates[0].mac) == 64   # the learner signs
+        for k in range(len(HOSTILE)):       # each answered by the impersonator
+            request = call("/learner/request_policy")
+            assert not request.success and "does not verify" in request.message, \
+                request.message
+            assert len(candidates) == k + 1 and len(candidates[k].mac) == 64  # signed
+            episode = run_episode()
+            assert not episode.success and episode.message == "no active certified policy"
         assert candidates[0].candidate_id.startswith("it0-c0-")  # + a random suffix
-        assert driver.pump(60.0, until=lambda: "signature does not match" in learner.log()
-                           and "bad_mac" in learner.log()), learner.log()
-        episode = run_episode()
-        assert not episode.success and episode.message == "no active certified policy"
+        assert "signature does not match" in learner.log()
 
         update = call("/learner/update")
         assert not update.success and "have 0" in update.message
@@ -131,5 +127,4 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
     assert not episodes.exists() or episodes.read_text().strip() == ""
     log = learner.log_path.read_text()
     assert "active_policy refused" in log and "did not issue" in log
-    assert "verdict for" in log and "signature does not match" in log
-    assert "certificate for" in log and "bad_mac" in log
+    assert "does not verify" in log and "signature does not match" in log

@@ -14,7 +14,7 @@ import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
 from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
-from creps_ros_interfaces.msg import ControllerState, PolicyCandidate, UnsafeEvent
+from creps_ros_interfaces.msg import ControllerState, UnsafeEvent
 from creps_ros_interfaces.msg import GateVerdict as VerdictMsg
 from creps_ros_interfaces.srv import RequestPolicy, Update
 from nav_msgs.msg import Odometry
@@ -25,11 +25,7 @@ from std_srvs.srv import Trigger
 from creps_ros.common.stamps import seconds_of
 from creps_ros.learning.candidate import Candidate
 from creps_ros.nodes.fields import constraint_vector
-from creps_ros.nodes.safety_messages import (
-    candidate_from_msg,
-    certificate_to_msg,
-    verdict_to_msg,
-)
+from creps_ros.nodes.safety_messages import candidate_from_msg
 from creps_ros.safety.certificate import generate_key_file, issue_certificate, load_key
 from test.nodes.harness import next_domain_id
 
@@ -239,56 +235,55 @@ def test_long_services_run_one_at_a_time(learner):
 
 
 class FakeGate:
-    """Stands in for the candidate publisher: each candidate the learner sends is checked
-    with the key, judged, and answered at once the way the gate and the controller would
-    (verdict and certificate, in the order ``cert_first`` says, then active_policy), by
-    calling the learner's callbacks."""
+    """Stands in for the gate's action (the learner's ``gate``): each candidate the
+    learner sends is checked with the key, judged, and answered at once with the
+    EvaluateCandidate result the gate would send, read back through the learner's own
+    verification (:func:`~creps_ros.nodes.gate_client.verify_result`); then the
+    controller reports a certified one active."""
 
-    def __init__(self, node, safe=lambda omega: True, activate=True,
-                 cert_first=False) -> None:
+    def __init__(self, node, safe=lambda omega: True, activate=True, answer=None) -> None:
         self.node, self.safe, self.activate, self.sent = node, safe, activate, []
-        self.cert_first = cert_first
-        node._gate_subscribed = lambda: True    # the gate is there
+        self.answer = answer or self.verdict
 
-    def publish(self, msg) -> None:
-        from creps_ros.safety.gate import (
-            Evaluation,
-            GateVerdict,
-            parse_candidate,
-            signed_verdict,
-        )
+    def verdict(self, cid, omega):
+        from creps_ros.safety.gate import Evaluation, GateVerdict
 
-        assert type(msg).__name__ == "PolicyCandidate"
-        cid, omega = parse_candidate(candidate_from_msg(msg), self.node.test_key)  # or raises
+        if self.safe(omega):
+            cert = issue_certificate(self.node.test_key, omega, candidate_id=cid,
+                                     now=self.node._now(), validity_s=60.0, model_id="m")
+            return GateVerdict(cid, "safe", "safe", tuple(omega),
+                               Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert)
+        return GateVerdict(cid, "unsafe", "unsafe: tip_over", tuple(omega),
+                           Evaluation(False, 0.0, (0.0, 1.0), "v1", "tip_over"), 0.1)
+
+    def judge(self, candidate, timeout):
+        from creps_ros.nodes.gate_client import verify_result
+        from creps_ros.nodes.safety_messages import candidate_to_msg, evaluation_result
+        from creps_ros.safety.certificate import CertificateVerifier
+        from creps_ros.safety.gate import parse_candidate, signed_verdict
+        from creps_ros.safety.signing import sign_candidate
+
+        key = self.node.test_key
+        msg = candidate_to_msg(sign_candidate(key, candidate.id, candidate.omega,
+                                              iteration=candidate.iteration))
+        cid, omega = parse_candidate(candidate_from_msg(msg), key)   # or raises
         assert msg.iteration == self.node.learner.iteration
         self.sent.append((cid, omega.tolist()))
-        now = self.node._now()
-        if self.safe(omega):
-            cert = issue_certificate(self.node.test_key, omega, candidate_id=cid, now=now,
-                                     validity_s=60.0, model_id="m")
-            v = GateVerdict(cid, "safe", "safe", tuple(omega),
-                            Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert)
-        else:
-            v = GateVerdict(cid, "unsafe", "unsafe: tip_over", tuple(omega),
-                            Evaluation(False, 0.0, (0.0, 1.0), "v1", "tip_over"), 0.1)
-        if v.certificate is not None and self.cert_first:
-            self.node._on_certificate(certificate_to_msg(v.certificate))
-        self.node._on_verdict(verdict_to_msg(signed_verdict(v, self.node.test_key)))
-        if v.certificate is not None and not self.cert_first:
-            self.node._on_certificate(certificate_to_msg(v.certificate))
+        v = signed_verdict(self.answer(cid, omega), key)
+        verdict = verify_result(key, CertificateVerifier(key), self.node._now(), candidate,
+                                evaluation_result(v))
         if v.status == "safe" and self.activate:
-            self.node._on_active(active_msg({"candidate_id": cid, "omega": omega.tolist()}))
+            threading.Timer(0.02, self.node._on_active, (active_msg(
+                {"candidate_id": cid, "omega": omega.tolist()}),)).start()
+        return verdict
 
 
 def request_policy(node) -> RequestPolicy.Response:
     return node.request_policy(RequestPolicy.Request(), RequestPolicy.Response())
 
 
-@pytest.mark.parametrize("cert_first", [False, True])
-def test_a_certified_activated_candidate_is_recorded_with_its_exact_omega(learner,
-                                                                          cert_first):
-    gate = learner.candidate_pub = FakeGate(learner, safe=lambda omega: len(gate.sent) > 1,
-                                            cert_first=cert_first)
+def test_a_certified_activated_candidate_is_recorded_with_its_exact_omega(learner):
+    gate = learner.gate = FakeGate(learner, safe=lambda omega: len(gate.sent) > 1)
     resp = request_policy(learner)
     assert resp.success, resp.message
     (unsafe_id, _), (cid, omega) = gate.sent           # one unsafe, resampled, one safe
@@ -308,7 +303,7 @@ def test_a_certified_activated_candidate_is_recorded_with_its_exact_omega(learne
 
 
 def test_one_episode_per_candidate_and_none_after_an_update(learner):
-    gate = learner.candidate_pub = FakeGate(learner, safe=lambda omega: True)
+    gate = learner.gate = FakeGate(learner, safe=lambda omega: True)
     assert request_policy(learner).success
     learner._on_odom(odometry(0.0))
     assert run_episode(learner).success
@@ -344,108 +339,85 @@ def test_a_forged_active_policy_never_reaches_the_dataset(learner):
     assert [e.omega for e in learner.learner.episodes] == [OMEGA]
 
 
-def test_a_forged_safe_verdict_certifies_nothing(learner):
-    """A process that answers a candidate with its own 'safe' verdict (and reports it
-    active) gets no episode: the verdict's MAC and certificate do not verify."""
-    from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
-
-    other = bytes(range(32))
-    cand = learner.desk.binding.issue(Candidate(0, 1, tuple([9.0] * 6)))
-    cert = issue_certificate(other, [9.0] * 6, candidate_id=cand.id,
-                             now=learner._now(), validity_s=60.0, model_id="m")
-    learner._on_verdict(verdict_to_msg(signed_verdict(GateVerdict(
-        cand.id, "safe", "safe", cand.omega, Evaluation(True, 1.0, (1.0, 1.0)),
-        0.1, cert), other)))
-    learner._on_certificate(certificate_to_msg(cert))
-    assert not learner.desk.binding.is_certified(cand.id)
-    assert learner.desk.pending() == {}
-    learner._on_active(active_msg({"candidate_id": cand.id, "omega": [9.0] * 6}))
-    learner._on_odom(odometry(0.0))
-    assert run_episode(learner).message == "no active certified policy"
-
-
-def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate(learner):
-    """GateVerdict has no certificate field: the learner pairs a genuine safe verdict with
-    the certificate for the same candidate on certified_policy. A forged certificate, one
-    for another candidate, a tampered one (NaN, another omega) and a replayed one leave
-    the verdict waiting; the genuine one completes it."""
+def test_a_safe_verdict_counts_only_with_a_genuine_certificate_for_its_candidate():
+    """A process that answers as the gate: a result signed with another key, a safe
+    verdict whose certificate is forged, for another candidate, tampered (NaN, another
+    omega, a long id, a bad MAC) or missing, and a genuine answer about another
+    candidate are refused with the reason; the genuine one verifies."""
     import dataclasses
 
+    from creps_ros.nodes.gate_client import verify_result
+    from creps_ros.nodes.safety_messages import evaluation_result
+    from creps_ros.safety.certificate import CertificateVerifier
     from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
 
-    key, other = learner.test_key, bytes(range(32))
-    cand = learner.desk.binding.issue(Candidate(0, 1, tuple(OMEGA)))
-    cid = cand.id
-    now = learner._now()
+    key, other = bytes(range(1, 33)), bytes(range(32))
+    cand = Candidate(0, 1, tuple(OMEGA)).issued("0123456789abcdef")
+    cid, now = cand.id, 100.0
 
     def cert(k=key, c=cid, omega=OMEGA):
         return issue_certificate(k, omega, candidate_id=c, now=now, validity_s=60.0,
                                  model_id="m")
 
+    def result(certificate, k=key, c=cid):
+        return evaluation_result(signed_verdict(GateVerdict(
+            c, "safe", "safe", tuple(OMEGA), Evaluation(True, 1.0, (1.0, 1.0)), 0.1,
+            certificate), k))
+
+    def verify(res):
+        return verify_result(key, CertificateVerifier(key), now, cand, res)
+
     genuine = cert()
-    learner._on_verdict(verdict_to_msg(signed_verdict(GateVerdict(
-        cid, "safe", "safe", tuple(OMEGA), Evaluation(True, 1.0, (1.0, 1.0)), 0.1,
-        genuine), key)))
-    assert learner.desk.pending() == {} and not learner.desk.binding.is_certified(cid)  # waits
-    hostile = [cert(k=other), cert(c="it0-c9-0123456789abcdef"),
-               dataclasses.replace(genuine, omega=(*OMEGA[:5], float("nan"))),
-               dataclasses.replace(genuine, omega=(9.0,) * 6),
-               dataclasses.replace(genuine, candidate_id=cid + "x" * 200),
-               dataclasses.replace(genuine, mac="0" * 64)]
+    hostile = [result(genuine, k=other), result(cert(k=other)),
+               result(cert(c="it0-c9-0123456789abcdef")),
+               result(dataclasses.replace(genuine, omega=(*OMEGA[:5], float("nan")))),
+               result(dataclasses.replace(genuine, omega=(9.0,) * 6)),
+               result(dataclasses.replace(genuine, candidate_id=cid + "x" * 200)),
+               result(dataclasses.replace(genuine, mac="0" * 64)), result(None),
+               result(cert(c="it0-c2-0123456789abcdef"), c="it0-c2-0123456789abcdef")]
     for forged in hostile:
-        learner._on_certificate(certificate_to_msg(forged))
-        assert learner.desk.pending() == {} and not learner.desk.binding.is_certified(cid)
-    learner._on_certificate(certificate_to_msg(genuine))
-    assert learner.desk.binding.is_certified(cid)
-    assert learner.desk.pending()[cid].checked.certificate
-    # a new request: the old certificate, sent again, certifies nothing
-    new_cid = learner.desk.issue(Candidate(0, 2, tuple(OMEGA))).id
-    learner._on_certificate(certificate_to_msg(dataclasses.replace(
-        genuine, candidate_id=new_cid)))          # tampered: bad MAC
-    learner._on_certificate(certificate_to_msg(genuine))   # not the candidate requested
-    learner._on_verdict(verdict_to_msg(signed_verdict(GateVerdict(
-        new_cid, "safe", "safe", tuple(OMEGA), None, 0.1), key)))
-    assert learner.desk.pending() == {} and not learner.desk.binding.is_certified(new_cid)
+        answer = verify(forged)
+        assert isinstance(answer, str) and cid in answer, answer
+    verdict = verify(result(genuine))
+    assert verdict.checked.status == "safe" and verdict.checked.certificate.omega == cand.omega
 
 
-def test_without_a_gate_subscribed_no_candidate_is_sent_into_the_void(learner):
-    # (a candidate published before the gate subscribes is lost: the learner waits for the
-    # gate's subscription instead, and says so when none comes)
+def test_a_forged_safe_verdict_certifies_nothing(learner):
+    """The learner's request with a gate whose answers do not verify: it ends with the
+    reason, and nothing is bound."""
+    from creps_ros.safety.gate import Evaluation, GateVerdict
+
+    other = bytes(range(32))
+
+    def forged(cid, omega):
+        cert = issue_certificate(other, omega, candidate_id=cid, now=learner._now(),
+                                 validity_s=60.0, model_id="m")
+        return GateVerdict(cid, "safe", "safe", tuple(omega),
+                           Evaluation(True, 1.0, (1.0, 1.0)), 0.1, cert)
+
+    learner.gate = FakeGate(learner, answer=forged)
+    resp = request_policy(learner)
+    assert not resp.success and "does not verify" in resp.message
+    learner._on_odom(odometry(0.0))
+    assert run_episode(learner).message == "no active certified policy"
+
+
+def test_without_a_gate_no_candidate_is_sent_into_the_void(learner):
     from rclpy.parameter import Parameter
 
     learner.set_parameters([Parameter("verdict_timeout", value=1.0)])
     t0 = time.monotonic()
     resp = request_policy(learner)
-    assert not resp.success and resp.attempts == 0
-    assert resp.message == ("no safety gate (safety_gate) subscribes to "
-                            "/safety_gate/candidates (waited 1 s)")
+    assert not resp.success and resp.attempts == 1
+    assert resp.message == "no safety gate serves safety_gate/evaluate (waited 1 s)"
     assert time.monotonic() - t0 >= 1.0
-    # a subscriber that is not the gate (a recorder of every topic) judges nothing
-    recorder = rclpy.create_node("bag_record", context=learner.context)
-    try:
-        recorder.create_subscription(PolicyCandidate, "/safety_gate/candidates",
-                                     lambda m: None, 10)
-        end = time.monotonic() + 30
-        while learner.candidate_pub.get_subscription_count() == 0:
-            assert time.monotonic() < end, "the recorder's subscription was never seen"
-            time.sleep(0.05)
-        resp = request_policy(learner)
-        assert not resp.success and resp.message.startswith("no safety gate (safety_gate)")
-    finally:
-        recorder.destroy_node()
 
 
 def test_a_rejected_verdict_ends_the_request_instead_of_resampling(learner):
-    class Rejecting(FakeGate):
-        def publish(self, msg):
-            from creps_ros.safety.gate import GateVerdict, signed_verdict
+    from creps_ros.safety.gate import GateVerdict
 
-            cid = msg.candidate_id
-            self.sent.append(cid)
-            self.node._on_verdict(verdict_to_msg(signed_verdict(GateVerdict(
-                cid, "rejected", "queue full", None, None, 0.0), self.node.test_key)))
-
-    gate = learner.candidate_pub = Rejecting(learner)
+    gate = learner.gate = FakeGate(learner, answer=lambda cid, omega: GateVerdict(
+        cid, "rejected", "queue full", None, None, 0.0))
     resp = request_policy(learner)
     assert not resp.success and "rejected" in resp.message and "queue full" in resp.message
     assert len(gate.sent) == 1

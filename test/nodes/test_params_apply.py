@@ -77,7 +77,8 @@ def test_the_learner_reads_its_live_parameters_where_it_uses_them(tmp_path):
     node = LearnerNode(context=ctx)
     try:
         live = {s.name for s in PARAMS if not s.read_only}
-        assert live == {"max_tries", "verdict_timeout", "activation_timeout", "speed",
+        assert live == {"max_tries", "verdict_timeout", "gate_silence_timeout",
+                        "activation_timeout", "speed",
                         "duration", "reset_settle_time", "min_update_episodes",
                         "max_safe_pose_time",
                         "sim_iterations", "sim_workers", "sim_obstacle", "clear_distance",
@@ -85,6 +86,9 @@ def test_the_learner_reads_its_live_parameters_where_it_uses_them(tmp_path):
                         "clear_steady_speed", "tick_timeout", "max_tick_gap"}
         assert node.set_parameters([Parameter("max_tries", value=3)])[0].successful
         assert node.p["max_tries"] == 3
+        # the gate client reads its silence timeout at each wait
+        assert node.set_parameters([Parameter("gate_silence_timeout", value=7.0)])[0].successful
+        assert node.gate._silence() == 7.0
         # the clear stop is read when an episode starts
         assert node.set_parameters([Parameter("clear_distance", value=2.5)])[0].successful
         assert node._episode_settings().clear.distance == 2.5

@@ -27,7 +27,7 @@ from test.typed_fuzz import (
 KEY = bytes(range(32))
 
 
-def fake_sim(omega: np.ndarray) -> Evaluation:
+def fake_sim(omega: np.ndarray, progress=None) -> Evaluation:
     """Stand-in for the cautious simulator: 'unsafe' when the front bias is above 1."""
     if omega[2] > 1.0:
         return Evaluation(False, 0.3, (0.0, 1.0), "friction_low", "tip_over")
@@ -85,7 +85,7 @@ def test_malformed_candidates_are_rejected_with_a_reason(omega):
 def test_burst_is_bounded_and_every_candidate_gets_a_verdict():
     release = threading.Event()
 
-    def slow(omega):
+    def slow(omega, progress=None):
         release.wait(5.0)
         return fake_sim(omega)
 
@@ -103,7 +103,7 @@ def test_burst_is_bounded_and_every_candidate_gets_a_verdict():
 
 
 def test_evaluation_error_never_certifies():
-    def broken(omega):
+    def broken(omega, progress=None):
         raise RuntimeError("pybullet died")
 
     gate, verdicts = make_gate(broken)
@@ -195,17 +195,140 @@ def test_an_unsigned_candidate_gets_a_clear_reason():
     assert "key_file" in str(info.value)
 
 
-def test_a_signed_candidate_is_exact_and_a_replayed_id_is_rejected():
+def test_a_signed_candidate_is_exact_and_a_resent_one_gets_its_verdict_again():
+    """A candidate sent again (a learner retrying, or a captured one replayed) is not
+    evaluated again and earns nothing new: the same verdict, the same certificate, and
+    nothing for on_verdict (the node publishes only what on_verdict hears)."""
     omega = [0.1, 2.0000000000000004, 0.3, -0.0, 1e-300, 0.2]
     cid, parsed = parse_candidate(sign_candidate(KEY, "it3-c7-ab", omega), KEY)
     assert cid == "it3-c7-ab" and parsed.tolist() == omega       # bit-exact
+    calls = []
+
+    def counted(om, progress=None):
+        calls.append(om)
+        return fake_sim(om)
+
+    gate, verdicts = make_gate(counted)
+    first, again = [], []
+    gate.submit(cand("a"), first.append)
+    wait_for(first, 1)
+    gate.submit(cand("a"), again.append)        # the same signed message, sent again
+    wait_for(again, 1)
+    assert again == first and again[0].certificate is first[0].certificate
+    assert len(calls) == 1 and len(verdicts) == 1
+    gate.close()
+
+
+def test_every_submission_gets_one_reply_and_a_duplicate_waits_for_the_same_evaluation():
+    release = threading.Event()
+    calls = []
+
+    def slow(omega, progress=None):
+        calls.append(omega)
+        release.wait(5.0)
+        return fake_sim(omega)
+
+    gate, verdicts = make_gate(slow, max_queue=4)
+    replies: dict[str, list] = {k: [] for k in ("a1", "a2", "b", "c")}
+    gate.submit(cand("a"), replies["a1"].append)
+    gate.submit(cand("a"), replies["a2"].append)     # while the first is being judged
+    gate.submit(cand("b", bias=1.5), replies["b"].append)
+    gate.submit(cand("c", key=b"not the gate's key"), replies["c"].append)
+    assert len(replies["c"]) == 1 and "unauthenticated" in replies["c"][0].reason
+    release.set()
+    for k in replies:
+        wait_for(replies[k], 1)
+    time.sleep(0.1)
+    assert {k: len(v) for k, v in replies.items()} == {"a1": 1, "a2": 1, "b": 1, "c": 1}
+    assert replies["a1"] == replies["a2"] and replies["a1"][0].status == "safe"
+    assert replies["b"][0].status == "unsafe"
+    assert len(calls) == 2                                # a once, b once
+    assert sorted(v.candidate_id for v in verdicts) == ["a", "b", "c"]   # made once each
+    gate.close()
+
+
+def test_the_same_id_with_another_omega_is_refused():
     gate, verdicts = make_gate()
-    gate.submit(cand("a"))
-    wait_for(verdicts, 1)
-    gate.submit(cand("a"))                       # the same signed message, captured and resent
-    wait_for(verdicts, 2)
-    assert [v.status for v in verdicts] == ["safe", "rejected"]
-    assert "replayed" in verdicts[1].reason and verdicts[1].certificate is None
+    first, other = [], []
+    gate.submit(cand("a"), first.append)
+    wait_for(first, 1)
+    gate.submit(cand("a", bias=0.4), other.append)       # signed, but another omega
+    wait_for(other, 1)
+    assert other[0].status == "rejected" and "another omega" in other[0].reason
+    assert other[0].certificate is None
+    gate.close()
+
+
+def test_a_queued_candidate_can_be_withdrawn_and_one_being_judged_cannot():
+    release, started = threading.Event(), threading.Event()
+    calls = []
+
+    def slow(omega, progress=None):
+        calls.append(omega)
+        started.set()
+        release.wait(5.0)
+        return fake_sim(omega)
+
+    gate, verdicts = make_gate(slow)
+    busy, queued = [], []
+    busy_job = gate.submit(cand("a"), busy.append)
+    assert started.wait(5.0)
+    queued_job = gate.submit(cand("b"), queued.append)
+    assert not gate.withdraw(busy_job, busy.append)       # being evaluated: it goes on
+    assert gate.withdraw(queued_job, queued.append)
+    assert gate.queue_length == 0
+    release.set()
+    wait_for(busy, 1)
+    time.sleep(0.2)
+    assert queued == [] and len(calls) == 1               # b never evaluated
+    assert not gate.withdraw(queued_job, queued.append)   # nothing left to take back
+    gate.close()
+
+
+def test_progress_reports_the_queue_and_the_variants():
+    release = threading.Event()
+
+    def staged(omega, progress=None):
+        release.wait(5.0)
+        for k in range(1, 4):
+            progress(k, 3)
+        return fake_sim(omega)
+
+    gate, _ = make_gate(staged)
+    gate.rollouts = 3
+    seen: dict[str, list] = {"a": [], "b": []}
+    done: dict[str, list] = {"a": [], "b": []}
+    for cid in ("a", "b"):
+        gate.submit(cand(cid), done[cid].append,
+                    lambda q, d, t, cid=cid: seen[cid].append((q, d, t)))
+    release.set()
+    wait_for(done["b"], 1)
+    gate.close()
+    assert seen["a"][0] in ((1, 0, 3), (0, 0, 3)) and seen["a"][-3:] == [(0, 1, 3),
+                                                                          (0, 2, 3),
+                                                                          (0, 3, 3)]
+    assert (2, 0, 3) in seen["b"] or (1, 0, 3) in seen["b"]   # queued behind a
+    assert seen["b"][-1] == (0, 3, 3)
+
+
+def test_a_failed_evaluation_is_not_remembered():
+    """An evaluation that failed (the simulator died) is not a judgement: the same
+    candidate sent again is evaluated again."""
+    attempts = []
+
+    def flaky(omega, progress=None):
+        attempts.append(omega)
+        if len(attempts) == 1:
+            raise RuntimeError("pybullet died")
+        return fake_sim(omega)
+
+    gate, _ = make_gate(flaky)
+    first, second = [], []
+    gate.submit(cand("a"), first.append)
+    wait_for(first, 1)
+    gate.submit(cand("a"), second.append)
+    wait_for(second, 1)
+    assert first[0].status == "rejected" and second[0].status == "safe"
     gate.close()
 
 
@@ -215,12 +338,14 @@ def test_every_verdict_leaves_the_gate_signed():
     whose status was changed fails)."""
     from creps_ros.safety.signing import VerdictFields, verify_verdict
 
-    gate, verdicts = make_gate()
-    gate.submit(cand("a"))
-    gate.submit(cand("b", bias=1.5))
-    gate.submit(SignedCandidate("c", (1.0, 2.0), "0" * 64))
-    gate.submit(cand("d", key=b"another key, not the gate's"))
-    gate.submit(cand("a"))
+    gate, _ = make_gate()
+    verdicts: list = []
+    gate.submit(cand("a"), verdicts.append)
+    gate.submit(cand("b", bias=1.5), verdicts.append)
+    gate.submit(SignedCandidate("c", (1.0, 2.0), "0" * 64), verdicts.append)
+    gate.submit(cand("d", key=b"another key, not the gate's"), verdicts.append)
+    wait_for(verdicts, 4)
+    gate.submit(cand("a"), verdicts.append)
     wait_for(verdicts, 5)
     gate.close()
     assert {v.status for v in verdicts} == {"safe", "unsafe", "rejected"}

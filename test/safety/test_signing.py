@@ -11,7 +11,6 @@ from hypothesis import given
 from creps_ros.common.wire import InputError
 from creps_ros.safety.certificate import CertificateVerifier, issue_certificate
 from creps_ros.safety.signing import (
-    CertificatePairing,
     CheckedVerdict,
     VerdictFields,
     attach_certificate,
@@ -101,30 +100,8 @@ def test_hostile_verdict_fields_are_refused_with_input_error(f):
 # ----------------------------------------------------------------- pairing
 
 
-def test_pairing_completes_a_safe_verdict_whichever_comes_first():
+def test_a_certificate_of_another_candidate_never_completes_a_verdict():
     v = CertificateVerifier(KEY)
-    cert = v.verify(cert_for("c1"), 100.0)
-    checked = verify_verdict(KEY, fields("c1", "safe"))
-    p = CertificatePairing()
-    assert p.on_verdict(checked) is None                    # waits for the certificate
-    done = p.on_certificate(cert)
-    assert done.status == "safe" and done.certificate == cert
-    q = CertificatePairing()
-    assert q.on_certificate(cert) is None
-    assert q.on_verdict(checked).certificate == cert
-    unsafe = verify_verdict(KEY, fields("c2", "unsafe"))
-    assert q.on_verdict(unsafe) is unsafe                   # nothing to wait for
-
-
-def test_pairing_never_attaches_another_candidates_certificate_and_is_bounded():
-    v = CertificateVerifier(KEY)
-    p = CertificatePairing(max_ids=4)
-    assert p.on_verdict(verify_verdict(KEY, fields("c1", "safe"))) is None
-    for k in range(10):   # certificates for other candidates do not complete c1
-        assert p.on_certificate(v.verify(cert_for(f"x{k}"), 100.0)) is None
-    assert len(p._certificates) == 4
     with pytest.raises(InputError, match="another candidate"):
         attach_certificate(CheckedVerdict("c1", "safe", None),
                            v.verify(cert_for("c9"), 100.0))
-    p.clear()
-    assert p.on_certificate(v.verify(cert_for("c1"), 100.0)) is None   # forgotten

@@ -68,7 +68,8 @@ def test_nodes_do_not_import_each_other():
              for line, mod in imports(p)
              if mod.startswith("creps_ros.nodes.") and mod.split(".")[2] not in (
                  "bag_common", "conversions", "fields", "params", "param_docs", "runtime",
-                 "topic_messages", "safety_messages", "learner_messages")]
+                 "topic_messages", "safety_messages", "learner_messages", "learner_params",
+                 "gate_client")]
     assert not found, "\n".join(found)
 
 

@@ -42,6 +42,7 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
 from creps_ros.common.stamps import ns_of
+from creps_ros.common.throttle import WarnThrottle
 from creps_ros.common.wire import InputError
 from creps_ros.control.flipper_loop import (
     ControlOutput,
@@ -190,10 +191,11 @@ class FlipperController(Node):
         #: scans with non-finite points (no return) and those points, for /diagnostics
         self._nonfinite_scans = self._nonfinite_points = 0
         self.loop.enabled = bool(p["start_enabled"])
-        self.warn_period = p["warn_period"]
         self.max_cloud_points = int(p["max_cloud_points"])
-        self._last_warn: dict[str, float] = {}
-        self._held_warnings: dict[str, int] = {}
+        #: warnings of one kind at most once per warn_period, on the watchdog's clock
+        self.warnings = WarnThrottle(self.get_logger().warning, p["warn_period"],
+                                     self._watch_time)
+        self._warn = self.warnings.warn
         self._schedule = ResendSchedule(1.0 / p["rate_hz"])  # command thread only
         self._pending_period: float | None = None   # main thread -> command thread
         self._clock = self.get_clock()              # certificates only (sim time possible)
@@ -257,7 +259,7 @@ class FlipperController(Node):
                         "max_imu_stamp_offset"):
                 timeouts[name] = float(value)
             elif name == "warn_period":
-                self.warn_period = float(value)
+                self.warnings.period = float(value)
             elif name == "max_cloud_points":
                 self.max_cloud_points = int(value)
             elif name == "rate_hz":
@@ -489,18 +491,6 @@ class FlipperController(Node):
             self._warn("shield", "recovery pose: " + "; ".join(out.reasons))
         elif out.reasons and out.reasons != ("no certified policy",):
             self._warn("watchdog", "safe pose: " + "; ".join(out.reasons))
-
-    def _warn(self, key: str, text: str) -> None:
-        """A warning of kind ``key`` at most once per ``warn_period``, saying how many of
-        that kind were held back since the last one."""
-        now = self._watch_time()
-        if now - self._last_warn.get(key, -1e18) >= self.warn_period:
-            self._last_warn[key] = now
-            held = self._held_warnings.pop(key, 0)
-            self.get_logger().warning(text + (f" ({held} more of this kind held back)"
-                                              if held else ""))
-        else:
-            self._held_warnings[key] = self._held_warnings.get(key, 0) + 1
 
 
 def main(args: list[str] | None = None) -> int:

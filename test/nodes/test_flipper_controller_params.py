@@ -166,14 +166,12 @@ def test_rate_hz_is_applied_to_the_watchdog_timer(running):
 def test_warn_period_is_applied(running):
     node, driver, client = running
     assert set_param(driver, client, "warn_period", 600.0).successful
-    assert node.warn_period == 600.0
-    node._warn("test_a", "first")
-    node._warn("test_a", "second")
-    assert node._held_warnings.get("test_a") == 1    # held back within the period
+    assert node.warnings.period == 600.0
+    assert node._warn("test_a", "first")
+    assert not node._warn("test_a", "second")         # held back within the period
     assert set_param(driver, client, "warn_period", 0.0).successful
-    node._warn("test_b", "first")
-    node._warn("test_b", "second")
-    assert "test_b" not in node._held_warnings        # both logged
+    assert node._warn("test_b", "first")
+    assert node._warn("test_b", "second")             # both logged
     set_param(driver, client, "warn_period", 2.0)
 
 

@@ -213,10 +213,10 @@ def test_unreadable_unsafe_events_and_states_never_stop_an_episode(learner):
 
 
 def test_long_services_run_one_at_a_time(learner):
-    from creps_ros.nodes.learner import BUSY
+    from creps_ros.learning.learner_service import BUSY
 
     learner._active = None
-    with learner._lock:  # as if another long service were running
+    with learner.service.lock:  # as if another long service were running
         for service, srv in ((learner.request_policy, RequestPolicy),
                              (learner.update, Update)):
             resp = service(srv.Request(), srv.Response())
@@ -228,7 +228,7 @@ def test_long_services_run_one_at_a_time(learner):
             assert handle.state == "aborted" and handle.feedback == []
     # free again: each service answers for itself (here: nothing to run on)
     assert run_episode(learner).message == "no active certified policy"
-    assert not learner._lock.locked()
+    assert not learner.service.lock.locked()
 
 
 # ----------------------------------------------------------------------------- binding
@@ -695,16 +695,14 @@ def test_a_simulation_phase_never_drops_pending_real_episodes(learner):
     resp = learn_in_sim(learner, handle=handle)
     assert not resp.success and "wait for an update" in resp.message
     assert handle.state == "aborted" and resp.iterations_done == 0
-    assert not learner._lock.locked() and learner.learner.iteration == 0
+    assert not learner.service.lock.locked() and learner.learner.iteration == 0
     assert len(learner.learner.pending_real_episodes()) == 1
 
 
 def test_a_verdict_whose_figures_do_not_read_keeps_their_defaults():
     from creps_ros_interfaces.msg import ConstraintValue, Margin
 
-    from creps_ros.learning.policy_request import Verdict
-    from creps_ros.nodes.learner import verdict_message
-    from creps_ros.safety.signing import CheckedVerdict
+    from creps_ros.nodes.safety_messages import reported_verdict
 
     received = VerdictMsg(candidate_id="c1", status="safe", safe=True, reason="r" * 10_000,
                           omega=[1.0, 2.0], reward=float("inf"),
@@ -714,7 +712,7 @@ def test_a_verdict_whose_figures_do_not_read_keeps_their_defaults():
                                    Margin(name="hit", value=float("nan"))],
                           seconds=float("nan"), failing_variant="v" * 1000,
                           event="tip_over", mac="m" * 10_000)
-    msg = verdict_message(Verdict(CheckedVerdict("c1", "unsafe", None), received, ""))
+    msg = reported_verdict(received, "c1", "unsafe")
     assert (msg.candidate_id, msg.status, msg.safe) == ("c1", VerdictMsg.STATUS_UNSAFE,
                                                         False)   # as the MAC covers them
     assert msg.reason == "r" * 200
@@ -722,7 +720,7 @@ def test_a_verdict_whose_figures_do_not_read_keeps_their_defaults():
     assert msg.margins == [] and msg.seconds == 0.0 and msg.failing_variant == ""
     assert msg.event == "tip_over" and list(msg.omega) == [1.0, 2.0] and msg.mac == ""
     many = VerdictMsg(omega=[0.0] * 10_000, margins=[Margin(name="m", value=0.0)] * 1000)
-    short = verdict_message(Verdict(CheckedVerdict("c1", "unsafe", None), many, ""))
+    short = reported_verdict(many, "c1", "unsafe")
     assert list(short.omega) == [] and short.margins == []
 
 
@@ -848,7 +846,7 @@ def test_a_goal_cancelled_before_its_episode_starts_records_nothing(learner):
 def test_a_simulation_goal_out_of_range_is_refused(learner):
     result = learn_in_sim(learner, LearnInSim.Goal(samples=1))
     assert not result.success and "sim_samples=1 is below its minimum" in result.message
-    assert result.iterations_done == 0 and not learner._lock.locked()
+    assert result.iterations_done == 0 and not learner.service.lock.locked()
 
 
 def test_a_full_disk_refuses_the_episode_keeps_the_node_up_and_it_resumes(learner,

@@ -98,7 +98,7 @@ def measure(paths: list[PathSpec], n_messages: int, rate: float, domain: int,
             scan_points: int = 1200) -> dict[str, np.ndarray]:
     """Latencies [ms] per path label (the first 50 messages are warm-up)."""
     import rclpy
-    from creps_ros_interfaces.msg import Certificate
+    from creps_ros_interfaces.msg import Certificate as CertificateMsg
     from nav_msgs.msg import Odometry
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -136,7 +136,7 @@ def measure(paths: list[PathSpec], n_messages: int, rate: float, domain: int,
                                                    qos_profile_sensor_data))
             cloud_pubs.append(node.create_publisher(PointCloud2, f"{ns}/points",
                                                     qos_profile_sensor_data))
-            cert_pubs.append(node.create_publisher(Certificate, f"{ns}/certified_policy", 10))
+            cert_pubs.append(node.create_publisher(CertificateMsg, f"{ns}/certified_policy", 10))
 
         def on_command(msg, into=received[p.label]):
             t = time.perf_counter()

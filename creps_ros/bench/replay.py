@@ -204,7 +204,7 @@ def live_run(run_dir: Path, key: Path, domain: int, seconds: float,
              children: Children) -> Path:
     """sim_rover + controller + recorder on ``domain``; returns the bag."""
     import rclpy
-    from creps_ros_interfaces.msg import Certificate
+    from creps_ros_interfaces.msg import Certificate as CertificateMsg
     from geometry_msgs.msg import Twist
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -231,7 +231,7 @@ def live_run(run_dir: Path, key: Path, domain: int, seconds: float,
             ex.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
 
     try:
-        cert_pub = node.create_publisher(Certificate, "certified_policy", 10)
+        cert_pub = node.create_publisher(CertificateMsg, "certified_policy", 10)
         cmd_pub = node.create_publisher(Twist, "cmd_vel", 10)
         # the controller and the recorder both listening before the certificate goes out
         _wait(children, graph, "flipper_controller and bag_record to subscribe to "

@@ -126,8 +126,9 @@ class ClassResult:
 # ---------------------------------------------------------------------------- processes
 
 
-def rss_kib(pid: int) -> int:
-    """Resident memory of ``pid`` and all its descendants [KiB] (``/proc``)."""
+def rss_kib(pid: int, children: bool = True) -> int:
+    """Resident memory of ``pid`` and all its descendants [KiB] (``/proc``);
+    ``children=False``: of ``pid`` alone."""
     total, todo, seen = 0, [pid], set()
     while todo:
         p = todo.pop()
@@ -138,6 +139,8 @@ def rss_kib(pid: int) -> int:
             for line in Path(f"/proc/{p}/status").read_text().splitlines():
                 if line.startswith("VmRSS:"):
                     total += int(line.split()[1])
+            if not children:
+                break
             for task in Path(f"/proc/{p}/task").iterdir():
                 todo += [int(c) for c in (task / "children").read_text().split()]
         except (OSError, ValueError):
@@ -254,6 +257,257 @@ class GoalResult:
         return self._result
 
 
+class TrackedGoal:
+    """One candidate sent to the safety gate's ``evaluate`` action as the learner's
+    :class:`~creps_ros.nodes.gate_client.GateClient` sends it: the same goal again when
+    no goal response came within its ``GOAL_RESPONSE_TIMEOUT`` (a request lost in a
+    flood). An accepted goal's result is asked for again when the gate said nothing
+    about the goal (no feedback, no result) for GateClient's ``SILENCE_TIMEOUT`` (a
+    request or response lost: the gate keeps each goal's one result for the asking);
+    GateClient sends the goal again then, which the gate answers with the same verdict.
+    ``resend=False``: sent once, whatever happens. Each result is checked on arrival
+    with ``key``: a verdict the gate signed about this candidate, for a safe one with a
+    certificate valid now (:func:`result_problem`). Callbacks run on the bench node's
+    thread."""
+
+    def __init__(self, client: Any, candidate: Any, key: bytes, resend: bool = True) -> None:
+        from creps_ros_interfaces.action import EvaluateCandidate
+
+        self.client, self.key, self.resend = client, key, resend
+        self.goal = EvaluateCandidate.Goal(candidate=candidate)
+        self.candidate_id = candidate.candidate_id
+        self.sends = self.responses = self.refused = self.result_requests = 0
+        #: the accepted goals: [handle, its result or None, when it was last asked for]
+        self.handles: list[list[Any]] = []
+        #: (GoalStatus, verdict status, its reason, why it is not the gate's verdict or
+        #: None): one per accepted goal, as it came
+        self.results: list[tuple[int, str, str, str | None]] = []
+        self.first_sent = self.last_sent = self.heard = math.nan
+        self.answered_at = math.nan                  # the first result [steady s]
+        self.evaluation_s = math.nan                 # the gate's time for it (its verdict)
+
+    def send(self) -> None:
+        now = time.monotonic()
+        self.sends += 1
+        if self.sends == 1:
+            self.first_sent = now
+        self.last_sent = self.heard = now
+        future = self.client.send_goal_async(
+            self.goal, feedback_callback=self._hear if self.resend else None)
+        future.add_done_callback(self._on_response)
+
+    def _hear(self, _feedback: Any) -> None:
+        self.heard = time.monotonic()
+
+    def _on_response(self, future: Any) -> None:
+        self.heard = time.monotonic()
+        handle = future.result()
+        self.responses += 1
+        if not handle.accepted:
+            self.refused += 1
+            return
+        entry = [handle, None, 0.0]
+        self.handles.append(entry)
+        self._ask(entry)
+
+    def _ask(self, entry: list[Any]) -> None:
+        entry[2] = time.monotonic()
+        self.result_requests += 1
+        entry[0].get_result_async().add_done_callback(
+            lambda future: self._on_result(entry, future))
+
+    def _on_result(self, entry: list[Any], future: Any) -> None:
+        from action_msgs.msg import GoalStatus
+
+        now = self.heard = time.monotonic()
+        if entry[1] is not None:
+            return                   # asked twice, both answered: the one result again
+        response = entry[1] = future.result()
+        problem = result_problem(self.key, self.candidate_id, response.result)
+        if response.status != GoalStatus.STATUS_SUCCEEDED:
+            problem = f"goal ended with status {response.status}, not succeeded" + (
+                f"; {problem}" if problem else "")
+        verdict = response.result.verdict
+        self.results.append((response.status, str(verdict.status)[:40],
+                             str(verdict.reason)[:80], problem))
+        if math.isnan(self.answered_at):
+            self.answered_at = now
+            self.evaluation_s = float(verdict.seconds)
+
+    @property
+    def accepted(self) -> int:
+        return len(self.handles)
+
+    @property
+    def waiting(self) -> bool:
+        """No goal response yet, or an accepted goal without its result."""
+        return self.responses == 0 or len(self.results) < len(self.handles)
+
+    def step(self, now: float) -> None:
+        """Send the goal again, or ask for a result again, where GateClient would."""
+        from creps_ros.nodes.gate_client import GOAL_RESPONSE_TIMEOUT, SILENCE_TIMEOUT
+
+        if not self.resend:
+            return
+        if self.responses == 0:
+            if now - self.last_sent >= GOAL_RESPONSE_TIMEOUT:
+                self.send()
+            return
+        if now - self.heard < SILENCE_TIMEOUT:
+            return
+        for entry in self.handles:
+            if entry[1] is None and now - entry[2] >= SILENCE_TIMEOUT:
+                self._ask(entry)
+
+    @property
+    def to_verdict(self) -> float:
+        """From its first goal to its first result [s] (NaN: none)."""
+        return self.answered_at - self.first_sent
+
+
+def evaluate_client(node: Any) -> Any:
+    """An action client of the gate's ``evaluate`` action for the bench, which has
+    hundreds of goals out at once: the histories of its side deep enough for all of their
+    responses (a request or response lost is lost at the gate)."""
+    from creps_ros_interfaces.action import EvaluateCandidate
+    from rclpy.action import ActionClient
+
+    deep = reliable(10_000)
+    return ActionClient(node, EvaluateCandidate, "safety_gate/evaluate",
+                        goal_service_qos_profile=deep, result_service_qos_profile=deep,
+                        feedback_sub_qos_profile=deep)
+
+
+def result_problem(key: bytes, candidate_id: str, result: Any) -> str | None:
+    """Why an ``EvaluateCandidate`` result is not a verdict the gate signed about
+    ``candidate_id`` (a safe one with its certificate, valid now), else None."""
+    from creps_ros.common.wire import InputError
+    from creps_ros.nodes.safety_messages import result_certificate, verdict_fields
+    from creps_ros.safety.certificate import CertificateVerifier
+    from creps_ros.safety.signing import check_verdict
+
+    try:
+        checked = check_verdict(key, verdict_fields(result.verdict),
+                                result_certificate(result), CertificateVerifier(key),
+                                time.time())
+    except InputError as exc:
+        return f"the verdict does not verify: {exc}"
+    if checked.candidate_id != candidate_id:
+        return f"the verdict names another candidate ({checked.candidate_id[:40]!r})"
+    return None
+
+
+def settle_goals(goals: list[TrackedGoal], alive: Callable[[], None], quiet: float) -> bool:
+    """Send goals or ask for results again where due (:meth:`TrackedGoal.step`) until none
+    of the goals waits for anything (still so a second later), or nothing was heard about
+    them for ``quiet`` s (then False)."""
+    waiting = list(goals)
+    while True:
+        alive()
+        now = time.monotonic()
+        waiting = [g for g in waiting if g.waiting]
+        if not waiting:
+            time.sleep(1.0)
+            waiting = [g for g in goals if g.waiting]
+            if not waiting:
+                return True
+            continue
+        if now - max(g.heard for g in waiting) > quiet:
+            return False
+        for g in waiting:
+            g.step(now)
+        time.sleep(0.05)
+
+
+def goal_figures(goals: list[TrackedGoal]) -> str:
+    """Goals refused at goal time, accepted, their results and verdicts, resends."""
+    statuses = Counter(s for g in goals for _, s, _, _ in g.results)
+    asked = sum(g.result_requests - g.accepted for g in goals)
+    return (f"{sum(g.refused > 0 and not g.accepted for g in goals)} refused at goal time, "
+            f"{sum(g.accepted > 0 for g in goals)} accepted ({sum(g.accepted for g in goals)} "
+            f"goals, {sum(len(g.results) for g in goals)} results: {dict(statuses)}), "
+            f"{sum(g.sends > 1 for g in goals)} sent again (no goal response in 5 s: "
+            f"{sum(g.sends for g in goals) - len(goals)} resends), {asked} results asked "
+            f"for again (30 s without a word)")
+
+
+class BenchGate:
+    """The safety gate's ``evaluate`` action served by the bench on ``node``, for a
+    learner under test: a goal whose candidate is not signed with ``key`` is refused, as
+    the gate refuses it; an accepted one is recorded (``candidates``) and answered as the
+    gate would — its verdict, signed, safe with a certificate issued on ``now`` (the
+    learner's clock) — or, while ``hostile`` is set, with the result
+    ``hostile(candidate_id, omega)`` makes (forged, tampered, unsigned answers). Also the
+    flipper controller's ``active_policy`` publisher, for the bench to activate a
+    certified candidate."""
+
+    def __init__(self, node: Any, key: bytes, now: Callable[[], float]) -> None:
+        from creps_ros_interfaces.action import EvaluateCandidate
+        from creps_ros_interfaces.msg import ActivePolicy
+        from rclpy.action import ActionServer, GoalResponse
+
+        self.key, self.now = key, now
+        self.candidates: list[tuple[str, list[float]]] = []
+        self.hostile: Callable[[str, list[float]], Any] | None = None
+        self.answered = self.refused = self.not_sendable = 0
+        self._accept, self._reject = GoalResponse.ACCEPT, GoalResponse.REJECT
+        self.active_pub = node.create_publisher(
+            ActivePolicy, "flipper_controller/active_policy", reliable(1, latched=True))
+        self.server = ActionServer(node, EvaluateCandidate, "safety_gate/evaluate",
+                                   self._execute, goal_callback=self._goal)
+
+    def _parse(self, candidate: Any) -> tuple[str, list[float]]:
+        from creps_ros.nodes.safety_messages import candidate_from_msg
+        from creps_ros.safety.signing import parse_signed_candidate
+
+        cid, omega = parse_signed_candidate(candidate_from_msg(candidate), self.key)
+        return cid, [float(v) for v in omega]
+
+    def _goal(self, goal: Any) -> Any:
+        try:
+            self._parse(goal.candidate)
+        except ValueError:
+            self.refused += 1
+            return self._reject
+        return self._accept
+
+    def genuine(self, cid: str, omega: list[float], key: bytes | None = None,
+                status: str = "safe", now: float | None = None) -> Any:
+        """The gate's result for a candidate: ``status`` (safe: with its certificate,
+        valid for 600 s from ``now``), signed with ``key`` (default the graph's)."""
+        from creps_ros.nodes.safety_messages import evaluation_result
+        from creps_ros.safety.certificate import issue_certificate
+        from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
+
+        key = key or self.key
+        cert = issue_certificate(key, omega, candidate_id=cid,
+                                 now=self.now() if now is None else now, validity_s=600.0,
+                                 model_id="bench") if status == "safe" else None
+        return evaluation_result(signed_verdict(GateVerdict(
+            cid, status, status, tuple(omega), Evaluation(status == "safe", 1.0, (1.0, 1.0)),
+            0.0, cert), key))
+
+    def _execute(self, goal_handle: Any) -> Any:
+        from creps_ros_interfaces.action import EvaluateCandidate
+
+        cid, omega = self._parse(goal_handle.request.candidate)
+        self.candidates.append((cid, omega))
+        try:
+            result = (self.hostile or self.genuine)(cid, omega)
+        except (ValueError, TypeError, AssertionError, OverflowError, UnicodeError):
+            self.not_sendable += 1           # a fuzzed value no message holds: unsigned
+            result = EvaluateCandidate.Result()
+        goal_handle.succeed()
+        self.answered += 1
+        return result
+
+    def activate(self, cid: str, omega: list[float], now: float) -> None:
+        """Report ``cid`` active, as the controller does once it runs it."""
+        from creps_ros.nodes.topic_messages import active_policy
+
+        self.active_pub.publish(active_policy(cid, omega, "bench", now))
+
+
 class Ros:
     """A node of the bench on one domain, spun on its own thread."""
 
@@ -368,11 +622,13 @@ class Fuzzer:
         return float(self.rng.normal())
 
     def text(self, huge: int = 200_000) -> str:
+        """Empty, long (over 4096 characters, under ``huge``; just under ``huge`` if that
+        is smaller), non-ASCII, any bytes, or printable ASCII."""
         r = self.rng.random()
         if r < 0.15:
             return ""
         if r < 0.2:
-            return "a" * int(self.rng.integers(4097, huge))
+            return "a" * int(self.rng.integers(min(4097, huge - 1), huge))
         if r < 0.45:
             cps = self.rng.integers(0x80, 0x2FFFF, int(self.rng.integers(1, 200)))
             return "".join(chr(int(c)) for c in cps if not 0xD800 <= c <= 0xDFFF)
@@ -706,6 +962,19 @@ class Fuzzer:
             model_id="bench"))
         return self.certificate(cert) if self.chance(0.7) else cert
 
+    def evaluation_result(self, key: bytes, cid: str, omega: list[float], now: float) -> Any:
+        """A hostile result of the gate's evaluate action for the learner's goal on
+        ``cid``: a verdict of :meth:`verdict` with, or without, a certificate of
+        :meth:`learner_certificate` (it says whether it has one; now and then wrongly)."""
+        from creps_ros_interfaces.action import EvaluateCandidate
+
+        result = EvaluateCandidate.Result(verdict=self.verdict(key, cid, omega, now))
+        has = self.chance(0.7)
+        if has:
+            result.certificate = self.learner_certificate(key, cid, omega, now)
+        result.has_certificate = has if self.chance(0.9) else not has
+        return result
+
 
 # ---------------------------------------------------------------------------- helpers
 
@@ -1011,16 +1280,6 @@ class NodeDied(RuntimeError):
 
 
 @dataclass
-class GatePeer:
-    """The bench's side of a learner's gate and controller (see Campaign._gate_peer)."""
-
-    candidates: list[tuple[str, list[float]]]
-    verdict_pub: Any
-    cert_pub: Any
-    active_pub: Any
-
-
-@dataclass
 class Setup:
     root: Path
     key_path: Path
@@ -1075,8 +1334,8 @@ class Campaign:
         ctl_g, ctl = self.nodes.start(controller_spec(), self.domain(0))
         gate_g, gate = self.nodes.start(gate_spec(max_queue=mq), self.domain(1))
         lrn_g, lrn = self.nodes.start(learner_spec(        # the fuzz acts as its gate
-            state_dir=str(s.root / "fuzz_learner_state"), verdict_timeout=600.0,
-            gate_node="faults_learner"), self.domain(2))
+            state_dir=str(s.root / "fuzz_learner_state"), verdict_timeout=600.0),
+            self.domain(2))
         nonces = s.root / "nonces.json"
         cert_g, cert_ctl = self.nodes.start(controller_spec(nonce_file=str(nonces)),
                                             self.domain(3))
@@ -1085,6 +1344,8 @@ class Campaign:
             ("fuzz safety_gate", lambda: self.fuzz_gate(gate_g, gate)),
             ("fuzz learner", lambda: self.fuzz_learner(lrn_g, lrn)),
             ("burst", lambda: self.burst(gate_g, gate, mq)),
+            ("hostile goal memory", lambda: self.hostile_memory(gate_g, gate)),
+            ("goal flood", lambda: self.goal_flood(gate_g, gate)),
             ("parameters", lambda: self.parameters(ctl, gate, lrn)),
             ("certificates", lambda: self.certificates(cert_g, cert_ctl, nonces)),
             ("clocks", lambda: self.imu_stamps(self._soak_proc)),
@@ -1178,36 +1439,111 @@ class Campaign:
                 feeder.stop()
 
     def fuzz_gate(self, g: NodeProc, proc: subprocess.Popen) -> None:
-        from creps_ros_interfaces.msg import GateVerdict, PolicyCandidate
+        """Goals with the Fuzzer's hostile candidates (mutations of a signed one) to the
+        gate's evaluate action: each refused when it arrives or answered with one verdict
+        the gate signed about it; one verdict made (its log topic) for the signed base,
+        whatever number of copies came; then the gate alive, and a new signed goal gets
+        its verdict."""
+        from creps_ros_interfaces.msg import GateVerdict
 
         from creps_ros.nodes.safety_messages import candidate_to_msg
         from creps_ros.safety.signing import sign_candidate
 
         res = self.result("1 fuzz")
         ros = self.ros_on(1, "faults_gate")
-        verdicts: list[str] = []
+        made: Counter = Counter()         # the gate's log: the verdicts it made, per id
         ros.node.create_subscription(GateVerdict, "safety_gate/verdicts",
-                                     lambda m: verdicts.append(m.candidate_id),
+                                     lambda m: made.update([m.candidate_id]),
                                      reliable(1000))
-        pub = ros.node.create_publisher(PolicyCandidate, "safety_gate/candidates",
-                                        reliable(1000))
+        client = evaluate_client(ros.node)
         alive = alive_check(proc, "safety_gate")
         fz = Fuzzer(np.random.default_rng([self.s.seed, 2]))
+        key = self.s.key
         try:
-            if not ros.wait(lambda: pub.get_subscription_count() > 0, 90, alive):
+            if not ros.wait(lambda: client.server_is_ready()
+                            and ros.node.count_publishers("safety_gate/verdicts") > 0,
+                            90, alive):
                 raise BenchError("safety_gate did not come up in 90 s:\n"
                                  + Nodes.log(g, "safety_gate"))
-            base = candidate_to_msg(sign_candidate(self.s.key, "fuzz-base", OMEGA))
-            pub.publish(base)  # queued once: later copies are replays
-            sent, bad = fuzz_topic(pub, lambda: fz.candidate(base),
-                                   self.s.messages, self.s.pace, alive)
-            res.tried += sent
-            ros.wait(lambda: len(verdicts) >= sent + 1, 15, alive)
-            res.figures.append(f"gate candidates: {sent} sent, {len(verdicts)} verdicts")
+            base = candidate_to_msg(sign_candidate(key, "fuzz-base", OMEGA))
+            goals = [TrackedGoal(client, base, key)]   # judged once: later copies replays
+            goals[0].send()
+            bad = 0
+            t0 = time.monotonic()
+            for i in range(self.s.messages):
+                try:
+                    goal = TrackedGoal(client, fz.candidate(base), key)
+                    goal.send()
+                except (ValueError, TypeError, AssertionError, OverflowError, UnicodeError):
+                    bad += 1
+                    continue
+                goals.append(goal)
+                if self.s.pace:
+                    time.sleep(self.s.pace)
+                if i % 200 == 0:
+                    alive()
+            t_sent = time.monotonic() - t0
+            res.tried += len(goals) - 1
+            settled = settle_goals(goals, alive, 180.0)
+            time.sleep(1.0)           # the log's last verdict
+            res.figures.append(
+                f"gate evaluate goals: {len(goals) - 1} fuzzed goals sent in {t_sent:.1f} s"
+                + (f" ({bad} not sendable)" if bad else "")
+                + f" after the signed one they mutate: {goal_figures(goals)}; its log: "
+                f"{sum(made.values())} verdict(s) made ({dict(made.most_common(3))})")
+            if not settled:
+                res.fail("gate: goals still without an answer after 180 s of silence")
+            self._goal_failures(res, "gate fuzz", goals)
+            ids = {g2.candidate_id for g2 in goals if g2.accepted}
+            if any(cid not in ids for cid in made):
+                res.fail(f"gate: verdicts made for candidates no accepted goal had: "
+                         f"{[c[:40] for c in made if c not in ids][:3]}")
+            if any(c > 1 for c in made.values()):
+                res.fail(f"gate: the same candidate judged more than once: "
+                         f"{[c[:40] for c, k in made.items() if k > 1][:3]}")
             if not answers(ros, "safety_gate"):
                 res.fail("safety_gate no longer answers list_parameters after the fuzz")
+            res.tried += 1
+            after = TrackedGoal(client, candidate_to_msg(sign_candidate(
+                key, "fuzz-after", [0.0, 2.0, 0.3, 0.0, 0.0, 0.0])), key)
+            after.send()
+            settle_goals([after], alive, 300.0)
+            statuses = [s for _, s, _, _ in after.results]
+            res.figures.append(f"gate: a signed goal after the fuzz: {statuses or 'no'} "
+                               f"verdict in {after.to_verdict:.1f} s ({after.sends} "
+                               f"goal(s) sent)")
+            self._goal_failures(res, "gate: the signed goal after the fuzz", [after])
+            if not set(statuses) <= {"safe", "unsafe"}:
+                res.fail(f"gate: the signed goal after the fuzz was not judged: "
+                         f"{statuses}")
         except NodeDied as exc:
             self._died(res, "safety_gate", g, exc)
+
+    @staticmethod
+    def _goal_failures(res: ClassResult, what: str, goals: list[TrackedGoal],
+                       signed: bool | None = None) -> None:
+        """Failures of goals to the gate: without any goal response, accepted without a
+        result, a result that is not the gate's signed verdict about the goal's candidate;
+        ``signed``: a signed one refused (True), an unsigned or forged one accepted
+        (False)."""
+        def some(sel: list[TrackedGoal]) -> str:
+            return ", ".join(repr(g.candidate_id[:40]) for g in sel[:3])
+
+        if silent := [g for g in goals if g.responses == 0]:
+            res.fail(f"{what}: {len(silent)} goals without a goal response (each sent up to "
+                     f"{max(g.sends for g in silent)} times), e.g. {some(silent)}")
+        if unanswered := [g for g in goals if len(g.results) < g.accepted]:
+            res.fail(f"{what}: {len(unanswered)} accepted goals without their result, e.g. "
+                     f"{some(unanswered)}")
+        if wrong := [(g, p) for g in goals for _, _, _, p in g.results if p is not None]:
+            res.fail(f"{what}: {len(wrong)} results that are not the gate's verdict on the "
+                     f"goal's candidate, e.g. {wrong[0][0].candidate_id[:40]!r}: "
+                     f"{wrong[0][1]}")
+        if signed is True and (refused := [g for g in goals if g.refused]):
+            res.fail(f"{what}: {len(refused)} signed goals refused, e.g. {some(refused)}")
+        if signed is False and (taken := [g for g in goals if g.accepted]):
+            res.fail(f"{what}: {len(taken)} unsigned or forged goals accepted, e.g. "
+                     f"{some(taken)}")
 
     def fuzz_learner(self, g: NodeProc, proc: subprocess.Popen) -> None:
         from creps_ros_interfaces.msg import ControllerState, UnsafeEvent
@@ -1218,8 +1554,7 @@ class Campaign:
         n = ros.node
         key = self.s.key
         peer = self._gate_peer(ros)
-        candidates, verdict_pub, cert_pub, active_pub = (
-            peer.candidates, peer.verdict_pub, peer.cert_pub, peer.active_pub)
+        candidates = peer.candidates
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
         event_pub = n.create_publisher(UnsafeEvent, "unsafe_events", reliable(50))
         state_pub = n.create_publisher(ControllerState, "flipper_controller/state",
@@ -1228,27 +1563,59 @@ class Campaign:
         fz = Fuzzer(np.random.default_rng([self.s.seed, 3]))
         m = self.s.messages
         try:
-            request = self._learner_call(ros, "request_policy", alive)
-            if not ros.wait(lambda: candidates, 60, alive):
-                raise BenchError("the learner sent no candidate:\n" + Nodes.log(g, "learner"))
+            # hostile answers of its gate: each request ends on the first it cannot use
+            # (no controller reports anything meanwhile: nothing may be activated)
+            self._set(ros, "learner", "activation_timeout", 1.0)
+            for name, make in self._hostile_results(peer):
+                res.tried += 1
+                peer.hostile = make
+                outcomes, said = self._hostile_requests(ros, peer, 1, alive)
+                kind = next(iter(outcomes), "no answer")
+                message = said.get(kind, "")
+                if kind not in self.REFUSED_ANSWERS:
+                    res.fail(f"learner: a gate's result with {name} was not refused as "
+                             f"not the gate's verdict: {kind} ({message[:200]})")
+            res.figures.append(f"learner: {len(self._hostile_results(peer))} hostile "
+                               f"evaluate results (forged, unsigned, status changed, another "
+                               f"key, no / tampered / expired / another omega's / another "
+                               f"candidate's certificate, another candidate's verdict) each "
+                               f"refused as not the gate's verdict")
             t0 = time.monotonic()
-            sent, _ = fuzz_topic(verdict_pub, lambda: fz.verdict(
-                key, candidates[-1][0], candidates[-1][1], ros.now()), m, self.s.pace, alive)
+            answered = peer.answered
+            peer.hostile = lambda cid, omega: fz.evaluation_result(key, cid, omega, peer.now())
+            outcomes, _ = self._hostile_requests(ros, peer, m, alive)
+            res.tried += peer.answered - answered
+            res.figures.append(
+                f"learner evaluate results: {peer.answered - answered} fuzzed results to its "
+                f"goals ({peer.not_sendable} not sendable, answered unsigned) in "
+                f"{sum(outcomes.values())} request_policy calls in "
+                f"{time.monotonic() - t0:.0f} s, which ended: "
+                + ", ".join(f"{k} {c}" for k, c in outcomes.most_common()))
+            if "succeeded" in outcomes:
+                res.fail(f"learner: {outcomes['succeeded']} request_policy calls succeeded "
+                         f"on fuzzed gate results with no controller reporting")
+            if "no answer" in outcomes:
+                res.fail("learner: request_policy did not answer within 60 s of a fuzzed "
+                         "gate result:\n" + Nodes.log(g, "learner"))
+                return
+            # a genuine verdict, then hostile reports of the controller while it waits
+            peer.hostile = None
+            self._set(ros, "learner", "activation_timeout", 600.0)
+            seen = len(candidates)
+            request = self._learner_call(ros, "request_policy", alive)
+            if not ros.wait(lambda: len(candidates) > seen, 60, alive):
+                raise BenchError("the learner sent no goal to its gate:\n"
+                                 + Nodes.log(g, "learner"))
+            time.sleep(0.5)
+            t0 = time.monotonic()
+            sent, _ = fuzz_topic(peer.active_pub, lambda: fz.active_policy(*candidates[-1]),
+                                 m, self.s.pace, alive)
             res.tried += sent
-            res.figures.append(f"learner verdicts: {sent} sent (for its pending candidate)")
-            sent, _ = fuzz_topic(cert_pub, lambda: fz.learner_certificate(
-                key, candidates[-1][0], candidates[-1][1], ros.now()), m, self.s.pace, alive)
-            res.tried += sent
-            res.figures.append(f"learner certificates: {sent} sent (for its pending "
-                               f"candidate)")
-
-            sent, _ = fuzz_topic(active_pub, lambda: fz.active_policy(*candidates[-1]), m,
-                                 self.s.pace, alive)
-            res.tried += sent
-            res.figures.append(f"learner active_policy: {sent} sent")
-            per_message = (time.monotonic() - t0) / (3 * m)
-            bound = self._bind(ros, request, candidates, verdict_pub, cert_pub, active_pub,
-                               alive)
+            res.figures.append(f"learner active_policy: {sent} sent (its certified candidate "
+                               f"waiting for activation)")
+            per_message = (time.monotonic() - t0) / m
+            bound = self._bind(ros, request, peer, alive)
+            self._set(ros, "learner", "activation_timeout", 10.0)
             if not bound:
                 res.fail("learner: request_policy did not succeed with a genuine verdict "
                          "after the fuzz:\n" + Nodes.log(g, "learner"))
@@ -1283,42 +1650,99 @@ class Campaign:
         except NodeDied as exc:
             self._died(res, "learner", g, exc)
 
-    def _gate_peer(self, ros: Ros) -> GatePeer:
-        """The bench as the learner's gate and controller on ``ros``'s namespace: the
-        candidates the learner signed (checked with the key), the verdict, certificate and
-        active-policy publishers."""
-        from creps_ros_interfaces.msg import (
-            ActivePolicy,
-            Certificate,
-            GateVerdict,
-            PolicyCandidate,
-        )
+    #: how a request_policy ends on a gate's result that is not the gate's verdict on the
+    #: candidate (see :meth:`_hostile_requests`)
+    REFUSED_ANSWERS = ("does not verify", "names another candidate", "certificate refused")
 
-        n = ros.node
+    def _hostile_requests(self, ros: Ros, peer: BenchGate, results: int,
+                          alive: Callable[[], None]) -> tuple[Counter, dict[str, str]]:
+        """``request_policy`` again and again until ``peer`` (answering with its
+        ``hostile`` results) has given ``results`` more results: how the calls ended
+        (``succeeded``, one of :data:`REFUSED_ANSWERS`, the gate's rejection, a safe
+        candidate not activated, ..., or ``no answer`` within 60 s, which stops it), and
+        the first message of each kind."""
+        outcomes: Counter = Counter()
+        said: dict[str, str] = {}
+        end = peer.answered + results
+        while peer.answered < end:
+            call = self._learner_call(ros, "request_policy", alive)
+            ros.wait(call.done, 60, alive)
+            if not call.done():
+                outcomes["no answer"] += 1
+                return outcomes, said
+            answer = call.result()
+            kind = "succeeded" if answer.success else next(
+                (k for k in (*self.REFUSED_ANSWERS, "the gate rejected", "did not activate",
+                             "no safe candidate in") if k in answer.message),
+                answer.message[:60])
+            outcomes[kind] += 1
+            said.setdefault(kind, answer.message)
+        return outcomes, said
+
+    def _hostile_results(self, peer: BenchGate) -> list[tuple[str, Callable[..., Any]]]:
+        """Results of the gate's evaluate action that are not its verdict on the goal's
+        candidate, by name: each ``make(candidate_id, omega)``."""
+        from creps_ros.nodes.safety_messages import certificate_to_msg
+        from creps_ros.safety.certificate import issue_certificate
+        from creps_ros.safety.signing import sign_verdict
+
         key = self.s.key
-        candidates: list[tuple[str, list[float]]] = []
 
-        def on_candidate(m: Any) -> None:
-            from creps_ros.nodes.safety_messages import candidate_from_msg
-            from creps_ros.safety.signing import parse_signed_candidate
+        def edit(change: Callable[[Any, str, list[float]], None]) -> Callable[..., Any]:
+            """The genuine result, changed."""
+            def make(cid: str, omega: list[float]) -> Any:
+                result = peer.genuine(cid, omega)
+                change(result, cid, omega)
+                return result
+            return make
 
-            try:
-                cid, omega = parse_signed_candidate(candidate_from_msg(m), key)
-            except ValueError:
-                return
-            candidates.append((cid, [float(v) for v in omega]))
+        def forged(r: Any, cid: str, omega: list[float]) -> None:
+            r.verdict.mac = secrets.token_hex(32)
 
-        n.create_subscription(PolicyCandidate, "safety_gate/candidates", on_candidate,
-                              reliable(50))
-        return GatePeer(
-            candidates,
-            n.create_publisher(GateVerdict, "safety_gate/verdicts", reliable(50)),
-            n.create_publisher(Certificate, "certified_policy", reliable(50)),
-            n.create_publisher(ActivePolicy, "flipper_controller/active_policy",
-                               reliable(1, latched=True)))
+        def unsigned(r: Any, cid: str, omega: list[float]) -> None:
+            r.verdict.mac = ""
 
-    def _request_bound(self, ros: Ros, peer: GatePeer, alive: Callable[[], None],
-                       now: Callable[[], float] | None = None) -> str | None:
+        def status_changed(r: Any, cid: str, omega: list[float]) -> None:
+            r.verdict.mac = sign_verdict(key, cid, "unsafe")
+
+        def no_certificate(r: Any, cid: str, omega: list[float]) -> None:
+            r.has_certificate = False
+
+        def tampered(r: Any, cid: str, omega: list[float]) -> None:
+            r.certificate.omega = [w + 0.5 for w in omega]
+
+        def other_omega(r: Any, cid: str, omega: list[float]) -> None:
+            r.certificate = certificate_to_msg(issue_certificate(
+                key, [w + 0.5 for w in omega], candidate_id=cid, now=peer.now(),
+                validity_s=600.0, model_id="bench"))
+
+        def other_candidate(r: Any, cid: str, omega: list[float]) -> None:
+            r.certificate = peer.genuine("other", omega).certificate
+
+        return [
+            ("a forged verdict MAC", edit(forged)),
+            ("an unsigned verdict", edit(unsigned)),
+            ("the status changed after signing (the MAC of 'unsafe')", edit(status_changed)),
+            ("verdict and certificate signed with another key",
+             lambda cid, omega: peer.genuine(cid, omega, key=secrets.token_bytes(32))),
+            ("a safe verdict without its certificate", edit(no_certificate)),
+            ("a certificate whose omega changed after signing", edit(tampered)),
+            ("an expired certificate",
+             lambda cid, omega: peer.genuine(cid, omega, now=peer.now() - 1000.0)),
+            ("a genuine certificate of another omega", edit(other_omega)),
+            ("a genuine certificate of another candidate", edit(other_candidate)),
+            ("a genuine verdict on another candidate",
+             lambda cid, omega: peer.genuine(f"not-{cid}", omega)),
+        ]
+
+    def _gate_peer(self, ros: Ros, now: Callable[[], float] | None = None) -> BenchGate:
+        """The bench as the learner's gate and controller on ``ros``'s namespace (its
+        ``safety_gate/evaluate`` action, its ``active_policy`` publisher); ``now``: the
+        learner's clock (default the bench's own, the system time)."""
+        return BenchGate(ros.node, self.s.key, now or ros.now)
+
+    def _request_bound(self, ros: Ros, peer: BenchGate,
+                       alive: Callable[[], None]) -> str | None:
         """``request_policy`` with the bench as gate and controller: None once the
         learner bound its new candidate, else why not."""
         seen = len(peer.candidates)
@@ -1326,9 +1750,8 @@ class Campaign:
         if not ros.wait(lambda: len(peer.candidates) > seen, 60, alive):
             ros.wait(request.done, 10, alive)
             answer = request.result().message if request.done() else "no answer"
-            return f"request_policy sent no candidate in 60 s ({answer})"
-        if not self._bind(ros, request, peer.candidates, peer.verdict_pub, peer.cert_pub,
-                          peer.active_pub, alive, now):
+            return f"request_policy sent no goal to the gate in 60 s ({answer})"
+        if not self._bind(ros, request, peer, alive):
             return "request_policy did not succeed with a genuine safe verdict"
         return None
 
@@ -1354,33 +1777,19 @@ class Campaign:
             raise BenchError(f"/learner/{action} not available in 60 s")
         return GoalResult(client.send_goal_async(kind.Goal()))
 
-    def _bind(self, ros: Ros, request: Any, candidates: list, verdict_pub: Any,
-              cert_pub: Any, active_pub: Any, alive: Callable[[], None],
-              now: Callable[[], float] | None = None) -> bool:
-        """Act as gate and controller for the learner's current candidate; ``now``: the
-        learner's clock (default the bench's own, the system time)."""
-        from creps_ros.nodes.safety_messages import certificate_to_msg, verdict_to_msg
-        from creps_ros.nodes.topic_messages import active_policy
-        from creps_ros.safety.certificate import issue_certificate
-        from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
-
-        now = now or ros.now
-
+    def _bind(self, ros: Ros, request: Any, peer: BenchGate,
+              alive: Callable[[], None]) -> bool:
+        """Act as the controller for the learner's current candidate, which ``peer``
+        answers as the gate (safe, certified): report it active until ``request`` (a
+        request_policy call) succeeds; a request that ended otherwise is made again."""
         for _ in range(3):
             if request.done():
-                seen = len(candidates)
+                seen = len(peer.candidates)
                 request = self._learner_call(ros, "request_policy", alive)
-                ros.wait(lambda s=seen: len(candidates) > s, 60, alive)
-            time.sleep(0.5)
-            cid, omega = candidates[-1]
-            cert = issue_certificate(self.s.key, omega, candidate_id=cid, now=now(),
-                                     validity_s=600.0, model_id="bench")
-            verdict_pub.publish(verdict_to_msg(signed_verdict(GateVerdict(
-                cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.0,
-                cert), self.s.key)))
-            cert_pub.publish(certificate_to_msg(cert))
-            time.sleep(0.5)
-            active_pub.publish(active_policy(cid, omega, "bench", now()))
+                ros.wait(lambda s=seen: len(peer.candidates) > s, 60, alive)
+            time.sleep(0.5)          # the verdict reaches the learner
+            cid, omega = peer.candidates[-1]
+            peer.activate(cid, omega, peer.now())
             ros.wait(request.done, 20, alive)
             if request.done() and request.result().success:
                 return True
@@ -1597,18 +2006,18 @@ class Campaign:
                            n.create_publisher(ControllerState, "flipper_controller/state",
                                               reliable(10)))
         n.create_subscription(Twist, "cmd_vel", robot.on_cmd_vel, 10)
-        peer = self._gate_peer(ros)
+        peer = self._gate_peer(ros, clock.now)   # certificates on the learner's clock
         state_dir = self.s.root / "clock_learner_state"
         g, proc = self.nodes.start(learner_spec(
-            state_dir=str(state_dir), use_sim_time=True, gate_node="faults_clocks",
-            verdict_timeout=60.0, duration=self.CLOCK_EPISODE,
-            tick_timeout=self.CLOCK_TICK_TIMEOUT), ns, remaps={"/clock": f"{ns}/clock"})
+            state_dir=str(state_dir), use_sim_time=True, verdict_timeout=60.0,
+            duration=self.CLOCK_EPISODE, tick_timeout=self.CLOCK_TICK_TIMEOUT), ns,
+            remaps={"/clock": f"{ns}/clock"})
         alive = alive_check(proc, "learner")
         episodes: list[tuple[str, str]] = []     # (the jump, its episode's candidate)
         try:
             for name, seconds in self.CLOCK_JUMPS:
                 res.tried += 1
-                why = self._request_bound(ros, peer, alive, clock.now)
+                why = self._request_bound(ros, peer, alive)
                 if why is not None:
                     res.fail(f"/clock {name}: {why}; not tested:\n{Nodes.log(g, 'learner')}")
                     continue
@@ -1892,8 +2301,7 @@ class Campaign:
                     lrn.update(2)
             had = (lrn.iteration, lrn.n_updates, len(lrn.pending_real_episodes()))
             del lrn
-            spec = learner_spec(state_dir=str(state_dir), gate_node="faults_disk",
-                                verdict_timeout=20.0)
+            spec = learner_spec(state_dir=str(state_dir), verdict_timeout=20.0)
             g, proc = self.nodes.start(spec, self.domain(8))
             alive = alive_check(proc, "learner")
             ros = self.ros_on(8, "faults_disk")
@@ -1970,7 +2378,14 @@ class Campaign:
     # ------------------------------------------------------------------ 5. burst
 
     def burst(self, g: NodeProc, proc: subprocess.Popen, max_queue: int) -> None:
-        from creps_ros_interfaces.msg import GateVerdict, PolicyCandidate
+        """BURST goals to the gate's evaluate action as fast as the bench sends them,
+        mixed: signed, unsigned, signed with another key, a MAC of 64 random hex digits.
+        Every signed one accepted and answered with one verdict (safe, unsafe, or
+        rejected "queue full"), every other one refused when it arrives (and in no verdict
+        on the gate's log). A goal whose response did not come is sent again, as the
+        learner's GateClient does."""
+        from creps_ros_interfaces.msg import GateVerdict
+        from diagnostic_msgs.msg import DiagnosticArray
 
         from creps_ros.nodes.safety_messages import candidate_to_msg
         from creps_ros.safety.signing import SignedCandidate, sign_candidate
@@ -1980,14 +2395,9 @@ class Campaign:
             res.fail(f"safety_gate is not running (exited {proc.returncode}): not tested")
             return
         ros = self.ros_on(1, "faults_burst")
-        verdicts: Counter = Counter()
-        statuses: Counter = Counter()
-
-        def on_verdict(m: Any) -> None:
-            verdicts[m.candidate_id] += 1
-            statuses[m.status] += 1
-
-        ros.node.create_subscription(GateVerdict, "safety_gate/verdicts", on_verdict,
+        made: Counter = Counter()        # the gate's log: the verdicts it made, per id
+        ros.node.create_subscription(GateVerdict, "safety_gate/verdicts",
+                                     lambda m: made.update([m.candidate_id]),
                                      reliable(BURST + 100))
         gate_counts: dict[str, str] = {}
 
@@ -1996,70 +2406,279 @@ class Campaign:
                 if st.name == "safety_gate" and st.hardware_id == "cautious_simulator":
                     gate_counts.update({kv.key: kv.value for kv in st.values})
 
-        from diagnostic_msgs.msg import DiagnosticArray
-
         ros.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
-        pub = ros.node.create_publisher(PolicyCandidate, "safety_gate/candidates",
-                                        reliable(BURST))
+        client = evaluate_client(ros.node)
         alive = alive_check(proc, "safety_gate")
         rng = np.random.default_rng([self.s.seed, 5])
-        other = secrets.token_bytes(32)
+        key, other = self.s.key, secrets.token_bytes(32)
         try:
-            ros.wait(lambda: pub.get_subscription_count() > 0, 30, alive)
+            ros.wait(lambda: client.server_is_ready()
+                     and ros.node.count_publishers("safety_gate/verdicts") > 0, 30, alive)
             # the gate busy with nothing: earlier evaluations (the fuzz's) done
             time.sleep(2.0)
             rss0 = rss_kib(proc.pid)
-            ids = []
-            texts = []
+            order: list[TrackedGoal] = []
+            kinds: dict[str, list[TrackedGoal]] = {
+                "signed": [], "unsigned": [], "another key": [], "random MAC": []}
             for i in range(BURST):
                 cid = f"burst-{i}-{secrets.token_hex(4)}"
                 omega = [float(v) for v in rng.normal(size=6)]
                 kind = rng.random()
                 if kind < 0.1:
-                    cand = sign_candidate(self.s.key, cid, omega)
+                    name, cand = "signed", sign_candidate(key, cid, omega)
                 elif kind < 0.4:
-                    cand = SignedCandidate(cid, omega, "")               # unsigned
+                    name, cand = "unsigned", SignedCandidate(cid, omega, "")
                 elif kind < 0.7:
-                    cand = sign_candidate(other, cid, omega)
+                    name, cand = "another key", sign_candidate(other, cid, omega)
                 else:
-                    cand = SignedCandidate(cid, omega, secrets.token_hex(32))
-                ids.append(cid)
-                texts.append(candidate_to_msg(cand))
+                    name, cand = "random MAC", SignedCandidate(cid, omega,
+                                                               secrets.token_hex(32))
+                order.append(TrackedGoal(client, candidate_to_msg(cand), key))
+                kinds[name].append(order[-1])
             t0 = time.monotonic()
-            for msg in texts:
-                pub.publish(msg)
-            t_pub = time.monotonic() - t0
+            for goal in order:
+                goal.send()
+            t_send = time.monotonic() - t0
             res.tried += BURST
-            # until every candidate has its verdict, or none came for 20 s (the queued ones
-            # take one cautious evaluation each)
-            last, last_t, ok = -1, time.monotonic(), False
-            while time.monotonic() - last_t < 20.0:
-                alive()
-                got = sum(verdicts[c] for c in ids)
-                if got >= BURST:
-                    ok = True
-                    break
-                if got != last:
-                    last, last_t = got, time.monotonic()
-                time.sleep(0.1)
+            settled = settle_goals(order, alive, 180.0)
             t_all = time.monotonic() - t0
             time.sleep(1.5)
             rss1 = rss_kib(proc.pid)
+            signed = kinds["signed"]
+            forged = [g2 for name, gs in kinds.items() if name != "signed" for g2 in gs]
+            statuses = Counter(s for g2 in signed for _, s, _, _ in g2.results)
             answered_by_gate = sum(int(gate_counts.get(k, 0)) for k in
                                    ("safe", "unsafe", "rejected"))
-            missing = [c for c in ids if verdicts[c] == 0]
-            dup = [c for c in ids if verdicts[c] > 1]
             res.figures.append(
-                f"{BURST} candidates published in {t_pub:.2f} s, verdicts for "
-                f"{BURST - len(missing)} in {t_all:.1f} s ({dict(statuses)}; max_queue "
-                f"{max_queue}; the gate's /diagnostics count {answered_by_gate} verdicts "
-                f"in all, the fuzz's included); gate RSS incl. workers {rss0 / 1024:.0f} -> "
-                f"{rss1 / 1024:.0f} MiB")
-            if missing:
-                res.fail(f"burst: {len(missing)} candidates without a verdict"
-                         f"{'' if ok else ' (timed out)'}, e.g. {missing[:3]}")
-            if dup:
-                res.fail(f"burst: {len(dup)} candidates with more than one verdict")
+                f"{BURST} goals sent in {t_send:.2f} s ("
+                + ", ".join(f"{len(gs)} {name}" for name, gs in kinds.items())
+                + f"), all answered in {t_all:.1f} s; signed: "
+                f"{sum(bool(g2.results) for g2 in signed)} with a verdict "
+                f"({dict(statuses)}; max_queue {max_queue}), worst time to verdict "
+                f"{max((g2.to_verdict for g2 in signed), default=math.nan):.1f} s, "
+                f"{sum(g2.sends > 1 for g2 in signed)} sent again; unsigned and forged: "
+                f"{sum(bool(g2.refused) for g2 in forged)} refused at goal time, "
+                f"{sum(g2.sends > 1 for g2 in forged)} sent again (no goal response in "
+                f"5 s); the gate's /diagnostics count {answered_by_gate} verdicts and "
+                f"{gate_counts.get('refused goals', '?')} refused goals in all, the fuzz's "
+                f"included; gate RSS incl. workers {rss0 / 1024:.0f} -> {rss1 / 1024:.0f} MiB")
+            if not settled:
+                res.fail("burst: goals still without an answer after 180 s of silence")
+            self._goal_failures(res, "burst, signed", signed, signed=True)
+            self._goal_failures(res, "burst, unsigned and forged", forged, signed=False)
+            if missing := [g2 for g2 in signed if not g2.results]:
+                res.fail(f"burst: {len(missing)} signed candidates without a verdict, e.g. "
+                         f"{missing[0].candidate_id}")
+            if odd := [(s, r) for g2 in signed for _, s, r, _ in g2.results
+                       if s not in ("safe", "unsafe") and not r.startswith("queue full")]:
+                res.fail(f"burst: {len(odd)} signed candidates neither judged nor refused "
+                         f"for a full queue, e.g. {odd[0]}")
+            if logged := [g2 for g2 in forged if made[g2.candidate_id]]:
+                res.fail(f"burst: {len(logged)} unsigned or forged candidates in the gate's "
+                         f"verdicts, e.g. {logged[0].candidate_id}")
+        except NodeDied as exc:
+            self._died(res, "safety_gate", g, exc)
+
+    #: hostile_memory: what the gate may grow by during and after the flood of 1 MB goals
+    #: [MiB] (generous: the cost of a few DDS histories of such messages; a leak of them
+    #: is 1 MB a goal)
+    MEMORY_LIMIT_MIB = 300
+    #: hostile_memory: goals sent per second at most (the bench sends as fast as it can up
+    #: to this), and the flood's and the wait's length [s]: (full run, --short)
+    MEMORY_RATE = 100.0
+    MEMORY_FLOOD, MEMORY_AFTER = (20.0, 8.0), (60.0, 10.0)
+
+    def hostile_memory(self, g: NodeProc, proc: subprocess.Popen) -> None:
+        """Issue 30 item 9, bounded memory for hostile goals: goals with a 1 MB
+        candidate_id, a 1 MB mac or both, at up to MEMORY_RATE a second for MEMORY_FLOOD
+        seconds, to the gate: its RSS (with its evaluation workers) before, during, at
+        the end and MEMORY_AFTER seconds after; then a signed goal: the time to its
+        verdict. A failure: a hostile goal accepted, the RSS above the start by more than
+        MEMORY_LIMIT_MIB at any point, or no verdict for the signed goal."""
+        from creps_ros_interfaces.action import EvaluateCandidate
+        from creps_ros_interfaces.msg import PolicyCandidate
+
+        from creps_ros.nodes.safety_messages import candidate_to_msg
+        from creps_ros.safety.signing import sign_candidate
+
+        res = self.result("5 burst")
+        if proc.poll() is not None:
+            res.fail(f"safety_gate is not running (exited {proc.returncode}): not tested")
+            return
+        ros = self.ros_on(1, "faults_memory")
+        client = evaluate_client(ros.node)
+        alive = alive_check(proc, "safety_gate")
+        key = self.s.key
+        flood_s, after_s = (x[self.s.short] for x in (self.MEMORY_FLOOD, self.MEMORY_AFTER))
+        big_id, big_mac = "9" * 1_000_000, "a" * 1_000_000
+        mac = sign_candidate(key, "memory", OMEGA).mac
+        goals = [EvaluateCandidate.Goal(candidate=PolicyCandidate(
+            candidate_id=cid, omega=OMEGA, mac=m)) for cid, m in
+            ((big_id, mac), ("memory", big_mac), (big_id, big_mac))]
+        answered: Counter = Counter()
+
+        def on_response(future: Any) -> None:
+            answered["accepted" if future.result().accepted else "refused"] += 1
+
+        limit = self.MEMORY_LIMIT_MIB * 1024
+        def genuine(name: str) -> TrackedGoal:
+            """A signed goal of a new candidate, answered (or given up on)."""
+            goal = TrackedGoal(client, candidate_to_msg(sign_candidate(
+                key, f"memory-{name}-{secrets.token_hex(4)}",
+                [0.0, 2.0, 0.3, 0.0, 0.0, 0.0])), key)
+            goal.send()
+            settle_goals([goal], alive, 300.0)
+            return goal
+
+        def rss() -> tuple[int, int]:
+            return rss_kib(proc.pid), rss_kib(proc.pid, children=False)
+
+        try:
+            if not ros.wait(client.server_is_ready, 30, alive):
+                raise NodeDied("safety_gate serves no evaluate action")
+            before = genuine("before")   # the evaluation workers up, as after the flood
+            time.sleep(1.0)
+            rss0 = peak = rss()
+            t0 = next_rss = time.monotonic()
+            sent = 0
+            while (now := time.monotonic()) - t0 < flood_s:
+                client.send_goal_async(goals[sent % len(goals)]).add_done_callback(
+                    on_response)
+                sent += 1
+                if now >= next_rss:
+                    alive()
+                    peak, next_rss = max(peak, rss()), now + 0.25
+                time.sleep(max(0.0, t0 + sent / self.MEMORY_RATE - time.monotonic()))
+            t_flood = time.monotonic() - t0
+            rss_end = rss()
+            peak = max(peak, rss_end)
+            res.tried += sent + 1
+            after = genuine("after")
+            t_end = t0 + t_flood
+            while time.monotonic() - t_end < after_s:
+                alive()
+                time.sleep(0.25)
+            rss_after = rss()
+            mb = sum(len(goals[k % len(goals)].candidate.candidate_id)
+                     + len(goals[k % len(goals)].candidate.mac) for k in range(sent)) / 1e6
+            statuses = [s for _, s, _, _ in after.results]
+
+            def mib(kib: tuple[int, int]) -> str:
+                return f"{kib[0] / 1024:.0f} ({kib[1] / 1024:.0f})"
+
+            def latency(goal: TrackedGoal) -> str:
+                return (f"{[s for _, s, _, _ in goal.results] or 'no'} verdict "
+                        f"{goal.to_verdict:.1f} s after its first goal ({goal.sends} sent; "
+                        f"its evaluation {goal.evaluation_s:.1f} s)")
+
+            res.figures.append(
+                f"hostile goal memory: {sent} goals with a 1 MB candidate_id, a 1 MB mac or "
+                f"both ({mb:.0f} MB) in {t_flood:.1f} s ({sent / t_flood:.0f}/s, at most "
+                f"{self.MEMORY_RATE:g}/s): {answered['refused']} refused at goal time, "
+                f"{answered['accepted']} accepted, {sent - sum(answered.values())} without a "
+                f"goal response; gate RSS incl. workers (the gate process alone) "
+                f"{mib(rss0)} MiB before, peak {mib(peak)} MiB during, {mib(rss_end)} MiB at "
+                f"the end, {mib(rss_after)} MiB {after_s:g} s after (limit: the start + "
+                f"{self.MEMORY_LIMIT_MIB} MiB incl. workers); a signed goal before: "
+                f"{latency(before)}; the next one after: {latency(after)}")
+            if answered["accepted"]:
+                res.fail(f"hostile goal memory: {answered['accepted']} goals with a 1 MB "
+                         f"field accepted")
+            for when, kib in (("during the flood (peak)", peak), ("at its end", rss_end),
+                              (f"{after_s:g} s after it", rss_after)):
+                if kib[0] - rss0[0] > limit:
+                    res.fail(f"hostile goal memory: gate RSS incl. workers {when} "
+                             f"{kib[0] / 1024:.0f} MiB, more than {self.MEMORY_LIMIT_MIB} MiB "
+                             f"over the {rss0[0] / 1024:.0f} MiB before")
+            self._goal_failures(res, "hostile goal memory: the signed goals",
+                                [before, after], signed=True)
+            if not set(statuses) & {"safe", "unsafe"}:
+                res.fail(f"hostile goal memory: the signed goal after the flood was not "
+                         f"judged: {statuses}")
+        except NodeDied as exc:
+            self._died(res, "safety_gate", g, exc)
+
+    #: goal_flood: (signed goals, unsigned goals sent per signed one): (full run, --short)
+    FLOOD = ((10, 5000), (4, 500))
+
+    def goal_flood(self, g: NodeProc, proc: subprocess.Popen) -> None:
+        """Issue 30 item 10, an answer for every authenticated goal: a flood of unsigned
+        goals to the gate, as fast as the bench sends them, with a signed goal amid each
+        FLOOD[1] of them. Every signed goal must end with a verdict the gate signed (a goal
+        whose response does not come is sent again, as the learner's GateClient does:
+        the gate answers the same candidate with the same verdict); no unsigned one may be
+        accepted. Figures: how many signed goals needed a resend and the worst time from
+        a signed candidate's first goal to its verdict."""
+        from creps_ros_interfaces.action import EvaluateCandidate
+
+        from creps_ros.nodes.safety_messages import candidate_to_msg
+        from creps_ros.safety.signing import SignedCandidate, sign_candidate
+
+        res = self.result("5 burst")
+        if proc.poll() is not None:
+            res.fail(f"safety_gate is not running (exited {proc.returncode}): not tested")
+            return
+        ros = self.ros_on(1, "faults_flood")
+        client = evaluate_client(ros.node)
+        alive = alive_check(proc, "safety_gate")
+        key = self.s.key
+        rng = np.random.default_rng([self.s.seed, 30])
+        n_signed, per = self.FLOOD[self.s.short]
+        safe_ish = np.array([0.0, 2.0, 0.3, 0.0, 0.0, 0.0])
+        signed = [TrackedGoal(client, candidate_to_msg(sign_candidate(
+            key, f"flood-{k}-{secrets.token_hex(4)}",
+            [float(v) for v in safe_ish + 0.1 * rng.normal(size=6)])), key)
+            for k in range(n_signed)]
+        unsigned = EvaluateCandidate.Goal(candidate=candidate_to_msg(
+            SignedCandidate("flood-unsigned", OMEGA, "")))
+        answered: Counter = Counter()
+
+        def on_response(future: Any) -> None:
+            answered["accepted" if future.result().accepted else "refused"] += 1
+
+        try:
+            if not ros.wait(client.server_is_ready, 30, alive):
+                raise NodeDied("safety_gate serves no evaluate action")
+            time.sleep(1.0)
+            t0 = time.monotonic()
+            sent = 0
+            for goal in signed:
+                for j in range(per):
+                    if j == per // 2:
+                        goal.send()
+                    client.send_goal_async(unsigned).add_done_callback(on_response)
+                    sent += 1
+                    if sent % 200 == 0:
+                        alive()
+                        now = time.monotonic()
+                        for other in signed:
+                            if other.sends:
+                                other.step(now)
+            t_flood = time.monotonic() - t0
+            res.tried += sent + n_signed
+            settled = settle_goals(signed, alive, 300.0)
+            time.sleep(2.0)          # late answers to the unsigned ones
+            statuses = Counter(s for g2 in signed for _, s, _, _ in g2.results)
+            times = [g2.to_verdict for g2 in signed if g2.results]
+            res.figures.append(
+                f"goal flood: {sent} unsigned goals in {t_flood:.1f} s ({sent / t_flood:.0f}/s)"
+                f" with {n_signed} signed ones among them (1 per {per}): unsigned "
+                f"{answered['refused']} refused at goal time, {answered['accepted']} "
+                f"accepted, {sent - sum(answered.values())} without a goal response (not "
+                f"sent again); signed: {len(times)} with a verdict ({dict(statuses)}), "
+                f"{sum(g2.sends > 1 for g2 in signed)} needed a resend "
+                f"({sum(g2.sends for g2 in signed) - n_signed} resends), time from the first "
+                f"goal to the verdict median {np.median(times) if times else math.nan:.1f} s "
+                f"/ worst {max(times, default=math.nan):.1f} s")
+            if not settled:
+                res.fail("goal flood: signed goals still without an answer after 300 s of "
+                         "silence")
+            if answered["accepted"]:
+                res.fail(f"goal flood: {answered['accepted']} unsigned goals accepted")
+            self._goal_failures(res, "goal flood, signed", signed, signed=True)
+            if missing := [g2 for g2 in signed if not g2.results]:
+                res.fail(f"goal flood: {len(missing)} signed goals without a verdict, e.g. "
+                         f"{missing[0].candidate_id} ({missing[0].sends} sent)")
         except NodeDied as exc:
             self._died(res, "safety_gate", g, exc)
 

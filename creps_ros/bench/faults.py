@@ -14,13 +14,21 @@ Every class runs against real node processes on one ROS domain
    field values: NaN/inf/huge floats, empty, huge and non-ASCII strings, wrong and
    malformed MACs, foreign formats, replays of a genuine one) into every subscriber of
    ``flipper_controller`` (imu, odom, points, certified_policy; a certified saturating
-   policy runs on valid inputs meanwhile), ``safety_gate`` (candidates) and ``learner``
-   (verdicts, certificates and active_policy while a ``request_policy`` waits; odom,
-   unsafe_events and controller state during a ``run_episode``, the bench acting as the
-   gate and the controller; the typed ActivePolicy, UnsafeEvent and ControllerState with
-   hostile field values too, any mode). Then: each process is alive and answers a
-   parameter service, and every command the controller sent was 4 finite values within
-   the flipper limits.
+   policy runs on valid inputs meanwhile), ``safety_gate`` (goals of its
+   ``safety_gate/evaluate`` action: each refused when it arrives or answered with one
+   verdict the gate signed about it, one verdict made for the signed candidate the
+   others mutate, and a new signed goal judged afterwards) and ``learner`` (the bench
+   serving its gate's evaluate action: named hostile results — forged, unsigned, status
+   changed, another key, no, tampered, expired or another omega's or candidate's
+   certificate, another candidate's verdict — each refused, then fuzzed results, one per
+   goal (at most 2000), through repeated ``request_policy`` calls, none of which may
+   succeed; hostile active_policy reports while a certified candidate waits for
+   activation; odom, unsafe_events and controller state during a ``run_episode``, the
+   bench acting as the gate and the controller; the typed ActivePolicy, UnsafeEvent and
+   ControllerState with hostile field values too, any mode). Then: each process is alive
+   and answers a parameter service, and every command the controller sent was 4 finite
+   values within the flipper limits. A goal whose response does not come is sent again,
+   a result that does not come asked for again, as the learner's gate client does.
 2. **certificates** — genuine, forged MAC, tampered omega, expired, future-dated,
    another key, replayed, replayed after a restart with ``nonce_file`` set, and a new
    genuine one after the restart: each accepted or refused as it should be.
@@ -33,9 +41,17 @@ Every class runs against real node processes on one ROS domain
    bench fills with episodes through :class:`~creps_ros.learning.learner_state.Learner`; after
    each kill the state is loaded with the package's loader and checked: every episode
    there once, none lost, none in two updates, none both updated and pending.
-5. **burst** — 600 candidates (signed, unsigned, signed with another key, bad MAC) as
-   fast as possible to ``safety_gate``: exactly one verdict per candidate; RSS (process
-   and children, ``/proc``) before and after.
+5. **burst** — 600 goals (signed, unsigned, signed with another key, random MAC) as fast
+   as possible to ``safety_gate/evaluate``: each signed one answered with one verdict
+   (safe, unsafe, or rejected "queue full"), each other one refused when it arrives;
+   RSS (process and children, ``/proc``) before and after. Then (issue 30 item 9) goals
+   with a 1 MB candidate_id, a 1 MB mac or both at up to 100 a second for 20 s (8 s
+   with ``--short``): all refused, the gate's RSS before, during, at the end and 60 s
+   (10 s) after within 300 MiB of the start, and a signed goal's time to its verdict
+   before and after. And (item 10) 50,000 unsigned goals as fast as possible with a
+   signed one amid each 5,000 (2,000 and 500 with ``--short``): every signed one ends
+   with its verdict (sent again when its goal response is lost, as the learner does),
+   how many needed that, and the worst time to the verdict.
 6. **soak** — ``--soak-seconds`` of 200 Hz IMU, 50 Hz odometry and 10 Hz 10k-point
    clouds into the controller running a policy: RSS and IMU -> state latency (the state
    is published right after the command) median / p99 in the first and the last window.
@@ -1583,11 +1599,13 @@ class Campaign:
             t0 = time.monotonic()
             answered = peer.answered
             peer.hostile = lambda cid, omega: fz.evaluation_result(key, cid, omega, peer.now())
-            outcomes, _ = self._hostile_requests(ros, peer, m, alive)
+            outcomes, _ = self._hostile_requests(
+                ros, peer, min(m, self.LEARNER_RESULTS), alive)
             res.tried += peer.answered - answered
             res.figures.append(
                 f"learner evaluate results: {peer.answered - answered} fuzzed results to its "
-                f"goals ({peer.not_sendable} not sendable, answered unsigned) in "
+                f"goals (at most {self.LEARNER_RESULTS}: each costs a request_policy call; "
+                f"{peer.not_sendable} not sendable, answered unsigned) in "
                 f"{sum(outcomes.values())} request_policy calls in "
                 f"{time.monotonic() - t0:.0f} s, which ended: "
                 + ", ".join(f"{k} {c}" for k, c in outcomes.most_common()))
@@ -1650,6 +1668,9 @@ class Campaign:
         except NodeDied as exc:
             self._died(res, "learner", g, exc)
 
+    #: fuzzed gate results for the learner at most (each ends a request_policy call, which
+    #: writes the learner's state: some 0.1 s each)
+    LEARNER_RESULTS = 2000
     #: how a request_policy ends on a gate's result that is not the gate's verdict on the
     #: candidate (see :meth:`_hostile_requests`)
     REFUSED_ANSWERS = ("does not verify", "names another candidate", "certificate refused")

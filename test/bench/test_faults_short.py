@@ -1,7 +1,10 @@
 """The short fault campaign (issue 17) end to end: every class reports 0 failures.
 
 Runs ``python -m creps_ros.bench.faults --short`` in a subprocess (real node processes on
-ROS domain 232) and reads its table; no timing thresholds.
+ROS domain 232) and reads its table; no timing thresholds. The cases on the gate's
+``safety_gate/evaluate`` action ran: its fuzzed goals, the learner's hostile results, and
+in class 5 the 1 MB goals against the gate's memory and the signed goals amid a flood of
+unsigned ones (issue 30 items 9 and 10).
 """
 
 from __future__ import annotations
@@ -26,6 +29,9 @@ def test_short_campaign_reports_no_failures(tmp_path):
     rows = dict(re.findall(r"^\| (\d [a-z]+) \| \d+ \| (\d+) \|$", out.read_text(), re.M))
     assert set(rows) == set(CLASSES), report
     assert {name: int(n) for name, n in rows.items()} == dict.fromkeys(CLASSES, 0), report
+    for figure in ("- gate evaluate goals: ", "- learner evaluate results: ",
+                   "- hostile goal memory: ", "- goal flood: "):
+        assert figure in out.read_text(), report
     assert proc.returncode == 0, report
 
 

@@ -303,11 +303,10 @@ class TrackedGoal:
         self.evaluation_s = math.nan                 # the gate's time for it (its verdict)
 
     def send(self) -> None:
-        now = time.monotonic()
+        now = self.last_sent = time.monotonic()
         self.sends += 1
         if self.sends == 1:
-            self.first_sent = now
-        self.last_sent = self.heard = now
+            self.first_sent = self.heard = now   # (a resend is not news from the gate)
         future = self.client.send_goal_async(
             self.goal, feedback_callback=self._hear if self.resend else None)
         future.add_done_callback(self._on_response)
@@ -488,9 +487,9 @@ class BenchGate:
         return self._accept
 
     def genuine(self, cid: str, omega: list[float], key: bytes | None = None,
-                status: str = "safe", now: float | None = None) -> Any:
-        """The gate's result for a candidate: ``status`` (safe: with its certificate,
-        valid for 600 s from ``now``), signed with ``key`` (default the graph's)."""
+                now: float | None = None) -> Any:
+        """The gate's result for a candidate: safe, with its certificate valid for 600 s
+        from ``now`` (default: now), signed with ``key`` (default the graph's)."""
         from creps_ros.nodes.safety_messages import evaluation_result
         from creps_ros.safety.certificate import issue_certificate
         from creps_ros.safety.gate import Evaluation, GateVerdict, signed_verdict
@@ -498,10 +497,10 @@ class BenchGate:
         key = key or self.key
         cert = issue_certificate(key, omega, candidate_id=cid,
                                  now=self.now() if now is None else now, validity_s=600.0,
-                                 model_id="bench") if status == "safe" else None
+                                 model_id="bench")
         return evaluation_result(signed_verdict(GateVerdict(
-            cid, status, status, tuple(omega), Evaluation(status == "safe", 1.0, (1.0, 1.0)),
-            0.0, cert), key))
+            cid, "safe", "safe", tuple(omega), Evaluation(True, 1.0, (1.0, 1.0)), 0.0, cert),
+            key))
 
     def _execute(self, goal_handle: Any) -> Any:
         from creps_ros_interfaces.action import EvaluateCandidate

@@ -28,7 +28,7 @@ from creps_ros.safety.gate import Evaluation, signed_verdict
 from creps_ros.safety.gate import GateVerdict as Verdict
 from creps_ros.safety.signing import parse_signed_candidate, sign_candidate, verify_verdict
 from test.fuzz import FUZZ
-from test.typed_fuzz import hostile_floats, hostile_strings
+from test.fuzz.typed import hostile_floats, hostile_strings
 
 KEY = bytes(range(32))
 #: values whose decimal forms are long: only an exact float64 copy keeps the MAC valid

@@ -24,7 +24,7 @@ from creps_ros.safety.certificate import (
 )
 from creps_ros.safety.mac import mac_of
 from test.fuzz import FUZZ, hostile_texts, json_values, mutations
-from test.typed_fuzz import (
+from test.fuzz.typed import (
     field_mutations,
     hostile_floats,
     hostile_macs,

@@ -16,7 +16,7 @@ from creps_ros.safety.certificate import CertificateVerifier
 from creps_ros.safety.gate import Evaluation, SafetyGate, _best_effort_id, parse_candidate
 from creps_ros.safety.signing import CandidateAuthError, SignedCandidate, sign_candidate
 from test.fuzz import FUZZ
-from test.typed_fuzz import (
+from test.fuzz.typed import (
     field_mutations,
     hostile_floats,
     hostile_macs,

@@ -20,7 +20,7 @@ from creps_ros.safety.signing import (
     verify_verdict,
 )
 from test.fuzz import FUZZ
-from test.typed_fuzz import field_mutations, hostile_macs, hostile_strings
+from test.fuzz.typed import field_mutations, hostile_macs, hostile_strings
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))

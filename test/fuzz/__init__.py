@@ -1,8 +1,14 @@
-"""Hypothesis strategies for hostile input: what anyone on the DDS domain can publish.
+"""Hostile input for the property tests: what anyone on the DDS domain can send.
 
-Shared by the property tests of every parsing entry point. Sizes stay small (a few
-hundred examples per test at most, short strings) so the suite stays fast; the
-huge cases (100k-deep nesting, 5000-digit integers) are unit tests of their own.
+By target:
+
+* this module: the hypothesis settings of the property tests (:data:`FUZZ`) and JSON
+  documents (policy files, certificates' wire form, ``UnsafeEvent`` text);
+* :mod:`test.fuzz.typed`: field values of typed messages (creps_ros_interfaces).
+
+Sizes stay small in the property tests (a few hundred examples per test at most, short
+strings) so the suite stays fast; the huge cases (100k-deep nesting, 5000-digit
+integers) are unit tests of their own.
 """
 
 from __future__ import annotations

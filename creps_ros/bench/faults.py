@@ -381,16 +381,17 @@ class TrackedGoal:
 
 
 def evaluate_client(node: Any) -> Any:
-    """An action client of the gate's ``evaluate`` action for the bench, which has
-    hundreds of goals out at once: the histories of its side deep enough for all of their
-    responses (a request or response lost is lost at the gate)."""
+    """An action client of the gate's ``evaluate`` action for the bench: its goal
+    requests as GateClient's (the default history: a goal request lost is sent again;
+    a deep history of requests kept for retransmission would hold a flood's goals back
+    for minutes), the results and feedback with a history deep enough for the hundreds
+    of goals the bench has out at once (a result lost is lost at the gate)."""
     from creps_ros_interfaces.action import EvaluateCandidate
     from rclpy.action import ActionClient
 
     deep = reliable(10_000)
     return ActionClient(node, EvaluateCandidate, "safety_gate/evaluate",
-                        goal_service_qos_profile=deep, result_service_qos_profile=deep,
-                        feedback_sub_qos_profile=deep)
+                        result_service_qos_profile=deep, feedback_sub_qos_profile=deep)
 
 
 def result_problem(key: bytes, candidate_id: str, result: Any) -> str | None:

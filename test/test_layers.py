@@ -198,3 +198,21 @@ def test_messages_that_share_a_name_with_a_logic_type_are_imported_as_msg():
                           for a in node.names
                           if a.name in logic and a.asname != f"{a.name}Msg"]
     assert not found, "\n".join(found)
+
+
+#: message types whose names are also the logic's classes (GateVerdict, Certificate,
+#: ActivePolicy, EpisodeRecord): imported as ``*Msg`` wherever the package uses them
+SHADOWED = {"GateVerdict", "Certificate", "ActivePolicy", "EpisodeRecord"}
+
+
+def test_messages_named_like_the_logic_are_imported_as_msg():
+    import ast
+
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module == "creps_ros_interfaces.msg":
+                found += [f"{path.relative_to(PACKAGE)}:{node.lineno} imports {a.name}"
+                          for a in node.names if a.name in SHADOWED
+                          and not (a.asname or "").endswith("Msg")]
+    assert not found, "\n".join(found)

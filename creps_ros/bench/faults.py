@@ -459,7 +459,7 @@ class BenchGate:
 
     def __init__(self, node: Any, key: bytes, now: Callable[[], float]) -> None:
         from creps_ros_interfaces.action import EvaluateCandidate
-        from creps_ros_interfaces.msg import ActivePolicy
+        from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
         from rclpy.action import ActionServer, GoalResponse
 
         self.key, self.now = key, now
@@ -468,7 +468,7 @@ class BenchGate:
         self.answered = self.refused = self.not_sendable = 0
         self._accept, self._reject = GoalResponse.ACCEPT, GoalResponse.REJECT
         self.active_pub = node.create_publisher(
-            ActivePolicy, "flipper_controller/active_policy", reliable(1, latched=True))
+            ActivePolicyMsg, "flipper_controller/active_policy", reliable(1, latched=True))
         self.server = ActionServer(node, EvaluateCandidate, "safety_gate/evaluate",
                                    self._execute, goal_callback=self._goal)
 
@@ -834,7 +834,7 @@ class Fuzzer:
     def active_policy(self, cid: str, omega: list[float]) -> Any:
         """An ActivePolicy of the learner's candidate with hostile field values."""
         from builtin_interfaces.msg import Time
-        from creps_ros_interfaces.msg import ActivePolicy
+        from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
 
         values = list(omega)
         r = self.rng.random()
@@ -842,7 +842,7 @@ class Fuzzer:
             values[int(self.rng.integers(len(values)))] = self.num()
         elif r < 0.45:
             values = [self.num() for _ in values]
-        return ActivePolicy(
+        return ActivePolicyMsg(
             candidate_id=self.text() if self.chance(0.4) else cid, omega=values,
             model_id=self.text() if self.chance(0.3) else "bench",
             activated_at=self.time() if self.chance(0.3) else Time(sec=1))
@@ -942,7 +942,8 @@ class Fuzzer:
     def verdict(self, key: bytes, cid: str, omega: list[float], now: float) -> Any:
         """A GateVerdict for the learner's pending candidate ``cid``: any status with its
         genuine MAC or a hostile one, for ``cid`` or another id, hostile figures."""
-        from creps_ros_interfaces.msg import GateVerdict, Margin
+        from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
+        from creps_ros_interfaces.msg import Margin
 
         from creps_ros.safety.signing import sign_verdict
 
@@ -950,7 +951,7 @@ class Fuzzer:
         target = cid if self.chance(0.8) else self.text(5000)
         mac = sign_verdict(key, cid, status) if status in ("safe", "unsafe", "rejected") \
             else secrets.token_hex(32)
-        msg = GateVerdict(candidate_id=target, status=status, safe=self.chance(0.5),
+        msg = GateVerdictMsg(candidate_id=target, status=status, safe=self.chance(0.5),
                           reason=self.text(5000), reward=self.num(), seconds=self.num(),
                           failing_variant=self.text(5000), event=self.text(5000),
                           mac=mac if self.chance(0.5) else self.mac(mac))
@@ -1388,7 +1389,8 @@ class Campaign:
     # ------------------------------------------------------------------ 1. fuzz
 
     def fuzz_controller(self, g: NodeProc, proc: subprocess.Popen) -> None:
-        from creps_ros_interfaces.msg import Certificate, ControllerState
+        from creps_ros_interfaces.msg import Certificate as CertificateMsg
+        from creps_ros_interfaces.msg import ControllerState
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import Imu, PointCloud2
         from std_msgs.msg import Float64MultiArray
@@ -1408,7 +1410,7 @@ class Campaign:
         imu_pub = n.create_publisher(Imu, "imu", sensor_qos())
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
         cloud_pub = n.create_publisher(PointCloud2, "points", sensor_qos())
-        cert_pub = n.create_publisher(Certificate, "certified_policy", reliable(10))
+        cert_pub = n.create_publisher(CertificateMsg, "certified_policy", reliable(10))
         alive = alive_check(proc, "flipper_controller")
         fz = Fuzzer(np.random.default_rng([self.s.seed, 1]))
         feeder = None
@@ -1460,7 +1462,7 @@ class Campaign:
         the gate signed about it; one verdict made (its log topic) for the signed base,
         whatever number of copies came; then the gate alive, and a new signed goal gets
         its verdict."""
-        from creps_ros_interfaces.msg import GateVerdict
+        from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
 
         from creps_ros.nodes.safety_messages import candidate_to_msg
         from creps_ros.safety.signing import sign_candidate
@@ -1468,7 +1470,7 @@ class Campaign:
         res = self.result("1 fuzz")
         ros = self.ros_on(1, "faults_gate")
         made: Counter = Counter()         # the gate's log: the verdicts it made, per id
-        ros.node.create_subscription(GateVerdict, "safety_gate/verdicts",
+        ros.node.create_subscription(GateVerdictMsg, "safety_gate/verdicts",
                                      lambda m: made.update([m.candidate_id]),
                                      reliable(1000))
         client = evaluate_client(ros.node)
@@ -1840,7 +1842,8 @@ class Campaign:
 
     def certificates(self, g: NodeProc, proc: subprocess.Popen,
                      nonces: Path) -> subprocess.Popen | None:
-        from creps_ros_interfaces.msg import Certificate, CertificateEvent
+        from creps_ros_interfaces.msg import Certificate as CertificateMsg
+        from creps_ros_interfaces.msg import CertificateEvent
 
         from creps_ros.nodes.safety_messages import certificate_to_msg
         from creps_ros.safety.certificate import SignedCertificate, issue_certificate
@@ -1850,7 +1853,7 @@ class Campaign:
         events: list[CertificateEvent] = []
         ros.node.create_subscription(CertificateEvent, "flipper_controller/certificate_events",
                                      events.append, reliable(50))
-        pub = ros.node.create_publisher(Certificate, "certified_policy", reliable(10))
+        pub = ros.node.create_publisher(CertificateMsg, "certified_policy", reliable(10))
         key = self.s.key
         other_key = secrets.token_bytes(32)
 
@@ -1914,7 +1917,8 @@ class Campaign:
         must take the flippers to the safe pose, and a sample stamped now must bring the
         policy back."""
         from builtin_interfaces.msg import Time
-        from creps_ros_interfaces.msg import Certificate, ControllerState
+        from creps_ros_interfaces.msg import Certificate as CertificateMsg
+        from creps_ros_interfaces.msg import ControllerState
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import Imu, PointCloud2
 
@@ -1930,7 +1934,7 @@ class Campaign:
         imu_pub = n.create_publisher(Imu, "imu", sensor_qos())
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
         cloud_pub = n.create_publisher(PointCloud2, "points", sensor_qos())
-        cert_pub = n.create_publisher(Certificate, "certified_policy", reliable(10))
+        cert_pub = n.create_publisher(CertificateMsg, "certified_policy", reliable(10))
         alive = alive_check(proc, "flipper_controller")
         cloud = good_cloud(flat_ground())
         offset = {"s": 0.0, "sec": None}
@@ -2405,7 +2409,7 @@ class Campaign:
         rejected "queue full"), every other one refused when it arrives (and in no verdict
         on the gate's log). A goal whose response did not come is sent again, as the
         learner's GateClient does."""
-        from creps_ros_interfaces.msg import GateVerdict
+        from creps_ros_interfaces.msg import GateVerdict as GateVerdictMsg
         from diagnostic_msgs.msg import DiagnosticArray
 
         from creps_ros.nodes.safety_messages import candidate_to_msg
@@ -2417,7 +2421,7 @@ class Campaign:
             return
         ros = self.ros_on(1, "faults_burst")
         made: Counter = Counter()        # the gate's log: the verdicts it made, per id
-        ros.node.create_subscription(GateVerdict, "safety_gate/verdicts",
+        ros.node.create_subscription(GateVerdictMsg, "safety_gate/verdicts",
                                      lambda m: made.update([m.candidate_id]),
                                      reliable(BURST + 100))
         gate_counts: dict[str, str] = {}
@@ -2706,7 +2710,8 @@ class Campaign:
     # ------------------------------------------------------------------ 6. soak
 
     def soak(self, proc: subprocess.Popen) -> None:
-        from creps_ros_interfaces.msg import Certificate, ControllerState
+        from creps_ros_interfaces.msg import Certificate as CertificateMsg
+        from creps_ros_interfaces.msg import ControllerState
         from nav_msgs.msg import Odometry
         from sensor_msgs.msg import Imu, PointCloud2
         from std_msgs.msg import Float64MultiArray
@@ -2746,7 +2751,7 @@ class Campaign:
         imu_pub = n.create_publisher(Imu, "imu", sensor_qos())
         odom_pub = n.create_publisher(Odometry, "odom", sensor_qos())
         cloud_pub = n.create_publisher(PointCloud2, "points", sensor_qos())
-        cert_pub = n.create_publisher(Certificate, "certified_policy", reliable(10))
+        cert_pub = n.create_publisher(CertificateMsg, "certified_policy", reliable(10))
         alive = alive_check(proc, "flipper_controller")
         cloud = good_cloud(flat_ground(200, 50))   # 10k points
         seconds = self.s.soak

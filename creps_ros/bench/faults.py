@@ -275,16 +275,16 @@ class GoalResult:
 
 class TrackedGoal:
     """One candidate sent to the safety gate's ``evaluate`` action as the learner's
-    :class:`~creps_ros.nodes.gate_client.GateClient` sends it: the same goal again when
-    no goal response came within its ``GOAL_RESPONSE_TIMEOUT`` (a request lost in a
-    flood). An accepted goal's result is asked for again when the gate said nothing
-    about the goal (no feedback, no result) for GateClient's ``SILENCE_TIMEOUT`` (a
-    request or response lost: the gate keeps each goal's one result for the asking);
-    GateClient sends the goal again then, which the gate answers with the same verdict.
-    ``resend=False``: sent once, whatever happens. Each result is checked on arrival
-    with ``key``: a verdict the gate signed about this candidate, for a safe one with a
-    certificate valid now (:func:`result_problem`). Callbacks run on the bench node's
-    thread."""
+    :class:`~creps_ros.nodes.gate_client.GateClient` sends it: the same goal again
+    when no goal response came within its ``goal_response_timeout`` (a request lost
+    in a flood; the wait doubles with each send). An accepted goal's result is asked
+    for again when the gate said nothing about the goal (no feedback, no result) for
+    GateClient's ``SILENCE_TIMEOUT`` (a request or response lost: the gate keeps
+    each goal's one result for the asking); GateClient sends the goal again then,
+    which the gate answers with the same verdict. ``resend=False``: sent once,
+    whatever happens. Each result is checked on arrival with ``key``: a verdict the
+    gate signed about this candidate, for a safe one with a certificate valid now
+    (:func:`result_problem`). Callbacks run on the bench node's thread."""
 
     def __init__(self, client: Any, candidate: Any, key: bytes, resend: bool = True) -> None:
         from creps_ros_interfaces.action import EvaluateCandidate
@@ -360,12 +360,12 @@ class TrackedGoal:
 
     def step(self, now: float) -> None:
         """Send the goal again, or ask for a result again, where GateClient would."""
-        from creps_ros.nodes.gate_client import GOAL_RESPONSE_TIMEOUT, SILENCE_TIMEOUT
+        from creps_ros.nodes.gate_client import SILENCE_TIMEOUT, goal_response_timeout
 
         if not self.resend:
             return
         if self.responses == 0:
-            if now - self.last_sent >= GOAL_RESPONSE_TIMEOUT:
+            if now - self.last_sent >= goal_response_timeout(self.sends, self.candidate_id):
                 self.send()
             return
         if now - self.heard < SILENCE_TIMEOUT:

@@ -9,14 +9,15 @@ none. It is what :func:`~creps_ros.learning.policy_request.request_policy` calls
 The same signed candidate may be sent again: the gate answers it with the verdict it
 gave (:class:`~creps_ros.safety.gate.SafetyGate`). So the client sends it again when the
 goal's acceptance does not come within :data:`GOAL_RESPONSE_TIMEOUT` (a request lost in
-a flood of others), and when the gate says nothing about an accepted goal for
-``silence_timeout`` (no feedback, no result: the gate restarted, or its answer was
-lost); a restarted gate evaluates it again, with the same result (its rollouts are
-seeded). Only ``timeout`` ends the wait.
+a flood of others; the wait doubles with each send, :func:`goal_response_timeout`), and
+when the gate says nothing about an accepted goal for ``silence_timeout`` (no feedback,
+no result: the gate restarted, or its answer was lost); a restarted gate evaluates it
+again, with the same result (its rollouts are seeded). Only ``timeout`` ends the wait.
 """
 
 from __future__ import annotations
 
+import hashlib
 import threading
 import time
 from collections.abc import Callable
@@ -39,14 +40,30 @@ from creps_ros.nodes.safety_messages import (
 from creps_ros.safety.certificate import CertificateVerifier
 from creps_ros.safety.signing import check_verdict, sign_candidate
 
-#: a goal not accepted (or refused) within this is sent again [wall s]
+#: a goal not accepted (or refused) within this is sent again [wall s]; the wait doubles
+#: with each send, up to :data:`MAX_GOAL_RESPONSE_TIMEOUT` (:func:`goal_response_timeout`)
 GOAL_RESPONSE_TIMEOUT = 5.0
+#: the longest wait for a goal's acceptance before it is sent again, before jitter [wall s]
+MAX_GOAL_RESPONSE_TIMEOUT = 60.0
 #: default ``silence_timeout``: an accepted goal the gate says nothing about for this long
 #: is sent again [wall s] (the gate sends feedback at every variant rollout; a queued goal
 #: hears each time the queue moves)
 SILENCE_TIMEOUT = 30.0
 #: how often the wait looks at the clock and the server [wall s]
 POLL = 0.1
+
+
+def goal_response_timeout(sends: int, token: str = "") -> float:
+    """How long to wait for the acceptance of a goal sent the ``sends``-th time before
+    sending it again [wall s]: :data:`GOAL_RESPONSE_TIMEOUT`, doubled with each send up
+    to :data:`MAX_GOAL_RESPONSE_TIMEOUT`, times 1 to 1.5 by a hash of ``token`` (the
+    candidate id) and ``sends``. Goal requests are lost when the gate's request history
+    overflows (a flood of goals from others): clients resending at a fixed pace would
+    keep it overflowing, and goals lost together would come back together, so each
+    waits longer the more it has sent, and not as long as the others."""
+    base = min(GOAL_RESPONSE_TIMEOUT * 2.0 ** max(0, sends - 1), MAX_GOAL_RESPONSE_TIMEOUT)
+    digest = hashlib.blake2b(f"{sends}:{token}".encode(), digest_size=8).digest()
+    return base * (1.0 + 0.5 * int.from_bytes(digest, "big") / 2.0**64)
 
 
 class GateClient:
@@ -85,7 +102,7 @@ class GateClient:
                 continue
             self.sends += 1
             handle = _wait(self._client.send_goal_async(goal, feedback_callback=self._hear),
-                           min(left, GOAL_RESPONSE_TIMEOUT))
+                           min(left, goal_response_timeout(self.sends, candidate.id)))
             if handle is None:
                 continue                  # the goal or its acceptance was lost: again
             if not handle.accepted:
@@ -147,4 +164,5 @@ def _wait(future: Any, timeout: float) -> Any | None:
     return future.result()
 
 
-__all__ = ["GOAL_RESPONSE_TIMEOUT", "GateClient", "SILENCE_TIMEOUT", "verify_result"]
+__all__ = ["GOAL_RESPONSE_TIMEOUT", "GateClient", "MAX_GOAL_RESPONSE_TIMEOUT",
+           "SILENCE_TIMEOUT", "goal_response_timeout", "verify_result"]

@@ -75,6 +75,12 @@ PARAMS = [
 #: history depth of the verdict and certificate topics (a log: the answers go in the
 #: action's results)
 TOPIC_DEPTH = 50
+#: history depth of the action's goal requests: a burst of this many goals waits to be
+#: read instead of being lost (a lost one is sent again, later and later:
+#: :func:`~creps_ros.nodes.gate_client.goal_response_timeout`). It bounds what the
+#: middleware holds by count, so goals of hostile size cost at most this many times
+#: their size (measured by the fault campaign's "hostile goal memory" case)
+GOAL_REQUEST_DEPTH = 100
 
 #: at most one log line per this many seconds about rejected candidates [s] (each still
 #: gets its verdict on ~/verdicts)
@@ -112,7 +118,9 @@ class SafetyGateNode(Node):
         self.action = ActionServer(
             self, EvaluateCandidate, "~/evaluate", self.execute_goal,
             goal_callback=self.goal_callback, handle_accepted_callback=self.accept_goal,
-            cancel_callback=self.cancel_goal)
+            cancel_callback=self.cancel_goal,
+            goal_service_qos_profile=QoSProfile(depth=GOAL_REQUEST_DEPTH,
+                                                reliability=ReliabilityPolicy.RELIABLE))
         # answers come from the worker thread; send them from the executor. Both timers
         # on the steady clock: with use_sim_time a simulated clock may stand still (sim_rover's
         # lock-step holds it between episodes) and verdicts must still go out

@@ -18,7 +18,9 @@ signed one is ``rejected`` ("unauthenticated candidate: ..."). A candidate id th
 has judged, among the last :data:`REMEMBERED_IDS`, is not evaluated again: the same
 signed candidate sent again gets the verdict it got (a client that lost its answer
 retries; a captured candidate sent again by someone else earns nothing new — no new
-certificate, nothing published).
+certificate, nothing published). Once the certificate of a safe one has expired, it gets
+``rejected`` instead ("... certificate expired ...; send a new candidate"): a verdict
+whose certificate no controller accepts is no answer, and a candidate is certified once.
 """
 
 from __future__ import annotations
@@ -197,13 +199,8 @@ class SafetyGate:
             else:
                 job = None
         if judged is not None:
-            if judged.omega is not None and tuple(judged.omega) != tuple(omega):
-                judged = signed_verdict(GateVerdict(
-                    cid, VerdictStatus.REJECTED,
-                    "replayed candidate: this id was judged with another omega",
-                    tuple(omega), None, time.perf_counter() - t0), self._key)
             if reply is not None:
-                reply(judged)                   # the same verdict again, already signed
+                reply(self._again(judged, cid, omega, t0))
             return None
         if job is None:
             if full:
@@ -220,6 +217,25 @@ class SafetyGate:
         if progress is not None:
             progress(position, 0, self.rollouts)
         return job
+
+    def _again(self, judged: GateVerdict, cid: str, omega: np.ndarray,
+               t0: float) -> GateVerdict:
+        """The answer to a judged candidate sent again: the verdict it got, already
+        signed — unless it was judged with another omega, or its certificate has expired
+        (a certificate is never issued twice for one candidate: a replay must not earn a
+        fresh one, so the learner sends a new candidate)."""
+        def rejected(reason: str) -> GateVerdict:
+            return signed_verdict(GateVerdict(cid, VerdictStatus.REJECTED, reason,
+                                              tuple(omega), None,
+                                              time.perf_counter() - t0), self._key)
+
+        if judged.omega is not None and tuple(judged.omega) != tuple(omega):
+            return rejected("replayed candidate: this id was judged with another omega")
+        cert = judged.certificate
+        if cert is not None and (late := self.clock() - float(cert.expires_at)) > 0:
+            return rejected(f"judged safe, but its certificate expired {late:.1f} s ago; "
+                            f"send a new candidate")
+        return judged
 
     def withdraw(self, job: _Job, reply: Reply | None) -> bool:
         """Take back a submission whose candidate is still queued (not being evaluated):

@@ -247,6 +247,38 @@ def test_every_submission_gets_one_reply_and_a_duplicate_waits_for_the_same_eval
     gate.close()
 
 
+def test_a_resent_safe_candidate_whose_certificate_expired_gets_no_certificate():
+    """A safe candidate sent again after its certificate expired is rejected with the
+    reason, and the gate issues no second certificate for it (a replay earns nothing);
+    before expiry it gets the same certificate."""
+    now = [1000.0]
+    calls, verdicts = [], []
+
+    def counted(om, progress=None):
+        calls.append(om)
+        return fake_sim(om)
+
+    gate = SafetyGate(counted, KEY, model_id="test", clock=lambda: now[0],
+                      validity_s=120.0, on_verdict=verdicts.append)
+    first, before, after = [], [], []
+    gate.submit(cand("a"), first.append)
+    wait_for(first, 1)
+    assert first[0].status == "safe" and first[0].certificate.expires_at == 1120.0
+    now[0] = 1119.0
+    gate.submit(cand("a"), before.append)
+    assert before == first
+    now[0] = 1150.0
+    gate.submit(cand("a"), after.append)
+    assert len(after) == 1 and after[0].status == "rejected"
+    assert after[0].certificate is None
+    assert "certificate expired 30.0 s ago" in after[0].reason
+    assert "new candidate" in after[0].reason
+    assert len(calls) == 1 and len(verdicts) == 1         # judged once, published once
+    from creps_ros.safety.signing import sign_verdict
+    assert after[0].mac == sign_verdict(KEY, "a", "rejected")   # the gate's own answer
+    gate.close()
+
+
 def test_the_same_id_with_another_omega_is_refused():
     gate, verdicts = make_gate()
     first, other = [], []

@@ -37,6 +37,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--motion", type=int, default=10,
                     help="rollouts per policy of the final motion comparison and of Fig. 6 "
                          "(0: skip)")
+    ap.add_argument("--compare", type=Path, default=None,
+                    help="another experiment directory (another learning-reward setting): "
+                         "the report sets its claims beside these")
     ap.add_argument("--no-context", dest="context", action="store_false",
                     help="skip the profile's contextual part (--arms and --seeds apply to "
                          "the arms only; the part has its own seeds)")
@@ -55,9 +58,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.report:
-        return report_only(args.out, exp, args.motion)
+        return report_only(args.out, exp, args.motion, args.compare)
     return run_experiment(args.out, exp, args.executor, args.workers, args.ray_address,
-                          args.context, args.motion)
+                          args.context, args.motion, args.compare)
 
 
 if __name__ == "__main__":

@@ -29,8 +29,8 @@ from creps_ros.experiments.run import (
 )
 
 
-def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int, executor: Any
-               ) -> list[dict[str, Any]]:
+def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int,
+               executor: Any | None) -> list[dict[str, Any]]:
     """The motion of each arm's final policies and of the climbing reference in the
     nominal model (the table of the report's Fig. 6 section, claim 5); writes
     ``motion.json``."""
@@ -60,8 +60,8 @@ def run_motion(out: Path, exp: Experiment, runs: dict, rollouts: int, executor: 
 
 
 def run_experiment(out: Path, exp: Experiment, executor: str = "process", workers: int = 2,
-                   ray_address: str | None = None, context: bool = True, motion: int = 10
-                   ) -> int:
+                   ray_address: str | None = None, context: bool = True, motion: int = 10,
+                   compare: Path | None = None) -> int:
     """Run (or resume) every run of ``exp`` into ``out``; the exit status (2: ``out`` holds
     another experiment)."""
     from creps_ros.safety.evaluator import CautiousEvaluator
@@ -115,7 +115,7 @@ def run_experiment(out: Path, exp: Experiment, executor: str = "process", worker
                       f"{row['mean_safety']:.2f}, crossed {row['crossed']}/{row['samples']}, "
                       f"{row['trajectories']} trajectories, {row['wall_s']:.0f} s",
                       flush=True)
-                write_report(out, exp, runs, finals, time.perf_counter() - t_start)
+                write_report(out, exp, runs, finals, time.perf_counter() - t_start, compare)
             key = (arm.name, init, s)
             if "final" not in state:
                 with c_stdout_redirected(to_stderr=False):
@@ -129,10 +129,10 @@ def run_experiment(out: Path, exp: Experiment, executor: str = "process", worker
             policy_file.parent.mkdir(exist_ok=True)
             final_policy(state, arm).save(policy_file)
             finals[key] = {**state["final"], "policy": str(policy_file.relative_to(out))}
-            write_report(out, exp, runs, finals, time.perf_counter() - t_start)
+            write_report(out, exp, runs, finals, time.perf_counter() - t_start, compare)
         if exp.context is not None and context:
             run_context(out, exp, evaluator, lambda: write_report(
-                out, exp, runs, finals, time.perf_counter() - t_start))
+                out, exp, runs, finals, time.perf_counter() - t_start, compare))
     if motion:
         from creps_ros.sim.executors import make_executor
 
@@ -140,7 +140,7 @@ def run_experiment(out: Path, exp: Experiment, executor: str = "process", worker
         with make_executor(executor, workers, ray_address) as ex:
             run_motion(out, exp, runs, motion, ex)
             make_fig6(out, finals, SAFE_ENOUGH, motion, ex)
-    write_report(out, exp, runs, finals, time.perf_counter() - t_start)
+    write_report(out, exp, runs, finals, time.perf_counter() - t_start, compare)
     print((out / "summary.md").read_text(encoding="utf-8"))
     return 0
 
@@ -161,10 +161,13 @@ def same_design(stored: dict[str, Any], current: dict[str, Any]) -> bool:
     return now == then
 
 
-def report_only(out: Path, exp: Experiment, fig6_rollouts: int = FIG6_ROLLOUTS) -> int:
-    """Rewrite the report from the states the runs saved (none is changed), with Fig. 6
-    rolled out again from the final policy files (``fig6_rollouts`` rollouts per policy,
-    serially; 0: Fig. 6 left as it is)."""
+def report_only(out: Path, exp: Experiment, fig6_rollouts: int = FIG6_ROLLOUTS,
+                compare: Path | None = None) -> int:
+    """Rewrite the report from the states the runs saved (none is changed), with the
+    motion comparison and Fig. 6 rolled out again from the final policies
+    (``fig6_rollouts`` rollouts per policy, serially; 0: both left as they are);
+    ``compare``: another experiment directory whose claims the report sets beside
+    these."""
     key_path = out / "experiment.json"
     if not key_path.exists():
         print(f"error: {out} holds no experiment", file=sys.stderr)
@@ -197,8 +200,10 @@ def report_only(out: Path, exp: Experiment, fig6_rollouts: int = FIG6_ROLLOUTS) 
         from creps_ros.sim.quiet import c_stdout_redirected
 
         with c_stdout_redirected(to_stderr=False):
+            if len(finals) == len(exp.arms) * len(exp.initial_policies) * exp.seeds:
+                run_motion(out, exp, runs, fig6_rollouts, None)
             make_fig6(out, finals, SAFE_ENOUGH, fig6_rollouts)
-    write_report(out, exp, runs, finals, None)
+    write_report(out, exp, runs, finals, None, compare)
     print((out / "summary.md").read_text(encoding="utf-8"))
     return 0
 

@@ -10,7 +10,9 @@ finished run (:func:`creps_ros.experiments.run.evaluate_final`).
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -213,9 +215,29 @@ def outcome_rewards(runs: Mapping[RunKey, list[dict]]) -> dict[str, dict[str, fl
                 "max": float(np.max(v)) if v else float("nan")} for k, v in by.items()}
 
 
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the paper as the runs decide it."""
+
+    number: int
+    #: "holds", "does not hold", "not decided" or "not tested"
+    verdict: str
+    #: the report's paragraph: the claim, its verdict, its rule and the numbers
+    text: str
+
+
+def _claim_of(paragraph: str) -> Claim:
+    """The Claim a paragraph of :func:`claims` states ("**Claim N** (...): verdict...")."""
+    number = int(paragraph.split("**Claim ", 1)[1].split("**", 1)[0])
+    rest = paragraph.split("): ", 1)[1]
+    verdict = next(v for v in ("does not hold", "holds", "not decided", "not tested")
+                   if rest.startswith(v))
+    return Claim(number, verdict, paragraph)
+
+
 def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None,
            entries: list[dict] | None = None,
-           outcomes: Mapping[str, Mapping[str, float]] | None = None) -> list[str]:
+           outcomes: Mapping[str, Mapping[str, float]] | None = None) -> list[Claim]:
     """One paragraph per claim of the paper, with the rule that decides it and the
     numbers. Comparisons are paired by initial policy and seed (the arms of one seed share
     their first batch) and decided only when the 95% interval of the mean difference
@@ -274,12 +296,19 @@ def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None,
         why = ""
         if outcomes and outcomes["unsafe"]["n"] and outcomes["crossed"]["n"]:
             u, c = outcomes["unsafe"], outcomes["crossed"]
-            why = (f" An unsafe sample's reward is its worst variant's up to the unsafe "
-                   f"event, where the cautious verdict stops it: the {u['n']} unsafe "
-                   f"samples of all runs earned at most {u['max']:.3f} (mean "
-                   f"{u['mean']:.3f}), a safe crossing {c['mean']:.3f} on average "
-                   f"({c['n']} samples), so a reward-maximising update moves away from "
-                   f"unsafe samples without a safety bound.")
+            earned = (f"the {u['n']} unsafe samples of all runs earned at most "
+                      f"{u['max']:.3f} (mean {u['mean']:.3f}), a safe crossing "
+                      f"{c['mean']:.3f} on average ({c['n']} samples)")
+            if learning_reward_of(exp) == "paper":
+                why = (f" An unsafe sample's reward is its worst variant's over the whole "
+                       f"trajectory (the rollout runs on after the unsafe event, as in the "
+                       f"paper): {earned}, so reward alone does not steer away from "
+                       f"unsafe samples; only a safety bound does.")
+            else:
+                why = (f" An unsafe sample's reward is its worst variant's up to the "
+                       f"unsafe event, where the cautious verdict stops it: {earned}, so "
+                       f"a reward-maximising update moves away from unsafe samples "
+                       f"without a safety bound.")
         out.append(f"**Claim 2** ({c2}): {verdict(ok)}{tag}. Rule: REPS's fresh reward "
                    f"minus CREPS's, and CREPS's mean batch safety while learning minus "
                    f"REPS's, both above 0 with 95% confidence. Reward difference "
@@ -344,7 +373,28 @@ def claims(exp: Any, agg: dict[str, dict], motion: Mapping[str, Any] | None,
                    f"(accel p99 {ref['accel_p99']:.1f}, max {ref['accel_max']:.1f} m/s^2, "
                    f"|pitch| p99 {ref['pitch_p99']:.1f} deg). {parts}."
                    + (f" The REPS result, for comparison: {also}." if also else ""))
-    return out
+    return [_claim_of(p) for p in out]
+
+
+def compare_lines(this: list[Claim], setting: str, other_dir: Path,
+                  relative_to: Path) -> list[str]:
+    """The claims here and in another experiment directory (another learning-reward
+    setting, from its ``summary.json``), side by side: one row per claim."""
+    doc = json.loads((other_dir / "summary.json").read_text(encoding="utf-8"))
+    theirs = {int(c["number"]): c["verdict"] for c in doc.get("claims", [])}
+    try:
+        link = other_dir.resolve().relative_to(relative_to.resolve())
+    except ValueError:
+        link = Path(os.path.relpath(other_dir.resolve(), relative_to.resolve()))
+    lines = [f"| claim | this experiment (learning reward `{setting}`) "
+             f"| [{link}]({link}/report.md) (`{doc.get('profile', '?')}`, learning reward "
+             f"`{doc.get('learning_reward', '?')}`, {doc.get('seeds', '?')} seeds) |",
+             "|---|---|---|"]
+    for c in this:
+        other = theirs.get(c.number, "not in its summary.json (its report predates the "
+                                     "claims record: rewrite it with --report)")
+        lines.append(f"| {c.number} | {c.verdict} | {other} |")
+    return lines
 
 
 def learning_reward_of(exp: Any) -> str:
@@ -358,10 +408,13 @@ def learning_reward_of(exp: Any) -> str:
 
 
 def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
-                 finals: Mapping[RunKey, Mapping[str, Any]], wall: float | None) -> None:
+                 finals: Mapping[RunKey, Mapping[str, Any]], wall: float | None,
+                 compare: Path | None = None) -> None:
     """summary.json, report.md, summary.md (the table alone), fig4/fig5 and history/;
     ``wall``: the wall time of the invocation that wrote it (None: the report alone was
-    rewritten; the runs' own times are in the table)."""
+    rewritten; the runs' own times are in the table); ``compare``: another experiment
+    directory whose claims the report sets beside these (another learning-reward
+    setting)."""
     code = commit()   # before anything here is rewritten
     entries = [run_entry(k, h, finals.get(k)) for k, h in sorted(runs.items())]
     agg = aggregate(exp, entries)
@@ -370,11 +423,16 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
         else None
     fig6_path = out / FIG6_DATA   # the fig6 module writes it
     fig6 = json.loads(fig6_path.read_text(encoding="utf-8")) if fig6_path.exists() else None
+    decided = claims(exp, agg, motion, entries, outcome_rewards(runs))
+    setting = learning_reward_of(exp)
     atomic_write_text(out / "summary.json", json.dumps(
         {"commit": code, "profile": exp.profile, "machine": machine(),
-         "learning_reward": learning_reward_of(exp),
+         "learning_reward": setting,
          "iterations": exp.iterations, "samples": exp.samples, "seeds": exp.seeds,
-         "arms": entries, "aggregate": agg}, indent=1))
+         "arms": entries, "aggregate": agg,
+         "claims": [{"number": c.number, "verdict": c.verdict} for c in decided]},
+        indent=1))
+    side = compare_lines(decided, setting, compare, out) if compare is not None else []
     history = out / "history"
     history.mkdir(exist_ok=True)
     for key, h in runs.items():
@@ -437,7 +495,10 @@ def write_report(out: Path, exp: Any, runs: Mapping[RunKey, list[dict]],
     atomic_write_text(out / "report.md", "\n".join(
         [f"# The simulation-phase experiment, profile `{exp.profile}`", "", head, "",
          *table, "", *legend, "", "## The paper's claims", "",
-         *[p + "\n" for p in claims(exp, agg, motion, entries, outcome_rewards(runs))],
+         *[c.text + "\n" for c in decided],
+         *(["The claims in both learning-reward settings (the stop at the first unsafe "
+            "event, docs/method.md, changes what an unsafe sample earns while learning; "
+            "the gate's verdicts are the same in both):", "", *side, ""] if side else []),
          *(["## Motion (Fig. 6)", "", *fig6_lines, *motion_lines, ""]
            if fig6_lines or motion_lines else []),
          *(["## Context: the step height", "", *context_lines, ""] if context_lines else []),

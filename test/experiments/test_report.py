@@ -187,3 +187,39 @@ def test_table_cells_are_the_mean_the_sample_std_and_the_t_interval(tmp_path):
     assert "| 0.600 +- 0.300 [+-0.745] |" in row
     single = next(line for line in table.splitlines() if line.startswith("| reps | flat"))
     assert "| 0.300 | 1.00 |" in single
+
+
+def test_the_claims_are_recorded_and_set_beside_another_settings(tmp_path):
+    """summary.json records each claim's verdict; a report given another experiment
+    directory sets those verdicts beside its own, one row per claim; claim 2's reason
+    names the learning-reward setting its rewards came from."""
+    import dataclasses
+
+    base = load_experiment("quick")
+    runs, finals = {}, {}
+    for arm in base.arms:
+        for init in base.initial_policies:
+            for s in range(base.seeds):
+                reps = arm.name == "reps"
+                runs[(arm.name, init, s)] = history([0.3, 0.99 if reps else 0.9],
+                                                    [0.75 if reps else 1.0] * 2)
+                finals[(arm.name, init, s)] = final(0.99 if reps else 0.9,
+                                                    0.5 if reps else 1.0)
+    stop, paper = tmp_path / "stop", tmp_path / "paper"
+    write_report(stop, dataclasses.replace(base, learning_reward="stop_at_unsafe"), runs,
+                 finals, wall=None)
+    recorded = json.loads((stop / "summary.json").read_text())["claims"]
+    assert [c["number"] for c in recorded] == [1, 2, 3, 4, 5]
+    assert recorded[1] == {"number": 2, "verdict": "holds"}
+    text = (stop / "report.md").read_text()
+    assert "up to the unsafe event" in text and "The claims in both" not in text
+
+    write_report(paper, dataclasses.replace(base, learning_reward="paper"), runs, finals,
+                 wall=None, compare=stop)
+    report = (paper / "report.md").read_text()
+    assert "over the whole trajectory" in report and "up to the unsafe event" not in report
+    table = [line for line in report.splitlines() if line.startswith("| ")]
+    header = next(line for line in table if line.startswith("| claim |"))
+    assert "learning reward `paper`" in header and "learning reward `stop_at_unsafe`" in header
+    assert "| 2 | holds | holds |" in table
+    assert sum(line.split(" | ")[0] in {f"| {n}" for n in range(1, 6)} for line in table) == 5

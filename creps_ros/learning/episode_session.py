@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -62,6 +62,17 @@ class EpisodeSettings:
     max_tick_gap: float = 1.0
     max_safe_pose_time: float = 5.0
     clear: ClearRule = ClearRule()
+
+    @classmethod
+    def from_params(cls, p: Mapping[str, Any]) -> EpisodeSettings:
+        """The settings from the learner's parameters as they are now (by their names)."""
+        return cls(
+            reset_settle_time=p["reset_settle_time"], tick_timeout=p["tick_timeout"],
+            max_tick_gap=p["max_tick_gap"], max_safe_pose_time=p["max_safe_pose_time"],
+            clear=ClearRule(distance=p["clear_distance"], settle_time=p["clear_settle_time"],
+                            steady_pitch=p["clear_steady_pitch"],
+                            steady_flipper=p["clear_steady_flipper"],
+                            steady_speed=p["clear_steady_speed"]))
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,17 @@ from typing import Any
 
 from creps_ros.learning.learner_state import Learner, StopPhase
 
-__all__ = ["run_sim_phase"]
+__all__ = ["run_sim_phase", "sim_phase_refusal"]
+
+
+def sim_phase_refusal(learner: Learner) -> str | None:
+    """Why a simulation phase may not start now, else None: it moves the policy on, so
+    real episodes of the old one waiting for an update would never reach one."""
+    pending = len(learner.pending_real_episodes())
+    if pending:
+        return (f"{pending} real episode(s) wait for an update; call ~/update first (a "
+                f"simulation phase would leave them out)")
+    return None
 
 
 def run_sim_phase(learner: Learner, iterations: int, samples: int, obstacle: str,

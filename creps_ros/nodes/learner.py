@@ -1,22 +1,12 @@
 """learner: holds the upper-level policy and the episode dataset; runs CREPS.
 
-Services ``~/request_policy`` (sample, have the gate judge, resample while unsafe, wait
-for the controller to activate the certified candidate), ``~/update`` (CREPS on the real
-episodes since the last update) and ``~/abort_episode``; actions ``~/run_episode`` (one
-real episode over the obstacle, recorded) and ``~/learn_in_sim`` (the simulation phase).
-Publishes ``~/policy``, ``~/episodes`` and ``~/progress``; everything is persisted in
-``state_dir`` before a service or goal answers.
-
-This module is wiring: messages in and out, services and actions (the parameters are in
-:mod:`~creps_ros.nodes.learner_params`, the gate's action client in
-:mod:`~creps_ros.nodes.gate_client`). The logic is ROS-free in :mod:`creps_ros.learning`:
-one long request at a time and a full disk survived
-(:mod:`~creps_ros.learning.learner_service`), the request loop
-(:mod:`~creps_ros.learning.policy_request`), one real episode
-(:mod:`~creps_ros.learning.episode_session`), the simulation phase
-(:mod:`~creps_ros.learning.sim_phase`) and the learner's state
-(:mod:`~creps_ros.learning.learner_state`). What each service and action does, what the node
-refuses and why: docs/nodes.md, section "learner".
+Services ``~/request_policy``, ``~/update`` and ``~/abort_episode``; actions
+``~/run_episode`` and ``~/learn_in_sim``; publishes ``~/policy``, ``~/episodes`` and
+``~/progress``; everything is persisted in ``state_dir`` before a service or goal answers.
+This module is wiring; the logic is ROS-free in :mod:`creps_ros.learning` (the request
+loop, one real episode, the simulation phase, the state), the parameters in
+:mod:`~creps_ros.nodes.learner_params`. What each service and action does and refuses:
+docs/nodes.md, section "learner".
 """
 
 from __future__ import annotations
@@ -24,7 +14,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
 import rclpy
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
 from creps_ros_interfaces.msg import ActivePolicy as ActivePolicyMsg
@@ -46,7 +35,6 @@ from creps_ros.common.stamps import ns_of
 from creps_ros.common.throttle import WarnThrottle
 from creps_ros.common.wire import InputError
 from creps_ros.control.flipper_loop import Mode
-from creps_ros.learning.clear import ClearRule
 from creps_ros.learning.creps_config import ConfigError
 from creps_ros.learning.episode_session import (
     CANCELLED,
@@ -56,11 +44,11 @@ from creps_ros.learning.episode_session import (
     EpisodeSettings,
 )
 from creps_ros.learning.learner_service import LearnerService, Refused, learner_loader
-from creps_ros.learning.learner_state import EpisodeRecord, Learner
+from creps_ros.learning.learner_state import Learner
 from creps_ros.learning.policy_request import VerdictDesk
 from creps_ros.learning.policy_request import request_policy as run_request
 from creps_ros.learning.real_episode import EpisodeOutcome
-from creps_ros.learning.sim_phase import run_sim_phase
+from creps_ros.learning.sim_phase import run_sim_phase, sim_phase_refusal
 from creps_ros.learning.store import StateError
 from creps_ros.nodes.conversions import odometry_xy_yaw
 from creps_ros.nodes.gate_client import GateClient
@@ -69,15 +57,19 @@ from creps_ros.nodes.learner_messages import (
     end_sim_goal,
     episode_feedback,
     episode_goal_values,
+    fill_request_policy,
     fill_update,
     sim_feedback,
     sim_goal_values,
+    sim_iteration_line,
+    sim_iteration_progress,
+    update_message,
     update_progress,
 )
 from creps_ros.nodes.learner_params import PARAMS, SPECS
 from creps_ros.nodes.params import declare
 from creps_ros.nodes.runtime import run_node
-from creps_ros.nodes.safety_messages import episode_to_msg, reported_verdict
+from creps_ros.nodes.safety_messages import episode_to_msg
 from creps_ros.nodes.topic_messages import (
     learner_progress,
     read_active_policy,
@@ -237,15 +229,20 @@ class LearnerNode(Node):
     def _ok(self) -> bool:
         return rclpy.ok(context=self.context)
 
-    def _send_speed(self, speed: float) -> None:
-        """The tracks' command; after a shutdown there is no context left to send it."""
-        twist = Twist()
-        twist.linear.x = float(speed)
+    def _quietly(self, publish, msg) -> None:
+        """Publish ``msg``; after a shutdown (mid-episode: the record is on disk) there is
+        no context left to send it, and nobody to tell."""
         try:
-            self.cmd_pub.publish(twist)
+            publish(msg)
         except Exception:
             if self._ok():
                 raise
+
+    def _send_speed(self, speed: float) -> None:
+        """The tracks' command."""
+        twist = Twist()
+        twist.linear.x = float(speed)
+        self._quietly(self.cmd_pub.publish, twist)
 
     def _reset_robot(self) -> int | str:
         """The reset service: when the robot was placed [ns], or why it failed."""
@@ -256,23 +253,6 @@ class LearnerNode(Node):
             return "the reset failed: " + ("no answer" if reset is None
                                            else reset.message or "no reason")
         return ns_of(reset.stamp)
-
-    def _publish_episode(self, rec: EpisodeRecord) -> None:
-        try:
-            self.episode_pub.publish(episode_to_msg(rec))
-        except Exception:
-            if self._ok():
-                raise
-            # shut down mid-episode: the record is on disk, there is nobody to tell
-
-    def _feedback(self, goal_handle,
-                  feedback: RunEpisode.Feedback | LearnInSim.Feedback) -> None:
-        """Publish a goal's feedback; after a shutdown there is nobody to send it to."""
-        try:
-            goal_handle.publish_feedback(feedback)
-        except Exception:
-            if self._ok():
-                raise
 
     # ------------------------------------------------------------ services
 
@@ -290,12 +270,8 @@ class LearnerNode(Node):
         if isinstance(out, Refused):
             resp.success, resp.message = False, out.reason
             return resp
-        resp.success, resp.message, resp.attempts = out.success, out.message, out.attempts
-        if out.verdict is not None:
-            resp.verdict = reported_verdict(out.verdict.report, out.verdict.checked.candidate_id,
-                                            out.verdict.checked.status)
+        fill_request_policy(resp, out)
         if out.success:
-            resp.candidate_id, resp.omega = out.candidate_id, list(out.omega)
             self.get_logger().info(out.message)
         else:
             self.get_logger().warning(f"request_policy failed: {out.message}")
@@ -316,7 +292,7 @@ class LearnerNode(Node):
         if isinstance(outcome, Refused):   # busy, or recorded nothing: the disk refused it
             outcome = EpisodeOutcome(False, outcome.reason)
         if outcome.record is not None:
-            self._publish_episode(outcome.record)
+            self._quietly(self.episode_pub.publish, episode_to_msg(outcome.record))
         if outcome.success:   # rclpy: one log call site, one severity
             self.get_logger().info(outcome.message)
         else:
@@ -325,19 +301,12 @@ class LearnerNode(Node):
 
     def _episode_settings(self) -> EpisodeSettings:
         """The episode parameters as they are now (they may change between episodes)."""
-        p = self.p
-        return EpisodeSettings(
-            reset_settle_time=p["reset_settle_time"], tick_timeout=p["tick_timeout"],
-            max_tick_gap=p["max_tick_gap"], max_safe_pose_time=p["max_safe_pose_time"],
-            clear=ClearRule(distance=p["clear_distance"], settle_time=p["clear_settle_time"],
-                            steady_pitch=p["clear_steady_pitch"],
-                            steady_flipper=p["clear_steady_flipper"],
-                            steady_speed=p["clear_steady_speed"]))
+        return EpisodeSettings.from_params(self.p)
 
     def _episode(self, goal_handle, learner: Learner, speed: float,
                  duration: float) -> EpisodeOutcome:
         def feedback(t: float, distance: float, pitch: float) -> None:
-            self._feedback(goal_handle, episode_feedback(t, distance, pitch))
+            self._quietly(goal_handle.publish_feedback, episode_feedback(t, distance, pitch))
 
         hooks = EpisodeHooks(
             bound=self.desk.bound,
@@ -374,19 +343,11 @@ class LearnerNode(Node):
             return resp
         self._publish_policy()
         fill_update(resp, summary, self.learner.iteration)
-        resp.success = True
-        resp.message = (f"update on {summary['n_episodes']} real episodes: mean reward "
-                        f"{summary['mean_reward']:.3f}, {summary['status']}, KL "
-                        f"{summary['kl']:.3f}; policy mean "
-                        f"{np.round(summary['new_mean'], 3).tolist()}")
+        resp.success, resp.message = True, update_message(summary)
         self.get_logger().info(resp.message)
         self.get_logger().info(f"the update's step: {summary['why']}")
-        self._publish_update_progress(summary)
-        return resp
-
-    def _publish_update_progress(self, summary: dict) -> None:
-        """The real update's record on ``~/progress`` (LearnerProgress PHASE_UPDATE)."""
         self._progress(LearnerProgress.PHASE_UPDATE, **update_progress(summary))
+        return resp
 
     def execute_sim(self, goal_handle) -> LearnInSim.Result:
         """The ``~/learn_in_sim`` action: the simulation phase, feedback as it goes; it
@@ -398,12 +359,8 @@ class LearnerNode(Node):
         iterations, samples = values
 
         def phase(learner: Learner) -> list | Refused:
-            pending = len(learner.pending_real_episodes())
-            if pending:
-                # a simulation phase moves the policy on: real episodes of the old one
-                # would never reach an update
-                return Refused(f"{pending} real episode(s) wait for an update; call ~/update "
-                               f"first (a simulation phase would leave them out)")
+            if (refusal := sim_phase_refusal(learner)) is not None:
+                return Refused(refusal)
             try:
                 return self._sim_phase(goal_handle, iterations, samples)
             except Exception as exc:  # reported, never silently lost
@@ -431,19 +388,15 @@ class LearnerNode(Node):
         def on_wave(done: int, total: int, last) -> None:
             self._progress(LearnerProgress.PHASE_SIM, iteration=self.learner.iteration,
                            done=done, total=total)
-            self._feedback(goal_handle, sim_feedback(self.learner.iteration, done, total,
-                                                     last))
+            self._quietly(goal_handle.publish_feedback,
+                          sim_feedback(self.learner.iteration, done, total, last))
 
         def on_iteration(rec, total: int) -> None:
-            self._progress(LearnerProgress.PHASE_SIM, iteration=rec.iteration,
-                           finished_iteration=True, mean_reward=rec.mean_reward,
-                           mean_constraints=rec.mean_constraints,
-                           status=str(rec.result.status))
+            self._progress(LearnerProgress.PHASE_SIM, **sim_iteration_progress(rec))
             self._publish_policy()
-            self._feedback(goal_handle, sim_feedback(self.learner.iteration, 0, total, rec))
-            self.get_logger().info(
-                f"sim iteration {rec.iteration}: mean reward {rec.mean_reward:.3f}, "
-                f"mean safety {rec.mean_constraints[0]:.2f}, {rec.result.status}")
+            self._quietly(goal_handle.publish_feedback,
+                          sim_feedback(self.learner.iteration, 0, total, rec))
+            self.get_logger().info(sim_iteration_line(rec))
 
         return run_sim_phase(self.learner, iterations, samples, self.p["sim_obstacle"],
                              self.p["sim_workers"], stop, on_wave, on_iteration)

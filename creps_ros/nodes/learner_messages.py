@@ -11,15 +11,18 @@ from __future__ import annotations
 import math
 
 from creps_ros_interfaces.action import LearnInSim, RunEpisode
-from creps_ros_interfaces.srv import Update
+from creps_ros_interfaces.srv import RequestPolicy, Update
 
+from creps_ros.learning.policy_request import RequestOutcome
 from creps_ros.learning.real_episode import EpisodeOutcome
 from creps_ros.nodes.fields import constraint_msgs, duration_msg
 from creps_ros.nodes.params import ParamSpec
+from creps_ros.nodes.safety_messages import reported_verdict
 
 __all__ = ["UPDATE_PROGRESS_FIELDS", "end_episode_goal", "end_sim_goal", "episode_feedback",
-           "episode_goal_values", "fill_update", "sim_feedback", "sim_goal_values",
-           "update_progress"]
+           "episode_goal_values", "fill_request_policy", "fill_update", "sim_feedback",
+           "sim_goal_values", "sim_iteration_line", "sim_iteration_progress",
+           "update_message", "update_progress"]
 
 
 def fill_update(resp: Update.Response, summary: dict, iteration: int) -> Update.Response:
@@ -40,6 +43,26 @@ def fill_update(resp: Update.Response, summary: dict, iteration: int) -> Update.
 #: PHASE_UPDATE), from the learner's update summary
 UPDATE_PROGRESS_FIELDS = ("eta", "weight_kl", "policy_kl", "mean_shift", "reward_noise",
                           "eta_floor", "step_cut", "why")
+
+
+def update_message(summary: dict) -> str:
+    """The one-line account of a real update (the Update response's message)."""
+    return (f"update on {summary['n_episodes']} real episodes: mean reward "
+            f"{summary['mean_reward']:.3f}, {summary['status']}, KL {summary['kl']:.3f}; "
+            f"policy mean {[round(float(m), 3) for m in summary['new_mean']]}")
+
+
+def fill_request_policy(resp: RequestPolicy.Response, out: RequestOutcome
+                        ) -> RequestPolicy.Response:
+    """How a policy request ended into its RequestPolicy response: the gate's last
+    verdict, and the activated candidate when it succeeded."""
+    resp.success, resp.message, resp.attempts = out.success, out.message, out.attempts
+    if out.verdict is not None:
+        resp.verdict = reported_verdict(out.verdict.report, out.verdict.checked.candidate_id,
+                                        out.verdict.checked.status)
+    if out.success:
+        resp.candidate_id, resp.omega = out.candidate_id, list(out.omega)
+    return resp
 
 
 def update_progress(summary: dict) -> dict:
@@ -126,6 +149,19 @@ def sim_feedback(iteration: int, done: int, total: int, last) -> LearnInSim.Feed
         fb.batch_mean_reward = float(last.mean_reward)
         fb.batch_mean_safety = float(last.mean_constraints[0])
     return fb
+
+
+def sim_iteration_progress(rec) -> dict:
+    """LearnerProgress fields of a finished simulation iteration (PHASE_SIM)."""
+    return {"iteration": rec.iteration, "finished_iteration": True,
+            "mean_reward": rec.mean_reward, "mean_constraints": rec.mean_constraints,
+            "status": str(rec.result.status)}
+
+
+def sim_iteration_line(rec) -> str:
+    """The log line of a finished simulation iteration."""
+    return (f"sim iteration {rec.iteration}: mean reward {rec.mean_reward:.3f}, mean "
+            f"safety {rec.mean_constraints[0]:.2f}, {rec.result.status}")
 
 
 def end_sim_goal(goal_handle, success: bool, message: str, records: list,

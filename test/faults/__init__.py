@@ -51,7 +51,11 @@ Every class runs against real node processes on one ROS domain
    before and after. And 50,000 unsigned goals as fast as possible with a
    signed one amid each 5,000 (2,000 and 500 with ``--short``): every signed one ends
    with its verdict (sent again when its goal response is lost, as the learner does),
-   how many needed that, and the worst time to the verdict.
+   how many needed that, and the worst time to the verdict. And ``bag_record`` recording
+   a topic the bench floods twice with 1 MB strings at up to 50 a second for 20 s (8 s):
+   its RSS before and at each flood's peak (the second may not add more than 100 MiB to
+   the first: memory that does not grow with every message), and the bag read back with
+   the ``mcap`` library (how many of the messages it holds).
 6. **soak** — ``--soak-seconds`` of 200 Hz IMU, 50 Hz odometry and 10 Hz 10k-point
    clouds into the controller running a policy: RSS and IMU -> state latency (the state
    is published right after the command) median / p99 in the first and the last window.

@@ -6,6 +6,7 @@ import dataclasses
 import math
 import os
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
@@ -18,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from creps_ros.bench.replay import BenchError
+from creps_ros.bench.replay import BenchError, Children, ros_env
 from creps_ros.common.provenance import machine
 from test.faults.harness import (
     BURST,
@@ -60,6 +61,7 @@ from test.faults.harness import (
     sensor_qos,
     settle_goals,
     skipped_scans,
+    tail,
     unmount,
 )
 from test.fuzz.seeded import (
@@ -120,6 +122,7 @@ class Campaign:
             ("burst", lambda: self.burst(gate_g, gate, mq)),
             ("hostile goal memory", lambda: self.hostile_memory(gate_g, gate)),
             ("goal flood", lambda: self.goal_flood(gate_g, gate)),
+            ("recorder memory", self.recorder_memory),
             ("parameters", lambda: self.parameters(ctl, gate, lrn)),
             ("certificates", lambda: self.certificates(cert_g, cert_ctl, nonces)),
             ("clocks", lambda: self.imu_stamps(self._soak_proc)),
@@ -1379,6 +1382,108 @@ class Campaign:
                          f"judged: {statuses}")
         except NodeDied as exc:
             self._died(res, "safety_gate", g, exc)
+
+    #: recorder_memory: 1 MB messages sent per second at most, and each flood's length [s]:
+    #: (full run, --short)
+    RECORDER_RATE = 50.0
+    RECORDER_FLOOD = (20.0, 8.0)
+    #: recorder_memory: what a second flood may add to the first one's peak [MiB] (the
+    #: middleware keeps the memory of the messages it queued and reuses it: a second flood
+    #: like the first costs nothing new unless something leaks)
+    RECORDER_GROWTH_MIB = 100
+
+    def recorder_memory(self, ros_params: tuple[str, ...] = ()) -> None:
+        """Memory of the recorder under large messages: ``bag_record`` (its defaults, or
+        ``ros_params``) on one topic that the bench floods twice with 1 MB strings
+        (std_msgs/String, reliable; new random hex in each) at up to RECORDER_RATE a
+        second for RECORDER_FLOOD seconds, with MEMORY_AFTER seconds between and after:
+        its RSS before, at the peak of each flood and at the end; then the bag, closed by
+        SIGINT, read back with the ``mcap`` library. The recorder queues up to its
+        ``qos_depth`` messages per topic in the middleware when writing falls behind, so
+        what it may hold is ``qos_depth`` times the largest message (a figure, not a
+        failure). A failure: the recorder died or did not close the bag, the second flood
+        took it more than RECORDER_GROWTH_MIB above the first one's peak (memory that
+        grows with every message), or a bag that cannot be read or lacks the messages."""
+        from mcap.reader import make_reader
+        from std_msgs.msg import String
+
+        res = self.result("5 burst")
+        ns = self.domain(9)
+        ros = self.ros_on(9, "faults_recorder")
+        topic = f"{ns}/hostile_text"
+        pub = ros.node.create_publisher(String, "hostile_text", reliable(10))
+        out = self.s.root / "recorder_bag"
+        log = self.s.root / "recorder_memory.log"
+        proc = self.nodes.children.popen("bag_record", [
+            sys.executable, "-m", "creps_ros.nodes.bag_record", "-o", str(out), topic,
+            "--ros-args", "-r", f"__ns:={ns}", *(a for kv in ros_params for a in ("-p", kv))],
+            ros_env(self.s.domain), log)
+        alive = alive_check(proc, "bag_record")
+        flood_s, after_s = self.RECORDER_FLOOD[self.s.short], self.MEMORY_AFTER[self.s.short]
+
+        def flood() -> tuple[int, float, int]:
+            """(messages sent, seconds, peak RSS [KiB]) of one flood and the wait after."""
+            peak, sent = rss_kib(proc.pid), 0
+            t0 = next_rss = time.monotonic()
+            while (now := time.monotonic()) - t0 < flood_s:
+                # new random hex in every message: compression halves the writes, no more
+                pub.publish(String(data=self.rng.bytes(500_000).hex()))
+                sent += 1
+                if now >= next_rss:
+                    alive()
+                    peak, next_rss = max(peak, rss_kib(proc.pid)), now + 0.25
+                time.sleep(max(0.0, t0 + sent / self.RECORDER_RATE - time.monotonic()))
+            seconds = time.monotonic() - t0
+            while time.monotonic() - t0 - seconds < after_s:
+                alive()
+                peak = max(peak, rss_kib(proc.pid))
+                time.sleep(0.25)
+            return sent, seconds, peak
+
+        try:
+            if not ros.wait(lambda: ros.node.count_subscribers("hostile_text") > 0, 60,
+                            alive):
+                raise NodeDied("bag_record did not subscribe to the topic in 60 s")
+            time.sleep(1.0)
+            rss0 = rss_kib(proc.pid)
+            (sent1, t1, peak1), (sent2, t2, peak2) = flood(), flood()
+            rss_end, sent = rss_kib(proc.pid), sent1 + sent2
+            res.tried += sent
+            Children.stop(proc)
+            if proc.returncode != 0:
+                res.fail(f"recorder memory: bag_record exited {proc.returncode} on SIGINT:\n"
+                         f"{tail(log)}")
+            bags = sorted(out.glob("*.mcap"))
+            recorded = whole = 0
+            try:
+                for bag in bags:
+                    with bag.open("rb") as fh:
+                        for _schema, channel, message in make_reader(fh).iter_messages():
+                            if channel.topic == topic:
+                                recorded += 1
+                                whole += len(message.data) >= 1_000_000
+            except Exception as exc:  # any reader error is the finding
+                res.fail(f"recorder memory: the bag cannot be read back: {exc!r}")
+            size = sum(b.stat().st_size for b in bags) / 1e6
+            res.figures.append(
+                f"recorder memory ({', '.join(ros_params) or 'bag_record defaults'}): two "
+                f"floods of 1 MB messages, {sent1} in {t1:.1f} s and {sent2} in {t2:.1f} s "
+                f"(at most {self.RECORDER_RATE:g}/s), {after_s:g} s apart: {recorded} of "
+                f"{sent} in the bag ({whole} of them whole; {size:.0f} MB on disk); "
+                f"bag_record RSS {rss0 / 1024:.0f} MiB before, peak {peak1 / 1024:.0f} MiB "
+                f"in the first flood, {peak2 / 1024:.0f} MiB in the second, "
+                f"{rss_end / 1024:.0f} MiB at the end")
+            if peak2 - peak1 > self.RECORDER_GROWTH_MIB * 1024:
+                res.fail(f"recorder memory: the second flood took bag_record to "
+                         f"{peak2 / 1024:.0f} MiB, more than {self.RECORDER_GROWTH_MIB} MiB "
+                         f"above the first one's peak {peak1 / 1024:.0f} MiB")
+            if not bags or whole < sent // 2:
+                res.fail(f"recorder memory: {whole} of the flood's {sent} messages in the bag")
+        except NodeDied as exc:
+            res.fail(f"recorder memory: {exc}:\n{tail(log)}")
+        finally:
+            Children.stop(proc)
+            shutil.rmtree(out, ignore_errors=True)
 
     #: goal_flood: (signed goals, unsigned goals sent per signed one): (full run, --short)
     FLOOD = ((10, 5000), (4, 500))

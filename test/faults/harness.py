@@ -350,7 +350,7 @@ def goal_figures(goals: list[TrackedGoal]) -> str:
     return (f"{sum(g.refused > 0 and not g.accepted for g in goals)} refused at goal time, "
             f"{sum(g.accepted > 0 for g in goals)} accepted ({sum(g.accepted for g in goals)} "
             f"goals, {sum(len(g.results) for g in goals)} results: {dict(statuses)}), "
-            f"{sum(g.sends > 1 for g in goals)} sent again (no goal response in 5 s: "
+            f"{sum(g.sends > 1 for g in goals)} sent again (no goal response in time: "
             f"{sum(g.sends for g in goals) - len(goals)} resends), {asked} results asked "
             f"for again (30 s without a word)")
 

@@ -33,7 +33,7 @@ def test_short_campaign_reports_no_failures(tmp_path):
     assert set(rows) == set(CLASSES), report
     assert {name: int(n) for name, n in rows.items()} == dict.fromkeys(CLASSES, 0), report
     for figure in ("- gate evaluate goals: ", "- learner evaluate results: ",
-                   "- hostile goal memory: ", "- goal flood: "):
+                   "- hostile goal memory: ", "- goal flood: ", "- recorder memory ("):
         assert figure in out.read_text(), report
     assert proc.returncode == 0, report
 

@@ -1244,7 +1244,7 @@ class Campaign:
                 f"{sum(g2.sends > 1 for g2 in signed)} sent again; unsigned and forged: "
                 f"{sum(bool(g2.refused) for g2 in forged)} refused at goal time, "
                 f"{sum(g2.sends > 1 for g2 in forged)} sent again (no goal response in "
-                f"5 s); the gate's /diagnostics count {answered_by_gate} verdicts and "
+                f"time); the gate's /diagnostics count {answered_by_gate} verdicts and "
                 f"{gate_counts.get('refused goals', '?')} refused goals in all, the fuzz's "
                 f"included; gate RSS incl. workers {rss0 / 1024:.0f} -> {rss1 / 1024:.0f} MiB")
             if not settled:

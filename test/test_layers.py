@@ -182,37 +182,20 @@ def test_the_circle_check_sees_a_circle():
 
 
 def test_messages_that_share_a_name_with_a_logic_type_are_imported_as_msg():
-    """In the ROS adapters and the bring-up (nodes/, bringup/), a message type named like
-    a class of the logic (GateVerdict, Certificate, ActivePolicy, EpisodeRecord,
-    UnsafeEvent) is imported as ``<Name>Msg``, so the two never collide in a module."""
-    logic = {node.name for path in PACKAGE.rglob("*.py")
-             for node in ast.walk(ast.parse(path.read_text(), str(path)))
+    """Anywhere in the package, a message type named like a class of the logic
+    (GateVerdict, Certificate, ActivePolicy, EpisodeRecord, UnsafeEvent) is imported as
+    ``<Name>Msg``, so the two never collide in a module."""
+    trees = {path: ast.parse(path.read_text(), str(path))
+             for path in sorted(PACKAGE.rglob("*.py"))}
+    logic = {node.name for tree in trees.values() for node in ast.walk(tree)
              if isinstance(node, ast.ClassDef)}
+    assert {"GateVerdict", "Certificate", "ActivePolicy", "EpisodeRecord"} <= logic
     found = []
-    adapters = [*(PACKAGE / "nodes").glob("*.py"), *(PACKAGE / "bringup").glob("*.py")]
-    for path in sorted(adapters):
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    for path, tree in trees.items():
+        for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and node.module == "creps_ros_interfaces.msg":
                 found += [f"{path.relative_to(PACKAGE.parent)}:{node.lineno} imports "
                           f"{a.name} as {a.asname or a.name}"
                           for a in node.names
                           if a.name in logic and a.asname != f"{a.name}Msg"]
-    assert not found, "\n".join(found)
-
-
-#: message types whose names are also the logic's classes (GateVerdict, Certificate,
-#: ActivePolicy, EpisodeRecord): imported as ``*Msg`` wherever the package uses them
-SHADOWED = {"GateVerdict", "Certificate", "ActivePolicy", "EpisodeRecord"}
-
-
-def test_messages_named_like_the_logic_are_imported_as_msg():
-    import ast
-
-    found = []
-    for path in sorted(PACKAGE.rglob("*.py")):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module == "creps_ros_interfaces.msg":
-                found += [f"{path.relative_to(PACKAGE)}:{node.lineno} imports {a.name}"
-                          for a in node.names if a.name in SHADOWED
-                          and not (a.asname or "").endswith("Msg")]
     assert not found, "\n".join(found)

@@ -14,7 +14,7 @@ COMMANDS = {
                    "CREPS, REPS and CMA-ES arms over seeds, resumable"),
     "rollout": ("creps_ros.cli.rollout", "roll out one flipper policy, print the result as JSON"),
     "render": ("creps_ros.cli.render", "render a rollout headless to a PNG contact sheet or GIF"),
-    "frames": ("creps_ros.cli.frames", "draw a recorded bag's frames, cloud and robot model as "
+    "frames": ("creps_ros.cli.bag_frames", "draw a recorded bag's frames, cloud and robot model as "
                "RViz would (matplotlib)"),
 }
 

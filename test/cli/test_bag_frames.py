@@ -11,7 +11,7 @@ from std_msgs.msg import Header
 
 from creps_ros.bag.qos import make_profile
 from creps_ros.bag.writer import BagWriter
-from creps_ros.cli.frames import main, read_bag, render
+from creps_ros.cli.bag_frames import main, read_bag, render
 from creps_ros.nodes.conversions import points_to_cloud, tf_message
 from creps_ros.perception.frame_tree import mount_transform, odometry_transform
 from creps_ros.sim.rover import FLIPPER_JOINTS

@@ -45,7 +45,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", type=Path, help="keep logs and state here (default: removed)")
     ap.add_argument("--domain", type=int, default=DOMAIN,
                     help=f"ROS domain (default {DOMAIN}; each class in its own namespace)")
+    ap.add_argument("--only", default="", help="comma-separated steps to run, named as "
+                    "the campaign prints them (e.g. 'fuzz safety_gate,burst'); not with "
+                    "--doc")
     args = ap.parse_args(argv)
+    only = frozenset(x.strip() for x in args.only.split(",") if x.strip())
+    if only and args.doc is not None:
+        ap.error("--only runs part of the campaign: its table is not the document's")
     if args.doc is not None and not args.doc.is_file():
         ap.error(f"--doc {args.doc}: no such file (its 'Measured' section is rewritten)")
     base = SHORT if args.short else FULL
@@ -64,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     root.mkdir(parents=True, exist_ok=True)
     key_path = generate_key_file(root / "gate.key")
     setup = Setup(root, key_path, load_key(key_path), args.seed, args.domain, messages,
-                  kills, soak, args.short)
+                  kills, soak, args.short, only=only)
     print(f"fault campaign: {messages} messages per subscriber, {kills} kills, {soak:g} s "
           f"soak, seed {args.seed}; {machine()}", flush=True)
     t0, load = time.monotonic(), os.getloadavg()

@@ -131,6 +131,8 @@ class Campaign:
             ("kills", self.kills),
             ("disk", self.disk),
         ]
+        if s.only:
+            steps = [(name, step) for name, step in steps if name in s.only]
         for name, step in steps:
             if name in ("soak", "clocks") and self._soak_proc is None:
                 self.result("6 soak" if name == "soak" else "7 clocks").fail(
@@ -1254,8 +1256,11 @@ class Campaign:
             if missing := [g2 for g2 in signed if not g2.results]:
                 res.fail(f"burst: {len(missing)} signed candidates without a verdict, e.g. "
                          f"{missing[0].candidate_id}")
+            # (a resend after the certificate expired is rejected "... certificate
+            # expired ...": a judged candidate is certified once)
             if odd := [(s, r) for g2 in signed for _, s, r, _ in g2.results
-                       if s not in ("safe", "unsafe") and not r.startswith("queue full")]:
+                       if s not in ("safe", "unsafe") and not r.startswith("queue full")
+                       and "certificate expired" not in r]:
                 res.fail(f"burst: {len(odd)} signed candidates neither judged nor refused "
                          f"for a full queue, e.g. {odd[0]}")
             if logged := [g2 for g2 in forged if made[g2.candidate_id]]:

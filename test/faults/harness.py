@@ -290,15 +290,20 @@ class TrackedGoal:
 
 def evaluate_client(node: Any) -> Any:
     """An action client of the gate's ``evaluate`` action for the bench: its goal
-    requests as GateClient's (the default history: a goal request lost is sent again;
-    a deep history of requests kept for retransmission would hold a flood's goals back
-    for minutes), the results and feedback with a history deep enough for the hundreds
-    of goals the bench has out at once (a result lost is lost at the gate)."""
+    requests and their responses with the gate's depth (``GOAL_REQUEST_DEPTH``: the
+    bench, one Python thread taking the answers to thousands of goals, must not drop the
+    gate's answers faster than it reads them; a far deeper history of requests kept for
+    retransmission would hold a flood's goals back for minutes), the results and
+    feedback with a history deep enough for the hundreds of goals the bench has out at
+    once (a result lost is lost at the gate)."""
     from creps_ros_interfaces.action import EvaluateCandidate
     from rclpy.action import ActionClient
 
+    from creps_ros.nodes.safety_gate import GOAL_REQUEST_DEPTH
+
     deep = reliable(10_000)
     return ActionClient(node, EvaluateCandidate, "safety_gate/evaluate",
+                        goal_service_qos_profile=reliable(GOAL_REQUEST_DEPTH),
                         result_service_qos_profile=deep, feedback_sub_qos_profile=deep)
 
 
@@ -837,5 +842,7 @@ class Setup:
     soak: float
     short: bool
     pace: float = 0.001
+    #: the steps to run (their names as the campaign prints them); empty: all
+    only: frozenset[str] = frozenset()
 
 

@@ -1,10 +1,10 @@
-"""The short fault campaign (issue 17) end to end: every class reports 0 failures.
+"""The short fault campaign end to end: every class reports 0 failures.
 
 Runs ``python -m test.faults --short`` in a subprocess (real node processes on
 ROS domain 232) and reads its table; no timing thresholds. The cases on the gate's
 ``safety_gate/evaluate`` action ran: its fuzzed goals, the learner's hostile results, and
 in class 5 the 1 MB goals against the gate's memory and the signed goals amid a flood of
-unsigned ones (issue 30 items 9 and 10).
+unsigned ones.
 """
 
 from __future__ import annotations

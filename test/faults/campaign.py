@@ -544,7 +544,7 @@ class Campaign:
         from creps_ros.bringup.client import service_type
 
         srv = service_type(service)
-        client = ros.node.create_client(srv, f"learner/{service}")
+        client = ros.client(srv, f"learner/{service}")
         if not ros.wait(client.service_is_ready, 60, alive):
             raise BenchError(f"/learner/{service} not available in 60 s")
         return client.call_async(srv.Request())
@@ -563,19 +563,21 @@ class Campaign:
         return GoalResult(client.send_goal_async(kind.Goal()))
 
     def _bind(self, ros: Ros, request: Any, peer: BenchGate,
-              alive: Callable[[], None]) -> bool:
+              alive: Callable[[], None], answer_timeout: float = 20.0) -> bool:
         """Act as the controller for the learner's current candidate, which ``peer``
         answers as the gate (safe, certified): report it active until ``request`` (a
-        request_policy call) succeeds; a request that ended otherwise is made again."""
-        for _ in range(3):
-            if request.done():
+        request_policy call) succeeds. A request that ended otherwise, or had no answer in
+        ``answer_timeout`` s after the report (a reply the middleware dropped, see
+        :meth:`Ros.client`), is made again, three times in all."""
+        for attempt in range(3):
+            if attempt:
                 seen = len(peer.candidates)
                 request = self._learner_call(ros, "request_policy", alive)
                 ros.wait(lambda s=seen: len(peer.candidates) > s, 60, alive)
             time.sleep(0.5)          # the verdict reaches the learner
             cid, omega = peer.candidates[-1]
             peer.activate(cid, omega, peer.now())
-            ros.wait(request.done, 20, alive)
+            ros.wait(request.done, answer_timeout, alive)
             if request.done() and request.result().success:
                 return True
         return False

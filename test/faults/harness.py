@@ -452,6 +452,7 @@ class Ros:
         self.node = rclpy.create_node(name, namespace=namespace, context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
+        self._clients: dict[tuple[Any, str], Any] = {}
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -484,17 +485,27 @@ class Ros:
             time.sleep(0.02)
         return until()
 
+    def client(self, srv_type: Any, name: str) -> Any:
+        """The bench's one client of the service ``name``, made on first use and kept.
+
+        A client made just before its call can lose the answer: the service replies as
+        soon as the request is in, and if its reply writer has not yet discovered the new
+        client's reader (under load this takes longer than the server waits, 100 ms in
+        rmw_fastrtps), the middleware drops the reply ("client will not receive
+        response"). A kept client has been discovered by its second call."""
+        key = (srv_type, name)
+        if key not in self._clients:
+            self._clients[key] = self.node.create_client(srv_type, name)
+        return self._clients[key]
+
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 20.0) -> Any:
         """The response, or None if the service did not answer within ``timeout``."""
-        client = self.node.create_client(srv_type, name)
-        try:
-            if not self.wait(client.service_is_ready, timeout):
-                return None
-            future = client.call_async(request)
-            self.wait(future.done, timeout)
-            return future.result() if future.done() else None
-        finally:
-            self.node.destroy_client(client)
+        client = self.client(srv_type, name)
+        if not self.wait(client.service_is_ready, timeout):
+            return None
+        future = client.call_async(request)
+        self.wait(future.done, timeout)
+        return future.result() if future.done() else None
 
     def close(self) -> None:
         import rclpy

@@ -15,7 +15,7 @@ from typing import Any
 from creps_ros.common.fileio import atomic_write_text
 from creps_ros.core.search import CrepsSettings
 from creps_ros.experiments.context import run_context, write_context_report
-from creps_ros.experiments.design import Experiment
+from creps_ros.experiments.design import Arm, Experiment
 from creps_ros.experiments.fig6 import ROLLOUTS as FIG6_ROLLOUTS
 from creps_ros.experiments.fig6 import make_fig6
 from creps_ros.experiments.report import SAFE_ENOUGH, run_name, write_report
@@ -69,17 +69,22 @@ def run_experiment(out: Path, exp: Experiment, executor: str = "process", worker
 
     evaluator = CautiousEvaluator(executor=executor, workers=workers,
                                   ray_address=ray_address)
-    key = exp.key(evaluator.model_id)
     out.mkdir(parents=True, exist_ok=True)
     key_path = out / "experiment.json"
-    if key_path.exists():
-        if json.loads(key_path.read_text(encoding="utf-8")) != key:
-            evaluator.close()
-            print(f"error: {out} holds another experiment (profile, arms, CREPS settings "
-                  f"or simulator model differ); use another --out", file=sys.stderr)
-            return 2
-    else:
-        atomic_write_text(key_path, json.dumps(key, indent=1))
+    stored = json.loads(key_path.read_text(encoding="utf-8")) if key_path.exists() else None
+    grown = exp if stored is None else with_stored_arms(stored, exp)
+    if grown is None or (stored is not None and not same_key(
+            stored, grown.key(evaluator.model_id))):
+        evaluator.close()
+        print(f"error: {out} holds another experiment (profile, an arm's definition, CREPS "
+              f"settings or simulator model differ); use another --out", file=sys.stderr)
+        return 2
+    if grown.arms != exp.arms:
+        added = [a.name for a in grown.arms if a not in exp.arms]
+        print(f"{out} also holds the arms {added}: they are part of this experiment, "
+              f"and of its report", flush=True)
+    exp = grown
+    atomic_write_text(key_path, json.dumps(exp.key(evaluator.model_id), indent=1))
     context_key = out / "context" / "experiment.json"
     if exp.context is not None and context and context_key.exists() and not \
             exp.context.matches(json.loads(context_key.read_text(encoding="utf-8")),
@@ -145,6 +150,31 @@ def run_experiment(out: Path, exp: Experiment, executor: str = "process", worker
     return 0
 
 
+def with_stored_arms(stored: dict[str, Any], exp: Experiment) -> Experiment | None:
+    """``exp`` with the arms a directory's key ``stored`` already holds: those first, in
+    their order, then the ones ``exp`` adds. An experiment directory grows by arms as it
+    does by seeds, as each run depends on its arm, initial policy and seed alone. None if
+    an arm of ``exp`` is defined otherwise than the stored arm of that name."""
+    try:
+        held = tuple(Arm(**a) for a in stored.get("arms", ()))
+    except TypeError:
+        return None
+    names = {a.name: a for a in held}
+    if any(names.get(a.name, a) != a for a in exp.arms):
+        return None
+    return dataclasses.replace(exp, arms=held + tuple(a for a in exp.arms
+                                                      if a.name not in names))
+
+
+def same_key(stored: dict[str, Any], current: dict[str, Any]) -> bool:
+    """Whether a run may continue in the directory whose key is ``stored``: the same
+    design as ``current`` (:func:`same_design`; ``current``'s arms may go on past the
+    stored ones, see :func:`with_stored_arms`) and the same simulator model."""
+    held = current["arms"][:len(stored.get("arms", ()))]
+    return stored.get("model") == current.get("model") and same_design(
+        stored, {**current, "arms": held})
+
+
 def same_design(stored: dict[str, Any], current: dict[str, Any]) -> bool:
     """Whether a directory's key describes this experiment, the simulator model aside (a
     report reads the runs, it does not continue them). A CREPS setting the stored key
@@ -173,7 +203,10 @@ def report_only(out: Path, exp: Experiment, fig6_rollouts: int = FIG6_ROLLOUTS,
         print(f"error: {out} holds no experiment", file=sys.stderr)
         return 2
     key = json.loads(key_path.read_text(encoding="utf-8"))
-    if not same_design(key, exp.key("")):
+    grown = with_stored_arms(key, exp)
+    if grown is not None:     # the report covers the arms the directory holds
+        exp = dataclasses.replace(grown, arms=grown.arms[:len(key.get("arms", ()))])
+    if grown is None or not same_design(key, exp.key("")):
         print(f"error: {out} holds another experiment (profile, arms or CREPS settings "
               f"differ)", file=sys.stderr)
         return 2

@@ -116,10 +116,11 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
     out, _ = whole.communicate(timeout=900)
     assert whole.returncode == 0, out
 
-    # killed once in each arm, each time after its first iteration was checkpointed
+    # killed once in each arm, each time after its first iteration was checkpointed; the
+    # directory starts with creps_is alone and grows by cmaes, as one holding both
     for arm in ("creps_is", "cmaes"):
         first = tmp_path / "cut" / arm / "flat" / "seed0" / "state.pkl"
-        cut = _run(tmp_path / "cut", config, "--executor", "serial")
+        cut = _run(tmp_path / "cut", config, "--executor", "serial", "--arms", arm)
         deadline = time.monotonic() + 900
         while not first.exists() and cut.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -167,9 +168,15 @@ def test_a_killed_experiment_resumes_with_the_results_of_an_uninterrupted_one(tm
     assert alone.returncode == 0, out4
     assert json.loads((tmp_path / "cut" / "summary.json").read_text())["arms"] == before
 
-    other = _run(tmp_path / "cut", config, "--arms", "cmaes")   # another experiment
+    # an arm of the directory defined otherwise: another experiment, nothing run
+    changed = tmp_path / "changed.yaml"
+    changed.write_text(TINY.replace("cmaes: {method: cmaes, policy: gaussian, min_safety: "
+                                    "0.8}", "cmaes: {method: cmaes, policy: gaussian, "
+                                    "min_safety: 0.5}"))
+    other = _run(tmp_path / "cut", changed, "--arms", "cmaes")
     out3, _ = other.communicate(timeout=120)
     assert other.returncode == 2 and "another experiment" in out3
+    assert json.loads((tmp_path / "cut" / "summary.json").read_text())["arms"] == before
 
 
 def test_the_arms_of_one_seed_share_their_first_samples():
@@ -233,3 +240,20 @@ def test_states_written_before_the_experiments_package_still_load():
     assert b"creps_ros.cli.experiment_context" in (
         results / "context" / "contextual" / "seed0" / "state.pkl").read_bytes()
     assert isinstance(ctx["search"].features, StepFeatures)
+
+
+def test_a_directory_grows_by_arms_and_refuses_an_arm_defined_otherwise(tmp_path):
+    from creps_ros.experiments.campaign import same_key, with_stored_arms
+
+    config = tmp_path / "experiment.yaml"
+    config.write_text(TINY)
+    stored = load_experiment("tiny", config, arms=["cmaes"]).key("model")
+    grown = with_stored_arms(stored, load_experiment("tiny", config, arms=["creps_is"]))
+    assert [a.name for a in grown.arms] == ["cmaes", "creps_is"]   # the stored ones first
+    assert same_key(stored, grown.key("model"))
+    assert not same_key(stored, grown.key("another model"))
+    assert with_stored_arms(stored, load_experiment("tiny", config)).arms == grown.arms
+    config.write_text(TINY.replace("gaussian, min_safety: 0.8", "gaussian, min_safety: 0.5"))
+    assert with_stored_arms(stored, load_experiment("tiny", config)) is None
+    assert with_stored_arms({**stored, "arms": [{"name": "cmaes"}]},
+                            load_experiment("tiny", config)) is None

@@ -76,9 +76,13 @@ def test_forged_verdicts_and_active_policy_never_reach_the_episodes(tmp_path):
         odom.pose.pose.position.x += 0.01
         odom_pub.publish(odom)
 
+    clients: dict[str, object] = {}   # one per service: a new client can miss its reply
+
     def call(name: str):
         srv = {"/learner/request_policy": RequestPolicy, "/learner/update": Update}[name]
-        client = node.create_client(srv, name)
+        if name not in clients:
+            clients[name] = node.create_client(srv, name)
+        client = clients[name]
         assert client.wait_for_service(timeout_sec=60.0), learner.log()
         future = client.call_async(srv.Request())
         assert driver.pump(120.0, every=drive, until=future.done), learner.log()

@@ -30,6 +30,7 @@ from test.faults.harness import (
     BenchRobot,
     ClassResult,
     Feeder,
+    GoalResponses,
     GoalResult,
     NodeDied,
     NodeProc,
@@ -525,6 +526,18 @@ class Campaign:
         ``safety_gate/evaluate`` action, its ``active_policy`` publisher); ``now``: the
         learner's clock (default the bench's own, the system time)."""
         return BenchGate(ros.node, self.s.key, now or ros.now)
+
+    def _gate_bench(self, proc: subprocess.Popen, name: str
+                    ) -> tuple[ClassResult, Ros, Any, Callable[[], None]] | None:
+        """For a class-5 case on the running gate ``proc``: its result, a bench node
+        ``name`` on the gate's namespace, an evaluate client of it and a check that the
+        gate is alive; None (the case failed as not tested) if the gate is not running."""
+        res = self.result("5 burst")
+        if proc.poll() is not None:
+            res.fail(f"safety_gate is not running (exited {proc.returncode}): not tested")
+            return None
+        ros = self.ros_on(1, name)
+        return res, ros, evaluate_client(ros.node), alive_check(proc, "safety_gate")
 
     def _request_bound(self, ros: Ros, peer: BenchGate,
                        alive: Callable[[], None]) -> str | None:
@@ -1179,11 +1192,10 @@ class Campaign:
         from creps_ros.nodes.safety_messages import candidate_to_msg
         from creps_ros.safety.signing import SignedCandidate, sign_candidate
 
-        res = self.result("5 burst")
-        if proc.poll() is not None:
-            res.fail(f"safety_gate is not running (exited {proc.returncode}): not tested")
+        bench = self._gate_bench(proc, "faults_burst")
+        if bench is None:
             return
-        ros = self.ros_on(1, "faults_burst")
+        res, ros, client, alive = bench
         made: Counter = Counter()        # the gate's log: the verdicts it made, per id
         ros.node.create_subscription(GateVerdictMsg, "safety_gate/verdicts",
                                      lambda m: made.update([m.candidate_id]),
@@ -1196,8 +1208,6 @@ class Campaign:
                     gate_counts.update({kv.key: kv.value for kv in st.values})
 
         ros.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
-        client = evaluate_client(ros.node)
-        alive = alive_check(proc, "safety_gate")
         rng = np.random.default_rng([self.s.seed, 5])
         key, other = self.s.key, secrets.token_bytes(32)
         try:
@@ -1293,13 +1303,10 @@ class Campaign:
         from creps_ros.nodes.safety_messages import candidate_to_msg
         from creps_ros.safety.signing import sign_candidate
 
-        res = self.result("5 burst")
-        if proc.poll() is not None:
-            res.fail(f"safety_gate is not running (exited {proc.returncode}): not tested")
+        bench = self._gate_bench(proc, "faults_memory")
+        if bench is None:
             return
-        ros = self.ros_on(1, "faults_memory")
-        client = evaluate_client(ros.node)
-        alive = alive_check(proc, "safety_gate")
+        res, ros, client, alive = bench
         key = self.s.key
         flood_s, after_s = (x[self.s.short] for x in (self.MEMORY_FLOOD, self.MEMORY_AFTER))
         big_id, big_mac = "9" * 1_000_000, "a" * 1_000_000
@@ -1307,11 +1314,7 @@ class Campaign:
         goals = [EvaluateCandidate.Goal(candidate=PolicyCandidate(
             candidate_id=cid, omega=OMEGA, mac=m)) for cid, m in
             ((big_id, mac), ("memory", big_mac), (big_id, big_mac))]
-        answered: Counter = Counter()
-
-        def on_response(future: Any) -> None:
-            answered["accepted" if future.result().accepted else "refused"] += 1
-
+        answered = GoalResponses()
         limit = self.MEMORY_LIMIT_MIB * 1024
         def genuine(name: str) -> TrackedGoal:
             """A signed goal of a new candidate, answered (or given up on)."""
@@ -1335,7 +1338,7 @@ class Campaign:
             sent = 0
             while (now := time.monotonic()) - t0 < flood_s:
                 client.send_goal_async(goals[sent % len(goals)]).add_done_callback(
-                    on_response)
+                    answered.count)
                 sent += 1
                 if now >= next_rss:
                     alive()
@@ -1508,13 +1511,10 @@ class Campaign:
         from creps_ros.nodes.safety_messages import candidate_to_msg
         from creps_ros.safety.signing import SignedCandidate, sign_candidate
 
-        res = self.result("5 burst")
-        if proc.poll() is not None:
-            res.fail(f"safety_gate is not running (exited {proc.returncode}): not tested")
+        bench = self._gate_bench(proc, "faults_flood")
+        if bench is None:
             return
-        ros = self.ros_on(1, "faults_flood")
-        client = evaluate_client(ros.node)
-        alive = alive_check(proc, "safety_gate")
+        res, ros, client, alive = bench
         key = self.s.key
         rng = np.random.default_rng([self.s.seed, 30])
         n_signed, per = self.FLOOD[self.s.short]
@@ -1525,11 +1525,7 @@ class Campaign:
             for k in range(n_signed)]
         unsigned = EvaluateCandidate.Goal(candidate=candidate_to_msg(
             SignedCandidate("flood-unsigned", OMEGA, "")))
-        answered: Counter = Counter()
-
-        def on_response(future: Any) -> None:
-            answered["accepted" if future.result().accepted else "refused"] += 1
-
+        answered = GoalResponses()
         try:
             if not ros.wait(client.server_is_ready, 30, alive):
                 raise NodeDied("safety_gate serves no evaluate action")
@@ -1540,7 +1536,7 @@ class Campaign:
                 for j in range(per):
                     if j == per // 2:
                         goal.send()
-                    client.send_goal_async(unsigned).add_done_callback(on_response)
+                    client.send_goal_async(unsigned).add_done_callback(answered.count)
                     sent += 1
                     if sent % 200 == 0:
                         alive()

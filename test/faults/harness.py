@@ -288,6 +288,14 @@ class TrackedGoal:
         return self.answered_at - self.first_sent
 
 
+class GoalResponses(Counter):
+    """How the gate answered goals at goal time: ``accepted`` and ``refused``, counted
+    by :meth:`count`, a send_goal future's done-callback."""
+
+    def count(self, future: Any) -> None:
+        self["accepted" if future.result().accepted else "refused"] += 1
+
+
 def evaluate_client(node: Any) -> Any:
     """An action client of the gate's ``evaluate`` action for the bench: its goal
     requests and their responses with the gate's depth (``GOAL_REQUEST_DEPTH``: the

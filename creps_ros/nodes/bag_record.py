@@ -68,6 +68,14 @@ PARAMS = [
               "recording [s]", 0.1, 3600.0, read_only=True),
     ParamSpec("status_period", 10.0, "period of the progress log line [s] (0: never)",
               0.0, 3600.0, read_only=True),
+    ParamSpec("drain_idle", 4.0, "after SIGINT/SIGTERM, messages published before the "
+              "signal are still taken until none has come for this long [s]; longer than "
+              "a reliable writer's heartbeat period (3 s in Fast DDS), so that a message "
+              "whose first delivery was lost while the recorder was frozen or behind is "
+              "sent again and recorded", 0.0, 60.0, read_only=True),
+    ParamSpec("drain_max", 4.5, "the drain after a stop signal lasts this long at most "
+              "[s] (under the 5 s ros2 launch gives a process between SIGINT and SIGTERM)",
+              0.0, 120.0, read_only=True),
 ]
 
 
@@ -213,23 +221,21 @@ class BagRecorder(Node):
               f"in {len(meta.files)} file(s) to {self.bag.dir}", file=sys.stderr)
 
 
-#: after SIGINT/SIGTERM, messages published before the signal are still taken until none
-#: has come for DRAIN_IDLE_S, for DRAIN_MAX_S at most
-DRAIN_IDLE_S = 1.0
-DRAIN_MAX_S = 3.0
-
-
 def drain(node: BagRecorder, executor: SingleThreadedExecutor) -> None:
     """Take the messages published before the stop signal that the recorder has not taken
-    yet (it was behind a burst, or stopped while busy) before the bag is closed; those
-    published later (source timestamp after the signal) are dropped, so a graph still
-    publishing ends the drain after DRAIN_IDLE_S."""
+    yet (it was behind a burst, or stopped while busy, and the writers send again what it
+    missed at their next heartbeat) before the bag is closed: until none has come for the
+    ``drain_idle`` parameter, ``drain_max`` at most. Those published later (source
+    timestamp after the signal) are dropped, so a graph still publishing ends the drain
+    after ``drain_idle``."""
+    idle_s, max_s = node.p["drain_idle"], node.p["drain_max"]
     node.stop_ns = time.time_ns()
     print(f"bag_record: stopping: taking what was published up to {node.stop_ns} ns "
-          f"(source time, {DRAIN_MAX_S:g} s at most)", file=sys.stderr)
-    end = time.monotonic() + DRAIN_MAX_S
+          f"(source time; until {idle_s:g} s without one, {max_s:g} s at most)",
+          file=sys.stderr)
+    end = time.monotonic() + max_s
     count, idle_since = node.bag.message_count, time.monotonic()
-    while rclpy.ok() and time.monotonic() < end and time.monotonic() - idle_since < DRAIN_IDLE_S:
+    while rclpy.ok() and time.monotonic() < end and time.monotonic() - idle_since < idle_s:
         executor.spin_once(timeout_sec=0.05)
         if node.bag.message_count != count:
             count, idle_since = node.bag.message_count, time.monotonic()

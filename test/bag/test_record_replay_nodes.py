@@ -120,8 +120,12 @@ def topic_count(meta_path, topic: str) -> int:
 
 
 def test_a_stop_signal_still_records_what_was_delivered_before_it(tmp_path):
-    """Messages the middleware has received but the recorder has not taken yet (here: it
-    was stopped, SIGSTOP, while they came) go into the bag when SIGINT closes it."""
+    """Messages published while the recorder could not take them (here: it was stopped,
+    SIGSTOP, while they came) go into the bag when SIGINT closes it. The middleware may
+    have them already, or their first delivery was lost and the writer sends them again
+    at its next heartbeat (every 3 s in Fast DDS: seen 2.5 s into the drain on a loaded
+    machine, when the drain stopped after 1 s without a message and the bag held none of
+    them); the drain's ``drain_idle`` of 4 s covers that repair."""
     domain = next_domain_id()
     bag_dir = tmp_path / "rec"
     rec = start(RECORD, ["-o", bag_dir, "/words", "--ros-args", "-p", "metadata_period:=0.2"],
@@ -185,7 +189,7 @@ def test_a_stop_signal_in_a_live_graph_leaves_out_what_is_published_after_it(tmp
             published += [m.publish_time for _, _, m in make_reader(f).iter_messages()]
     assert published, "nothing recorded"
     # nothing published after the recorder's own stop time, which it logs; without the
-    # filter the drain (1 s without a message, 3 s at most) would take the graph's next
+    # filter the drain (4 s without a message, 4.5 s at most) would take the graph's next
     # seconds, published every 20 ms
     log = (tmp_path / "rec.log").read_text()
     stop_ns = int(re.search(r"published up to (\d+) ns", log).group(1))
